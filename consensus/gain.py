@@ -1,0 +1,539 @@
+"""The gain bound k* of Theorem 1: exact gain margin of C(s)/s, k* = GM / lambda_max(H).
+
+Model. Followers ``x_i' = u_i``, leader ``x_0`` (constant for the analysis), and the protocol
+
+    u = -k C(s) [ L x + D_0 (x - 1 x_0) ],   D_0 = diag(a_i0),   C(s) = n(s)/d(s).
+
+**Sign.** The paper prints eq. (4) with ``+``: ``u = +k C(s) [...]``. Then every loop below reads
+``s d(s) - k lambda n(s)``, which is negative at s = 0 (when C(0) > 0) and positive for large
+real s, so it has a positive real root: unstable for *every* k > 0. The working law is the
+negative-feedback one above. The proof's claims "asymptotically stable for all
+k in (0, inf)" and "k in (0, k*]" are also wrong: k* is finite whenever GM is, and at
+k = k* there are closed-loop poles on the imaginary axis, so the interval is open.
+
+**Splitting.** ``L 1 = 0``, so the error ``e = x - 1 x_0`` obeys ``s E = -k C(s) H E`` with the
+grounded Laplacian ``H = L_f + D_0`` (:func:`consensus.graph.grounded_laplacian`). With
+``H = U Lambda U^T`` the loop splits into N scalar loops ``1 + k lambda_m C(s)/s = 0``, i.e.
+
+    s d(s) + K n(s) = 0,   K = k lambda_m.
+
+A root crosses the imaginary axis at ``s = jw`` (w > 0) iff ``K = -jw / C(jw)`` is real and
+positive, i.e. ``Re C(jw) = 0`` and ``Im C(jw) < 0``, at ``K = w / |C(jw)|``. With
+``n(jw) d(-jw) = Pr(x) + j w q(x)`` and ``|d(jw)|^2 = D(x)`` (``x = w^2``) this is: x a positive
+root of Pr with ``q(x) < 0``, and ``K = D(x) / (-q(x))``. Roots at s = 0 need ``n(0) = 0``.
+Between consecutive critical gains the number of unstable roots is constant, so the exact
+set of stabilising K is found by one exact Routh test per gap (:class:`GainMargin`).
+
+The loop is stable for small K > 0 when d is Hurwitz and C(0) > 0 (the root leaving s = 0 is
+``s ~ -K C(0)``); it can also be when d has imaginary-axis poles (e.g. a PI controller), which
+the Routh tests decide. The gain margin GM is the end of the stable interval ``(0, GM)``
+(``inf`` if the loop never loses stability, 0 if it is not stable for small K), and for one
+fixed graph
+
+    the network is stable for every 0 < k < k* = GM / lambda_max(H);  at k = k* it is not.
+
+For ``k > k*`` it is unstable too unless the loop is *conditionally* stable (stabilising K
+beyond GM, :attr:`GainMargin.stable_intervals`); :attr:`GainReport.closed_loop_stable` checks
+the actual k. H singular (some follower group unpinned) leaves a pole at s = 0 for every k:
+consensus to the leader is impossible.
+
+Worked values (Routh on ``s d + K n``): ``1/(s+1)``: never unstable, GM = inf.
+``1/(s+1)^2``: ``s^3 + 2 s^2 + s + K``, GM = 2. ``wn^2/(s^2 + 2 zeta wn s + wn^2)``: GM = 2 zeta wn.
+``(0.1 s + 1)/(s^2 + 0.2 s + 1)``: ``s^3 + 0.2 s^2 + (1 + 0.1 K) s + K``, GM = 10/49.
+
+Examples
+--------
+>>> from consensus.controller import Controller
+>>> from consensus.graph import adjacency_from_edges, grounded_laplacian
+>>> c = Controller([1], [1, 2, 1])
+>>> gain_margin(c).gm
+2.0
+>>> H = grounded_laplacian(adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)]))
+>>> round(k_star(c, H), 6)
+0.566237
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import numbers
+from dataclasses import asdict, dataclass
+from fractions import Fraction
+from functools import lru_cache
+from typing import Any
+
+import control
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from consensus.controller import Controller
+from consensus.errors import ConsensusInputError
+from consensus.graph import (
+    adjacency_from_grounded,
+    grounded_laplacian,
+    lambda_max,
+    spectrum_bounds,
+    unpinned_components,
+    validate_adjacency,
+)
+from consensus.sni import (
+    Poly,
+    _count_roots,
+    _eval,
+    _frequency_polys,
+    _from_high,
+    _gcd,
+    _positive_roots,
+    _routh_hurwitz,
+    _sign_at,
+    _sqfree,
+    sni_test,
+)
+
+__all__ = [
+    "GainMargin",
+    "GainReport",
+    "analyse",
+    "as_controller",
+    "closed_loop_matrix",
+    "gain_margin",
+    "k_star",
+]
+
+
+@dataclass(frozen=True)
+class GainMargin:
+    """Exact gain analysis of the loop ``G(s) = C(s)/s`` under gain K > 0.
+
+    Attributes
+    ----------
+    gm : float
+        End of the stable interval ``(0, gm)``; ``math.inf`` when the loop never loses
+        stability; ``0.0`` when it is not stable for small K.
+    crossover_frequency : float or None
+        The w where the loop loses stability at K = gm (phase crossover), None if gm is 0/inf.
+    critical_gains : tuple of float
+        Every K > 0 with a closed-loop pole at ``s = jw``, w > 0, ascending.
+    critical_frequencies : tuple of float
+        The matching w.
+    stable_intervals : tuple of (float, float)
+        Open intervals of K > 0 with a Hurwitz closed loop (``inf`` allowed as right end).
+    small_gain_stable : bool
+        The first stable interval starts at K = 0.
+    gm_control : float
+        Smallest gain margin among all negative-real-axis crossings reported by
+        ``control.stability_margins(C/s, returnall=True)`` (inf if none): a floating-point
+        cross-check of ``critical_gains[0]``. (Its default return is the margin *closest to
+        1 in log scale*, not the smallest, hence ``returnall``.)
+    """
+
+    gm: float
+    crossover_frequency: float | None
+    critical_gains: tuple[float, ...]
+    critical_frequencies: tuple[float, ...]
+    stable_intervals: tuple[tuple[float, float], ...]
+    small_gain_stable: bool
+    gm_control: float
+
+
+def as_controller(controller: Any) -> Controller:
+    """Accept a :class:`Controller`, a SISO ``control.TransferFunction`` or ``(num, den)``.
+
+    Examples
+    --------
+    >>> as_controller(([1], [1, 1])).den
+    (1.0, 1.0)
+    """
+    if isinstance(controller, Controller):
+        return controller
+    if isinstance(controller, control.TransferFunction):
+        return Controller.from_tf(controller)
+    if isinstance(controller, tuple | list) and len(controller) == 2:
+        return Controller.from_coefficients(*controller)
+    raise ConsensusInputError(
+        "controller", controller, "a Controller, a TransferFunction or (num, den)"
+    )
+
+
+def _check_k(k: Any) -> float:
+    if isinstance(k, bool) or not isinstance(k, numbers.Real) or not (0 < float(k) < math.inf):
+        raise ConsensusInputError("k", k, "a positive finite gain")
+    return float(k)
+
+
+def _closed_loop_hurwitz(num: Poly, den: Poly, gain: Fraction) -> bool:
+    """Exact Routh test of ``s d(s) + K n(s)``."""
+    sd = [Fraction(0), *den]
+    poly = [a + gain * (num[i] if i < len(num) else 0) for i, a in enumerate(sd)]
+    return _routh_hurwitz(poly)
+
+
+def _crossings(num: Poly, den: Poly) -> list[tuple[float, float]]:
+    """``(K, w)`` for every imaginary-axis crossing ``s = jw``, w > 0, K > 0; ascending K."""
+    pr, q, dmag = _frequency_polys(num, den)
+    if not pr or not q:
+        return []
+    pr_sf = _sqfree(pr)
+    common = _gcd(pr_sf, q)
+    out: list[tuple[float, float]] = []
+    for a, b in _positive_roots(pr):
+        if a == b:
+            x = a
+            if _eval(q, x) == 0:
+                continue
+        else:
+            if len(common) > 1 and _count_roots(common, a, b) > 0:
+                continue  # C(jw) = 0 there: K would be infinite
+            # shrink (a, b) until q keeps one sign on it
+            while _sign_at(q, a) == 0 or _sign_at(q, b) == 0 or _count_roots(q, a, b) > 0:
+                m = (a + b) / 2
+                if _eval(pr_sf, m) == 0:
+                    a = b = m
+                    break
+                if _sign_at(pr_sf, m) == _sign_at(pr_sf, a):
+                    a = m
+                else:
+                    b = m
+            x = (a + b) / 2
+        qx = _eval(q, x)
+        if qx >= 0:
+            continue
+        gain = float(_eval(dmag, x) / -qx)
+        out.append((gain, math.sqrt(float(x))))
+    return sorted(out)
+
+
+def _control_gm(c: Controller) -> float:
+    loop = c.tf * control.tf([1], [1, 0])
+    try:
+        gms = np.atleast_1d(control.stability_margins(loop, returnall=True)[0])
+    except Exception:  # pragma: no cover - the cross-check must never break the analysis
+        return math.nan
+    gms = gms[np.isfinite(gms) & (gms > 0)]
+    return float(gms.min()) if gms.size else math.inf
+
+
+@lru_cache(maxsize=256)
+def _gain_margin_cached(c: Controller) -> GainMargin:
+    num, den = _from_high(c.num), _from_high(c.den)
+    cross = _crossings(num, den)
+    gains: list[float] = []
+    freqs: list[float] = []
+    for kk, w in cross:
+        if gains and math.isclose(kk, gains[-1], rel_tol=1e-12):
+            continue
+        gains.append(kk)
+        freqs.append(w)
+    edges = [0.0, *gains, math.inf]
+    intervals: list[tuple[float, float]] = []
+    for lo, hi in itertools.pairwise(edges):
+        if hi == math.inf:
+            test = Fraction(2 * lo) if lo > 0 else Fraction(1)
+        else:
+            test = (Fraction(lo) + Fraction(hi)) / 2
+        if _closed_loop_hurwitz(num, den, test):
+            intervals.append((lo, hi))
+    small = bool(intervals) and intervals[0][0] == 0.0
+    gm = intervals[0][1] if small else 0.0
+    wc = freqs[gains.index(gm)] if small and gm != math.inf else None
+    return GainMargin(
+        gm=gm,
+        crossover_frequency=wc,
+        critical_gains=tuple(gains),
+        critical_frequencies=tuple(freqs),
+        stable_intervals=tuple(intervals),
+        small_gain_stable=small,
+        gm_control=_control_gm(c),
+    )
+
+
+def gain_margin(controller: Any) -> GainMargin:
+    """Exact gain margin of ``C(s)/s`` (Sturm root isolation and Routh tests in rationals).
+
+    Parameters
+    ----------
+    controller : Controller, control.TransferFunction or (num, den)
+
+    Returns
+    -------
+    GainMargin
+
+    Examples
+    --------
+    >>> gm = gain_margin(([0.1, 1], [1, 0.2, 1]))
+    >>> round(gm.gm, 12) == round(10 / 49, 12), round(gm.crossover_frequency, 6)
+    (True, 1.010153)
+    >>> gain_margin(([1], [1, 1])).gm
+    inf
+    """
+    return _gain_margin_cached(as_controller(controller))
+
+
+def _grounded(H: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(A, H)`` from a grounded Laplacian, validated."""
+    A = adjacency_from_grounded(H)
+    return A, grounded_laplacian(A)
+
+
+def k_star(controller: Any, H: ArrayLike) -> float:
+    """``GM / lambda_max(H)``; ``inf`` if GM is; ``0.0`` if H is singular or GM = 0.
+
+    Examples
+    --------
+    >>> k_star(([1], [1, 1]), [[1.0]])
+    inf
+    >>> k_star(([4], [1, 2, 4]), [[1.0, 0.0], [0.0, 1.0]])
+    2.0
+    """
+    gm = gain_margin(controller).gm
+    A, h = _grounded(H)
+    if unpinned_components(A) or gm == 0.0:
+        return 0.0
+    return gm / lambda_max(h)
+
+
+def closed_loop_matrix(controller: Any, H: ArrayLike, k: float) -> NDArray[np.float64]:
+    """The network's closed loop ``I (x) A_g - k H (x) (B_g C_g)`` for one coordinate.
+
+    ``(A_g, B_g, C_g)`` realise ``G(s) = C(s)/s`` (position integrator + controller state,
+    :meth:`Controller.loop_state_space`); the state stacks ``(x_i - x_0, xi_i)`` per follower.
+    Its eigenvalues are those of ``A_g - k lambda_m B_g C_g`` over the eigenvalues of H, and
+    they are the roots of ``s d(s) + k lambda_m n(s)``.
+
+    Returns
+    -------
+    ndarray, shape (N (order + 1), N (order + 1))
+
+    Examples
+    --------
+    >>> M = closed_loop_matrix(([1], [1, 1]), [[1.0]], 2.0)
+    >>> M.tolist()
+    [[0.0, 1.0], [-2.0, -1.0]]
+    """
+    c = as_controller(controller)
+    kk = _check_k(k)
+    _, h = _grounded(H)
+    ag, bg, cg = c.loop_state_space()
+    n = h.shape[0]
+    return np.kron(np.eye(n), ag) - kk * np.kron(h, bg @ cg)
+
+
+def _json(v: Any) -> Any:
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        return None if math.isinf(f) or math.isnan(f) else f
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, tuple | list):
+        return [_json(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _json(x) for k, x in v.items()}
+    return v
+
+
+@dataclass(frozen=True)
+class GainReport:
+    """Everything :func:`analyse` knows about one controller, graph and gain.
+
+    Attributes
+    ----------
+    sni, sni_reason : bool, str
+        Exact SNI verdict (with C(0) > 0), :func:`consensus.sni.sni_test`.
+    lambda_max : float
+        Largest eigenvalue of the grounded Laplacian H.
+    gain_margin, crossover_frequency : float, float or None
+        Of the loop C(s)/s (:func:`gain_margin`).
+    k_star : float
+        ``GM / lambda_max`` (``inf`` allowed; 0 when H is singular or the loop is not
+        stable for small gains).
+    k_star_all_graphs : float
+        ``GM / ((N + 1) w_max)``: every connected pinned graph with weights <= w_max is
+        stable on its own for k below it. Necessary, *not* sufficient, under switching.
+    k_certified_switching : float or None
+        Largest k certified for arbitrary switching among connected pinned graphs by a
+        common quadratic Lyapunov function (:func:`consensus.switching.max_certified_k`);
+        None when not computed.
+    k, k_ok, k_ok_all_graphs : float, bool, bool
+        ``0 < k < k_star`` and ``0 < k < k_star_all_graphs``.
+    k_ok_switching : bool or None
+        A common Lyapunov certificate exists at this k (None when not computed).
+    unpinned : tuple of int
+        Followers (1..N) with no path to the leader.
+    n_followers : int
+    closed_loop_stable : bool
+        Every ``k lambda_m`` lies in a stabilising interval of the loop (exact in the
+        loop, floating point in the eigenvalues of H); equals ``k_ok`` unless the loop
+        is conditionally stable.
+    reason : str
+        Human-readable summary of k* and of the verdict at k.
+    """
+
+    sni: bool
+    sni_reason: str
+    lambda_max: float
+    gain_margin: float
+    crossover_frequency: float | None
+    k_star: float
+    k_star_all_graphs: float
+    k_certified_switching: float | None
+    k: float
+    k_ok: bool
+    k_ok_all_graphs: bool
+    k_ok_switching: bool | None
+    unpinned: tuple[int, ...]
+    n_followers: int
+    closed_loop_stable: bool
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly values: ``inf`` becomes None, tuples become lists.
+
+        Examples
+        --------
+        >>> r = analyse(([1], [1, 1]), [[0, 1], [1, 0]], 1.0, switching=False)
+        >>> r.to_dict()["k_star"] is None
+        True
+        """
+        return _json(asdict(self))
+
+
+def _fmt_nodes(nodes: tuple[int, ...]) -> str:
+    return ", ".join(str(i) for i in nodes)
+
+
+def analyse(
+    controller: Any,
+    graph: ArrayLike,
+    k: float,
+    *,
+    grounded: bool = False,
+    switching: bool = True,
+    w_max: float | None = None,
+    w_min: float | None = None,
+) -> GainReport:
+    """Gain bounds for one controller, graph and gain k.
+
+    Parameters
+    ----------
+    controller : Controller, control.TransferFunction or (num, den)
+    graph : array_like
+        The (N + 1, N + 1) adjacency matrix (node 0 = leader), or with ``grounded=True``
+        the (N, N) grounded Laplacian H.
+    k : float
+        Positive gain.
+    switching : bool
+        Also run the switching LMI (:mod:`consensus.switching`, ~0.1-1 s).
+    w_max, w_min : float, optional
+        Weight range of the graphs the run may switch among (default: the range of the
+        given graph's positive weights, 1 for 0/1 graphs).
+
+    Returns
+    -------
+    GainReport
+
+    Raises
+    ------
+    ConsensusInputError
+        Bad controller, graph or ``k <= 0``.
+
+    Examples
+    --------
+    >>> from consensus.graph import adjacency_from_edges
+    >>> A = adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])
+    >>> r = analyse(([1], [1, 2, 1]), A, 0.5, switching=False)
+    >>> round(r.k_star, 6), r.k_ok, r.k_star_all_graphs, r.k_ok_all_graphs
+    (0.566237, True, 0.4, False)
+    >>> r = analyse(([1], [1, 2, 1]), adjacency_from_edges(4, [(0, 1), (2, 3)]), 0.1)
+    >>> r.k_star, r.unpinned
+    (0.0, (2, 3))
+    >>> print(r.reason)
+    consensus impossible for every k: followers 2, 3 have no path to the leader (H is singular)
+    """
+    c = as_controller(controller)
+    kk = _check_k(k)
+    A = adjacency_from_grounded(graph) if grounded else validate_adjacency(graph)
+    n = A.shape[0] - 1
+    if n < 1:
+        raise ConsensusInputError("graph", A.shape, "a leader and at least one follower")
+    h = grounded_laplacian(A)
+    eig = np.linalg.eigvalsh(h)
+    lam = float(eig[-1])
+    unpinned = tuple(i for group in unpinned_components(A) for i in group)
+    gm = gain_margin(c)
+    sni = sni_test(c)
+
+    positive = A[A > 0]
+    if w_max is not None:
+        wmax = w_max
+    else:
+        wmax = float(positive.max()) if positive.size else 1.0
+    if w_min is not None:
+        wmin = w_min
+    else:
+        wmin = min(float(positive.min()) if positive.size else 1.0, wmax)
+    lam_lo, lam_hi = spectrum_bounds(n, wmin, wmax)  # validates w_min, w_max
+
+    ks = 0.0 if unpinned or gm.gm == 0.0 else gm.gm / lam
+    ks_all = gm.gm / lam_hi
+    k_ok = 0 < kk < ks
+    k_ok_all = 0 < kk < ks_all
+
+    k_cert: float | None = None
+    k_ok_sw: bool | None = None
+    if switching:
+        from consensus.switching import certify, max_certified_k
+
+        k_cert = max_certified_k(c, n, lam_lo=lam_lo, lam_hi=lam_hi)
+        k_ok_sw = certify(c, kk, n, lam_lo=lam_lo, lam_hi=lam_hi).feasible
+
+    if unpinned:
+        stable = False
+    else:
+        prods = kk * eig
+        stable = all(any(lo < p < hi for lo, hi in gm.stable_intervals) for p in prods)
+
+    parts: list[str] = []
+    if unpinned:
+        who = "follower" if len(unpinned) == 1 else "followers"
+        verb = "has" if len(unpinned) == 1 else "have"
+        parts.append(
+            f"consensus impossible for every k: {who} {_fmt_nodes(unpinned)} {verb} no path "
+            "to the leader (H is singular)"
+        )
+    elif not gm.small_gain_stable:
+        parts.append(f"k* = 0: the loop C(s)/s is not stable for small gains ({sni.reason})")
+    elif ks == math.inf:
+        parts.append("k* = inf: the loop C(s)/s never loses stability, every k > 0 works")
+    elif len(gm.stable_intervals) > 1:
+        parts.append(
+            f"stable for 0 < k < k* = GM / lambda_max = {gm.gm:.6g} / {lam:.6g} = {ks:.6g}; "
+            "the loop is conditionally stable, so some k > k* are stable again "
+            "(see closed_loop_stable)"
+        )
+    else:
+        parts.append(
+            f"stable iff 0 < k < k* = GM / lambda_max = {gm.gm:.6g} / {lam:.6g} = {ks:.6g}"
+        )
+    if not unpinned and gm.small_gain_stable:
+        parts.append(f"k = {kk:.6g} is {'inside' if k_ok else 'outside'} (0, k*)")
+    return GainReport(
+        sni=sni.is_sni,
+        sni_reason=sni.reason,
+        lambda_max=lam,
+        gain_margin=gm.gm,
+        crossover_frequency=gm.crossover_frequency,
+        k_star=ks,
+        k_star_all_graphs=ks_all,
+        k_certified_switching=k_cert,
+        k=kk,
+        k_ok=k_ok,
+        k_ok_all_graphs=k_ok_all,
+        k_ok_switching=k_ok_sw,
+        unpinned=unpinned,
+        n_followers=n,
+        closed_loop_stable=stable,
+        reason="; ".join(parts),
+    )

@@ -1,0 +1,379 @@
+"""Switching radius graphs: a common quadratic Lyapunov certificate, and a counterexample.
+
+The radius graph changes as the agents move, so H = H_sigma(t) switches. Stability of every
+frozen graph (``k < GM / lambda_max`` for each) does **not** imply stability of the switched
+system: :func:`switching_counterexample` alternates, every 0.5 s, between two graphs that are
+each stable for *every* k (C = 1/(s+1), N = 3, k = 20) and the error grows by a factor
+~1.3056 per 1 s period (spectral radius of the monodromy matrix,
+:func:`periodic_growth`).
+
+Sufficient for arbitrary switching. Realise ``G(s) = C(s)/s`` as ``(A, B, Cg)``
+(:meth:`consensus.controller.Controller.loop_state_space`); the switched closed loop is
+``A_sigma = I (x) A - k H_sigma (x) (B Cg)``. With ``V = sum_i z_i^T P z_i`` and
+``H = U Lambda U^T``,
+
+    dV/dt = sum_m  y_m^T [ (A - k lambda_m B Cg)^T P + P (A - k lambda_m B Cg) ] y_m,
+
+so one ``P = P^T > 0`` with ``M(lambda) = (A - k lambda B Cg)^T P + P (A - k lambda B Cg) < 0``
+for every lambda in ``[lambda_lo, lambda_hi]`` makes V decrease under *any* switching among
+graphs whose H has its spectrum there. M is affine in lambda, so the two end points suffice.
+For connected pinned 0/1 graphs on N followers ``lambda_lo = 2 - 2cos(pi/(2N+1))`` and
+``lambda_hi = N + 1`` (:func:`consensus.graph.spectrum_bounds`). A graph that disconnects a
+follower from the leader (H singular) is not covered.
+
+The SDP (cvxpy, CLARABEL, falling back to SCS) is homogeneous in P, so it is normalised by
+``trace P = n`` and solved for the largest margin t with ``P >= t I`` and
+``M(lambda_lo), M(lambda_hi) <= -t I``; the certificate counts only if t > 0 *and* an
+independent ``numpy.linalg.eigvalsh`` check of P and both M confirms strict definiteness.
+:func:`max_certified_k` bisects on k up to ``GM / lambda_hi`` (every graph stable on its own).
+
+Examples
+--------
+>>> from consensus.controller import Controller
+>>> c = Controller([1], [1, 2, 1])
+>>> certify(c, 0.1, 4).feasible, certify(c, 0.2, 4).feasible
+(True, False)
+>>> round(switching_counterexample().growth, 4)
+1.3056
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import threading
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
+
+from consensus.controller import Controller
+from consensus.errors import ConsensusInputError
+from consensus.gain import _check_k, as_controller, closed_loop_matrix, gain_margin
+from consensus.graph import adjacency_from_edges, grounded_laplacian, spectrum_bounds
+
+__all__ = [
+    "Certificate",
+    "SwitchingCounterexample",
+    "certify",
+    "max_certified_k",
+    "monodromy",
+    "periodic_growth",
+    "switched_error_norms",
+    "switching_counterexample",
+]
+
+_MARGIN_MIN = 1e-9  # t* below this (relative to the problem's scale) is "not certified"
+
+
+@dataclass(frozen=True, eq=False)
+class Certificate:
+    """Result of :func:`certify`.
+
+    Attributes
+    ----------
+    feasible : bool
+        A common quadratic Lyapunov function exists (solver *and* eigenvalue check).
+    P : ndarray or None
+        The certificate, shape (order + 1, order + 1), ``trace P = order + 1``.
+    margin : float
+        The SDP's optimal t (``P >= t I``, ``M <= -t I`` at both ends); <= 0 if infeasible.
+    lam_lo, lam_hi : float
+        The eigenvalue interval covered.
+    k : float
+    max_eig : float
+        Largest eigenvalue of ``M(lambda_lo)`` and ``M(lambda_hi)`` for the returned P
+        (negative when feasible; nan when the solver failed).
+    solver : str
+    """
+
+    feasible: bool
+    P: NDArray[np.float64] | None
+    margin: float
+    lam_lo: float
+    lam_hi: float
+    k: float
+    max_eig: float
+    solver: str
+
+
+def _bounds(
+    n_followers: Any, lam_lo: float | None, lam_hi: float | None
+) -> tuple[int, float, float]:
+    lo, hi = spectrum_bounds(n_followers)
+    lo = lo if lam_lo is None else float(lam_lo)
+    hi = hi if lam_hi is None else float(lam_hi)
+    if not (0 < lo <= hi < math.inf):
+        raise ConsensusInputError("lam_lo, lam_hi", (lo, hi), "0 < lam_lo <= lam_hi < inf")
+    return int(n_followers), lo, hi
+
+
+class _LMI:
+    """The SDP for one controller and interval, built once with k as a cvxpy Parameter."""
+
+    def __init__(self, c: Controller, lam_lo: float, lam_hi: float) -> None:
+        a, b, cg = c.loop_state_space()
+        n = a.shape[0]
+        self.n = n
+        self.a, self.bc = a, b @ cg
+        self.lams = (lam_lo, lam_hi)
+        self.k = cp.Parameter(nonneg=True)
+        self.P = cp.Variable((n, n), symmetric=True)
+        self.t = cp.Variable()
+        eye = np.eye(n)
+        cons = [self.P >> self.t * eye, cp.trace(self.P) == n]
+        for lam in self.lams:
+            base = a.T @ self.P + self.P @ a
+            coup = self.bc.T @ self.P + self.P @ self.bc
+            m = base - (self.k * lam) * coup
+            cons.append((m + m.T) / 2 << -self.t * eye)
+        self.problem = cp.Problem(cp.Maximize(self.t), cons)
+        self.lock = threading.Lock()  # the Parameter is shared state of this cached problem
+
+    def lyap(self, P: NDArray[np.float64], k: float, lam: float) -> NDArray[np.float64]:
+        acl = self.a - k * lam * self.bc
+        m = acl.T @ P + P @ acl
+        return (m + m.T) / 2
+
+    def solve(self, k: float) -> Certificate:
+        with self.lock:
+            return self._solve(k)
+
+    def _solve(self, k: float) -> Certificate:
+        self.k.value = k
+        status, solver = "not solved", ""
+        for name in ("CLARABEL", "SCS"):
+            try:
+                self.problem.solve(solver=name)
+            except cp.error.SolverError:
+                continue
+            status, solver = self.problem.status, name
+            if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE, cp.INFEASIBLE, cp.UNBOUNDED):
+                break
+        lo, hi = self.lams
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.P.value is None:
+            return Certificate(False, None, -math.inf, lo, hi, k, math.nan, solver or status)
+        P = (self.P.value + self.P.value.T) / 2
+        t = float(self.t.value)
+        eig_p = float(np.linalg.eigvalsh(P)[0])
+        max_eig = max(float(np.linalg.eigvalsh(self.lyap(P, k, lam))[-1]) for lam in self.lams)
+        ok = t > _MARGIN_MIN and eig_p > 0 and max_eig < 0
+        return Certificate(ok, P if ok else None, t, lo, hi, k, max_eig, solver)
+
+
+@lru_cache(maxsize=64)
+def _lmi(c: Controller, lam_lo: float, lam_hi: float) -> _LMI:
+    return _LMI(c, lam_lo, lam_hi)
+
+
+def certify(
+    controller: Any,
+    k: float,
+    n_followers: int,
+    *,
+    lam_lo: float | None = None,
+    lam_hi: float | None = None,
+) -> Certificate:
+    """Search a common quadratic Lyapunov function for gain k and all graphs on N followers.
+
+    Parameters
+    ----------
+    controller : Controller, control.TransferFunction or (num, den)
+    k : float
+        Positive gain.
+    n_followers : int
+    lam_lo, lam_hi : float, optional
+        Override the eigenvalue interval (default :func:`consensus.graph.spectrum_bounds`).
+
+    Returns
+    -------
+    Certificate
+
+    Examples
+    --------
+    >>> cert = certify(([1], [1, 1]), 0.2, 3)
+    >>> cert.feasible, cert.P.shape
+    (True, (2, 2))
+    """
+    c = as_controller(controller)
+    kk = _check_k(k)
+    _, lo, hi = _bounds(n_followers, lam_lo, lam_hi)
+    return _lmi(c, lo, hi).solve(kk)
+
+
+def max_certified_k(
+    controller: Any,
+    n_followers: int,
+    tol: float = 1e-3,
+    *,
+    lam_lo: float | None = None,
+    lam_hi: float | None = None,
+    k_cap: float = 1e6,
+) -> float:
+    """Largest certified k for arbitrary switching, by bisection on :func:`certify`.
+
+    The upper end is ``GM / lambda_hi`` (``k_star_all_graphs``: beyond it some graph is
+    unstable on its own); for GM = inf it is found by doubling from 1, up to ``k_cap``.
+    The result is always a k that *was* certified (0.0 if none was), within ``tol``
+    (relative) of the bisection's upper end; the bisection assumes the certified set is an
+    interval (0, k_c), as in every case checked.
+
+    Examples
+    --------
+    >>> round(max_certified_k(([1], [1, 2, 1]), 4, tol=1e-2), 2)
+    0.12
+    """
+    if not (isinstance(tol, numbers.Real) and 0 < tol < 1):
+        raise ConsensusInputError("tol", tol, "a relative tolerance in (0, 1)")
+    c = as_controller(controller)
+    _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
+    gm = gain_margin(c)
+    if not gm.small_gain_stable:
+        return 0.0
+    lmi = _lmi(c, lo_lam, hi_lam)
+    best = 0.0
+    if gm.gm == math.inf:
+        hi = 1.0
+        while hi < k_cap and lmi.solve(hi).feasible:
+            best, hi = hi, 2 * hi
+        if hi >= k_cap:
+            return best
+    else:
+        hi = gm.gm / hi_lam
+    lo = best
+    while hi - lo > tol * hi:
+        mid = (lo + hi) / 2
+        if lmi.solve(mid).feasible:
+            lo = best = mid
+        else:
+            hi = mid
+    return best
+
+
+# ---------------------------------------------------------------------------------------
+# Counterexample: per-graph stability does not give switched stability
+# ---------------------------------------------------------------------------------------
+def monodromy(
+    controller: Any, adjacencies: tuple[ArrayLike, ...], k: float, dwell: float
+) -> NDArray[np.float64]:
+    """State transition over one period ``prod_i expm(A_cl(H_i) dwell)`` (last graph left).
+
+    Examples
+    --------
+    >>> M = monodromy(([1], [1, 1]), ([[0, 1], [1, 0]],), 1.0, 0.5)
+    >>> M.shape
+    (2, 2)
+    """
+    if not (isinstance(dwell, numbers.Real) and 0 < dwell < math.inf):
+        raise ConsensusInputError("dwell", dwell, "a positive finite time")
+    c = as_controller(controller)
+    mats = [expm(closed_loop_matrix(c, grounded_laplacian(a), k) * dwell) for a in adjacencies]
+    out = np.eye(mats[0].shape[0])
+    for m in mats:
+        out = m @ out
+    return out
+
+
+def periodic_growth(
+    controller: Any, adjacencies: tuple[ArrayLike, ...], k: float, dwell: float
+) -> float:
+    """Asymptotic error growth per period: spectral radius of :func:`monodromy`.
+
+    > 1 means the periodically switched network diverges.
+
+    Examples
+    --------
+    >>> ce = switching_counterexample()
+    >>> round(periodic_growth(ce.controller, ce.adjacencies, ce.k, ce.dwell), 4)
+    1.3056
+    """
+    return float(np.max(np.abs(np.linalg.eigvals(monodromy(controller, adjacencies, k, dwell)))))
+
+
+def switched_error_norms(
+    controller: Any,
+    adjacencies: tuple[ArrayLike, ...],
+    k: float,
+    dwell: float,
+    periods: int,
+    z0: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """Norm of the follower position error ``x - 1 x_0`` at the start of each period.
+
+    ``z0`` stacks ``(x_i - x_0, xi_i)`` per follower; default: every follower 1 away from the
+    leader, controller states 0.
+
+    Returns
+    -------
+    ndarray, shape (periods + 1,)
+
+    Examples
+    --------
+    >>> ce = switching_counterexample()
+    >>> e = switched_error_norms(ce.controller, ce.adjacencies, ce.k, ce.dwell, 20)
+    >>> bool(e[-1] > 10 * e[0])
+    True
+    """
+    c = as_controller(controller)
+    m = monodromy(c, adjacencies, k, dwell)
+    size = c.order + 1
+    if isinstance(periods, bool) or not isinstance(periods, numbers.Integral) or periods < 0:
+        raise ConsensusInputError("periods", periods, "a non-negative integer")
+    if z0 is None:
+        z = np.zeros(m.shape[0])
+        z[0::size] = 1.0
+    else:
+        z = np.asarray(z0, dtype=float).reshape(m.shape[0])
+    out = [float(np.linalg.norm(z[0::size]))]
+    for _ in range(int(periods)):
+        z = m @ z
+        out.append(float(np.linalg.norm(z[0::size])))
+    return np.asarray(out)
+
+
+@dataclass(frozen=True, eq=False)
+class SwitchingCounterexample:
+    """Two graphs, each stable for every k, whose periodic alternation diverges.
+
+    Attributes
+    ----------
+    controller : Controller
+        ``C = 1/(s + 1)`` (GM = inf: every connected pinned graph is stable for all k).
+    k : float
+        20.
+    dwell : float
+        0.5 s in each graph (period 1 s).
+    adjacencies : tuple of ndarray
+        ``(A_complete, A_path)``, shape (4, 4) each: the complete graph on leader + 3
+        followers, and the path 3 - 1 - 0 - 2 (leader in the middle, pinning 1 and 2).
+    growth : float
+        Spectral radius of the monodromy matrix, ~1.3056 per period.
+    """
+
+    controller: Controller
+    k: float
+    dwell: float
+    adjacencies: tuple[NDArray[np.float64], NDArray[np.float64]]
+    growth: float
+
+
+def switching_counterexample() -> SwitchingCounterexample:
+    """The counterexample of the module docstring (found by enumerating all 38 connected
+    4-node graphs; this pair attains the largest growth, 1.30556 per period).
+
+    Examples
+    --------
+    >>> ce = switching_counterexample()
+    >>> [a.shape for a in ce.adjacencies]
+    [(4, 4), (4, 4)]
+    """
+    c = Controller([1.0], [1.0, 1.0])
+    complete = adjacency_from_edges(4, [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)])
+    path = adjacency_from_edges(4, [(0, 1), (0, 2), (1, 3)])
+    k, dwell = 20.0, 0.5
+    growth = periodic_growth(c, (complete, path), k, dwell)
+    return SwitchingCounterexample(c, k, dwell, (complete, path), growth)
