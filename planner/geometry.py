@@ -39,9 +39,7 @@ def _as_points(x: ArrayLike, dim: int) -> NDArray[np.float64]:
     return arr
 
 
-def point_segment_distance(
-    points: ArrayLike, a: ArrayLike, b: ArrayLike
-) -> NDArray[np.float64]:
+def point_segment_distance(points: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     """Exact distance from each point to the closed segment ``[a, b]``.
 
     Parameters
@@ -110,9 +108,11 @@ class Workspace:
         if not all(h > lo_ for lo_, h in zip(lo, hi, strict=True)):
             raise PlannerInputError("workspace.bounds", [lo, hi], "lower corner below upper")
         dim = len(lo)
-        c = np.asarray(self.centers, dtype=float).reshape(-1, dim) if np.size(
-            self.centers
-        ) else np.zeros((0, dim))
+        c = (
+            np.asarray(self.centers, dtype=float).reshape(-1, dim)
+            if np.size(self.centers)
+            else np.zeros((0, dim))
+        )
         r = np.asarray(self.radii, dtype=float).reshape(-1)
         if len(r) != len(c):
             raise PlannerInputError("workspace.obstacles", len(r), f"{len(c)} radii")
@@ -186,8 +186,9 @@ class Workspace:
         a = w[:-1, None, :]
         d = (w[1:] - w[:-1])[:, None, :]
         rel = self.centers[None, :, :] - a
-        ll = np.sum(d * d, axis=2)
-        t = np.divide(np.sum(rel * d, axis=2), ll, out=np.zeros_like(ll), where=ll > 0)
+        ll = np.broadcast_to(np.sum(d * d, axis=2), rel.shape[:2])
+        num = np.sum(rel * d, axis=2)
+        t = np.divide(num, ll, out=np.zeros_like(num), where=ll > 0)
         t = np.clip(t, 0.0, 1.0)
         dist = np.linalg.norm(rel - t[..., None] * d, axis=2) - self.radii[None, :]
         return dist.min(axis=1)

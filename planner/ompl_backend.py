@@ -1,0 +1,625 @@
+"""Leader path planning with OMPL (2.x nanobind bindings).
+
+A bounded ``RealVectorStateSpace(d)`` with
+
+* a state validity checker over the obstacles (box test plus strict "outside every circle or
+  sphere"), with ``clearance()`` returning the distance to the nearest surface;
+* an **exact** motion validator: a segment is valid iff its distance to every obstacle centre
+  exceeds that obstacle's radius (closest point on the segment, no resolution sampling that
+  could cut a corner). The box is convex, so a segment between two states in it stays in it.
+
+The returned path starts at the start and ends exactly at the goal: the last state of OMPL's
+solution (within ``goal_tolerance`` of the goal) is joined to the goal by a checked segment.
+
+Determinism
+    OMPL draws every planner's and sampler's seed from one process-wide seed generator, which
+    ``ompl.util.RNG.setSeed`` can only set "before first use" (it logs an error afterwards).
+    The generator *is* reseeded even after first use, so :func:`plan` reseeds it immediately
+    before it builds the space, the planner and their samplers; every random stream of that
+    plan then derives from ``config.seed`` alone, however many plans ran before in the process.
+    The test suite checks this with interleaved plans. The expected error line is muted.
+
+Output
+    OMPL logs at ``LOG_NONE`` unless :func:`set_log_level` raises it (``--verbose``). The
+    bindings' Python subclasses (our checker and validator) are owned by C++ shared pointers;
+    nanobind reports them as "leaked" at interpreter exit when the ``SpaceInformation`` that
+    holds them is still alive in a reference cycle. :func:`plan` owns every OMPL object in a
+    local scope and releases the checker/validator references before returning, so nothing
+    leaks and nothing is printed at exit.
+
+Examples
+--------
+>>> from planner.geometry import Workspace
+>>> ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[2])
+>>> res = plan(PlanningProblem(ws, (1, 1), (9, 9)), PlannerConfig(iterations=500, seed=3))
+>>> res.waypoints[0].tolist(), res.waypoints[-1].tolist()
+([1.0, 1.0], [9.0, 9.0])
+>>> ws.path_free(res.waypoints)
+True
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from planner.errors import PlannerInputError, PlanningError
+from planner.geometry import Workspace
+from planner.registry import planner_info
+
+__all__ = [
+    "PlanResult",
+    "PlannerConfig",
+    "PlanningProblem",
+    "build_space_information",
+    "configure_planner",
+    "plan",
+    "set_log_level",
+]
+
+_LOG_LEVEL_NAMES = ("none", "error", "warn", "info", "debug")
+_user_log_level = "none"
+
+
+def set_log_level(level: str) -> None:
+    """Set OMPL's console log level: ``none`` (default), ``error``, ``warn``, ``info``, ``debug``.
+
+    Examples
+    --------
+    >>> set_log_level("none")
+    """
+    global _user_log_level
+    if level not in _LOG_LEVEL_NAMES:
+        raise PlannerInputError("log level", level, "one of " + ", ".join(_LOG_LEVEL_NAMES))
+    _user_log_level = level
+    _apply_log_level(level)
+
+
+def _apply_log_level(level: str) -> None:
+    from ompl import util as ou
+
+    ou.setLogLevel(
+        {
+            "none": ou.LogLevel.LOG_NONE,
+            "error": ou.LogLevel.LOG_ERROR,
+            "warn": ou.LogLevel.LOG_WARN,
+            "info": ou.LogLevel.LOG_INFO,
+            "debug": ou.LogLevel.LOG_DEBUG,
+        }[level]
+    )
+
+
+def _reseed(seed: int) -> None:
+    """Reseed OMPL's global seed generator (mutes its "already started" error line)."""
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    # OMPL ignores seed 0 ("choose a random seed"), so map every non-negative seed to >= 1.
+    ou.RNG.setSeed(int(seed) % (2**32 - 1) + 1)
+    _apply_log_level(_user_log_level)
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningProblem:
+    """Where to plan: a workspace, a start and a goal.
+
+    Raises
+    ------
+    PlannerInputError
+        When the start or goal is outside the box or inside an obstacle.
+    """
+
+    workspace: Workspace
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("start", "goal"):
+            p = tuple(float(v) for v in getattr(self, name))
+            if len(p) != self.workspace.dim or not all(map(math.isfinite, p)):
+                raise PlannerInputError(
+                    f"leader.{name}", list(p), f"{self.workspace.dim} finite coordinates"
+                )
+            if not self.workspace.point_free(p)[0]:
+                raise PlannerInputError(
+                    f"leader.{name}", list(p), "a point in the bounds and outside every obstacle"
+                )
+            object.__setattr__(self, name, p)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings.
+
+    Attributes
+    ----------
+    algorithm : str
+        A name from :mod:`planner.registry`.
+    range : float
+        Steering step (the paper's epsilon); ignored by planners without one.
+    iterations : int
+        Iteration budget (0: time limit only). See :mod:`planner.registry` for what counts.
+    time_limit : float
+        Wall-clock limit in seconds (0: none).
+    seed : int
+        Seed of every random stream of the plan.
+    goal_tolerance : float
+        Radius of OMPL's goal region; the path is then joined exactly to the goal.
+    simplify : bool
+        Run OMPL's ``PathSimplifier.simplifyMax`` and re-validate the result exactly.
+    neighbors : str
+        RRT* rewiring: ``knearest`` (OMPL's default, k = rewire_factor * e * (1 + 1/d) * log n)
+        or ``radius`` (r = rewire_factor * r_rrt * (log n / n)^(1/d), capped at ``range``).
+    rewire_factor : float
+        OMPL's rewire factor.
+    goal_bias : float
+        Probability of sampling the goal (OMPL's default 0.05).
+    record_tree : bool
+        Keep the planner's tree/roadmap edges in the result (for figures).
+    """
+
+    algorithm: str = "rrtstar"
+    range: float = 1.0
+    iterations: int = 5000
+    time_limit: float = 0.0
+    seed: int = 1
+    goal_tolerance: float = 0.5
+    simplify: bool = False
+    neighbors: str = "knearest"
+    rewire_factor: float = 1.1
+    goal_bias: float = 0.05
+    record_tree: bool = False
+
+    def __post_init__(self) -> None:
+        info = planner_info(self.algorithm)
+        checks = (
+            ("planner.range", self.range, self.range > 0, "a positive number"),
+            (
+                "planner.iterations",
+                self.iterations,
+                isinstance(self.iterations, int) and self.iterations >= 0,
+                "an integer >= 0",
+            ),
+            ("planner.time_limit", self.time_limit, self.time_limit >= 0, "a number >= 0"),
+            (
+                "planner.seed",
+                self.seed,
+                isinstance(self.seed, int) and self.seed >= 0,
+                "an integer >= 0",
+            ),
+            (
+                "planner.goal_tolerance",
+                self.goal_tolerance,
+                self.goal_tolerance > 0,
+                "a positive number",
+            ),
+            (
+                "planner.neighbors",
+                self.neighbors,
+                self.neighbors in ("knearest", "radius"),
+                "'knearest' or 'radius'",
+            ),
+            (
+                "planner.rewire_factor",
+                self.rewire_factor,
+                self.rewire_factor > 0,
+                "a positive number",
+            ),
+            ("planner.goal_bias", self.goal_bias, 0 <= self.goal_bias <= 1, "a number in [0, 1]"),
+        )
+        for name, value, ok, expected in checks:
+            if not ok or (isinstance(value, float) and not math.isfinite(value)):
+                raise PlannerInputError(name, value, expected)
+        if self.iterations == 0 and self.time_limit == 0:
+            raise PlannerInputError(
+                "planner.iterations", 0, "a positive budget, or a time limit > 0"
+            )
+        if info.budget == "samples" and self.iterations == 0:
+            raise PlannerInputError(
+                "planner.iterations", 0, f"a sample count > 0 ({info.name} draws a fixed number)"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """Outcome of :func:`plan`.
+
+    Attributes
+    ----------
+    planner : str
+    seed : int
+    iterations : int
+        Iterations (or milestones, samples, checks; see the registry) actually run.
+    seconds : float
+        The planner's own solve time (``solve()`` only, not set-up or simplification).
+    waypoints : ndarray, shape (k, d)
+        From the start to exactly the goal; collision-free (checked exactly).
+    length : float
+        Euclidean length of ``waypoints``.
+    raw_length : float
+        Length before simplification (equal to ``length`` without it).
+    simplified : bool
+        Whether the simplified path was kept (it is dropped if it failed re-validation).
+    n_vertices : int
+        Size of the planner's tree or roadmap.
+    tree : ndarray, shape (e, 2, d)
+        Tree edges when ``record_tree`` was set, else empty.
+    clearance : float
+        Minimum distance from the path to an obstacle surface.
+    optimal_length : float or None
+        Exact shortest length (2-D), see :mod:`planner.optimal`; None where not computed.
+    gap : float or None
+        ``(length - optimal_length) / optimal_length``.
+    """
+
+    planner: str
+    seed: int
+    iterations: int
+    seconds: float
+    waypoints: NDArray[np.float64]
+    length: float
+    raw_length: float
+    simplified: bool
+    n_vertices: int
+    tree: NDArray[np.float64] = field(repr=False)
+    clearance: float
+    optimal_length: float | None = None
+    gap: float | None = None
+
+
+def polyline_length(points: ArrayLike) -> float:
+    """Euclidean length of a polyline ``(k, d)``."""
+    p = np.asarray(points, dtype=float)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def _checker_classes():  # built lazily so importing this module does not import OMPL
+    from ompl import base as ob
+
+    class ValidityChecker(ob.StateValidityChecker):
+        """Box test plus strictly-outside-every-obstacle; plain Python floats (fast for few
+        obstacles: a NumPy call costs more than this loop for M <= ~30)."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si)
+            self._d = workspace.dim
+            self._lo = workspace.lower
+            self._hi = workspace.upper
+            self._obs = tuple(
+                (tuple(float(v) for v in c), float(r))
+                for c, r in zip(workspace.centers, workspace.radii, strict=True)
+            )
+
+        def isValid(self, state) -> bool:
+            p = [state[i] for i in range(self._d)]
+            for v, lo, hi in zip(p, self._lo, self._hi, strict=True):
+                if v < lo or v > hi:
+                    return False
+            for c, r in self._obs:
+                s = 0.0
+                for v, cv in zip(p, c, strict=True):
+                    s += (v - cv) * (v - cv)
+                if s <= r * r:
+                    return False
+            return True
+
+        def clearance(self, state) -> float:
+            p = [state[i] for i in range(self._d)]
+            best = math.inf
+            for c, r in self._obs:
+                best = min(best, math.dist(p, c) - r)
+            return best
+
+    class ExactMotionValidator(ob.MotionValidator):
+        """Segment-obstacle test: distance from each centre to the closest point of [a, b]."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si)
+            self._d = workspace.dim
+            self._obs = tuple(
+                (tuple(float(v) for v in c), float(r) * float(r))
+                for c, r in zip(workspace.centers, workspace.radii, strict=True)
+            )
+
+        def checkMotion(self, a, b) -> bool:
+            d = self._d
+            pa = [a[i] for i in range(d)]
+            ab = [b[i] - pa[i] for i in range(d)]
+            ll = 0.0
+            for v in ab:
+                ll += v * v
+            for c, r2 in self._obs:
+                rel = [c[i] - pa[i] for i in range(d)]
+                t = 0.0
+                for u, v in zip(rel, ab, strict=True):
+                    t += u * v
+                t = 0.0 if (t <= 0.0 or ll == 0.0) else (1.0 if t >= ll else t / ll)
+                s = 0.0
+                for u, v in zip(rel, ab, strict=True):
+                    w = u - t * v
+                    s += w * w
+                if s <= r2:
+                    return False
+            return True
+
+    return ValidityChecker, ExactMotionValidator
+
+
+def build_space_information(workspace: Workspace, *, exact: bool = True):
+    """A set-up ``SpaceInformation`` for the workspace.
+
+    Parameters
+    ----------
+    workspace : Workspace
+    exact : bool
+        True: our validity checker and exact motion validator. False: OMPL's
+        ``AllValidStateValidityChecker`` (every state valid; the benchmark baseline).
+
+    Returns
+    -------
+    (space, si, keepalive)
+        ``keepalive`` holds the Python checker objects; drop it with the ``si``.
+    """
+    from ompl import base as ob
+
+    d = workspace.dim
+    space = ob.RealVectorStateSpace(d)
+    bounds = ob.RealVectorBounds(d)
+    for i in range(d):
+        bounds.setLow(i, workspace.lower[i])
+        bounds.setHigh(i, workspace.upper[i])
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    keep: list[object] = []
+    if exact:
+        checker_cls, validator_cls = _checker_classes()
+        checker = checker_cls(si, workspace)
+        validator = validator_cls(si, workspace)
+        si.setStateValidityChecker(checker)
+        si.setMotionValidator(validator)
+        keep += [checker, validator]
+    else:
+        checker = ob.AllValidStateValidityChecker(si)
+        si.setStateValidityChecker(checker)
+        keep.append(checker)
+    si.setup()
+    return space, si, keep
+
+
+def configure_planner(si, config: PlannerConfig):
+    """Build and configure the OMPL planner of ``config.algorithm`` on ``si``."""
+    from ompl import geometric as og
+
+    info = planner_info(config.algorithm)
+    planner = getattr(og, info.ompl_class)(si)
+    if info.uses_range and hasattr(planner, "setRange"):
+        planner.setRange(config.range)
+    if hasattr(planner, "setGoalBias"):
+        planner.setGoalBias(config.goal_bias)
+    if hasattr(planner, "setKNearest"):
+        planner.setKNearest(config.neighbors == "knearest")
+    if hasattr(planner, "setUseKNearest"):
+        planner.setUseKNearest(config.neighbors == "knearest")
+    if hasattr(planner, "setRewireFactor"):
+        planner.setRewireFactor(config.rewire_factor)
+    if info.budget == "samples" and config.iterations:
+        planner.setNumSamples(config.iterations)
+    return planner
+
+
+def _termination(planner, info, config: PlannerConfig, clock: list[float]):
+    """A Python termination condition enforcing the iteration budget and/or time limit."""
+    from ompl import base as ob
+
+    n = config.iterations
+    limit = config.time_limit
+    counter = [0]
+
+    def done() -> bool:
+        counter[0] += 1
+        if limit and time.perf_counter() - clock[0] >= limit:
+            return True
+        if not n:
+            return False
+        if info.budget == "iterations":
+            return planner.numIterations() >= n
+        if info.budget == "milestones":
+            return planner.milestoneCount() >= n
+        if info.budget == "checks":
+            return counter[0] > n
+        return False  # samples: the planner stops by itself
+
+    def used() -> int:
+        if info.budget == "iterations":
+            return int(planner.numIterations())
+        if info.budget == "milestones":
+            return int(planner.milestoneCount())
+        if info.budget == "checks":
+            return max(counter[0] - 1, 0)
+        return n
+
+    return ob.PlannerTerminationCondition(done), used
+
+
+def _states(path, d: int) -> NDArray[np.float64]:
+    return np.array(
+        [[path.getState(i)[j] for j in range(d)] for i in range(path.getStateCount())],
+        dtype=float,
+    ).reshape(-1, d)
+
+
+def _tree(si, planner, d: int) -> tuple[NDArray[np.float64], int]:
+    from ompl import base as ob
+
+    pd = ob.PlannerData(si)
+    planner.getPlannerData(pd)
+    n = pd.numVertices()
+    verts = np.array([[pd.getVertex(i).getState()[j] for j in range(d)] for i in range(n)])
+    edges = [(i, j) for i in range(n) for j in pd.getEdges(i)]
+    if not edges:
+        return np.zeros((0, 2, d)), n
+    idx = np.array(edges)
+    return np.stack([verts[idx[:, 0]], verts[idx[:, 1]]], axis=1), n
+
+
+def _join_goal(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
+    """End the path exactly at the goal through a checked segment (backing up if needed)."""
+    if np.array_equal(pts[-1], goal):
+        return pts
+    for k in range(len(pts) - 1, -1, -1):
+        if ws.segment_free(pts[k], goal):
+            return np.vstack([pts[: k + 1], goal])
+    return None
+
+
+def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanResult:
+    """Plan the leader's path with OMPL.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    config : PlannerConfig, optional
+        Defaults to the paper's RRT* settings (epsilon 1, 5000 iterations).
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    PlanningError
+        No solution within the budget, or no checked segment joins it to the goal.
+    """
+    config = config or PlannerConfig()
+    out = _solve(problem, config)
+    if isinstance(out, str):  # raised here, from a frame that holds no OMPL object
+        raise PlanningError(out)
+    raw, waypoints, simplified, tree, n_vertices, iterations, seconds = out
+    ws = problem.workspace
+    length = polyline_length(waypoints)
+    optimal, gap = _optimum(problem, length)
+    clearance = float(ws.path_clearance(waypoints).min()) if ws.n_obstacles else math.inf
+    return PlanResult(
+        planner=config.algorithm,
+        seed=config.seed,
+        iterations=iterations,
+        seconds=seconds,
+        waypoints=waypoints,
+        length=length,
+        raw_length=polyline_length(raw),
+        simplified=simplified,
+        n_vertices=n_vertices,
+        tree=tree,
+        clearance=clearance,
+        optimal_length=optimal,
+        gap=gap,
+    )
+
+
+def _simplify(simplifier, path) -> None:
+    """OMPL's ``simplifyMax``, then three rounds of densify / partial shortcut / vertex reduction
+    / B-spline smoothing, then a last vertex reduction. ``simplifyMax`` alone leaves polyline
+    corners standing off the obstacles (about 1-1.5 % longer than the taut path on the paper
+    map); densifying lets the shortcuts pull the path onto the arcs. Every step uses our exact
+    motion validator, and :func:`plan` re-validates the result exactly."""
+    simplifier.simplifyMax(path)
+    for _ in range(3):
+        path.interpolate(int(max(50, path.length() / 0.2)))
+        simplifier.partialShortcutPath(path)
+        simplifier.reduceVertices(path)
+        simplifier.smoothBSpline(path, 5)
+    simplifier.reduceVertices(path)
+
+
+def _solve(problem: PlanningProblem, config: PlannerConfig):
+    """Run OMPL; return the raw data, or an error message (never raise with OMPL objects in
+    scope: a traceback would keep them alive until interpreter exit)."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    info = planner_info(config.algorithm)
+    ws = problem.workspace
+    d = ws.dim
+    goal_pt = np.asarray(problem.goal, dtype=float)
+    _reseed(config.seed)
+    space, si, keep = build_space_information(ws)
+    start = space.allocState()
+    goal = space.allocState()
+    for i in range(d):
+        start[i] = problem.start[i]
+        goal[i] = problem.goal[i]
+    pdef = ob.ProblemDefinition(si)
+    pdef.setStartAndGoalStates(start, goal, config.goal_tolerance)
+    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    planner = configure_planner(si, config)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+    try:
+        clock = [time.perf_counter()]
+        ptc, used = _termination(planner, info, config, clock)
+        clock[0] = time.perf_counter()
+        status = planner.solve(ptc)
+        seconds = time.perf_counter() - clock[0]
+        iterations = used()
+        if not pdef.hasExactSolution():
+            budget = (f"{iterations} {info.budget}" if config.iterations else "") + (
+                f" / {config.time_limit:g} s" if config.time_limit else ""
+            )
+            return (
+                f"{config.algorithm} found no path to within {config.goal_tolerance:g} of the "
+                f"goal in {budget.strip(' /')} (status: {status}); raise planner.iterations "
+                "or planner.time_limit"
+            )
+        raw = _join_goal(ws, _states(pdef.getSolutionPath(), d), goal_pt)
+        if raw is None:
+            return (
+                f"{config.algorithm}: no collision-free segment joins the solution to the goal;"
+                " lower planner.goal_tolerance"
+            )
+        waypoints, simplified = raw, False
+        if config.simplify:
+            geo = og.PathGeometric(si)
+            for p in raw:
+                st = space.allocState()
+                for i in range(d):
+                    st[i] = float(p[i])
+                geo.append(st)
+            _simplify(og.PathSimplifier(si), geo)
+            cand = _join_goal(ws, _states(geo, d), goal_pt)
+            if (
+                cand is not None
+                and np.array_equal(cand[0], raw[0])
+                and ws.path_free(cand)
+                and polyline_length(cand) <= polyline_length(raw)
+            ):
+                waypoints, simplified = cand, True
+        if config.record_tree:
+            tree, n_vertices = _tree(si, planner, d)
+        else:
+            pd = ob.PlannerData(si)
+            planner.getPlannerData(pd)
+            tree, n_vertices = np.zeros((0, 2, d)), pd.numVertices()
+        if not ws.path_free(waypoints):  # the exact validator makes this unreachable
+            return f"{config.algorithm} returned a path that hits an obstacle"
+        return raw, waypoints, simplified, tree, n_vertices, iterations, seconds
+    finally:
+        # Some planners (BIT*) keep shared pointers back to the SpaceInformation until
+        # cleared; clearing breaks the C++ <-> Python cycle so nanobind frees our checkers.
+        planner.clear()
+        del keep
+
+
+def _optimum(problem: PlanningProblem, length: float) -> tuple[float | None, float | None]:
+    from planner.optimal import optimality_gap, shortest_path
+
+    try:
+        opt = shortest_path(problem.workspace, problem.start, problem.goal)
+    except (NotImplementedError, PlanningError):
+        return None, None
+    if not getattr(opt, "exact", True):
+        return None, None
+    return opt.length, optimality_gap(length, opt.length)

@@ -1,0 +1,7 @@
+"""CLI subcommands, one module each; :data:`COMMANDS` is the order shown in ``--help``."""
+
+from sim.commands import figure, plan, scenario
+
+__all__ = ["COMMANDS"]
+
+COMMANDS = [scenario, plan, figure]

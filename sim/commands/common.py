@@ -1,0 +1,69 @@
+"""Helpers shared by the subcommands: scenario argument, number parsing, JSON printing."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from sim.errors import ScenarioError
+from sim.outputs import jsonable
+from sim.scenario import Scenario, load_scenario
+
+__all__ = [
+    "add_scenario_argument",
+    "load_from_args",
+    "nonneg_int",
+    "positive_float",
+    "positive_int",
+    "print_json",
+]
+
+
+def add_scenario_argument(parser: argparse.ArgumentParser, nargs: str | None = None) -> None:
+    """The positional SCENARIO: a built-in name (``leadfollow scenario list``) or a TOML file."""
+    parser.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        nargs=nargs,
+        help="built-in scenario name (see `leadfollow scenario list`) or a TOML file",
+    )
+
+
+def load_from_args(args: argparse.Namespace) -> Scenario:
+    """Load ``args.scenario`` (raises :class:`ScenarioError` with one line)."""
+    return load_scenario(args.scenario)
+
+
+def _typed(kind: str, cast, ok) -> Any:
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"got {text!r}; expected {kind}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"got {text!r}; expected {kind}")
+        return value
+
+    parse.__name__ = kind
+    return parse
+
+
+positive_float = _typed("a positive number", float, lambda v: math.isfinite(v) and v > 0)
+nonneg_float = _typed("a number >= 0", float, lambda v: math.isfinite(v) and v >= 0)
+positive_int = _typed("a positive integer", int, lambda v: v > 0)
+nonneg_int = _typed("an integer >= 0", int, lambda v: v >= 0)
+
+
+def print_json(data: Any) -> None:
+    """Print one JSON object on stdout (NaN/inf as null)."""
+    json.dump(jsonable(data), sys.stdout, indent=2)
+    sys.stdout.write("\n")
+
+
+def require(condition: bool, field: str, value: object, expected: str) -> None:
+    """Raise a one-line :class:`ScenarioError` unless ``condition``."""
+    if not condition:
+        raise ScenarioError(field, value, expected)

@@ -1,0 +1,112 @@
+"""``leadfollow plan SCENARIO``: the leader's path from OMPL, with its optimality gap."""
+
+from __future__ import annotations
+
+import argparse
+
+from planner.registry import planner_info, planner_names
+from sim.commands.common import (
+    add_scenario_argument,
+    load_from_args,
+    nonneg_float,
+    nonneg_int,
+    print_json,
+)
+from sim.outputs import save_figure, write_json
+from sim.planning import plan_scenario
+
+__all__ = ["plan_summary", "register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``plan``."""
+    p = sub.add_parser(
+        "plan",
+        help="plan the leader's path (OMPL) and report its gap to the exact optimum",
+        description="Plan the leader's path with an OMPL planner through our exact validity "
+        "checker and motion validator; report its length against the exact shortest path.",
+    )
+    add_scenario_argument(p)
+    p.add_argument(
+        "--planner",
+        metavar="NAME",
+        help="one of " + ", ".join(planner_names()) + " (default: the scenario's)",
+    )
+    p.add_argument(
+        "--iterations", type=nonneg_int, metavar="N", help="iteration budget (0: time limit only)"
+    )
+    p.add_argument("--time-limit", type=nonneg_float, metavar="S", help="seconds (0: none)")
+    p.add_argument("--seed", type=nonneg_int, metavar="S", help="planner seed")
+    p.add_argument(
+        "--simplify",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="shortcut and smooth with OMPL's PathSimplifier",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the path over the obstacles")
+    p.set_defaults(func=_run)
+
+
+def plan_summary(result, scenario_name: str) -> dict:
+    """The JSON object of ``plan --json``."""
+    return {
+        "scenario": scenario_name,
+        "planner": result.planner,
+        "seed": result.seed,
+        "iterations": result.iterations,
+        "seconds": result.seconds,
+        "length": result.length,
+        "raw_length": result.raw_length,
+        "optimal_length": result.optimal_length,
+        "gap": result.gap,
+        "simplified": result.simplified,
+        "clearance": result.clearance,
+        "n_vertices": result.n_vertices,
+        "waypoints": result.waypoints.tolist(),
+    }
+
+
+def _run(args: argparse.Namespace) -> int:
+    sc = load_from_args(args)
+    if args.planner is not None:
+        planner_info(args.planner)  # one line listing the known names if unknown
+    result = plan_scenario(
+        sc,
+        algorithm=args.planner,
+        iterations=args.iterations,
+        time_limit=args.time_limit,
+        seed=args.seed,
+        simplify=args.simplify,
+        record_tree=bool(args.plot),
+    )
+    summary = plan_summary(result, sc.name)
+    if args.out:
+        write_json(args.out, summary)
+    if args.plot:
+        from sim.figures.paths import draw_plan
+
+        save_figure(draw_plan(sc, result), args.plot, dpi=120)
+    if args.json:
+        print_json(summary)
+        return 0
+    info = planner_info(result.planner)
+    gap = (
+        f"exact optimum {result.optimal_length:.3f}, gap {100 * result.gap:+.2f} %"
+        if result.gap is not None
+        else "no exact optimum in 3-D"
+    )
+    print(f"planner      {result.planner} ({info.description}), seed {result.seed}")
+    print(f"budget       {result.iterations} {info.budget}, solve time {result.seconds:.3f} s")
+    print(f"length       {result.length:.3f}  ({gap})")
+    if result.simplified:
+        print(f"             {result.raw_length:.3f} before simplification")
+    print(
+        f"waypoints    {len(result.waypoints)}, tree size {result.n_vertices}, "
+        f"clearance {result.clearance:.3g}"
+    )
+    for name in ("out", "plot"):
+        if getattr(args, name):
+            print(f"wrote        {getattr(args, name)}")
+    return 0

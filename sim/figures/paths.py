@@ -1,0 +1,108 @@
+"""The paper's Fig. 1: the leader's RRT* path after several iteration budgets, side by side,
+with the tree and the exact optimum.
+
+Examples
+--------
+>>> from sim.scenario import load_scenario
+>>> fig = paths_figure(load_scenario("paper"), budgets=(300, 600))  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+from planner.ompl_backend import PlanResult
+from planner.optimal import shortest_path
+from sim.figures.common import as_xy, draw_workspace, new_figure
+from sim.planning import plan_scenario
+from sim.scenario import Scenario
+
+__all__ = ["PathsFigure", "draw_plan", "paths_figure"]
+
+
+@dataclass(frozen=True, eq=False)
+class PathsFigure:
+    """The figure and the plans drawn in it (one per budget)."""
+
+    figure: Figure
+    results: tuple[PlanResult, ...]
+    optimal_length: float | None
+
+
+def paths_figure(
+    scenario: Scenario,
+    budgets: Sequence[int] = (1000, 2000, 3000, 5000),
+    *,
+    seed: int | None = None,
+    simplify: bool = False,
+) -> PathsFigure:
+    """Plan with each iteration budget (same seed) and draw the panels of Fig. 1."""
+    results = tuple(
+        plan_scenario(scenario, iterations=n, seed=seed, simplify=simplify, record_tree=True)
+        for n in budgets
+    )
+    try:
+        opt = shortest_path(scenario.workspace, scenario.leader.start, scenario.leader.goal)
+        opt_pts, opt_len = (opt.waypoints, opt.length) if opt.exact else (None, None)
+    except NotImplementedError:
+        opt_pts, opt_len = None, None
+    fig, axes = new_figure(ncols=len(budgets), size=(4.0, 4.2))
+    axes = np.atleast_1d(axes)
+    letters = "abcdefghij"
+    for i, (ax, res) in enumerate(zip(axes, results, strict=True)):
+        draw_workspace(ax, scenario.workspace)
+        if len(res.tree):
+            ax.add_collection(
+                LineCollection(res.tree[:, :, :2], colors="0.75", linewidths=0.4, zorder=2)
+            )
+        if opt_pts is not None:
+            ax.plot(*as_xy(opt_pts), "k--", lw=1.2, zorder=3, label=f"exact optimum {opt_len:.2f}")
+        ax.plot(
+            *as_xy(res.waypoints),
+            "-",
+            color="tab:red",
+            lw=2,
+            zorder=4,
+            label=f"RRT* {res.length:.2f}"
+            + (f" (+{100 * res.gap:.1f} %)" if res.gap is not None else ""),
+        )
+        ax.plot(
+            *as_xy(np.array([scenario.leader.start, scenario.leader.goal])),
+            "o",
+            color="tab:blue",
+            ms=5,
+            zorder=5,
+        )
+        ax.set_title(f"({letters[i % len(letters)]}) {res.iterations} iterations")
+        ax.legend(loc="lower right", fontsize=7)
+    fig.suptitle(
+        f"Leader path, {scenario.name}: {results[0].planner}, "
+        f"range {scenario.planner.range:g}, seed {results[0].seed}"
+    )
+    return PathsFigure(figure=fig, results=results, optimal_length=opt_len)
+
+
+def draw_plan(scenario: Scenario, result: PlanResult) -> Figure:
+    """One panel: the obstacles, the planner's tree (if recorded), its path and the optimum."""
+    fig, ax = new_figure(size=(5.5, 5.5))
+    draw_workspace(ax, scenario.workspace)
+    if len(result.tree):
+        ax.add_collection(LineCollection(result.tree[:, :, :2], colors="0.8", linewidths=0.4))
+    if scenario.dim == 2:
+        opt = shortest_path(scenario.workspace, scenario.leader.start, scenario.leader.goal)
+        ax.plot(*as_xy(opt.waypoints), "k--", lw=1.2, label=f"exact optimum {opt.length:.2f}")
+    ax.plot(
+        *as_xy(result.waypoints),
+        "-",
+        color="tab:red",
+        lw=2,
+        label=f"{result.planner} {result.length:.2f}",
+    )
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(f"{scenario.name}: {result.iterations} iterations, seed {result.seed}")
+    return fig

@@ -1,0 +1,736 @@
+"""Scenarios: frozen dataclasses loaded from TOML and validated on load.
+
+A scenario is a built-in name (``paper``; see :func:`builtin_names`) or a path to a TOML file.
+Unknown keys, wrong types, wrong vector lengths, non-finite numbers and geometric mistakes (a
+start inside an obstacle, inverted bounds, ...) raise :class:`sim.errors.ScenarioError` whose
+message names the field, the value and what was expected.
+
+The file format is documented in ``docs/scenarios.md``; every key, its default and meaning is
+listed in :data:`SCHEMA`.
+
+Examples
+--------
+>>> sc = load_scenario("paper")
+>>> sc.dim, sc.followers.count, sc.control.rho
+(2, 4, 6.0)
+>>> sc2 = with_overrides(sc, {"followers.count": 8, "control.k": 0.25})
+>>> sc2.followers.count, sc2.control.k
+(8, 0.25)
+>>> load_scenario_text('[workspace]\\nbounds = [[0, 0], [1]]')  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+sim.errors.ScenarioError: workspace.bounds: got [[0, 0], [1]]; expected ...
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import PlannerInputError
+from planner.geometry import Workspace
+from planner.registry import planner_names
+from sim.errors import ScenarioError
+
+__all__ = [
+    "SCHEMA",
+    "ControlSpec",
+    "FollowersSpec",
+    "LeaderSpec",
+    "PlannerSpec",
+    "Scenario",
+    "SimSpec",
+    "builtin_names",
+    "builtin_text",
+    "dumps_toml",
+    "initial_positions",
+    "load_scenario",
+    "load_scenario_text",
+    "scenario_from_dict",
+    "with_overrides",
+]
+
+_REQUIRED = object()
+
+#: Every key of the format: ``section -> key -> (default or _REQUIRED, description)``.
+SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
+    "": {
+        "name": ("custom", "scenario name, shown in outputs"),
+        "description": ("", "free text"),
+    },
+    "workspace": {
+        "bounds": (_REQUIRED, "[[lo...], [hi...]] box corners; 2 or 3 numbers each (dimension)"),
+        "obstacles": ([], "list of {center = [...], radius = r}: circles (2-D) or spheres (3-D)"),
+    },
+    "leader": {
+        "start": (_REQUIRED, "leader start position"),
+        "goal": (_REQUIRED, "leader goal position"),
+        "gain": (15.0, "leader consensus gain: u_a,0 = gain * (waypoint - x0)"),
+        "waypoint_tolerance": (0.5, "distance at which the leader moves on to the next waypoint"),
+    },
+    "planner": {
+        "algorithm": ("rrtstar", "OMPL planner name (see `leadfollow plan --help`)"),
+        "range": (1.0, "steering step, the paper's epsilon"),
+        "iterations": (5000, "RRT* iteration budget, the paper's n (0: use time_limit only)"),
+        "time_limit": (
+            0.0,
+            "wall-clock limit in seconds (0: none; needed for planners without an iteration count)",
+        ),
+        "seed": (1, "planner seed (OMPL's RNG is reseeded for every plan)"),
+        "goal_tolerance": (0.5, "planner goal region radius; the path is then joined to the goal"),
+        "simplify": (False, "shortcut and smooth the path with OMPL's PathSimplifier"),
+        "neighbors": ("knearest", "RRT* rewiring neighbourhood: 'knearest' or 'radius'"),
+        "rewire_factor": (1.1, "OMPL's rewire factor (scales k or the rewiring radius)"),
+    },
+    "followers": {
+        "count": (_REQUIRED, "number of followers N"),
+        "seed": (0, "seed of the random spawn"),
+        "spawn_box": (None, "[[lo...], [hi...]] uniform random spawn region"),
+        "positions": (None, "explicit follower positions [[...], ...] (instead of spawn_box)"),
+        "min_separation": (0.5, "minimum distance between spawned followers"),
+    },
+    "control": {
+        "k": (_REQUIRED, "consensus gain k (Theorem 1: 0 < k < k*)"),
+        "controller": (_REQUIRED, "C(s) as {num = [...], den = [...]}, highest power first"),
+        "gamma": (0.2, "leader speed factor, 0 < gamma < 1 (eq. 12)"),
+        "rho": (6.0, "communication radius of the switching disk graph"),
+        "d_b": (2.0, "inter-agent repulsion range (eq. 7, 9)"),
+        "d_c": (2.0, "obstacle repulsion range (eq. 8, 10)"),
+        "mu_b": (80.0, "inter-agent repulsion gain"),
+        "mu_c": (80.0, "obstacle repulsion gain"),
+        "obstacle_distance": (
+            "surface",
+            "'surface' (distance to the obstacle surface) or "
+            "'center' (the paper's literal reading)",
+        ),
+    },
+    "sim": {
+        "dt": (0.01, "fixed integration step (s)"),
+        "duration": (60.0, "simulated time (s)"),
+        "integrator": ("rk4", "'rk4' or 'euler'"),
+        "arrival_radius": (
+            6.0,
+            "the group has arrived when every follower is this close to "
+            "the goal and the leader has reached it",
+        ),
+    },
+}
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """The leader: start, goal, and its waypoint-following law."""
+
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    gain: float
+    waypoint_tolerance: float
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """Leader path planner settings (mapped onto OMPL in :mod:`planner.ompl_backend`)."""
+
+    algorithm: str
+    range: float
+    iterations: int
+    time_limit: float
+    seed: int
+    goal_tolerance: float
+    simplify: bool
+    neighbors: str
+    rewire_factor: float
+
+
+@dataclass(frozen=True)
+class FollowersSpec:
+    """Followers: how many and where they start."""
+
+    count: int
+    seed: int
+    spawn_box: tuple[tuple[float, ...], tuple[float, ...]] | None
+    positions: tuple[tuple[float, ...], ...] | None
+    min_separation: float
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """The protocol: consensus gain and C(s), leader factor, graph radius, potential fields."""
+
+    k: float
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    gamma: float
+    rho: float
+    d_b: float
+    d_c: float
+    mu_b: float
+    mu_c: float
+    obstacle_distance: str
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """Fixed-step integration settings."""
+
+    dt: float
+    duration: float
+    integrator: str
+    arrival_radius: float
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A complete, validated scenario.
+
+    Attributes
+    ----------
+    name, description : str
+    workspace : planner.geometry.Workspace
+    leader, planner, followers, control, sim : the sections
+    source : str
+        Where it was loaded from (built-in name or file path).
+    """
+
+    name: str
+    description: str
+    workspace: Workspace
+    leader: LeaderSpec
+    planner: PlannerSpec
+    followers: FollowersSpec
+    control: ControlSpec
+    sim: SimSpec
+    source: str
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension (2 or 3)."""
+        return self.workspace.dim
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as a TOML-ready dictionary (round-trips through :func:`scenario_from_dict`)."""
+        ws = self.workspace
+        fol = self.followers
+        c = self.control
+        followers: dict[str, Any] = {
+            "count": fol.count,
+            "seed": fol.seed,
+            "min_separation": fol.min_separation,
+        }
+        if fol.spawn_box is not None:
+            followers["spawn_box"] = [list(fol.spawn_box[0]), list(fol.spawn_box[1])]
+        if fol.positions is not None:
+            followers["positions"] = [list(p) for p in fol.positions]
+        return {
+            "name": self.name,
+            "description": self.description,
+            "workspace": {
+                "bounds": [list(ws.lower), list(ws.upper)],
+                "obstacles": [
+                    {"center": [float(v) for v in cen], "radius": float(r)}
+                    for cen, r in zip(ws.centers, ws.radii, strict=True)
+                ],
+            },
+            "leader": {
+                "start": list(self.leader.start),
+                "goal": list(self.leader.goal),
+                "gain": self.leader.gain,
+                "waypoint_tolerance": self.leader.waypoint_tolerance,
+            },
+            "planner": dict(vars(self.planner)),
+            "followers": followers,
+            "control": {
+                "k": c.k,
+                "controller": {"num": list(c.num), "den": list(c.den)},
+                "gamma": c.gamma,
+                "rho": c.rho,
+                "d_b": c.d_b,
+                "d_c": c.d_c,
+                "mu_b": c.mu_b,
+                "mu_c": c.mu_c,
+                "obstacle_distance": c.obstacle_distance,
+            },
+            "sim": dict(vars(self.sim)),
+        }
+
+
+# --------------------------------------------------------------------------- validation helpers
+
+
+def _fail(field: str, value: object, expected: str) -> None:
+    raise ScenarioError(field, value, expected)
+
+
+def _number(
+    field: str,
+    value: object,
+    *,
+    lo: float | None = None,
+    lo_open: bool = False,
+    hi: float | None = None,
+    hi_open: bool = False,
+) -> float:
+    rng = ""
+    if lo is not None or hi is not None:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        lo_txt = "-inf" if lo is None else f"{lo:g}"
+        hi_txt = "inf" if hi is None else f"{hi:g}"
+        rng = f" in {left}{lo_txt}, {hi_txt}{right}"
+    expected = f"a finite number{rng}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        _fail(field, value, expected)
+    v = float(value)  # type: ignore[arg-type]
+    if not math.isfinite(v):
+        _fail(field, value, expected)
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        _fail(field, value, expected)
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        _fail(field, value, expected)
+    return v
+
+
+def _integer(field: str, value: object, *, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        _fail(field, value, f"an integer >= {lo}")
+    return int(value)  # type: ignore[arg-type]
+
+
+def _choice(field: str, value: object, options: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in options:
+        _fail(field, value, "one of " + ", ".join(repr(o) for o in options))
+    return value  # type: ignore[return-value]
+
+
+def _boolean(field: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        _fail(field, value, "true or false")
+    return value  # type: ignore[return-value]
+
+
+def _vector(field: str, value: object, dim: int | None) -> tuple[float, ...]:
+    what = f"a list of {dim} finite numbers" if dim else "a list of 2 or 3 finite numbers"
+    if not isinstance(value, list | tuple) or (dim is not None and len(value) != dim):
+        _fail(field, value, what)
+    if dim is None and len(value) not in (2, 3):  # type: ignore[arg-type]
+        _fail(field, value, what)
+    out = []
+    for v in value:  # type: ignore[union-attr]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            _fail(field, value, what)
+        out.append(float(v))
+    return tuple(out)
+
+
+def _box(field: str, value: object, dim: int | None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    expected = "[[lo...], [hi...]] with 2 or 3 finite numbers each, lo < hi"
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        _fail(field, value, expected)
+    try:
+        lo = _vector(field, value[0], dim)  # type: ignore[index]
+        hi = _vector(field, value[1], dim if dim else len(lo))  # type: ignore[index]
+    except ScenarioError:
+        _fail(field, value, expected)
+    if not all(h > low for low, h in zip(lo, hi, strict=True)):
+        _fail(field, value, "lower corner strictly below upper corner in every coordinate")
+    return lo, hi
+
+
+def _coefficients(field: str, value: object) -> tuple[float, ...]:
+    expected = "a non-empty list of finite numbers, highest power first"
+    if not isinstance(value, list | tuple) or len(value) == 0:
+        _fail(field, value, expected)
+    out = []
+    for v in value:  # type: ignore[union-attr]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            _fail(field, value, expected)
+        out.append(float(v))
+    return tuple(out)
+
+
+def _check_keys(section: str, table: Mapping[str, Any]) -> dict[str, Any]:
+    """Fill defaults, reject unknown keys and missing required ones."""
+    spec = SCHEMA[section]
+    where = f"{section}." if section else ""
+    for key in table:
+        if key not in spec and not (section == "" and key in SCHEMA):
+            known = ", ".join(sorted(spec))
+            _fail(f"{where}{key}", table[key], f"a known key ({known})")
+    out: dict[str, Any] = {}
+    for key, (default, _) in spec.items():
+        if key in table:
+            out[key] = table[key]
+        elif default is _REQUIRED:
+            _fail(f"{where}{key}", None, "a value (this key is required)")
+        else:
+            out[key] = copy.deepcopy(default)
+    return out
+
+
+def _point_check(ws: Workspace, field: str, p: tuple[float, ...]) -> None:
+    if not ws.in_bounds(p)[0]:
+        _fail(field, list(p), f"a point inside the bounds {[list(ws.lower), list(ws.upper)]}")
+    if ws.n_obstacles and ws.clearance(p)[0] <= 0:
+        i = int(np.argmin(ws.surface_distance(p)[0]))
+        _fail(field, list(p), f"a point outside every obstacle (it is inside obstacle {i})")
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
+    """Validate a parsed TOML document and build a :class:`Scenario`.
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed TOML (sections as nested mappings).
+    source : str
+        Shown in messages and outputs.
+
+    Raises
+    ------
+    sim.errors.ScenarioError
+        Naming the first offending field.
+    """
+    if not isinstance(data, Mapping):
+        _fail("scenario", data, "a TOML table")
+    top = _check_keys("", {k: v for k, v in data.items() if k not in SCHEMA or k == ""})
+    sections: dict[str, dict[str, Any]] = {}
+    for name in ("workspace", "leader", "planner", "followers", "control", "sim"):
+        table = data.get(name, {})
+        if not isinstance(table, Mapping):
+            _fail(name, table, "a TOML table [" + name + "]")
+        if name in ("workspace", "leader", "followers", "control") and name not in data:
+            _fail(name, None, f"a [{name}] table (this section is required)")
+        sections[name] = _check_keys(name, table)
+
+    w = sections["workspace"]
+    lo, hi = _box("workspace.bounds", w["bounds"], None)
+    dim = len(lo)
+    obstacles = w["obstacles"]
+    if not isinstance(obstacles, list):
+        _fail("workspace.obstacles", obstacles, "a list of {center = [...], radius = r}")
+    centers, radii = [], []
+    for i, ob in enumerate(obstacles):
+        f = f"workspace.obstacles[{i}]"
+        if not isinstance(ob, Mapping) or set(ob) != {"center", "radius"}:
+            _fail(f, ob, "a table with exactly the keys center and radius")
+        centers.append(_vector(f + ".center", ob["center"], dim))
+        radii.append(_number(f + ".radius", ob["radius"], lo=0.0, lo_open=True))
+    ws = Workspace(
+        lower=lo, upper=hi, centers=np.array(centers).reshape(-1, dim), radii=np.array(radii)
+    )
+
+    le = sections["leader"]
+    start = _vector("leader.start", le["start"], dim)
+    goal = _vector("leader.goal", le["goal"], dim)
+    _point_check(ws, "leader.start", start)
+    _point_check(ws, "leader.goal", goal)
+    leader = LeaderSpec(
+        start=start,
+        goal=goal,
+        gain=_number("leader.gain", le["gain"], lo=0.0, lo_open=True),
+        waypoint_tolerance=_number(
+            "leader.waypoint_tolerance", le["waypoint_tolerance"], lo=0.0, lo_open=True
+        ),
+    )
+
+    p = sections["planner"]
+    names = planner_names()
+    algorithm = _choice("planner.algorithm", p["algorithm"], names)
+    planner = PlannerSpec(
+        algorithm=algorithm,
+        range=_number("planner.range", p["range"], lo=0.0, lo_open=True),
+        iterations=_integer("planner.iterations", p["iterations"], lo=0),
+        time_limit=_number("planner.time_limit", p["time_limit"], lo=0.0),
+        seed=_integer("planner.seed", p["seed"], lo=0),
+        goal_tolerance=_number("planner.goal_tolerance", p["goal_tolerance"], lo=0.0, lo_open=True),
+        simplify=_boolean("planner.simplify", p["simplify"]),
+        neighbors=_choice("planner.neighbors", p["neighbors"], ("knearest", "radius")),
+        rewire_factor=_number("planner.rewire_factor", p["rewire_factor"], lo=0.0, lo_open=True),
+    )
+    if planner.iterations == 0 and planner.time_limit == 0:
+        _fail("planner.iterations", 0, "a positive iteration budget, or a planner.time_limit > 0")
+
+    fo = sections["followers"]
+    count = _integer("followers.count", fo["count"], lo=1)
+    spawn_box = positions = None
+    if (fo["spawn_box"] is None) == (fo["positions"] is None):
+        _fail(
+            "followers",
+            sorted(k for k in ("spawn_box", "positions") if fo[k] is not None),
+            "exactly one of spawn_box or positions",
+        )
+    if fo["spawn_box"] is not None:
+        spawn_box = _box("followers.spawn_box", fo["spawn_box"], dim)
+        if not (ws.in_bounds(spawn_box[0])[0] and ws.in_bounds(spawn_box[1])[0]):
+            _fail(
+                "followers.spawn_box",
+                [list(spawn_box[0]), list(spawn_box[1])],
+                "a box inside the workspace bounds",
+            )
+        corners = np.array(np.meshgrid(*zip(*spawn_box, strict=True))).reshape(dim, -1).T
+        inside = ws.surface_distance(corners) < 0 if ws.n_obstacles else np.zeros((1, 0), bool)
+        if ws.n_obstacles and inside.all(axis=0).any():
+            _fail(
+                "followers.spawn_box",
+                [list(spawn_box[0]), list(spawn_box[1])],
+                "a region not inside an obstacle",
+            )
+    else:
+        raw = fo["positions"]
+        if not isinstance(raw, list) or len(raw) != count:
+            _fail("followers.positions", raw, f"a list of {count} points (followers.count)")
+        positions = tuple(_vector(f"followers.positions[{i}]", q, dim) for i, q in enumerate(raw))
+        for i, q in enumerate(positions):
+            _point_check(ws, f"followers.positions[{i}]", q)
+    followers = FollowersSpec(
+        count=count,
+        seed=_integer("followers.seed", fo["seed"], lo=0),
+        spawn_box=spawn_box,
+        positions=positions,
+        min_separation=_number("followers.min_separation", fo["min_separation"], lo=0.0),
+    )
+
+    c = sections["control"]
+    ctrl = c["controller"]
+    if not isinstance(ctrl, Mapping) or set(ctrl) != {"num", "den"}:
+        _fail("control.controller", ctrl, "a table {num = [...], den = [...]}")
+    control = ControlSpec(
+        k=_number("control.k", c["k"], lo=0.0, lo_open=True),
+        num=_coefficients("control.controller.num", ctrl["num"]),
+        den=_coefficients("control.controller.den", ctrl["den"]),
+        gamma=_number("control.gamma", c["gamma"], lo=0.0, lo_open=True, hi=1.0, hi_open=True),
+        rho=_number("control.rho", c["rho"], lo=0.0, lo_open=True),
+        d_b=_number("control.d_b", c["d_b"], lo=0.0, lo_open=True),
+        d_c=_number("control.d_c", c["d_c"], lo=0.0, lo_open=True),
+        mu_b=_number("control.mu_b", c["mu_b"], lo=0.0),
+        mu_c=_number("control.mu_c", c["mu_c"], lo=0.0),
+        obstacle_distance=_choice(
+            "control.obstacle_distance", c["obstacle_distance"], ("surface", "center")
+        ),
+    )
+    if control.den[0] == 0:
+        _fail("control.controller.den", list(control.den), "a non-zero leading coefficient")
+
+    s = sections["sim"]
+    simspec = SimSpec(
+        dt=_number("sim.dt", s["dt"], lo=0.0, lo_open=True),
+        duration=_number("sim.duration", s["duration"], lo=0.0, lo_open=True),
+        integrator=_choice("sim.integrator", s["integrator"], ("rk4", "euler")),
+        arrival_radius=_number("sim.arrival_radius", s["arrival_radius"], lo=0.0, lo_open=True),
+    )
+    if simspec.dt > simspec.duration:
+        _fail("sim.dt", simspec.dt, f"a step no longer than sim.duration ({simspec.duration:g})")
+
+    name = top["name"]
+    if not isinstance(name, str) or not name:
+        _fail("name", name, "a non-empty string")
+    if not isinstance(top["description"], str):
+        _fail("description", top["description"], "a string")
+    return Scenario(
+        name=name,
+        description=top["description"],
+        workspace=ws,
+        leader=leader,
+        planner=planner,
+        followers=followers,
+        control=control,
+        sim=simspec,
+        source=source,
+    )
+
+
+def load_scenario_text(text: str, source: str = "<text>") -> Scenario:
+    """Parse and validate TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "malformed TOML", f"valid TOML ({exc})") from None
+    try:
+        return scenario_from_dict(data, source)
+    except PlannerInputError as exc:  # geometry validation inside Workspace
+        raise ScenarioError(exc.field, exc.value, exc.expected) from None
+
+
+def builtin_names() -> tuple[str, ...]:
+    """Names of the scenarios shipped in ``sim/scenarios``."""
+    files = resources.files("sim").joinpath("scenarios").iterdir()
+    return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))
+
+
+def builtin_text(name: str) -> str:
+    """The TOML text of a built-in scenario."""
+    if name not in builtin_names():
+        _fail("scenario", name, "a built-in name (" + ", ".join(builtin_names()) + ") or a file")
+    return resources.files("sim").joinpath("scenarios", f"{name}.toml").read_text("utf-8")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path.
+
+    Raises
+    ------
+    sim.errors.ScenarioError
+        Missing file, malformed TOML, or any invalid field.
+    """
+    key = str(name_or_path)
+    if key in builtin_names() and not Path(key).exists():
+        return load_scenario_text(builtin_text(key), source=key)
+    path = Path(key)
+    if not path.is_file():
+        _fail(
+            "scenario",
+            key,
+            "a built-in name (" + ", ".join(builtin_names()) + ") or an existing TOML file",
+        )
+    try:
+        text = path.read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError("scenario", key, f"a readable UTF-8 file ({exc})") from None
+    return load_scenario_text(text, source=str(path))
+
+
+def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
+    """A copy of ``scenario`` with dotted keys replaced, validated again.
+
+    ``control.controller.num`` style keys reach into nested tables. Unknown keys are errors.
+
+    Examples
+    --------
+    >>> with_overrides(load_scenario("paper"), {"sim.dt": 0.02}).sim.dt
+    0.02
+    """
+    data = scenario.to_dict()
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        table: Any = data
+        section = parts[0] if len(parts) > 1 else ""
+        if section and section not in SCHEMA:
+            _fail(
+                dotted,
+                value,
+                "a key of the form section.key (sections: "
+                + ", ".join(s for s in SCHEMA if s)
+                + ")",
+            )
+        if len(parts) >= 2 and parts[1] not in SCHEMA.get(section, {}):
+            _fail(dotted, value, f"a known key of [{section}] ({', '.join(SCHEMA[section])})")
+        for part in parts[:-1]:
+            if not isinstance(table, dict) or part not in table:
+                table[part] = {}
+            table = table[part]
+        if not isinstance(table, dict):
+            _fail(dotted, value, "a key inside a table")
+        table[parts[-1]] = value
+        if dotted == "followers.positions":
+            table.pop("spawn_box", None)
+        if dotted == "followers.spawn_box":
+            table.pop("positions", None)
+    return scenario_from_dict(data, source=scenario.source)
+
+
+def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
+    """Follower start positions ``(N, dim)``: explicit, or drawn from the spawn box.
+
+    Spawned points are uniform in the box, rejected when inside an obstacle's repulsion-free
+    clearance (closer than ``min(d_c, ...)`` to a surface is allowed but inside is not) or
+    closer than ``followers.min_separation`` to an earlier follower. The draw depends only on
+    ``followers.seed``.
+
+    Raises
+    ------
+    sim.errors.ScenarioError
+        When the spawn box cannot hold that many followers.
+
+    Examples
+    --------
+    >>> x = initial_positions(load_scenario("paper"))
+    >>> x.shape
+    (4, 2)
+    """
+    fol = scenario.followers
+    if fol.positions is not None:
+        return np.array(fol.positions, dtype=float)
+    assert fol.spawn_box is not None
+    lo, hi = (np.asarray(v, dtype=float) for v in fol.spawn_box)
+    rng = np.random.default_rng(fol.seed)
+    ws = scenario.workspace
+    chosen = np.empty((0, scenario.dim))
+    sep2 = fol.min_separation**2
+    attempts = 0
+    batch = max(64, 4 * fol.count)
+    while len(chosen) < fol.count:
+        attempts += batch
+        if attempts > 200 * fol.count + 10_000:
+            _fail(
+                "followers.spawn_box",
+                [lo.tolist(), hi.tolist()],
+                f"room for {fol.count} followers at least {fol.min_separation:g} apart "
+                "outside the obstacles (enlarge the box or lower followers.min_separation)",
+            )
+        cand = rng.uniform(lo, hi, size=(batch, scenario.dim))
+        cand = cand[ws.clearance(cand) > 0] if ws.n_obstacles else cand
+        for q in cand:  # sequential rejection keeps the draw order-stable; spawn only
+            if len(chosen) == fol.count:
+                break
+            if len(chosen) == 0 or np.min(np.sum((chosen - q) ** 2, axis=1)) >= sep2:
+                chosen = np.vstack([chosen, q])
+    return chosen
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(data: Mapping[str, Any]) -> str:
+    """Write a scenario dictionary (top-level scalars, then one table per section) as TOML.
+
+    Examples
+    --------
+    >>> print(dumps_toml({"name": "x", "sim": {"dt": 0.5}}))
+    name = "x"
+    <BLANKLINE>
+    [sim]
+    dt = 0.5
+    <BLANKLINE>
+    """
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, Mapping)]
+    for key, table in data.items():
+        if isinstance(table, Mapping):
+            lines += ["", f"[{key}]"]
+            for k, v in table.items():
+                if v is None:
+                    continue
+                if k == "obstacles" and v:
+                    lines.append("obstacles = [")
+                    lines += [f"    {_toml_value(o)}," for o in v]
+                    lines.append("]")
+                else:
+                    lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
