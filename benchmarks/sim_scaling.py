@@ -1,0 +1,202 @@
+"""Wall time per RK4 step of the closed loop for 4 ... 10 000 followers at the paper's density.
+
+The paper spawns 4 followers in an 8 x 8 box (rho = 6, d_b = d_c = 2, mu = 80); here the box
+side grows as ``8 sqrt(N / 4)`` so the density (1/16 per unit area, about 7 neighbours within
+rho) stays constant. Followers start on a jittered lattice (no pair closer than 1, none within
+d_c/2 of an obstacle) so that the run stays finite; four obstacles of radius 3 sit inside the
+box; ``C(s) = 1 / (0.01 s^2 + 0.2 s + 1)``, k = 0.5, RK4 with dt = 0.005; ``check_finite`` is
+called after every step and is part of the timed step.
+
+Two neighbour modes are timed:
+
+* ``tree``   — one KD-tree build and ``query_pairs(rho)`` in every RHS evaluation (default);
+* ``verlet`` — a Verlet list of reach ``rho + skin`` refreshed once per step when stale
+  (``consensus.neighbors.refresh_candidates``); each RHS still uses exactly the edges within
+  rho of its own positions. Rebuild cost is included.
+
+Run ``python benchmarks/sim_scaling.py [--sizes 4 100 1000 10000] [--tune-malloc]``.
+``--tune-malloc`` raises glibc's trim/mmap thresholds (``mallopt``) so that the ~0.5 MB
+temporaries of each evaluation are not returned to the kernel and page-faulted back every time
+(expensive in this VM); it changes nothing else.
+
+Examples
+--------
+>>> rows = run(sizes=(4,), steps=2, repeats=1, modes=("tree",))
+>>> rows[0]["n"], rows[0]["mode"]
+(4, 'tree')
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import math
+import resource
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from consensus.neighbors import build_tree, refresh_candidates
+from sim.dynamics import Params, State, rhs
+from sim.integrator import check_finite, max_stable_dt_hint, rk4_step
+
+__all__ = ["run", "scenario", "tune_malloc"]
+
+RHO, D_B, D_C, MU = 6.0, 2.0, 2.0, 80.0
+DT = 0.005
+SKIN = 1.0
+
+
+def tune_malloc() -> bool:
+    """Keep freed memory in the process (glibc ``mallopt``); ``False`` if unavailable."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    big = 1 << 30
+    return bool(libc.mallopt(m_trim_threshold, big)) and bool(libc.mallopt(m_mmap_threshold, big))
+
+
+def scenario(n: int, seed: int = 0) -> tuple[State, Params, np.ndarray]:
+    """Spawn ``n`` followers at the paper's density; returns (state, params, leader target)."""
+    rng = np.random.default_rng(seed)
+    side = 8.0 * math.sqrt(n / 4.0)
+    m = 4
+    radii = np.full(m, 3.0) if n >= 100 else np.full(m, 1.0)
+    centers = rng.uniform(0.15 * side, 0.85 * side, (m, 2))
+    g = math.ceil(math.sqrt(1.3 * n)) + 1  # extra sites replace the ones near obstacles
+    spacing = side / g
+    grid = np.stack(np.meshgrid(np.arange(g), np.arange(g), indexing="ij"), -1).reshape(-1, 2)
+    jitter = rng.uniform(-0.3, 0.3, grid.shape) * spacing  # pairs >= 0.4 spacing apart
+    pts = (grid + 0.5) * spacing + jitter
+    clear = np.sqrt(((pts[:, None, :] - centers[None]) ** 2).sum(-1)) - radii
+    free = pts[np.all(clear > D_C / 2, axis=1)]
+    assert len(free) >= n, "not enough free lattice sites"
+    pts = free[np.sort(rng.choice(len(free), n, replace=False))]
+    params = Params.from_transfer_function(
+        [1.0],
+        [0.01, 0.2, 1.0],
+        k=0.5,
+        rho=RHO,
+        d_b=D_B,
+        d_c=D_C,
+        mu_b=MU,
+        mu_c=MU,
+        gamma=0.2,
+        leader_gain=1.0,
+        centers=centers,
+        radii=radii,
+    )
+    x0 = np.array([side / 2, side / 2])
+    return State.pack(x0, pts, nc=params.nc), params, np.array([side, side])
+
+
+def _time_steps(state, params, target, steps, mode):
+    nb = None
+    rebuilds = 0
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        if mode == "verlet":
+            new = refresh_candidates(nb, state.x, params.rho, SKIN)
+            rebuilds += new is not nb
+            nb = new
+
+        def f(t, y, nb=nb):
+            return rhs(t, y, params, target, neighbors=nb)
+
+        new_state = rk4_step(f, 0.0, state, DT)
+        check_finite(new_state, 0.0, previous=state, max_step=params.d_b, dt=DT)
+        state = new_state
+        times.append(time.perf_counter() - t0)
+    return state, np.array(times), rebuilds
+
+
+def run(
+    sizes=(4, 100, 1000, 10000), steps=None, repeats=3, modes=("tree", "verlet"), quiet=True
+) -> list[dict]:
+    """Time every (size, mode); returns one dict per row (and prints them unless ``quiet``)."""
+    rows = []
+    for n in sizes:
+        state0, params, target = scenario(n)
+        nsteps = steps or int(min(400, max(20, 2e5 / n)))
+        tree = build_tree(state0.x)
+        n_edges = len(tree.query_pairs(RHO, output_type="ndarray"))
+        for mode in modes:
+            _time_steps(state0, params, target, 2, mode)  # warm-up
+            best = None
+            for _ in range(repeats):
+                _, times, rebuilds = _time_steps(state0, params, target, nsteps, mode)
+                med = float(np.median(times))
+                if best is None or med < best[0]:
+                    best = (med, float(times.min()), rebuilds)
+            tracemalloc.start()
+            _time_steps(state0, params, target, 1, mode)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            med, fastest, rebuilds = best
+            rows.append(
+                dict(
+                    n=n,
+                    mode=mode,
+                    steps=nsteps,
+                    ms_step=med * 1e3,
+                    ms_min=fastest * 1e3,
+                    ns_agent=med / n * 1e9,
+                    edges=n_edges,
+                    degree=2 * n_edges / n,
+                    rebuilds=rebuilds,
+                    peak_mb=peak / 2**20,
+                )
+            )
+            if not quiet:
+                _print_row(rows[-1])
+    return rows
+
+
+def _print_row(r: dict) -> None:
+    extra = f"  rebuilds {r['rebuilds']:3d}/{r['steps']}" if r["mode"] == "verlet" else ""
+    print(
+        f"N={r['n']:6d} {r['mode']:6s} {r['ms_step']:9.3f} ms/step (min {r['ms_min']:8.3f})"
+        f"  {r['ns_agent']:8.1f} ns/agent-step  edges {r['edges']:6d}"
+        f" (mean degree {r['degree']:4.1f})  peak {r['peak_mb']:6.1f} MB{extra}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000, 10000])
+    ap.add_argument("--steps", type=int, default=None, help="timed steps per repeat")
+    ap.add_argument("--repeats", type=int, default=3, help="the best median is reported")
+    ap.add_argument("--tune-malloc", action="store_true", help="mallopt: keep freed memory")
+    args = ap.parse_args(argv)
+    tuned = tune_malloc() if args.tune_malloc else False
+    _, p, _ = scenario(4)
+    hint = max_stable_dt_hint(p, 4, max_degree=20, min_separation=1.0)
+    print(
+        f"RK4 dt={DT} (hint {hint.dt:.4f}, {hint.limiting}); C(s)=1/(0.01s^2+0.2s+1); "
+        f"rho={RHO} d_b={D_B} d_c={D_C} mu={MU}; skin={SKIN}; malloc tuned: {tuned}; "
+        f"median of each repeat, best repeat; numpy {np.__version__}"
+    )
+    rows = run(args.sizes, args.steps, args.repeats, quiet=False)
+    for mode in ("tree", "verlet"):
+        by_n = {r["n"]: r["ns_agent"] for r in rows if r["mode"] == mode}
+        if 1000 in by_n and 10000 in by_n:
+            growth = by_n[10000] / by_n[1000]
+            print(
+                f"{mode}: per-agent cost x{growth:.2f} from N=1000 to 10000 "
+                f"(N log N predicts x{math.log(10000) / math.log(1000):.2f})"
+            )
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"max RSS of the process: {rss:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

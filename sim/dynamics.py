@@ -1,0 +1,414 @@
+"""Right-hand side of the leader + followers closed loop (paper eqs. 3, 4, 7, 8, 11, 12).
+
+State layout
+------------
+One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in order,
+
+* ``x0`` — the leader position, shape ``(d,)``;
+* the follower positions stored *axis-major* as a ``(d, N)`` block (all x coordinates, then
+  all y, ...), exposed as ``State.x`` of shape ``(N, d)`` (a transposed view);
+* the controller states stored as an ``(nc, d, N)`` block, exposed as ``State.z`` of shape
+  ``(N, d, nc)``: ``z[i, a]`` is the state of follower ``i``'s realisation of ``C(s)`` on
+  axis ``a`` (see ``consensus.laws``).
+
+The views share memory with ``flat`` (no copies): the integrator does its arithmetic on
+``flat`` (one vector operation per stage) and :func:`rhs` reads and writes the named blocks.
+The axis-major storage makes every per-axis column contiguous, which is what the ``take`` /
+``bincount`` kernels of ``consensus.laws`` read (about 10x faster than strided columns).
+``nc = 0`` (a static gain ``C(s) = D``) is allowed.
+
+Closed loop
+-----------
+``dx_i/dt = -k y_i + u_b,i + u_c,i``, ``y = C(s) e`` realised as ``dz/dt = A z + B e``,
+``y = C z + D e``, with ``e`` the consensus error over the radius-``rho`` graph and the leader
+links ``|x_i - x0| <= rho``; ``dx0/dt = gamma (leader_gain (target - x0) + u_c,0)``.
+The graph is recomputed from the positions at *every* evaluation (one KD-tree build and one
+``query_pairs(rho)``); the ``d_b`` pairs are the subset of those edges within ``d_b``.
+
+Examples
+--------
+>>> import numpy as np
+>>> p = Params.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0,
+...                                   mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+>>> s = State.pack(np.zeros(2), np.array([[3.0, 0.0], [0.0, 3.0]]), nc=p.nc)
+>>> ds = rhs(0.0, s, p, target=np.array([10.0, 0.0]))
+>>> ds.x0.tolist()
+[2.0, 0.0]
+>>> ds.z[:, :, 0].tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
+[[6.0, -3.0], [-3.0, 6.0]]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import signal
+
+from consensus.laws import (
+    TREE_OBSTACLES,
+    controller_derivative,
+    controller_output,
+    obstacle_repulsion_sum,
+    pair_repulsion_sum,
+    pair_sum,
+)
+from consensus.neighbors import CandidatePairs, build_tree
+from sim.errors import ScenarioError
+
+__all__ = ["Params", "State", "advance_waypoint", "rhs"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """Packed state: ``flat`` plus views ``x0`` (d,), ``x`` (N, d), ``z`` (N, d, nc).
+
+    Build with :meth:`pack` (copies the blocks in) or :meth:`from_flat` (wraps a vector, no
+    copy). The views share memory with ``flat``; ``xt`` (d, N) and ``zt`` (nc, d, N) are the
+    C-contiguous blocks behind ``x`` and ``z``.
+
+    Examples
+    --------
+    >>> s = State.pack([1.0, 2.0], [[3.0, 4.0], [5.0, 6.0]], nc=1)
+    >>> s.flat.tolist()  # x0, then x axis-major, then z
+    [1.0, 2.0, 3.0, 5.0, 4.0, 6.0, 0.0, 0.0, 0.0, 0.0]
+    >>> t = State.from_flat(s.flat * 2, n=2, dim=2, nc=1)
+    >>> t.x.tolist(), t.z.shape
+    ([[6.0, 8.0], [10.0, 12.0]], (2, 2, 1))
+    """
+
+    flat: Array
+    n: int
+    dim: int
+    nc: int
+    x0: Array = field(init=False, repr=False)
+    x: Array = field(init=False, repr=False)
+    z: Array = field(init=False, repr=False)
+    xt: Array = field(init=False, repr=False)
+    zt: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        n, d, nc = self.n, self.dim, self.nc
+        f = self.flat
+        if not isinstance(f, np.ndarray) or f.ndim != 1 or f.dtype != np.float64:
+            raise ScenarioError("state.flat", getattr(f, "shape", f), "a 1-D float64 array")
+        if not f.flags.c_contiguous:
+            raise ScenarioError("state.flat", "a strided array", "a contiguous array")
+        if f.size != self.size:
+            raise ScenarioError("state.flat", f.size, f"length d + N d (1 + nc) = {self.size}")
+        xt = f[d : d + n * d].reshape(d, n)
+        zt = f[d + n * d :].reshape(nc, d, n)
+        object.__setattr__(self, "x0", f[:d])
+        object.__setattr__(self, "xt", xt)
+        object.__setattr__(self, "zt", zt)
+        object.__setattr__(self, "x", xt.T)
+        object.__setattr__(self, "z", zt.T)
+
+    @property
+    def size(self) -> int:
+        """Length of ``flat``."""
+        return self.dim + self.n * self.dim * (1 + self.nc)
+
+    @classmethod
+    def from_flat(cls, flat: Array, n: int, dim: int, nc: int) -> State:
+        """Wrap an existing contiguous float64 vector (no copy)."""
+        return cls(flat, n, dim, nc)
+
+    def like(self, flat: Array) -> State:
+        """A state with this one's shape around another vector (no copy)."""
+        return State(flat, self.n, self.dim, self.nc)
+
+    def copy(self) -> State:
+        """A deep copy."""
+        return self.like(self.flat.copy())
+
+    @classmethod
+    def pack(
+        cls, x0: ArrayLike, x: ArrayLike, z: ArrayLike | None = None, *, nc: int | None = None
+    ) -> State:
+        """Copy ``x0`` (d,), ``x`` (N, d) and ``z`` (N, d, nc) (default zeros) into a new state."""
+        xl = np.asarray(x0, dtype=np.float64)
+        xf = np.asarray(x, dtype=np.float64)
+        if xl.ndim != 1 or xl.shape[0] not in (2, 3):
+            raise ScenarioError("x0", xl.shape, "shape (2,) or (3,)")
+        d = xl.shape[0]
+        if xf.ndim != 2 or xf.shape[1] != d:
+            raise ScenarioError("x", xf.shape, f"shape (N, {d})")
+        n = xf.shape[0]
+        if z is None:
+            if nc is None:
+                raise ScenarioError("nc", None, "a controller order when z is not given")
+            zf = np.zeros((n, d, nc))
+        else:
+            zf = np.asarray(z, dtype=np.float64)
+            if zf.ndim != 3 or zf.shape[:2] != (n, d) or (nc is not None and zf.shape[2] != nc):
+                raise ScenarioError("z", zf.shape, f"shape ({n}, {d}, nc)")
+        flat = np.concatenate([xl, xf.T.ravel(), zf.T.ravel()])
+        return cls(flat, n, d, zf.shape[2])
+
+
+def _scalar(name: str, v: object, *, positive: bool = True, unit: bool = False) -> float:
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ScenarioError(name, v, "a number") from None
+    if not np.isfinite(f) or (positive and f <= 0):
+        raise ScenarioError(name, v, "a positive finite number")
+    if unit and not f < 1:
+        raise ScenarioError(name, v, "a number in (0, 1)")
+    return f
+
+
+def _matrix(name: str, v: ArrayLike, shape: tuple[int, int]) -> Array:
+    m = np.ascontiguousarray(np.asarray(v, dtype=np.float64))
+    if m.shape != shape or not np.all(np.isfinite(m)):
+        raise ScenarioError(name, m.shape, f"a finite array of shape {shape}")
+    return m
+
+
+@dataclass(frozen=True, eq=False)
+class Params:
+    """Everything :func:`rhs` needs; validated and converted to float64 at construction.
+
+    Attributes
+    ----------
+    A, B, C, D : ndarray
+        State-space realisation of ``C(s)``: ``(nc, nc)``, ``(nc, 1)``, ``(1, nc)``, ``(1, 1)``.
+    k : float
+        Consensus gain (the follower input is ``-k C(s) e``).
+    rho : float
+        Communication radius (follower-follower and follower-leader).
+    d_b, d_c : float
+        Repulsion cut-offs between agents and from obstacles.
+    mu_b, mu_c : float
+        Repulsion gains.
+    gamma : float
+        Leader speed factor in (0, 1), eq. (12).
+    leader_gain : float
+        Proportional gain of the leader towards its waypoint.
+    centers : ndarray, shape (M, d); radii : ndarray, shape (M,)
+        Obstacles (``M = 0`` allowed; then ``centers`` may be given as ``[]``).
+    measure : {"surface", "center"}
+        Obstacle distance (see ``consensus.laws.obstacle_repulsion``).
+
+    Examples
+    --------
+    >>> p = Params.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+    >>> (p.nc, p.A.shape, p.dim)
+    (2, (2, 2), None)
+    >>> Params.from_transfer_function([1.0], [1.0, 1.0], k=-1.0, rho=6.0, d_b=2.0, d_c=2.0,
+    ...     mu_b=1.0, mu_c=1.0, gamma=0.2, leader_gain=1.0)
+    Traceback (most recent call last):
+    ...
+    sim.errors.ScenarioError: k: got -1.0; expected a positive finite number
+    """
+
+    A: Array
+    B: Array
+    C: Array
+    D: Array
+    k: float
+    rho: float
+    d_b: float
+    d_c: float
+    mu_b: float
+    mu_c: float
+    gamma: float
+    leader_gain: float
+    centers: Array = field(default_factory=lambda: np.empty((0, 0)))
+    radii: Array = field(default_factory=lambda: np.empty(0))
+    measure: Literal["surface", "center"] = "surface"
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.A, dtype=np.float64)
+        nc = a.shape[0] if a.ndim == 2 else -1
+        set_ = object.__setattr__
+        set_(self, "A", _matrix("A", self.A, (nc, nc) if nc >= 0 else (0, 0)))
+        set_(self, "B", _matrix("B", self.B, (nc, 1)))
+        set_(self, "C", _matrix("C", self.C, (1, nc)))
+        set_(self, "D", _matrix("D", self.D, (1, 1)))
+        for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
+            set_(self, name, _scalar(name, getattr(self, name)))
+        set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
+        c = np.asarray(self.centers, dtype=np.float64)
+        r = np.asarray(self.radii, dtype=np.float64)
+        if c.size == 0:
+            c, r = np.empty((0, 0)), np.empty(0)
+        elif c.ndim != 2 or c.shape[1] not in (2, 3):
+            raise ScenarioError("centers", c.shape, "an (M, 2) or (M, 3) array")
+        if r.shape != (c.shape[0],) or np.any(r < 0) or not np.all(np.isfinite(r)):
+            raise ScenarioError("radii", r.tolist(), f"{c.shape[0]} finite non-negative radii")
+        if not np.all(np.isfinite(c)):
+            raise ScenarioError("centers", "non-finite values", "finite coordinates")
+        set_(self, "centers", np.ascontiguousarray(c))
+        set_(self, "radii", np.ascontiguousarray(r))
+        if self.measure not in ("surface", "center"):
+            raise ScenarioError("measure", self.measure, "'surface' or 'center'")
+
+    @property
+    def nc(self) -> int:
+        """Order of the controller realisation."""
+        return self.A.shape[0]
+
+    @property
+    def dim(self) -> int | None:
+        """Dimension fixed by the obstacles, or ``None`` without obstacles."""
+        return self.centers.shape[1] if len(self.centers) else None
+
+    @classmethod
+    def from_transfer_function(cls, num: ArrayLike, den: ArrayLike, **kwargs: object) -> Params:
+        """Realise ``C(s) = num(s)/den(s)`` (coefficients, highest power first) and build.
+
+        Uses :func:`scipy.signal.tf2ss` (controllable canonical form). ``C(s)`` must be proper.
+        """
+        nu = np.atleast_1d(np.asarray(num, dtype=np.float64))
+        de = np.atleast_1d(np.asarray(den, dtype=np.float64))
+        de = np.trim_zeros(de, "f")
+        nu = np.trim_zeros(nu, "f")
+        if de.size == 0 or not np.all(np.isfinite(de)):
+            raise ScenarioError("den", den, "a nonzero finite polynomial")
+        if nu.size == 0 or not np.all(np.isfinite(nu)):
+            raise ScenarioError("num", num, "a nonzero finite polynomial")
+        if nu.size > de.size:
+            raise ScenarioError("num", num, "degree <= degree of den (a proper C(s))")
+        if de.size == 1:
+            a, b, c = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0))
+            d = np.array([[nu[0] / de[0]]])
+        else:
+            a, b, c, d = signal.tf2ss(nu, de)
+        return cls(A=a, B=b, C=c, D=d, **kwargs)  # type: ignore[arg-type]
+
+
+def rhs(
+    t: float,
+    state: State,
+    params: Params,
+    target: ArrayLike,
+    *,
+    neighbors: CandidatePairs | None = None,
+) -> State:
+    """Time derivative of the packed closed-loop state.
+
+    Parameters
+    ----------
+    t : float
+        Time (the system is autonomous given ``target``; kept for the integrator's signature).
+    state : State
+    params : Params
+    target : array_like, shape (d,)
+        The leader's current waypoint, held constant over a step.
+    neighbors : CandidatePairs, optional
+        A Verlet list (``consensus.neighbors.refresh_candidates``) of reach at least ``rho``.
+        When it is still exact for the current positions the edges are its candidates filtered
+        by distance (no tree); otherwise, or without it, a KD-tree is built. The edge set is the
+        same either way: the graph is always the one of the current positions.
+
+    Returns
+    -------
+    State
+        The derivative, same layout, in a new vector.
+
+    Notes
+    -----
+    Cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); most of the time
+    at large N), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles; no Python
+    loop over agents.
+    """
+    del t
+    n, d, nc = state.n, state.dim, state.nc
+    if params.dim is not None and params.dim != d:
+        raise ScenarioError("centers", params.centers.shape, f"{d}-D obstacles for a {d}-D state")
+    if nc != params.nc:
+        raise ScenarioError("state.nc", nc, f"the controller order {params.nc}")
+    x0, x, xt, z = state.x0, state.x, state.xt, state.z
+    tg = np.asarray(target, dtype=np.float64)
+    out = State(np.empty(state.size), n, d, nc)
+    rho2 = params.rho * params.rho
+
+    # the graph of the current positions: edges (i, j), i < j, within rho. With an exact
+    # Verlet list the candidates are used as they are and the edges beyond rho are masked out
+    # (their difference vector is zeroed), which is cheaper than compacting them.
+    tree = None
+    masked = neighbors is not None and neighbors.exact_for(x, params.rho)
+    if masked:
+        i, j = neighbors.i, neighbors.j  # type: ignore[union-attr]
+    elif n >= 2:
+        tree = build_tree(x)
+        ij = tree.query_pairs(params.rho, output_type="ndarray").T
+        i, j = np.ascontiguousarray(ij[0]), np.ascontiguousarray(ij[1])
+    else:
+        i = j = np.empty(0, dtype=np.intp)
+    diff = np.empty((d, len(i)))  # x_i - x_j, axis-major
+    tmp = np.empty(len(i))
+    for a in range(d):
+        np.take(xt[a], i, out=diff[a])
+        np.take(xt[a], j, out=tmp)
+        diff[a] -= tmp
+    dist2 = np.einsum("am,am->m", diff, diff)
+    if masked:
+        diff *= dist2 <= rho2  # a_ij = 0 beyond rho: no consensus term and no repulsion
+
+    # consensus error e = sum_j a_ij (x_i - x_j) + a_i0 (x_i - x0), as an (N, d) view
+    e = pair_sum(i, j, diff.T, n)
+    lead = xt - x0[:, None]
+    pinned = np.einsum("an,an->n", lead, lead) <= rho2
+    lead *= pinned
+    e.T[...] += lead
+
+    # followers: -k C(s) e + u_b + u_c
+    ux = controller_output(z, e, params.C, params.D)
+    ux *= -params.k
+    ux += pair_repulsion_sum(i, j, diff.T, dist2, params.mu_b, params.d_b, n)
+    # obstacles (8); the leader rides along as column n when the dense method is used
+    u0 = tg - x0
+    u0 *= params.leader_gain
+    m = len(params.centers)
+    obst = (params.centers, params.radii, params.mu_c, params.d_c, params.measure)
+    if m and m <= TREE_OBSTACLES:
+        both = np.empty((d, n + 1))
+        both[:, :n] = xt
+        both[:, n] = x0
+        uc = obstacle_repulsion_sum(both.T, *obst, method="dense")
+        ux += uc[:n]
+        u0 += uc[n]
+    elif m:
+        ux += obstacle_repulsion_sum(x, *obst, method="tree", tree=tree)
+        u0 += obstacle_repulsion_sum(x0[None, :], *obst, method="dense")[0]
+    out.xt[...] = ux.T
+    out.zt[...] = controller_derivative(z, e, params.A, params.B).T
+    # leader (12): u0 = gamma (gain (target - x0) + u_c,0); no C(s), no u_b
+    np.multiply(u0, params.gamma, out=out.x0)
+    return out
+
+
+def advance_waypoint(x0: ArrayLike, waypoints: ArrayLike, index: int, tol: float) -> int:
+    """Index of the leader's next target: skip every waypoint already within ``tol``.
+
+    Starting at ``index``, advance while the leader is within ``tol`` of the current waypoint
+    and it is not the last one (the last waypoint is kept as the final target).
+
+    Examples
+    --------
+    >>> wps = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0]])
+    >>> advance_waypoint([0.2, 0.0], wps, 0, 0.5)
+    1
+    >>> advance_waypoint([0.5, 0.0], wps, 0, 1.0)  # within 1.0 of both of the first two
+    2
+    >>> advance_waypoint([5.0, 0.0], wps, 2, 0.5)
+    2
+    """
+    w = np.asarray(waypoints, dtype=np.float64)
+    p = np.asarray(x0, dtype=np.float64)
+    if w.ndim != 2 or len(w) == 0 or w.shape[1] != p.shape[-1]:
+        raise ScenarioError("waypoints", w.shape, f"a non-empty (K, {p.shape[-1]}) array")
+    if not 0 <= index < len(w):
+        raise ScenarioError("index", index, f"an index in [0, {len(w)})")
+    tol = _scalar("tol", tol)
+    while index < len(w) - 1 and float(np.linalg.norm(p - w[index])) <= tol:
+        index += 1
+    return index
