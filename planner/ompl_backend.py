@@ -244,10 +244,12 @@ class PlanResult:
         Length before simplification (equal to ``length`` without it).
     simplified : bool
         Whether the simplified path was kept (it is dropped if it failed re-validation).
-    n_vertices : int
-        Size of the planner's tree or roadmap.
+    n_vertices : int or None
+        Size of the planner's tree or roadmap; None for planners whose ``getPlannerData`` is
+        not safe in the bindings (BIT*, see :mod:`planner.registry`).
     tree : ndarray, shape (e, 2, d)
-        Tree edges when ``record_tree`` was set, else empty.
+        Tree edges when ``record_tree`` was set (and the planner data is available), else
+        empty.
     clearance : float
         Minimum distance from the path to an obstacle surface.
     optimal_length : float or None
@@ -264,7 +266,7 @@ class PlanResult:
     length: float
     raw_length: float
     simplified: bool
-    n_vertices: int
+    n_vertices: int | None
     tree: NDArray[np.float64] = field(repr=False)
     clearance: float
     optimal_length: float | None = None
@@ -535,6 +537,30 @@ def _simplify(simplifier, path) -> None:
     simplifier.reduceVertices(path)
 
 
+def _solve_roadmap(planner, pdef, ptc, config: PlannerConfig, started: float):
+    """PRM*'s solve without Python in its worker thread.
+
+    ``PRM::solve`` checks for solutions in a second C++ thread that evaluates the termination
+    condition, then joins it. The bindings keep the GIL during ``solve``, so a Python condition
+    there deadlocks (the worker waits for the GIL, the main thread waits for the worker). So the
+    roadmap is grown first with ``growRoadmapPtc`` on this thread under the Python budget
+    (``n`` milestones, deterministic), and ``solve`` then only connects start and goal under a
+    pure C++ 50 ms timer (the roadmap may grow a little in that window, so PRM* paths are not
+    bit-for-bit reproducible). With a time limit only, ``solve`` runs under a C++ timer.
+    """
+    from ompl import base as ob
+
+    if config.iterations:
+        planner.growRoadmapPtc(ptc)
+        window = 0.05  # connect start and goal to the grown roadmap
+    else:
+        window = config.time_limit
+    if config.time_limit:
+        window = min(window, max(config.time_limit - (time.perf_counter() - started), 0.01))
+    native = ob.timedPlannerTerminationCondition(window)
+    return planner.solve(native)
+
+
 def _solve(problem: PlanningProblem, config: PlannerConfig):
     """Run OMPL; return the raw data, or an error message (never raise with OMPL objects in
     scope: a traceback would keep them alive until interpreter exit)."""
@@ -562,7 +588,10 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
         clock = [time.perf_counter()]
         ptc, used = _termination(planner, info, config, clock)
         clock[0] = time.perf_counter()
-        status = planner.solve(ptc)
+        if info.budget == "milestones":
+            status = _solve_roadmap(planner, pdef, ptc, config, clock[0])
+        else:
+            status = planner.solve(ptc)
         seconds = time.perf_counter() - clock[0]
         iterations = used()
         if not pdef.hasExactSolution():
@@ -597,12 +626,14 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
                 and polyline_length(cand) <= polyline_length(raw)
             ):
                 waypoints, simplified = cand, True
-        if config.record_tree:
-            tree, n_vertices = _tree(si, planner, d)
-        else:
-            pd = ob.PlannerData(si)
-            planner.getPlannerData(pd)
-            tree, n_vertices = np.zeros((0, 2, d)), pd.numVertices()
+        tree, n_vertices = np.zeros((0, 2, d)), None
+        if info.planner_data:
+            if config.record_tree:
+                tree, n_vertices = _tree(si, planner, d)
+            else:
+                pd = ob.PlannerData(si)
+                planner.getPlannerData(pd)
+                n_vertices = pd.numVertices()
         if not ws.path_free(waypoints):  # the exact validator makes this unreachable
             return f"{config.algorithm} returned a path that hits an obstacle"
         return raw, waypoints, simplified, tree, n_vertices, iterations, seconds

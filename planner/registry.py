@@ -56,6 +56,10 @@ class PlannerInfo:
     uses_range : bool
         Whether ``planner.range`` (the paper's epsilon) applies.
     description : str
+    planner_data : bool
+        Whether ``getPlannerData`` is safe to call. In the OMPL 2.0.1 bindings BIT*'s leaves
+        a C++ reference cycle that keeps the SpaceInformation (and our Python checkers) alive
+        until exit, where nanobind reports them as leaked; so its tree is not read.
     """
 
     name: str
@@ -64,6 +68,7 @@ class PlannerInfo:
     asymptotically_optimal: bool
     uses_range: bool
     description: str
+    planner_data: bool = True
 
 
 PLANNERS: dict[str, PlannerInfo] = {
@@ -95,7 +100,15 @@ PLANNERS: dict[str, PlannerInfo] = {
             "RRT* sampling the informed ellipse once a solution exists",
         ),
         PlannerInfo("sorrtstar", "SORRTstar", "iterations", True, True, "sorted informed RRT*"),
-        PlannerInfo("bitstar", "BITstar", "iterations", True, False, "batch informed trees"),
+        PlannerInfo(
+            "bitstar",
+            "BITstar",
+            "iterations",
+            True,
+            False,
+            "batch informed trees",
+            planner_data=False,
+        ),
         PlannerInfo("prmstar", "PRMstar", "milestones", True, False, "asymptotically optimal PRM"),
         PlannerInfo("fmt", "FMT", "samples", True, False, "fast marching tree"),
     )

@@ -217,7 +217,7 @@ class Scenario:
         return self.workspace.dim
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as a TOML-ready dictionary (round-trips through :func:`scenario_from_dict`)."""
+        """The scenario as a TOML-ready dict (round-trips through :func:`scenario_from_dict`)."""
         ws = self.workspace
         fol = self.followers
         c = self.control

@@ -1,0 +1,222 @@
+"""Scenario loading and validation: defaults, round trips, and every bad-input case."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+
+import numpy as np
+import pytest
+
+from sim.errors import ScenarioError
+from sim.scenario import (
+    builtin_names,
+    builtin_text,
+    dumps_toml,
+    initial_positions,
+    load_scenario,
+    load_scenario_text,
+    scenario_from_dict,
+    with_overrides,
+)
+
+
+def test_paper_values(paper):
+    assert paper.workspace.lower == (0.0, 0.0) and paper.workspace.upper == (50.0, 50.0)
+    assert paper.leader.start == (0.0, 0.0) and paper.leader.goal == (49.0, 49.0)
+    assert paper.workspace.n_obstacles == 4
+    assert len(set(paper.workspace.radii.tolist())) == 4  # "of various sizes"
+    assert paper.planner.range == 1.0 and paper.planner.iterations == 5000
+    c = paper.control
+    assert (c.rho, c.d_b, c.d_c, c.gamma, c.mu_b, c.mu_c) == (6, 2, 2, 0.2, 80, 80)
+    assert paper.followers.count == 4
+    assert paper.followers.spawn_box == ((0.0, 0.0), (8.0, 8.0))
+
+
+def test_paper_straight_line_is_blocked(paper):
+    assert not paper.workspace.segment_free(paper.leader.start, paper.leader.goal)
+
+
+def test_every_builtin_loads():
+    for name in builtin_names():
+        assert load_scenario(name).name == name
+
+
+def test_round_trip_through_toml(paper):
+    text = dumps_toml(paper.to_dict())
+    again = load_scenario_text(text)
+    assert again.to_dict() == paper.to_dict()
+
+
+def test_show_text_is_loadable(paper):
+    assert load_scenario_text(builtin_text("paper")).to_dict() == paper.to_dict()
+
+
+def test_overrides_revalidate(paper):
+    assert with_overrides(paper, {"control.k": 0.3}).control.k == 0.3
+    with pytest.raises(ScenarioError, match="control.k"):
+        with_overrides(paper, {"control.k": -1.0})
+    with pytest.raises(ScenarioError, match="control.kk"):
+        with_overrides(paper, {"control.kk": 1.0})
+
+
+def test_scenario_is_frozen(paper):
+    with pytest.raises(AttributeError):
+        paper.control.k = 2.0  # type: ignore[misc]
+
+
+def test_initial_positions_deterministic_and_free(paper):
+    a = initial_positions(paper)
+    b = initial_positions(paper)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (4, 2)
+    assert (a >= 0).all() and (a <= 8).all()
+    assert (paper.workspace.clearance(a) > 0).all()
+    d = np.linalg.norm(a[:, None] - a[None], axis=2)[np.triu_indices(4, 1)]
+    assert d.min() >= paper.followers.min_separation
+    other = initial_positions(with_overrides(paper, {"followers.seed": 99}))
+    assert not np.array_equal(a, other)
+
+
+def test_3d_scenario_loads(paper):
+    data = paper.to_dict()
+    data["workspace"] = {
+        "bounds": [[0, 0, 0], [20, 20, 20]],
+        "obstacles": [{"center": [10, 10, 10], "radius": 3}],
+    }
+    data["leader"].update(start=[1, 1, 1], goal=[19, 19, 19])
+    data["followers"]["spawn_box"] = [[0, 0, 0], [4, 4, 4]]
+    sc = scenario_from_dict(data)
+    assert sc.dim == 3 and initial_positions(sc).shape == (4, 3)
+
+
+def _paper_dict():
+    return tomllib.loads(builtin_text("paper"))
+
+
+def _mutate(path, value):
+    data = _paper_dict()
+    table = data
+    for key in path[:-1]:
+        table = table[key]
+    if value is _DELETE:
+        del table[path[-1]]
+    else:
+        table[path[-1]] = value
+    return data
+
+
+_DELETE = object()
+
+BAD = [
+    # (mutation path, value, field named in the message, expected-text fragment)
+    (("leader", "start"), [60.0, 0.0], "leader.start", "inside the bounds"),
+    (("leader", "goal"), [16.0, 12.0], "leader.goal", "outside every obstacle"),
+    (("leader", "start"), [0.0], "leader.start", "2 finite numbers"),
+    (("leader", "goal"), [float("nan"), 1.0], "leader.goal", "finite"),
+    (("leader", "goal"), [float("inf"), 1.0], "leader.goal", "finite"),
+    (("workspace", "bounds"), [[50, 50], [0, 0]], "workspace.bounds", "strictly below"),
+    (("workspace", "bounds"), [[0, 0], [50]], "workspace.bounds", "[[lo...], [hi...]]"),
+    (
+        ("workspace", "obstacles"),
+        [{"center": [5, 5], "radius": 0}],
+        "workspace.obstacles[0].radius",
+        "(0, inf]",
+    ),
+    (
+        ("workspace", "obstacles"),
+        [{"center": [5, 5], "radius": -1.0}],
+        "workspace.obstacles[0].radius",
+        "(0, inf]",
+    ),
+    (
+        ("workspace", "obstacles"),
+        [{"center": [5, 5, 5], "radius": 1.0}],
+        "workspace.obstacles[0].center",
+        "2 finite numbers",
+    ),
+    (
+        ("workspace", "obstacles"),
+        [{"centre": [5, 5], "radius": 1.0}],
+        "workspace.obstacles[0]",
+        "center and radius",
+    ),
+    (("planner", "algorithm"), "astar", "planner.algorithm", "'rrtstar'"),
+    (("planner", "range"), 0.0, "planner.range", "(0, inf]"),
+    (("planner", "iterations"), 1.5, "planner.iterations", "integer"),
+    (("planner", "simplify"), "yes", "planner.simplify", "true or false"),
+    (("planner", "colour"), "red", "planner.colour", "known key"),
+    (("followers", "count"), 0, "followers.count", "integer >= 1"),
+    (("followers", "spawn_box"), [[0, 0], [80, 8]], "followers.spawn_box", "inside the workspace"),
+    (("followers", "positions"), [[1, 1]], "followers", "exactly one of"),
+    (("control", "k"), 0.0, "control.k", "(0, inf]"),
+    (("control", "k"), -1.0, "control.k", "(0, inf]"),
+    (("control", "gamma"), 1.0, "control.gamma", "(0, 1)"),
+    (("control", "controller"), {"num": [], "den": [1, 1]}, "control.controller.num", "non-empty"),
+    (
+        ("control", "controller"),
+        {"num": ["a"], "den": [1, 1]},
+        "control.controller.num",
+        "finite numbers",
+    ),
+    (
+        ("control", "controller"),
+        {"num": [1], "den": [0, 1]},
+        "control.controller.den",
+        "non-zero leading",
+    ),
+    (("control", "obstacle_distance"), "edge", "control.obstacle_distance", "'surface'"),
+    (("sim", "dt"), 0.0, "sim.dt", "(0, inf]"),
+    (("sim", "dt"), -0.1, "sim.dt", "(0, inf]"),
+    (("sim", "duration"), 0.0, "sim.duration", "(0, inf]"),
+    (("sim", "integrator"), "rk45", "sim.integrator", "'rk4'"),
+    (("leader", _DELETE), None, "leader", "required"),
+    (("surprise",), {"a": 1}, "surprise", "known key"),
+]
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "field", "expected"),
+    BAD,
+    ids=[f"{'.'.join(map(str, b[0]))}={b[1]!r}" for b in BAD],
+)
+def test_bad_scenarios(path, value, field, expected):
+    if path[-1] is _DELETE:
+        data = _paper_dict()
+        del data[path[0]]
+    else:
+        data = _mutate(path, value)
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(data)
+    msg = str(info.value)
+    assert msg.startswith(field + ":"), msg
+    assert expected in msg, msg
+    assert "\n" not in msg
+
+
+def test_spawn_box_inside_obstacle():
+    data = _mutate(("followers", "spawn_box"), [[15, 11], [16, 12]])
+    with pytest.raises(ScenarioError, match="followers.spawn_box.*not inside an obstacle"):
+        scenario_from_dict(data)
+
+
+def test_spawn_box_too_small_for_count():
+    data = _mutate(("followers", "spawn_box"), [[0, 0], [0.1, 0.1]])
+    sc = scenario_from_dict(data)
+    with pytest.raises(ScenarioError, match="followers.spawn_box.*room for 4"):
+        initial_positions(sc)
+
+
+def test_malformed_toml_and_missing_file(tmp_path):
+    with pytest.raises(ScenarioError, match="malformed TOML"):
+        load_scenario_text("[workspace\nbounds = 1")
+    with pytest.raises(ScenarioError, match="scenario: got .*nope.toml"):
+        load_scenario(tmp_path / "nope.toml")
+
+
+def test_nan_in_toml_text():
+    text = re.sub(r"(?m)^k = .*$", "k = nan", builtin_text("paper"))
+    with pytest.raises(ScenarioError, match="control.k"):
+        load_scenario_text(text)
+    assert math.isnan(tomllib.loads(text)["control"]["k"])
