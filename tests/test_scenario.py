@@ -220,3 +220,16 @@ def test_nan_in_toml_text():
     with pytest.raises(ScenarioError, match="control.k"):
         load_scenario_text(text)
     assert math.isnan(tomllib.loads(text)["control"]["k"])
+
+
+def test_every_key_is_documented():
+    from pathlib import Path
+
+    from sim.scenario import SCHEMA
+
+    doc = (Path(__file__).parents[1] / "docs" / "scenarios.md").read_text()
+    for section, keys in SCHEMA.items():
+        if section:
+            assert f"## [{section}]" in doc
+        for key in keys:
+            assert f"| `{key}` |" in doc, (section, key)
