@@ -1,7 +1,7 @@
 """CLI subcommands, one module each; :data:`COMMANDS` is the order shown in ``--help``."""
 
-from sim.commands import figure, plan, scenario
+from sim.commands import figure, gain, plan, scenario
 
 __all__ = ["COMMANDS"]
 
-COMMANDS = [scenario, plan, figure]
+COMMANDS = [scenario, plan, gain, figure]

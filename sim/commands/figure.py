@@ -1,6 +1,7 @@
 """``leadfollow figure KIND ...``: the paper's figures and the analysis plots.
 
-Each figure kind registers itself here from its own function; kinds: ``paths`` (Fig. 1).
+Each figure kind registers itself here from its own function; kinds: ``paths`` (Fig. 1),
+``gain`` (Nyquist plot and closed-loop poles against k, :mod:`sim.figures.gain`).
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from sim.commands.common import add_scenario_argument, load_from_args, nonneg_int, positive_int
+from sim.commands.gain import register_figure as _register_gain
 from sim.outputs import save_figure
 
 __all__ = ["KINDS", "register"]
@@ -43,7 +45,7 @@ def _paths(args: argparse.Namespace) -> int:
 
 
 #: Figure kinds: name -> function adding its parser.
-KINDS = {"paths": _register_paths}
+KINDS = {"paths": _register_paths, "gain": _register_gain}
 
 
 def register(sub: argparse._SubParsersAction) -> None:

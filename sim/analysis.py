@@ -1,0 +1,647 @@
+"""Gain analysis of a scenario or of an ad-hoc edge list: C(s), graph, k -> the k* report.
+
+This module composes :mod:`consensus` for the ``gain`` command, the ``figure gain`` plot and the
+notebook; the CLI only parses its arguments and prints what is here.
+
+* :func:`analyse_scenario`: the scenario's C(s) and k on its *initial* graph, the rho-disk graph
+  of the leader's start and the followers' start positions (:func:`scenario_graph`), plus the
+  bounds over every 0/1 graph on N followers (switching).
+* :func:`analyse_edges`: C(s) from coefficients and a graph from an edge list, node 0 the
+  leader and 1..N the followers (``"0-1,1-2"`` or pairs), optional weights.
+
+Both return a :class:`GainAnalysis`: the :class:`consensus.gain.GainReport` plus what the report
+was computed from (controller, adjacency, eigenvalues of H, the closed-loop poles' largest
+real part at k). Without a gain ``k`` the report holds the k-free bounds only and
+:meth:`GainAnalysis.to_dict` gives ``null`` for every k verdict.
+
+Examples
+--------
+>>> a = analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False)
+>>> round(a.report.lambda_max, 5), round(a.report.k_star, 6), a.report.k_ok
+(3.53209, 0.566237, True)
+>>> d = analyse_edges([1], [1, 1], [(0, 1)], switching=False).to_dict()
+>>> d["k_star"], d["k"], d["k_ok"]
+(None, None, None)
+>>> parse_edges("0-1, 1-2")
+((0, 1), (1, 2))
+>>> parse_numbers("1,2,1", "controller.den")
+(1.0, 2.0, 1.0)
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from consensus.controller import Controller
+from consensus.errors import ConsensusInputError
+from consensus.gain import GainReport, analyse, closed_loop_matrix
+from consensus.graph import (
+    adjacency_from_edges,
+    disk_adjacency,
+    grounded_laplacian,
+    pinned,
+    spectrum_bounds,
+)
+from sim.scenario import Scenario, initial_positions
+
+__all__ = [
+    "GainAnalysis",
+    "analyse_edges",
+    "analyse_scenario",
+    "format_report",
+    "parse_edges",
+    "parse_numbers",
+    "pole_loci",
+    "reference_k",
+    "scenario_graph",
+]
+
+_EDGE = re.compile(r"^\s*(\d+)\s*-\s*(\d+)\s*$")
+_K_PART = re.compile(r"; k = \S+ is (?:inside|outside) \(0, k\*\)$")
+
+
+# ---------------------------------------------------------------------------------------
+# Parsing (strings from the command line)
+# ---------------------------------------------------------------------------------------
+def parse_numbers(text: str, field: str) -> tuple[float, ...]:
+    """Comma-separated numbers, e.g. coefficients ``"1,2,1"`` (spaces around items allowed).
+
+    Finiteness and the other checks are left to the consumer (:class:`Controller`,
+    :func:`consensus.graph.adjacency_from_edges`).
+
+    Raises
+    ------
+    ConsensusInputError
+        Empty text, an empty item (``"1,,2"``) or an item that is not a number.
+
+    Examples
+    --------
+    >>> parse_numbers(" 0.01, 0.2 ,1", "controller.den")
+    (0.01, 0.2, 1.0)
+    >>> parse_numbers("1,x", "controller.num")
+    Traceback (most recent call last):
+    ...
+    consensus.errors.ConsensusInputError: controller.num: got '1,x'; expected comma-separated \
+numbers (highest power first for coefficients), e.g. 1,2,1
+    """
+    expected = "comma-separated numbers (highest power first for coefficients), e.g. 1,2,1"
+    items = [t.strip() for t in text.split(",")]
+    if not text.strip() or not all(items):
+        raise ConsensusInputError(field, text, expected)
+    out: list[float] = []
+    for item in items:
+        try:
+            out.append(float(item))
+        except ValueError:
+            raise ConsensusInputError(field, text, expected) from None
+    return tuple(out)
+
+
+def parse_edges(text: str) -> tuple[tuple[int, int], ...]:
+    """Edges ``"i-j,i-j,..."`` (node 0 = leader) as index pairs.
+
+    Raises
+    ------
+    ConsensusInputError
+        Field ``"edges"``: empty text or an item that is not ``i-j`` with non-negative
+        integers.
+
+    Examples
+    --------
+    >>> parse_edges("0-1,1-2,2-3")
+    ((0, 1), (1, 2), (2, 3))
+    >>> parse_edges("0-1,1")
+    Traceback (most recent call last):
+    ...
+    consensus.errors.ConsensusInputError: edges: got '1'; expected comma-separated pairs i-j \
+of node indices (0 = leader, 1..N followers), e.g. 0-1,1-2
+    """
+    expected = (
+        "comma-separated pairs i-j of node indices (0 = leader, 1..N followers), e.g. 0-1,1-2"
+    )
+    if not text.strip():
+        raise ConsensusInputError("edges", text, expected)
+    out: list[tuple[int, int]] = []
+    for item in text.split(","):
+        m = _EDGE.match(item)
+        if m is None:
+            raise ConsensusInputError("edges", item.strip(), expected)
+        out.append((int(m.group(1)), int(m.group(2))))
+    return tuple(out)
+
+
+# ---------------------------------------------------------------------------------------
+# The analysis
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class GainAnalysis:
+    """A :class:`consensus.gain.GainReport` with what it was computed from.
+
+    Attributes
+    ----------
+    report : GainReport
+        When ``k`` is None it was computed at :func:`reference_k`'s placeholder gain and only
+        its k-free fields mean anything.
+    k : float or None
+        The gain analysed (None: bounds only).
+    controller : Controller
+    adjacency : ndarray, shape (N + 1, N + 1)
+        Node 0 is the leader.
+    edges : tuple of (int, int)
+        The graph's edges ``i < j``.
+    weights : tuple of float
+        One per edge.
+    eigenvalues : ndarray, shape (N,)
+        Spectrum of the grounded Laplacian H, ascending.
+    pinned : tuple of int
+        Followers the leader talks to.
+    switching_interval : (float, float)
+        ``(lambda_lo, lambda_hi)`` covered by the switching certificate and by
+        ``k_star_all_graphs`` (``lambda_hi = (N + 1) w_max``).
+    max_real_pole : float or None
+        Largest real part of the network's closed-loop poles at k (None without k): a
+        floating-point cross-check of the exact verdicts.
+    source : str
+        ``"scenario"`` or ``"edges"``.
+    scenario : str or None
+        Scenario name.
+    rho : float or None
+        The scenario's communication radius.
+    positions : ndarray or None, shape (N + 1, d)
+        Leader start (row 0) and follower start positions in scenario mode.
+    """
+
+    report: GainReport
+    k: float | None
+    controller: Controller
+    adjacency: NDArray[np.float64]
+    edges: tuple[tuple[int, int], ...]
+    weights: tuple[float, ...]
+    eigenvalues: NDArray[np.float64]
+    pinned: tuple[int, ...]
+    switching_interval: tuple[float, float]
+    max_real_pole: float | None
+    source: str
+    scenario: str | None = None
+    rho: float | None = None
+    positions: NDArray[np.float64] | None = None
+
+    @property
+    def H(self) -> NDArray[np.float64]:
+        """The grounded Laplacian, shape (N, N)."""
+        return grounded_laplacian(self.adjacency)
+
+    @property
+    def leader_nearest(self) -> float | None:
+        """Distance from the leader's start to the nearest follower (scenario mode)."""
+        if self.positions is None or len(self.positions) < 2:
+            return None
+        return float(np.min(np.linalg.norm(self.positions[1:] - self.positions[0], axis=1)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """One JSON-ready object: the report's fields (``inf`` -> None) and the inputs.
+
+        Without k, ``k``, ``k_ok``, ``k_ok_all_graphs``, ``k_ok_switching`` and
+        ``closed_loop_stable`` are None and ``reason`` states the bounds only.
+
+        Examples
+        --------
+        >>> d = analyse_edges([1], [1, 2, 1], "0-1,1-2", k=0.1, switching=False).to_dict()
+        >>> d["sni"], d["k_ok"], d["edges"], d["pinned"]
+        (True, True, [[0, 1], [1, 2]], [1])
+        """
+        d = self.report.to_dict()
+        if self.k is None:
+            for key in ("k", "k_ok", "k_ok_all_graphs", "k_ok_switching", "closed_loop_stable"):
+                d[key] = None
+            d["reason"] = _K_PART.sub("", d["reason"])
+        d.update(
+            source=self.source,
+            scenario=self.scenario,
+            controller=str(self.controller),
+            num=list(self.controller.num),
+            den=list(self.controller.den),
+            edges=[list(e) for e in self.edges],
+            weights=list(self.weights),
+            pinned=list(self.pinned),
+            eigenvalues=[float(v) for v in self.eigenvalues],
+            switching_interval=list(self.switching_interval),
+            max_real_pole=self.max_real_pole,
+            rho=self.rho,
+        )
+        return _finite(d)
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def reference_k(report: GainReport) -> float:
+    """A placeholder gain when none is given: ``k*/2`` if finite and positive, else 1.
+
+    Examples
+    --------
+    >>> a = analyse_edges([1], [1, 2, 1], "0-1", switching=False)
+    >>> reference_k(a.report)
+    1.0
+    """
+    ks = report.k_star
+    return ks / 2 if 0 < ks < math.inf else 1.0
+
+
+def _edges_of(A: NDArray[np.float64]) -> tuple[tuple[tuple[int, int], ...], tuple[float, ...]]:
+    iu, ju = np.nonzero(np.triu(A, 1))
+    return (
+        tuple((int(i), int(j)) for i, j in zip(iu, ju, strict=True)),
+        tuple(float(A[i, j]) for i, j in zip(iu, ju, strict=True)),
+    )
+
+
+def _check_optional_k(k: Any) -> float | None:
+    if k is None:
+        return None
+    if isinstance(k, bool) or not isinstance(k, int | float) or not (0 < float(k) < math.inf):
+        raise ConsensusInputError("k", k, "a positive finite gain")
+    return float(k)
+
+
+def _build(
+    controller: Controller,
+    A: NDArray[np.float64],
+    k: float | None,
+    *,
+    switching: bool,
+    source: str,
+    scenario: str | None = None,
+    rho: float | None = None,
+    positions: NDArray[np.float64] | None = None,
+) -> GainAnalysis:
+    if k is None:
+        probe = analyse(controller, A, 1.0, switching=False)
+        kk = reference_k(probe)
+    else:
+        kk = k
+    report = analyse(controller, A, kk, switching=switching)
+    H = grounded_laplacian(A)
+    eig = np.linalg.eigvalsh(H)
+    eig[np.abs(eig) <= 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # rounding of a zero
+    positive = A[A > 0]
+    w_max = float(positive.max()) if positive.size else 1.0
+    w_min = float(positive.min()) if positive.size else 1.0
+    interval = spectrum_bounds(A.shape[0] - 1, w_min, w_max)
+    max_re = None
+    if k is not None:
+        max_re = float(np.max(np.linalg.eigvals(closed_loop_matrix(controller, H, k)).real))
+    edges, weights = _edges_of(A)
+    return GainAnalysis(
+        report=report,
+        k=k,
+        controller=controller,
+        adjacency=A,
+        edges=edges,
+        weights=weights,
+        eigenvalues=eig,
+        pinned=tuple(int(i) for i in pinned(A)),
+        switching_interval=(float(interval[0]), float(interval[1])),
+        max_real_pole=max_re,
+        source=source,
+        scenario=scenario,
+        rho=rho,
+        positions=positions,
+    )
+
+
+def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The initial graph: ``(positions, adjacency)`` of the rho-disk graph at t = 0.
+
+    ``positions`` stacks the leader's start (row 0) and the followers' start positions
+    (:func:`sim.scenario.initial_positions`), shape (N + 1, d).
+
+    Examples
+    --------
+    >>> from sim.scenario import load_scenario
+    >>> x, A = scenario_graph(load_scenario("paper"))
+    >>> x.shape, A.shape
+    ((5, 2), (5, 5))
+    """
+    followers = initial_positions(scenario)
+    pts = np.vstack([np.asarray(scenario.leader.start, dtype=float)[None, :], followers])
+    return pts, disk_adjacency(pts, scenario.control.rho)
+
+
+def analyse_scenario(
+    scenario: Scenario, k: float | None = None, *, switching: bool = True
+) -> GainAnalysis:
+    """The scenario's C(s) and k (or ``k``) on its initial disk graph, and for switching.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    k : float, optional
+        Override the scenario's ``control.k``.
+    switching : bool
+        Run the switching certificate (an SDP bisection, ~0.1 s).
+
+    Examples
+    --------
+    >>> from sim.scenario import load_scenario
+    >>> a = analyse_scenario(load_scenario("paper"), switching=False)
+    >>> a.report.sni, a.report.n_followers, a.source
+    (True, 4, 'scenario')
+    """
+    ctrl = Controller.from_coefficients(scenario.control.num, scenario.control.den)
+    kk = _check_optional_k(scenario.control.k if k is None else k)
+    pts, A = scenario_graph(scenario)
+    return _build(
+        ctrl,
+        A,
+        kk,
+        switching=switching,
+        source="scenario",
+        scenario=scenario.name,
+        rho=float(scenario.control.rho),
+        positions=pts,
+    )
+
+
+def analyse_edges(
+    num: ArrayLike,
+    den: ArrayLike,
+    edges: str | Sequence[Sequence[int]],
+    *,
+    k: float | None = None,
+    weights: Sequence[float] | None = None,
+    n_followers: int | None = None,
+    switching: bool = True,
+) -> GainAnalysis:
+    """C(s) = num/den on the graph of an edge list (node 0 = leader, 1..N followers).
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        Coefficients, highest power first.
+    edges : str or sequence of (i, j)
+        ``"0-1,1-2"`` or pairs.
+    k : float, optional
+        The gain to judge (None: bounds only).
+    weights : sequence of float, optional
+        One non-negative weight per edge (default 1).
+    n_followers : int, optional
+        N. Default: the largest node index; then every node 0..N must be in some edge (a gap
+        is taken for a typo; pass ``n_followers`` to include isolated followers).
+
+    Raises
+    ------
+    ConsensusInputError
+        Bad coefficients (empty, non-numeric, zero leading denominator coefficient,
+        improper C), malformed edges, edges naming missing nodes, negative weights, k <= 0.
+
+    Examples
+    --------
+    >>> a = analyse_edges([1], [1, 2, 1], "0-1,2-3", n_followers=3, k=0.1, switching=False)
+    >>> a.report.unpinned
+    (2, 3)
+    >>> analyse_edges([1], [1, 1], "0-1,1-3")
+    Traceback (most recent call last):
+    ...
+    consensus.errors.ConsensusInputError: edges: got '0-1,1-3'; expected every node 0..3 in \
+some edge (node 2 is in none; give the number of followers to include isolated ones)
+    """
+    ctrl = Controller.from_coefficients(num, den)
+    kk = _check_optional_k(k)
+    pairs = parse_edges(edges) if isinstance(edges, str) else tuple(tuple(e) for e in edges)
+    if not pairs:
+        raise ConsensusInputError("edges", edges, "at least one edge")
+    if n_followers is None:
+        flat = [v for e in pairs for v in e if isinstance(v, int)]
+        top = max(flat, default=0)
+        if top < 1:
+            raise ConsensusInputError("edges", edges, "at least one follower (nodes 1..N)")
+        named = set(flat)
+        missing = [v for v in range(top + 1) if v not in named]
+        if missing:
+            who = ", ".join(str(v) for v in missing)
+            raise ConsensusInputError(
+                "edges",
+                edges if isinstance(edges, str) else [list(e) for e in pairs],
+                f"every node 0..{top} in some edge (node {who} is in none; give the number of "
+                "followers to include isolated ones)",
+            )
+        n_nodes = top + 1
+    else:
+        if isinstance(n_followers, bool) or not isinstance(n_followers, int) or n_followers < 1:
+            raise ConsensusInputError("followers", n_followers, "an integer >= 1")
+        n_nodes = n_followers + 1
+    A = adjacency_from_edges(n_nodes, pairs, weights)
+    return _build(ctrl, A, kk, switching=switching, source="edges")
+
+
+def pole_loci(
+    analysis: GainAnalysis, k_max: float | None = None, n: int = 200
+) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
+    """Closed-loop poles (eigenvalues of :func:`consensus.gain.closed_loop_matrix`) against k.
+
+    The grid runs over ``(0, k_max]``; default ``k_max = 1.5 k*`` when k* is finite and
+    positive, else 1.5 times the largest of k, ``k_star_all_graphs`` (if finite) and 1.
+
+    Returns
+    -------
+    ks : ndarray, shape (n,)
+    poles : ndarray, shape (n, N (order + 1))
+
+    Examples
+    --------
+    >>> a = analyse_edges([1], [1, 2, 1], "0-1", switching=False)
+    >>> ks, poles = pole_loci(a, n=5)
+    >>> float(ks[-1]), poles.shape
+    (3.0, (5, 3))
+    """
+    r = analysis.report
+    if k_max is None:
+        if 0 < r.k_star < math.inf:
+            k_max = 1.5 * r.k_star
+        else:
+            cands = [1.0, analysis.k or 0.0]
+            if math.isfinite(r.k_star_all_graphs):
+                cands.append(r.k_star_all_graphs)
+            k_max = 1.5 * max(cands)
+    ks = np.linspace(k_max / n, k_max, n)
+    H = analysis.H
+    poles = np.array([np.linalg.eigvals(closed_loop_matrix(analysis.controller, H, k)) for k in ks])
+    return ks, poles
+
+
+# ---------------------------------------------------------------------------------------
+# Human-readable report
+# ---------------------------------------------------------------------------------------
+def _g(v: float | None) -> str:
+    if v is None:
+        return "-"
+    if v == math.inf:
+        return "inf"
+    return f"{v:.6g}"
+
+
+def _pct(k: float, bound: float, name: str) -> str:
+    if not (0 < bound < math.inf):
+        return ""
+    return f" (k/{name} = {100 * k / bound:.0f} %)"
+
+
+def _edge_text(a: GainAnalysis, limit: int = 12) -> str:
+    if not a.edges:
+        return "no edges"
+    unit = all(w == 1.0 for w in a.weights)
+    items = [
+        f"{i}-{j}" if unit else f"{i}-{j}:{w:g}"
+        for (i, j), w in zip(a.edges, a.weights, strict=True)
+    ]
+    more = f", ... ({len(items)} in all)" if len(items) > limit else ""
+    return ", ".join(items[:limit]) + more
+
+
+def format_report(a: GainAnalysis) -> str:
+    """The ``leadfollow gain`` text: inputs, bounds, and one verdict line per bound.
+
+    Examples
+    --------
+    >>> a = analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False)
+    >>> print(format_report(a))  # doctest: +ELLIPSIS
+    analysis       edge list: leader 0, followers 1..4
+    ...
+    k* this graph  0.566237 = GM / lambda_max
+    ...
+      this graph   ok           k = 0.5 < k* = 0.566237 (k/k* = 88 %)
+      all graphs   EXCEEDED     k = 0.5 >= 0.4: some graph on 4 followers is unstable at this k
+    ...
+    """
+    r = a.report
+    n = r.n_followers
+    lines: list[str] = []
+
+    def row(label: str, text: str) -> None:
+        lines.append(f"{label:<14} {text}")
+
+    if a.source == "scenario":
+        row(
+            "analysis",
+            f"scenario {a.scenario}: C(s) and k from [control], initial disk graph "
+            f"(rho = {_g(a.rho)}), {n} followers",
+        )
+    else:
+        row("analysis", f"edge list: leader 0, followers 1..{n}")
+    row("controller", str(a.controller))
+    row("SNI", ("yes, " + r.sni_reason.removeprefix("SNI: ")) if r.sni else "NO: " + r.sni_reason)
+    row("graph", _edge_text(a))
+    pin = ", ".join(str(i) for i in a.pinned) if a.pinned else "none"
+    row("", f"pinned (hear the leader): {pin}")
+    if a.source == "scenario" and not a.pinned and a.leader_nearest is not None:
+        row("", f"the leader's nearest follower is {_g(a.leader_nearest)} away > rho = {_g(a.rho)}")
+    row("", "eig H = " + ", ".join(f"{v:.6g}" for v in a.eigenvalues))
+    row("lambda_max", f"{r.lambda_max:.6g}  (largest eigenvalue of the grounded Laplacian H)")
+    if r.gain_margin == math.inf:
+        row("loop C(s)/s", "GM = inf: the loop never loses stability")
+    elif r.gain_margin == 0:
+        row("loop C(s)/s", "GM = 0: not stable for small gains")
+    else:
+        row(
+            "loop C(s)/s",
+            f"GM = {_g(r.gain_margin)}, phase crossover at w = {_g(r.crossover_frequency)} rad/s",
+        )
+    if r.unpinned:
+        row("k* this graph", "0: H is singular, consensus to the leader impossible for every k")
+    else:
+        row("k* this graph", f"{_g(r.k_star)} = GM / lambda_max")
+    lo, hi = a.switching_interval
+    row("k all graphs", f"{_g(r.k_star_all_graphs)} = GM / {_g(hi)} (lambda_max <= (N + 1) w_max)")
+    if r.k_certified_switching is None:
+        row("k switching", "not computed")
+    else:
+        row(
+            "k switching",
+            f"{_g(r.k_certified_switching)} certified (common quadratic Lyapunov function for "
+            f"every connected pinned graph, lambda in [{lo:.6g}, {hi:.6g}])",
+        )
+    row("summary", _K_PART.sub("", r.reason) if a.k is None else r.reason)
+
+    if a.k is None:
+        lines.append("no k given (pass --k): bounds only")
+        return "\n".join(lines)
+
+    k = a.k
+    lines.append(f"k = {_g(k)}")
+
+    def verdict(label: str, word: str, text: str) -> None:
+        lines.append(f"  {label:<12} {word:<12} {text}")
+
+    if r.unpinned:
+        who = ", ".join(str(i) for i in r.unpinned)
+        verdict("this graph", "FAILS", f"followers {who} have no path to the leader at t = 0")
+    elif r.k_ok:
+        verdict("this graph", "ok", f"k = {_g(k)} < k* = {_g(r.k_star)}{_pct(k, r.k_star, 'k*')}")
+    else:
+        verdict("this graph", "EXCEEDED", f"k = {_g(k)} >= k* = {_g(r.k_star)}")
+    if r.k_ok_all_graphs:
+        verdict(
+            "all graphs",
+            "ok",
+            f"k = {_g(k)} < {_g(r.k_star_all_graphs)}{_pct(k, r.k_star_all_graphs, 'bound')}: "
+            "every frozen graph is stable",
+        )
+    else:
+        verdict(
+            "all graphs",
+            "EXCEEDED",
+            f"k = {_g(k)} >= {_g(r.k_star_all_graphs)}: some graph on {n} followers is "
+            "unstable at this k",
+        )
+    if r.k_ok_switching is None:
+        verdict("switching", "-", "not computed")
+    elif r.k_ok_switching:
+        kc = r.k_certified_switching or math.inf
+        verdict(
+            "switching",
+            "ok",
+            f"k = {_g(k)} certified, largest certified k = {_g(kc)}{_pct(k, kc, 'k_c')}: stable "
+            "under arbitrary switching among connected pinned graphs",
+        )
+    else:
+        verdict(
+            "switching",
+            "UNCERTIFIED",
+            f"no common Lyapunov function at k = {_g(k)} (largest certified "
+            f"{_g(r.k_certified_switching)}); sufficient test only, switching may diverge",
+        )
+    if r.unpinned:
+        verdict("closed loop", "marginal", "a pole stays at s = 0 for every k (H singular)")
+    else:
+        stable = "stable" if r.closed_loop_stable else "UNSTABLE"
+        verdict("closed loop", stable, f"max Re(pole) = {a.max_real_pole:.4g} on this graph")
+    checks = [("this graph", r.k_ok), ("all graphs", r.k_ok_all_graphs)]
+    if r.k_ok_switching is not None:
+        checks.append(("switching", r.k_ok_switching))
+    good = [name for name, ok in checks if ok]
+    bad = [name for name, ok in checks if not ok]
+    unchecked = "" if r.k_ok_switching is not None else " (switching not checked)"
+    if not bad:
+        lines.append(f"verdict        k = {_g(k)} is within every bound{unchecked}")
+    else:
+        lines.append(
+            f"verdict        k = {_g(k)} is outside: {', '.join(bad)}"
+            + (f"; within: {', '.join(good)}" if good else "")
+            + unchecked
+        )
+    return "\n".join(lines)

@@ -1,0 +1,141 @@
+"""``leadfollow gain``: is C(s) SNI, what is k*, is k safe (a scenario or C(s) and an edge list).
+
+Scenario mode analyses the scenario's C(s) and k on its initial rho-disk graph and for
+switching; ad-hoc mode takes C(s) and an edge list (node 0 the leader, 1..N the followers).
+The work is :mod:`sim.analysis` (imported on use: it pulls in ``control``, ~1.5 s, which the
+other commands should not pay for); this module parses the arguments and prints.
+:func:`register_figure` adds the same arguments to ``leadfollow figure gain``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING
+
+from sim.commands.common import add_scenario_argument, load_from_args, positive_float, print_json
+from sim.errors import ScenarioError
+from sim.outputs import save_figure
+
+if TYPE_CHECKING:
+    from sim.analysis import GainAnalysis
+
+__all__ = ["add_gain_arguments", "analysis_from_args", "register", "register_figure"]
+
+_AD_HOC = ("num", "den", "edges", "weights", "followers")
+
+
+def add_gain_arguments(p: argparse.ArgumentParser) -> None:
+    """SCENARIO or ``--num/--den/--edges`` (+ ``--weights``, ``--followers``), and ``--k``."""
+    add_scenario_argument(p, nargs="?")
+    g = p.add_argument_group("ad hoc (instead of SCENARIO)")
+    g.add_argument(
+        "--num",
+        metavar="C,..",
+        help="numerator of C(s), highest power first, e.g. 1 (negative first: --num=-1,2)",
+    )
+    g.add_argument("--den", metavar="C,..", help="denominator of C(s), e.g. 1,2,1")
+    g.add_argument(
+        "--edges",
+        metavar="I-J,..",
+        help="undirected edges, node 0 = leader, 1..N followers, e.g. 0-1,1-2,2-3,3-4",
+    )
+    g.add_argument("--weights", metavar="W,..", help="one non-negative weight per edge")
+    g.add_argument(
+        "--followers",
+        type=int,
+        metavar="N",
+        help="number of followers (default: the largest node index; needed for isolated ones)",
+    )
+    p.add_argument(
+        "--k",
+        type=positive_float,
+        metavar="K",
+        help="consensus gain to judge (default: the scenario's control.k; ad hoc: none, "
+        "bounds only)",
+    )
+    p.add_argument(
+        "--no-switching",
+        dest="switching",
+        action="store_false",
+        help="skip the switching certificate (an SDP bisection)",
+    )
+
+
+def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
+    """The :class:`GainAnalysis` the arguments ask for (one-line errors, exit 2)."""
+    from sim.analysis import analyse_edges, analyse_scenario, parse_edges, parse_numbers
+
+    given = [name for name in _AD_HOC if getattr(args, name) is not None]
+    if args.scenario is not None:
+        if given:
+            raise ScenarioError(
+                "SCENARIO",
+                args.scenario,
+                f"either SCENARIO or --num/--den/--edges, not both (got --{given[0]} too)",
+            )
+        return analyse_scenario(load_from_args(args), k=args.k, switching=args.switching)
+    missing = [f"--{name}" for name in ("num", "den", "edges") if getattr(args, name) is None]
+    if missing:
+        raise ScenarioError(
+            "SCENARIO",
+            None,
+            "a scenario, or C(s) and a graph as --num, --den and --edges "
+            f"(missing {', '.join(missing)})",
+        )
+    return analyse_edges(
+        parse_numbers(args.num, "controller.num"),
+        parse_numbers(args.den, "controller.den"),
+        parse_edges(args.edges),
+        k=args.k,
+        weights=None if args.weights is None else parse_numbers(args.weights, "weights"),
+        n_followers=args.followers,
+        switching=args.switching,
+    )
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``gain``."""
+    p = sub.add_parser(
+        "gain",
+        help="SNI test of C(s), the gain bound k*, and whether k is safe under switching",
+        description="Is C(s) strictly negative imaginary, what is k* = GM(C(s)/s) / "
+        "lambda_max(H) on the graph, the bound GM / (N + 1) over every graph, the largest k "
+        "certified for arbitrary switching, and where k stands. Either a SCENARIO (its C(s), "
+        "k and initial disk graph) or --num/--den/--edges.",
+    )
+    add_gain_arguments(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sim.analysis import format_report
+
+    analysis = analysis_from_args(args)
+    if args.json:
+        print_json(analysis.to_dict())
+    else:
+        print(format_report(analysis))
+    return 0
+
+
+def register_figure(kinds: argparse._SubParsersAction) -> None:
+    """Add ``figure gain``: Nyquist plot with the -1/(k lambda) points and pole loci."""
+    p = kinds.add_parser(
+        "gain",
+        help="Nyquist plot of C(jw)/(jw) with -1/(k lambda) marked, closed-loop poles against k",
+    )
+    add_gain_arguments(p)
+    p.add_argument("--out", required=True, metavar="FILE.png")
+    p.set_defaults(func=_figure)
+
+
+def _figure(args: argparse.Namespace) -> int:
+    from sim.figures.gain import gain_figure
+
+    analysis = analysis_from_args(args)
+    save_figure(gain_figure(analysis), args.out, dpi=110)
+    r = analysis.report
+    print(f"{analysis.controller}; lambda_max {r.lambda_max:.6g}; k* {r.k_star:.6g}")
+    print(f"wrote {args.out}")
+    return 0

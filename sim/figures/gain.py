@@ -1,0 +1,199 @@
+"""The gain-analysis figure: Nyquist plot of the per-agent loop and closed-loop poles against k.
+
+Three panels for one :class:`sim.analysis.GainAnalysis`:
+
+(a) the Nyquist curve of ``G(jw) = C(jw)/(jw)`` (solid w > 0, dashed w < 0) with the points
+    ``-1/(k lambda_m)`` for the nonzero eigenvalues of the grounded Laplacian H and the phase
+    crossover ``-1/GM``: mode m is stable iff its point lies left of ``-1/GM`` (k lambda_m < GM),
+    with an inset around the crossover when the points are far apart;
+(b) the closed-loop poles (eigenvalues of :func:`consensus.gain.closed_loop_matrix`) for k on
+    a grid up to ~1.5 k*, coloured by k, with the poles at k* and at k marked;
+(c) the largest real part of those poles against k, with k*, the all-graphs bound, the
+    certified switching k and k marked.
+
+Without a k the points of (a) use :func:`sim.analysis.reference_k`.
+
+Examples
+--------
+>>> from sim.analysis import analyse_edges
+>>> fig = gain_figure(analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False))
+>>> len(fig.axes) >= 3
+True
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from sim.analysis import GainAnalysis, pole_loci, reference_k
+from sim.figures.common import new_figure
+
+__all__ = ["draw_nyquist", "draw_pole_loci", "draw_stability_vs_k", "gain_figure"]
+
+
+def _frequencies(analysis: GainAnalysis, n: int = 4000) -> np.ndarray:
+    c = analysis.controller
+    scales = [abs(z) for z in np.concatenate([np.roots(c.den), np.roots(c.num)]) if abs(z) > 0]
+    wc = analysis.report.crossover_frequency
+    if wc:
+        scales.append(wc)
+    lo, hi = (min(scales), max(scales)) if scales else (1.0, 1.0)
+    return np.logspace(math.log10(lo) - 3, math.log10(hi) + 3, n)
+
+
+def _k_used(analysis: GainAnalysis) -> tuple[float, str]:
+    if analysis.k is not None:
+        return analysis.k, f"k = {analysis.k:g}"
+    kr = reference_k(analysis.report)
+    return kr, f"k = {kr:.3g} (no k given)"
+
+
+def draw_nyquist(ax: Axes, analysis: GainAnalysis) -> None:
+    """Panel (a): ``C(jw)/(jw)`` with ``-1/(k lambda_m)`` and ``-1/GM`` marked."""
+    w = _frequencies(analysis)
+    g = analysis.controller.evaluate(1j * w) / (1j * w)
+    k, klabel = _k_used(analysis)
+    lams = analysis.eigenvalues[analysis.eigenvalues > 0]
+    pts = -1.0 / (k * lams)
+    gm = analysis.report.gain_margin
+    xc = -1.0 / gm if 0 < gm < math.inf else None
+
+    def draw(a: Axes, *, legend: bool) -> None:
+        a.plot(g.real, g.imag, "-", color="tab:blue", lw=1.4, label="C(jw)/(jw), w > 0")
+        a.plot(g.real, -g.imag, "--", color="tab:blue", lw=0.8, alpha=0.6, label="w < 0")
+        a.axhline(0, color="0.6", lw=0.6)
+        a.axvline(0, color="0.6", lw=0.6)
+        if xc is not None:
+            a.plot([xc], [0], "o", mfc="none", mec="tab:red", ms=9, mew=1.5, label="-1/GM")
+        if len(pts):
+            stable = k * lams < gm
+            a.plot(
+                pts[stable],
+                np.zeros(stable.sum()),
+                "x",
+                color="tab:green",
+                ms=8,
+                mew=2,
+                label=f"-1/(k lambda), {klabel}: stable",
+            )
+            if (~stable).any():
+                a.plot(
+                    pts[~stable],
+                    np.zeros((~stable).sum()),
+                    "x",
+                    color="tab:red",
+                    ms=8,
+                    mew=2,
+                    label="-1/(k lambda): unstable",
+                )
+        if legend:
+            a.legend(loc="lower left", fontsize=7)
+
+    draw(ax, legend=True)
+    span_pts = [abs(v) for v in pts] + ([abs(xc)] if xc is not None else [])
+    span = 1.3 * max(span_pts) if span_pts else 2.0
+    ax.set_xlim(-span, 0.35 * span)
+    ax.set_ylim(-1.1 * span, 1.1 * span)  # the upper half holds the inset
+    ax.set_xlabel("Re")
+    ax.set_ylabel("Im")
+    ax.set_title("(a) Nyquist of C(s)/s; mode m stable iff k lambda_m < GM", fontsize=9)
+    if xc is not None and span > 8 * abs(xc):
+        zoom = 3.0 * max(abs(xc), min((abs(v) for v in pts), default=abs(xc)))
+        zoom = min(zoom, 0.5 * span)
+        ins = ax.inset_axes((0.14, 0.62, 0.4, 0.35))
+        draw(ins, legend=False)
+        ins.set_xlim(-zoom, 0.35 * zoom)
+        ins.set_ylim(-0.8 * zoom, 0.5 * zoom)
+        ins.tick_params(labelsize=6)
+        ins.text(0.03, 0.95, "near -1/GM", transform=ins.transAxes, fontsize=7, va="top")
+
+
+def draw_pole_loci(ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.ndarray) -> object:
+    """Panel (b): closed-loop poles over the k grid, coloured by k; returns the scatter."""
+    kk = np.repeat(ks, poles.shape[1])
+    sc = ax.scatter(poles.real.ravel(), poles.imag.ravel(), c=kk, s=4, cmap="viridis", lw=0)
+    r = analysis.report
+    from consensus.gain import closed_loop_matrix
+
+    if 0 < r.k_star < math.inf:
+        at = np.linalg.eigvals(closed_loop_matrix(analysis.controller, analysis.H, r.k_star))
+        ax.plot(
+            at.real,
+            at.imag,
+            "x",
+            color="tab:red",
+            ms=7,
+            mew=1.8,
+            label=f"poles at k* = {r.k_star:.4g}",
+        )
+    if analysis.k is not None:
+        at = np.linalg.eigvals(closed_loop_matrix(analysis.controller, analysis.H, analysis.k))
+        ax.plot(
+            at.real, at.imag, "o", mfc="none", mec="k", ms=6, label=f"poles at k = {analysis.k:g}"
+        )
+    ax.axvline(0, color="0.4", lw=0.8)
+    ax.axhline(0, color="0.8", lw=0.5)
+    ax.set_xlabel("Re s")
+    ax.set_ylabel("Im s")
+    ax.set_title(f"(b) closed-loop poles, 0 < k <= {ks[-1]:.3g}", fontsize=9)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", fontsize=7)
+    return sc
+
+
+def draw_stability_vs_k(
+    ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.ndarray
+) -> None:
+    """Panel (c): max Re(pole) against k with the bounds marked."""
+    r = analysis.report
+    ax.plot(ks, poles.real.max(axis=1), "-", color="tab:blue", lw=1.5, label="max Re(pole)")
+    ax.axhline(0, color="0.4", lw=0.8)
+    marks = [
+        (r.k_star, "tab:red", "-", "k* (this graph)"),
+        (r.k_star_all_graphs, "tab:orange", "--", "GM/(N+1) (all graphs)"),
+        (r.k_certified_switching, "tab:green", ":", "certified switching k"),
+        (analysis.k, "k", "-.", "k"),
+    ]
+    for value, color, style, label in marks:
+        if value is not None and 0 < value <= ks[-1]:
+            ax.axvline(value, color=color, ls=style, lw=1.2, label=f"{label} = {value:.4g}")
+    ax.set_xlim(0, ks[-1])
+    ax.set_xlabel("k")
+    ax.set_ylabel("max Re(pole)")
+    title = "(c) stability against k"
+    if r.unpinned:
+        title += " (H singular: a pole stays at 0)"
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="best", fontsize=7)
+
+
+def gain_figure(analysis: GainAnalysis, *, k_max: float | None = None, n_k: int = 200) -> Figure:
+    """The three panels for one analysis (see the module docstring).
+
+    Parameters
+    ----------
+    analysis : GainAnalysis
+    k_max : float, optional
+        Right end of the k grid (default :func:`sim.analysis.pole_loci`'s, ~1.5 k*).
+    n_k : int
+        Grid size.
+    """
+    fig, axes = new_figure(ncols=3, size=(4.6, 4.4))
+    ks, poles = pole_loci(analysis, k_max=k_max, n=n_k)
+    draw_nyquist(axes[0], analysis)
+    sc = draw_pole_loci(axes[1], analysis, ks, poles)
+    fig.colorbar(sc, ax=axes[1], label="k", shrink=0.8)
+    draw_stability_vs_k(axes[2], analysis, ks, poles)
+    r = analysis.report
+    where = f"scenario {analysis.scenario}" if analysis.scenario else "edge list"
+    fig.suptitle(
+        f"{analysis.controller} ({'SNI' if r.sni else 'not SNI'}), {where}, "
+        f"N = {r.n_followers}, lambda_max = {r.lambda_max:.4g}, GM = {r.gain_margin:.4g}, "
+        f"k* = {r.k_star:.4g}",
+        fontsize=10,
+    )
+    return fig
