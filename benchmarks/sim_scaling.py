@@ -97,14 +97,17 @@ def scenario(n: int, seed: int = 0) -> tuple[State, Params, np.ndarray]:
     return State.pack(x0, pts, nc=params.nc), params, np.array([side, side])
 
 
-def _time_steps(state, params, target, steps, mode):
+def _time_steps(state, params, target, steps, mode, skin=None):
+    skin = SKIN if skin is None else skin
     nb = None
     rebuilds = 0
     times = []
+    cpu = []
     for _ in range(steps):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         if mode == "verlet":
-            new = refresh_candidates(nb, state.x, params.rho, SKIN)
+            new = refresh_candidates(nb, state.x, params.rho, skin)
             rebuilds += new is not nb
             nb = new
 
@@ -115,11 +118,17 @@ def _time_steps(state, params, target, steps, mode):
         check_finite(new_state, 0.0, previous=state, max_step=params.d_b, dt=DT)
         state = new_state
         times.append(time.perf_counter() - t0)
-    return state, np.array(times), rebuilds
+        cpu.append(time.process_time() - c0)
+    return state, np.array(times), np.array(cpu), rebuilds
 
 
 def run(
-    sizes=(4, 100, 1000, 10000), steps=None, repeats=3, modes=("tree", "verlet"), quiet=True
+    sizes=(4, 100, 1000, 10000),
+    steps=None,
+    repeats=3,
+    modes=("tree", "verlet"),
+    quiet=True,
+    skin=SKIN,
 ) -> list[dict]:
     """Time every (size, mode); returns one dict per row (and prints them unless ``quiet``)."""
     rows = []
@@ -129,26 +138,27 @@ def run(
         tree = build_tree(state0.x)
         n_edges = len(tree.query_pairs(RHO, output_type="ndarray"))
         for mode in modes:
-            _time_steps(state0, params, target, 2, mode)  # warm-up
+            _time_steps(state0, params, target, 2, mode, skin)  # warm-up
             best = None
             for _ in range(repeats):
-                _, times, rebuilds = _time_steps(state0, params, target, nsteps, mode)
-                med = float(np.median(times))
-                if best is None or med < best[0]:
-                    best = (med, float(times.min()), rebuilds)
+                _, times, cpu, rebuilds = _time_steps(state0, params, target, nsteps, mode, skin)
+                mean = float(times.mean())  # includes the Verlet rebuilds
+                if best is None or mean < best[0]:
+                    best = (mean, float(np.median(times)), float(cpu.mean()), rebuilds)
             tracemalloc.start()
-            _time_steps(state0, params, target, 1, mode)
+            _time_steps(state0, params, target, 1, mode, skin)
             peak = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
-            med, fastest, rebuilds = best
+            mean, med, cpu_mean, rebuilds = best
             rows.append(
                 dict(
                     n=n,
                     mode=mode,
                     steps=nsteps,
-                    ms_step=med * 1e3,
-                    ms_min=fastest * 1e3,
-                    ns_agent=med / n * 1e9,
+                    ms_step=mean * 1e3,
+                    ms_median=med * 1e3,
+                    ms_cpu=cpu_mean * 1e3,
+                    ns_agent=mean / n * 1e9,
                     edges=n_edges,
                     degree=2 * n_edges / n,
                     rebuilds=rebuilds,
@@ -160,10 +170,17 @@ def run(
     return rows
 
 
+def _graph_time(x: np.ndarray) -> float:
+    t0 = time.perf_counter()
+    build_tree(x).query_pairs(RHO, output_type="ndarray")
+    return time.perf_counter() - t0
+
+
 def _print_row(r: dict) -> None:
     extra = f"  rebuilds {r['rebuilds']:3d}/{r['steps']}" if r["mode"] == "verlet" else ""
     print(
-        f"N={r['n']:6d} {r['mode']:6s} {r['ms_step']:9.3f} ms/step (min {r['ms_min']:8.3f})"
+        f"N={r['n']:6d} {r['mode']:6s} {r['ms_step']:8.3f} ms/step (median {r['ms_median']:7.3f},"
+        f" cpu {r['ms_cpu']:7.3f})"
         f"  {r['ns_agent']:8.1f} ns/agent-step  edges {r['edges']:6d}"
         f" (mean degree {r['degree']:4.1f})  peak {r['peak_mb']:6.1f} MB{extra}"
     )
@@ -175,16 +192,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="timed steps per repeat")
     ap.add_argument("--repeats", type=int, default=3, help="the best median is reported")
     ap.add_argument("--tune-malloc", action="store_true", help="mallopt: keep freed memory")
+    ap.add_argument("--skin", type=float, default=SKIN, help="Verlet skin")
     args = ap.parse_args(argv)
     tuned = tune_malloc() if args.tune_malloc else False
     _, p, _ = scenario(4)
     hint = max_stable_dt_hint(p, 4, max_degree=20, min_separation=1.0)
     print(
         f"RK4 dt={DT} (hint {hint.dt:.4f}, {hint.limiting}); C(s)=1/(0.01s^2+0.2s+1); "
-        f"rho={RHO} d_b={D_B} d_c={D_C} mu={MU}; skin={SKIN}; malloc tuned: {tuned}; "
-        f"median of each repeat, best repeat; numpy {np.__version__}"
+        f"rho={RHO} d_b={D_B} d_c={D_C} mu={MU}; skin={args.skin}; malloc tuned: {tuned}; "
+        f"per step: mean wall time of the best repeat (rebuilds included), its median, "
+        f"mean process CPU time; "
+        f"numpy {np.__version__}"
     )
-    rows = run(args.sizes, args.steps, args.repeats, quiet=False)
+    rows = run(args.sizes, args.steps, args.repeats, quiet=False, skin=args.skin)
     for mode in ("tree", "verlet"):
         by_n = {r["n"]: r["ns_agent"] for r in rows if r["mode"] == mode}
         if 1000 in by_n and 10000 in by_n:
@@ -193,6 +213,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"{mode}: per-agent cost x{growth:.2f} from N=1000 to 10000 "
                 f"(N log N predicts x{math.log(10000) / math.log(1000):.2f})"
             )
+    if 10000 in args.sizes:
+        st, _, _ = scenario(10000)
+        xs = np.ascontiguousarray(st.x)
+        best = min(_graph_time(xs) for _ in range(20))
+        print(f"tree build + query_pairs(rho) alone at N=10000: {best * 1e3:.2f} ms per evaluation")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"max RSS of the process: {rss:.0f} MB")
     return 0

@@ -5,7 +5,8 @@ Positions are ``(N, d)`` float arrays (``d`` = 2 or 3 from the data), the leader
 ``consensus.neighbors``) and the leader links by a boolean mask ``a_i0`` of shape ``(N,)``.
 Nothing here loops over agents in Python; sums over edges are :func:`numpy.bincount` scatters.
 
-Sign convention (``docs/../theory.md``): the follower consensus input is *negative* feedback,
+Sign convention (the project's theory notes): the follower consensus input is *negative*
+feedback,
 
     u_a,i = -k * y_i,    y = C(s) e,    e_i = sum_j a_ij (x_i - x_j) + a_i0 (x_i - x_0),
 
@@ -52,6 +53,7 @@ from consensus.errors import ConsensusInputError
 
 __all__ = [
     "MIN_DISTANCE_FRACTION",
+    "TREE_OBSTACLES",
     "consensus_error",
     "controller_derivative",
     "controller_output",
@@ -340,7 +342,9 @@ def obstacle_repulsion(
     ``measure="surface"`` (default) measures the clearance ``delta = |x - w| - r`` to the
     obstacle's boundary: ``u = mu_c (1/delta - 1/d_c) n / delta`` along the outward normal
     ``n = (x - w)/|x - w|``, active iff ``delta <= d_c``; this is eq. (8) with the distance to
-    the centre replaced by the distance to the boundary. An agent *inside* an obstacle
+    the centre replaced by the distance to the boundary (eq. 8's ``(x - w)/|x - w|^2`` is
+    ``n / |x - w|``, hence ``n / delta`` here, not ``n / delta^2``: only then do the two
+    measures agree for ``r = 0``). An agent *inside* an obstacle
     (``delta <= 0``) is a collision the law failed to prevent: it is pushed outward with the
     large finite magnitude at ``delta = min_distance`` (default ``1e-3 * d_c``) instead of a NaN
     or a sign flip, and the integrator's ``check_finite`` reports the blow-up if it is one. At

@@ -78,6 +78,18 @@ def test_check_finite_passes_and_raises_with_time():
     check_finite(moved, 0.5, previous=s)  # no bound given: not checked
     with pytest.raises(SimulationError, match=r"jumped 3 > 2 in one step at t = 0\.5"):
         check_finite(moved, 0.5, previous=s, max_step=2.0)
+    # per-agent displacement: two agents moving 1.5 each is not one agent moving 2.1
+    s3 = State.pack([0.0, 0.0], [[0.0, 0.0], [5.0, 0.0], [9.0, 0.0]], nc=1)
+    m3 = s3.copy()
+    m3.x[:2, 0] += 1.5
+    check_finite(m3, 0.0, previous=s3, max_step=2.0)
+    m3.x[2] += [1.5, 1.5]
+    with pytest.raises(SimulationError, match=r"jumped 2\.12 > 2"):
+        check_finite(m3, 0.0, previous=s3, max_step=2.0)
+    lead = s3.copy()
+    lead.x0[1] = 2.5
+    with pytest.raises(SimulationError, match=r"jumped 2\.5 > 2"):
+        check_finite(lead, 0.0, previous=s3, max_step=2.0)
     with pytest.raises(SimulationError, match="not finite at t = 2"):
         check_finite(np.array([1.0, np.inf]), 2.0)
 

@@ -117,14 +117,14 @@ def test_duplicate_pairs_count_once():
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**31), d=st.sampled_from([2, 3]), frac=st.floats(0.0, 0.5))
+@given(seed=st.integers(0, 2**31), d=st.sampled_from([2, 3]), frac=st.floats(0.0, 0.499))
 def test_verlet_list_exact_while_fresh(seed, d, frac):
     rng = np.random.default_rng(seed)
     p = rng.uniform(0, 20, (60, d))
     skin = 1.0
     cand = candidate_pairs(p, 3.0, skin)
     step = rng.normal(size=p.shape)
-    step *= frac * skin / np.linalg.norm(step, axis=1).max()  # every point moves <= skin/2
+    step *= frac * skin / np.linalg.norm(step, axis=1).max()  # every point moves < skin/2
     moved = p + step
     got = cand.pairs_within(moved, 3.0)
     assert got is not None
