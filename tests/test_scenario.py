@@ -171,7 +171,7 @@ BAD = [
     (("sim", "dt"), -0.1, "sim.dt", "(0, inf]"),
     (("sim", "duration"), 0.0, "sim.duration", "(0, inf]"),
     (("sim", "integrator"), "rk45", "sim.integrator", "'rk4'"),
-    (("leader", _DELETE), None, "leader", "required"),
+    (("leader", "DELETE"), None, "leader", "required"),
     (("surprise",), {"a": 1}, "surprise", "known key"),
 ]
 
@@ -182,7 +182,7 @@ BAD = [
     ids=[f"{'.'.join(map(str, b[0]))}={b[1]!r}" for b in BAD],
 )
 def test_bad_scenarios(path, value, field, expected):
-    if path[-1] is _DELETE:
+    if path[-1] == "DELETE":
         data = _paper_dict()
         del data[path[0]]
     else:
