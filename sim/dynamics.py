@@ -315,9 +315,13 @@ def rhs(
 
     Notes
     -----
-    Cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); most of the time
-    at large N), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles; no Python
-    loop over agents.
+    Cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the 5
+    ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles (about
+    1.3 ms at N = 10^4); no Python loop over agents. With a fresh Verlet list the tree is
+    skipped. Each call allocates ~1 MB of temporaries at N = 10^4; glibc hands them back to
+    the kernel and page-faults them in again, which costs ~0.5 ms in this VM; setting
+    ``MALLOC_TRIM_THRESHOLD_`` and ``MALLOC_MMAP_THRESHOLD_`` to ~1e9 in the environment (or
+    ``benchmarks/sim_scaling.py --tune-malloc``) avoids that.
     """
     del t
     n, d, nc = state.n, state.dim, state.nc
