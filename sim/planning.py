@@ -13,15 +13,43 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+from planner.errors import PlannerInputError
+from planner.geometry import Workspace
 from planner.ompl_backend import PlannerConfig, PlanningProblem, PlanResult, plan
+from sim.errors import ScenarioError
 from sim.scenario import Scenario
 
-__all__ = ["plan_scenario", "planner_config", "planning_problem"]
+__all__ = ["plan_scenario", "planner_config", "planning_problem", "planning_workspace"]
+
+
+def planning_workspace(scenario: Scenario) -> Workspace:
+    """The workspace the planner sees: every radius grown by ``planner.clearance``."""
+    ws = scenario.workspace
+    margin = scenario.planner.clearance
+    if margin == 0 or ws.n_obstacles == 0:
+        return ws
+    return Workspace(ws.lower, ws.upper, centers=ws.centers, radii=ws.radii + margin)
 
 
 def planning_problem(scenario: Scenario) -> PlanningProblem:
-    """The scenario's workspace, leader start and goal."""
-    return PlanningProblem(scenario.workspace, scenario.leader.start, scenario.leader.goal)
+    """The leader's start and goal in :func:`planning_workspace`.
+
+    Raises
+    ------
+    sim.errors.ScenarioError
+        When the start or goal lies within ``planner.clearance`` of an obstacle.
+    """
+    try:
+        return PlanningProblem(
+            planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
+        )
+    except PlannerInputError as exc:
+        raise ScenarioError(
+            exc.field,
+            exc.value,
+            f"a point farther than planner.clearance = {scenario.planner.clearance:g} from "
+            "every obstacle",
+        ) from None
 
 
 def planner_config(scenario: Scenario, **overrides: Any) -> PlannerConfig:

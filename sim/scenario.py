@@ -88,6 +88,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         "seed": (1, "planner seed (OMPL's RNG is reseeded for every plan)"),
         "goal_tolerance": (0.5, "planner goal region radius; the path is then joined to the goal"),
         "simplify": (False, "shortcut and smooth the path with OMPL's PathSimplifier"),
+        "clearance": (
+            0.0,
+            "margin added to every obstacle radius for planning, so the leader's path keeps "
+            "out of the obstacle repulsion (the exact optimum is for the same margin)",
+        ),
         "neighbors": ("knearest", "RRT* rewiring neighbourhood: 'knearest' or 'radius'"),
         "rewire_factor": (1.1, "OMPL's rewire factor (scales k or the rewiring radius)"),
     },
@@ -117,6 +122,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         "dt": (0.01, "fixed integration step (s)"),
         "duration": (60.0, "simulated time (s)"),
         "integrator": ("rk4", "'rk4' or 'euler'"),
+        "collision_distance": (
+            0.1,
+            "followers closer than this count as a collision (agents are points)",
+        ),
         "arrival_radius": (
             6.0,
             "the group has arrived when every follower is this close to "
@@ -147,6 +156,7 @@ class PlannerSpec:
     seed: int
     goal_tolerance: float
     simplify: bool
+    clearance: float
     neighbors: str
     rewire_factor: float
 
@@ -186,6 +196,7 @@ class SimSpec:
     duration: float
     integrator: str
     arrival_radius: float
+    collision_distance: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -456,6 +467,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         seed=_integer("planner.seed", p["seed"], lo=0),
         goal_tolerance=_number("planner.goal_tolerance", p["goal_tolerance"], lo=0.0, lo_open=True),
         simplify=_boolean("planner.simplify", p["simplify"]),
+        clearance=_number("planner.clearance", p["clearance"], lo=0.0),
         neighbors=_choice("planner.neighbors", p["neighbors"], ("knearest", "radius")),
         rewire_factor=_number("planner.rewire_factor", p["rewire_factor"], lo=0.0, lo_open=True),
     )
@@ -529,6 +541,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         duration=_number("sim.duration", s["duration"], lo=0.0, lo_open=True),
         integrator=_choice("sim.integrator", s["integrator"], ("rk4", "euler")),
         arrival_radius=_number("sim.arrival_radius", s["arrival_radius"], lo=0.0, lo_open=True),
+        collision_distance=_number("sim.collision_distance", s["collision_distance"], lo=0.0),
     )
     if simspec.dt > simspec.duration:
         _fail("sim.dt", simspec.dt, f"a step no longer than sim.duration ({simspec.duration:g})")
