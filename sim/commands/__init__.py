@@ -1,7 +1,7 @@
 """CLI subcommands, one module each; :data:`COMMANDS` is the order shown in ``--help``."""
 
-from sim.commands import figure, gain, plan, scenario
+from sim.commands import bench, figure, gain, plan, scenario, simulate
 
 __all__ = ["COMMANDS"]
 
-COMMANDS = [scenario, plan, gain, figure]
+COMMANDS = [scenario, plan, gain, simulate, figure, bench]
