@@ -1,0 +1,141 @@
+"""``leadfollow simulate SCENARIO``: the full leader-follower run, its data and its figures."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from sim.commands.common import (
+    add_scenario_argument,
+    load_from_args,
+    nonneg_int,
+    positive_float,
+    positive_int,
+    print_json,
+)
+from sim.outputs import ensure_output_dir, save_figure, save_npz, write_json, write_text
+from sim.scenario import dumps_toml, with_overrides
+from sim.simulate import simulate, tty_progress
+
+__all__ = ["register", "write_outputs"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``simulate``."""
+    p = sub.add_parser(
+        "simulate",
+        help="run the leader-follower simulation and write its data and figures",
+        description="Plan the leader's path, check the gain against Theorem 1's bound, integrate "
+        "the followers over the switching rho-graph, and write results.npz, summary.json and "
+        "the figures (snapshots, tracking error, graph) to --out.",
+    )
+    add_scenario_argument(p)
+    p.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
+    p.add_argument("--followers", type=positive_int, metavar="N", help="number of followers")
+    p.add_argument("--seed", type=nonneg_int, metavar="S", help="seed of the followers' spawn")
+    p.add_argument("--duration", type=positive_float, metavar="T", help="simulated seconds")
+    p.add_argument("--dt", type=positive_float, metavar="DT", help="integration step (s)")
+    p.add_argument(
+        "--record-every",
+        type=positive_int,
+        default=1,
+        metavar="K",
+        help="store every K-th step in results.npz (metrics use every step)",
+    )
+    p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4)")
+    p.add_argument(
+        "--no-figures", action="store_true", help="write only results.npz and summary.json"
+    )
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument(
+        "--allow-unstable-gain",
+        action="store_true",
+        help="run even when k is outside the bound (warns)",
+    )
+    p.set_defaults(func=_run)
+
+
+def write_outputs(
+    scenario, result, out: Path, *, figures: bool = True, animate: bool = False
+) -> list[Path]:
+    """Write every output of a run into ``out`` (each file atomically); return the paths."""
+    written = []
+    save_npz(out / "results.npz", **result.arrays())
+    written.append(out / "results.npz")
+    write_json(out / "summary.json", result.summary.to_dict())
+    written.append(out / "summary.json")
+    write_text(out / "scenario.toml", dumps_toml(scenario.to_dict()))
+    written.append(out / "scenario.toml")
+    if figures:
+        from sim.figures.run import graph_figure, snapshots_figure, tracking_error_figure
+
+        for name, fig in (
+            ("snapshots.png", snapshots_figure(scenario, result)),
+            ("tracking_error.png", tracking_error_figure(result)),
+            ("graph.png", graph_figure(result)),
+        ):
+            save_figure(fig, out / name, dpi=110)
+            written.append(out / name)
+    if animate:
+        from sim.figures.run import save_animation
+
+        written += save_animation(scenario, result, out / "animation.gif")
+    return written
+
+
+def _run(args: argparse.Namespace) -> int:
+    sc = load_from_args(args)
+    overrides = {
+        "followers.count": args.followers,
+        "followers.seed": args.seed,
+        "sim.duration": args.duration,
+        "sim.dt": args.dt,
+    }
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if overrides:
+        sc = with_overrides(sc, overrides)
+    out = ensure_output_dir(args.out or Path("out") / sc.name)
+    progress = None if args.json else tty_progress(f"simulate {sc.name}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        result = simulate(
+            sc,
+            allow_unstable_gain=args.allow_unstable_gain,
+            record_every=args.record_every,
+            progress=progress,
+        )
+    for w in caught:
+        print(f"leadfollow simulate: warning: {w.message}", file=sys.stderr)
+    written = write_outputs(sc, result, out, figures=not args.no_figures, animate=args.animate)
+    s = result.summary
+    if args.json:
+        print_json(s.to_dict())
+        return 0
+    arrival = (
+        f"{s.arrival_time:.2f} s (paper: {s.paper_arrival_time:g} s)"
+        if s.arrived
+        else f"not within {s.duration:g} s (farthest follower {s.final_goal_distance:.2f} "
+        "from the goal)"
+    )
+    gap = f", gap {100 * s.gap:+.2f} % to the exact optimum" if s.gap is not None else ""
+    print(
+        f"scenario      {sc.name}: {s.n_followers} followers, {s.dim}-D, {s.integrator} "
+        f"dt = {s.dt:g} s, {s.steps} steps"
+    )
+    print(f"leader path   {s.waypoints} waypoints, length {s.path_length:.2f}{gap}")
+    print(
+        f"gain          k = {s.k:g}: bound GM/(N+1) = {s.k_star_all_graphs:.4g}, "
+        f"certified switching {s.k_certified_switching:.4g}"
+        + ("" if s.gain_ok else "  (OUTSIDE: run allowed by --allow-unstable-gain)")
+    )
+    print(f"arrival       {arrival}")
+    print(
+        f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
+        f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps"
+    )
+    print(f"tracking      final max |x_i - x_0| = {s.final_tracking_error:.3f}")
+    print(f"wall time     {s.wall_seconds:.1f} s")
+    print(f"wrote         {out}/: " + ", ".join(p.name for p in written))
+    return 0

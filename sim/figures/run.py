@@ -1,0 +1,186 @@
+"""Figures of a simulation run: the paper's Fig. 2 (snapshots) and Fig. 3 (tracking error),
+the switching graph over time, and an animation.
+
+Examples
+--------
+>>> from sim.scenario import load_scenario, with_overrides
+>>> from sim.simulate import simulate
+>>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
+...                                               "planner.iterations": 1500})
+>>> res = simulate(sc)
+>>> fig = snapshots_figure(sc, res)
+>>> len(fig.axes)
+4
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from sim.figures.common import as_xy, draw_workspace, new_figure
+from sim.outputs import atomic_path
+from sim.scenario import Scenario
+from sim.simulate import SimulationResult
+
+__all__ = ["graph_figure", "save_animation", "snapshots_figure", "tracking_error_figure"]
+
+_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+
+
+def _snapshot_rows(res: SimulationResult, times: Sequence[float] | None, n: int) -> list[int]:
+    if times is None:
+        end = res.summary.arrival_time or float(res.t[-1])
+        times = np.linspace(0.0, min(float(res.t[-1]), end + 2.0), n)
+    return [int(np.argmin(np.abs(res.t - t))) for t in times]
+
+
+def snapshots_figure(
+    scenario: Scenario,
+    res: SimulationResult,
+    times: Sequence[float] | None = None,
+    panels: int = 4,
+) -> Figure:
+    """Fig. 2: the group at several times over the obstacles and the leader's path.
+
+    Each panel shows the trails so far (thin), the followers (dots), the leader (star) and its
+    communication disk of radius rho.
+    """
+    rows = _snapshot_rows(res, times, panels)
+    fig, axes = new_figure(ncols=len(rows), size=(3.6, 3.8))
+    axes = np.atleast_1d(axes)
+    n = res.positions.shape[1] - 1
+    many = n > len(_COLORS)
+    for ax, r in zip(axes, rows, strict=True):
+        draw_workspace(ax, scenario.workspace)
+        ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6, label="RRT* path")
+        trail = res.positions[: r + 1]
+        if not many:
+            for i in range(1, n + 1):
+                ax.plot(*as_xy(trail[:, i]), "-", lw=0.6, color=_COLORS[(i - 1) % len(_COLORS)])
+        ax.plot(*as_xy(trail[:, 0]), "-", lw=0.8, color="k")
+        x = res.positions[r]
+        ax.scatter(
+            *as_xy(x[1:]),
+            s=8 if many else 18,
+            zorder=5,
+            c="tab:blue" if many else list(_COLORS[:n]),
+        )
+        ax.plot(x[0, 0], x[0, 1], "*", color="k", ms=10, zorder=6, label="leader")
+        ax.add_patch(
+            Circle((x[0, 0], x[0, 1]), scenario.control.rho, fill=False, ls=":", color="0.3")
+        )
+        ax.set_title(f"t = {res.t[r]:.1f} s", fontsize=10)
+    axes[0].legend(loc="upper left", fontsize=7)
+    s = res.summary
+    arrival = f"arrived at {s.arrival_time:.1f} s" if s.arrived else "did not arrive"
+    fig.suptitle(f"{scenario.name}: {n} followers, {arrival} (paper: {s.paper_arrival_time:g} s)")
+    return fig
+
+
+def tracking_error_figure(res: SimulationResult) -> Figure:
+    """Fig. 3: each follower's distance to the leader, and the leader's distance to its target."""
+    fig, (ax1, ax2) = new_figure(ncols=2, size=(5.0, 3.6))
+    d = np.linalg.norm(res.positions[:, 1:] - res.positions[:, :1], axis=2)
+    n = d.shape[1]
+    if n <= 12:
+        for i in range(n):
+            ax1.plot(
+                res.t, d[:, i], lw=1, label=f"follower {i + 1}", color=_COLORS[i % len(_COLORS)]
+            )
+        ax1.legend(fontsize=7)
+    else:
+        q = np.percentile(d, [10, 50, 90], axis=1)
+        ax1.fill_between(res.t, q[0], q[2], alpha=0.3, label="10-90 %")
+        ax1.plot(res.t, q[1], lw=1.2, label="median")
+        ax1.legend(fontsize=7)
+    ax1.set_xlabel("t (s)")
+    ax1.set_ylabel("|x_i - x_0|")
+    ax1.set_title("follower tracking error")
+    targets = res.waypoints[res.targets]
+    ax2.plot(res.t, np.linalg.norm(res.positions[:, 0] - targets, axis=1), color="k", lw=1)
+    goal = res.waypoints[-1]
+    ax2.plot(
+        res.t,
+        np.linalg.norm(res.positions[:, 0] - goal, axis=1),
+        color="tab:red",
+        lw=1,
+        label="leader to goal",
+    )
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("distance")
+    ax2.set_title("leader to current waypoint (black)")
+    ax2.legend(fontsize=7)
+    if res.summary.arrived:
+        for ax in (ax1, ax2):
+            ax.axvline(res.summary.arrival_time, color="0.5", ls="--", lw=0.8)
+    return fig
+
+
+def graph_figure(res: SimulationResult) -> Figure:
+    """The switching graph: follower edges, leader links and followers reaching the leader."""
+    fig, (ax1, ax2) = new_figure(ncols=2, size=(5.0, 3.4))
+    n = res.positions.shape[1] - 1
+    ax1.step(res.t, res.edges, where="post", lw=1, label="follower-follower edges")
+    ax1.step(res.t, res.leader_links, where="post", lw=1, label="leader links")
+    ax1.set_xlabel("t (s)")
+    ax1.set_ylabel("count")
+    ax1.legend(fontsize=7)
+    ax1.set_title("edges of the rho-disk graph")
+    ax2.step(res.t, res.reachable, where="post", lw=1.2, color="tab:green")
+    ax2.axhline(n, color="0.5", ls="--", lw=0.8)
+    ax2.set_ylim(-0.5, n + 0.5)
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("followers with a path to the leader")
+    ax2.set_title(f"connectivity ({n} followers)")
+    return fig
+
+
+def save_animation(
+    scenario: Scenario,
+    res: SimulationResult,
+    path: str | Path,
+    *,
+    fps: int = 20,
+    seconds_per_second: float = 4.0,
+) -> list[Path]:
+    """Write ``animation.gif`` (Pillow) and, when ffmpeg is available, ``animation.mp4``.
+
+    Returns the files written. Frames are sampled so that one second of animation shows
+    ``seconds_per_second`` simulated seconds.
+    """
+    from matplotlib import animation
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig, ax = new_figure(size=(5.0, 5.0))
+    FigureCanvasAgg(fig)
+    draw_workspace(ax, scenario.workspace)
+    ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6)
+    pts = ax.scatter(*as_xy(res.positions[0, 1:]), s=14, zorder=5)
+    (lead,) = ax.plot(*as_xy(res.positions[0, :1]), "*", color="k", ms=10, zorder=6)
+    title = ax.set_title("t = 0.0 s")
+    dt_rec = float(res.t[1] - res.t[0]) if len(res.t) > 1 else 1.0
+    stride = max(1, round(seconds_per_second / (fps * dt_rec)))
+    frames = list(range(0, len(res.t), stride))
+
+    def update(k: int):
+        pts.set_offsets(res.positions[k, 1:, :2])
+        lead.set_data([res.positions[k, 0, 0]], [res.positions[k, 0, 1]])
+        title.set_text(f"t = {res.t[k]:.1f} s")
+        return pts, lead, title
+
+    anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
+    out = Path(path)
+    written = []
+    with atomic_path(out.with_suffix(".gif")) as tmp:
+        anim.save(tmp, writer=animation.PillowWriter(fps=fps), dpi=72)
+    written.append(out.with_suffix(".gif"))
+    if animation.FFMpegWriter.isAvailable():
+        with atomic_path(out.with_suffix(".mp4")) as tmp:
+            anim.save(tmp, writer=animation.FFMpegWriter(fps=fps))
+        written.append(out.with_suffix(".mp4"))
+    return written
