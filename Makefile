@@ -13,7 +13,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/leadfollow gain paper
+	MPLBACKEND=Agg $(BIN)/leadfollow figure paths paper --out out/paper/paths.png
 	MPLBACKEND=Agg $(BIN)/leadfollow simulate paper --out out/paper
+	@echo "figures: out/paper/paths.png (Fig. 1), out/paper/snapshots.png (Fig. 2), out/paper/tracking_error.png (Fig. 3), out/paper/graph.png"
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n 2 --dist loadgroup

@@ -49,10 +49,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def plan_summary(result, scenario_name: str) -> dict:
-    """The JSON object of ``plan --json``."""
+def plan_summary(result, scenario) -> dict:
+    """The JSON object of ``plan --json``.
+
+    ``clearance`` is the path's distance to the real obstacle surfaces; the planner kept
+    ``planner_clearance`` (``planner.clearance``) more than that to its inflated obstacles.
+    """
+    ws = scenario.workspace
+    physical = float(ws.path_clearance(result.waypoints).min()) if ws.n_obstacles else None
     return {
-        "scenario": scenario_name,
+        "scenario": scenario.name,
         "planner": result.planner,
         "seed": result.seed,
         "iterations": result.iterations,
@@ -62,7 +68,8 @@ def plan_summary(result, scenario_name: str) -> dict:
         "optimal_length": result.optimal_length,
         "gap": result.gap,
         "simplified": result.simplified,
-        "clearance": result.clearance,
+        "clearance": physical,
+        "planner_clearance": scenario.planner.clearance,
         "n_vertices": result.n_vertices,
         "waypoints": result.waypoints.tolist(),
     }
@@ -81,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
         simplify=args.simplify,
         record_tree=bool(args.plot),
     )
-    summary = plan_summary(result, sc.name)
+    summary = plan_summary(result, sc)
     if args.out:
         write_json(args.out, summary)
     if args.plot:
@@ -102,9 +109,12 @@ def _run(args: argparse.Namespace) -> int:
     print(f"length       {result.length:.3f}  ({gap})")
     if result.simplified:
         print(f"             {result.raw_length:.3f} before simplification")
+    size = "n/a" if result.n_vertices is None else result.n_vertices
+    margin = f" (planned around radii + {sc.planner.clearance:g})" if sc.planner.clearance else ""
+    clear = "inf" if summary["clearance"] is None else f"{summary['clearance']:.3g}"
     print(
-        f"waypoints    {len(result.waypoints)}, tree size {result.n_vertices}, "
-        f"clearance {result.clearance:.3g}"
+        f"waypoints    {len(result.waypoints)}, tree size {size}, clearance {clear} to the "
+        f"obstacles{margin}"
     )
     for name in ("out", "plot"):
         if getattr(args, name):
