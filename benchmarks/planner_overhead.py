@@ -63,10 +63,14 @@ def main() -> None:
         base.append(solve_time(sc.workspace, sc.leader.start, sc.leader.goal, cfg, False)[0])
     mo, mb = statistics.median(ours), statistics.median(base)
     print(f"scenario {args.scenario}: RRT*, {args.iterations} iterations, {args.runs} seeds")
-    print(f"  exact checker + exact motion validator : median {mo:.3f} s  "
-          f"(min {min(ours):.3f}, max {max(ours):.3f})")
-    print(f"  AllValidStateValidityChecker (baseline): median {mb:.3f} s  "
-          f"(min {min(base):.3f}, max {max(base):.3f})")
+    print(
+        f"  exact checker + exact motion validator : median {mo:.3f} s  "
+        f"(min {min(ours):.3f}, max {max(ours):.3f})"
+    )
+    print(
+        f"  AllValidStateValidityChecker (baseline): median {mb:.3f} s  "
+        f"(min {min(base):.3f}, max {max(base):.3f})"
+    )
     print(f"  ratio ours / baseline: {mo / mb:.2f}x  (target <= 1.5x)")
 
 

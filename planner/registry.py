@@ -57,9 +57,10 @@ class PlannerInfo:
         Whether ``planner.range`` (the paper's epsilon) applies.
     description : str
     planner_data : bool
-        Whether ``getPlannerData`` is safe to call. In the OMPL 2.0.1 bindings BIT*'s leaves
-        a C++ reference cycle that keeps the SpaceInformation (and our Python checkers) alive
-        until exit, where nanobind reports them as leaked; so its tree is not read.
+        Whether ``getPlannerData`` is safe to call. BIT*'s keeps its samples in a
+        function-``static`` set (``ImplicitGraph::getGraphAsPlannerData``); they hold the
+        SpaceInformation and so our Python checkers alive until exit, where nanobind reports
+        them as leaked. So BIT*'s tree is not read (``n_vertices`` is None).
     """
 
     name: str
