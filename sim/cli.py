@@ -8,6 +8,7 @@ interrupted.
 Examples
 --------
 >>> main(["scenario", "list"])  # doctest: +ELLIPSIS
+maze ...
 paper ...
 0
 """

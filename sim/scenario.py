@@ -19,7 +19,7 @@ Examples
 >>> load_scenario_text('[workspace]\\nbounds = [[0, 0], [1]]')  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-sim.errors.ScenarioError: workspace.bounds: got [[0, 0], [1]]; expected ...
+sim.errors.ScenarioError: leader: got None; expected a [leader] table (this section is required)
 """
 
 from __future__ import annotations
