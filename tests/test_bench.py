@@ -49,9 +49,12 @@ OMPL_TABLES = {"experiments", "plannerConfigs", "runs", "progress"}
 
 @pytest.fixture(scope="module")
 def timed(tmp_path_factory):
-    """Time-budget benchmark on the paper map: 3 planners x 2 runs x 0.2 s."""
+    """Time-budget benchmark on the paper map: 3 planners x 2 runs x 1 s.
+
+    1 s, not less: the tests assert every run solves, and on a loaded 2-core machine (CI runs
+    two test workers) 0.2 s was not always enough for RRT*'s first solution."""
     out = tmp_path_factory.mktemp("bench-time")
-    return run_benchmark("paper", planners=TIME_PLANNERS, runs=2, time_limit=0.2, out=out)
+    return run_benchmark("paper", planners=TIME_PLANNERS, runs=2, time_limit=1.0, out=out)
 
 
 @pytest.fixture(scope="module")
