@@ -1,7 +1,7 @@
 """CLI subcommands, one module each; :data:`COMMANDS` is the order shown in ``--help``."""
 
-from sim.commands import bench, figure, gain, plan, scenario, simulate
+from sim.commands import bench, figure, gain, plan, scenario, simulate, sweep
 
 __all__ = ["COMMANDS"]
 
-COMMANDS = [scenario, plan, gain, simulate, figure, bench]
+COMMANDS = [scenario, plan, gain, simulate, sweep, figure, bench]

@@ -1,0 +1,111 @@
+"""Sweep throughput: runs per second with 1 and 2 local worker processes and on a Dask
+LocalCluster (2 single-threaded worker processes), and the 2-worker speedup over 1.
+
+The sweep is the paper scenario with ``control.k`` in {1, 1.5} times ``--seeds`` seeds, each
+run ``--duration`` simulated seconds (RK4, dt = 0.01) on one shared leader path
+(``planner.iterations`` 1500). Two rates are printed per configuration:
+
+* ``runs/s``       — runs finished / time from the first run submitted to the last finished
+  (after the pool is up, every worker has imported the stack and the path is planned);
+* ``runs/s total`` — runs finished / the whole call (pool or cluster start-up included).
+
+Other processes on the machine take CPU time from the workers; the load average before and
+after each configuration is printed so a contended measurement can be recognised.
+
+Run ``python benchmarks/sweep_scaling.py [--seeds 20] [--duration 2] [--no-dask]``.
+
+Examples
+--------
+>>> rows = run(seeds=1, duration=0.05, configs=(("local", 1),))
+>>> rows[0]["runs"]
+2
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sim.scenario import load_scenario, with_overrides
+from sim.sweep import build_sweep, have_dask, run_sweep
+
+CONFIGS = (("local", 1), ("local", 2), ("dask", 2))
+
+
+def run(
+    *, seeds: int = 20, duration: float = 2.0, configs=CONFIGS, iterations: int = 1500
+) -> list[dict]:
+    """One sweep per configuration (fresh output directory each); returns one row each."""
+    base = with_overrides(
+        load_scenario("paper"), {"sim.duration": duration, "planner.iterations": iterations}
+    )
+    sweep = build_sweep(base, ["control.k=1,1.5"], seeds=seeds)
+    rows = []
+    for kind, workers in configs:
+        with tempfile.TemporaryDirectory(prefix="sweep-bench-") as out:
+            load0 = os.getloadavg()[0]
+            rep = run_sweep(
+                sweep, out, workers=workers, scheduler="local" if kind == "dask" else None
+            )
+            load1 = os.getloadavg()[0]
+        rows.append(
+            {
+                "config": f"{kind} x{workers}",
+                "runs": rep.ran,
+                "failed": rep.failed,
+                "run_seconds": rep.run_seconds,
+                "startup_seconds": rep.startup_seconds,
+                "seconds": rep.seconds,
+                "runs_per_second": rep.runs_per_second,
+                "runs_per_second_total": rep.ran / rep.seconds,
+                "load_before": load0,
+                "load_after": load1,
+            }
+        )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=20, help="seeds per k value (2 k values)")
+    ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
+    ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
+    args = ap.parse_args(argv)
+    configs = [c for c in CONFIGS if not (c[0] == "dask" and (args.no_dask or not have_dask()))]
+    if len(configs) < len(CONFIGS) and not args.no_dask:
+        print("dask.distributed not installed: skipping the LocalCluster (leadfollow[dask])")
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(
+        f"paper scenario, 2 k values x {args.seeds} seeds = {2 * args.seeds} runs of "
+        f"{args.duration:g} s (dt 0.01, RK4), one shared path; {cpus} CPUs"
+    )
+    rows = run(seeds=args.seeds, duration=args.duration, configs=configs)
+    print(
+        f"{'config':<9} {'runs':>5} {'runs/s':>7} {'run s':>7} {'startup s':>9} "
+        f"{'total s':>8} {'runs/s total':>12} {'load before/after':>18}"
+    )
+    for r in rows:
+        print(
+            f"{r['config']:<9} {r['runs']:>5} {r['runs_per_second']:>7.2f} "
+            f"{r['run_seconds']:>7.1f} {r['startup_seconds']:>9.1f} {r['seconds']:>8.1f} "
+            f"{r['runs_per_second_total']:>12.2f} "
+            f"{r['load_before']:>8.2f} / {r['load_after']:<7.2f}"
+        )
+    by = {r["config"]: r for r in rows}
+    if "local x1" in by and "local x2" in by:
+        one, two = by["local x1"], by["local x2"]
+        print(
+            f"2-worker speedup over 1: {two['runs_per_second'] / one['runs_per_second']:.2f}x "
+            f"(runs/s), {two['runs_per_second_total'] / one['runs_per_second_total']:.2f}x "
+            "(including start-up); target >= 1.8x"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""``leadfollow sweep SCENARIO --set KEY=VALUES ... [--seeds N]``: parameter sweeps and Monte
+Carlo studies on a local process pool or a Dask cluster. See :mod:`sim.sweep`.
+
+Examples
+--------
+>>> import argparse
+>>> sub = argparse.ArgumentParser().add_subparsers()
+>>> register(sub)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sim.commands.common import (
+    add_scenario_argument,
+    load_from_args,
+    positive_float,
+    positive_int,
+    print_json,
+)
+from sim.outputs import save_figure
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``sweep``."""
+    p = sub.add_parser(
+        "sweep",
+        help="parameter sweeps and Monte Carlo studies (local processes or a Dask cluster)",
+        description="Run the cartesian product of the --set values times the seeds, each a "
+        "full simulation (runs with k outside the gain bound are simulated and record "
+        "k/k*). The leader's path is planned once per distinct planning input and shared. "
+        "Writes DIR/runs.jsonl (journal, one line per finished run), DIR/runs.parquet (or "
+        "runs.csv without pyarrow) and DIR/sweep.png; rerunning the same command resumes.",
+    )
+    add_scenario_argument(p)
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUES",
+        help="a scenario key and its values: start:stop:count (inclusive) or a,b,c; repeat "
+        "for a cartesian product",
+    )
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        metavar="N",
+        help="seeds 0..N-1 per combination (followers.seed; default: the scenario's seed)",
+    )
+    p.add_argument(
+        "--plan",
+        choices=("shared", "per-seed"),
+        default="shared",
+        help="shared: one leader path per distinct planning input (default); per-seed: the "
+        "seed also sets planner.seed",
+    )
+    p.add_argument("--out", metavar="DIR", help="output directory (default: out/sweep-NAME)")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        metavar="W",
+        help="local processes, or LocalCluster workers (default: the CPUs available)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on Dask: 'local' starts a LocalCluster, tcp://host:port uses a running "
+        "scheduler (pip install 'leadfollow[dask]')",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=positive_float,
+        default=5.0,
+        metavar="S",
+        help="seconds to reach the scheduler (default 5)",
+    )
+    p.add_argument("--no-figure", action="store_true", help="do not draw DIR/sweep.png")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sim.sweep import build_sweep, read_journal, run_sweep, table_rows
+
+    base = load_from_args(args)
+    sweep = build_sweep(base, args.sets, seeds=args.seeds, plan=args.plan)
+    out = Path(args.out) if args.out else Path("out") / f"sweep-{base.name}"
+    say = None if args.json else print
+    if say:
+        axes = (
+            ", ".join(
+                f"{a.key}: {len(a.values)} values"
+                if len(a.values) > 1
+                else f"{a.key} = {a.values[0]!r}"
+                for a in sweep.axes
+            )
+            or "no keys"
+        )
+        seeds = f"{len(sweep.seeds)} seeds" if sweep.seeded else f"seed {sweep.seeds[0]}"
+        say(f"sweep {base.name}: {axes}; {seeds}; {sweep.n_runs} runs")
+    report = run_sweep(
+        sweep,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        connect_timeout=args.connect_timeout,
+        progress=sys.stderr.isatty() and not args.json,
+        log=say,
+    )
+    figure = None
+    if not args.no_figure and report.rows:
+        from sim.figures.sweep import sweep_figure
+
+        order = {r.run_id: r.index for r in sweep.runs}
+        rows = table_rows(read_journal(report.out), sweep.keys, order)
+        figure = report.out / "sweep.png"
+        save_figure(
+            sweep_figure(rows, sweep.keys, title=f"{base.name}: {report.rows} runs"),
+            figure,
+            dpi=110,
+        )
+    if args.json:
+        data = report.to_dict()
+        data.update(
+            scenario=base.name,
+            keys=list(sweep.keys),
+            seeds=len(sweep.seeds),
+            seeded=sweep.seeded,
+            plan_mode=sweep.plan,
+            figure=str(figure) if figure else None,
+        )
+        print_json(data)
+        return 0
+    if report.ran:
+        print(
+            f"done: {report.ran} runs in {report.run_seconds:.1f} s "
+            f"({report.runs_per_second:.2f} runs/s; start-up {report.startup_seconds:.1f} s, "
+            f"total {report.seconds:.1f} s)"
+        )
+    ok = report.n_runs - report.failed
+    print(f"results: {report.n_runs} runs of this sweep, {ok} ok, {report.failed} failed")
+    fmt = "Parquet" if report.table_format == "parquet" else "CSV (pyarrow not installed)"
+    print(f"wrote {report.table} ({report.rows} rows, {fmt})")
+    if figure:
+        print(f"wrote {figure}")
+    return 0
