@@ -15,14 +15,26 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
 from planner.ompl_backend import PlanResult
 from planner.optimal import shortest_path
 from sim.figures.common import as_xy, draw_workspace, new_figure
-from sim.planning import plan_scenario
+from sim.planning import plan_scenario, planning_workspace
 from sim.scenario import Scenario
 
 __all__ = ["PathsFigure", "draw_plan", "paths_figure"]
+
+
+def _draw(ax, scenario: Scenario) -> None:
+    """The obstacles, and (dotted) the radii grown by ``planner.clearance`` that the planner
+    and the exact optimum avoid."""
+    draw_workspace(ax, scenario.workspace)
+    margin = scenario.planner.clearance
+    if margin:
+        ws = scenario.workspace
+        for c, r in zip(ws.centers, ws.radii, strict=True):
+            ax.add_patch(Circle((c[0], c[1]), r + margin, fill=False, ls=":", color="0.35"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,7 +59,9 @@ def paths_figure(
         for n in budgets
     )
     try:
-        opt = shortest_path(scenario.workspace, scenario.leader.start, scenario.leader.goal)
+        opt = shortest_path(
+            planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
+        )
         opt_pts, opt_len = (opt.waypoints, opt.length) if opt.exact else (None, None)
     except NotImplementedError:
         opt_pts, opt_len = None, None
@@ -55,7 +69,7 @@ def paths_figure(
     axes = np.atleast_1d(axes)
     letters = "abcdefghij"
     for i, (ax, res) in enumerate(zip(axes, results, strict=True)):
-        draw_workspace(ax, scenario.workspace)
+        _draw(ax, scenario)
         if len(res.tree):
             ax.add_collection(
                 LineCollection(res.tree[:, :, :2], colors="0.75", linewidths=0.4, zorder=2)
@@ -90,11 +104,13 @@ def paths_figure(
 def draw_plan(scenario: Scenario, result: PlanResult) -> Figure:
     """One panel: the obstacles, the planner's tree (if recorded), its path and the optimum."""
     fig, ax = new_figure(size=(5.5, 5.5))
-    draw_workspace(ax, scenario.workspace)
+    _draw(ax, scenario)
     if len(result.tree):
         ax.add_collection(LineCollection(result.tree[:, :, :2], colors="0.8", linewidths=0.4))
     if scenario.dim == 2:
-        opt = shortest_path(scenario.workspace, scenario.leader.start, scenario.leader.goal)
+        opt = shortest_path(
+            planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
+        )
         ax.plot(*as_xy(opt.waypoints), "k--", lw=1.2, label=f"exact optimum {opt.length:.2f}")
     ax.plot(
         *as_xy(result.waypoints),
