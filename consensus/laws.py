@@ -4,6 +4,8 @@ Positions are ``(N, d)`` float arrays (``d`` = 2 or 3 from the data), the leader
 ``(d,)``, an undirected graph is given by its edge list ``pairs = (i, j)`` with ``i < j`` (see
 ``consensus.neighbors``) and the leader links by a boolean mask ``a_i0`` of shape ``(N,)``.
 Nothing here loops over agents in Python; sums over edges are :func:`numpy.bincount` scatters.
+For large groups ``consensus.kernels`` computes the same laws with compiled (numba) loops;
+:func:`kernels_for` is the switch (:data:`COMPILED_MIN_AGENTS`).
 
 Sign convention (the project's theory notes): the follower consensus input is *negative*
 feedback,
@@ -43,6 +45,8 @@ Examples
 
 from __future__ import annotations
 
+import functools
+from types import ModuleType
 from typing import Literal
 
 import numpy as np
@@ -52,11 +56,14 @@ from scipy.spatial import cKDTree
 from consensus.errors import ConsensusInputError
 
 __all__ = [
+    "COMPILED_MIN_AGENTS",
     "MIN_DISTANCE_FRACTION",
     "TREE_OBSTACLES",
+    "compiled_kernels",
     "consensus_error",
     "controller_derivative",
     "controller_output",
+    "kernels_for",
     "leader_control",
     "obstacle_repulsion",
     "obstacle_repulsion_sum",
@@ -74,7 +81,58 @@ MIN_DISTANCE_FRACTION = 1e-3
 #: Above this many obstacles, obstacle repulsion uses a KD-tree instead of an (N, M) broadcast.
 TREE_OBSTACLES = 32
 
+#: From this many agents on, ``backend="auto"`` uses the compiled kernels of
+#: ``consensus.kernels`` (numba). They are faster per call at every size (an RK4 step with a
+#: Verlet list, ``benchmarks/sim_scaling.py``: 0.34 vs 1.3 ms for 4 followers, 0.6 vs 2.0 ms
+#: for 1000, 3.4 vs 12 ms for 10 000), but the first use in a process costs about 0.5 s of CPU
+#: with a warm cache (importing numba, loading the machine code), and with a cold one about
+#: 2 s more per dimension (cell list) and per (dimension, controller order) (closed loop),
+#: which small groups - the paper run, the test suite's many short runs - need not pay.
+COMPILED_MIN_AGENTS = 500
+
+Backend = Literal["auto", "numpy", "numba"]
+
 Array = NDArray[np.float64]
+
+
+@functools.cache
+def compiled_kernels() -> ModuleType | None:
+    """The ``consensus.kernels`` module (imported on first use), or ``None`` without numba.
+
+    Examples
+    --------
+    >>> k = compiled_kernels()
+    >>> k is None or hasattr(k, "cell_pairs")
+    True
+    """
+    try:
+        from consensus import kernels
+    except ImportError:
+        return None
+    return kernels
+
+
+def kernels_for(n: int, backend: str = "auto") -> ModuleType | None:
+    """The compiled kernels if ``backend`` selects them for ``n`` agents, else ``None`` (NumPy).
+
+    ``"numpy"`` never, ``"numba"`` always (``ImportError`` without numba), ``"auto"`` from
+    :data:`COMPILED_MIN_AGENTS` agents on when numba is importable. The choice depends on
+    ``n`` and the installation only, so a run takes the same path at every step.
+
+    Examples
+    --------
+    >>> kernels_for(10, "auto") is None, kernels_for(10**6, "numpy") is None
+    (True, True)
+    """
+    if backend == "numpy":
+        return None
+    if backend == "numba":
+        from consensus import kernels
+
+        return kernels
+    if backend != "auto":
+        raise ConsensusInputError("backend", backend, "'auto', 'numpy' or 'numba'")
+    return compiled_kernels() if n >= COMPILED_MIN_AGENTS else None
 
 
 def _positions(x: ArrayLike, name: str = "x") -> Array:

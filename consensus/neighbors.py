@@ -1,8 +1,10 @@
 """Sparse radius graphs for many agents: neighbour pairs, leader links, adjacency, statistics.
 
-Everything is O(N log N) through :class:`scipy.spatial.cKDTree` and :mod:`scipy.sparse`;
-nothing builds an ``(N, N)`` dense array, so ten thousand agents are cheap. The dense, small-
-graph counterpart (Laplacians, eigenvalues) lives in ``consensus.graph``.
+Everything is O(N log N) through :class:`scipy.spatial.cKDTree` and :mod:`scipy.sparse`, or
+O(N) through the compiled cell list of ``consensus.kernels`` for large ``N`` (see
+:func:`radius_pairs`); nothing builds an ``(N, N)`` dense array, so ten thousand agents are
+cheap. The dense, small-graph counterpart (Laplacians, eigenvalues) lives in
+``consensus.graph``.
 
 Conventions: points are ``(n, d)`` float arrays (``d`` is 2 or 3, taken from the data); a pair
 ``(i, j)`` always has ``i < j`` and means the undirected edge ``a_ij = a_ji = 1``; distances are
@@ -25,7 +27,7 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,6 +36,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from consensus.errors import ConsensusInputError
+from consensus.laws import kernels_for
 
 __all__ = [
     "CandidatePairs",
@@ -93,7 +96,13 @@ def build_tree(points: NDArray[np.float64]) -> cKDTree:
     return cKDTree(points, leafsize=LEAFSIZE, balanced_tree=False, compact_nodes=False)
 
 
-def radius_pairs(points: ArrayLike, r: float, *, tree: cKDTree | None = None) -> Pairs:
+def radius_pairs(
+    points: ArrayLike,
+    r: float,
+    *,
+    tree: cKDTree | None = None,
+    method: Literal["auto", "tree", "cells"] = "auto",
+) -> Pairs:
     """All pairs of points at distance ``<= r``, as ``(i, j)`` index arrays with ``i < j``.
 
     Parameters
@@ -102,13 +111,19 @@ def radius_pairs(points: ArrayLike, r: float, *, tree: cKDTree | None = None) ->
     r : float
         Communication radius (``rho``), positive.
     tree : cKDTree, optional
-        A tree already built on ``points`` (skips the build).
+        A tree already built on ``points`` (skips the build; implies ``method="tree"``).
+    method : {"auto", "tree", "cells"}
+        ``tree``: :func:`build_tree` and ``query_pairs``. ``cells``: the compiled cell list of
+        ``consensus.kernels.cell_pairs`` (O(n) for bounded density, about 3.5x faster than the
+        tree at 10^4 points; needs numba). ``auto``: ``cells`` from
+        ``consensus.laws.COMPILED_MIN_AGENTS`` points on when numba is available, else ``tree``.
 
     Returns
     -------
     Pairs
-        ``i, j`` of dtype ``intp``, length = number of edges, in the tree's (deterministic but
-        unspecified) order.
+        ``i, j`` of dtype ``intp``, length = number of edges, in the tree's or the cell list's
+        (deterministic but unspecified) order. Both methods give the same set, up to the
+        rounding of distances equal to ``r``.
 
     Examples
     --------
@@ -118,9 +133,15 @@ def radius_pairs(points: ArrayLike, r: float, *, tree: cKDTree | None = None) ->
     """
     p = _points(points)
     r = _radius(r, "r")
+    if method not in ("auto", "tree", "cells"):
+        raise ConsensusInputError("method", method, "'auto', 'tree' or 'cells'")
     if len(p) < 2:
         empty = np.empty(0, dtype=np.intp)
         return Pairs(empty, empty.copy())
+    if tree is None and method != "tree":
+        kern = kernels_for(len(p), "numba" if method == "cells" else "auto")
+        if kern is not None:
+            return Pairs(*kern.cell_pairs_t(np.ascontiguousarray(p.T), r))
     t = build_tree(p) if tree is None else tree
     ij = t.query_pairs(r, output_type="ndarray")
     return Pairs(np.ascontiguousarray(ij[:, 0]), np.ascontiguousarray(ij[:, 1]))
@@ -318,6 +339,9 @@ class CandidatePairs:
         """Largest distance of a point from its reference position (``inf`` if shapes differ)."""
         if points.shape != self.reference.shape:
             return float("inf")
+        kern = kernels_for(len(points))
+        if kern is not None:  # same arithmetic, one pass (NaN if a coordinate is NaN)
+            return kern.max_displacement_t(points.T, self.reference.T)
         d2 = np.zeros(len(points))
         for a in range(points.shape[1]):  # per axis: reductions over a length-d axis are slow
             da = points[:, a] - self.reference[:, a]
@@ -345,8 +369,12 @@ class CandidatePairs:
         return Pairs(self.i.take(keep), self.j.take(keep))
 
 
-def candidate_pairs(points: ArrayLike, r: float, skin: float) -> CandidatePairs:
+def candidate_pairs(
+    points: ArrayLike, r: float, skin: float, *, method: Literal["auto", "tree", "cells"] = "auto"
+) -> CandidatePairs:
     """Build a :class:`CandidatePairs` list of reach ``r + skin`` at ``points``.
+
+    ``method`` is the pair search of :func:`radius_pairs`.
 
     Examples
     --------
@@ -363,12 +391,17 @@ def candidate_pairs(points: ArrayLike, r: float, skin: float) -> CandidatePairs:
     p = _points(points)
     skin = _radius(skin, "skin")
     reach = _radius(r, "r") + skin
-    i, j = radius_pairs(p, reach)
+    i, j = radius_pairs(p, reach, method=method)
     return CandidatePairs(i, j, np.ascontiguousarray(p.T).T, reach)
 
 
 def refresh_candidates(
-    cand: CandidatePairs | None, points: ArrayLike, r: float, skin: float
+    cand: CandidatePairs | None,
+    points: ArrayLike,
+    r: float,
+    skin: float,
+    *,
+    method: Literal["auto", "tree", "cells"] = "auto",
 ) -> CandidatePairs:
     """Return ``cand`` if points moved at most ``skin / 4`` since it was built, else rebuild.
 
@@ -384,7 +417,7 @@ def refresh_candidates(
     >>> refresh_candidates(c, pts + 1.0, 1.0, 1.0) is c
     False
     """
-    p = _points(points)
+    p = np.asarray(points, dtype=np.float64)  # validated by candidate_pairs when rebuilding
     if cand is not None and cand.reach >= r + skin and cand.max_displacement(p) <= skin / 4:
-        return cand
-    return candidate_pairs(p, r, skin)
+        return cand  # (a NaN displacement is not <= skin / 4: rebuilt, and rejected there)
+    return candidate_pairs(p, r, skin, method=method)

@@ -23,7 +23,9 @@ Closed loop
 ``y = C z + D e``, with ``e`` the consensus error over the radius-``rho`` graph and the leader
 links ``|x_i - x0| <= rho``; ``dx0/dt = gamma (leader_gain (target - x0) + u_c,0)``.
 The graph is recomputed from the positions at *every* evaluation (one KD-tree build and one
-``query_pairs(rho)``); the ``d_b`` pairs are the subset of those edges within ``d_b``.
+``query_pairs(rho)``, or the candidates of a fresh Verlet list filtered by distance); the
+``d_b`` pairs are the subset of those edges within ``d_b``. For large groups :func:`rhs` runs
+the fused compiled kernel of ``consensus.kernels`` instead of the NumPy laws (``backend``).
 
 Examples
 --------
@@ -41,6 +43,7 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Literal
 
 import numpy as np
@@ -49,8 +52,10 @@ from scipy import signal
 
 from consensus.laws import (
     TREE_OBSTACLES,
+    Backend,
     controller_derivative,
     controller_output,
+    kernels_for,
     obstacle_repulsion_sum,
     pair_repulsion_sum,
     pair_sum,
@@ -291,6 +296,7 @@ def rhs(
     target: ArrayLike,
     *,
     neighbors: CandidatePairs | None = None,
+    backend: Backend = "auto",
 ) -> State:
     """Time derivative of the packed closed-loop state.
 
@@ -305,8 +311,16 @@ def rhs(
     neighbors : CandidatePairs, optional
         A Verlet list (``consensus.neighbors.refresh_candidates``) of reach at least ``rho``.
         When it is still exact for the current positions the edges are its candidates filtered
-        by distance (no tree); otherwise, or without it, a KD-tree is built. The edge set is the
-        same either way: the graph is always the one of the current positions.
+        by distance (no tree); otherwise, or without it, the graph is searched afresh (KD-tree,
+        or cell list on the compiled path). The edge set is the same either way: the graph is
+        always the one of the current positions.
+    backend : {"auto", "numpy", "numba"}
+        ``numpy``: vectorised NumPy (``consensus.laws``). ``numba``: the fused compiled kernel
+        ``consensus.kernels.closed_loop_into`` (one pass over the edges, a few over the agents).
+        ``auto``: ``numba`` from ``consensus.laws.COMPILED_MIN_AGENTS`` followers on when numba
+        is installed. Both compute the same terms with the same formulas; their sums are
+        accumulated in different orders, so they agree to rounding (~1e-15 relative), and each
+        is deterministic (bitwise equal for equal inputs).
 
     Returns
     -------
@@ -315,13 +329,23 @@ def rhs(
 
     Notes
     -----
-    Cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the 5
-    ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles (about
-    1.3 ms at N = 10^4); no Python loop over agents. With a fresh Verlet list the tree is
-    skipped. Each call allocates ~1 MB of temporaries at N = 10^4; glibc hands them back to
+    NumPy cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the
+    5 ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles
+    (about 1.3 ms at N = 10^4); no Python loop over agents. With a fresh Verlet list the tree
+    is skipped. Each call allocates ~1 MB of temporaries at N = 10^4; glibc hands them back to
     the kernel and page-faults them in again, which costs ~0.5 ms in this VM; setting
     ``MALLOC_TRIM_THRESHOLD_`` and ``MALLOC_MMAP_THRESHOLD_`` to ~1e9 in the environment (or
     ``benchmarks/sim_scaling.py --tune-malloc``) avoids that.
+
+    Compiled cost per call at N = 10^4 with a fresh Verlet list: about 0.5 ms of CPU (the
+    pass over ~42 000 candidate edges 0.27 ms, the agent passes with 4 obstacles 0.15 ms, the
+    staleness test and Python overhead the rest), allocating only the output vector and one
+    ``(d, N)`` scratch array; without a fresh list, a cell list (about 1.2 ms) replaces the
+    tree. An RK4 step then costs about 2.5-3 ms of CPU, a third of the NumPy path's. With more
+    than ``TREE_OBSTACLES`` obstacles the obstacle term stays on the NumPy KD-tree path.
+    Non-finite positions give a NaN derivative on this path (the integrator's
+    ``check_finite`` then names the time), where the NumPy path raises the KD-tree's
+    ``ValueError``.
     """
     del t
     n, d, nc = state.n, state.dim, state.nc
@@ -329,9 +353,14 @@ def rhs(
         raise ScenarioError("centers", params.centers.shape, f"{d}-D obstacles for a {d}-D state")
     if nc != params.nc:
         raise ScenarioError("state.nc", nc, f"the controller order {params.nc}")
+    if backend not in ("auto", "numpy", "numba"):
+        raise ScenarioError("backend", backend, "'auto', 'numpy' or 'numba'")
     x0, x, xt, z = state.x0, state.x, state.xt, state.z
     tg = np.asarray(target, dtype=np.float64)
     out = State(np.empty(state.size), n, d, nc)
+    kern = kernels_for(n, backend)
+    if kern is not None:
+        return _rhs_compiled(kern, state, params, tg, neighbors, out)
     rho2 = params.rho * params.rho
 
     # the graph of the current positions: edges (i, j), i < j, within rho. With an exact
@@ -387,6 +416,44 @@ def rhs(
     out.zt[...] = controller_derivative(z, e, params.A, params.B).T
     # leader (12): u0 = gamma (gain (target - x0) + u_c,0); no C(s), no u_b
     np.multiply(u0, params.gamma, out=out.x0)
+    return out
+
+
+def _rhs_compiled(
+    kern: ModuleType, state: State, params: Params, tg: Array, nb: CandidatePairs | None, out: State
+) -> State:
+    """:func:`rhs` through ``consensus.kernels``: same terms, fused loops, output in ``out``."""
+    xt, x0 = state.xt, state.x0
+    if nb is not None and nb.exact_for(state.x, params.rho):
+        i, j = nb.i, nb.j
+    elif not np.isfinite(xt).all():
+        out.flat.fill(np.nan)  # a blown-up stage: check_finite reports it after the step
+        return out
+    else:
+        i, j = kern.cell_pairs_t(xt, params.rho)
+    m = len(params.centers)
+    dense = m <= TREE_OBSTACLES
+    obst = (params.centers, params.radii, params.mu_c, params.d_c, params.measure)
+    uc0 = None
+    if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
+        uc0 = obstacle_repulsion_sum(x0[None, :], *obst, method="dense")[0]
+    kern.closed_loop_into(
+        xt,
+        x0,
+        state.zt,
+        i,
+        j,
+        (params.A, params.B, params.C, params.D),
+        params.k,
+        params.rho,
+        params.mu_b,
+        params.d_b,
+        obst if dense else (np.empty((0, state.dim)), np.empty(0), *obst[2:]),
+        (tg, params.leader_gain, params.gamma, uc0),
+        (out.xt, out.zt, out.x0),
+    )
+    if not dense:
+        out.xt[...] += obstacle_repulsion_sum(state.x, *obst, method="tree").T
     return out
 
 

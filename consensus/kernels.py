@@ -1,0 +1,591 @@
+"""Compiled (numba) kernels for many agents: cell-list neighbour pairs and the fused closed loop.
+
+These are the large-``N`` counterparts of the vectorised NumPy laws in ``consensus.laws`` and
+of the KD-tree queries in ``consensus.neighbors``; ``sim.dynamics.rhs`` and the ``auto``
+methods of ``consensus.neighbors`` switch to them from ``consensus.laws.COMPILED_MIN_AGENTS``
+points on (see :func:`consensus.laws.kernels_for`). They compute the same quantities with the
+same formulas (same clamps, same cut-off tests) in a few passes, without temporaries:
+
+* :func:`cell_pairs` — every pair within ``r`` from a uniform grid of cells of side ``>= r``
+  (counting sort of the points by cell, then each cell against itself and the half of its
+  3^d - 1 neighbours that come after it, as contiguous ranges of the sorted points),
+  ``O(N)`` for bounded density instead of the KD-tree's ``O(N log N)``; about 3.5x faster than
+  ``cKDTree`` build + ``query_pairs`` at 10^4 points (and the tree itself when the grid would
+  be too sparse: far outliers);
+* :func:`edge_sums` — the edge part of the consensus error, ``sum_j a_ij (x_i - x_j)``, and the
+  inter-agent repulsion ``u_b`` (eq. 7) over candidate edges, keeping only the edges within
+  ``rho`` (the distance filter of a Verlet list) in the same loop;
+* :func:`closed_loop_into` — the whole right-hand side of ``sim.dynamics``: the edge pass,
+  then over the agents the leader links, the controller output and derivative, and the
+  dense obstacle repulsion (eq. 8/10), written straight into the caller's output blocks;
+* :func:`max_displacement` — the Verlet list's staleness test.
+
+Layout: the kernels read positions *axis-major*, ``xt`` of shape ``(d, N)`` C-contiguous (what
+``sim.dynamics.State`` stores); the public wrappers take the usual ``(N, d)`` arrays and
+transpose them (free for a transposed view of an axis-major block, one copy otherwise), and
+return ``(N, d)`` views of axis-major results. ``d`` is 2 or 3, from the data. The kernels are
+specialised on ``d`` and on the controller order ``nc`` (passed as the length of a tuple, a
+compile-time constant, so that the short axis and controller loops unroll: about 10x faster
+than run-time bounds), hence compiled once per (d, nc) in use.
+
+Memory: every array a kernel fills is allocated by NumPy in the wrapper (visible to
+``tracemalloc``); the kernels themselves allocate two length-``d`` scratch vectors.
+
+Determinism: every loop runs in a fixed order (edges in their given order, agents and
+obstacles by index, cells by flat index), single-threaded and without ``fastmath``, so equal
+inputs give bitwise-equal outputs, in every process. Sums are accumulated edge by edge, not by
+:func:`numpy.bincount` per endpoint, so results differ from the NumPy laws in the last bits
+(relative 1e-15 or so), never in which terms are included.
+
+Compilation: ``@njit(cache=True)``. The first call of each kernel in a process loads its
+machine code from the cache beside this file (``__pycache__``; numba falls back to its
+per-user cache directory when that is not writable, and this module to no caching, with one
+``RuntimeWarning``, when neither is; ``NUMBA_CACHE_DIR`` chooses another place). Measured here:
+importing numba about 0.3 s; loading all the kernels about 0.5 s; compiling them (cold cache,
+after an edit of this file) about 2 s for the cell list and 2 s for the closed loop, per
+dimension and controller order. That is why the callers import this module lazily, only for
+large groups.
+
+Examples
+--------
+>>> import numpy as np
+>>> x = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0]])
+>>> i, j = cell_pairs(x, 1.5)
+>>> list(zip(i.tolist(), j.tolist()))
+[(0, 1)]
+>>> e, ub = edge_sums(x, i, j, rho=1.5, mu_b=1.0, d_b=2.0)
+>>> e.tolist(), ub.tolist()  # (1/1 - 1/2) / 1 = 0.5, pushing the two apart
+([[-1.0, 0.0], [1.0, 0.0], [0.0, 0.0]], [[-0.5, 0.0], [0.5, 0.0], [0.0, 0.0]])
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "cell_pairs",
+    "cell_pairs_t",
+    "closed_loop_into",
+    "edge_sums",
+    "max_displacement",
+    "max_displacement_t",
+]
+
+#: Largest number of cells of the grid, as a multiple of the number of points, or at least
+#: ``_MIN_CELLS``: beyond, :func:`cell_pairs` uses a KD-tree (memory stays O(n)).
+_CELLS_PER_POINT = 32
+_MIN_CELLS = 4096
+
+Array = NDArray[np.float64]
+
+
+def _cache_probe() -> None:  # a function of this file: can numba cache beside it?
+    pass
+
+
+try:  # numba raises at decoration when it finds no writable cache directory at all
+    numba.njit(cache=True)(_cache_probe)
+    _CACHE = True
+except RuntimeError:
+    _CACHE = False
+    warnings.warn(
+        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
+        "consensus.kernels are compiled in every process",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+
+
+def _jit(fn):
+    """``njit(cache=True)`` (uncached when caching is impossible), single-threaded."""
+    return numba.njit(cache=_CACHE, nogil=True)(fn)
+
+
+# The grid is always indexed as 3-D, (g0, g1, g2) with g2 the fastest (2-D points use g1, g2
+# and g0 = 0), so that the cells of one row (g0, g1) are contiguous in the sorted order. Half
+# of the 3 x 3 x 3 stencil is then five contiguous ranges: the cell's own row from the cell on
+# (g2 and g2 + 1), and the rows (0, +1), (+1, -1), (+1, 0), (+1, +1) each over g2 - 1 .. g2 + 1;
+# every unordered pair of neighbouring cells is visited once.
+_ROWS = np.array([(0, 1), (1, -1), (1, 0), (1, 1)], dtype=np.int64)
+
+
+def _cell_ranges(c, shape, start, rows, lo_k, hi_k):
+    """Fill the candidate ranges of cell ``c``; range 0 is its own row (ends only)."""
+    n0, n1, n2 = shape[0], shape[1], shape[2]
+    g2 = c % n2
+    g1 = (c // n2) % n1
+    g0 = c // (n1 * n2)
+    z0 = max(g2 - 1, 0)
+    z1 = min(g2 + 1, n2 - 1)
+    lo_k[0] = start[c + 1]
+    hi_k[0] = start[(g0 * n1 + g1) * n2 + z1 + 1]
+    cnt = 1
+    for k in range(rows.shape[0]):
+        r0 = g0 + rows[k, 0]
+        r1 = g1 + rows[k, 1]
+        if r0 < n0 and 0 <= r1 < n1:
+            base = (r0 * n1 + r1) * n2
+            lo_k[cnt] = start[base + z0]
+            hi_k[cnt] = start[base + z1 + 1]
+            cnt += 1
+    return cnt
+
+
+_cell_ranges = numba.njit(inline="always", cache=False)(_cell_ranges)  # inlined: not cached
+
+
+@_jit
+def _cell_sort(pt, lo, inv_cell, shape, rows, cid, start, order, ps, dtag):
+    """Counting sort of the points by cell; returns the number of candidate pairs."""
+    d = len(dtag)  # a compile-time constant: one specialisation per dimension, axis loops unroll
+    n = pt.shape[1]
+    ncell = shape[0] * shape[1] * shape[2]
+    for p in range(n):
+        c = 0
+        for a in range(d):
+            g = int((pt[a, p] - lo[a]) * inv_cell)
+            c = c * shape[3 - d + a] + min(max(g, 0), shape[3 - d + a] - 1)
+        cid[p] = c
+    for c in range(ncell + 1):
+        start[c] = 0
+    for p in range(n):
+        start[cid[p] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    for p in range(n):  # stable: the points of a cell stay in index order
+        order[start[cid[p]]] = p
+        start[cid[p]] += 1
+    for c in range(ncell, 0, -1):  # the loop above shifted the starts by one cell
+        start[c] = start[c - 1]
+    start[0] = 0
+    for u in range(n):  # coordinates in cell order: the pair loops read them contiguously
+        for a in range(d):
+            ps[a, u] = pt[a, order[u]]
+    lo_k = np.empty(5, np.int64)
+    hi_k = np.empty(5, np.int64)
+    bound = 0
+    for c in range(ncell):
+        cnt = start[c + 1] - start[c]
+        if cnt == 0:
+            continue
+        nr = _cell_ranges(c, shape, start, rows, lo_k, hi_k)
+        bound += cnt * (cnt - 1) // 2
+        for k in range(nr):
+            bound += cnt * (hi_k[k] - lo_k[k])
+    return bound
+
+
+@_jit
+def _cell_fill(ps, order, start, shape, rows, r2, oi, oj, dtag):
+    """Write the pairs within ``sqrt(r2)`` (cell by cell); returns their number."""
+    d = len(dtag)
+    lo_k = np.empty(5, np.int64)
+    hi_k = np.empty(5, np.int64)
+    m = 0
+    for c in range(shape[0] * shape[1] * shape[2]):
+        s0, s1 = start[c], start[c + 1]
+        if s0 == s1:
+            continue
+        nr = _cell_ranges(c, shape, start, rows, lo_k, hi_k)
+        for u in range(s0, s1):
+            p = order[u]
+            for k in range(nr):
+                for v in range(u + 1 if k == 0 else lo_k[k], hi_k[k]):
+                    d2 = 0.0
+                    for a in range(d):
+                        t = ps[a, u] - ps[a, v]
+                        d2 += t * t
+                    q = order[v]  # branch-free: always write, keep if within r
+                    oi[m] = min(p, q)
+                    oj[m] = max(p, q)
+                    m += d2 <= r2
+    return m
+
+
+def cell_pairs_t(pt: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """:func:`cell_pairs` of axis-major points ``pt`` (d, n); no validation (hot path).
+
+    ``pt`` must be finite (a non-finite coordinate raises ``ValueError``). Pairs come grouped
+    by cell (deterministic, unspecified order), each once, with ``i < j``. All memory is
+    allocated here with NumPy (the kernels only fill it): ``O(n)`` scratch plus the candidate
+    pairs of neighbouring cells (about 3x the result in 2-D). When the grid of cells of side
+    ``r`` over the points' bounding box would have more than ``max(4096, 32 n)`` cells (very
+    sparse or spread-out points, e.g. one far outlier), the pairs come from a KD-tree instead
+    (:func:`consensus.neighbors.build_tree`), still deterministic and exact.
+    """
+    pt = np.ascontiguousarray(pt, dtype=np.float64)
+    d, n = pt.shape
+    if n < 2:
+        return np.empty(0, np.intp), np.empty(0, np.intp)
+    lo = pt.min(axis=1)
+    hi = pt.max(axis=1)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("cell_pairs: points must be finite")
+    # cells slightly larger than r, so that a pair within r is never two cells apart
+    # through rounding
+    cell = float(r) * (1.0 + 1e-6)
+    counts = np.floor((hi - lo) / cell) + 1.0
+    if not float(np.prod(counts)) <= max(_MIN_CELLS, _CELLS_PER_POINT * n):
+        # sparse or spread-out points (one far outlier is enough): a dense grid would be
+        # mostly empty, a coarser one would make O(n^2) candidates; the tree is exact here
+        from consensus.neighbors import build_tree
+
+        ij = build_tree(np.ascontiguousarray(pt.T)).query_pairs(r, output_type="ndarray")
+        return np.ascontiguousarray(ij[:, 0]), np.ascontiguousarray(ij[:, 1])
+    shape = np.ones(3, np.int64)
+    shape[3 - d :] = counts.astype(np.int64)
+    tag = (0,) * d
+    cid = np.empty(n, np.int64)
+    start = np.empty(int(np.prod(shape)) + 1, np.int64)
+    order = np.empty(n, np.int64)
+    ps = np.empty((d, n))
+    bound = _cell_sort(pt, lo, 1.0 / cell, shape, _ROWS, cid, start, order, ps, tag)
+    oi = np.empty(bound, np.intp)
+    oj = np.empty(bound, np.intp)
+    m = _cell_fill(ps, order, start, shape, _ROWS, float(r) * float(r), oi, oj, tag)
+    return oi[:m].copy(), oj[:m].copy()
+
+
+def cell_pairs(points: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """All pairs of points at distance ``<= r`` from a cell list, as ``(i, j)``, ``i < j``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, d)
+        Finite coordinates (not checked beyond that: see ``consensus.neighbors.radius_pairs``
+        for the validated entry point).
+    r : float
+        Positive radius.
+
+    Returns
+    -------
+    i, j : ndarray of intp
+        Deterministic order (grouped by cell); the same *set* as a KD-tree ``query_pairs(r)``
+        up to the rounding of distances equal to ``r``.
+
+    Examples
+    --------
+    >>> i, j = cell_pairs(np.array([[0.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 3.0, 0.0]]), 2.0)
+    >>> sorted(zip(i.tolist(), j.tolist()))
+    [(0, 1), (1, 2)]
+    """
+    return cell_pairs_t(np.asarray(points, dtype=np.float64).T, r)
+
+
+@_jit
+def _max_disp2_kernel(xt, rt):
+    d, n = xt.shape
+    best = 0.0
+    for p in range(n):
+        s = 0.0
+        for a in range(d):
+            t = xt[a, p] - rt[a, p]
+            s += t * t
+        if not s <= best:  # also takes NaN, which then stays
+            if s != s:
+                return s
+            best = s
+    return best
+
+
+def max_displacement_t(xt: Array, rt: Array) -> float:
+    """:func:`max_displacement` of axis-major arrays (d, n); NaN if any coordinate is NaN."""
+    xt = np.ascontiguousarray(xt, dtype=np.float64)
+    rt = np.ascontiguousarray(rt, dtype=np.float64)
+    return math.sqrt(_max_disp2_kernel(xt, rt))
+
+
+def max_displacement(points: Array, reference: Array) -> float:
+    """Largest Euclidean distance between corresponding rows of two ``(n, d)`` arrays.
+
+    Equal, bitwise, to the NumPy per-axis sum of squares (same operation order).
+
+    Examples
+    --------
+    >>> max_displacement(np.array([[0.0, 0.0], [3.0, 4.0]]), np.zeros((2, 2)))
+    5.0
+    """
+    return max_displacement_t(np.asarray(points).T, np.asarray(reference).T)
+
+
+@_jit
+def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
+    d = len(dtag)
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        d2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - xt[a, q]
+            d2 += t * t
+        # a_ij = 0 beyond rho: the difference is masked (branch-free; most candidates are
+        # edges, but which ones is unpredictable), and there is no repulsion either
+        w = 1.0 if d2 <= rho2 else 0.0
+        for a in range(d):
+            t = (xt[a, p] - xt[a, q]) * w
+            e[a, p] += t
+            e[a, q] -= t
+        if d2 <= db2 and d2 <= rho2 and d2 > 0.0:  # eq. (7), rare: a branch
+            dist = math.sqrt(d2)
+            de = max(dist, dmin_b)
+            scale = (1.0 / de - inv_db) / de * mu_b / dist
+            for a in range(d):
+                f = (xt[a, p] - xt[a, q]) * scale
+                ub[a, p] += f
+                ub[a, q] -= f
+
+
+def _obstacle_add(pos, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, acc, dtag):
+    """Add the repulsion of every obstacle within reach of ``pos`` to ``acc`` (eq. 8/10)."""
+    d = len(dtag)
+    for k in range(centers.shape[0]):
+        s = 0.0
+        for a in range(d):
+            t = pos[a] - centers[k, a]
+            s += t * t
+        if not s <= reach2[k]:
+            continue
+        dist = math.sqrt(s)
+        delta = dist - radii[k] if surface else dist
+        if delta > d_c:
+            continue
+        de = max(delta, dmin_c)
+        mag = (1.0 / de - inv_dc) / de * mu_c
+        if dist > 0.0:
+            scale = mag / dist
+            for a in range(d):
+                acc[a] += (pos[a] - centers[k, a]) * scale
+        elif mag > 0.0:  # at the centre the normal is undefined: push along axis 0
+            acc[0] += mag
+
+
+_obstacle_add = numba.njit(inline="always", cache=False)(_obstacle_add)  # inlined: not cached
+
+
+@_jit
+def _closed_loop_kernel(
+    xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
+    centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
+    target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
+):  # fmt: skip
+    d = len(dtag)  # compile-time constants (tuple lengths): the small loops unroll, which
+    nc = len(ctag)  # makes the agent pass about 10x faster than with run-time bounds
+    n = xt.shape[1]
+    for a in range(d):
+        for p in range(n):
+            e[a, p] = 0.0
+            out_xt[a, p] = 0.0
+    _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b into out_xt
+    # separate passes, each with loop-invariant branches only (LLVM unswitches and vectorises
+    # them; one fused per-agent loop is 3x slower)
+    for p in range(n):  # leader links: e_i += a_i0 (x_i - x0)
+        l2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - x0[a]
+            l2 += t * t
+        if l2 <= rho2:
+            for a in range(d):
+                e[a, p] += xt[a, p] - x0[a]
+    for a in range(d):
+        for p in range(n):  # -k y + u_b with y = C z + D e
+            y = 0.0
+            for r in range(nc):
+                if cv[r] != 0.0:
+                    y += cv[r] * zt[r, a, p]
+            if dd != 0.0:
+                y += dd * e[a, p]
+            v = y * -k
+            v += out_xt[a, p]
+            out_xt[a, p] = v
+        for r in range(nc):
+            for p in range(n):  # dz/dt = A z + B e
+                s = 0.0
+                for c in range(nc):
+                    s += am[r, c] * zt[c, a, p]
+                if bv[r] != 0.0:
+                    s += bv[r] * e[a, p]
+                out_zt[r, a, p] = s
+    pos = np.empty(d)
+    uc = np.empty(d)
+    if centers.shape[0]:
+        for p in range(n):  # + u_c, summed over the obstacles first
+            for a in range(d):
+                pos[a] = xt[a, p]
+                uc[a] = 0.0
+            _obstacle_add(pos, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, uc, dtag)
+            for a in range(d):
+                out_xt[a, p] += uc[a]
+    # leader (12): gamma (gain (target - x0) + u_c,0)
+    for a in range(d):
+        uc[a] = 0.0
+    _obstacle_add(x0, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, uc, dtag)
+    for a in range(d):
+        u = (target[a] - x0[a]) * leader_gain
+        u += uc[a]
+        u += uc0[a]
+        out_x0[a] = u * gamma
+
+
+def _contig(a: object, dtype: type = np.float64) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+def edge_sums(
+    x: Array,
+    i: NDArray[np.intp],
+    j: NDArray[np.intp],
+    rho: float,
+    mu_b: float,
+    d_b: float,
+    *,
+    min_distance: float | None = None,
+) -> tuple[Array, Array]:
+    """Edge terms of the closed loop over candidate edges, filtered to ``|x_i - x_j| <= rho``.
+
+    Returns ``(e, u_b)``: ``e_i = sum_j a_ij (x_i - x_j)`` (the consensus error without the
+    leader term, as ``consensus.laws.pair_sum``) and the repulsion of eq. (7) (as
+    ``consensus.laws.pair_repulsion_sum``, which requires both ``a_ij`` and ``b_ij``). No
+    validation of the indices (hot path).
+
+    Examples
+    --------
+    >>> x = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 5.0]])
+    >>> e, ub = edge_sums(x, np.array([0, 1]), np.array([1, 2]), 3.0, 2.0, 2.0)
+    >>> e[:, 1].tolist(), ub[:, 1].tolist()  # (1, 2) is 4 apart: beyond rho
+    ([-1.0, 1.0, 0.0], [-1.0, 1.0, 0.0])
+    """
+    from consensus.laws import MIN_DISTANCE_FRACTION
+
+    xt = _contig(np.asarray(x).T)
+    d, n = xt.shape
+    dmin = MIN_DISTANCE_FRACTION * d_b if min_distance is None else float(min_distance)
+    e = np.zeros((d, n))
+    ub = np.zeros((d, n))
+    _edge_pass(
+        xt,
+        _contig(i, np.intp),
+        _contig(j, np.intp),
+        float(rho) * float(rho),
+        float(d_b) * float(d_b),
+        float(mu_b),
+        1.0 / float(d_b),
+        dmin,
+        e,
+        ub,
+        (0,) * d,
+    )
+    return e.T, ub.T
+
+
+def closed_loop_into(
+    xt: Array,
+    x0: Array,
+    zt: Array,
+    i: NDArray[np.intp],
+    j: NDArray[np.intp],
+    realisation: tuple[Array, Array, Array, Array],
+    k: float,
+    rho: float,
+    mu_b: float,
+    d_b: float,
+    obstacles: tuple[Array, Array, float, float, str],
+    leader: tuple[Array, float, float, Array | None],
+    out: tuple[Array, Array, Array],
+    *,
+    min_distance: float | None = None,
+) -> None:
+    """The fused right-hand side of ``sim.dynamics.rhs``, written into ``out``.
+
+    Parameters
+    ----------
+    xt : ndarray, shape (d, N)
+        Follower positions, axis-major, C-contiguous.
+    x0 : ndarray, shape (d,)
+    zt : ndarray, shape (nc, d, N)
+        Controller states, C-contiguous.
+    i, j : ndarray of intp
+        Candidate edges (a superset of the edges within ``rho``; the rest are skipped).
+    realisation : (A, B, C, D)
+        ``C(s)`` with shapes ``(nc, nc)``, ``(nc, 1)``, ``(1, nc)``, ``(1, 1)``.
+    k, rho, mu_b, d_b : float
+    obstacles : (centers, radii, mu_c, d_c, measure)
+        Obstacles handled densely, per agent (``centers`` may be ``(0, *)``).
+    leader : (target, leader_gain, gamma, u_c0)
+        ``u_c0`` is an extra obstacle force on the leader (``None`` for none): the caller's
+        share when it handles some obstacles itself.
+    out : (dxt, dzt, dx0)
+        C-contiguous outputs of shapes ``(d, N)``, ``(nc, d, N)``, ``(d,)``.
+
+    Notes
+    -----
+    ``dx/dt = -k (C z + D e) + u_b + u_c``, ``dz/dt = A z + B e``,
+    ``dx0/dt = gamma (gain (target - x0) + u_c,0)`` with ``e`` the consensus error over the
+    edges within ``rho`` plus the leader links ``|x_i - x0| <= rho``. One scratch ``(d, N)``
+    array (``e``) is allocated.
+
+    Examples
+    --------
+    >>> xt = np.array([[3.0, 0.0], [0.0, 3.0]])  # followers (3, 0) and (0, 3)
+    >>> dx, dz, d0 = np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
+    >>> real = ([[-1.0]], [[1.0]], [[1.0]], [[0.0]])  # C(s) = 1 / (s + 1)
+    >>> none = (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface")
+    >>> closed_loop_into(xt, np.zeros(2), np.zeros((1, 2, 2)), np.array([0]), np.array([1]),
+    ...                  real, 1.0, 6.0, 80.0, 2.0, none, (np.array([10.0, 0.0]), 1.0, 0.2, None),
+    ...                  (dx, dz, d0))
+    >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
+    ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
+    """
+    from consensus.laws import MIN_DISTANCE_FRACTION
+
+    am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
+    centers, radii, mu_c, d_c, measure = obstacles
+    target, gain, gamma, uc0 = leader
+    d = xt.shape[0]
+    c = _contig(centers)
+    r = _contig(radii)
+    if len(r) == 0:
+        c = np.empty((0, d))
+    surface = measure == "surface"
+    reach = d_c + r if surface else np.full(len(r), float(d_c))
+    dmin_b = MIN_DISTANCE_FRACTION * d_b if min_distance is None else float(min_distance)
+    dmin_c = MIN_DISTANCE_FRACTION * d_c if min_distance is None else float(min_distance)
+    dxt, dzt, dx0 = out
+    _closed_loop_kernel(
+        xt,
+        _contig(x0),
+        zt,
+        _contig(i, np.intp),
+        _contig(j, np.intp),
+        _contig(am),
+        _contig(bm[:, 0]),
+        _contig(cm[0]),
+        float(dm[0, 0]),
+        float(k),
+        float(rho) * float(rho),
+        float(d_b) * float(d_b),
+        float(mu_b),
+        1.0 / float(d_b),
+        dmin_b,
+        c,
+        r,
+        _contig(reach * reach),
+        float(mu_c),
+        1.0 / float(d_c),
+        float(d_c),
+        dmin_c,
+        bool(surface),
+        _contig(target),
+        float(gain),
+        float(gamma),
+        np.zeros(d) if uc0 is None else _contig(uc0),
+        dxt,
+        dzt,
+        dx0,
+        np.empty((d, xt.shape[1])),
+        (0,) * d,
+        (0,) * zt.shape[0],
+    )
