@@ -9,10 +9,14 @@ run ``--duration`` simulated seconds (RK4, dt = 0.01) on one shared leader path
   (after the pool is up, every worker has imported the stack and the path is planned);
 * ``runs/s total`` — runs finished / the whole call (pool or cluster start-up included).
 
-Other processes on the machine take CPU time from the workers; the load average before and
-after each configuration is printed so a contended measurement can be recognised.
+Other processes on the machine take CPU time from the workers: the configurations are run
+in turn ``--repeats`` times (interleaved, so a burst of load hits them alike), the best rate of
+each is reported with the worst beside it, and the load average around every measurement is
+printed so a contended one can be recognised. The fork server of the local pool is started by
+the first local configuration (its start-up counts there) and reused by the next.
 
-Run ``python benchmarks/sweep_scaling.py [--seeds 20] [--duration 2] [--no-dask]``.
+Run ``python benchmarks/sweep_scaling.py [--seeds 20] [--duration 2] [--repeats 3]
+[--no-dask]``.
 
 Examples
 --------
@@ -74,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=20, help="seeds per k value (2 k values)")
     ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved trials per config")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
     args = ap.parse_args(argv)
     configs = [c for c in CONFIGS if not (c[0] == "dask" and (args.no_dask or not have_dask()))]
@@ -84,25 +89,33 @@ def main(argv: list[str] | None = None) -> int:
         f"paper scenario, 2 k values x {args.seeds} seeds = {2 * args.seeds} runs of "
         f"{args.duration:g} s (dt 0.01, RK4), one shared path; {cpus} CPUs"
     )
-    rows = run(seeds=args.seeds, duration=args.duration, configs=configs)
     print(
         f"{'config':<9} {'runs':>5} {'runs/s':>7} {'run s':>7} {'startup s':>9} "
         f"{'total s':>8} {'runs/s total':>12} {'load before/after':>18}"
     )
-    for r in rows:
+    trials: dict[str, list[dict]] = {}
+    for _ in range(args.repeats):
+        for r in run(seeds=args.seeds, duration=args.duration, configs=configs):
+            trials.setdefault(r["config"], []).append(r)
+            print(
+                f"{r['config']:<9} {r['runs']:>5} {r['runs_per_second']:>7.2f} "
+                f"{r['run_seconds']:>7.1f} {r['startup_seconds']:>9.1f} {r['seconds']:>8.1f} "
+                f"{r['runs_per_second_total']:>12.2f} "
+                f"{r['load_before']:>8.2f} / {r['load_after']:<7.2f}",
+                flush=True,
+            )
+    best = {c: max(t, key=lambda r: r["runs_per_second"]) for c, t in trials.items()}
+    worst = {c: min(t, key=lambda r: r["runs_per_second"]) for c, t in trials.items()}
+    print(f"best of {args.repeats} (worst):")
+    for c in best:
         print(
-            f"{r['config']:<9} {r['runs']:>5} {r['runs_per_second']:>7.2f} "
-            f"{r['run_seconds']:>7.1f} {r['startup_seconds']:>9.1f} {r['seconds']:>8.1f} "
-            f"{r['runs_per_second_total']:>12.2f} "
-            f"{r['load_before']:>8.2f} / {r['load_after']:<7.2f}"
+            f"  {c:<9} {best[c]['runs_per_second']:.2f} runs/s ({worst[c]['runs_per_second']:.2f})"
         )
-    by = {r["config"]: r for r in rows}
-    if "local x1" in by and "local x2" in by:
-        one, two = by["local x1"], by["local x2"]
+    if "local x1" in best and "local x2" in best:
+        one, two = best["local x1"], best["local x2"]
         print(
-            f"2-worker speedup over 1: {two['runs_per_second'] / one['runs_per_second']:.2f}x "
-            f"(runs/s), {two['runs_per_second_total'] / one['runs_per_second_total']:.2f}x "
-            "(including start-up); target >= 1.8x"
+            f"2-worker speedup over 1 (best of {args.repeats} each): "
+            f"{two['runs_per_second'] / one['runs_per_second']:.2f}x; target >= 1.8x"
         )
     return 0
 

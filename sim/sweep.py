@@ -968,8 +968,9 @@ class SweepReport:
         }
 
 
-def _open_out(sweep: Sweep, out: Path) -> None:
-    """Create or check the manifest: refuse a directory holding another sweep."""
+def _open_out(sweep: Sweep, out: Path, *, write: bool) -> None:
+    """Check the manifest (refuse a directory holding another sweep); with ``write``, create
+    it when missing."""
     manifest = out / MANIFEST
     fp = sweep.fingerprint()
     if manifest.exists():
@@ -989,6 +990,8 @@ def _open_out(sweep: Sweep, out: Path) -> None:
         return
     if (out / JOURNAL).exists():
         raise ScenarioError("--out", str(out), f"a directory whose {JOURNAL} has a {MANIFEST}")
+    if not write:
+        return
     write_json(
         manifest,
         {
@@ -1034,7 +1037,7 @@ def run_sweep(
     *,
     workers: int | None = None,
     scheduler: str | None = None,
-    connect_timeout: float = 5.0,
+    connect_timeout: float = 3.0,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
     parquet: bool | None = None,
@@ -1077,21 +1080,27 @@ def run_sweep(
         raise ScenarioError("--scheduler", scheduler, _DASK_HINT)
     out_dir = ensure_output_dir(out)
     with _exclusive(out_dir):
-        _open_out(sweep, out_dir)
+        _open_out(sweep, out_dir, write=False)
         journal = out_dir / JOURNAL
-        _repair_journal(journal)
         done_ids = {r["run_id"] for r in read_journal(out_dir)}
         todo = [r for r in sweep.runs if r.run_id not in done_ids]
         skipped = sweep.n_runs - len(todo)
-        say(f"runs: {sweep.n_runs} ({skipped} already recorded in {out_dir}, {len(todo)} to run)")
-        say(sweep.describe_plans())
         executor, n_workers = "none (nothing to run)", 0
         startup = run_seconds = 0.0
         ran = made = 0
         failed_now = 0
-        if todo:
-            t0 = time.perf_counter()
-            backend = _make_backend(scheduler, workers, connect_timeout)
+        t0 = time.perf_counter()
+        backend = _make_backend(scheduler, workers, connect_timeout) if todo else None
+        try:
+            _open_out(sweep, out_dir, write=True)
+            _repair_journal(journal)
+        except BaseException:
+            if backend is not None:
+                backend.close(cancel=True)
+            raise
+        say(f"runs: {sweep.n_runs} ({skipped} already recorded in {out_dir}, {len(todo)} to run)")
+        say(sweep.describe_plans())
+        if backend is not None:
             executor, n_workers = backend.name, backend.workers
             say(f"executor: {executor}")
             interrupted = True

@@ -223,7 +223,7 @@ def test_cli_bad_scheduler(capsys, tmp_path, fast_toml, argv, code, message):
     assert got == code
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
     assert seconds < 10
-    assert not (out / "runs.jsonl").exists()
+    assert not (out / "runs.jsonl").exists() and not (out / "sweep.json").exists()
 
 
 # --------------------------------------------------------------------------- runs

@@ -76,9 +76,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--connect-timeout",
         type=positive_float,
-        default=5.0,
+        default=3.0,
         metavar="S",
-        help="seconds to reach the scheduler (default 5)",
+        help="seconds to reach the scheduler and find a worker on it (default 3)",
     )
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/sweep.png")
     p.add_argument("--json", action="store_true", help="print one JSON object")
