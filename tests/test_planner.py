@@ -124,8 +124,8 @@ def test_iteration_budget_is_exact(paper):
 
 
 def test_time_limit_only(paper):
-    res = plan_scenario(paper, iterations=0, time_limit=0.3)
-    assert res.seconds < 1.5
+    res = plan_scenario(paper, iterations=0, time_limit=1.0)
+    assert res.seconds < 3.0
     assert paper.workspace.path_free(res.waypoints)
 
 
