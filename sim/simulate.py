@@ -345,11 +345,22 @@ def simulate(
     params = make_params(scenario)
     n, d = scenario.followers.count, scenario.dim
     dt, duration = scenario.sim.dt, scenario.sim.duration
+    x = initial_positions(scenario)
+    # The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
+    # (d_c / 2 from a surface), or closer if the followers start closer than that.
+    sep = min(params.d_b / 2, _min_distance(x))
+    clear = min(params.d_c / 2, _clearance(x, scenario))
     try:
-        check_dt(dt, params, n, method=scenario.sim.integrator)  # type: ignore[arg-type]
+        check_dt(
+            dt,
+            params,
+            n,
+            method=scenario.sim.integrator,  # type: ignore[arg-type]
+            min_separation=sep if sep > 0 else None,
+            min_clearance=clear if clear > 0 else None,
+        )
     except ScenarioError as exc:
         raise ScenarioError("sim.dt", dt, exc.expected) from None
-    x = initial_positions(scenario)
     if plan is None:
         plan = plan_scenario(scenario)
     waypoints = plan.waypoints
