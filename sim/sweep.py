@@ -679,12 +679,16 @@ class _DaskBackend:
             try:
                 self.client = Client(address, timeout=timeout)
             except Exception as exc:
-                first = (str(exc).strip().splitlines() or [""])[0]
+                first = (str(exc).strip().splitlines() or [""])[0][:200]
+                why = (
+                    f"not reached within {timeout:g} s"
+                    if isinstance(exc, OSError | TimeoutError)
+                    else "what answers there does not speak Dask's protocol"
+                )
                 raise ScenarioError(
                     "--scheduler",
                     address,
-                    f"a reachable Dask scheduler (not reached within {timeout:g} s: "
-                    f"{type(exc).__name__}: {first})",
+                    f"a reachable Dask scheduler ({why}: {type(exc).__name__}: {first})",
                 ) from None
             try:
                 self.client.wait_for_workers(1, timeout=timeout)
