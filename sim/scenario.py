@@ -101,7 +101,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         "seed": (0, "seed of the random spawn"),
         "spawn_box": (None, "[[lo...], [hi...]] uniform random spawn region"),
         "positions": (None, "explicit follower positions [[...], ...] (instead of spawn_box)"),
-        "min_separation": (0.5, "minimum distance between spawned followers"),
+        "min_separation": (
+            None,
+            "minimum distance between spawned followers (default d_b / 2: the closest approach "
+            "the time-step check assumes)",
+        ),
     },
     "control": {
         "k": (_REQUIRED, "consensus gain k (Theorem 1: 0 < k < k*)"),
@@ -169,7 +173,7 @@ class FollowersSpec:
     seed: int
     spawn_box: tuple[tuple[float, ...], tuple[float, ...]] | None
     positions: tuple[tuple[float, ...], ...] | None
-    min_separation: float
+    min_separation: float | None
 
 
 @dataclass(frozen=True)
@@ -235,8 +239,9 @@ class Scenario:
         followers: dict[str, Any] = {
             "count": fol.count,
             "seed": fol.seed,
-            "min_separation": fol.min_separation,
         }
+        if fol.min_separation is not None:
+            followers["min_separation"] = fol.min_separation
         if fol.spawn_box is not None:
             followers["spawn_box"] = [list(fol.spawn_box[0]), list(fol.spawn_box[1])]
         if fol.positions is not None:
@@ -511,7 +516,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         seed=_integer("followers.seed", fo["seed"], lo=0),
         spawn_box=spawn_box,
         positions=positions,
-        min_separation=_number("followers.min_separation", fo["min_separation"], lo=0.0),
+        min_separation=None
+        if fo["min_separation"] is None
+        else _number("followers.min_separation", fo["min_separation"], lo=0.0),
     )
 
     c = sections["control"]
@@ -680,7 +687,8 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     rng = np.random.default_rng(fol.seed)
     ws = scenario.workspace
     chosen = np.empty((0, scenario.dim))
-    sep2 = fol.min_separation**2
+    min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
+    sep2 = min_sep**2
     attempts = 0
     batch = max(64, 4 * fol.count)
     while len(chosen) < fol.count:
@@ -689,7 +697,7 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
             _fail(
                 "followers.spawn_box",
                 [lo.tolist(), hi.tolist()],
-                f"room for {fol.count} followers at least {fol.min_separation:g} apart "
+                f"room for {fol.count} followers at least {min_sep:g} apart "
                 "outside the obstacles (enlarge the box or lower followers.min_separation)",
             )
         cand = rng.uniform(lo, hi, size=(batch, scenario.dim))

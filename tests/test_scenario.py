@@ -74,7 +74,7 @@ def test_initial_positions_deterministic_and_free(paper):
     assert (a >= 0).all() and (a <= 8).all()
     assert (paper.workspace.clearance(a) > 0).all()
     d = np.linalg.norm(a[:, None] - a[None], axis=2)[np.triu_indices(4, 1)]
-    assert d.min() >= paper.followers.min_separation
+    assert d.min() >= paper.control.d_b / 2  # followers.min_separation defaults to d_b / 2
     other = initial_positions(with_overrides(paper, {"followers.seed": 99}))
     assert not np.array_equal(a, other)
 

@@ -63,6 +63,7 @@ def test_time_series_shapes(paper_run, paper):
 @settings(max_examples=5)
 @given(seed=st.integers(0, 10_000))
 def test_apf_keeps_agents_apart_and_off_obstacles(paper, short_plan, seed):
+    """12 s covers the start and the passage past the first obstacle."""
     sc = with_overrides(paper, {"followers.seed": seed, "sim.duration": 12.0})
     res = simulate(sc, plan=short_plan, record_every=10)
     assert res.summary.min_agent_distance > 0
