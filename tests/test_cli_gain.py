@@ -4,14 +4,11 @@ scenario mode for ``paper``."""
 
 from __future__ import annotations
 
-import doctest
 import json
 import math
 
 import pytest
 
-import sim.analysis as analysis_mod
-import sim.figures.gain as figure_mod
 from sim.analysis import analyse_edges, analyse_scenario, format_report
 from sim.cli import main
 from sim.scenario import load_scenario
@@ -46,11 +43,6 @@ def gain_json(argv: list[str], capsys: pytest.CaptureFixture[str]) -> dict:
     code, out, err = run(["gain", *argv, "--json"], capsys)
     assert code == 0, err
     return json.loads(out)
-
-
-@pytest.mark.parametrize("module", [analysis_mod, figure_mod])
-def test_doctests(module) -> None:
-    assert doctest.testmod(module).failed == 0
 
 
 # -- JSON: shape and hand-derived values -----------------------------------------------

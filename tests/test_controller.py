@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import doctest
 import math
 
 import control
@@ -12,13 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import consensus.controller as controller_mod
 from consensus.controller import Controller, format_polynomial, normalise_coefficients
 from consensus.errors import ConsensusInputError
-
-
-def test_doctests() -> None:
-    assert doctest.testmod(controller_mod, optionflags=doctest.ELLIPSIS).failed == 0
 
 
 def test_normalisation_strips_leading_numerator_zeros() -> None:

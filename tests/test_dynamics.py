@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import doctest
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import sim.dynamics as dyn
 from consensus.laws import (
     consensus_error,
     controller_derivative,
@@ -196,7 +193,3 @@ def test_bad_input(call, error, message):
     with pytest.raises(error) as info:
         call()
     assert message in str(info.value)
-
-
-def test_doctests():
-    assert doctest.testmod(dyn).failed == 0

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import doctest
 import json
 import math
 
 import numpy as np
 import pytest
+from _strategies import connected_pinned
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-import consensus.gain as gain_mod
 from consensus.controller import Controller
 from consensus.errors import ConsensusInputError
 from consensus.gain import analyse, closed_loop_matrix, gain_margin, k_star
@@ -22,23 +21,8 @@ PATH4 = adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])  # leader-1-2-
 C2 = Controller([1], [1, 2, 1])  # 1/(s+1)^2
 
 
-def test_doctests() -> None:
-    assert doctest.testmod(gain_mod).failed == 0
-
-
 def _max_re(M: np.ndarray) -> float:
     return float(np.max(np.linalg.eigvals(M).real))
-
-
-@st.composite
-def connected_pinned(draw: st.DrawFn, max_followers: int = 6) -> np.ndarray:
-    n = draw(st.integers(1, max_followers))
-    edges = {(draw(st.integers(0, i - 1)), i) for i in range(1, n + 1)}
-    for i in range(n + 1):
-        for j in range(i + 1, n + 1):
-            if draw(st.booleans()) and draw(st.booleans()):
-                edges.add((i, j))
-    return adjacency_from_edges(n + 1, sorted(edges))
 
 
 # -- gain margins against hand Routh computations -------------------------------------

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import doctest
 import math
 
 import numpy as np
 import pytest
+from _strategies import connected_pinned
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import consensus.graph as graph_mod
 from consensus.errors import ConsensusInputError
 from consensus.graph import (
     adjacency_from_edges,
@@ -24,22 +23,6 @@ from consensus.graph import (
     unpinned_components,
     validate_adjacency,
 )
-
-
-def test_doctests() -> None:
-    assert doctest.testmod(graph_mod).failed == 0
-
-
-@st.composite
-def connected_pinned(draw: st.DrawFn, max_followers: int = 6) -> np.ndarray:
-    """Random connected graph on leader + N followers (a random tree plus extra edges)."""
-    n = draw(st.integers(1, max_followers))
-    edges = {(draw(st.integers(0, i - 1)), i) for i in range(1, n + 1)}
-    for i in range(n + 1):
-        for j in range(i + 1, n + 1):
-            if draw(st.booleans()) and draw(st.booleans()):
-                edges.add((i, j))
-    return adjacency_from_edges(n + 1, sorted(edges))
 
 
 def test_disk_adjacency_values_and_boundary() -> None:

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import doctest
-
 import numpy as np
 import pytest
 
-import sim.integrator as integ
 from sim.dynamics import Params, State, rhs
 from sim.errors import ScenarioError, SimulationError
 from sim.integrator import (
@@ -166,7 +163,3 @@ def test_bad_input(call, error, message):
     with pytest.raises(error) as info:
         call(p)
     assert message in str(info.value)
-
-
-def test_doctests():
-    assert doctest.testmod(integ).failed == 0

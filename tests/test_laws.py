@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import doctest
-
 import control
 import numpy as np
 import pytest
@@ -11,7 +9,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-import consensus.laws as laws
 from consensus.errors import ConsensusInputError
 from consensus.laws import (
     consensus_error,
@@ -256,7 +253,3 @@ def test_bad_input(call, error, message):
     with pytest.raises(error) as info:
         call()
     assert message in str(info.value)
-
-
-def test_doctests():
-    assert doctest.testmod(laws).failed == 0

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import doctest
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
-import consensus.neighbors as nbm
 from consensus.errors import ConsensusInputError
 from consensus.neighbors import (
     adjacency,
@@ -165,7 +162,3 @@ def test_bad_input(call, error, message):
     with pytest.raises(error) as info:
         call()
     assert message in str(info.value)
-
-
-def test_doctests():
-    assert doctest.testmod(nbm).failed == 0

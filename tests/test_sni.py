@@ -2,23 +2,15 @@
 
 from __future__ import annotations
 
-import doctest
-
 import control
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import consensus.sni as sni_mod
 from consensus.controller import Controller
 from consensus.errors import ConsensusInputError
 from consensus.sni import hurwitz_test, is_hurwitz, sni_test
-
-
-def test_doctests() -> None:
-    assert doctest.testmod(sni_mod).failed == 0
-
 
 SNI = [
     ([1], [1, 1]),
