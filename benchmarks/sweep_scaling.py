@@ -9,11 +9,19 @@ run ``--duration`` simulated seconds (RK4, dt = 0.01) on one shared leader path
   (after the pool is up, every worker has imported the stack and the path is planned);
 * ``runs/s total`` — runs finished / the whole call (pool or cluster start-up included).
 
-Other processes on the machine take CPU time from the workers: the configurations are run
-in turn ``--repeats`` times (interleaved, so a burst of load hits them alike), the best rate of
-each is reported with the worst beside it, and the load average around every measurement is
-printed so a contended one can be recognised. The fork server of the local pool is started by
-the first local configuration (its start-up counts there) and reused by the next.
+``busy`` is the workers' occupancy (the runs' own wall times summed, over workers x ``run s``:
+1.00 means no worker ever waited for the driver) and ``s/run`` the median wall time of one
+run inside its worker: when two workers are busy throughout yet each run takes longer than
+with one, the shortfall is the machine's, not the pool's.
+
+Other processes on the machine take CPU time from the workers. Before every round the
+benchmark measures what the machine gives two processes at that moment (two pure-Python busy
+loops in parallel against one; 2.0x on two idle cores), so a low speedup can be told apart
+from a contended machine. The configurations are run in turn ``--repeats`` times
+(interleaved, so a burst of load hits them alike), the best rate of each is reported with the
+worst beside it, and the load average around every measurement is printed. The fork server of
+the local pool is started by the first local configuration (its start-up counts there) and
+reused by the next.
 
 Run ``python benchmarks/sweep_scaling.py [--seeds 20] [--duration 2] [--repeats 3]
 [--no-dask]``.
@@ -29,16 +37,40 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sim.scenario import load_scenario, with_overrides
-from sim.sweep import build_sweep, have_dask, run_sweep
+from sim.sweep import build_sweep, have_dask, read_journal, run_sweep
 
 CONFIGS = (("local", 1), ("local", 2), ("dask", 2))
+
+
+def _burn(n: int) -> float:
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i
+    return time.perf_counter() - t0
+
+
+def machine_speedup(n: int = 10_000_000) -> float:
+    """What two processes get out of this machine right now: the throughput of two copies of a
+    pure-Python busy loop run in parallel over one run alone (2.0 on two idle cores)."""
+    import multiprocessing
+
+    one = _burn(n)
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(_burn, [1000, 1000])  # start both workers before timing
+        t0 = time.perf_counter()
+        pool.map(_burn, [n, n], chunksize=1)
+        two = time.perf_counter() - t0
+    return 2 * one / two
 
 
 def run(
@@ -57,6 +89,7 @@ def run(
                 sweep, out, workers=workers, scheduler="local" if kind == "dask" else None
             )
             load1 = os.getloadavg()[0]
+            in_worker = [r["wall_seconds"] for r in read_journal(out)]
         rows.append(
             {
                 "config": f"{kind} x{workers}",
@@ -67,6 +100,8 @@ def run(
                 "seconds": rep.seconds,
                 "runs_per_second": rep.runs_per_second,
                 "runs_per_second_total": rep.ran / rep.seconds,
+                "busy": sum(in_worker) / (workers * rep.run_seconds),
+                "median_run": statistics.median(in_worker),
                 "load_before": load0,
                 "load_after": load1,
             }
@@ -91,16 +126,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{'config':<9} {'runs':>5} {'runs/s':>7} {'run s':>7} {'startup s':>9} "
-        f"{'total s':>8} {'runs/s total':>12} {'load before/after':>18}"
+        f"{'total s':>8} {'runs/s total':>12} {'busy':>5} {'s/run':>6} {'load before/after':>18}"
     )
     trials: dict[str, list[dict]] = {}
+    machine: list[float] = []
     for _ in range(args.repeats):
+        machine.append(machine_speedup())
+        print(f"machine: 2 busy-loop processes at {machine[-1]:.2f}x one", flush=True)
         for r in run(seeds=args.seeds, duration=args.duration, configs=configs):
             trials.setdefault(r["config"], []).append(r)
             print(
                 f"{r['config']:<9} {r['runs']:>5} {r['runs_per_second']:>7.2f} "
                 f"{r['run_seconds']:>7.1f} {r['startup_seconds']:>9.1f} {r['seconds']:>8.1f} "
-                f"{r['runs_per_second_total']:>12.2f} "
+                f"{r['runs_per_second_total']:>12.2f} {r['busy']:>5.2f} {r['median_run']:>6.3f} "
                 f"{r['load_before']:>8.2f} / {r['load_after']:<7.2f}",
                 flush=True,
             )
@@ -115,7 +153,9 @@ def main(argv: list[str] | None = None) -> int:
         one, two = best["local x1"], best["local x2"]
         print(
             f"2-worker speedup over 1 (best of {args.repeats} each): "
-            f"{two['runs_per_second'] / one['runs_per_second']:.2f}x; target >= 1.8x"
+            f"{two['runs_per_second'] / one['runs_per_second']:.2f}x; target >= 1.8x; the "
+            f"machine itself gave two processes {min(machine):.2f}x-{max(machine):.2f}x "
+            "meanwhile (2.00x when idle)"
         )
     return 0
 

@@ -230,7 +230,7 @@ class Sweep:
     def describe_plans(self) -> str:
         """One line: how many leader paths, shared by how many runs, and why."""
         n, runs = self.n_plans, self.n_runs
-        varying = [k for k in self.keys if _affects_plan(k)]
+        varying = [a.key for a in self.axes if _affects_plan(a.key) and len(a.values) > 1]
         if self.plan == "per-seed" and self.seeded:
             varying.append("planner.seed = seed")
         if n == 1:

@@ -353,7 +353,7 @@ def test_kill_and_resume(fast_base, tmp_path, fast_toml):
     """Kill a sweep (its whole process group) after some rows; the rerun records every run
     exactly once, also after a write that was cut mid-line."""
     out = tmp_path / "o"
-    argv = ["sweep", fast_toml, "--set", "control.k=1,1.5", "--set", "sim.duration=0.5"]
+    argv = ["sweep", fast_toml, "--set", "control.k=1,1.5", "--set", "sim.duration=0.3"]
     argv += ["--seeds", "8", "--out", str(out), "--no-figure"]
     env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.Popen(
@@ -384,7 +384,7 @@ def test_kill_and_resume(fast_base, tmp_path, fast_toml):
     lines = journal.read_text().splitlines()
     ids = [json.loads(line)["run_id"] for line in lines]
     assert len(ids) == len(set(ids)) == 16
-    sweep = build_sweep(fast_base, ["control.k=1,1.5", "sim.duration=0.5"], seeds=8)
+    sweep = build_sweep(fast_base, ["control.k=1,1.5", "sim.duration=0.3"], seeds=8)
     assert set(ids) == {r.run_id for r in sweep.runs}
     assert ids[: len(before)] == [r["run_id"] for r in before]
 
