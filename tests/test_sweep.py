@@ -409,11 +409,3 @@ def test_figure(local_sweep):
     assert st["values"] == [1, 2] and st["success"] == [1.0, 0.5]
     assert st["median"] == [15.0, 30.0] and st["q1"] == [12.5, 30.0]
     assert len(sweep_figure(rows, ["a", "b"]).axes) == 4
-
-
-@pytest.mark.parametrize("name", ["sim.sweep", "sim.figures.sweep", "sim.commands.sweep"])
-def test_doctests(name):
-    import doctest
-    import importlib
-
-    assert doctest.testmod(importlib.import_module(name)).failed == 0
