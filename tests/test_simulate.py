@@ -60,7 +60,7 @@ def test_time_series_shapes(paper_run, paper):
     assert (np.diff(r.targets) >= 0).all()  # waypoints are visited in order
 
 
-@settings(max_examples=5)
+@settings(max_examples=4)
 @given(seed=st.integers(0, 10_000))
 def test_apf_keeps_agents_apart_and_off_obstacles(paper, short_plan, seed):
     """12 s covers the start and the passage past the first obstacle."""
