@@ -369,7 +369,7 @@ def simulate(
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
         steps = math.ceil(duration / dt)
-    rows = steps // record_every + 1
+    rows = steps // record_every + 2  # t = 0, every record_every-th step, the final one
     rec = _Recorder(rows, n, d, params.nc)
     step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
     tol = scenario.leader.waypoint_tolerance
@@ -419,9 +419,7 @@ def simulate(
             rec.add(t, state, target, stats_of(state), min_dist, clear)
         if progress is not None:
             progress(step, steps)
-    if rec.rows < rows or rec.t[rec.rows - 1] != t:  # always keep the final state
-        if rec.rows == rows:
-            rec.rows -= 1
+    if rec.t[rec.rows - 1] != t:  # always keep the final state
         rec.add(t, state, target, stats_of(state), min_dist, clear)
     r = rec.rows
     tracking = np.linalg.norm(state.x - state.x0, axis=1)
