@@ -13,39 +13,29 @@ import argparse
 import statistics
 import time
 
-from ompl import base as ob
-
 from planner.ompl_backend import (
     PlannerConfig,
-    _reseed,
-    build_space_information,
-    configure_planner,
+    PlanningProblem,
+    _termination,
+    build_planner,
     set_log_level,
 )
+from planner.registry import planner_info
+from sim.planning import planning_problem
 from sim.scenario import load_scenario
 
 
-def solve_time(ws, start, goal, config: PlannerConfig, exact: bool) -> tuple[float, int]:
-    _reseed(config.seed)
-    space, si, keep = build_space_information(ws, exact=exact)
-    s, g = space.allocState(), space.allocState()
-    for i in range(ws.dim):
-        s[i], g[i] = start[i], goal[i]
-    pdef = ob.ProblemDefinition(si)
-    pdef.setStartAndGoalStates(s, g, config.goal_tolerance)
-    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-    planner = configure_planner(si, config)
-    planner.setProblemDefinition(pdef)
-    planner.setup()
-    n = config.iterations
-    ptc = ob.PlannerTerminationCondition(lambda: planner.numIterations() >= n)
-    t0 = time.perf_counter()
+def solve_time(problem: PlanningProblem, config: PlannerConfig, exact: bool) -> float:
+    """The planner's solve time, set up exactly as :func:`planner.ompl_backend.plan` does."""
+    _space, _si, _pdef, planner, keep = build_planner(problem, config, exact=exact)
+    clock = [time.perf_counter()]
+    ptc, _used = _termination(planner, planner_info(config.algorithm), config, clock)
+    clock[0] = time.perf_counter()
     planner.solve(ptc)
-    dt = time.perf_counter() - t0
-    iterations = planner.numIterations()
+    dt = time.perf_counter() - clock[0]
     planner.clear()
     del keep
-    return dt, iterations
+    return dt
 
 
 def main() -> None:
@@ -56,11 +46,12 @@ def main() -> None:
     args = ap.parse_args()
     set_log_level("none")
     sc = load_scenario(args.scenario)
+    problem = planning_problem(sc)
     ours, base = [], []
     for r in range(args.runs):
         cfg = PlannerConfig(iterations=args.iterations, seed=100 + r)
-        ours.append(solve_time(sc.workspace, sc.leader.start, sc.leader.goal, cfg, True)[0])
-        base.append(solve_time(sc.workspace, sc.leader.start, sc.leader.goal, cfg, False)[0])
+        ours.append(solve_time(problem, cfg, True))
+        base.append(solve_time(problem, cfg, False))
     mo, mb = statistics.median(ours), statistics.median(base)
     print(f"scenario {args.scenario}: RRT*, {args.iterations} iterations, {args.runs} seeds")
     print(

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from planner.errors import PlannerInputError
 
-__all__ = ["Workspace", "point_segment_distance", "segment_obstacle_distances"]
+__all__ = ["Workspace", "point_segment_distance"]
 
 
 def _as_points(x: ArrayLike, dim: int) -> NDArray[np.float64]:
@@ -63,13 +63,6 @@ def point_segment_distance(points: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDA
     rel = p - a
     t = np.zeros(len(p)) if ll == 0.0 else np.clip(rel @ d / ll, 0.0, 1.0)
     return np.linalg.norm(rel - t[:, None] * d, axis=1)
-
-
-def segment_obstacle_distances(
-    a: ArrayLike, b: ArrayLike, centers: ArrayLike
-) -> NDArray[np.float64]:
-    """Distance from each obstacle centre to segment ``[a, b]`` (alias with obstacle naming)."""
-    return point_segment_distance(centers, a, b)
 
 
 @dataclass(frozen=True, eq=False)

@@ -55,6 +55,7 @@ __all__ = [
     "PlanResult",
     "PlannerConfig",
     "PlanningProblem",
+    "build_planner",
     "build_space_information",
     "configure_planner",
     "plan",
@@ -561,6 +562,38 @@ def _solve_roadmap(planner, pdef, ptc, config: PlannerConfig, started: float):
     return planner.solve(native)
 
 
+def build_planner(problem: PlanningProblem, config: PlannerConfig, *, exact: bool = True):
+    """Reseed OMPL, then build the space, the problem definition (path length objective) and
+    the configured, set-up planner: everything :func:`plan` solves with.
+
+    Parameters
+    ----------
+    exact : bool
+        Passed to :func:`build_space_information` (False: the accept-all baseline).
+
+    Returns
+    -------
+    (space, si, pdef, planner, keepalive)
+        Call ``planner.clear()`` and drop ``keepalive`` when done (see the module docstring).
+    """
+    from ompl import base as ob
+
+    _reseed(config.seed)
+    space, si, keep = build_space_information(problem.workspace, exact=exact)
+    start = space.allocState()
+    goal = space.allocState()
+    for i in range(problem.workspace.dim):
+        start[i] = problem.start[i]
+        goal[i] = problem.goal[i]
+    pdef = ob.ProblemDefinition(si)
+    pdef.setStartAndGoalStates(start, goal, config.goal_tolerance)
+    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    planner = configure_planner(si, config)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+    return space, si, pdef, planner, keep
+
+
 def _solve(problem: PlanningProblem, config: PlannerConfig):
     """Run OMPL; return the raw data, or an error message (never raise with OMPL objects in
     scope: a traceback would keep them alive until interpreter exit)."""
@@ -571,19 +604,7 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
     ws = problem.workspace
     d = ws.dim
     goal_pt = np.asarray(problem.goal, dtype=float)
-    _reseed(config.seed)
-    space, si, keep = build_space_information(ws)
-    start = space.allocState()
-    goal = space.allocState()
-    for i in range(d):
-        start[i] = problem.start[i]
-        goal[i] = problem.goal[i]
-    pdef = ob.ProblemDefinition(si)
-    pdef.setStartAndGoalStates(start, goal, config.goal_tolerance)
-    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-    planner = configure_planner(si, config)
-    planner.setProblemDefinition(pdef)
-    planner.setup()
+    space, si, pdef, planner, keep = build_planner(problem, config)
     try:
         clock = [time.perf_counter()]
         ptc, used = _termination(planner, info, config, clock)

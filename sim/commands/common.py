@@ -8,7 +8,6 @@ import math
 import sys
 from typing import Any
 
-from sim.errors import ScenarioError
 from sim.outputs import jsonable
 from sim.scenario import Scenario, load_scenario
 
@@ -61,9 +60,3 @@ def print_json(data: Any) -> None:
     """Print one JSON object on stdout (NaN/inf as null)."""
     json.dump(jsonable(data), sys.stdout, indent=2)
     sys.stdout.write("\n")
-
-
-def require(condition: bool, field: str, value: object, expected: str) -> None:
-    """Raise a one-line :class:`ScenarioError` unless ``condition``."""
-    if not condition:
-        raise ScenarioError(field, value, expected)
