@@ -13,20 +13,21 @@ import argparse
 import statistics
 import time
 
-from planner.ompl_backend import (
+from leadfollow.planner.ompl_backend import (
     PlannerConfig,
     PlanningProblem,
     _termination,
     build_planner,
     set_log_level,
 )
-from planner.registry import planner_info
-from sim.planning import planning_problem
-from sim.scenario import load_scenario
+from leadfollow.planner.registry import planner_info
+from leadfollow.sim.planning import planning_problem
+from leadfollow.sim.scenario import load_scenario
 
 
 def solve_time(problem: PlanningProblem, config: PlannerConfig, exact: bool) -> float:
-    """The planner's solve time, set up exactly as :func:`planner.ompl_backend.plan` does."""
+    """The planner's solve time, set up exactly as :func:`leadfollow.planner.ompl_backend.plan`
+    does."""
     _space, _si, _pdef, planner, keep = build_planner(problem, config, exact=exact)
     clock = [time.perf_counter()]
     ptc, _used = _termination(planner, planner_info(config.algorithm), config, clock)

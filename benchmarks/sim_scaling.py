@@ -12,12 +12,15 @@ Two neighbour modes are timed:
 * ``fresh``  — the graph is searched afresh in every RHS evaluation: a KD-tree build and
   ``query_pairs(rho)`` on the NumPy backend, the compiled cell list on the numba backend;
 * ``verlet`` — a Verlet list of reach ``rho + skin`` refreshed once per step when stale
-  (``consensus.neighbors.refresh_candidates``, as ``sim.simulate`` does); each RHS still uses
+  (``leadfollow.consensus.neighbors.refresh_candidates``, as ``leadfollow.sim.simulate`` does);
+  each RHS still uses
   exactly the edges within rho of its own positions. Rebuild cost is included.
 
-and any of the backends of ``sim.dynamics.rhs`` (``--backend``): ``numpy`` (vectorised laws,
+and any of the backends of ``leadfollow.sim.dynamics.rhs`` (``--backend``): ``numpy`` (vectorised
+laws,
 KD-tree rebuilds), ``numba`` (fused compiled kernel, cell-list rebuilds) and ``auto`` (what a
-run uses: numba from ``consensus.laws.COMPILED_MIN_AGENTS`` followers on). Each row reports the
+run uses: numba from ``leadfollow.consensus.laws.COMPILED_MIN_AGENTS`` followers on). Each row
+reports the
 mean wall time per step of the best repeat, its median, the mean process CPU time per step
 (other jobs share the cores: CPU time is the steadier number), ns per agent-step and the peak
 of NumPy's allocations during one step (``tracemalloc``; the kernels allocate only a few bytes
@@ -58,10 +61,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from consensus.laws import kernels_for
-from consensus.neighbors import build_tree, refresh_candidates
-from sim.dynamics import Params, State, rhs
-from sim.integrator import check_finite, max_stable_dt_hint, rk4_step
+from leadfollow.consensus.laws import kernels_for
+from leadfollow.consensus.neighbors import build_tree, refresh_candidates
+from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.sim.integrator import check_finite, max_stable_dt_hint, rk4_step
 
 __all__ = ["first_call_cost", "run", "scenario", "tune_malloc"]
 
@@ -199,7 +202,7 @@ def run(
 
 
 def _graph_time(x: np.ndarray, method: str) -> float:
-    from consensus.neighbors import radius_pairs
+    from leadfollow.consensus.neighbors import radius_pairs
 
     t0 = time.perf_counter()
     radius_pairs(x, RHO, method=method)
@@ -222,15 +225,15 @@ _PROBE = """
 import json, sys, time
 sys.path.insert(0, {root!r})
 from benchmarks.sim_scaling import SKIN, scenario
-from consensus.neighbors import refresh_candidates
-from sim.dynamics import rhs
+from leadfollow.consensus.neighbors import refresh_candidates
+from leadfollow.sim.dynamics import rhs
 out = {{}}
 def lap(name, f):
     t0, c0 = time.perf_counter(), time.process_time()
     r = f()
     out[name] = (time.perf_counter() - t0, time.process_time() - c0)
     return r
-lap("import numba + consensus.kernels", lambda: __import__("consensus.kernels"))
+lap("import numba + kernels", lambda: __import__("leadfollow.consensus.kernels"))
 state, params, target = scenario(1000)
 cand = lap("first Verlet rebuild (cell list)",
            lambda: refresh_candidates(None, state.x, params.rho, SKIN, method="cells"))

@@ -45,8 +45,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.scenario import load_scenario, with_overrides
-from sim.sweep import build_sweep, have_dask, read_journal, run_sweep
+from leadfollow.sim.scenario import load_scenario, with_overrides
+from leadfollow.sim.sweep import build_sweep, have_dask, read_journal, run_sweep
 
 CONFIGS = (("local", 1), ("local", 2), ("dask", 2))
 

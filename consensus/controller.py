@@ -1,7 +1,8 @@
 """The consensus filter C(s) = n(s)/d(s) as a validated, immutable transfer function.
 
 Each follower runs ``u_i = -k C(s) v_i`` on its local disagreement
-``v_i = sum_j a_ij (x_i - x_j) + a_i0 (x_i - x_0)`` (see :mod:`consensus.gain`). This module only
+``v_i = sum_j a_ij (x_i - x_j) + a_i0 (x_i - x_0)`` (see :mod:`leadfollow.consensus.gain`). This
+module only
 holds C: its coefficients (highest power first), a ``control.TransferFunction``, a state-space
 realisation ``(A, B, C, D)`` from ``control.tf2ss`` (controllable canonical form, order
 ``deg d``; common factors of n and d are *not* cancelled, so an unstable cancelled pole stays
@@ -32,9 +33,8 @@ from typing import Any
 
 import control
 import numpy as np
+from leadfollow.consensus.errors import ConsensusInputError
 from numpy.typing import ArrayLike, NDArray
-
-from consensus.errors import ConsensusInputError
 
 __all__ = [
     "Controller",
@@ -182,7 +182,7 @@ class Controller:
     >>> Controller([1, 0, 0], [1, 1])
     Traceback (most recent call last):
     ...
-    consensus.errors.ConsensusInputError: controller.num: got (1.0, 0.0, 0.0); expected \
+    leadfollow.consensus.errors.ConsensusInputError: controller.num: got (1.0, 0.0, 0.0); expected \
 a proper transfer function: deg num (2) <= deg den (1)
     """
 

@@ -12,7 +12,7 @@ k in (0, inf)" and "k in (0, k*]" are also wrong: k* is finite whenever GM is, a
 k = k* there are closed-loop poles on the imaginary axis, so the interval is open.
 
 **Splitting.** ``L 1 = 0``, so the error ``e = x - 1 x_0`` obeys ``s E = -k C(s) H E`` with the
-grounded Laplacian ``H = L_f + D_0`` (:func:`consensus.graph.grounded_laplacian`). With
+grounded Laplacian ``H = L_f + D_0`` (:func:`leadfollow.consensus.graph.grounded_laplacian`). With
 ``H = U Lambda U^T`` the loop splits into N scalar loops ``1 + k lambda_m C(s)/s = 0``, i.e.
 
     s d(s) + K n(s) = 0,   K = k lambda_m.
@@ -43,8 +43,8 @@ Worked values (Routh on ``s d + K n``): ``1/(s+1)``: never unstable, GM = inf.
 
 Examples
 --------
->>> from consensus.controller import Controller
->>> from consensus.graph import adjacency_from_edges, grounded_laplacian
+>>> from leadfollow.consensus.controller import Controller
+>>> from leadfollow.consensus.graph import adjacency_from_edges, grounded_laplacian
 >>> c = Controller([1], [1, 2, 1])
 >>> gain_margin(c).gm
 2.0
@@ -65,11 +65,9 @@ from typing import Any
 
 import control
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
-from consensus.controller import Controller
-from consensus.errors import ConsensusInputError
-from consensus.graph import (
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.graph import (
     adjacency_from_grounded,
     grounded_laplacian,
     lambda_max,
@@ -77,7 +75,7 @@ from consensus.graph import (
     unpinned_components,
     validate_adjacency,
 )
-from consensus.sni import (
+from leadfollow.consensus.sni import (
     Poly,
     _count_roots,
     _eval,
@@ -90,6 +88,7 @@ from consensus.sni import (
     _sqfree,
     sni_test,
 )
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "GainMargin",
@@ -341,7 +340,7 @@ class GainReport:
     Attributes
     ----------
     sni, sni_reason : bool, str
-        Exact SNI verdict (with C(0) > 0), :func:`consensus.sni.sni_test`.
+        Exact SNI verdict (with C(0) > 0), :func:`leadfollow.consensus.sni.sni_test`.
     lambda_max : float
         Largest eigenvalue of the grounded Laplacian H.
     gain_margin, crossover_frequency : float, float or None
@@ -354,7 +353,7 @@ class GainReport:
         stable on its own for k below it. Necessary, *not* sufficient, under switching.
     k_certified_switching : float or None
         Largest k certified for arbitrary switching among connected pinned graphs by a
-        common quadratic Lyapunov function (:func:`consensus.switching.max_certified_k`);
+        common quadratic Lyapunov function (:func:`leadfollow.consensus.switching.max_certified_k`);
         None when not computed.
     k, k_ok, k_ok_all_graphs : float, bool, bool
         ``0 < k < k_star`` and ``0 < k < k_star_all_graphs``.
@@ -425,7 +424,7 @@ def analyse(
     k : float
         Positive gain.
     switching : bool
-        Also run the switching LMI (:mod:`consensus.switching`, ~0.1-1 s).
+        Also run the switching LMI (:mod:`leadfollow.consensus.switching`, ~0.1-1 s).
     w_max, w_min : float, optional
         Weight range of the graphs the run may switch among (default: the range of the
         given graph's positive weights, 1 for 0/1 graphs).
@@ -441,7 +440,7 @@ def analyse(
 
     Examples
     --------
-    >>> from consensus.graph import adjacency_from_edges
+    >>> from leadfollow.consensus.graph import adjacency_from_edges
     >>> A = adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])
     >>> r = analyse(([1], [1, 2, 1]), A, 0.5, switching=False)
     >>> round(r.k_star, 6), r.k_ok, r.k_star_all_graphs, r.k_ok_all_graphs
@@ -484,7 +483,7 @@ def analyse(
     k_cert: float | None = None
     k_ok_sw: bool | None = None
     if switching:
-        from consensus.switching import certify, max_certified_k
+        from leadfollow.consensus.switching import certify, max_certified_k
 
         k_cert = max_certified_k(c, n, lam_lo=lam_lo, lam_hi=lam_hi)
         k_ok_sw = certify(c, kk, n, lam_lo=lam_lo, lam_hi=lam_hi).feasible

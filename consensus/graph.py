@@ -42,11 +42,10 @@ import numbers
 from collections.abc import Iterable, Sequence
 
 import numpy as np
+from leadfollow.consensus.errors import ConsensusInputError
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import cdist
-
-from consensus.errors import ConsensusInputError
 
 __all__ = [
     "adjacency_from_edges",

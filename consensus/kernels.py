@@ -1,9 +1,13 @@
 """Compiled (numba) kernels for many agents: cell-list neighbour pairs and the fused closed loop.
 
-These are the large-``N`` counterparts of the vectorised NumPy laws in ``consensus.laws`` and
-of the KD-tree queries in ``consensus.neighbors``; ``sim.dynamics.rhs`` and the ``auto``
-methods of ``consensus.neighbors`` switch to them from ``consensus.laws.COMPILED_MIN_AGENTS``
-points on (see :func:`consensus.laws.kernels_for`). They compute the same quantities with the
+These are the large-``N`` counterparts of the vectorised NumPy laws in
+``leadfollow.consensus.laws`` and
+of the KD-tree queries in ``leadfollow.consensus.neighbors``; ``leadfollow.sim.dynamics.rhs`` and
+the ``auto``
+methods of ``leadfollow.consensus.neighbors`` switch to them from
+``leadfollow.consensus.laws.COMPILED_MIN_AGENTS``
+points on (see :func:`leadfollow.consensus.laws.kernels_for`). They compute the same quantities
+with the
 same formulas (same clamps, same cut-off tests) in a few passes, without temporaries:
 
 * :func:`cell_pairs` — every pair within ``r`` from a uniform grid of cells of side ``>= r``
@@ -15,13 +19,14 @@ same formulas (same clamps, same cut-off tests) in a few passes, without tempora
 * :func:`edge_sums` — the edge part of the consensus error, ``sum_j a_ij (x_i - x_j)``, and the
   inter-agent repulsion ``u_b`` (eq. 7) over candidate edges, keeping only the edges within
   ``rho`` (the distance filter of a Verlet list) in the same loop;
-* :func:`closed_loop_into` — the whole right-hand side of ``sim.dynamics``: the edge pass,
+* :func:`closed_loop_into` — the whole right-hand side of ``leadfollow.sim.dynamics``: the edge
+pass,
   then over the agents the leader links, the controller output and derivative, and the
   dense obstacle repulsion (eq. 8/10), written straight into the caller's output blocks;
 * :func:`max_displacement` — the Verlet list's staleness test.
 
 Layout: the kernels read positions *axis-major*, ``xt`` of shape ``(d, N)`` C-contiguous (what
-``sim.dynamics.State`` stores); the public wrappers take the usual ``(N, d)`` arrays and
+``leadfollow.sim.dynamics.State`` stores); the public wrappers take the usual ``(N, d)`` arrays and
 transpose them (free for a transposed view of an axis-major block, one copy otherwise), and
 return ``(N, d)`` views of axis-major results. ``d`` is 2 or 3, from the data. The kernels are
 specialised on ``d`` and on the controller order ``nc`` (passed as the length of a tuple, a
@@ -95,7 +100,7 @@ except RuntimeError:
     _CACHE = False
     warnings.warn(
         "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
-        "consensus.kernels are compiled in every process",
+        "leadfollow.consensus.kernels are compiled in every process",
         RuntimeWarning,
         stacklevel=2,
     )
@@ -216,7 +221,7 @@ def cell_pairs_t(pt: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.intp
     pairs of neighbouring cells (about 3x the result in 2-D). When the grid of cells of side
     ``r`` over the points' bounding box would have more than ``max(4096, 32 n)`` cells (very
     sparse or spread-out points, e.g. one far outlier), the pairs come from a KD-tree instead
-    (:func:`consensus.neighbors.build_tree`), still deterministic and exact.
+    (:func:`leadfollow.consensus.neighbors.build_tree`), still deterministic and exact.
     """
     pt = np.ascontiguousarray(pt, dtype=np.float64)
     d, n = pt.shape
@@ -233,7 +238,7 @@ def cell_pairs_t(pt: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.intp
     if not float(np.prod(counts)) <= max(_MIN_CELLS, _CELLS_PER_POINT * n):
         # sparse or spread-out points (one far outlier is enough): a dense grid would be
         # mostly empty, a coarser one would make O(n^2) candidates; the tree is exact here
-        from consensus.neighbors import build_tree
+        from leadfollow.consensus.neighbors import build_tree
 
         ij = build_tree(np.ascontiguousarray(pt.T)).query_pairs(r, output_type="ndarray")
         return np.ascontiguousarray(ij[:, 0]), np.ascontiguousarray(ij[:, 1])
@@ -257,7 +262,8 @@ def cell_pairs(points: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.in
     Parameters
     ----------
     points : ndarray, shape (n, d)
-        Finite coordinates (not checked beyond that: see ``consensus.neighbors.radius_pairs``
+        Finite coordinates (not checked beyond that: see
+        ``leadfollow.consensus.neighbors.radius_pairs``
         for the validated entry point).
     r : float
         Positive radius.
@@ -447,8 +453,8 @@ def edge_sums(
     """Edge terms of the closed loop over candidate edges, filtered to ``|x_i - x_j| <= rho``.
 
     Returns ``(e, u_b)``: ``e_i = sum_j a_ij (x_i - x_j)`` (the consensus error without the
-    leader term, as ``consensus.laws.pair_sum``) and the repulsion of eq. (7) (as
-    ``consensus.laws.pair_repulsion_sum``, which requires both ``a_ij`` and ``b_ij``). No
+    leader term, as ``leadfollow.consensus.laws.pair_sum``) and the repulsion of eq. (7) (as
+    ``leadfollow.consensus.laws.pair_repulsion_sum``, which requires both ``a_ij`` and ``b_ij``). No
     validation of the indices (hot path).
 
     Examples
@@ -458,7 +464,7 @@ def edge_sums(
     >>> e[:, 1].tolist(), ub[:, 1].tolist()  # (1, 2) is 4 apart: beyond rho
     ([-1.0, 1.0, 0.0], [-1.0, 1.0, 0.0])
     """
-    from consensus.laws import MIN_DISTANCE_FRACTION
+    from leadfollow.consensus.laws import MIN_DISTANCE_FRACTION
 
     xt = _contig(np.asarray(x).T)
     d, n = xt.shape
@@ -498,7 +504,7 @@ def closed_loop_into(
     *,
     min_distance: float | None = None,
 ) -> None:
-    """The fused right-hand side of ``sim.dynamics.rhs``, written into ``out``.
+    """The fused right-hand side of ``leadfollow.sim.dynamics.rhs``, written into ``out``.
 
     Parameters
     ----------
@@ -539,7 +545,7 @@ def closed_loop_into(
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """
-    from consensus.laws import MIN_DISTANCE_FRACTION
+    from leadfollow.consensus.laws import MIN_DISTANCE_FRACTION
 
     am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
     centers, radii, mu_c, d_c, measure = obstacles

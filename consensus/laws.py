@@ -2,9 +2,11 @@
 
 Positions are ``(N, d)`` float arrays (``d`` = 2 or 3 from the data), the leader ``x0`` is
 ``(d,)``, an undirected graph is given by its edge list ``pairs = (i, j)`` with ``i < j`` (see
-``consensus.neighbors``) and the leader links by a boolean mask ``a_i0`` of shape ``(N,)``.
+``leadfollow.consensus.neighbors``) and the leader links by a boolean mask ``a_i0`` of shape
+``(N,)``.
 Nothing here loops over agents in Python; sums over edges are :func:`numpy.bincount` scatters.
-For large groups ``consensus.kernels`` computes the same laws with compiled (numba) loops;
+For large groups ``leadfollow.consensus.kernels`` computes the same laws with compiled (numba)
+loops;
 :func:`kernels_for` is the switch (:data:`COMPILED_MIN_AGENTS`).
 
 Sign convention (the project's theory notes): the follower consensus input is *negative*
@@ -50,10 +52,9 @@ from types import ModuleType
 from typing import Literal
 
 import numpy as np
+from leadfollow.consensus.errors import ConsensusInputError
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
-
-from consensus.errors import ConsensusInputError
 
 __all__ = [
     "COMPILED_MIN_AGENTS",
@@ -82,8 +83,8 @@ MIN_DISTANCE_FRACTION = 1e-3
 TREE_OBSTACLES = 32
 
 #: From this many agents on, ``backend="auto"`` uses the compiled kernels of
-#: ``consensus.kernels`` (numba). They are faster per call at every size (an RK4 step with a
-#: Verlet list, ``benchmarks/sim_scaling.py``: 0.34 vs 1.3 ms for 4 followers, 0.6 vs 2.0 ms
+#: ``leadfollow.consensus.kernels`` (numba). They are faster per call at every size (an RK4 step
+#: with a Verlet list, ``benchmarks/sim_scaling.py``: 0.34 vs 1.3 ms for 4 followers, 0.6 vs 2.0 ms
 #: for 1000, 3.4 vs 12 ms for 10 000), but the first use in a process costs about 0.5 s of CPU
 #: with a warm cache (importing numba, loading the machine code), and with a cold one about
 #: 2 s more per dimension (cell list) and per (dimension, controller order) (closed loop),
@@ -97,7 +98,8 @@ Array = NDArray[np.float64]
 
 @functools.cache
 def compiled_kernels() -> ModuleType | None:
-    """The ``consensus.kernels`` module (imported on first use), or ``None`` without numba.
+    """The ``leadfollow.consensus.kernels`` module (imported on first use), or ``None`` without
+    numba.
 
     Examples
     --------
@@ -106,7 +108,7 @@ def compiled_kernels() -> ModuleType | None:
     True
     """
     try:
-        from consensus import kernels
+        from leadfollow.consensus import kernels
     except ImportError:
         return None
     return kernels
@@ -127,7 +129,7 @@ def kernels_for(n: int, backend: str = "auto") -> ModuleType | None:
     if backend == "numpy":
         return None
     if backend == "numba":
-        from consensus import kernels
+        from leadfollow.consensus import kernels
 
         return kernels
     if backend != "auto":
@@ -526,7 +528,7 @@ def controller_derivative(z: ArrayLike, e: ArrayLike, a: ArrayLike, b: ArrayLike
     ----------
     z : array_like, shape (N, d, nc)
         Controller states (layout: module docstring). Fastest when ``z`` is the transpose of a
-        C-contiguous ``(nc, d, N)`` array, as in ``sim.dynamics.State``.
+        C-contiguous ``(nc, d, N)`` array, as in ``leadfollow.sim.dynamics.State``.
     e : array_like, shape (N, d)
         Consensus errors.
     a : array_like, shape (nc, nc); b : array_like, shape (nc, 1)

@@ -1,10 +1,10 @@
 """Sparse radius graphs for many agents: neighbour pairs, leader links, adjacency, statistics.
 
 Everything is O(N log N) through :class:`scipy.spatial.cKDTree` and :mod:`scipy.sparse`, or
-O(N) through the compiled cell list of ``consensus.kernels`` for large ``N`` (see
+O(N) through the compiled cell list of ``leadfollow.consensus.kernels`` for large ``N`` (see
 :func:`radius_pairs`); nothing builds an ``(N, N)`` dense array, so ten thousand agents are
 cheap. The dense, small-graph counterpart (Laplacians, eigenvalues) lives in
-``consensus.graph``.
+``leadfollow.consensus.graph``.
 
 Conventions: points are ``(n, d)`` float arrays (``d`` is 2 or 3, taken from the data); a pair
 ``(i, j)`` always has ``i < j`` and means the undirected edge ``a_ij = a_ji = 1``; distances are
@@ -30,13 +30,12 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.laws import kernels_for
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
-
-from consensus.errors import ConsensusInputError
-from consensus.laws import kernels_for
 
 __all__ = [
     "CandidatePairs",
@@ -114,9 +113,11 @@ def radius_pairs(
         A tree already built on ``points`` (skips the build; implies ``method="tree"``).
     method : {"auto", "tree", "cells"}
         ``tree``: :func:`build_tree` and ``query_pairs``. ``cells``: the compiled cell list of
-        ``consensus.kernels.cell_pairs`` (O(n) for bounded density, about 3.5x faster than the
+        ``leadfollow.consensus.kernels.cell_pairs`` (O(n) for bounded density, about 3.5x faster
+        than the
         tree at 10^4 points; needs numba). ``auto``: ``cells`` from
-        ``consensus.laws.COMPILED_MIN_AGENTS`` points on when numba is available, else ``tree``.
+        ``leadfollow.consensus.laws.COMPILED_MIN_AGENTS`` points on when numba is available, else
+        ``tree``.
 
     Returns
     -------

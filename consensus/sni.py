@@ -45,15 +45,18 @@ from typing import Any
 
 import control
 import numpy as np
-
-from consensus.controller import Controller, normalise_coefficients, validate_coefficients
-from consensus.errors import ConsensusInputError
+from leadfollow.consensus.controller import (
+    Controller,
+    normalise_coefficients,
+    validate_coefficients,
+)
+from leadfollow.consensus.errors import ConsensusInputError
 
 __all__ = ["SNIResult", "hurwitz_test", "is_hurwitz", "sni_test"]
 
 # ---------------------------------------------------------------------------------------
 # Exact polynomial arithmetic. Polynomials are lists of Fraction, LOWEST power first, with no
-# trailing zeros (the zero polynomial is []). Shared with consensus.gain.
+# trailing zeros (the zero polynomial is []). Shared with leadfollow.consensus.gain.
 # ---------------------------------------------------------------------------------------
 Poly = list[Fraction]
 

@@ -8,7 +8,7 @@ each stable for *every* k (C = 1/(s+1), N = 3, k = 20) and the error grows by a 
 :func:`periodic_growth`).
 
 Sufficient for arbitrary switching. Realise ``G(s) = C(s)/s`` as ``(A, B, Cg)``
-(:meth:`consensus.controller.Controller.loop_state_space`); the switched closed loop is
+(:meth:`leadfollow.consensus.controller.Controller.loop_state_space`); the switched closed loop is
 ``A_sigma = I (x) A - k H_sigma (x) (B Cg)``. With ``V = sum_i z_i^T P z_i`` and
 ``H = U Lambda U^T``,
 
@@ -18,7 +18,8 @@ so one ``P = P^T > 0`` with ``M(lambda) = (A - k lambda B Cg)^T P + P (A - k lam
 for every lambda in ``[lambda_lo, lambda_hi]`` makes V decrease under *any* switching among
 graphs whose H has its spectrum there. M is affine in lambda, so the two end points suffice.
 For connected pinned 0/1 graphs on N followers ``lambda_lo = 2 - 2cos(pi/(2N+1))`` and
-``lambda_hi = N + 1`` (:func:`consensus.graph.spectrum_bounds`). A graph that disconnects a
+``lambda_hi = N + 1`` (:func:`leadfollow.consensus.graph.spectrum_bounds`). A graph that
+disconnects a
 follower from the leader (H singular) is not covered.
 
 The SDP (cvxpy, CLARABEL, falling back to SCS) is homogeneous in P, so it is normalised by
@@ -29,7 +30,7 @@ independent ``numpy.linalg.eigvalsh`` check of P and both M confirms strict defi
 
 Examples
 --------
->>> from consensus.controller import Controller
+>>> from leadfollow.consensus.controller import Controller
 >>> c = Controller([1], [1, 2, 1])
 >>> certify(c, 0.1, 4).feasible, certify(c, 0.2, 4).feasible
 (True, False)
@@ -48,13 +49,12 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.gain import _check_k, as_controller, closed_loop_matrix, gain_margin
+from leadfollow.consensus.graph import adjacency_from_edges, grounded_laplacian, spectrum_bounds
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
-
-from consensus.controller import Controller
-from consensus.errors import ConsensusInputError
-from consensus.gain import _check_k, as_controller, closed_loop_matrix, gain_margin
-from consensus.graph import adjacency_from_edges, grounded_laplacian, spectrum_bounds
 
 __all__ = [
     "Certificate",
@@ -187,7 +187,8 @@ def certify(
         Positive gain.
     n_followers : int
     lam_lo, lam_hi : float, optional
-        Override the eigenvalue interval (default :func:`consensus.graph.spectrum_bounds`).
+        Override the eigenvalue interval (default
+        :func:`leadfollow.consensus.graph.spectrum_bounds`).
 
     Returns
     -------

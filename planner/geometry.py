@@ -23,9 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from leadfollow.planner.errors import PlannerInputError
 from numpy.typing import ArrayLike, NDArray
-
-from planner.errors import PlannerInputError
 
 __all__ = ["Workspace", "point_segment_distance"]
 

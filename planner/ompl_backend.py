@@ -29,7 +29,7 @@ Output
 
 Examples
 --------
->>> from planner.geometry import Workspace
+>>> from leadfollow.planner.geometry import Workspace
 >>> ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[2])
 >>> res = plan(PlanningProblem(ws, (1, 1), (9, 9)), PlannerConfig(iterations=500, seed=3))
 >>> res.waypoints[0].tolist(), res.waypoints[-1].tolist()
@@ -45,11 +45,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.registry import planner_info
 from numpy.typing import ArrayLike, NDArray
-
-from planner.errors import PlannerInputError, PlanningError
-from planner.geometry import Workspace
-from planner.registry import planner_info
 
 __all__ = [
     "PlanResult",
@@ -139,11 +138,12 @@ class PlannerConfig:
     Attributes
     ----------
     algorithm : str
-        A name from :mod:`planner.registry`.
+        A name from :mod:`leadfollow.planner.registry`.
     range : float
         Steering step (the paper's epsilon); ignored by planners without one.
     iterations : int
-        Iteration budget (0: time limit only). See :mod:`planner.registry` for what counts.
+        Iteration budget (0: time limit only). See :mod:`leadfollow.planner.registry` for what
+        counts.
     time_limit : float
         Wall-clock limit in seconds (0: none).
     seed : int
@@ -247,14 +247,14 @@ class PlanResult:
         Whether the simplified path was kept (it is dropped if it failed re-validation).
     n_vertices : int or None
         Size of the planner's tree or roadmap; None for planners whose ``getPlannerData`` is
-        not safe in the bindings (BIT*, see :mod:`planner.registry`).
+        not safe in the bindings (BIT*, see :mod:`leadfollow.planner.registry`).
     tree : ndarray, shape (e, 2, d)
         Tree edges when ``record_tree`` was set (and the planner data is available), else
         empty.
     clearance : float
         Minimum distance from the path to an obstacle surface.
     optimal_length : float or None
-        Exact shortest length (2-D), see :mod:`planner.optimal`; None where not computed.
+        Exact shortest length (2-D), see :mod:`leadfollow.planner.optimal`; None where not computed.
     gap : float or None
         ``(length - optimal_length) / optimal_length``.
     """
@@ -666,7 +666,7 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
 
 
 def _optimum(problem: PlanningProblem, length: float) -> tuple[float | None, float | None]:
-    from planner.optimal import optimality_gap, shortest_path
+    from leadfollow.planner.optimal import optimality_gap, shortest_path
 
     try:
         opt = shortest_path(problem.workspace, problem.start, problem.goal)

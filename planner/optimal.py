@@ -47,7 +47,7 @@ upper bound on the true gap. Whether a 3-D goal is reachable at all is not decid
 
 Examples
 --------
->>> from planner.geometry import Workspace
+>>> from leadfollow.planner.geometry import Workspace
 >>> ws = Workspace(lower=(0, 0), upper=(10, 10), centers=[(5, 5)], radii=[1])
 >>> p = shortest_path(ws, (1, 5), (9, 5))
 >>> p.exact
@@ -67,10 +67,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.planner.geometry import Workspace
 from numpy.typing import ArrayLike, NDArray
-
-from planner.errors import PlannerInputError, PlanningError
-from planner.geometry import Workspace
 
 __all__ = ["OptimalPath", "optimality_gap", "shortest_path"]
 
@@ -345,7 +344,7 @@ def shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayLike) -> Op
 
     Examples
     --------
-    >>> from planner.geometry import Workspace
+    >>> from leadfollow.planner.geometry import Workspace
     >>> ws = Workspace(lower=(0, 0), upper=(4, 4))
     >>> shortest_path(ws, (0, 0), (3, 4)).length
     5.0
@@ -353,7 +352,7 @@ def shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayLike) -> Op
     >>> shortest_path(ws, (1, 2), (9, 2))
     Traceback (most recent call last):
     ...
-    planner.errors.PlanningError: no collision-free path from (1.0, 2.0) to (9.0, 2.0)
+    leadfollow.planner.errors.PlanningError: no collision-free path from (1.0, 2.0) to (9.0, 2.0)
     """
     if not isinstance(workspace, Workspace):
         raise PlannerInputError("workspace", type(workspace).__name__, "a planner Workspace")
@@ -519,7 +518,7 @@ def optimality_gap(length: float, optimal_length: float) -> float:
     >>> optimality_gap(5.0, 0.0)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    planner.errors.PlannerInputError: optimality_gap.optimal_length: got 0.0; ...
+    leadfollow.planner.errors.PlannerInputError: optimality_gap.optimal_length: got 0.0; ...
     """
     opt = float(optimal_length)
     val = float(length)

@@ -26,14 +26,14 @@ True
 >>> planner_info("astar")  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-planner.errors.PlannerInputError: planner: got 'astar'; expected one of bitstar, fmt, ...
+leadfollow.planner.errors.PlannerInputError: planner: got 'astar'; expected one of bitstar, fmt, ...
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from planner.errors import PlannerInputError
+from leadfollow.planner.errors import PlannerInputError
 
 __all__ = ["PLANNERS", "PlannerInfo", "planner_info", "planner_names"]
 

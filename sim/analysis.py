@@ -9,7 +9,8 @@ notebook; the CLI only parses its arguments and prints what is here.
 * :func:`analyse_edges`: C(s) from coefficients and a graph from an edge list, node 0 the
   leader and 1..N the followers (``"0-1,1-2"`` or pairs), optional weights.
 
-Both return a :class:`GainAnalysis`: the :class:`consensus.gain.GainReport` plus what the report
+Both return a :class:`GainAnalysis`: the :class:`leadfollow.consensus.gain.GainReport` plus what
+the report
 was computed from (controller, adjacency, eigenvalues of H, the closed-loop poles' largest
 real part at k). Without a gain ``k`` the report holds the k-free bounds only and
 :meth:`GainAnalysis.to_dict` gives ``null`` for every k verdict.
@@ -37,19 +38,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
-from consensus.controller import Controller
-from consensus.errors import ConsensusInputError
-from consensus.gain import GainReport, analyse, closed_loop_matrix
-from consensus.graph import (
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.gain import GainReport, analyse, closed_loop_matrix
+from leadfollow.consensus.graph import (
     adjacency_from_edges,
     disk_adjacency,
     grounded_laplacian,
     pinned,
     spectrum_bounds,
 )
-from sim.scenario import Scenario, initial_positions
+from leadfollow.sim.scenario import Scenario, initial_positions
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "GainAnalysis",
@@ -74,7 +74,7 @@ def parse_numbers(text: str, field: str) -> tuple[float, ...]:
     """Comma-separated numbers, e.g. coefficients ``"1,2,1"`` (spaces around items allowed).
 
     Finiteness and the other checks are left to the consumer (:class:`Controller`,
-    :func:`consensus.graph.adjacency_from_edges`).
+    :func:`leadfollow.consensus.graph.adjacency_from_edges`).
 
     Raises
     ------
@@ -88,7 +88,8 @@ def parse_numbers(text: str, field: str) -> tuple[float, ...]:
     >>> parse_numbers("1,x", "controller.num")
     Traceback (most recent call last):
     ...
-    consensus.errors.ConsensusInputError: controller.num: got '1,x'; expected comma-separated \
+    leadfollow.consensus.errors.ConsensusInputError: controller.num: got '1,x'; expected
+    comma-separated \
 numbers (highest power first for coefficients), e.g. 1,2,1
     """
     expected = "comma-separated numbers (highest power first for coefficients), e.g. 1,2,1"
@@ -120,7 +121,8 @@ def parse_edges(text: str) -> tuple[tuple[int, int], ...]:
     >>> parse_edges("0-1,1")
     Traceback (most recent call last):
     ...
-    consensus.errors.ConsensusInputError: edges: got '1'; expected comma-separated pairs i-j \
+    leadfollow.consensus.errors.ConsensusInputError: edges: got '1'; expected comma-separated pairs
+    i-j \
 of node indices (0 = leader, 1..N followers), e.g. 0-1,1-2
     """
     expected = (
@@ -142,7 +144,7 @@ of node indices (0 = leader, 1..N followers), e.g. 0-1,1-2
 # ---------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class GainAnalysis:
-    """A :class:`consensus.gain.GainReport` with what it was computed from.
+    """A :class:`leadfollow.consensus.gain.GainReport` with what it was computed from.
 
     Attributes
     ----------
@@ -328,11 +330,11 @@ def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.
     """The initial graph: ``(positions, adjacency)`` of the rho-disk graph at t = 0.
 
     ``positions`` stacks the leader's start (row 0) and the followers' start positions
-    (:func:`sim.scenario.initial_positions`), shape (N + 1, d).
+    (:func:`leadfollow.sim.scenario.initial_positions`), shape (N + 1, d).
 
     Examples
     --------
-    >>> from sim.scenario import load_scenario
+    >>> from leadfollow.sim.scenario import load_scenario
     >>> x, A = scenario_graph(load_scenario("paper"))
     >>> x.shape, A.shape
     ((5, 2), (5, 5))
@@ -357,7 +359,7 @@ def analyse_scenario(
 
     Examples
     --------
-    >>> from sim.scenario import load_scenario
+    >>> from leadfollow.sim.scenario import load_scenario
     >>> a = analyse_scenario(load_scenario("paper"), switching=False)
     >>> a.report.sni, a.report.n_followers, a.source
     (True, 4, 'scenario')
@@ -417,7 +419,8 @@ def analyse_edges(
     >>> analyse_edges([1], [1, 1], "0-1,1-3")
     Traceback (most recent call last):
     ...
-    consensus.errors.ConsensusInputError: edges: got '0-1,1-3'; expected every node 0..3 in \
+    leadfollow.consensus.errors.ConsensusInputError: edges: got '0-1,1-3'; expected every node 0..3
+    in \
 some edge (node 2 is in none; give the number of followers to include isolated ones)
     """
     ctrl = Controller.from_coefficients(num, den)
@@ -452,7 +455,8 @@ some edge (node 2 is in none; give the number of followers to include isolated o
 def pole_loci(
     analysis: GainAnalysis, k_max: float | None = None, n: int = 200
 ) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
-    """Closed-loop poles (eigenvalues of :func:`consensus.gain.closed_loop_matrix`) against k.
+    """Closed-loop poles (eigenvalues of :func:`leadfollow.consensus.gain.closed_loop_matrix`)
+    against k.
 
     The grid runs over ``(0, k_max]``; default ``k_max = 1.5 k*`` when k* is finite and
     positive, else 1.5 times the largest of k, ``k_star_all_graphs`` (if finite) and 1.

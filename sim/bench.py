@@ -6,33 +6,39 @@ Two modes, one per call of :func:`run_benchmark` (and of ``leadfollow bench``):
 time budget (``time_limit``)
     Every run is one ``ompl.tools.Benchmark`` experiment on a ``SimpleSetup`` built on our
     ``SpaceInformation`` (our validity checker and exact motion validator, see
-    :func:`planner.ompl_backend.build_space_information`) with the planner from the registry
-    (:func:`planner.ompl_backend.configure_planner`). OMPL runs the planner, times it, collects
+    :func:`leadfollow.planner.ompl_backend.build_space_information`) with the planner from the
+    registry
+    (:func:`leadfollow.planner.ompl_backend.configure_planner`). OMPL runs the planner, times it,
+    collects
     its run properties (time, memory, status, solution length/clearance/smoothness, graph
     size, planner data such as iterations) and, every ``progress_interval`` seconds, its
     progress properties (``best cost`` over time for the asymptotically optimal planners).
 iteration budget (``iterations``)
     The paper's sweep: each budget ``n`` (e.g. 1000, 2000, 3000, 5000) and each seed runs
-    :func:`planner.ompl_backend.plan` (OMPL's Benchmark knows only time limits). Recorded: path
+    :func:`leadfollow.planner.ompl_backend.plan` (OMPL's Benchmark knows only time limits).
+    Recorded: path
     length, solve time, iterations, tree size, success.
 
-Both modes write the same files (all atomically, see :mod:`sim.outputs`): ``benchmark.log`` in
+Both modes write the same files (all atomically, see :mod:`leadfollow.sim.outputs`):
+``benchmark.log`` in
 OMPL's benchmark log format (our writer follows ``Benchmark::saveResultsToStream``),
 ``benchmark.db`` converted from it by OMPL's own ``ompl.tools.readBenchmarkLog`` and
 ``computeViews`` (the code behind ``ompl_benchmark_statistics.py``; Planner Arena opens it;
 tables ``experiments``, ``plannerConfigs``, ``enums``, ``runs``, ``progress``), ``runs.csv``
 (one row per run), ``summary.csv`` (one row per planner x budget: runs, success rate, median and
-interquartile range of time, length and gap) and the figures of :mod:`sim.figures.bench`.
+interquartile range of time, length and gap) and the figures of :mod:`leadfollow.sim.figures.bench`.
 
 Every run also gets the length of *our* path (OMPL's solution joined to the exact goal by a
-checked segment, as :func:`~planner.ompl_backend.plan` returns it) and its gap to the exact
-optimum of :func:`planner.optimal.shortest_path`; both are extra run properties in the log and
+checked segment, as :func:`~leadfollow.planner.ompl_backend.plan` returns it) and its gap to the
+exact
+optimum of :func:`leadfollow.planner.optimal.shortest_path`; both are extra run properties in the
+log and
 database (``path length``, ``optimality gap``), next to OMPL's ``solution length`` (a path that
 ends within ``goal_tolerance`` of the goal, so it can be shorter than the optimum).
 
 Seeds
     Run ``r`` (0-based) of planner ``p`` uses ``seed + 1000 * k + r``, ``k`` the position of
-    ``p`` in :func:`planner.registry.planner_names` (stable whatever the order of
+    ``p`` in :func:`leadfollow.planner.registry.planner_names` (stable whatever the order of
     ``planners``); the same seeds are used for every iteration budget, so the sweep compares
     budgets on common random numbers (RRT*'s first 1000 iterations at n = 5000 are the run at
     n = 1000). The seed is a run property (``seed``) in the log, the database and ``runs.csv``,
@@ -43,9 +49,10 @@ Seeds
 
 Replaying a time-budget run
     OMPL draws every random stream from one global seed generator (see
-    :mod:`planner.ompl_backend`). ``Benchmark`` draws from it between the planner's set-up and
+    :mod:`leadfollow.planner.ompl_backend`). ``Benchmark`` draws from it between the planner's
+    set-up and
     its solve (``SimpleSetup::print`` samples states) and calls ``planner.clear()`` before every
-    run, so reseeding alone does not reproduce a :func:`~planner.ompl_backend.plan`. The
+    run, so reseeding alone does not reproduce a :func:`~leadfollow.planner.ompl_backend.plan`. The
     pre-run event restores the generator to where ``plan`` has it when ``solve`` starts: it
     reseeds and then, for planners whose set-up survives ``clear()`` (the RRT* family, FMT*),
     constructs and sets up a throw-away planner of the same class (consuming the seeds that
@@ -58,7 +65,8 @@ Replaying a time-budget run
 
 What OMPL's Python Benchmark cannot do, and how this module works around it
     * no iteration budgets (``Request`` has only ``maxTime``/``maxMem``): the iteration mode
-      runs :func:`~planner.ompl_backend.plan` and writes the log itself, in the same format;
+      runs :func:`~leadfollow.planner.ompl_backend.plan` and writes the log itself, in the same
+      format;
     * no per-run seed: one ``Benchmark`` per run, and the pre-run reseeding above;
     * the post-run event receives a *copy* of the run properties (assigning to it is lost):
       our properties are computed in the event and merged into the recorded ones in Python;
@@ -114,13 +122,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from planner.errors import PlannerInputError, PlanningError
-from planner.ompl_backend import PlannerConfig, PlanningProblem
-from planner.registry import planner_info, planner_names
-from sim.errors import ScenarioError
-from sim.outputs import atomic_path, ensure_output_dir, write_text
-from sim.scenario import Scenario, load_scenario
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem
+from leadfollow.planner.registry import planner_info, planner_names
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.outputs import atomic_path, ensure_output_dir, write_text
+from leadfollow.sim.scenario import Scenario, load_scenario
 
 __all__ = [
     "DEFAULT_ITERATION_PLANNERS",
@@ -371,7 +378,7 @@ class BenchmarkResult:
 
 def bench_seed(base: int, planner: str, run: int) -> int:
     """Seed of run ``run`` of ``planner``: ``base + 1000 * k + run``, ``k`` the planner's
-    position in :func:`planner.registry.planner_names`.
+    position in :func:`leadfollow.planner.registry.planner_names`.
 
     Examples
     --------
@@ -529,11 +536,11 @@ def run_benchmark(
     jobs = _jobs(sc, names, runs, float(time_limit or 0.0), budgets, seed)
     out_dir = ensure_output_dir(out) if out is not None else None
 
-    from sim.planning import planning_problem
+    from leadfollow.sim.planning import planning_problem
 
     problem = planning_problem(sc)
     optimal = _optimal_length(problem)
-    from planner import ompl_backend
+    from leadfollow.planner import ompl_backend
 
     state = _State(
         sc=sc,
@@ -602,7 +609,7 @@ def _jobs(
     seed: int,
 ) -> list[_Job]:
     """Every run, round-robin (run r of every planner and budget before run r + 1)."""
-    from sim.planning import planner_config
+    from leadfollow.sim.planning import planner_config
 
     jobs: list[_Job] = []
     for r in range(runs):
@@ -631,7 +638,7 @@ def _jobs(
 
 
 def _optimal_length(problem: PlanningProblem) -> float | None:
-    from planner.optimal import shortest_path
+    from leadfollow.planner.optimal import shortest_path
 
     try:
         opt = shortest_path(problem.workspace, problem.start, problem.goal)
@@ -672,7 +679,7 @@ def _record(payload: Mapping[str, Any], job: _Job, state: _State) -> RunRecord:
     solved = length is not None
     gap = None
     if solved and state.optimal:
-        from planner.optimal import optimality_gap
+        from leadfollow.planner.optimal import optimality_gap
 
         gap = float(optimality_gap(length, state.optimal))
     if "common" in payload:
@@ -740,7 +747,7 @@ def _run_worker(problem: PlanningProblem, jobs: Sequence[_Job], mode: str, optio
             [
                 sys.executable,
                 "-c",
-                f"from sim.bench import _worker_main; _worker_main({write_fd})",
+                f"from leadfollow.sim.bench import _worker_main; _worker_main({write_fd})",
             ],
             stdin=subprocess.PIPE,
             pass_fds=(write_fd,),
@@ -790,14 +797,13 @@ def _worker_main(fd: int) -> None:
 
     try:
         problem, jobs, mode, options = pickle.load(sys.stdin.buffer)
-        from planner.ompl_backend import set_log_level
+        from leadfollow.planner.ompl_backend import set_log_level
 
         set_log_level(options["log_level"])
         # Imports belong to the start-up, not to the first run.
+        import leadfollow.planner.optimal  # noqa: F401
         import ompl.geometric
         import ompl.tools  # noqa: F401
-
-        import planner.optimal  # noqa: F401
 
         send("ready", None)
         for i, job in enumerate(jobs):
@@ -829,11 +835,7 @@ def _worker_main(fd: int) -> None:
 
 def _benchmark_run(problem: PlanningProblem, job: _Job, options: dict, context: bool) -> dict:
     """One run through ``ompl.tools.Benchmark``; returns plain Python data only."""
-    from ompl import base as ob
-    from ompl import geometric as og
-    from ompl import tools as ot
-
-    from planner.ompl_backend import (
+    from leadfollow.planner.ompl_backend import (
         _join_goal,
         _reseed,
         _states,
@@ -841,6 +843,9 @@ def _benchmark_run(problem: PlanningProblem, job: _Job, options: dict, context: 
         configure_planner,
         polyline_length,
     )
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import tools as ot
 
     ws = problem.workspace
     d = ws.dim
@@ -945,12 +950,12 @@ def _benchmark_run(problem: PlanningProblem, job: _Job, options: dict, context: 
 
 
 def _iteration_run(problem: PlanningProblem, job: _Job, context: bool) -> dict:
-    """One run of :func:`planner.ompl_backend.plan` at an iteration budget.
+    """One run of :func:`leadfollow.planner.ompl_backend.plan` at an iteration budget.
 
     A run without a path records ``plan``'s wall time (it raises before reporting its solve
     time) and the whole budget as its iterations.
     """
-    from planner.ompl_backend import plan
+    from leadfollow.planner.ompl_backend import plan
 
     t0 = time.perf_counter()
     try:
@@ -1063,7 +1068,7 @@ class _State:
             f"workspace {list(ws.lower)} .. {list(ws.upper)}, {ws.n_obstacles} obstacles\n"
             f"start {list(self.sc.leader.start)}, goal {list(self.sc.leader.goal)}, "
             f"goal tolerance {self.sc.planner.goal_tolerance:g}\n"
-            "each run: planner.ompl_backend.plan() with our exact validity checker and "
+            "each run: leadfollow.planner.ompl_backend.plan() with our exact validity checker and "
             "motion validator\n"
         )
         return {
@@ -1117,7 +1122,7 @@ class _State:
         }
         log_to_database(files["log"], files["db"])
         if figures and self.records:
-            from sim.figures.bench import save_bench_figures
+            from leadfollow.sim.figures.bench import save_bench_figures
 
             partial = self.result(False, dict(files), time.perf_counter() - self.t0)
             files.update(save_bench_figures(partial, self.out))

@@ -20,9 +20,9 @@ import gc
 import sys
 from collections.abc import Sequence
 
-from consensus.errors import ConsensusInputError
-from planner.errors import PlannerInputError, PlanningError
-from sim.errors import ScenarioError, SimulationError
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.sim.errors import ScenarioError, SimulationError
 
 __all__ = ["INPUT_ERRORS", "RUN_ERRORS", "build_parser", "main"]
 
@@ -40,7 +40,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _command_modules():
-    from sim.commands import COMMANDS
+    from leadfollow.sim.commands import COMMANDS
 
     return COMMANDS
 
@@ -71,7 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.verbose:
-        from planner.ompl_backend import set_log_level
+        from leadfollow.planner.ompl_backend import set_log_level
 
         set_log_level("info" if args.verbose == 1 else "debug")
     try:

@@ -9,12 +9,12 @@ One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in 
   all y, ...), exposed as ``State.x`` of shape ``(N, d)`` (a transposed view);
 * the controller states stored as an ``(nc, d, N)`` block, exposed as ``State.z`` of shape
   ``(N, d, nc)``: ``z[i, a]`` is the state of follower ``i``'s realisation of ``C(s)`` on
-  axis ``a`` (see ``consensus.laws``).
+  axis ``a`` (see ``leadfollow.consensus.laws``).
 
 The views share memory with ``flat`` (no copies): the integrator does its arithmetic on
 ``flat`` (one vector operation per stage) and :func:`rhs` reads and writes the named blocks.
 The axis-major storage makes every per-axis column contiguous, which is what the ``take`` /
-``bincount`` kernels of ``consensus.laws`` read (about 10x faster than strided columns).
+``bincount`` kernels of ``leadfollow.consensus.laws`` read (about 10x faster than strided columns).
 ``nc = 0`` (a static gain ``C(s) = D``) is allowed.
 
 Closed loop
@@ -25,7 +25,8 @@ links ``|x_i - x0| <= rho``; ``dx0/dt = gamma (leader_gain (target - x0) + u_c,0
 The graph is recomputed from the positions at *every* evaluation (one KD-tree build and one
 ``query_pairs(rho)``, or the candidates of a fresh Verlet list filtered by distance); the
 ``d_b`` pairs are the subset of those edges within ``d_b``. For large groups :func:`rhs` runs
-the fused compiled kernel of ``consensus.kernels`` instead of the NumPy laws (``backend``).
+the fused compiled kernel of ``leadfollow.consensus.kernels`` instead of the NumPy laws
+(``backend``).
 
 Examples
 --------
@@ -47,10 +48,7 @@ from types import ModuleType
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-from scipy import signal
-
-from consensus.laws import (
+from leadfollow.consensus.laws import (
     TREE_OBSTACLES,
     Backend,
     controller_derivative,
@@ -60,8 +58,10 @@ from consensus.laws import (
     pair_repulsion_sum,
     pair_sum,
 )
-from consensus.neighbors import CandidatePairs, build_tree
-from sim.errors import ScenarioError
+from leadfollow.consensus.neighbors import CandidatePairs, build_tree
+from leadfollow.sim.errors import ScenarioError
+from numpy.typing import ArrayLike, NDArray
+from scipy import signal
 
 __all__ = ["Params", "State", "advance_waypoint", "rhs"]
 
@@ -198,7 +198,7 @@ class Params:
     centers : ndarray, shape (M, d); radii : ndarray, shape (M,)
         Obstacles (``M = 0`` allowed; then ``centers`` may be given as ``[]``).
     measure : {"surface", "center"}
-        Obstacle distance (see ``consensus.laws.obstacle_repulsion``).
+        Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
 
     Examples
     --------
@@ -210,7 +210,7 @@ class Params:
     ...     mu_b=1.0, mu_c=1.0, gamma=0.2, leader_gain=1.0)
     Traceback (most recent call last):
     ...
-    sim.errors.ScenarioError: k: got -1.0; expected a positive finite number
+    leadfollow.sim.errors.ScenarioError: k: got -1.0; expected a positive finite number
     """
 
     A: Array
@@ -309,15 +309,19 @@ def rhs(
     target : array_like, shape (d,)
         The leader's current waypoint, held constant over a step.
     neighbors : CandidatePairs, optional
-        A Verlet list (``consensus.neighbors.refresh_candidates``) of reach at least ``rho``.
+        A Verlet list (``leadfollow.consensus.neighbors.refresh_candidates``) of reach at least
+        ``rho``.
         When it is still exact for the current positions the edges are its candidates filtered
         by distance (no tree); otherwise, or without it, the graph is searched afresh (KD-tree,
         or cell list on the compiled path). The edge set is the same either way: the graph is
         always the one of the current positions.
     backend : {"auto", "numpy", "numba"}
-        ``numpy``: vectorised NumPy (``consensus.laws``). ``numba``: the fused compiled kernel
-        ``consensus.kernels.closed_loop_into`` (one pass over the edges, a few over the agents).
-        ``auto``: ``numba`` from ``consensus.laws.COMPILED_MIN_AGENTS`` followers on when numba
+        ``numpy``: vectorised NumPy (``leadfollow.consensus.laws``). ``numba``: the fused compiled
+        kernel
+        ``leadfollow.consensus.kernels.closed_loop_into`` (one pass over the edges, a few over the
+        agents).
+        ``auto``: ``numba`` from ``leadfollow.consensus.laws.COMPILED_MIN_AGENTS`` followers on
+        when numba
         is installed. Both compute the same terms with the same formulas; their sums are
         accumulated in different orders, so they agree to rounding (~1e-15 relative), and each
         is deterministic (bitwise equal for equal inputs).
@@ -422,7 +426,8 @@ def rhs(
 def _rhs_compiled(
     kern: ModuleType, state: State, params: Params, tg: Array, nb: CandidatePairs | None, out: State
 ) -> State:
-    """:func:`rhs` through ``consensus.kernels``: same terms, fused loops, output in ``out``."""
+    """:func:`rhs` through ``leadfollow.consensus.kernels``: same terms, fused loops, output in
+    ``out``."""
     xt, x0 = state.xt, state.x0
     if nb is not None and nb.exact_for(state.x, params.rho):
         i, j = nb.i, nb.j

@@ -1,7 +1,9 @@
 """Fixed-step explicit integrators, run-time sanity checks and an a-priori time-step bound.
 
-The orchestrator (``sim.simulate``) owns the loop; this module provides one step of explicit
-Euler (order 1) or classical Runge-Kutta 4 (order 4) over a packed :class:`sim.dynamics.State`
+The orchestrator (``leadfollow.sim.simulate``) owns the loop; this module provides one step of
+explicit
+Euler (order 1) or classical Runge-Kutta 4 (order 4) over a packed
+:class:`leadfollow.sim.dynamics.State`
 (or any float ndarray), :func:`check_finite` to stop a run whose state blew up, and
 :func:`max_stable_dt_hint` / :func:`check_dt` to reject a time step that is certainly too large
 for the stiff potential fields before the run starts.
@@ -28,10 +30,9 @@ from dataclasses import dataclass
 from typing import Literal, TypeVar
 
 import numpy as np
+from leadfollow.sim.dynamics import Params, State
+from leadfollow.sim.errors import ScenarioError, SimulationError
 from numpy.typing import NDArray
-
-from sim.dynamics import Params, State
-from sim.errors import ScenarioError, SimulationError
 
 __all__ = [
     "DtHint",

@@ -22,8 +22,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-
-from sim.errors import ScenarioError
+from leadfollow.sim.errors import ScenarioError
 
 __all__ = [
     "atomic_path",

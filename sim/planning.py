@@ -2,7 +2,7 @@
 
 Examples
 --------
->>> from sim.scenario import load_scenario
+>>> from leadfollow.sim.scenario import load_scenario
 >>> cfg = planner_config(load_scenario("paper"), iterations=1000)
 >>> cfg.algorithm, cfg.iterations, cfg.range
 ('rrtstar', 1000, 1.0)
@@ -13,11 +13,11 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from planner.errors import PlannerInputError
-from planner.geometry import Workspace
-from planner.ompl_backend import PlannerConfig, PlanningProblem, PlanResult, plan
-from sim.errors import ScenarioError
-from sim.scenario import Scenario
+from leadfollow.planner.errors import PlannerInputError
+from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem, PlanResult, plan
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.scenario import Scenario
 
 __all__ = ["plan_scenario", "planner_config", "planning_problem", "planning_workspace"]
 
@@ -36,7 +36,7 @@ def planning_problem(scenario: Scenario) -> PlanningProblem:
 
     Raises
     ------
-    sim.errors.ScenarioError
+    leadfollow.sim.errors.ScenarioError
         When the start or goal lies within ``planner.clearance`` of an obstacle.
     """
     try:
@@ -72,5 +72,6 @@ def planner_config(scenario: Scenario, **overrides: Any) -> PlannerConfig:
 
 
 def plan_scenario(scenario: Scenario, **overrides: Any) -> PlanResult:
-    """Plan the leader's path for ``scenario`` (see :func:`planner.ompl_backend.plan`)."""
+    """Plan the leader's path for ``scenario`` (see
+    :func:`leadfollow.planner.ompl_backend.plan`)."""
     return plan(planning_problem(scenario), planner_config(scenario, **overrides))

@@ -2,7 +2,8 @@
 
 A scenario is a built-in name (``paper``; see :func:`builtin_names`) or a path to a TOML file.
 Unknown keys, wrong types, wrong vector lengths, non-finite numbers and geometric mistakes (a
-start inside an obstacle, inverted bounds, ...) raise :class:`sim.errors.ScenarioError` whose
+start inside an obstacle, inverted bounds, ...) raise :class:`leadfollow.sim.errors.ScenarioError`
+whose
 message names the field, the value and what was expected.
 
 The file format is documented in ``docs/scenarios.md``; every key, its default and meaning is
@@ -19,7 +20,8 @@ Examples
 >>> load_scenario_text('[workspace]\\nbounds = [[0, 0], [1]]')  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-sim.errors.ScenarioError: leader: got None; expected a [leader] table (this section is required)
+leadfollow.sim.errors.ScenarioError: leader: got None; expected a [leader] table (this section is
+required)
 """
 
 from __future__ import annotations
@@ -34,12 +36,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from leadfollow.planner.errors import PlannerInputError
+from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.registry import planner_names
+from leadfollow.sim.errors import ScenarioError
 from numpy.typing import NDArray
-
-from planner.errors import PlannerInputError
-from planner.geometry import Workspace
-from planner.registry import planner_names
-from sim.errors import ScenarioError
 
 __all__ = [
     "SCHEMA",
@@ -151,7 +152,7 @@ class LeaderSpec:
 
 @dataclass(frozen=True)
 class PlannerSpec:
-    """Leader path planner settings (mapped onto OMPL in :mod:`planner.ompl_backend`)."""
+    """Leader path planner settings (mapped onto OMPL in :mod:`leadfollow.planner.ompl_backend`)."""
 
     algorithm: str
     range: float
@@ -210,7 +211,7 @@ class Scenario:
     Attributes
     ----------
     name, description : str
-    workspace : planner.geometry.Workspace
+    workspace : leadfollow.planner.geometry.Workspace
     leader, planner, followers, control, sim : the sections
     source : str
         Where it was loaded from (built-in name or file path).
@@ -415,7 +416,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
 
     Raises
     ------
-    sim.errors.ScenarioError
+    leadfollow.sim.errors.ScenarioError
         Naming the first offending field.
     """
     if not isinstance(data, Mapping):
@@ -546,7 +547,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     simspec = SimSpec(
         dt=_number("sim.dt", s["dt"], lo=0.0, lo_open=True),
         duration=_number("sim.duration", s["duration"], lo=0.0, lo_open=True),
-        integrator=_choice("sim.integrator", s["integrator"], ("rk4", "euler")),
+        integrator=_choice("leadfollow.sim.integrator", s["integrator"], ("rk4", "euler")),
         arrival_radius=_number("sim.arrival_radius", s["arrival_radius"], lo=0.0, lo_open=True),
         collision_distance=_number("sim.collision_distance", s["collision_distance"], lo=0.0),
     )
@@ -585,7 +586,7 @@ def load_scenario_text(text: str, source: str = "<text>") -> Scenario:
 
 def builtin_names() -> tuple[str, ...]:
     """Names of the scenarios shipped in ``sim/scenarios``."""
-    files = resources.files("sim").joinpath("scenarios").iterdir()
+    files = resources.files("leadfollow.sim").joinpath("scenarios").iterdir()
     return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))
 
 
@@ -593,7 +594,9 @@ def builtin_text(name: str) -> str:
     """The TOML text of a built-in scenario."""
     if name not in builtin_names():
         _fail("scenario", name, "a built-in name (" + ", ".join(builtin_names()) + ") or a file")
-    return resources.files("sim").joinpath("scenarios", f"{name}.toml").read_text("utf-8")
+    return (
+        resources.files("leadfollow.sim").joinpath("scenarios", f"{name}.toml").read_text("utf-8")
+    )
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -601,7 +604,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
     Raises
     ------
-    sim.errors.ScenarioError
+    leadfollow.sim.errors.ScenarioError
         Missing file, malformed TOML, or any invalid field.
     """
     key = str(name_or_path)
@@ -670,7 +673,7 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
 
     Raises
     ------
-    sim.errors.ScenarioError
+    leadfollow.sim.errors.ScenarioError
         When the spawn box cannot hold that many followers.
 
     Examples

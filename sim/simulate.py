@@ -3,7 +3,8 @@
 :func:`simulate` composes the packages: the leader's path from :mod:`planner` (OMPL RRT*),
 the gain analysis from :mod:`consensus` (refusing a ``k`` outside the bound for every graph the
 run can see, unless explicitly allowed), and a fixed-step RK4 or Euler loop over
-:func:`sim.dynamics.rhs`, whose ρ-disk graph is rebuilt from the positions at every evaluation.
+:func:`leadfollow.sim.dynamics.rhs`, whose ρ-disk graph is rebuilt from the positions at every
+evaluation.
 
 Leader
     Its target is the current waypoint of the path; it moves on to the next one when within
@@ -18,7 +19,7 @@ Collisions
 
 Examples
 --------
->>> from sim.scenario import load_scenario, with_overrides
+>>> from leadfollow.sim.scenario import load_scenario, with_overrides
 >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 1.0, "planner.iterations": 1500})
 >>> res = simulate(sc)
 >>> res.positions.shape[1:], res.summary.steps
@@ -36,19 +37,18 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.gain import GainReport
+from leadfollow.consensus.neighbors import graph_stats, refresh_candidates
+from leadfollow.planner.ompl_backend import PlanResult
+from leadfollow.sim.analysis import analyse_scenario
+from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
+from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.scenario import Scenario, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
-
-from consensus.controller import Controller
-from consensus.gain import GainReport
-from consensus.neighbors import graph_stats, refresh_candidates
-from planner.ompl_backend import PlanResult
-from sim.analysis import analyse_scenario
-from sim.dynamics import Params, State, advance_waypoint, rhs
-from sim.errors import ScenarioError
-from sim.integrator import check_dt, check_finite, euler_step, rk4_step
-from sim.planning import plan_scenario
-from sim.scenario import Scenario, initial_positions
 
 __all__ = [
     "PAPER_ARRIVAL_TIME",
@@ -318,7 +318,7 @@ def simulate(
     ScenarioError
         k outside the bound (without ``allow_unstable_gain``), C(s) not SNI, or a time step
         too large for the repulsion gains.
-    planner.errors.PlanningError
+    leadfollow.planner.errors.PlanningError
         No leader path.
     SimulationError
         The state became non-finite or exploded.

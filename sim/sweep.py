@@ -2,7 +2,7 @@
 
 A sweep is the cartesian product of the values given for some scenario keys (``--set
 control.k=0.1:1.0:10``), times a list of follower seeds. Every run is a full
-:func:`sim.simulate.simulate`; its summary becomes one row of ``DIR/runs.parquet`` (or
+:func:`leadfollow.sim.simulate.simulate`; its summary becomes one row of ``DIR/runs.parquet`` (or
 ``DIR/runs.csv`` without pyarrow).
 
 Values
@@ -45,7 +45,7 @@ Output
 
 Examples
 --------
->>> from sim.scenario import load_scenario
+>>> from leadfollow.sim.scenario import load_scenario
 >>> sw = build_sweep(load_scenario("paper"), ["control.k=0.5:2:4", "followers.count=4,8"], seeds=3)
 >>> [ax.values for ax in sw.axes], sw.n_runs, sw.n_plans
 ([(0.5, 1.0, 1.5, 2.0), (4, 8)], 24, 1)
@@ -73,10 +73,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from sim.errors import ScenarioError, SimulationError
-from sim.outputs import atomic_path, ensure_output_dir, jsonable, write_json
-from sim.scenario import Scenario, scenario_from_dict, with_overrides
+from leadfollow.sim.errors import ScenarioError, SimulationError
+from leadfollow.sim.outputs import atomic_path, ensure_output_dir, jsonable, write_json
+from leadfollow.sim.scenario import Scenario, scenario_from_dict, with_overrides
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -309,7 +308,7 @@ def parse_values(key: str, text: str, current: Any = None) -> tuple[Any, ...]:
     --------
     >>> parse_values("control.k", "0.1:1.0:10")[:3]
     (0.1, 0.2, 0.3)
-    >>> parse_values("sim.integrator", "rk4,euler")
+    >>> parse_values("leadfollow.sim.integrator", "rk4,euler")
     ('rk4', 'euler')
     """
     spec = f"{key}={text}"
@@ -396,9 +395,9 @@ def _plan_key(scenario: Scenario) -> str:
 
 def _validate(scenario: Scenario, where: str) -> None:
     """What simulate() would reject before running: the time step and the planning problem."""
-    from sim.integrator import check_dt
-    from sim.planning import planning_problem
-    from sim.simulate import make_params
+    from leadfollow.sim.integrator import check_dt
+    from leadfollow.sim.planning import planning_problem
+    from leadfollow.sim.simulate import make_params
 
     try:
         check_dt(
@@ -507,8 +506,8 @@ def _scenario_for(base: dict[str, Any], overrides: Mapping[str, Any]) -> Scenari
 def _plan_task(base: dict[str, Any], overrides: dict[str, Any]) -> Any:
     """Plan one leader path; returns the PlanResult, or None when planning failed (the runs
     then plan themselves and record the error)."""
-    from planner.errors import PlanningError
-    from sim.planning import plan_scenario
+    from leadfollow.planner.errors import PlanningError
+    from leadfollow.sim.planning import plan_scenario
 
     sc = _scenario_for(base, overrides)
     with _PLAN_LOCK:
@@ -525,7 +524,7 @@ def _error_row(exc: BaseException) -> str:
 
 def _run_task(base: dict[str, Any], overrides: dict[str, Any], plan: Any) -> dict[str, Any]:
     """One simulation -> the metric columns (never raises for a failed run)."""
-    from sim.simulate import check_gain, simulate
+    from leadfollow.sim.simulate import check_gain, simulate
 
     t0 = time.perf_counter()
     row: dict[str, Any] = {c: None for c in METRIC_COLUMNS if c != "seed"}
@@ -536,7 +535,7 @@ def _run_task(base: dict[str, Any], overrides: dict[str, Any], plan: Any) -> dic
             warnings.simplefilter("ignore")
             if plan is None:
                 with _PLAN_LOCK:
-                    from sim.planning import plan_scenario
+                    from leadfollow.sim.planning import plan_scenario
 
                     plan = plan_scenario(sc)
             res = simulate(sc, plan=plan, allow_unstable_gain=True, record_every=10**9)
@@ -562,10 +561,9 @@ def _run_task(base: dict[str, Any], overrides: dict[str, Any], plan: Any) -> dic
 
 def _warm() -> int:
     """Import the simulation stack in a worker (the pool's start-up, timed separately)."""
+    import leadfollow.consensus.switching
+    import leadfollow.sim.simulate  # noqa: F401
     import ompl.geometric  # noqa: F401
-
-    import consensus.switching  # noqa: F401
-    import sim.simulate  # noqa: F401
 
     return os.getpid()
 
@@ -610,7 +608,12 @@ class _LocalBackend:
         ctx = multiprocessing.get_context(self.method)
         if self.method == "forkserver":
             ctx.set_forkserver_preload(
-                ["sim.sweep", "sim.simulate", "consensus.switching", "ompl.geometric"]
+                [
+                    "leadfollow.sim.sweep",
+                    "leadfollow.sim.simulate",
+                    "leadfollow.consensus.switching",
+                    "ompl.geometric",
+                ]
             )
         self.workers = workers
         self.slots = workers

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from hypothesis import strategies as st
-
-from consensus.graph import adjacency_from_edges
+from leadfollow.consensus.graph import adjacency_from_edges
 
 __all__ = ["connected_pinned"]
 

@@ -23,6 +23,6 @@ settings.load_profile("leadfollow")
 @pytest.fixture(scope="session")
 def paper():
     """The built-in paper scenario."""
-    from sim.scenario import load_scenario
+    from leadfollow.sim.scenario import load_scenario
 
     return load_scenario("paper")

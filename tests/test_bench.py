@@ -1,4 +1,5 @@
-"""Planner benchmarking (sim.bench, `leadfollow bench`): OMPL's database, CSV agreement, replays,
+"""Planner benchmarking (leadfollow.sim.bench, `leadfollow bench`): OMPL's database, CSV agreement,
+replays,
 seeds, bad input, Ctrl-C, clean stderr, the harder map and the benchmark notebook."""
 
 from __future__ import annotations
@@ -18,11 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from planner.optimal import shortest_path
-from planner.registry import planner_names
-from sim import bench
-from sim.bench import (
+from leadfollow.planner.optimal import shortest_path
+from leadfollow.planner.registry import planner_names
+from leadfollow.sim import bench
+from leadfollow.sim.bench import (
     PAPER_ITERATIONS,
     RUNS_COLUMNS,
     SUMMARY_COLUMNS,
@@ -32,9 +32,9 @@ from sim.bench import (
     run_benchmark,
     summarise,
 )
-from sim.cli import main
-from sim.errors import ScenarioError
-from sim.scenario import load_scenario
+from leadfollow.sim.cli import main
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.scenario import load_scenario
 
 pytestmark = pytest.mark.xdist_group("bench")
 
@@ -203,7 +203,7 @@ def test_figures_written(timed, swept):
 
 
 def test_gaps_are_against_the_exact_optimum(timed, swept):
-    from sim.planning import planning_problem
+    from leadfollow.sim.planning import planning_problem
 
     problem = planning_problem(load_scenario("paper"))  # the workspace the planners see
     opt = shortest_path(problem.workspace, problem.start, problem.goal)
@@ -259,7 +259,7 @@ def test_time_budget_runs_replay_with_leadfollow_plan(timed):
 
 
 def test_iteration_runs_replay(swept):
-    from sim.planning import plan_scenario
+    from leadfollow.sim.planning import plan_scenario
 
     rec = next(r for r in swept.runs if r.solved and r.budget == 1500)
     paper = load_scenario("paper")

@@ -1,4 +1,5 @@
-"""Tests for ``leadfollow gain`` and ``leadfollow figure gain`` (sim.analysis, the command, the
+"""Tests for ``leadfollow gain`` and ``leadfollow figure gain`` (leadfollow.sim.analysis, the
+command, the
 figure): JSON shape and hand-derived values, the human report's verdicts, the bad-input table,
 scenario mode for ``paper``."""
 
@@ -8,10 +9,9 @@ import json
 import math
 
 import pytest
-
-from sim.analysis import analyse_edges, analyse_scenario, format_report
-from sim.cli import main
-from sim.scenario import load_scenario
+from leadfollow.sim.analysis import analyse_edges, analyse_scenario, format_report
+from leadfollow.sim.cli import main
+from leadfollow.sim.scenario import load_scenario
 
 PATH = ["--edges", "0-1,1-2,2-3,3-4"]  # leader-1-2-3-4, pinned at one end
 DOUBLE_LAG = ["--num", "1", "--den", "1,2,1"]  # 1/(s+1)^2: GM = 2

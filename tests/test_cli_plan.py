@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from sim.cli import main
+from leadfollow.sim.cli import main
 
 pytestmark = pytest.mark.xdist_group("ompl")
 

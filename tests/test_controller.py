@@ -1,4 +1,4 @@
-"""Tests for consensus.controller: validation, normalisation, realisations."""
+"""Tests for leadfollow.consensus.controller: validation, normalisation, realisations."""
 
 from __future__ import annotations
 
@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from consensus.controller import Controller, format_polynomial, normalise_coefficients
-from consensus.errors import ConsensusInputError
+from leadfollow.consensus.controller import Controller, format_polynomial, normalise_coefficients
+from leadfollow.consensus.errors import ConsensusInputError
 
 
 def test_normalisation_strips_leading_numerator_zeros() -> None:

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from consensus.laws import (
+from leadfollow.consensus.laws import (
     consensus_error,
     controller_derivative,
     controller_output,
@@ -15,10 +14,10 @@ from consensus.laws import (
     obstacle_repulsion,
     pairwise_repulsion,
 )
-from consensus.neighbors import candidate_pairs, leader_links, radius_pairs
-from sim.dynamics import Params, State, advance_waypoint, rhs
-from sim.errors import ScenarioError
-from sim.integrator import rk4_step
+from leadfollow.consensus.neighbors import candidate_pairs, leader_links, radius_pairs
+from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.integrator import rk4_step
 
 BASE = dict(k=0.7, rho=4.0, d_b=2.0, d_c=1.5, mu_b=5.0, mu_c=4.0, gamma=0.3, leader_gain=1.2)
 

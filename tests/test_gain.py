@@ -1,4 +1,5 @@
-"""Tests for consensus.gain: exact gain margins, k*, the network closed loop, analyse()."""
+"""Tests for leadfollow.consensus.gain: exact gain margins, k*, the network closed loop,
+analyse()."""
 
 from __future__ import annotations
 
@@ -10,12 +11,11 @@ import pytest
 from _strategies import connected_pinned
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.gain import analyse, closed_loop_matrix, gain_margin, k_star
+from leadfollow.consensus.graph import adjacency_from_edges, grounded_laplacian
 from scipy.optimize import linear_sum_assignment
-
-from consensus.controller import Controller
-from consensus.errors import ConsensusInputError
-from consensus.gain import analyse, closed_loop_matrix, gain_margin, k_star
-from consensus.graph import adjacency_from_edges, grounded_laplacian
 
 PATH4 = adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])  # leader-1-2-3-4
 C2 = Controller([1], [1, 2, 1])  # 1/(s+1)^2

@@ -1,4 +1,5 @@
-"""Tests for consensus.graph: radius graphs, grounded Laplacians, pinning, spectrum bounds."""
+"""Tests for leadfollow.consensus.graph: radius graphs, grounded Laplacians, pinning, spectrum
+bounds."""
 
 from __future__ import annotations
 
@@ -9,9 +10,8 @@ import pytest
 from _strategies import connected_pinned
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from consensus.errors import ConsensusInputError
-from consensus.graph import (
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.graph import (
     adjacency_from_edges,
     adjacency_from_grounded,
     disk_adjacency,

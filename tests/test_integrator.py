@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from sim.dynamics import Params, State, rhs
-from sim.errors import ScenarioError, SimulationError
-from sim.integrator import (
+from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.sim.errors import ScenarioError, SimulationError
+from leadfollow.sim.integrator import (
     check_dt,
     check_finite,
     euler_step,

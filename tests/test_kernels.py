@@ -13,21 +13,20 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from consensus.errors import ConsensusInputError
-from consensus.laws import (
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.laws import (
     COMPILED_MIN_AGENTS,
     TREE_OBSTACLES,
     kernels_for,
     pair_repulsion_sum,
     pair_sum,
 )
-from consensus.neighbors import candidate_pairs, radius_pairs, refresh_candidates
-from sim.dynamics import Params, State, rhs
-from sim.errors import ScenarioError
-from sim.integrator import rk4_step
+from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs, refresh_candidates
+from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.integrator import rk4_step
 
-K = pytest.importorskip("consensus.kernels")  # numba is a runtime dependency
+K = pytest.importorskip("leadfollow.consensus.kernels")  # numba is a runtime dependency
 
 # one worker compiles (or loads) the kernels for all of these tests
 pytestmark = pytest.mark.xdist_group("numba")
@@ -297,7 +296,7 @@ def _python(code: str, **env: str) -> subprocess.CompletedProcess:
 
 def test_results_repeat_bitwise_in_another_process():
     code = (
-        "import numpy as np; from consensus import kernels as K\n"
+        "import numpy as np; from leadfollow.consensus import kernels as K\n"
         "x = np.random.default_rng(9).uniform(0, 60, (800, 2))\n"
         "i, j = K.cell_pairs(x, 6.0)\n"
         "e, u = K.edge_sums(x, i, j, 6.0, 80.0, 2.0)\n"
@@ -312,7 +311,7 @@ def test_results_repeat_bitwise_in_another_process():
 
 def test_without_a_writable_cache_it_warns_once_and_still_runs():
     code = (
-        "import numpy as np; import consensus.kernels as K\n"
+        "import numpy as np; import leadfollow.consensus.kernels as K\n"
         "print(K.max_displacement(np.zeros((2, 2)), np.ones((2, 2))))\n"
     )
     out = _python(

@@ -7,10 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy import signal
-
-from consensus.errors import ConsensusInputError
-from consensus.laws import (
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.laws import (
     consensus_error,
     controller_derivative,
     controller_output,
@@ -20,7 +18,8 @@ from consensus.laws import (
     pairwise_repulsion,
     repulsion_magnitude,
 )
-from consensus.neighbors import leader_links, radius_pairs
+from leadfollow.consensus.neighbors import leader_links, radius_pairs
+from scipy import signal
 
 dims = st.sampled_from([2, 3])
 seeds = st.integers(0, 2**31)

@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.sparse import csgraph
-
-from consensus.errors import ConsensusInputError
-from consensus.neighbors import (
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.neighbors import (
     adjacency,
     candidate_pairs,
     degrees,
@@ -21,6 +19,7 @@ from consensus.neighbors import (
     radius_pairs,
     refresh_candidates,
 )
+from scipy.sparse import csgraph
 
 
 def brute_pairs(p: np.ndarray, r: float) -> tuple[set, set]:

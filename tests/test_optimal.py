@@ -1,4 +1,5 @@
-"""Tests for planner.optimal: closed forms, a visibility-graph baseline, properties, bad input."""
+"""Tests for leadfollow.planner.optimal: closed forms, a visibility-graph baseline, properties, bad
+input."""
 
 from __future__ import annotations
 
@@ -11,11 +12,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.optimal import OptimalPath, optimality_gap, shortest_path
 from scipy.sparse.csgraph import dijkstra
-
-from planner.errors import PlannerInputError, PlanningError
-from planner.geometry import Workspace
-from planner.optimal import OptimalPath, optimality_gap, shortest_path
 
 TOL = 1e-9
 BOX = 10.0

@@ -6,18 +6,17 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from planner.errors import PlannerInputError, PlanningError
-from planner.geometry import Workspace
-from planner.ompl_backend import (
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.ompl_backend import (
     PlannerConfig,
     PlanningProblem,
     build_space_information,
     plan,
     polyline_length,
 )
-from planner.registry import planner_info, planner_names
-from sim.planning import plan_scenario
+from leadfollow.planner.registry import planner_info, planner_names
+from leadfollow.sim.planning import plan_scenario
 
 pytestmark = pytest.mark.xdist_group("ompl")
 

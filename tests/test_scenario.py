@@ -8,9 +8,8 @@ import tomllib
 
 import numpy as np
 import pytest
-
-from sim.errors import ScenarioError
-from sim.scenario import (
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.scenario import (
     builtin_names,
     builtin_text,
     dumps_toml,
@@ -170,7 +169,7 @@ BAD = [
     (("sim", "dt"), 0.0, "sim.dt", "(0, inf]"),
     (("sim", "dt"), -0.1, "sim.dt", "(0, inf]"),
     (("sim", "duration"), 0.0, "sim.duration", "(0, inf]"),
-    (("sim", "integrator"), "rk45", "sim.integrator", "'rk4'"),
+    (("sim", "integrator"), "rk45", "leadfollow.sim.integrator", "'rk4'"),
     (("leader", "DELETE"), None, "leader", "required"),
     (("surprise",), {"a": 1}, "surprise", "known key"),
 ]
@@ -225,7 +224,7 @@ def test_nan_in_toml_text():
 def test_every_key_is_documented():
     from pathlib import Path
 
-    from sim.scenario import SCHEMA
+    from leadfollow.sim.scenario import SCHEMA
 
     doc = (Path(__file__).parents[1] / "docs" / "scenarios.md").read_text()
     for section, keys in SCHEMA.items():

@@ -10,16 +10,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from consensus.controller import Controller
-from consensus.gain import gain_margin
-from sim.cli import main
-from sim.dynamics import Params, State, rhs
-from sim.errors import ScenarioError
-from sim.integrator import rk4_step
-from sim.planning import plan_scenario
-from sim.scenario import load_scenario, scenario_from_dict, with_overrides
-from sim.simulate import PAPER_ARRIVAL_TIME, simulate
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.gain import gain_margin
+from leadfollow.sim.cli import main
+from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.integrator import rk4_step
+from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.scenario import load_scenario, scenario_from_dict, with_overrides
+from leadfollow.sim.simulate import PAPER_ARRIVAL_TIME, simulate
 
 pytestmark = pytest.mark.xdist_group("ompl")
 
@@ -209,7 +208,7 @@ def test_gain_outside_bound_cli(tmp_path, capsys):
     text = load_scenario("paper").to_dict()
     text["control"]["k"] = 9.0
     f = tmp_path / "hot.toml"
-    from sim.scenario import dumps_toml
+    from leadfollow.sim.scenario import dumps_toml
 
     f.write_text(dumps_toml(text))
     assert main(["simulate", str(f), "--out", str(tmp_path / "o")]) == 2

@@ -1,4 +1,4 @@
-"""Tests for consensus.sni: exact Routh-Hurwitz and the exact SNI test."""
+"""Tests for leadfollow.consensus.sni: exact Routh-Hurwitz and the exact SNI test."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from consensus.controller import Controller
-from consensus.errors import ConsensusInputError
-from consensus.sni import hurwitz_test, is_hurwitz, sni_test
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.sni import hurwitz_test, is_hurwitz, sni_test
 
 SNI = [
     ([1], [1, 1]),

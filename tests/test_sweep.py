@@ -18,11 +18,10 @@ import time
 from pathlib import Path
 
 import pytest
-
-from sim.cli import main
-from sim.errors import ScenarioError
-from sim.scenario import dumps_toml, load_scenario, with_overrides
-from sim.sweep import (
+from leadfollow.sim.cli import main
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.scenario import dumps_toml, load_scenario, with_overrides
+from leadfollow.sim.sweep import (
     METRIC_COLUMNS,
     build_sweep,
     parse_values,
@@ -78,8 +77,8 @@ VALUES = [
     ("followers.count", "4,8,16", 4, (4, 8, 16)),
     ("followers.count", "4:16:4", 4, (4, 8, 12, 16)),
     ("followers.count", "4.0,8", 4, (4, 8)),
-    ("sim.integrator", "rk4,euler", "rk4", ("rk4", "euler")),
-    ("sim.integrator", '"rk4"', "rk4", ("rk4",)),
+    ("leadfollow.sim.integrator", "rk4,euler", "rk4", ("rk4", "euler")),
+    ("leadfollow.sim.integrator", '"rk4"', "rk4", ("rk4",)),
     ("planner.simplify", "true,false", False, (True, False)),
     (
         "followers.spawn_box",
@@ -152,7 +151,7 @@ def test_repeated_key_and_plan_modes(fast_base):
 
 
 def test_plan_result_pickles(fast_base):
-    from sim.planning import plan_scenario
+    from leadfollow.sim.planning import plan_scenario
 
     plan = plan_scenario(fast_base)
     back = pickle.loads(pickle.dumps(plan))
@@ -357,7 +356,7 @@ def test_kill_and_resume(fast_base, tmp_path, fast_toml):
     argv += ["--seeds", "8", "--out", str(out), "--no-figure"]
     env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim.cli", *argv, "--workers", "1"],
+        [sys.executable, "-m", "leadfollow.sim.cli", *argv, "--workers", "1"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=env,
@@ -393,7 +392,7 @@ def test_kill_and_resume(fast_base, tmp_path, fast_toml):
 
 
 def test_figure(local_sweep):
-    from sim.figures.sweep import key_stats, sweep_figure
+    from leadfollow.sim.figures.sweep import key_stats, sweep_figure
 
     sweep, _report, out = local_sweep
     rows = _rows(out, sweep)

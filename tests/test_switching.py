@@ -1,21 +1,21 @@
-"""Tests for consensus.switching: the common-Lyapunov certificate and the counterexample."""
+"""Tests for leadfollow.consensus.switching: the common-Lyapunov certificate and the
+counterexample."""
 
 from __future__ import annotations
 
 import doctest
 import math
 
+import leadfollow.consensus.switching as switching_mod
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-import consensus.switching as switching_mod
-from consensus.controller import Controller
-from consensus.errors import ConsensusInputError
-from consensus.gain import closed_loop_matrix, gain_margin, k_star
-from consensus.graph import adjacency_from_edges, grounded_laplacian, spectrum_bounds
-from consensus.switching import (
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.gain import closed_loop_matrix, gain_margin, k_star
+from leadfollow.consensus.graph import adjacency_from_edges, grounded_laplacian, spectrum_bounds
+from leadfollow.consensus.switching import (
     certify,
     max_certified_k,
     monodromy,

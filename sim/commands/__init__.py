@@ -1,6 +1,6 @@
 """CLI subcommands, one module each; :data:`COMMANDS` is the order shown in ``--help``."""
 
-from sim.commands import bench, figure, gain, plan, scenario, simulate, sweep
+from leadfollow.sim.commands import bench, figure, gain, plan, scenario, simulate, sweep
 
 __all__ = ["COMMANDS"]
 

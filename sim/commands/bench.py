@@ -1,5 +1,5 @@
 """``leadfollow bench SCENARIO``: benchmark leader planners (OMPL's Benchmark, Planner Arena
-database, gap to the exact optimum). See :mod:`sim.bench`.
+database, gap to the exact optimum). See :mod:`leadfollow.sim.bench`.
 
 Examples
 --------
@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from planner.registry import planner_names
-from sim.bench import (
+from leadfollow.planner.registry import planner_names
+from leadfollow.sim.bench import (
     DEFAULT_ITERATION_PLANNERS,
     DEFAULT_TIME_LIMIT,
     DEFAULT_TIME_PLANNERS,
@@ -24,7 +24,7 @@ from sim.bench import (
     parse_planners,
     run_benchmark,
 )
-from sim.commands.common import (
+from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     nonneg_int,
@@ -32,7 +32,7 @@ from sim.commands.common import (
     positive_int,
     print_json,
 )
-from sim.errors import ScenarioError
+from leadfollow.sim.errors import ScenarioError
 
 __all__ = ["bench_summary", "register"]
 

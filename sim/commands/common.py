@@ -8,8 +8,8 @@ import math
 import sys
 from typing import Any
 
-from sim.outputs import jsonable
-from sim.scenario import Scenario, load_scenario
+from leadfollow.sim.outputs import jsonable
+from leadfollow.sim.scenario import Scenario, load_scenario
 
 __all__ = [
     "add_scenario_argument",

@@ -1,16 +1,21 @@
 """``leadfollow figure KIND ...``: the paper's figures and the analysis plots.
 
 Each figure kind registers itself here from its own function; kinds: ``paths`` (Fig. 1),
-``gain`` (Nyquist plot and closed-loop poles against k, :mod:`sim.figures.gain`).
+``gain`` (Nyquist plot and closed-loop poles against k, :mod:`leadfollow.sim.figures.gain`).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from sim.commands.common import add_scenario_argument, load_from_args, nonneg_int, positive_int
-from sim.commands.gain import register_figure as _register_gain
-from sim.outputs import save_figure
+from leadfollow.sim.commands.common import (
+    add_scenario_argument,
+    load_from_args,
+    nonneg_int,
+    positive_int,
+)
+from leadfollow.sim.commands.gain import register_figure as _register_gain
+from leadfollow.sim.outputs import save_figure
 
 __all__ = ["KINDS", "register"]
 
@@ -32,7 +37,7 @@ def _register_paths(kinds: argparse._SubParsersAction) -> None:
 
 
 def _paths(args: argparse.Namespace) -> int:
-    from sim.figures.paths import paths_figure
+    from leadfollow.sim.figures.paths import paths_figure
 
     sc = load_from_args(args)
     out = paths_figure(sc, budgets=args.iterations, seed=args.seed)

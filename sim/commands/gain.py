@@ -2,7 +2,8 @@
 
 Scenario mode analyses the scenario's C(s) and k on its initial rho-disk graph and for
 switching; ad-hoc mode takes C(s) and an edge list (node 0 the leader, 1..N the followers).
-The work is :mod:`sim.analysis` (imported on use: it pulls in ``control``, ~1.5 s, which the
+The work is :mod:`leadfollow.sim.analysis` (imported on use: it pulls in ``control``, ~1.5 s, which
+the
 other commands should not pay for); this module parses the arguments and prints.
 :func:`register_figure` adds the same arguments to ``leadfollow figure gain``.
 """
@@ -12,12 +13,17 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from sim.commands.common import add_scenario_argument, load_from_args, positive_float, print_json
-from sim.errors import ScenarioError
-from sim.outputs import save_figure
+from leadfollow.sim.commands.common import (
+    add_scenario_argument,
+    load_from_args,
+    positive_float,
+    print_json,
+)
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.outputs import save_figure
 
 if TYPE_CHECKING:
-    from sim.analysis import GainAnalysis
+    from leadfollow.sim.analysis import GainAnalysis
 
 __all__ = ["add_gain_arguments", "analysis_from_args", "register", "register_figure"]
 
@@ -63,7 +69,7 @@ def add_gain_arguments(p: argparse.ArgumentParser) -> None:
 
 def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
     """The :class:`GainAnalysis` the arguments ask for (one-line errors, exit 2)."""
-    from sim.analysis import analyse_edges, analyse_scenario, parse_edges, parse_numbers
+    from leadfollow.sim.analysis import analyse_edges, analyse_scenario, parse_edges, parse_numbers
 
     given = [name for name in _AD_HOC if getattr(args, name) is not None]
     if args.scenario is not None:
@@ -109,7 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sim.analysis import format_report
+    from leadfollow.sim.analysis import format_report
 
     analysis = analysis_from_args(args)
     if args.json:
@@ -131,7 +137,7 @@ def register_figure(kinds: argparse._SubParsersAction) -> None:
 
 
 def _figure(args: argparse.Namespace) -> int:
-    from sim.figures.gain import gain_figure
+    from leadfollow.sim.figures.gain import gain_figure
 
     analysis = analysis_from_args(args)
     save_figure(gain_figure(analysis), args.out, dpi=110)

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from planner.registry import planner_info, planner_names
-from sim.commands.common import (
+from leadfollow.planner.registry import planner_info, planner_names
+from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     nonneg_float,
     nonneg_int,
     print_json,
 )
-from sim.outputs import save_figure, write_json
-from sim.planning import plan_scenario
+from leadfollow.sim.outputs import save_figure, write_json
+from leadfollow.sim.planning import plan_scenario
 
 __all__ = ["plan_summary", "register"]
 
@@ -92,7 +92,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.out:
         write_json(args.out, summary)
     if args.plot:
-        from sim.figures.paths import draw_plan
+        from leadfollow.sim.figures.paths import draw_plan
 
         save_figure(draw_plan(sc, result), args.plot, dpi=120)
     if args.json:

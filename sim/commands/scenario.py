@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from sim.commands.common import add_scenario_argument, load_from_args
-from sim.scenario import builtin_names, builtin_text, dumps_toml, initial_positions, load_scenario
+from leadfollow.sim.commands.common import add_scenario_argument, load_from_args
+from leadfollow.sim.scenario import (
+    builtin_names,
+    builtin_text,
+    dumps_toml,
+    initial_positions,
+    load_scenario,
+)
 
 __all__ = ["register"]
 

@@ -7,7 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from sim.commands.common import (
+from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     nonneg_int,
@@ -15,9 +15,9 @@ from sim.commands.common import (
     positive_int,
     print_json,
 )
-from sim.outputs import ensure_output_dir, save_figure, save_npz, write_json, write_text
-from sim.scenario import dumps_toml, with_overrides
-from sim.simulate import simulate, tty_progress
+from leadfollow.sim.outputs import ensure_output_dir, save_figure, save_npz, write_json, write_text
+from leadfollow.sim.scenario import dumps_toml, with_overrides
+from leadfollow.sim.simulate import simulate, tty_progress
 
 __all__ = ["register", "write_outputs"]
 
@@ -69,7 +69,7 @@ def write_outputs(
     write_text(out / "scenario.toml", dumps_toml(scenario.to_dict()))
     written.append(out / "scenario.toml")
     if figures:
-        from sim.figures.run import graph_figure, snapshots_figure, tracking_error_figure
+        from leadfollow.sim.figures.run import graph_figure, snapshots_figure, tracking_error_figure
 
         for name, fig in (
             ("snapshots.png", snapshots_figure(scenario, result)),
@@ -79,7 +79,7 @@ def write_outputs(
             save_figure(fig, out / name, dpi=110)
             written.append(out / name)
     if animate:
-        from sim.figures.run import save_animation
+        from leadfollow.sim.figures.run import save_animation
 
         written += save_animation(scenario, result, out / "animation.gif")
     return written

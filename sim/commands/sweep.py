@@ -1,5 +1,5 @@
 """``leadfollow sweep SCENARIO --set KEY=VALUES ... [--seeds N]``: parameter sweeps and Monte
-Carlo studies on a local process pool or a Dask cluster. See :mod:`sim.sweep`.
+Carlo studies on a local process pool or a Dask cluster. See :mod:`leadfollow.sim.sweep`.
 
 Examples
 --------
@@ -14,14 +14,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from sim.commands.common import (
+from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     positive_float,
     positive_int,
     print_json,
 )
-from sim.outputs import save_figure
+from leadfollow.sim.outputs import save_figure
 
 __all__ = ["register"]
 
@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sim.sweep import build_sweep, read_journal, run_sweep, table_rows
+    from leadfollow.sim.sweep import build_sweep, read_journal, run_sweep, table_rows
 
     base = load_from_args(args)
     sweep = build_sweep(base, args.sets, seeds=args.seeds, plan=args.plan)
@@ -115,7 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     figure = None
     if not args.no_figure and report.rows:
-        from sim.figures.sweep import sweep_figure
+        from leadfollow.sim.figures.sweep import sweep_figure
 
         order = {r.run_id: r.index for r in sweep.runs}
         rows = table_rows(read_journal(report.out), sweep.keys, order)

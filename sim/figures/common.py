@@ -2,7 +2,7 @@
 
 Examples
 --------
->>> from planner.geometry import Workspace
+>>> from leadfollow.planner.geometry import Workspace
 >>> fig, ax = new_figure()
 >>> draw_workspace(ax, Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[1]))
 """
@@ -12,11 +12,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from leadfollow.planner.geometry import Workspace
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
-
-from planner.geometry import Workspace
 
 __all__ = ["draw_workspace", "new_figure"]
 

@@ -1,21 +1,22 @@
 """The gain-analysis figure: Nyquist plot of the per-agent loop and closed-loop poles against k.
 
-Three panels for one :class:`sim.analysis.GainAnalysis`:
+Three panels for one :class:`leadfollow.sim.analysis.GainAnalysis`:
 
 (a) the Nyquist curve of ``G(jw) = C(jw)/(jw)`` (solid w > 0, dashed w < 0) with the points
     ``-1/(k lambda_m)`` for the nonzero eigenvalues of the grounded Laplacian H and the phase
     crossover ``-1/GM``: mode m is stable iff its point lies left of ``-1/GM`` (k lambda_m < GM),
     with an inset around the crossover when the points are far apart;
-(b) the closed-loop poles (eigenvalues of :func:`consensus.gain.closed_loop_matrix`) for k on
+(b) the closed-loop poles (eigenvalues of :func:`leadfollow.consensus.gain.closed_loop_matrix`) for
+k on
     a grid up to ~1.5 k*, coloured by k, with the poles at k* and at k marked;
 (c) the largest real part of those poles against k, with k*, the all-graphs bound, the
     certified switching k and k marked.
 
-Without a k the points of (a) use :func:`sim.analysis.reference_k`.
+Without a k the points of (a) use :func:`leadfollow.sim.analysis.reference_k`.
 
 Examples
 --------
->>> from sim.analysis import analyse_edges
+>>> from leadfollow.sim.analysis import analyse_edges
 >>> fig = gain_figure(analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False))
 >>> len(fig.axes) >= 3
 True
@@ -26,11 +27,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from leadfollow.sim.analysis import GainAnalysis, pole_loci, reference_k
+from leadfollow.sim.figures.common import new_figure
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-
-from sim.analysis import GainAnalysis, pole_loci, reference_k
-from sim.figures.common import new_figure
 
 __all__ = ["draw_nyquist", "draw_pole_loci", "draw_stability_vs_k", "gain_figure"]
 
@@ -117,7 +117,7 @@ def draw_pole_loci(ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.n
     kk = np.repeat(ks, poles.shape[1])
     sc = ax.scatter(poles.real.ravel(), poles.imag.ravel(), c=kk, s=4, cmap="viridis", lw=0)
     r = analysis.report
-    from consensus.gain import closed_loop_matrix
+    from leadfollow.consensus.gain import closed_loop_matrix
 
     if 0 < r.k_star < math.inf:
         at = np.linalg.eigvals(closed_loop_matrix(analysis.controller, analysis.H, r.k_star))
@@ -178,7 +178,7 @@ def gain_figure(analysis: GainAnalysis, *, k_max: float | None = None, n_k: int 
     ----------
     analysis : GainAnalysis
     k_max : float, optional
-        Right end of the k grid (default :func:`sim.analysis.pole_loci`'s, ~1.5 k*).
+        Right end of the k grid (default :func:`leadfollow.sim.analysis.pole_loci`'s, ~1.5 k*).
     n_k : int
         Grid size.
     """

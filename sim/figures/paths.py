@@ -3,7 +3,7 @@ with the tree and the exact optimum.
 
 Examples
 --------
->>> from sim.scenario import load_scenario
+>>> from leadfollow.sim.scenario import load_scenario
 >>> fig = paths_figure(load_scenario("paper"), budgets=(300, 600))  # doctest: +SKIP
 """
 
@@ -13,15 +13,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from leadfollow.planner.ompl_backend import PlanResult
+from leadfollow.planner.optimal import shortest_path
+from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
+from leadfollow.sim.planning import plan_scenario, planning_workspace
+from leadfollow.sim.scenario import Scenario
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
-
-from planner.ompl_backend import PlanResult
-from planner.optimal import shortest_path
-from sim.figures.common import as_xy, draw_workspace, new_figure
-from sim.planning import plan_scenario, planning_workspace
-from sim.scenario import Scenario
 
 __all__ = ["PathsFigure", "draw_plan", "paths_figure"]
 

@@ -3,8 +3,8 @@ the switching graph over time, and an animation.
 
 Examples
 --------
->>> from sim.scenario import load_scenario, with_overrides
->>> from sim.simulate import simulate
+>>> from leadfollow.sim.scenario import load_scenario, with_overrides
+>>> from leadfollow.sim.simulate import simulate
 >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
 ...                                               "planner.iterations": 1500})
 >>> res = simulate(sc)
@@ -19,13 +19,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
+from leadfollow.sim.outputs import atomic_path
+from leadfollow.sim.scenario import Scenario
+from leadfollow.sim.simulate import SimulationResult
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
-
-from sim.figures.common import as_xy, draw_workspace, new_figure
-from sim.outputs import atomic_path
-from sim.scenario import Scenario
-from sim.simulate import SimulationResult
 
 __all__ = ["graph_figure", "save_animation", "snapshots_figure", "tracking_error_figure"]
 

@@ -22,9 +22,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from leadfollow.sim.figures.common import new_figure
 from matplotlib.figure import Figure
-
-from sim.figures.common import new_figure
 
 __all__ = ["key_stats", "sweep_figure"]
 

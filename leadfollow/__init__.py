@@ -1,0 +1,156 @@
+"""leadfollow: leader-follower multi-agent navigation.
+
+The leader's path is planned with OMPL's RRT* around circular (2-D) or spherical (3-D)
+obstacles (:mod:`leadfollow.planner`), the followers track it with an SNI-filtered consensus
+protocol over a switching ρ-radius graph (:mod:`leadfollow.consensus`), and the simulation,
+scenarios, outputs, experiments and the CLI compose the two (:mod:`leadfollow.sim`).
+
+This module is the public API. Every call takes a :class:`Scenario`, a built-in scenario name
+(``"paper"``, ...) or the path of a TOML file.
+
+Examples
+--------
+>>> import leadfollow as lf
+>>> sc = lf.load_scenario("paper")
+>>> sc.followers.count, sc.dim
+(4, 2)
+>>> a = lf.analyse(sc, switching=False)
+>>> a.report.sni, round(a.report.k_star_all_graphs, 3)
+(True, 8.0)
+>>> res = lf.simulate(lf.with_overrides(sc, {"sim.duration": 0.5, "planner.iterations": 1500}))
+>>> res.summary.steps, res.positions.shape[1:]
+(50, (5, 2))
+"""
+
+from __future__ import annotations
+
+import os
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.gain import GainReport
+from leadfollow.planner.ompl_backend import PlanResult
+from leadfollow.planner.optimal import OptimalPath
+from leadfollow.sim.analysis import GainAnalysis, analyse_edges, analyse_scenario
+from leadfollow.sim.bench import BenchmarkResult, run_benchmark
+from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.results import RunData, load_results
+from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
+from leadfollow.sim.simulate import SimulationResult, Summary
+from leadfollow.sim.simulate import simulate as _simulate
+from leadfollow.sim.sweep import Sweep, SweepReport, build_sweep, run_sweep
+
+try:
+    __version__ = version("leadfollow")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "BenchmarkResult",
+    "Controller",
+    "GainAnalysis",
+    "GainReport",
+    "OptimalPath",
+    "PlanResult",
+    "RunData",
+    "Scenario",
+    "SimulationResult",
+    "Summary",
+    "Sweep",
+    "SweepReport",
+    "__version__",
+    "analyse",
+    "analyse_edges",
+    "build_sweep",
+    "builtin_names",
+    "load_results",
+    "load_scenario",
+    "plan",
+    "run_benchmark",
+    "run_sweep",
+    "simulate",
+    "with_overrides",
+]
+
+ScenarioLike = Scenario | str | os.PathLike[str]
+
+
+def _scenario(scenario: ScenarioLike) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else load_scenario(Path(scenario))
+
+
+def plan(scenario: ScenarioLike, **overrides: Any) -> PlanResult:
+    """Plan the leader's path of a scenario (OMPL, with the exact optimum and gap in 2-D).
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+        A scenario, a built-in name or a TOML file.
+    **overrides
+        :class:`leadfollow.planner.ompl_backend.PlannerConfig` fields (``seed``, ``iterations``,
+        ``algorithm``, ``simplify``, ...).
+
+    Returns
+    -------
+    PlanResult
+
+    Examples
+    --------
+    >>> import leadfollow as lf
+    >>> p = lf.plan("paper", iterations=1500, seed=3)
+    >>> p.waypoints.shape[1], p.length > p.optimal_length
+    (2, True)
+    """
+    return plan_scenario(_scenario(scenario), **overrides)
+
+
+def analyse(
+    scenario: ScenarioLike, k: float | None = None, *, switching: bool = True
+) -> GainAnalysis:
+    """The gain analysis of Theorem 1 for a scenario's C(s), k and initial graph.
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+    k : float, optional
+        Override the scenario's ``control.k``.
+    switching : bool
+        Also compute the switching certificate (an SDP bisection).
+
+    Returns
+    -------
+    GainAnalysis
+
+    Examples
+    --------
+    >>> import leadfollow as lf
+    >>> lf.analyse("paper", switching=False).report.gain_margin
+    40.0
+    """
+    return analyse_scenario(_scenario(scenario), k, switching=switching)
+
+
+def simulate(scenario: ScenarioLike, **kwargs: Any) -> SimulationResult:
+    """Run a scenario end to end: plan, check the gain, integrate, measure.
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+    **kwargs
+        See :func:`leadfollow.sim.simulate.simulate` (``plan``, ``allow_unstable_gain``,
+        ``record_every``, ``progress``).
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> import leadfollow as lf
+    >>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.1})
+    >>> lf.simulate(sc).summary.steps
+    10
+    """
+    return _simulate(_scenario(scenario), **kwargs)

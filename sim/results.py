@@ -1,0 +1,105 @@
+"""Reading a finished run back: :func:`load_results` over the directory ``simulate`` wrote.
+
+A run directory holds ``results.npz`` (the time series, see
+:class:`leadfollow.sim.simulate.SimulationResult`), ``summary.json`` and ``scenario.toml`` (the
+effective scenario). :func:`load_results` is the one documented way to read it, whatever the
+size of the run.
+
+Examples
+--------
+>>> import tempfile
+>>> from leadfollow.sim.scenario import load_scenario, with_overrides
+>>> from leadfollow.sim.simulate import simulate
+>>> from leadfollow.sim.commands.simulate import write_outputs
+>>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2, "planner.iterations": 1500})
+>>> out = tempfile.mkdtemp()
+>>> _ = write_outputs(sc, simulate(sc), __import__("pathlib").Path(out), figures=False)
+>>> run = load_results(out)
+>>> run.positions.shape, run.summary["n_followers"], run.scenario.name
+((21, 5, 2), 4, 'paper')
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.scenario import Scenario, load_scenario
+from numpy.typing import NDArray
+
+__all__ = ["RunData", "load_results"]
+
+
+@dataclass(frozen=True, eq=False)
+class RunData:
+    """A run read back from its directory.
+
+    Attributes
+    ----------
+    path : Path
+        The run directory.
+    arrays : dict of str to ndarray
+        Every array of ``results.npz`` by name (``t``, ``positions``, ``waypoints``, ...).
+    summary : dict
+        ``summary.json`` as written.
+    scenario : Scenario
+        The effective scenario (``scenario.toml``).
+    """
+
+    path: Path
+    arrays: dict[str, NDArray[Any]]
+    summary: dict[str, Any]
+    scenario: Scenario
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Recorded times, shape ``(T,)``."""
+        return self.arrays["t"]
+
+    @property
+    def positions(self) -> NDArray[np.float64]:
+        """Positions, shape ``(T, N + 1, d)``; index 0 is the leader."""
+        return self.arrays["positions"]
+
+    @property
+    def waypoints(self) -> NDArray[np.float64]:
+        """The leader's path, shape ``(M, d)``."""
+        return self.arrays["waypoints"]
+
+
+def load_results(path: str | os.PathLike[str]) -> RunData:
+    """Read the run directory written by ``leadfollow simulate`` (or ``simulate`` + outputs).
+
+    Parameters
+    ----------
+    path : path
+        The run directory (``--out``).
+
+    Returns
+    -------
+    RunData
+
+    Raises
+    ------
+    leadfollow.sim.errors.ScenarioError
+        The directory or one of its three files is missing or unreadable.
+    """
+    run = Path(path)
+    if not run.is_dir():
+        raise ScenarioError("results", str(path), "a run directory written by leadfollow simulate")
+    try:
+        with np.load(run / "results.npz") as data:
+            arrays = {name: data[name] for name in data.files}
+        summary = json.loads((run / "summary.json").read_text("utf-8"))
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ScenarioError(
+            "results", str(path), f"results.npz and summary.json readable ({exc})"
+        ) from None
+    scenario = load_scenario(run / "scenario.toml")
+    return RunData(path=run, arrays=arrays, summary=summary, scenario=scenario)
