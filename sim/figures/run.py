@@ -26,7 +26,13 @@ from leadfollow.sim.simulate import SimulationResult
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-__all__ = ["graph_figure", "save_animation", "snapshots_figure", "tracking_error_figure"]
+__all__ = [
+    "animation_frames",
+    "graph_figure",
+    "save_animation",
+    "snapshots_figure",
+    "tracking_error_figure",
+]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
 
@@ -139,6 +145,25 @@ def graph_figure(res: SimulationResult) -> Figure:
     return fig
 
 
+def animation_frames(n_rows: int, t: np.ndarray, fps: int, seconds_per_second: float) -> list[int]:
+    """Rows of the recording shown by an animation: one frame per ``seconds_per_second / fps``
+    simulated seconds, always ending on the last row.
+
+    Examples
+    --------
+    >>> animation_frames(601, np.linspace(0.0, 6.0, 601), fps=20, seconds_per_second=4.0)[:4]
+    [0, 20, 40, 60]
+    >>> animation_frames(601, np.linspace(0.0, 6.0, 601), 20, 4.0)[-1]
+    600
+    """
+    dt_rec = float(t[1] - t[0]) if n_rows > 1 else 1.0
+    stride = max(1, round(seconds_per_second / (fps * dt_rec)))
+    frames = list(range(0, n_rows, stride))
+    if frames[-1] != n_rows - 1:
+        frames.append(n_rows - 1)
+    return frames
+
+
 def save_animation(
     scenario: Scenario,
     res: SimulationResult,
@@ -146,40 +171,88 @@ def save_animation(
     *,
     fps: int = 20,
     seconds_per_second: float = 4.0,
+    dpi: int = 72,
 ) -> list[Path]:
-    """Write ``animation.gif`` (Pillow) and, when ffmpeg is available, ``animation.mp4``.
+    """Write ``animation.gif`` and, when ffmpeg is on the PATH, ``animation.mp4``.
 
-    Returns the files written. Frames are sampled so that one second of animation shows
-    ``seconds_per_second`` simulated seconds.
+    Frames are sampled so that one second of animation shows ``seconds_per_second`` simulated
+    seconds. The static part (obstacles, the leader's path, axes) is rendered once; each frame
+    restores it and draws only the agents (blitting on the Agg canvas), and the frames are
+    encoded directly (Pillow, one shared 64-colour palette; ffmpeg reads raw RGB frames), so the
+    cost per frame is that of drawing the points: the paper run's 300 frames take about a
+    second, 10 000 followers a few seconds.
+
+    Returns
+    -------
+    list of Path
+        The files written (each atomically).
     """
-    from matplotlib import animation
+    import shutil
+    import subprocess
+
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
 
     fig, ax = new_figure(size=(5.0, 5.0))
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
     draw_workspace(ax, scenario.workspace)
     ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6)
-    pts = ax.scatter(*as_xy(res.positions[0, 1:]), s=14, zorder=5)
-    (lead,) = ax.plot(*as_xy(res.positions[0, :1]), "*", color="k", ms=10, zorder=6)
-    title = ax.set_title("t = 0.0 s")
-    dt_rec = float(res.t[1] - res.t[0]) if len(res.t) > 1 else 1.0
-    stride = max(1, round(seconds_per_second / (fps * dt_rec)))
-    frames = list(range(0, len(res.t), stride))
+    n = res.positions.shape[1] - 1
+    pts = ax.scatter(*as_xy(res.positions[0, 1:]), s=14 if n <= 200 else 2, zorder=5, animated=True)
+    (lead,) = ax.plot(*as_xy(res.positions[0, :1]), "*", color="k", ms=10, zorder=6, animated=True)
+    label = ax.text(
+        0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9, zorder=7, animated=True
+    )
+    ax.set_title(f"{scenario.name}: {n} followers")
+    canvas.draw()  # the layout and the static background, once
+    fig.set_layout_engine("none")
+    background = canvas.copy_from_bbox(fig.bbox)
 
-    def update(k: int):
+    def frame(k: int) -> np.ndarray:
+        canvas.restore_region(background)
         pts.set_offsets(res.positions[k, 1:, :2])
         lead.set_data([res.positions[k, 0, 0]], [res.positions[k, 0, 1]])
-        title.set_text(f"t = {res.t[k]:.1f} s")
-        return pts, lead, title
+        label.set_text(f"t = {res.t[k]:.1f} s")
+        for artist in (pts, lead, label):
+            ax.draw_artist(artist)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
+    frames = [frame(k) for k in animation_frames(len(res.t), res.t, fps, seconds_per_second)]
     out = Path(path)
     written = []
-    with atomic_path(out.with_suffix(".gif")) as tmp:
-        anim.save(tmp, writer=animation.PillowWriter(fps=fps), dpi=72)
-    written.append(out.with_suffix(".gif"))
-    if animation.FFMpegWriter.isAvailable():
-        with atomic_path(out.with_suffix(".mp4")) as tmp:
-            anim.save(tmp, writer=animation.FFMpegWriter(fps=fps))
-        written.append(out.with_suffix(".mp4"))
+    first = Image.fromarray(frames[0]).quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+    images = [first] + [
+        Image.fromarray(f).quantize(palette=first, dither=Image.Dither.NONE) for f in frames[1:]
+    ]
+    gif = out.with_suffix(".gif")
+    with atomic_path(gif) as tmp:
+        images[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / fps),
+            loop=0,
+        )
+    written.append(gif)
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is not None:
+        h, w = frames[0].shape[:2]
+        mp4 = out.with_suffix(".mp4")
+        with atomic_path(mp4) as tmp:
+            cmd = [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"]
+            cmd += [
+                "-s",
+                f"{w}x{h}",
+                "-r",
+                str(fps),
+                "-i",
+                "-",
+                "-vf",
+                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+            ]
+            cmd += ["-pix_fmt", "yuv420p", "-f", "mp4", str(tmp)]
+            subprocess.run(cmd, input=b"".join(f.tobytes() for f in frames), check=True)
+        written.append(mp4)
     return written
