@@ -29,6 +29,7 @@ __all__ = [
     "ensure_output_dir",
     "jsonable",
     "save_figure",
+    "save_npy",
     "save_npz",
     "write_json",
     "write_text",
@@ -99,6 +100,15 @@ def save_npz(path: str | os.PathLike[str], **arrays: Any) -> None:
     """``numpy.savez_compressed`` atomically."""
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez_compressed(tmp, **arrays)
+
+
+def save_npy(path: str | os.PathLike[str], array: Any) -> None:
+    """``numpy.save`` atomically."""
+    with atomic_path(path, suffix=".npy") as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, np.asarray(array))
+            fh.flush()
+            os.fsync(fh.fileno())
 
 
 def save_figure(fig: Any, path: str | os.PathLike[str], **kwargs: Any) -> None:

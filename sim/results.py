@@ -1,9 +1,14 @@
 """Reading a finished run back: :func:`load_results` over the directory ``simulate`` wrote.
 
-A run directory holds ``results.npz`` (the time series, see
+A run directory holds ``positions.npy`` ``(T, N + 1, d)`` (index 0 the leader) and
+``controller_states.npy`` ``(T, N, d, nc)`` (streamed to disk during the run, see
+:mod:`leadfollow.sim.recording`), ``results.npz`` (the recorded times, the leader's waypoints
+and the per-step graph and distance series, see
 :class:`leadfollow.sim.simulate.SimulationResult`), ``summary.json`` and ``scenario.toml`` (the
 effective scenario). :func:`load_results` is the one documented way to read it, whatever the
-size of the run.
+size of the run: the two per-agent series are memory-mapped (read-only), so opening a run of
+10 000 followers costs nothing until its frames are read. Directories written before the
+``.npy`` files existed (everything in ``results.npz``) load the same way.
 
 Examples
 --------
@@ -30,6 +35,7 @@ from typing import Any
 
 import numpy as np
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.recording import STREAMED
 from leadfollow.sim.scenario import Scenario, load_scenario
 from numpy.typing import NDArray
 
@@ -45,7 +51,8 @@ class RunData:
     path : Path
         The run directory.
     arrays : dict of str to ndarray
-        Every array of ``results.npz`` by name (``t``, ``positions``, ``waypoints``, ...).
+        Every recorded array by name (``t``, ``positions``, ``controller_states``,
+        ``waypoints``, ``min_distance``, ...); the per-agent series are read-only memory maps.
     summary : dict
         ``summary.json`` as written.
     scenario : Scenario
@@ -96,10 +103,14 @@ def load_results(path: str | os.PathLike[str]) -> RunData:
     try:
         with np.load(run / "results.npz") as data:
             arrays = {name: data[name] for name in data.files}
+        for name in STREAMED:
+            if (run / f"{name}.npy").exists():
+                arrays[name] = np.load(run / f"{name}.npy", mmap_mode="r")
+        missing = [name for name in ("t", *STREAMED) if name not in arrays]
+        if missing:
+            raise ValueError(f"no {', '.join(missing)}")
         summary = json.loads((run / "summary.json").read_text("utf-8"))
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise ScenarioError(
-            "results", str(path), f"results.npz and summary.json readable ({exc})"
-        ) from None
+        raise ScenarioError("results", str(path), f"a complete run directory ({exc})") from None
     scenario = load_scenario(run / "scenario.toml")
     return RunData(path=run, arrays=arrays, summary=summary, scenario=scenario)

@@ -29,11 +29,13 @@ Examples
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,6 +48,7 @@ from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.recording import Recorder, recorded_rows
 from leadfollow.sim.scenario import Scenario, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -161,6 +164,8 @@ class SimulationResult:
     summary : Summary
     plan : PlanResult
     gain : GainCheck
+    files : dict of str to Path
+        The ``.npy`` files behind the streamed arrays (``record_dir``; empty in memory).
     """
 
     t: NDArray[np.float64]
@@ -176,6 +181,7 @@ class SimulationResult:
     summary: Summary
     plan: PlanResult
     gain: GainCheck
+    files: dict[str, Path] = field(default_factory=dict)
 
     def arrays(self) -> dict[str, NDArray[Any]]:
         """The arrays written to ``results.npz``."""
@@ -244,36 +250,6 @@ def check_gain(scenario: Scenario, *, switching: bool = True) -> GainCheck:
     )
 
 
-class _Recorder:
-    """Preallocated time series; one row per recorded step."""
-
-    def __init__(self, rows: int, n: int, d: int, nc: int) -> None:
-        self.t = np.empty(rows)
-        self.pos = np.empty((rows, n + 1, d))
-        self.z = np.empty((rows, n, d, nc))
-        self.target = np.empty(rows, dtype=np.intp)
-        self.edges = np.empty(rows, dtype=np.intp)
-        self.links = np.empty(rows, dtype=np.intp)
-        self.reach = np.empty(rows, dtype=np.intp)
-        self.min_dist = np.empty(rows)
-        self.min_clear = np.empty(rows)
-        self.rows = 0
-
-    def add(self, t: float, s: State, target: int, stats, min_dist: float, clear: float) -> None:
-        r = self.rows
-        self.t[r] = t
-        self.pos[r, 0] = s.x0
-        self.pos[r, 1:] = s.x
-        self.z[r] = s.z
-        self.target[r] = target
-        self.edges[r] = stats.n_edges
-        self.links[r] = stats.n_leader_links
-        self.reach[r] = stats.n_reachable
-        self.min_dist[r] = min_dist
-        self.min_clear[r] = clear
-        self.rows += 1
-
-
 def _min_distance(x: NDArray[np.float64]) -> float:
     if len(x) < 2:
         return math.inf
@@ -292,7 +268,35 @@ def simulate(
     plan: PlanResult | None = None,
     allow_unstable_gain: bool = False,
     record_every: int = 1,
+    record_dir: str | os.PathLike[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
+) -> SimulationResult:
+    recorders: list[Recorder] = []
+    try:
+        return _simulate(
+            scenario,
+            plan=plan,
+            allow_unstable_gain=allow_unstable_gain,
+            record_every=record_every,
+            record_dir=record_dir,
+            progress=progress,
+            _recorders=recorders,
+        )
+    except BaseException:
+        for rec in recorders:  # a failed or interrupted run leaves no streamed temporaries
+            rec.abort()
+        raise
+
+
+def _simulate(
+    scenario: Scenario,
+    *,
+    plan: PlanResult | None,
+    allow_unstable_gain: bool,
+    record_every: int,
+    record_dir: str | os.PathLike[str] | None,
+    progress: Callable[[int, int], None] | None,
+    _recorders: list[Recorder],
 ) -> SimulationResult:
     """Run the scenario end to end.
 
@@ -306,6 +310,11 @@ def simulate(
         instability.
     record_every : int
         Record every n-th step (the summary metrics use every step).
+    record_dir : path, optional
+        Stream the recorded positions and controller states to ``.npy`` files in this
+        directory (:mod:`leadfollow.sim.recording`) instead of keeping them in memory; the
+        result's arrays are then read-only memory maps and :attr:`SimulationResult.files`
+        names the files. ``leadfollow simulate`` streams into its ``--out``.
     progress : callable, optional
         Called as ``progress(step, total)`` after each step.
 
@@ -369,8 +378,8 @@ def simulate(
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
         steps = math.ceil(duration / dt)
-    rows = steps // record_every + 2  # t = 0, every record_every-th step, the final one
-    rec = _Recorder(rows, n, d, params.nc)
+    rec = Recorder(recorded_rows(steps, record_every), n, d, params.nc, directory=record_dir)
+    _recorders.append(rec)
     step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
     tol = scenario.leader.waypoint_tolerance
     goal = np.asarray(scenario.leader.goal, dtype=float)
@@ -419,9 +428,9 @@ def simulate(
             rec.add(t, state, target, stats_of(state), min_dist, clear)
         if progress is not None:
             progress(step, steps)
-    if rec.t[rec.rows - 1] != t:  # always keep the final state
+    if step % record_every:  # always keep the final state
         rec.add(t, state, target, stats_of(state), min_dist, clear)
-    r = rec.rows
+    recording = rec.finish()
     tracking = np.linalg.norm(state.x - state.x0, axis=1)
     summary = Summary(
         scenario=scenario.name,
@@ -455,19 +464,12 @@ def simulate(
         plan_seconds=plan.seconds,
     )
     return SimulationResult(
-        t=rec.t[:r].copy(),
-        positions=rec.pos[:r].copy(),
-        controller_states=rec.z[:r].copy(),
-        targets=rec.target[:r].copy(),
-        edges=rec.edges[:r].copy(),
-        leader_links=rec.links[:r].copy(),
-        reachable=rec.reach[:r].copy(),
-        min_distance=rec.min_dist[:r].copy(),
-        min_clearance=rec.min_clear[:r].copy(),
+        **recording.arrays,
         waypoints=np.asarray(waypoints, dtype=float),
         summary=summary,
         plan=plan,
         gain=gain,
+        files=recording.files,
     )
 
 

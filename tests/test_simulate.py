@@ -17,6 +17,7 @@ from leadfollow.sim.dynamics import Params, State, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step
 from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.results import load_results
 from leadfollow.sim.scenario import load_scenario, scenario_from_dict, with_overrides
 from leadfollow.sim.simulate import PAPER_ARRIVAL_TIME, simulate
 
@@ -118,13 +119,13 @@ def test_same_seed_same_results(tmp_path, capsys):
     argv = ["simulate", "paper", "--duration", "3", "--no-figures", "--json"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
     assert main([*argv, "--out", str(tmp_path / "b")]) == 0
-    a = np.load(tmp_path / "a" / "results.npz")
-    b = np.load(tmp_path / "b" / "results.npz")
-    assert set(a.files) >= {"t", "positions", "waypoints", "controller_states"}
-    for key in a.files:
+    a = load_results(tmp_path / "a").arrays
+    b = load_results(tmp_path / "b").arrays
+    assert set(a) >= {"t", "positions", "waypoints", "controller_states"}
+    for key in a:
         np.testing.assert_array_equal(a[key], b[key])
     assert main([*argv, "--out", str(tmp_path / "c"), "--seed", "11"]) == 0
-    c = np.load(tmp_path / "c" / "results.npz")
+    c = load_results(tmp_path / "c").arrays
     assert not np.array_equal(a["positions"], c["positions"])
     capsys.readouterr()
 

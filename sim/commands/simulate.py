@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -15,7 +16,15 @@ from leadfollow.sim.commands.common import (
     positive_int,
     print_json,
 )
-from leadfollow.sim.outputs import ensure_output_dir, save_figure, save_npz, write_json, write_text
+from leadfollow.sim.outputs import (
+    ensure_output_dir,
+    save_figure,
+    save_npy,
+    save_npz,
+    write_json,
+    write_text,
+)
+from leadfollow.sim.recording import STREAMED
 from leadfollow.sim.scenario import dumps_toml, with_overrides
 from leadfollow.sim.simulate import simulate, tty_progress
 
@@ -28,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "simulate",
         help="run the leader-follower simulation and write its data and figures",
         description="Plan the leader's path, check the gain against Theorem 1's bound, integrate "
-        "the followers over the switching rho-graph, and write results.npz, summary.json and "
+        "the followers over the switching rho-graph, and write positions.npy, "
+        "controller_states.npy, results.npz, summary.json and "
         "the figures (snapshots, tracking error, graph) to --out.",
     )
     add_scenario_argument(p)
@@ -42,11 +52,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=positive_int,
         default=1,
         metavar="K",
-        help="store every K-th step in results.npz (metrics use every step)",
+        help="record every K-th step (metrics use every step); positions and controller "
+        "states stream to DIR/positions.npy and controller_states.npy during the run",
     )
     p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4)")
     p.add_argument(
-        "--no-figures", action="store_true", help="write only results.npz and summary.json"
+        "--no-figures",
+        action="store_true",
+        help="write only the data (.npy, results.npz, summary.json, scenario.toml)",
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument(
@@ -62,7 +75,15 @@ def write_outputs(
 ) -> list[Path]:
     """Write every output of a run into ``out`` (each file atomically); return the paths."""
     written = []
-    save_npz(out / "results.npz", **result.arrays())
+    arrays = result.arrays()
+    for name in STREAMED:  # the per-agent series: one .npy each, streamed during the run or not
+        target = out / f"{name}.npy"
+        if name in result.files:
+            os.replace(result.files[name], target)
+        else:
+            save_npy(target, arrays[name])
+        written.append(target)
+    save_npz(out / "results.npz", **{k: v for k, v in arrays.items() if k not in STREAMED})
     written.append(out / "results.npz")
     write_json(out / "summary.json", result.summary.to_dict())
     written.append(out / "summary.json")
@@ -104,6 +125,7 @@ def _run(args: argparse.Namespace) -> int:
             sc,
             allow_unstable_gain=args.allow_unstable_gain,
             record_every=args.record_every,
+            record_dir=out,
             progress=progress,
         )
     for w in caught:

@@ -1,0 +1,238 @@
+"""Recording a run's time series: in memory, or streamed to ``.npy`` files in chunks.
+
+A run records, every ``record_every`` steps, the positions ``(N + 1, d)`` (index 0 the leader),
+the controller states ``(N, d, nc)`` and a few scalars. For a large group the two per-agent
+series dominate: 10 000 followers recorded every step for 6 000 steps are 0.96 GB of positions
+and, with a second-order C(s), 1.9 GB of controller states. :class:`Recorder` keeps the scalars
+in memory (a few numbers per row) and either
+
+* preallocates the per-agent series in memory (``directory=None``, what a library call or a
+  sweep does), or
+* **streams** them to NumPy ``.npy`` files (the standard NumPy format: a header with the full
+  shape, then the rows in C order) through a buffer of ``chunk_rows`` rows, so memory stays at
+  one chunk whatever the length of the run. The files are hidden temporaries in ``directory``
+  until :meth:`Recorder.finish`; after it the result's arrays are read-only memory maps of them,
+  and ``leadfollow simulate`` renames them into place as ``positions.npy`` and
+  ``controller_states.npy`` (:func:`leadfollow.sim.results.load_results` reads them back the same
+  way for every run size). An interrupted run removes its temporaries (:meth:`Recorder.abort`),
+  so the directory keeps the last complete run or nothing.
+
+Examples
+--------
+>>> import tempfile
+>>> from types import SimpleNamespace
+>>> rec = Recorder(rows=3, n=2, d=2, nc=1, directory=tempfile.mkdtemp(), chunk_rows=2)
+>>> for r in range(3):
+...     s = SimpleNamespace(x0=np.zeros(2), x=np.full((2, 2), r), z=np.zeros((2, 2, 1)))
+...     rec.add(0.1 * r, s, 0, (1, 2, 2), 1.0, 2.0)
+>>> out = rec.finish()
+>>> out.arrays["positions"][:, 1, 0].tolist(), sorted(out.files)
+([0.0, 1.0, 2.0], ['controller_states', 'positions'])
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["STREAMED", "NpyStream", "Recorder", "Recording", "recorded_rows"]
+
+#: The per-agent series that are streamed to ``<name>.npy`` (the others stay in results.npz).
+STREAMED = ("positions", "controller_states")
+
+
+def recorded_rows(steps: int, record_every: int) -> int:
+    """Rows a run of ``steps`` steps records: t = 0, every ``record_every``-th step, the last.
+
+    Examples
+    --------
+    >>> recorded_rows(6000, 1), recorded_rows(6000, 7), recorded_rows(10, 10), recorded_rows(10, 20)
+    (6001, 859, 2, 2)
+    """
+    return 1 + steps // record_every + (1 if steps % record_every else 0)
+
+
+class NpyStream:
+    """Write an ``.npy`` file of a known shape row block by row block.
+
+    The header is written first for the full ``(rows, *row_shape)`` shape; :meth:`write` appends
+    rows in order; :meth:`close` checks that exactly ``rows`` rows came and fsyncs. The file is
+    an ordinary ``.npy`` (``numpy.load`` reads it, ``mmap_mode="r"`` maps it).
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "a.npy")
+    >>> s = NpyStream(p, rows=2, row_shape=(3,))
+    >>> s.write(np.arange(6.0).reshape(2, 3)); s.close()
+    >>> np.load(p).sum()
+    np.float64(15.0)
+    """
+
+    def __init__(self, path: str | os.PathLike[str], rows: int, row_shape: tuple[int, ...]) -> None:
+        self.path = Path(path)
+        self.rows = rows
+        self.row_shape = tuple(row_shape)
+        self.written = 0
+        self._fh: BinaryIO = open(self.path, "wb")
+        header = {"descr": "<f8", "fortran_order": False, "shape": (rows, *self.row_shape)}
+        np.lib.format.write_array_header_1_0(self._fh, header)
+
+    def write(self, block: NDArray[np.float64]) -> None:
+        """Append ``block`` of shape ``(k, *row_shape)``."""
+        block = np.ascontiguousarray(block, dtype="<f8")
+        if block.shape[1:] != self.row_shape or self.written + len(block) > self.rows:
+            raise ValueError(f"{self.path.name}: block {block.shape} does not fit")
+        self._fh.write(block.tobytes())
+        self.written += len(block)
+
+    def close(self) -> None:
+        """Flush and fsync; raise if fewer rows than announced were written."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        if self.written != self.rows:
+            raise ValueError(f"{self.path.name}: {self.written} rows written of {self.rows}")
+
+    def abort(self) -> None:
+        """Close and delete the file."""
+        if not self._fh.closed:
+            self._fh.close()
+        self.path.unlink(missing_ok=True)
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """What :meth:`Recorder.finish` returns.
+
+    Attributes
+    ----------
+    arrays : dict of str to ndarray
+        ``t``, ``positions``, ``controller_states``, ``targets``, ``edges``, ``leader_links``,
+        ``reachable``, ``min_distance``, ``min_clearance`` (streamed ones are read-only memory
+        maps).
+    files : dict of str to Path
+        The temporary ``.npy`` file of each streamed array (empty when recorded in memory).
+    """
+
+    arrays: dict[str, NDArray[Any]]
+    files: dict[str, Path]
+
+
+class Recorder:
+    """The time series of a run, one row per recorded step (see the module docstring).
+
+    Parameters
+    ----------
+    rows : int
+        Exactly the rows that will be added (:func:`recorded_rows`).
+    n, d, nc : int
+        Followers, dimension, controller order.
+    directory : path, optional
+        Stream the per-agent series to hidden ``.npy`` files here; in memory when None.
+    chunk_rows : int, optional
+        Rows buffered before a write (default: about 32 MB of buffer, at least 1 row).
+    """
+
+    def __init__(
+        self,
+        rows: int,
+        n: int,
+        d: int,
+        nc: int,
+        *,
+        directory: str | os.PathLike[str] | None = None,
+        chunk_rows: int | None = None,
+    ) -> None:
+        self.rows = rows
+        self.count = 0
+        shapes = {"positions": (n + 1, d), "controller_states": (n, d, nc)}
+        self.scalars = {
+            "t": np.empty(rows),
+            "targets": np.empty(rows, dtype=np.intp),
+            "edges": np.empty(rows, dtype=np.intp),
+            "leader_links": np.empty(rows, dtype=np.intp),
+            "reachable": np.empty(rows, dtype=np.intp),
+            "min_distance": np.empty(rows),
+            "min_clearance": np.empty(rows),
+        }
+        self.streams: dict[str, NpyStream] = {}
+        if directory is None:
+            self.chunk = rows
+        else:
+            row_bytes = 8 * sum(int(np.prod(s)) for s in shapes.values())
+            self.chunk = chunk_rows or max(1, min(rows, (32 << 20) // row_bytes))
+            try:
+                for name, shape in shapes.items():
+                    fd, tmp = tempfile.mkstemp(prefix=f".{name}.npy.", suffix=".npy", dir=directory)
+                    os.close(fd)
+                    self.streams[name] = NpyStream(tmp, rows, shape)
+            except BaseException:
+                self.abort()
+                raise
+        self.buffers = {name: np.empty((self.chunk, *s)) for name, s in shapes.items()}
+        self._in_buffer = 0
+
+    def add(
+        self, t: float, state: Any, target: int, stats: Any, min_dist: float, clear: float
+    ) -> None:
+        """Record one row.
+
+        ``state`` has the leader ``x0 (d,)``, the followers ``x (N, d)`` and the controller
+        states ``z`` (``(N, d, nc)``, as :class:`leadfollow.sim.dynamics.State`); ``stats`` is
+        ``(n_edges, n_leader_links, n_reachable)`` or has those attributes
+        (:func:`leadfollow.consensus.neighbors.graph_stats`).
+        """
+        r = self.count
+        if r >= self.rows:
+            raise ValueError(f"recorder holds {self.rows} rows")
+        if isinstance(stats, tuple):
+            edges, links, reach = stats
+        else:
+            edges, links, reach = stats.n_edges, stats.n_leader_links, stats.n_reachable
+        s = self.scalars
+        s["t"][r], s["targets"][r], s["edges"][r] = t, target, edges
+        s["leader_links"][r], s["reachable"][r] = links, reach
+        s["min_distance"][r], s["min_clearance"][r] = min_dist, clear
+        b = self._in_buffer
+        pos = self.buffers["positions"]
+        pos[b, 0] = state.x0
+        pos[b, 1:] = state.x
+        self.buffers["controller_states"][b] = state.z
+        self._in_buffer += 1
+        self.count += 1
+        if self.streams and self._in_buffer == self.chunk:
+            self._flush()
+
+    def _flush(self) -> None:
+        for name, stream in self.streams.items():
+            stream.write(self.buffers[name][: self._in_buffer])
+        self._in_buffer = 0
+
+    def finish(self) -> Recording:
+        """Close the recording (exactly ``rows`` rows must have been added)."""
+        if self.count != self.rows:
+            self.abort()
+            raise ValueError(f"recorded {self.count} rows of {self.rows}")
+        arrays: dict[str, NDArray[Any]] = dict(self.scalars)
+        files: dict[str, Path] = {}
+        if self.streams:
+            self._flush()
+            for name, stream in self.streams.items():
+                stream.close()
+                arrays[name] = np.load(stream.path, mmap_mode="r")
+                files[name] = stream.path
+        else:
+            arrays.update(self.buffers)
+        return Recording(arrays=arrays, files=files)
+
+    def abort(self) -> None:
+        """Delete the streamed temporaries (after a failed or interrupted run)."""
+        for stream in self.streams.values():
+            stream.abort()
