@@ -13,6 +13,10 @@ Leader
 Arrival
     The first time at which the leader has reached its last waypoint and every follower is
     within ``sim.arrival_radius`` of the goal.
+Timing
+    ``setup_seconds`` is the wall time before the first step (gain analysis, dt check, planning,
+    spawn, neighbour lists); ``step_seconds`` the mean wall time of one step of the loop,
+    metrics and recording included.
 Collisions
     Agents are points; a step counts as a collision when a follower is inside an obstacle or
     two followers are closer than ``sim.collision_distance``.
@@ -133,6 +137,8 @@ class Summary:
     waypoints: int
     wall_seconds: float
     plan_seconds: float
+    setup_seconds: float
+    step_seconds: float
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities become ``None``)."""
@@ -398,6 +404,7 @@ def _simulate(
     rec.add(0.0, state, target, stats_of(state), min_dist, clear)
     arrival: float | None = None
     t = 0.0
+    loop0 = time.perf_counter()
     for step in range(1, steps + 1):
         wp = waypoints[target]
 
@@ -462,6 +469,8 @@ def _simulate(
         waypoints=len(waypoints),
         wall_seconds=time.perf_counter() - wall0,
         plan_seconds=plan.seconds,
+        setup_seconds=loop0 - wall0,
+        step_seconds=(time.perf_counter() - loop0) / steps,
     )
     return SimulationResult(
         **recording.arrays,
