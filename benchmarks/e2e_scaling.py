@@ -1,0 +1,117 @@
+"""End to end: ``leadfollow simulate`` on a large-group scenario at growing N, as a user runs it.
+
+For each N the CLI runs in its own process (``leadfollow simulate SCENARIO --followers N
+--duration T --no-figures --json --out TMP``), so the figures are those of the user's command:
+
+* set-up before the first step (load, plan, spawn, gain analysis, dt check), from
+  ``summary.json``'s ``setup_seconds``, and the process's whole wall time;
+* ``simulate``'s cost per step (``step_seconds``: the loop with metrics and recording) next to
+  the kernel-only cost per step, measured here on the run's own final state: one RK4 step of
+  :func:`leadfollow.sim.dynamics.rhs` with the Verlet neighbour list, the same backend the run
+  used, nothing else;
+* the process's peak RSS (``wait4``'s ``ru_maxrss``);
+* arrival (time or "no") and collision steps.
+
+Targets at 10 000 followers on the 2-core machine (issue 9): set-up <= 10 s, per-step cost
+<= 1.5x the kernel-only cost, peak RSS <= 2 GB.
+
+Usage::
+
+    .venv/bin/python benchmarks/e2e_scaling.py                       # swarm, N = 100, 1000, 10000
+    .venv/bin/python benchmarks/e2e_scaling.py --followers 100,1000 --duration 60
+    .venv/bin/python benchmarks/e2e_scaling.py --scenario paper --followers 4 --duration 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from leadfollow.consensus.neighbors import refresh_candidates
+from leadfollow.sim.dynamics import State, rhs
+from leadfollow.sim.integrator import rk4_step
+from leadfollow.sim.results import load_results
+from leadfollow.sim.simulate import make_params
+
+LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
+
+
+def run_cli(scenario: str, n: int, duration: float, out: Path) -> tuple[dict, float, float]:
+    """Run the CLI; return (summary, wall seconds, peak RSS in MB)."""
+    cmd = [LEADFOLLOW, "simulate", scenario, "--followers", str(n), "--duration", str(duration)]
+    cmd += ["--no-figures", "--json", "--out", str(out), "--allow-unstable-gain"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    stdout, stderr = proc.stdout.read(), proc.stderr.read()  # type: ignore[union-attr]
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"N = {n}: exit {proc.returncode}: {stderr.strip() or stdout.strip()}")
+    return json.loads(stdout), wall, usage.ru_maxrss / 1024
+
+
+def kernel_step_seconds(out: Path, reps: int) -> float:
+    """One RK4 step of the closed loop alone, on the run's final state (median of ``reps``)."""
+    run = load_results(out)
+    sc = run.scenario
+    params = make_params(sc)
+    pos = np.asarray(run.positions[-1])
+    z = np.asarray(run.arrays["controller_states"][-1])
+    state = State.pack(pos[0], pos[1:], z)
+    wp = np.asarray(run.waypoints[-1])
+    cand = refresh_candidates(None, state.x, params.rho, 1.0)
+
+    def f(t: float, s: State) -> State:
+        return rhs(t, s, params, wp, neighbors=cand)
+
+    rk4_step(f, 0.0, state, sc.sim.dt)  # warm-up (JIT, caches)
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        rk4_step(f, 0.0, state, sc.sim.dt)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", default="swarm")
+    ap.add_argument("--followers", default="100,1000,10000", help="comma-separated N")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="simulated seconds (default: 60 at N <= 1000, 10 above)",
+    )
+    ap.add_argument("--reps", type=int, default=30, help="kernel-only repetitions")
+    args = ap.parse_args()
+    print(
+        f"{'N':>7} {'T (s)':>6} {'setup (s)':>9} {'wall (s)':>8} {'step (ms)':>9} "
+        f"{'kernel (ms)':>11} {'ratio':>6} {'peak RSS (MB)':>13}  arrival, collisions"
+    )
+    for n in (int(v) for v in args.followers.split(",")):
+        duration = args.duration or (60.0 if n <= 1000 else 10.0)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "run"
+            summary, wall, rss = run_cli(args.scenario, n, duration, out)
+            kernel = kernel_step_seconds(out, args.reps)
+        step = summary["step_seconds"]
+        arrival = f"{summary['arrival_time']:.1f} s" if summary["arrived"] else "no"
+        print(
+            f"{n:>7} {duration:>6g} {summary['setup_seconds']:>9.2f} {wall:>8.1f} "
+            f"{1e3 * step:>9.3f} {1e3 * kernel:>11.3f} {step / kernel:>6.2f} {rss:>13.0f}  "
+            f"{arrival}, {summary['collisions']}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
