@@ -57,7 +57,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import numbers
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -65,15 +64,20 @@ from typing import Any
 
 import control
 import numpy as np
+from leadfollow.consensus.closed_loop import as_controller, check_gain_value, closed_loop_matrix
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.graph import (
+    DENSE_LIMIT,
     adjacency_from_grounded,
+    extreme_eigenvalues,
     grounded_laplacian,
+    grounded_laplacian_sparse,
     lambda_max,
     spectrum_bounds,
     unpinned_components,
     validate_adjacency,
+    validate_sparse_adjacency,
 )
 from leadfollow.consensus.sni import (
     Poly,
@@ -88,7 +92,9 @@ from leadfollow.consensus.sni import (
     _sqfree,
     sni_test,
 )
+from leadfollow.consensus.switching import certified_gain, certify
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 
 __all__ = [
     "GainMargin",
@@ -134,31 +140,6 @@ class GainMargin:
     stable_intervals: tuple[tuple[float, float], ...]
     small_gain_stable: bool
     gm_control: float
-
-
-def as_controller(controller: Any) -> Controller:
-    """Accept a :class:`Controller`, a SISO ``control.TransferFunction`` or ``(num, den)``.
-
-    Examples
-    --------
-    >>> as_controller(([1], [1, 1])).den
-    (1.0, 1.0)
-    """
-    if isinstance(controller, Controller):
-        return controller
-    if isinstance(controller, control.TransferFunction):
-        return Controller.from_tf(controller)
-    if isinstance(controller, tuple | list) and len(controller) == 2:
-        return Controller.from_coefficients(*controller)
-    raise ConsensusInputError(
-        "controller", controller, "a Controller, a TransferFunction or (num, den)"
-    )
-
-
-def _check_k(k: Any) -> float:
-    if isinstance(k, bool) or not isinstance(k, numbers.Real) or not (0 < float(k) < math.inf):
-        raise ConsensusInputError("k", k, "a positive finite gain")
-    return float(k)
 
 
 def _closed_loop_hurwitz(num: Poly, den: Poly, gain: Fraction) -> bool:
@@ -292,32 +273,6 @@ def k_star(controller: Any, H: ArrayLike) -> float:
     return gm / lambda_max(h)
 
 
-def closed_loop_matrix(controller: Any, H: ArrayLike, k: float) -> NDArray[np.float64]:
-    """The network's closed loop ``I (x) A_g - k H (x) (B_g C_g)`` for one coordinate.
-
-    ``(A_g, B_g, C_g)`` realise ``G(s) = C(s)/s`` (position integrator + controller state,
-    :meth:`Controller.loop_state_space`); the state stacks ``(x_i - x_0, xi_i)`` per follower.
-    Its eigenvalues are those of ``A_g - k lambda_m B_g C_g`` over the eigenvalues of H, and
-    they are the roots of ``s d(s) + k lambda_m n(s)``.
-
-    Returns
-    -------
-    ndarray, shape (N (order + 1), N (order + 1))
-
-    Examples
-    --------
-    >>> M = closed_loop_matrix(([1], [1, 1]), [[1.0]], 2.0)
-    >>> M.tolist()
-    [[0.0, 1.0], [-2.0, -1.0]]
-    """
-    c = as_controller(controller)
-    kk = _check_k(k)
-    _, h = _grounded(H)
-    ag, bg, cg = c.loop_state_space()
-    n = h.shape[0]
-    return np.kron(np.eye(n), ag) - kk * np.kron(h, bg @ cg)
-
-
 def _json(v: Any) -> Any:
     if isinstance(v, float | np.floating):
         f = float(v)
@@ -353,8 +308,8 @@ class GainReport:
         stable on its own for k below it. Necessary, *not* sufficient, under switching.
     k_certified_switching : float or None
         Largest k certified for arbitrary switching among connected pinned graphs by a
-        common quadratic Lyapunov function (:func:`leadfollow.consensus.switching.max_certified_k`);
-        None when not computed.
+        common quadratic Lyapunov function (:func:`leadfollow.consensus.switching.certified_gain`);
+        None when not computed; 0.0 when nothing could be certified (large N: lambda_lo -> 0).
     k, k_ok, k_ok_all_graphs : float, bool, bool
         ``0 < k < k_star`` and ``0 < k < k_star_all_graphs``.
     k_ok_switching : bool or None
@@ -365,9 +320,25 @@ class GainReport:
     closed_loop_stable : bool
         Every ``k lambda_m`` lies in a stabilising interval of the loop (exact in the
         loop, floating point in the eigenvalues of H); equals ``k_ok`` unless the loop
-        is conditionally stable.
+        is conditionally stable. For a large graph (only the extremes of the spectrum
+        known) it asks that all of ``[k lambda_min, k lambda_max]`` lie in one stabilising
+        interval, which is exact for a loop with one stable interval.
     reason : str
         Human-readable summary of k* and of the verdict at k.
+    lambda_min : float
+        Smallest eigenvalue of H (0 when H is singular).
+    lambda_method : str
+        How the spectrum was obtained (:func:`leadfollow.consensus.graph.extreme_eigenvalues`):
+        ``"dense"`` (every eigenvalue, exact to rounding, N <= ``DENSE_LIMIT``), ``"lanczos"``
+        (sparse ``eigsh``, exact to ``lambda_residual``) or ``"gershgorin"`` (a bound:
+        ``lambda_max`` is then an upper bound and ``k_star`` a lower bound).
+    lambda_gershgorin : float
+        ``max_i sum_j |H_ij|``, a guaranteed upper bound on ``lambda_max``.
+    lambda_residual : float
+        ``||H v - lambda_max v||`` of the computed eigenvector (0 when dense).
+    switching_search : tuple of float
+        ``(k_floor, k_upper)``: the range the switching bisection searched (empty when not
+        computed); ``k_certified_switching = 0`` means nothing in it was certified.
     """
 
     sni: bool
@@ -386,6 +357,11 @@ class GainReport:
     n_followers: int
     closed_loop_stable: bool
     reason: str
+    lambda_min: float = math.nan
+    lambda_method: str = "dense"
+    lambda_gershgorin: float = math.nan
+    lambda_residual: float = 0.0
+    switching_search: tuple[float, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly values: ``inf`` becomes None, tuples become lists.
@@ -452,19 +428,29 @@ def analyse(
     consensus impossible for every k: followers 2, 3 have no path to the leader (H is singular)
     """
     c = as_controller(controller)
-    kk = _check_k(k)
-    A = adjacency_from_grounded(graph) if grounded else validate_adjacency(graph)
+    kk = check_gain_value(k)
+    big = sparse.issparse(graph)
+    if grounded:
+        A = adjacency_from_grounded(graph.toarray() if big else graph)
+    elif big:
+        A = validate_sparse_adjacency(graph)
+    else:
+        A = validate_adjacency(graph)
     n = A.shape[0] - 1
     if n < 1:
         raise ConsensusInputError("graph", A.shape, "a leader and at least one follower")
-    h = grounded_laplacian(A)
-    eig = np.linalg.eigvalsh(h)
-    lam = float(eig[-1])
     unpinned = tuple(i for group in unpinned_components(A) for i in group)
+    if n <= DENSE_LIMIT and not sparse.issparse(A):
+        h = grounded_laplacian(A)
+    else:
+        h = grounded_laplacian_sparse(A)
+    spec = extreme_eigenvalues(h, singular=bool(unpinned))
+    lam = spec.lambda_max
     gm = gain_margin(c)
     sni = sni_test(c)
 
-    positive = A[A > 0]
+    positive = A.data if sparse.issparse(A) else A[A > 0]
+    positive = positive[positive > 0]
     if w_max is not None:
         wmax = w_max
     else:
@@ -482,17 +468,21 @@ def analyse(
 
     k_cert: float | None = None
     k_ok_sw: bool | None = None
+    search: tuple[float, ...] = ()
     if switching:
-        from leadfollow.consensus.switching import certify, max_certified_k
-
-        k_cert = max_certified_k(c, n, lam_lo=lam_lo, lam_hi=lam_hi)
+        k_upper = ks_all if gm.small_gain_stable else 0.0
+        cert = certified_gain(c, n, lam_lo=lam_lo, lam_hi=lam_hi, k_max=k_upper)
+        k_cert, search = cert.k, (cert.k_floor, cert.k_upper)
         k_ok_sw = certify(c, kk, n, lam_lo=lam_lo, lam_hi=lam_hi).feasible
 
     if unpinned:
         stable = False
-    else:
-        prods = kk * eig
+    elif spec.eigenvalues is not None:
+        prods = kk * spec.eigenvalues
         stable = all(any(lo < p < hi for lo, hi in gm.stable_intervals) for p in prods)
+    else:
+        a, b = kk * spec.lambda_min, kk * lam
+        stable = any(lo < a and b < hi for lo, hi in gm.stable_intervals)
 
     parts: list[str] = []
     if unpinned:
@@ -535,4 +525,9 @@ def analyse(
         n_followers=n,
         closed_loop_stable=stable,
         reason="; ".join(parts),
+        lambda_min=spec.lambda_min,
+        lambda_method=spec.method,
+        lambda_gershgorin=spec.gershgorin,
+        lambda_residual=spec.residual,
+        switching_search=search,
     )

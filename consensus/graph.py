@@ -1,4 +1,4 @@
-"""Dense graph tools for small leader-follower networks (node 0 is the leader).
+"""Graph tools for leader-follower networks (node 0 is the leader): dense and sparse.
 
 The agents (leader 0, followers 1..N) form an undirected graph with symmetric, non-negative
 weights ``a_ij`` (0/1 for the radius graph of the paper: ``a_ij = 1`` iff
@@ -22,6 +22,18 @@ Spectrum bounds over *all* connected pinned graphs on N followers with weights i
   2N+1 nodes the path has the smallest algebraic connectivity (Fiedler), 2 - 2cos(pi/(2N+1)).
   Equality for the path pinned at one end.
 
+Large graphs. Dense matrices are for small N. Up to :data:`DENSE_LIMIT` followers the spectrum
+of H comes from ``numpy.linalg.eigvalsh`` (all eigenvalues, exact to rounding); above it H is a
+``scipy.sparse`` matrix (:func:`sparse_adjacency`, :func:`grounded_laplacian_sparse`) and only
+its extremes are computed (:func:`extreme_eigenvalues`: Lanczos ``scipy.sparse.linalg.eigsh``
+for lambda_max, shift-invert for lambda_min), checked against the Gershgorin bound
+
+    lambda_max(H) <= max_i sum_j |H_ij| = max_i (2 deg_i + a_i0)   (0/1 weights),
+
+which :func:`gershgorin_bound` computes from neighbour pairs in O(N + edges) and which is the
+fallback when Lanczos does not converge. For a rho-disk graph of agents kept apart by a
+repulsion the degrees, hence lambda_max, stay bounded whatever N is.
+
 Examples
 --------
 >>> import numpy as np
@@ -40,25 +52,39 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from leadfollow.consensus.errors import ConsensusInputError
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigsh
 from scipy.spatial.distance import cdist
 
 __all__ = [
+    "DENSE_LIMIT",
+    "ExtremeEigenvalues",
     "adjacency_from_edges",
     "adjacency_from_grounded",
     "disk_adjacency",
+    "extreme_eigenvalues",
+    "gershgorin_bound",
+    "grounded_from_pairs",
     "grounded_laplacian",
+    "grounded_laplacian_sparse",
     "lambda_max",
     "laplacian",
     "pinned",
+    "sparse_adjacency",
     "spectrum_bounds",
     "unpinned_components",
     "validate_adjacency",
+    "validate_sparse_adjacency",
 ]
+
+#: Largest N (followers) whose H is handled densely (all eigenvalues by ``eigvalsh``, O(N^3)).
+DENSE_LIMIT = 300
 
 _SYM_TOL = 1e-12
 
@@ -262,11 +288,11 @@ def pinned(A: ArrayLike) -> NDArray[np.intp]:
     return np.flatnonzero(arr[0, 1:] > 0) + 1
 
 
-def unpinned_components(A: ArrayLike) -> tuple[tuple[int, ...], ...]:
+def unpinned_components(A: ArrayLike | sparse.sparray) -> tuple[tuple[int, ...], ...]:
     """Connected groups of followers with no pinned member (no path to the leader).
 
     Each group is a sorted tuple of node indices (1..N); groups are sorted by first member.
-    Empty iff the grounded Laplacian is nonsingular.
+    Empty iff the grounded Laplacian is nonsingular. ``A`` may be dense or ``scipy.sparse``.
 
     Examples
     --------
@@ -274,29 +300,265 @@ def unpinned_components(A: ArrayLike) -> tuple[tuple[int, ...], ...]:
     >>> unpinned_components(A)
     ((2, 3), (4,))
     """
-    arr = validate_adjacency(A)
+    arr = validate_sparse_adjacency(A) if sparse.issparse(A) else validate_adjacency(A)
     _, labels = connected_components(arr > 0, directed=False)
-    groups: dict[int, list[int]] = {}
-    for node in range(1, arr.shape[0]):
-        if labels[node] != labels[0]:
-            groups.setdefault(int(labels[node]), []).append(node)
-    return tuple(sorted(tuple(g) for g in groups.values()))
+    nodes = np.flatnonzero(labels[1:] != labels[0]) + 1
+    if nodes.size == 0:
+        return ()
+    lab = labels[nodes]
+    order = np.argsort(lab, kind="stable")
+    lab, nodes = lab[order], nodes[order]
+    cuts = np.flatnonzero(np.diff(lab)) + 1
+    groups = [tuple(int(v) for v in g) for g in np.split(nodes, cuts)]
+    return tuple(sorted(groups))
 
 
-def lambda_max(H: ArrayLike) -> float:
-    """Largest eigenvalue of a symmetric matrix (``numpy.linalg.eigvalsh``).
+def lambda_max(H: ArrayLike | sparse.sparray) -> float:
+    """Largest eigenvalue of a symmetric matrix: dense ``eigvalsh``, or Lanczos when large.
+
+    Dense (``numpy.linalg.eigvalsh``) for a dense H with at most :data:`DENSE_LIMIT` rows;
+    a ``scipy.sparse`` or larger H goes through :func:`extreme_eigenvalues`.
 
     Examples
     --------
     >>> lambda_max([[2.0, -1.0], [-1.0, 2.0]])
     3.0
     """
+    if sparse.issparse(H):
+        return extreme_eigenvalues(H).lambda_max
     h = np.asarray(H, dtype=float)
     if h.ndim != 2 or h.shape[0] != h.shape[1] or h.shape[0] < 1:
         raise ConsensusInputError("H", np.shape(h), "a square (N, N) matrix with N >= 1")
     if not np.all(np.isfinite(h)):
         raise ConsensusInputError("H", "non-finite entries", "finite entries")
+    if h.shape[0] > DENSE_LIMIT:
+        return extreme_eigenvalues(sparse.csr_array(h)).lambda_max
     return float(np.linalg.eigvalsh(h)[-1])
+
+
+# ---------------------------------------------------------------------------------------
+# Sparse graphs (many followers)
+# ---------------------------------------------------------------------------------------
+def validate_sparse_adjacency(A: ArrayLike, field: str = "adjacency") -> sparse.csr_array:
+    """:func:`validate_adjacency` for a ``scipy.sparse`` (or dense) matrix, without densifying.
+
+    Examples
+    --------
+    >>> validate_sparse_adjacency(sparse.csr_array([[0.0, 1.0], [1.0, 0.0]])).nnz
+    2
+    """
+    a = sparse.csr_array(A, dtype=float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] < 1:
+        raise ConsensusInputError(field, a.shape, "a square (n, n) matrix with n >= 1")
+    a.eliminate_zeros()
+    if not np.all(np.isfinite(a.data)):
+        raise ConsensusInputError(field, "non-finite entries", "finite weights")
+    if a.data.size and a.data.min() < 0:
+        raise ConsensusInputError(field, float(a.data.min()), "non-negative weights")
+    if np.any(a.diagonal() != 0):
+        raise ConsensusInputError(field, "non-zero diagonal", "a zero diagonal (no self loops)")
+    scale = max(1.0, float(np.abs(a.data).max(initial=0.0)))
+    diff = a - a.T
+    if diff.nnz and float(np.abs(diff.data).max()) > _SYM_TOL * scale:
+        raise ConsensusInputError(field, "an asymmetric matrix", "symmetric (undirected) weights")
+    return a
+
+
+def sparse_adjacency(
+    n_followers: int,
+    i: ArrayLike,
+    j: ArrayLike,
+    pinned_mask: ArrayLike,
+    weights: ArrayLike | None = None,
+) -> sparse.csr_array:
+    """The (N + 1)-node adjacency (node 0 = leader) from follower pairs and leader links.
+
+    Parameters
+    ----------
+    n_followers : int
+    i, j : array_like of int
+        Follower-follower edges with 0-based follower indices (node ``i + 1`` in the
+        matrix), each unordered pair once.
+    pinned_mask : array_like of bool, shape (N,)
+        Followers the leader talks to (weight 1).
+    weights : array_like, optional
+        One weight per pair (default 1).
+
+    Examples
+    --------
+    >>> A = sparse_adjacency(3, [0], [1], [True, False, False])
+    >>> A.toarray().astype(int).tolist()
+    [[0, 1, 0, 0], [1, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 0]]
+    """
+    n = int(n_followers)
+    ii = np.asarray(i, dtype=np.intp) + 1
+    jj = np.asarray(j, dtype=np.intp) + 1
+    w = np.ones(ii.size) if weights is None else np.asarray(weights, dtype=float)
+    pin = np.flatnonzero(np.asarray(pinned_mask, dtype=bool)) + 1
+    rows = np.concatenate([ii, jj, np.zeros(pin.size, np.intp), pin])
+    cols = np.concatenate([jj, ii, pin, np.zeros(pin.size, np.intp)])
+    data = np.concatenate([w, w, np.ones(2 * pin.size)])
+    return sparse.csr_array((data, (rows, cols)), shape=(n + 1, n + 1))
+
+
+def grounded_laplacian_sparse(A: ArrayLike | sparse.sparray) -> sparse.csr_array:
+    """``H = L[1:, 1:]`` as a ``scipy.sparse`` matrix from a dense or sparse adjacency.
+
+    Examples
+    --------
+    >>> H = grounded_laplacian_sparse([[0, 1, 0], [1, 0, 1], [0, 1, 0]])
+    >>> H.toarray().tolist()
+    [[2.0, -1.0], [-1.0, 1.0]]
+    """
+    a = validate_sparse_adjacency(A)
+    if a.shape[0] < 2:
+        raise ConsensusInputError("adjacency", a.shape, "a leader and at least one follower")
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    lap = sparse.diags_array(deg) - a
+    return sparse.csr_array(lap[1:, 1:])
+
+
+def grounded_from_pairs(
+    n_followers: int, i: ArrayLike, j: ArrayLike, pinned_mask: ArrayLike
+) -> sparse.csr_array:
+    """Sparse H of a 0/1 graph straight from follower pairs and the leader-link mask.
+
+    Examples
+    --------
+    >>> grounded_from_pairs(2, [0], [1], [True, False]).toarray().tolist()
+    [[2.0, -1.0], [-1.0, 1.0]]
+    """
+    n = int(n_followers)
+    ii = np.asarray(i, dtype=np.intp)
+    jj = np.asarray(j, dtype=np.intp)
+    pin = np.asarray(pinned_mask, dtype=float)
+    diag = np.bincount(ii, minlength=n) + np.bincount(jj, minlength=n) + pin
+    rows = np.concatenate([ii, jj, np.arange(n)])
+    cols = np.concatenate([jj, ii, np.arange(n)])
+    data = np.concatenate([-np.ones(2 * ii.size), diag])
+    return sparse.csr_array((data, (rows, cols)), shape=(n, n))
+
+
+def gershgorin_bound(n_followers: int, i: ArrayLike, j: ArrayLike, pinned_mask: ArrayLike) -> float:
+    """``max_i (2 deg_i + a_i0) >= lambda_max(H)`` for a 0/1 graph, in O(N + edges).
+
+    Row i of H has diagonal ``deg_i + a_i0`` (``deg_i`` = follower neighbours) and
+    off-diagonal absolute sum ``deg_i``; Gershgorin's discs give the bound. Pure and
+    vectorised (``numpy.bincount``) over the neighbour pairs a step already has.
+
+    Parameters
+    ----------
+    n_followers : int
+    i, j : array_like of int
+        Follower-follower edges, 0-based, each pair once.
+    pinned_mask : array_like of bool, shape (N,)
+
+    Examples
+    --------
+    >>> gershgorin_bound(4, [0, 1, 2], [1, 2, 3], [True, False, False, False])  # pinned path
+    5.0
+    >>> round(lambda_max(grounded_from_pairs(4, [0, 1, 2], [1, 2, 3], [1, 0, 0, 0]).toarray()), 4)
+    3.5321
+    """
+    n = int(n_followers)
+    if n < 1:
+        return 0.0
+    ii = np.asarray(i, dtype=np.intp)
+    jj = np.asarray(j, dtype=np.intp)
+    deg = np.bincount(ii, minlength=n) + np.bincount(jj, minlength=n)
+    return float(np.max(2 * deg + np.asarray(pinned_mask, dtype=float)))
+
+
+@dataclass(frozen=True)
+class ExtremeEigenvalues:
+    """The extreme eigenvalues of a grounded Laplacian H, and how they were obtained.
+
+    Attributes
+    ----------
+    lambda_min, lambda_max : float
+    method : str
+        ``"dense"`` (``eigvalsh``, every eigenvalue exact to rounding), ``"lanczos"``
+        (``eigsh``: exact to ``residual``) or ``"gershgorin"`` (Lanczos failed:
+        ``lambda_max`` is the Gershgorin *upper bound*, ``lambda_min`` a lower bound, 0).
+    exact : bool
+        False only for ``"gershgorin"``.
+    gershgorin : float
+        ``max_i sum_j |H_ij|``, a guaranteed upper bound on ``lambda_max``.
+    residual : float
+        ``||H v - lambda_max v||`` of the computed unit eigenvector (0 for dense).
+    eigenvalues : ndarray or None
+        Every eigenvalue, ascending, when dense; None otherwise.
+    """
+
+    lambda_min: float
+    lambda_max: float
+    method: str
+    exact: bool
+    gershgorin: float
+    residual: float
+    eigenvalues: NDArray[np.float64] | None = None
+
+
+def extreme_eigenvalues(
+    H: ArrayLike | sparse.sparray, *, singular: bool | None = None, dense_limit: int | None = None
+) -> ExtremeEigenvalues:
+    """``lambda_min(H)`` and ``lambda_max(H)``: dense for small H, sparse solvers for large.
+
+    Parameters
+    ----------
+    H : array_like or scipy.sparse matrix, shape (N, N)
+        A grounded Laplacian (symmetric positive semidefinite).
+    singular : bool, optional
+        Known singular (some follower group unpinned): lambda_min is then 0 without a solve.
+    dense_limit : int, optional
+        Default :data:`DENSE_LIMIT`.
+
+    Notes
+    -----
+    Large: ``eigsh(H, k=1, which="LA")`` (Lanczos, deterministic start vector, tolerance
+    1e-10) for lambda_max, clipped to the Gershgorin bound; ``eigsh(H, sigma=0)`` (shift-invert
+    on a sparse LU factor) for lambda_min. Both are O(edges) per iteration, no dense N x N.
+
+    Examples
+    --------
+    >>> H = grounded_from_pairs(4, [0, 1, 2], [1, 2, 3], [True, False, False, False])
+    >>> e = extreme_eigenvalues(H, dense_limit=2)
+    >>> e.method, round(e.lambda_max, 5), round(e.lambda_min, 5), e.gershgorin
+    ('lanczos', 3.53209, 0.12061, 5.0)
+    >>> extreme_eigenvalues(H).method
+    'dense'
+    """
+    limit = DENSE_LIMIT if dense_limit is None else int(dense_limit)
+    h = sparse.csr_array(H, dtype=float)
+    n = h.shape[0]
+    if h.ndim != 2 or n != h.shape[1] or n < 1:
+        raise ConsensusInputError("H", h.shape, "a square (N, N) matrix with N >= 1")
+    if not np.all(np.isfinite(h.data)):
+        raise ConsensusInputError("H", "non-finite entries", "finite entries")
+    gersh = float(np.max(np.asarray(abs(h).sum(axis=1)).ravel(), initial=0.0))
+    if n <= max(limit, 2):
+        eig = np.linalg.eigvalsh(h.toarray())
+        return ExtremeEigenvalues(
+            float(eig[0]), float(eig[-1]), "dense", True, gersh, 0.0, eigenvalues=eig
+        )
+    v0 = np.random.default_rng(0).standard_normal(n)  # deterministic, not orthogonal to 1
+    try:
+        vals, vecs = eigsh(h, k=1, which="LA", tol=1e-10, v0=v0, maxiter=max(1000, 10 * n))
+        lam = float(vals[0])
+        v = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+        resid = float(np.linalg.norm(h @ v - lam * v))
+        method, exact = "lanczos", True
+        lam = min(lam, gersh)
+    except (ArpackNoConvergence, ArpackError):
+        lam, resid, method, exact = gersh, math.inf, "gershgorin", False
+    lam_min = 0.0
+    if not singular and exact:
+        try:
+            vals = eigsh(h.tocsc(), k=1, sigma=0.0, which="LM", v0=v0, tol=1e-10)[0]
+            lam_min = max(0.0, float(vals[0]))
+        except (ArpackNoConvergence, ArpackError, RuntimeError):
+            lam_min = 0.0  # exactly singular (LU failed) or no convergence: 0 is a lower bound
+    return ExtremeEigenvalues(lam_min, lam, method, exact, gersh, resid)
 
 
 def spectrum_bounds(

@@ -26,7 +26,14 @@ The SDP (cvxpy, CLARABEL, falling back to SCS) is homogeneous in P, so it is nor
 ``trace P = n`` and solved for the largest margin t with ``P >= t I`` and
 ``M(lambda_lo), M(lambda_hi) <= -t I``; the certificate counts only if t > 0 *and* an
 independent ``numpy.linalg.eigvalsh`` check of P and both M confirms strict definiteness.
-:func:`max_certified_k` bisects on k up to ``GM / lambda_hi`` (every graph stable on its own).
+:func:`certified_gain` bisects on k below ``GM / lambda_hi`` (every graph stable on its own,
+passed in as ``k_max`` by :func:`leadfollow.consensus.gain.analyse`; found by doubling/halving
+otherwise). The bisection is bounded: it first halves k from the upper end, down to a floor
+``tol * k_upper``; if nothing is certified there it stops and says so (this happens for large N:
+``lambda_lo = 2 - 2cos(pi/(2N+1)) ~ pi^2/(4N^2) -> 0`` puts the slow mode's closed-loop pole
+next to the integrator's s = 0, so no common P has a margin). Otherwise it bisects between
+the certified and the uncertified k to the relative tolerance ``tol``. Either way it costs
+O(log 1/tol) SDP solves, whatever N is (each solve has the size of one agent's loop).
 
 Examples
 --------
@@ -49,16 +56,18 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+from leadfollow.consensus.closed_loop import as_controller, check_gain_value, closed_loop_matrix
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.gain import _check_k, as_controller, closed_loop_matrix, gain_margin
 from leadfollow.consensus.graph import adjacency_from_edges, grounded_laplacian, spectrum_bounds
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 __all__ = [
     "Certificate",
+    "CertifiedGain",
     "SwitchingCounterexample",
+    "certified_gain",
     "certify",
     "max_certified_k",
     "monodromy",
@@ -201,9 +210,130 @@ def certify(
     (True, (2, 2))
     """
     c = as_controller(controller)
-    kk = _check_k(k)
+    kk = check_gain_value(k)
     _, lo, hi = _bounds(n_followers, lam_lo, lam_hi)
     return _lmi(c, lo, hi).solve(kk)
+
+
+@dataclass(frozen=True)
+class CertifiedGain:
+    """Result of :func:`certified_gain`.
+
+    Attributes
+    ----------
+    k : float
+        Largest k that *was* certified (0.0 if none was).
+    certified : bool
+        ``k > 0``.
+    k_floor, k_upper : float
+        The searched range: nothing below ``k_floor`` was tried, ``k_upper`` is the upper end
+        (``GM / lambda_hi`` when given, else found by doubling).
+    solves : int
+        SDP solves spent.
+    reason : str
+        One sentence: the bound, or why nothing was certified.
+    """
+
+    k: float
+    certified: bool
+    k_floor: float
+    k_upper: float
+    solves: int
+    reason: str
+
+
+def certified_gain(
+    controller: Any,
+    n_followers: int,
+    tol: float = 1e-3,
+    *,
+    lam_lo: float | None = None,
+    lam_hi: float | None = None,
+    k_max: float | None = None,
+    k_cap: float = 1e6,
+    max_solves: int = 200,
+) -> CertifiedGain:
+    """Largest k certified for arbitrary switching: a bounded bisection on :func:`certify`.
+
+    Parameters
+    ----------
+    controller : Controller, control.TransferFunction or (num, den)
+    n_followers : int
+    tol : float
+        Relative tolerance of the bisection, and the floor ``tol * k_upper`` of the search.
+    lam_lo, lam_hi : float, optional
+        The eigenvalue interval (default :func:`leadfollow.consensus.graph.spectrum_bounds`).
+    k_max : float, optional
+        Upper end of the search, normally ``GM / lambda_hi`` (beyond it some graph is unstable
+        on its own, so no certificate exists; ``inf`` for GM = inf, 0 when the loop is not
+        stable for small gains). Without it: doubling from 1 while certified (up to
+        ``k_cap``), else halving from 1.
+    k_cap : float
+        Largest k tried when the upper end is infinite.
+    max_solves : int
+        Hard cap on the SDP solves (never reached with the default tolerances).
+
+    Returns
+    -------
+    CertifiedGain
+
+    Examples
+    --------
+    >>> r = certified_gain(([1], [1, 2, 1]), 4, tol=1e-2, k_max=0.4)
+    >>> round(r.k, 2), r.certified, r.solves <= 2 * 7 + 2
+    (0.12, True, True)
+    >>> r = certified_gain(([1], [0.0025, 0.1, 1]), 1000, k_max=40 / 1001)
+    >>> r.certified, r.solves <= 12
+    (False, True)
+    """
+    if not (isinstance(tol, numbers.Real) and 0 < tol < 1):
+        raise ConsensusInputError("tol", tol, "a relative tolerance in (0, 1)")
+    c = as_controller(controller)
+    _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
+    lmi = _lmi(c, lo_lam, hi_lam)
+    solves = 0
+
+    def ok(kk: float) -> bool:
+        nonlocal solves
+        solves += 1
+        return lmi.solve(kk).feasible
+
+    best = 0.0
+    if k_max is not None and not (k_max == math.inf or (0 <= k_max < math.inf)):
+        raise ConsensusInputError("k_max", k_max, "a non-negative upper gain or inf")
+    if k_max is not None and k_max == 0:
+        return CertifiedGain(0.0, False, 0.0, 0.0, 0, "the loop is not stable for small gains")
+    if k_max is None or k_max == math.inf:
+        hi = 1.0  # the upper end by doubling from 1 while certified (else halve below 1)
+        if ok(hi):
+            while True:
+                best, hi = hi, 2 * hi
+                if hi >= k_cap:
+                    reason = f"certified up to the cap k = {best:g}"
+                    return CertifiedGain(best, True, best, k_cap, solves, reason)
+                if solves >= max_solves or not ok(hi):
+                    break
+    else:
+        hi = float(k_max)
+    upper = hi
+    floor = tol * upper
+    lo = best
+    while hi - lo > tol * hi and solves < max_solves:
+        if lo == 0 and hi < floor:
+            break  # nothing certified in [floor, upper): stop rather than halve to underflow
+        mid = (lo + hi) / 2
+        if ok(mid):
+            lo = best = mid
+        else:
+            hi = mid
+    if best > 0:
+        reason = f"certified k = {best:.6g} (bisection to {tol:g} relative, below {upper:.6g})"
+    else:
+        reason = (
+            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {int(n_followers)}: "
+            f"lambda_lo = {lo_lam:.3g} is too close to 0 for a common Lyapunov function"
+        )
+    return CertifiedGain(best, best > 0, floor, upper, solves, reason)
 
 
 def max_certified_k(
@@ -214,45 +344,18 @@ def max_certified_k(
     lam_lo: float | None = None,
     lam_hi: float | None = None,
     k_cap: float = 1e6,
+    k_max: float | None = None,
 ) -> float:
-    """Largest certified k for arbitrary switching, by bisection on :func:`certify`.
-
-    The upper end is ``GM / lambda_hi`` (``k_star_all_graphs``: beyond it some graph is
-    unstable on its own); for GM = inf it is found by doubling from 1, up to ``k_cap``.
-    The result is always a k that *was* certified (0.0 if none was), within ``tol``
-    (relative) of the bisection's upper end; the bisection assumes the certified set is an
-    interval (0, k_c), as in every case checked.
+    """Largest certified k for arbitrary switching (0.0 if none): :func:`certified_gain`'s k.
 
     Examples
     --------
     >>> round(max_certified_k(([1], [1, 2, 1]), 4, tol=1e-2), 2)
     0.12
     """
-    if not (isinstance(tol, numbers.Real) and 0 < tol < 1):
-        raise ConsensusInputError("tol", tol, "a relative tolerance in (0, 1)")
-    c = as_controller(controller)
-    _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
-    gm = gain_margin(c)
-    if not gm.small_gain_stable:
-        return 0.0
-    lmi = _lmi(c, lo_lam, hi_lam)
-    best = 0.0
-    if gm.gm == math.inf:
-        hi = 1.0
-        while hi < k_cap and lmi.solve(hi).feasible:
-            best, hi = hi, 2 * hi
-        if hi >= k_cap:
-            return best
-    else:
-        hi = gm.gm / hi_lam
-    lo = best
-    while hi - lo > tol * hi:
-        mid = (lo + hi) / 2
-        if lmi.solve(mid).feasible:
-            lo = best = mid
-        else:
-            hi = mid
-    return best
+    return certified_gain(
+        controller, n_followers, tol, lam_lo=lam_lo, lam_hi=lam_hi, k_cap=k_cap, k_max=k_max
+    ).k
 
 
 # ---------------------------------------------------------------------------------------

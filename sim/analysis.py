@@ -15,6 +15,14 @@ was computed from (controller, adjacency, eigenvalues of H, the closed-loop pole
 real part at k). Without a gain ``k`` the report holds the k-free bounds only and
 :meth:`GainAnalysis.to_dict` gives ``null`` for every k verdict.
 
+Scale. Up to :data:`leadfollow.consensus.graph.DENSE_LIMIT` followers everything is dense and
+complete: every eigenvalue of H, and the closed-loop poles of every mode (the roots of
+``s d(s) + k lambda n(s)``, :func:`leadfollow.consensus.closed_loop.modal_poles`). Above it the
+graph is a ``scipy.sparse`` matrix (the initial disk graph from a KD-tree, never an N x N
+array), only lambda_min and lambda_max of H are computed (sparse Lanczos, Gershgorin as the
+check and fallback), the poles are those of the two extreme modes, and the stability verdict
+covers every mode because all eigenvalues lie in ``[lambda_min, lambda_max]``.
+
 Examples
 --------
 >>> a = analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False)
@@ -38,18 +46,24 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.closed_loop import modal_poles
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.gain import GainReport, analyse, closed_loop_matrix
+from leadfollow.consensus.gain import GainReport, analyse
 from leadfollow.consensus.graph import (
+    DENSE_LIMIT,
     adjacency_from_edges,
     disk_adjacency,
+    extreme_eigenvalues,
     grounded_laplacian,
-    pinned,
+    grounded_laplacian_sparse,
+    sparse_adjacency,
     spectrum_bounds,
 )
+from leadfollow.consensus.neighbors import leader_links, radius_pairs
 from leadfollow.sim.scenario import Scenario, initial_positions
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 
 __all__ = [
     "GainAnalysis",
@@ -160,8 +174,9 @@ class GainAnalysis:
         The graph's edges ``i < j``.
     weights : tuple of float
         One per edge.
-    eigenvalues : ndarray, shape (N,)
-        Spectrum of the grounded Laplacian H, ascending.
+    eigenvalues : ndarray, shape (N,) or (2,)
+        Spectrum of the grounded Laplacian H, ascending; only ``(lambda_min, lambda_max)``
+        when ``spectrum_complete`` is False (N above ``DENSE_LIMIT``).
     pinned : tuple of int
         Followers the leader talks to.
     switching_interval : (float, float)
@@ -169,7 +184,8 @@ class GainAnalysis:
         ``k_star_all_graphs`` (``lambda_hi = (N + 1) w_max``).
     max_real_pole : float or None
         Largest real part of the network's closed-loop poles at k (None without k): a
-        floating-point cross-check of the exact verdicts.
+        floating-point cross-check of the exact verdicts, over every mode (complete
+        spectrum) or over the modes at lambda_min and lambda_max.
     source : str
         ``"scenario"`` or ``"edges"``.
     scenario : str or None
@@ -178,6 +194,10 @@ class GainAnalysis:
         The scenario's communication radius.
     positions : ndarray or None, shape (N + 1, d)
         Leader start (row 0) and follower start positions in scenario mode.
+    spectrum_complete : bool
+        ``eigenvalues`` holds every eigenvalue of H (dense analysis).
+
+    ``adjacency`` is a ``scipy.sparse`` array when N is above ``DENSE_LIMIT``.
     """
 
     report: GainReport
@@ -194,10 +214,13 @@ class GainAnalysis:
     scenario: str | None = None
     rho: float | None = None
     positions: NDArray[np.float64] | None = None
+    spectrum_complete: bool = True
 
     @property
-    def H(self) -> NDArray[np.float64]:
-        """The grounded Laplacian, shape (N, N)."""
+    def H(self) -> Any:
+        """The grounded Laplacian, shape (N, N) (``scipy.sparse`` when the adjacency is)."""
+        if sparse.issparse(self.adjacency):
+            return grounded_laplacian_sparse(self.adjacency)
         return grounded_laplacian(self.adjacency)
 
     @property
@@ -237,6 +260,7 @@ class GainAnalysis:
             switching_interval=list(self.switching_interval),
             max_real_pole=self.max_real_pole,
             rho=self.rho,
+            spectrum_complete=self.spectrum_complete,
         )
         return _finite(d)
 
@@ -264,11 +288,17 @@ def reference_k(report: GainReport) -> float:
     return ks / 2 if 0 < ks < math.inf else 1.0
 
 
-def _edges_of(A: NDArray[np.float64]) -> tuple[tuple[tuple[int, int], ...], tuple[float, ...]]:
-    iu, ju = np.nonzero(np.triu(A, 1))
+def _edges_of(A: Any) -> tuple[tuple[tuple[int, int], ...], tuple[float, ...]]:
+    if sparse.issparse(A):
+        up = sparse.triu(sparse.coo_array(A), 1).tocoo()
+        order = np.lexsort((up.col, up.row))
+        iu, ju, w = up.row[order], up.col[order], up.data[order]
+    else:
+        iu, ju = np.nonzero(np.triu(A, 1))
+        w = A[iu, ju]
     return (
-        tuple((int(i), int(j)) for i, j in zip(iu, ju, strict=True)),
-        tuple(float(A[i, j]) for i, j in zip(iu, ju, strict=True)),
+        tuple(zip(iu.tolist(), ju.tolist(), strict=True)),
+        tuple(float(v) for v in w.tolist()),
     )
 
 
@@ -296,17 +326,27 @@ def _build(
         kk = reference_k(probe)
     else:
         kk = k
+    if not sparse.issparse(A) and A.shape[0] - 1 > DENSE_LIMIT:
+        A = sparse.csr_array(A)
     report = analyse(controller, A, kk, switching=switching)
-    H = grounded_laplacian(A)
-    eig = np.linalg.eigvalsh(H)
+    big = sparse.issparse(A)
+    if big:
+        eig = np.array([report.lambda_min, report.lambda_max])
+        positive = A.data[A.data > 0]
+        pin = A[[0], :].toarray().ravel()[1:]
+    else:
+        eig = extreme_eigenvalues(grounded_laplacian(A)).eigenvalues
+        assert eig is not None
+        eig = eig.copy()
+        positive = A[A > 0]
+        pin = A[0, 1:]
     eig[np.abs(eig) <= 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # rounding of a zero
-    positive = A[A > 0]
     w_max = float(positive.max()) if positive.size else 1.0
     w_min = float(positive.min()) if positive.size else 1.0
     interval = spectrum_bounds(A.shape[0] - 1, w_min, w_max)
     max_re = None
     if k is not None:
-        max_re = float(np.max(np.linalg.eigvals(closed_loop_matrix(controller, H, k)).real))
+        max_re = float(np.max(modal_poles(controller, k, np.maximum(eig, 0.0)).real))
     edges, weights = _edges_of(A)
     return GainAnalysis(
         report=report,
@@ -316,21 +356,24 @@ def _build(
         edges=edges,
         weights=weights,
         eigenvalues=eig,
-        pinned=tuple(int(i) for i in pinned(A)),
+        pinned=tuple((np.flatnonzero(pin > 0) + 1).tolist()),
         switching_interval=(float(interval[0]), float(interval[1])),
         max_real_pole=max_re,
         source=source,
         scenario=scenario,
         rho=rho,
         positions=positions,
+        spectrum_complete=not big,
     )
 
 
-def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], Any]:
     """The initial graph: ``(positions, adjacency)`` of the rho-disk graph at t = 0.
 
     ``positions`` stacks the leader's start (row 0) and the followers' start positions
-    (:func:`leadfollow.sim.scenario.initial_positions`), shape (N + 1, d).
+    (:func:`leadfollow.sim.scenario.initial_positions`), shape (N + 1, d). The adjacency is
+    dense up to ``DENSE_LIMIT`` followers, else a ``scipy.sparse`` array built from KD-tree
+    neighbour pairs (O(N log N)).
 
     Examples
     --------
@@ -340,8 +383,13 @@ def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.
     ((5, 2), (5, 5))
     """
     followers = initial_positions(scenario)
-    pts = np.vstack([np.asarray(scenario.leader.start, dtype=float)[None, :], followers])
-    return pts, disk_adjacency(pts, scenario.control.rho)
+    leader = np.asarray(scenario.leader.start, dtype=float)
+    pts = np.vstack([leader[None, :], followers])
+    rho = scenario.control.rho
+    if len(followers) <= DENSE_LIMIT:
+        return pts, disk_adjacency(pts, rho)
+    i, j = radius_pairs(followers, rho)
+    return pts, sparse_adjacency(len(followers), i, j, leader_links(followers, leader, rho))
 
 
 def analyse_scenario(
@@ -455,8 +503,10 @@ some edge (node 2 is in none; give the number of followers to include isolated o
 def pole_loci(
     analysis: GainAnalysis, k_max: float | None = None, n: int = 200
 ) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
-    """Closed-loop poles (eigenvalues of :func:`leadfollow.consensus.gain.closed_loop_matrix`)
-    against k.
+    """Closed-loop poles against k, mode by mode
+    (:func:`leadfollow.consensus.closed_loop.modal_poles` over ``analysis.eigenvalues``: the
+    eigenvalues of the dense closed-loop matrix for a complete spectrum, the two extreme modes
+    otherwise).
 
     The grid runs over ``(0, k_max]``; default ``k_max = 1.5 k*`` when k* is finite and
     positive, else 1.5 times the largest of k, ``k_star_all_graphs`` (if finite) and 1.
@@ -483,8 +533,8 @@ def pole_loci(
                 cands.append(r.k_star_all_graphs)
             k_max = 1.5 * max(cands)
     ks = np.linspace(k_max / n, k_max, n)
-    H = analysis.H
-    poles = np.array([np.linalg.eigvals(closed_loop_matrix(analysis.controller, H, k)) for k in ks])
+    lams = np.maximum(analysis.eigenvalues, 0.0)
+    poles = np.array([modal_poles(analysis.controller, k, lams).ravel() for k in ks])
     return ks, poles
 
 
@@ -503,6 +553,13 @@ def _pct(k: float, bound: float, name: str) -> str:
     if not (0 < bound < math.inf):
         return ""
     return f" (k/{name} = {100 * k / bound:.0f} %)"
+
+
+def _ids(nodes: Sequence[int], limit: int = 12) -> str:
+    if not nodes:
+        return "none"
+    text = ", ".join(str(i) for i in nodes[:limit])
+    return text + (f", ... ({len(nodes)} in all)" if len(nodes) > limit else "")
 
 
 def _edge_text(a: GainAnalysis, limit: int = 12) -> str:
@@ -550,12 +607,29 @@ def format_report(a: GainAnalysis) -> str:
     row("controller", str(a.controller))
     row("SNI", ("yes, " + r.sni_reason.removeprefix("SNI: ")) if r.sni else "NO: " + r.sni_reason)
     row("graph", _edge_text(a))
-    pin = ", ".join(str(i) for i in a.pinned) if a.pinned else "none"
-    row("", f"pinned (hear the leader): {pin}")
+    row("", f"pinned (hear the leader): {_ids(a.pinned)}")
     if a.source == "scenario" and not a.pinned and a.leader_nearest is not None:
         row("", f"the leader's nearest follower is {_g(a.leader_nearest)} away > rho = {_g(a.rho)}")
-    row("", "eig H = " + ", ".join(f"{v:.6g}" for v in a.eigenvalues))
-    row("lambda_max", f"{r.lambda_max:.6g}  (largest eigenvalue of the grounded Laplacian H)")
+    if a.spectrum_complete:
+        eig = [f"{v:.6g}" for v in a.eigenvalues]
+        if len(eig) > 12:
+            eig = [*eig[:6], "...", *eig[-6:]]
+        row("", "eig H = " + ", ".join(eig))
+    else:
+        row(
+            "",
+            f"eig H in [{a.eigenvalues[0]:.6g}, {a.eigenvalues[-1]:.6g}] (extremes only: sparse, "
+            f"N > {DENSE_LIMIT})",
+        )
+    how = {
+        "dense": "exact, dense eigvalsh",
+        "lanczos": f"exact to {r.lambda_residual:.1g} (sparse Lanczos eigsh); Gershgorin bound "
+        f"{_g(r.lambda_gershgorin)}",
+        "gershgorin": "an upper BOUND (Gershgorin: max 2 deg_i + a_i0; Lanczos did not converge)",
+    }[r.lambda_method]
+    row(
+        "lambda_max", f"{r.lambda_max:.6g}  (largest eigenvalue of the grounded Laplacian H; {how})"
+    )
     if r.gain_margin == math.inf:
         row("loop C(s)/s", "GM = inf: the loop never loses stability")
     elif r.gain_margin == 0:
@@ -563,21 +637,36 @@ def format_report(a: GainAnalysis) -> str:
     else:
         row(
             "loop C(s)/s",
-            f"GM = {_g(r.gain_margin)}, phase crossover at w = {_g(r.crossover_frequency)} rad/s",
+            f"GM = {_g(r.gain_margin)}, phase crossover at w = {_g(r.crossover_frequency)} rad/s "
+            "(exact: Sturm sequences and Routh tests in rationals)",
         )
     if r.unpinned:
         row("k* this graph", "0: H is singular, consensus to the leader impossible for every k")
     else:
-        row("k* this graph", f"{_g(r.k_star)} = GM / lambda_max")
+        kind = "a lower bound" if r.lambda_method == "gershgorin" else "exact"
+        row("k* this graph", f"{_g(r.k_star)} = GM / lambda_max ({kind})")
     lo, hi = a.switching_interval
-    row("k all graphs", f"{_g(r.k_star_all_graphs)} = GM / {_g(hi)} (lambda_max <= (N + 1) w_max)")
+    row(
+        "k all graphs",
+        f"{_g(r.k_star_all_graphs)} = GM / {_g(hi)} (lambda_max <= (N + 1) w_max; exact k* of the "
+        "complete graph, a lower bound for every other graph)",
+    )
     if r.k_certified_switching is None:
         row("k switching", "not computed")
+    elif r.k_certified_switching == 0 and r.switching_search:
+        k_floor, k_up = r.switching_search
+        row(
+            "k switching",
+            f"NOTHING certified at N = {n}: no common quadratic Lyapunov function for k in "
+            f"[{_g(k_floor)}, {_g(k_up)}); lambda_lo = {lo:.3g} is too close to 0 (it shrinks "
+            "like 1/N^2)",
+        )
     else:
         row(
             "k switching",
             f"{_g(r.k_certified_switching)} certified (common quadratic Lyapunov function for "
-            f"every connected pinned graph, lambda in [{lo:.6g}, {hi:.6g}])",
+            f"every connected pinned graph, lambda in [{lo:.6g}, {hi:.6g}]; a sufficient bound, "
+            "to 1e-3 relative)",
         )
     row("summary", _K_PART.sub("", r.reason) if a.k is None else r.reason)
 
@@ -592,7 +681,7 @@ def format_report(a: GainAnalysis) -> str:
         lines.append(f"  {label:<12} {word:<12} {text}")
 
     if r.unpinned:
-        who = ", ".join(str(i) for i in r.unpinned)
+        who = _ids(r.unpinned)
         verdict("this graph", "FAILS", f"followers {who} have no path to the leader at t = 0")
     elif r.k_ok:
         verdict("this graph", "ok", f"k = {_g(k)} < k* = {_g(r.k_star)}{_pct(k, r.k_star, 'k*')}")
@@ -633,7 +722,8 @@ def format_report(a: GainAnalysis) -> str:
         verdict("closed loop", "marginal", "a pole stays at s = 0 for every k (H singular)")
     else:
         stable = "stable" if r.closed_loop_stable else "UNSTABLE"
-        verdict("closed loop", stable, f"max Re(pole) = {a.max_real_pole:.4g} on this graph")
+        modes = "" if a.spectrum_complete else " (modes at lambda_min and lambda_max)"
+        verdict("closed loop", stable, f"max Re(pole) = {a.max_real_pole:.4g} on this graph{modes}")
     checks = [("this graph", r.k_ok), ("all graphs", r.k_ok_all_graphs)]
     if r.k_ok_switching is not None:
         checks.append(("switching", r.k_ok_switching))
