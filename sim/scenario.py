@@ -41,6 +41,7 @@ from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_names
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 __all__ = [
     "SCHEMA",
@@ -106,6 +107,12 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             None,
             "minimum distance between spawned followers (default d_b / 2: the closest approach "
             "the time-step check assumes)",
+        ),
+        "spawn_density": (
+            None,
+            "followers per unit area (2-D) or volume (3-D): the spawn region becomes the square "
+            "(cube) of that density for followers.count, centred on spawn_box's centre, so "
+            "--followers scales it",
         ),
     },
     "control": {
@@ -175,6 +182,22 @@ class FollowersSpec:
     spawn_box: tuple[tuple[float, ...], tuple[float, ...]] | None
     positions: tuple[tuple[float, ...], ...] | None
     min_separation: float | None
+    spawn_density: float | None = None
+
+    def spawn_region(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """The box followers are drawn from: ``spawn_box``, or its density-sized version.
+
+        With ``spawn_density`` the region is the square (cube) of measure
+        ``count / spawn_density`` centred on ``spawn_box``'s centre.
+        """
+        if self.spawn_box is None:
+            return None
+        if self.spawn_density is None:
+            return self.spawn_box
+        lo, hi = (np.asarray(v, dtype=float) for v in self.spawn_box)
+        half = 0.5 * (self.count / self.spawn_density) ** (1.0 / len(lo))
+        mid = (lo + hi) / 2
+        return tuple((mid - half).tolist()), tuple((mid + half).tolist())
 
 
 @dataclass(frozen=True)
@@ -245,6 +268,8 @@ class Scenario:
             followers["min_separation"] = fol.min_separation
         if fol.spawn_box is not None:
             followers["spawn_box"] = [list(fol.spawn_box[0]), list(fol.spawn_box[1])]
+        if fol.spawn_density is not None:
+            followers["spawn_density"] = fol.spawn_density
         if fol.positions is not None:
             followers["positions"] = [list(p) for p in fol.positions]
         return {
@@ -489,20 +514,37 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
             sorted(k for k in ("spawn_box", "positions") if fo[k] is not None),
             "exactly one of spawn_box or positions",
         )
+    density = None
+    if fo["spawn_density"] is not None:
+        if fo["spawn_box"] is None:
+            _fail("followers.spawn_density", fo["spawn_density"], "a spawn_box to centre it on")
+        density = _number("followers.spawn_density", fo["spawn_density"], lo=0.0, lo_open=True)
     if fo["spawn_box"] is not None:
         spawn_box = _box("followers.spawn_box", fo["spawn_box"], dim)
-        if not (ws.in_bounds(spawn_box[0])[0] and ws.in_bounds(spawn_box[1])[0]):
+        field = "followers.spawn_box"
+        region = FollowersSpec(count, 0, spawn_box, None, None, density).spawn_region()
+        assert region is not None
+        if density is not None:
+            field = "followers.spawn_density"
+        if not (ws.in_bounds(region[0])[0] and ws.in_bounds(region[1])[0]):
             _fail(
-                "followers.spawn_box",
-                [list(spawn_box[0]), list(spawn_box[1])],
-                "a box inside the workspace bounds",
+                field,
+                density if density is not None else [list(region[0]), list(region[1])],
+                "a spawn box inside the workspace bounds"
+                + (
+                    f" (for {count} followers it spans {[round(v, 3) for v in region[0]]} to "
+                    f"{[round(v, 3) for v in region[1]]}; raise the density or enlarge the "
+                    "workspace)"
+                    if density is not None
+                    else ""
+                ),
             )
-        corners = np.array(np.meshgrid(*zip(*spawn_box, strict=True))).reshape(dim, -1).T
+        corners = np.array(np.meshgrid(*zip(*region, strict=True))).reshape(dim, -1).T
         inside = ws.surface_distance(corners) < 0 if ws.n_obstacles else np.zeros((1, 0), bool)
         if ws.n_obstacles and inside.all(axis=0).any():
             _fail(
-                "followers.spawn_box",
-                [list(spawn_box[0]), list(spawn_box[1])],
+                field,
+                [list(region[0]), list(region[1])],
                 "a region not inside an obstacle",
             )
     else:
@@ -520,6 +562,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         min_separation=None
         if fo["min_separation"] is None
         else _number("followers.min_separation", fo["min_separation"], lo=0.0),
+        spawn_density=density,
     )
 
     c = sections["control"]
@@ -663,13 +706,55 @@ def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario
     return scenario_from_dict(data, source=scenario.source)
 
 
-def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
-    """Follower start positions ``(N, dim)``: explicit, or drawn from the spawn box.
+def _greedy_separated(
+    chosen: NDArray[np.float64], cand: NDArray[np.float64], min_sep: float, need: int
+) -> NDArray[np.float64]:
+    """The candidates a sequential rejection would accept, in order, at most ``need``.
 
-    Spawned points are uniform in the box, rejected when inside an obstacle's repulsion-free
+    Candidate q is accepted iff it is at least ``min_sep`` from every accepted point before it
+    (``chosen`` and the accepted earlier candidates): the same draw as testing the candidates
+    one by one, but conflicts are found with KD-trees (O(m log m)) and only candidates with an
+    earlier neighbour closer than ``min_sep`` are visited in Python.
+    """
+    if len(cand) == 0 or need <= 0:
+        return cand[:0]
+    sep2 = min_sep**2
+    reach = min_sep * (1 + 1e-9) + 1e-300  # a superset of the pairs; filtered exactly below
+    if len(chosen) and min_sep > 0:
+        _, nearest = cKDTree(chosen).query(cand, k=1)
+        d2 = np.sum((chosen[nearest] - cand) ** 2, axis=1)  # the one-by-one rule's arithmetic
+        cand = cand[d2 >= sep2]
+    if min_sep > 0 and len(cand) > 1:
+        pairs = cKDTree(cand).query_pairs(reach, output_type="ndarray")
+        if len(pairs):
+            d2 = np.sum((cand[pairs[:, 0]] - cand[pairs[:, 1]]) ** 2, axis=1)
+            pairs = pairs[d2 < sep2]
+        keep = np.ones(len(cand), bool)
+        if len(pairs):
+            later = np.maximum(pairs[:, 0], pairs[:, 1])
+            earlier = np.minimum(pairs[:, 0], pairs[:, 1])
+            order = np.argsort(later, kind="stable")
+            later, earlier = later[order], earlier[order]
+            starts = np.flatnonzero(np.r_[True, later[1:] != later[:-1]])
+            ends = np.r_[starts[1:], len(later)]
+            spans = zip(later[starts].tolist(), starts.tolist(), ends.tolist(), strict=True)
+            for b, lo, hi in spans:
+                if keep[earlier[lo:hi]].any():
+                    keep[b] = False
+        cand = cand[keep]
+    return cand[:need]
+
+
+def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
+    """Follower start positions ``(N, dim)``: explicit, or drawn from the spawn region.
+
+    Spawned points are uniform in the spawn region (``followers.spawn_box``, or the box of
+    ``followers.spawn_density`` for ``followers.count``, :meth:`FollowersSpec.spawn_region`),
+    drawn in batches, rejected when inside an obstacle's repulsion-free
     clearance (closer than ``min(d_c, ...)`` to a surface is allowed but inside is not) or
-    closer than ``followers.min_separation`` to an earlier follower. The draw depends only on
-    ``followers.seed``.
+    closer than ``followers.min_separation`` to an earlier follower (sequential rejection,
+    evaluated with KD-trees: O(N log N), 10 000 followers in well under a second). The draw
+    depends only on ``followers.seed``.
 
     Raises
     ------
@@ -685,13 +770,13 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     fol = scenario.followers
     if fol.positions is not None:
         return np.array(fol.positions, dtype=float)
-    assert fol.spawn_box is not None
-    lo, hi = (np.asarray(v, dtype=float) for v in fol.spawn_box)
+    region = fol.spawn_region()
+    assert region is not None
+    lo, hi = (np.asarray(v, dtype=float) for v in region)
     rng = np.random.default_rng(fol.seed)
     ws = scenario.workspace
     chosen = np.empty((0, scenario.dim))
     min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
-    sep2 = min_sep**2
     attempts = 0
     batch = max(64, 4 * fol.count)
     while len(chosen) < fol.count:
@@ -705,11 +790,8 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
             )
         cand = rng.uniform(lo, hi, size=(batch, scenario.dim))
         cand = cand[ws.clearance(cand) > 0] if ws.n_obstacles else cand
-        for q in cand:  # sequential rejection keeps the draw order-stable; spawn only
-            if len(chosen) == fol.count:
-                break
-            if len(chosen) == 0 or np.min(np.sum((chosen - q) ** 2, axis=1)) >= sep2:
-                chosen = np.vstack([chosen, q])
+        new = _greedy_separated(chosen, cand, min_sep, fol.count - len(chosen))
+        chosen = np.vstack([chosen, new])
     return chosen
 
 

@@ -17,6 +17,7 @@ from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     positive_float,
+    positive_int,
     print_json,
 )
 from leadfollow.sim.errors import ScenarioError
@@ -27,11 +28,12 @@ if TYPE_CHECKING:
 
 __all__ = ["add_gain_arguments", "analysis_from_args", "register", "register_figure"]
 
-_AD_HOC = ("num", "den", "edges", "weights", "followers")
+_AD_HOC = ("num", "den", "edges", "weights")
 
 
 def add_gain_arguments(p: argparse.ArgumentParser) -> None:
-    """SCENARIO or ``--num/--den/--edges`` (+ ``--weights``, ``--followers``), and ``--k``."""
+    """SCENARIO (+ ``--followers``) or ``--num/--den/--edges`` (+ ``--weights``,
+    ``--followers``), and ``--k``."""
     add_scenario_argument(p, nargs="?")
     g = p.add_argument_group("ad hoc (instead of SCENARIO)")
     g.add_argument(
@@ -46,11 +48,13 @@ def add_gain_arguments(p: argparse.ArgumentParser) -> None:
         help="undirected edges, node 0 = leader, 1..N followers, e.g. 0-1,1-2,2-3,3-4",
     )
     g.add_argument("--weights", metavar="W,..", help="one non-negative weight per edge")
-    g.add_argument(
+    p.add_argument(
         "--followers",
-        type=int,
+        type=positive_int,
         metavar="N",
-        help="number of followers (default: the largest node index; needed for isolated ones)",
+        help="number of followers: with SCENARIO it overrides followers.count (spawned from "
+        "followers.seed); ad hoc the default is the largest node index (needed for isolated "
+        "ones)",
     )
     p.add_argument(
         "--k",
@@ -79,7 +83,12 @@ def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
                 args.scenario,
                 f"either SCENARIO or --num/--den/--edges, not both (got --{given[0]} too)",
             )
-        return analyse_scenario(load_from_args(args), k=args.k, switching=args.switching)
+        sc = load_from_args(args)
+        if args.followers is not None:
+            from leadfollow.sim.scenario import with_overrides
+
+            sc = with_overrides(sc, {"followers.count": args.followers})
+        return analyse_scenario(sc, k=args.k, switching=args.switching)
     missing = [f"--{name}" for name in ("num", "den", "edges") if getattr(args, name) is None]
     if missing:
         raise ScenarioError(
