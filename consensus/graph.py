@@ -70,6 +70,7 @@ __all__ = [
     "disk_adjacency",
     "extreme_eigenvalues",
     "gershgorin_bound",
+    "graph_change_bound",
     "grounded_from_pairs",
     "grounded_laplacian",
     "grounded_laplacian_sparse",
@@ -469,6 +470,37 @@ def gershgorin_bound(n_followers: int, i: ArrayLike, j: ArrayLike, pinned_mask: 
     return float(np.max(2 * deg + np.asarray(pinned_mask, dtype=float)))
 
 
+def graph_change_bound(
+    n_followers: int,
+    old: tuple[ArrayLike, ArrayLike, ArrayLike],
+    new: tuple[ArrayLike, ArrayLike, ArrayLike],
+) -> float:
+    """``||H_new - H_old||_2 <= max_i (2 c_i + |a_i0 change|)``, c_i = changed edges at i.
+
+    With Weyl's inequality, ``lambda_max(H_new) <= lambda_max(H_old) + graph_change_bound``:
+    an exact lambda_max computed once keeps bounding the graphs that differ from it by a few
+    edges. ``old`` and ``new`` are ``(i, j, pinned_mask)`` of 0/1 graphs (0-based follower
+    pairs, each once). The difference ``H_new - H_old`` is the signed Laplacian of the edges
+    added or removed plus the change of the pinning diagonal; Gershgorin bounds its norm.
+
+    Examples
+    --------
+    >>> graph_change_bound(3, ([0], [1], [1, 0, 0]), ([0, 1], [1, 2], [1, 0, 0]))  # +edge 1-2
+    2.0
+    """
+    n = int(n_followers)
+    if n < 1:
+        return 0.0
+    i0, j0, p0 = (np.asarray(v) for v in old)
+    i1, j1, p1 = (np.asarray(v) for v in new)
+    lo0, hi0 = np.minimum(i0, j0).astype(np.int64), np.maximum(i0, j0).astype(np.int64)
+    lo1, hi1 = np.minimum(i1, j1).astype(np.int64), np.maximum(i1, j1).astype(np.int64)
+    changed = np.setxor1d(lo0 * n + hi0, lo1 * n + hi1, assume_unique=True)
+    c = np.bincount(changed // n, minlength=n) + np.bincount(changed % n, minlength=n)
+    dp = np.abs(np.asarray(p1, dtype=float) - np.asarray(p0, dtype=float))
+    return float(np.max(2 * c + dp))
+
+
 @dataclass(frozen=True)
 class ExtremeEigenvalues:
     """The extreme eigenvalues of a grounded Laplacian H, and how they were obtained.
@@ -500,7 +532,11 @@ class ExtremeEigenvalues:
 
 
 def extreme_eigenvalues(
-    H: ArrayLike | sparse.sparray, *, singular: bool | None = None, dense_limit: int | None = None
+    H: ArrayLike | sparse.sparray,
+    *,
+    singular: bool | None = None,
+    dense_limit: int | None = None,
+    smallest: bool = True,
 ) -> ExtremeEigenvalues:
     """``lambda_min(H)`` and ``lambda_max(H)``: dense for small H, sparse solvers for large.
 
@@ -512,6 +548,8 @@ def extreme_eigenvalues(
         Known singular (some follower group unpinned): lambda_min is then 0 without a solve.
     dense_limit : int, optional
         Default :data:`DENSE_LIMIT`.
+    smallest : bool
+        Also compute lambda_min (large H: one more sparse solve); False reports 0.
 
     Notes
     -----
@@ -552,7 +590,7 @@ def extreme_eigenvalues(
     except (ArpackNoConvergence, ArpackError):
         lam, resid, method, exact = gersh, math.inf, "gershgorin", False
     lam_min = 0.0
-    if not singular and exact:
+    if smallest and not singular and exact:
         try:
             vals = eigsh(h.tocsc(), k=1, sigma=0.0, which="LM", v0=v0, tol=1e-10)[0]
             lam_min = max(0.0, float(vals[0]))

@@ -1,10 +1,35 @@
 """The leader-follower run: plan the leader's path, check the gain, integrate, measure.
 
 :func:`simulate` composes the packages: the leader's path from :mod:`planner` (OMPL RRT*),
-the gain analysis from :mod:`consensus` (refusing a ``k`` outside the bound for every graph the
-run can see, unless explicitly allowed), and a fixed-step RK4 or Euler loop over
+the gain analysis from :mod:`consensus` (refusing a ``k`` at or above k* of the initial graph,
+unless explicitly allowed), and a fixed-step RK4 or Euler loop over
 :func:`leadfollow.sim.dynamics.rhs`, whose ρ-disk graph is rebuilt from the positions at every
 evaluation.
+
+Gain guard
+    Before the run: ``k < k* = GM / lambda_max(H(0))`` on the initial graph (an initial graph
+    with unpinned followers has k* = 0 and is refused too); GM/(N+1) (every graph on N
+    followers) and the switching certificate are computed and reported, not enforced: the
+    first shrinks like 1/N, the second is often empty for large N. During the run, after every
+    step, the graph H(t) the run has reached is checked: ``lambda_max(H(t))`` is bounded by
+    Gershgorin, ``max_i (2 deg_i + a_i0)`` from the neighbour pairs the step already has
+    (:func:`leadfollow.consensus.graph.gershgorin_bound`), or by the last exactly computed
+    graph plus the norm of the edge changes since (Weyl,
+    :func:`leadfollow.consensus.graph.graph_change_bound`); only when both bounds reach
+    ``GM / k`` is lambda_max computed exactly (dense, or sparse Lanczos for many followers).
+    A graph with ``k lambda_max >= GM`` stops the run (:class:`SimulationError`, naming the
+    time and that graph's k*) unless ``allow_unstable_gain``, which records it and goes on.
+    ``summary.worst_gain_ratio`` is the largest ``k lambda_max(H(t)) / GM`` over the checked
+    graphs (exact up to 64 followers; above, an upper bound where a bound sufficed and exact
+    where it was computed), at ``summary.worst_gain_time``.
+
+    What it guarantees: below 1, every graph the run visited (at the step times) would have
+    been asymptotically stable had it been frozen; at or above 1, the reported graph is
+    unstable when frozen. What it does not: the graph *switches*, and stability of every
+    frozen graph does not imply stability of the switched system
+    (:mod:`leadfollow.consensus.switching`); graphs between steps (RK4 stages) are not
+    checked; an unpinned graph (consensus to the leader lost for a while) is not an unstable
+    one and is not refused (``reachable`` in the results shows it).
 
 Leader
     Its target is the current waypoint of the path; it moves on to the next one when within
@@ -39,11 +64,23 @@ from typing import Any
 import numpy as np
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import GainReport
-from leadfollow.consensus.neighbors import graph_stats, refresh_candidates
+from leadfollow.consensus.graph import (
+    extreme_eigenvalues,
+    gershgorin_bound,
+    graph_change_bound,
+    grounded_from_pairs,
+)
+from leadfollow.consensus.neighbors import (
+    CandidatePairs,
+    graph_stats,
+    leader_links,
+    radius_pairs,
+    refresh_candidates,
+)
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.analysis import analyse_scenario
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
-from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import Scenario, initial_positions
@@ -64,6 +101,9 @@ __all__ = [
 #: Section IV: "The algorithm takes 35 s to achieve this."
 PAPER_ARRIVAL_TIME = 35.0
 
+#: Up to this many followers the runtime gain guard computes lambda_max(H(t)) exactly each step.
+_EXACT_GUARD_N = 64
+
 #: Verlet skin of the neighbour list (reach rho + skin); rebuilt when agents moved skin/4.
 _SKIN = 1.0
 
@@ -76,15 +116,20 @@ class GainCheck:
     ----------
     k, k_star, k_star_all_graphs, k_certified_switching : float
         The scenario's gain, k* on the initial graph, GM/(N+1) (every graph on N followers) and
-        the largest k certified for arbitrary switching (NaN when not computed).
+        the largest k certified for arbitrary switching (NaN when not computed, 0 when nothing
+        could be certified).
     bound : float
-        The bound enforced: ``k_star_all_graphs``, i.e. every graph the run can see is stable
-        when frozen (``k_certified_switching`` is reported, not enforced: it is sufficient,
-        not necessary).
+        The bound enforced before the run: ``k_star`` of the initial graph (0 when some
+        follower has no path to the leader at t = 0). The graphs the run visits are checked
+        as it goes (module docstring); GM/(N+1) and the certificate are reported only.
     ok : bool
-        ``0 < k < bound``.
+        ``0 < k < bound`` and C(s) SNI.
     sni : bool
     report : GainReport
+    gain_margin : float
+        GM of C(s)/s: the runtime guard stops at ``k lambda_max(H(t)) >= GM``.
+    seconds : float
+        Wall time of the analysis.
     """
 
     k: float
@@ -95,6 +140,8 @@ class GainCheck:
     ok: bool
     sni: bool
     report: GainReport
+    gain_margin: float = math.inf
+    seconds: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -116,6 +163,9 @@ class Summary:
     k_star_all_graphs: float | None
     k_certified_switching: float | None
     gain_ok: bool
+    worst_gain_ratio: float
+    worst_gain_time: float
+    analysis_seconds: float
     n_followers: int
     dim: int
     steps: int
@@ -221,27 +271,107 @@ def _num(v: float | None) -> float:
 
 
 def check_gain(scenario: Scenario, *, switching: bool = True) -> GainCheck:
-    """Analyse the scenario's C(s) and k; the bound enforced is GM/(N+1) (every graph).
+    """Analyse the scenario's C(s) and k; the bound enforced is k* of the initial graph.
 
-    The run's graph switches, so k* of the initial graph alone is not enough; GM/(N+1) is the
-    k* of the densest graph on N followers (everyone within ρ of everyone), hence k below it
-    keeps every frozen graph stable. The switching certificate is reported alongside.
+    GM/(N+1) (the k* of the densest graph on N followers: below it every frozen graph is
+    stable) and the switching certificate are reported alongside; the graphs the run actually
+    visits are checked during the run (module docstring). Sparse for many followers
+    (:func:`leadfollow.sim.analysis.analyse_scenario`).
     """
+    t0 = time.perf_counter()
     analysis = analyse_scenario(scenario, switching=switching)
     rep = analysis.report
     k = scenario.control.k
-    bound = _num(rep.k_star_all_graphs)
+    bound = _num(rep.k_star)
     ok = bool(rep.sni and 0 < k < bound)
     return GainCheck(
         k=k,
-        k_star=_num(rep.k_star),
-        k_star_all_graphs=bound,
+        k_star=bound,
+        k_star_all_graphs=_num(rep.k_star_all_graphs),
         k_certified_switching=_num(rep.k_certified_switching),
         bound=bound,
         ok=ok,
         sni=bool(rep.sni),
         report=rep,
+        gain_margin=float(rep.gain_margin),
+        seconds=time.perf_counter() - t0,
     )
+
+
+def _refusal(gain: GainCheck, scenario: Scenario) -> tuple[str, str, object]:
+    """``(field, why, value)`` of a refused gain check, one line."""
+    rep = gain.report
+    if not gain.sni:
+        return "control.controller", f"C(s) is not SNI ({rep.sni_reason})", gain.k
+    if rep.unpinned:
+        who = ", ".join(str(i) for i in rep.unpinned[:8])
+        more = f", ... ({len(rep.unpinned)} in all)" if len(rep.unpinned) > 8 else ""
+        return (
+            "followers",
+            f"followers {who}{more} have no path to the leader in the initial graph "
+            f"(rho = {scenario.control.rho:g}), so k* = 0 and consensus to the leader is "
+            "impossible for every k: spawn them closer to the leader or to each other",
+            scenario.followers.count,
+        )
+    return (
+        "control.k",
+        f"k = {gain.k:g} is not below k* = {gain.k_star:.4g} = GM/lambda_max(H) of the initial "
+        f"graph (GM/(N+1) = {gain.k_star_all_graphs:.4g} for every graph on "
+        f"{scenario.followers.count} followers)",
+        gain.k,
+    )
+
+
+class _GainGuard:
+    """Checks ``k lambda_max(H(t)) < GM`` for each graph the run reaches (module docstring).
+
+    Cheap bounds first (Gershgorin, then the last exact graph plus Weyl's bound on the edge
+    changes); an exact lambda_max only when both reach GM / k.
+    """
+
+    def __init__(self, n: int, k: float, gm: float, rho: float, allow: bool) -> None:
+        self.n, self.k, self.gm, self.rho, self.allow = n, k, gm, rho, allow
+        self.limit = gm / k if math.isfinite(gm) else math.inf  # lambda_max must stay below
+        self.ref: tuple[Any, Any, Any] | None = None
+        self.ref_lam = math.inf
+        self.worst, self.worst_t = 0.0, 0.0
+        self.exact_solves = 0
+        self.first_unstable: float | None = None
+
+    def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand) -> None:
+        if self.limit == math.inf:
+            return
+        pairs = cand.pairs_within(x, self.rho) if isinstance(cand, CandidatePairs) else None
+        if pairs is None:
+            pairs = radius_pairs(x, self.rho)
+        graph = (pairs.i, pairs.j, leader_links(x, x0, self.rho))
+        lam = gershgorin_bound(self.n, *graph)
+        if self.n <= _EXACT_GUARD_N:  # a tiny dense eigvalsh: report the exact ratio
+            lam = min(lam, extreme_eigenvalues(grounded_from_pairs(self.n, *graph)).lambda_max)
+        if lam >= self.limit and self.ref is not None:
+            lam = min(lam, self.ref_lam + graph_change_bound(self.n, self.ref, graph))
+        if lam >= self.limit:
+            h = grounded_from_pairs(self.n, *graph)
+            lam = extreme_eigenvalues(h, smallest=False).lambda_max
+            self.ref, self.ref_lam = graph, lam
+            self.exact_solves += 1
+        ratio = self.k * lam / self.gm
+        if ratio > self.worst:
+            self.worst, self.worst_t = ratio, t
+        if ratio < 1:
+            return
+        why = (
+            f"t = {t:.4g} s: the graph the run reached has lambda_max(H) = {lam:.4g}, so its "
+            f"k* = GM/lambda_max = {self.gm / lam:.4g} <= k = {self.k:g}: that graph is "
+            "unstable when frozen"
+        )
+        if not self.allow:
+            raise SimulationError(
+                why + "; lower control.k or pass --allow-unstable-gain to record it and go on"
+            )
+        if self.first_unstable is None:
+            self.first_unstable = t
+            warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
 
 
 class _Recorder:
@@ -302,8 +432,9 @@ def simulate(
     plan : PlanResult, optional
         A leader path already planned for this scenario (sweeps share one); planned otherwise.
     allow_unstable_gain : bool
-        Run even when k is outside the bound (a warning is issued): how a user demonstrates
-        instability.
+        Run even when k is at or above k* of the initial graph, and go on through visited
+        graphs that are unstable when frozen (a warning is issued, ``worst_gain_ratio >= 1``
+        records it): how a user demonstrates instability.
     record_every : int
         Record every n-th step (the summary metrics use every step).
     progress : callable, optional
@@ -316,30 +447,24 @@ def simulate(
     Raises
     ------
     ScenarioError
-        k outside the bound (without ``allow_unstable_gain``), C(s) not SNI, or a time step
-        too large for the repulsion gains.
+        k at or above k* of the initial graph, or followers unpinned at t = 0 (without
+        ``allow_unstable_gain``), C(s) not SNI, or a time step too large for the repulsion
+        gains.
     leadfollow.planner.errors.PlanningError
         No leader path.
     SimulationError
-        The state became non-finite or exploded.
+        The state became non-finite or exploded, or (without ``allow_unstable_gain``) the run
+        reached a graph with ``k lambda_max(H(t)) >= GM``.
     """
     if record_every < 1:
         raise ScenarioError("record_every", record_every, "an integer >= 1")
     wall0 = time.perf_counter()
     gain = check_gain(scenario)
     if not gain.ok:
-        why = (
-            f"C(s) is not SNI ({gain.report.sni_reason})"
-            if not gain.sni
-            else f"k = {gain.k:g} is outside 0 < k < {gain.bound:.4g} = GM/(N+1), the bound "
-            f"for every graph on {scenario.followers.count} followers (k* on the initial graph"
-            f" = {gain.k_star:.4g})"
-        )
+        field, why, value = _refusal(gain, scenario)
         if not allow_unstable_gain:
             raise ScenarioError(
-                "control.k",
-                gain.k,
-                f"a stable gain: {why}; pass --allow-unstable-gain to run anyway",
+                field, value, f"a stable gain: {why}; pass --allow-unstable-gain to run anyway"
             )
         warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=2)
     params = make_params(scenario)
@@ -386,6 +511,8 @@ def simulate(
     global_min_dist, global_clear = min_dist, clear
     leader_clear = _clearance(state.x0[None, :], scenario)
     collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
+    guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
+    guard.check(0.0, state.x, state.x0, cand)
     rec.add(0.0, state, target, stats_of(state), min_dist, clear)
     arrival: float | None = None
     t = 0.0
@@ -400,6 +527,7 @@ def simulate(
         check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
         state = new
         cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
+        guard.check(t, state.x, state.x0, cand)
         target = advance_waypoint(state.x0, waypoints, target, tol)
         min_dist = _min_distance(state.x)
         clear = _clearance(state.x, scenario)
@@ -439,6 +567,9 @@ def simulate(
         k_star_all_graphs=gain.k_star_all_graphs,
         k_certified_switching=gain.k_certified_switching,
         gain_ok=gain.ok,
+        worst_gain_ratio=guard.worst,
+        worst_gain_time=guard.worst_t,
+        analysis_seconds=gain.seconds,
         n_followers=n,
         dim=d,
         steps=steps,

@@ -52,7 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--allow-unstable-gain",
         action="store_true",
-        help="run even when k is outside the bound (warns)",
+        help="run even when k >= k* of the initial graph, and go on through visited graphs "
+        "that are unstable when frozen (warns; summary.json worst_gain_ratio >= 1)",
     )
     p.set_defaults(func=_run)
 
@@ -125,11 +126,17 @@ def _run(args: argparse.Namespace) -> int:
         f"dt = {s.dt:g} s, {s.steps} steps"
     )
     print(f"leader path   {s.waypoints} waypoints, length {s.path_length:.2f}{gap}")
+    ratio = (
+        f"max k lambda_max(H(t))/GM = {s.worst_gain_ratio:.3g} at t = {s.worst_gain_time:.2f} s"
+        + (" (>= 1: a visited graph was unstable frozen)" if s.worst_gain_ratio >= 1 else "")
+    )
     print(
-        f"gain          k = {s.k:g}: bound GM/(N+1) = {s.k_star_all_graphs:.4g}, "
-        f"certified switching {s.k_certified_switching:.4g}"
+        f"gain          k = {s.k:g}: k* initial graph = {s.k_star:.4g}; for information: "
+        f"GM/(N+1) = {s.k_star_all_graphs:.4g}, certified switching "
+        f"{s.k_certified_switching:.4g}"
         + ("" if s.gain_ok else "  (OUTSIDE: run allowed by --allow-unstable-gain)")
     )
+    print(f"gain guard    {ratio}; analysis {s.analysis_seconds:.2f} s")
     print(f"arrival       {arrival}")
     print(
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
