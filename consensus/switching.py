@@ -54,7 +54,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 from leadfollow.consensus.closed_loop import as_controller, check_gain_value, closed_loop_matrix
 from leadfollow.consensus.controller import Controller
@@ -125,6 +124,8 @@ class _LMI:
     """The SDP for one controller and interval, built once with k as a cvxpy Parameter."""
 
     def __init__(self, c: Controller, lam_lo: float, lam_hi: float) -> None:
+        import cvxpy as cp  # on use: importing cvxpy costs ~1 s that analyses without it skip
+
         a, b, cg = c.loop_state_space()
         n = a.shape[0]
         self.n = n
@@ -153,6 +154,8 @@ class _LMI:
             return self._solve(k)
 
     def _solve(self, k: float) -> Certificate:
+        import cvxpy as cp
+
         self.k.value = k
         status, solver = "not solved", ""
         for name in ("CLARABEL", "SCS"):

@@ -388,7 +388,7 @@ def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], Any]:
     rho = scenario.control.rho
     if len(followers) <= DENSE_LIMIT:
         return pts, disk_adjacency(pts, rho)
-    i, j = radius_pairs(followers, rho)
+    i, j = radius_pairs(followers, rho, method="tree")  # one query: no compiled kernels
     return pts, sparse_adjacency(len(followers), i, j, leader_links(followers, leader, rho))
 
 
