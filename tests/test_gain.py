@@ -243,6 +243,11 @@ def test_analyse_with_switching_and_to_dict() -> None:
         "n_followers",
         "closed_loop_stable",
         "reason",
+        "lambda_min",
+        "lambda_method",
+        "lambda_gershgorin",
+        "lambda_residual",
+        "switching_search",
     }
     assert json.loads(json.dumps(d)) == d
     assert d["unpinned"] == []
