@@ -6,9 +6,9 @@ Three panels for one :class:`leadfollow.sim.analysis.GainAnalysis`:
     ``-1/(k lambda_m)`` for the nonzero eigenvalues of the grounded Laplacian H and the phase
     crossover ``-1/GM``: mode m is stable iff its point lies left of ``-1/GM`` (k lambda_m < GM),
     with an inset around the crossover when the points are far apart;
-(b) the closed-loop poles (eigenvalues of :func:`leadfollow.consensus.gain.closed_loop_matrix`) for
-k on
-    a grid up to ~1.5 k*, coloured by k, with the poles at k* and at k marked;
+(b) the closed-loop poles (mode by mode, :func:`leadfollow.consensus.closed_loop.modal_poles`:
+    the eigenvalues of the dense closed-loop matrix; the two extreme modes for a large graph)
+    for k on a grid up to ~1.5 k*, coloured by k, with the poles at k* and at k marked;
 (c) the largest real part of those poles against k, with k*, the all-graphs bound, the
     certified switching k and k marked.
 
@@ -117,10 +117,11 @@ def draw_pole_loci(ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.n
     kk = np.repeat(ks, poles.shape[1])
     sc = ax.scatter(poles.real.ravel(), poles.imag.ravel(), c=kk, s=4, cmap="viridis", lw=0)
     r = analysis.report
-    from leadfollow.consensus.gain import closed_loop_matrix
+    from leadfollow.consensus.closed_loop import modal_poles
 
+    lams = np.maximum(analysis.eigenvalues, 0.0)
     if 0 < r.k_star < math.inf:
-        at = np.linalg.eigvals(closed_loop_matrix(analysis.controller, analysis.H, r.k_star))
+        at = modal_poles(analysis.controller, r.k_star, lams).ravel()
         ax.plot(
             at.real,
             at.imag,
@@ -131,7 +132,7 @@ def draw_pole_loci(ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.n
             label=f"poles at k* = {r.k_star:.4g}",
         )
     if analysis.k is not None:
-        at = np.linalg.eigvals(closed_loop_matrix(analysis.controller, analysis.H, analysis.k))
+        at = modal_poles(analysis.controller, analysis.k, lams).ravel()
         ax.plot(
             at.real, at.imag, "o", mfc="none", mec="k", ms=6, label=f"poles at k = {analysis.k:g}"
         )
