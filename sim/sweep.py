@@ -554,8 +554,9 @@ def _run_task(base: dict[str, Any], overrides: dict[str, Any], plan: Any) -> dic
             with contextlib.suppress(Exception), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 gain = check_gain(sc)
-                if math.isfinite(gain.bound) and gain.bound > 0:
-                    row["k_over_k_star"] = gain.k / gain.bound
+                bound = gain.k_star_all_graphs  # as for the rows that ran (above)
+                if math.isfinite(bound) and bound > 0:
+                    row["k_over_k_star"] = gain.k / bound
     return row
 
 
