@@ -420,13 +420,17 @@ def grounded_laplacian_sparse(A: ArrayLike | sparse.sparray) -> sparse.csr_array
 
 
 def grounded_from_pairs(
-    n_followers: int, i: ArrayLike, j: ArrayLike, pinned_mask: ArrayLike
-) -> sparse.csr_array:
-    """Sparse H of a 0/1 graph straight from follower pairs and the leader-link mask.
+    n_followers: int, i: ArrayLike, j: ArrayLike, pinned_mask: ArrayLike, *, dense: bool = False
+) -> sparse.csr_array | NDArray[np.float64]:
+    """H of a 0/1 graph straight from follower pairs and the leader-link mask.
+
+    Sparse (CSR) by default; ``dense=True`` returns an ndarray (cheaper for a few followers).
 
     Examples
     --------
     >>> grounded_from_pairs(2, [0], [1], [True, False]).toarray().tolist()
+    [[2.0, -1.0], [-1.0, 1.0]]
+    >>> grounded_from_pairs(2, [0], [1], [True, False], dense=True).tolist()
     [[2.0, -1.0], [-1.0, 1.0]]
     """
     n = int(n_followers)
@@ -434,6 +438,11 @@ def grounded_from_pairs(
     jj = np.asarray(j, dtype=np.intp)
     pin = np.asarray(pinned_mask, dtype=float)
     diag = np.bincount(ii, minlength=n) + np.bincount(jj, minlength=n) + pin
+    if dense:
+        h = np.zeros((n, n))
+        h[ii, jj] = h[jj, ii] = -1.0
+        h[np.arange(n), np.arange(n)] = diag
+        return h
     rows = np.concatenate([ii, jj, np.arange(n)])
     cols = np.concatenate([jj, ii, np.arange(n)])
     data = np.concatenate([-np.ones(2 * ii.size), diag])
@@ -457,7 +466,7 @@ def gershgorin_bound(n_followers: int, i: ArrayLike, j: ArrayLike, pinned_mask: 
     Examples
     --------
     >>> gershgorin_bound(4, [0, 1, 2], [1, 2, 3], [True, False, False, False])  # pinned path
-    5.0
+    4.0
     >>> round(lambda_max(grounded_from_pairs(4, [0, 1, 2], [1, 2, 3], [1, 0, 0, 0]).toarray()), 4)
     3.5321
     """
@@ -562,7 +571,7 @@ def extreme_eigenvalues(
     >>> H = grounded_from_pairs(4, [0, 1, 2], [1, 2, 3], [True, False, False, False])
     >>> e = extreme_eigenvalues(H, dense_limit=2)
     >>> e.method, round(e.lambda_max, 5), round(e.lambda_min, 5), e.gershgorin
-    ('lanczos', 3.53209, 0.12061, 5.0)
+    ('lanczos', 3.53209, 0.12061, 4.0)
     >>> extreme_eigenvalues(H).method
     'dense'
     """

@@ -20,8 +20,9 @@ Gain guard
     A graph with ``k lambda_max >= GM`` stops the run (:class:`SimulationError`, naming the
     time and that graph's k*) unless ``allow_unstable_gain``, which records it and goes on.
     ``summary.worst_gain_ratio`` is the largest ``k lambda_max(H(t)) / GM`` over the checked
-    graphs (exact up to 64 followers; above, an upper bound where a bound sufficed and exact
-    where it was computed), at ``summary.worst_gain_time``.
+    graphs (exact up to 64 followers; above, an upper bound where a bound sufficed, first
+    Gershgorin on the Verlet candidate pairs within ``rho + skin``, and exact where it was
+    computed), at ``summary.worst_gain_time``.
 
     What it guarantees: below 1, every graph the run visited (at the step times) would have
     been asymptotically stable had it been frozen; at or above 1, the reported graph is
@@ -326,7 +327,10 @@ class _GainGuard:
     """Checks ``k lambda_max(H(t)) < GM`` for each graph the run reaches (module docstring).
 
     Cheap bounds first (Gershgorin, then the last exact graph plus Weyl's bound on the edge
-    changes); an exact lambda_max only when both reach GM / k.
+    changes); an exact lambda_max only when both reach GM / k. Above ``_EXACT_GUARD_N``
+    followers the first test is Gershgorin on the Verlet candidate graph (every pair within
+    ``rho + skin``, a superset of the rho-graph while the list is exact, with ``a_i0 <= 1``),
+    computed once per list rebuild: while it stays below GM / k a step costs nothing.
     """
 
     def __init__(self, n: int, k: float, gm: float, rho: float, allow: bool) -> None:
@@ -337,17 +341,35 @@ class _GainGuard:
         self.worst, self.worst_t = 0.0, 0.0
         self.exact_solves = 0
         self.first_unstable: float | None = None
+        self._cand_id: int | None = None
+        self._cand_bound = math.inf
+
+    def _candidate_bound(self, cand: CandidatePairs) -> float:
+        if id(cand) != self._cand_id:
+            self._cand_id = id(cand)
+            self._cand_bound = gershgorin_bound(self.n, cand.i, cand.j, np.ones(self.n))
+        return self._cand_bound
+
+    def _record(self, ratio: float, t: float) -> None:
+        if ratio > self.worst:
+            self.worst, self.worst_t = ratio, t
 
     def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand) -> None:
         if self.limit == math.inf:
             return
-        pairs = cand.pairs_within(x, self.rho) if isinstance(cand, CandidatePairs) else None
+        verlet = isinstance(cand, CandidatePairs) and cand.exact_for(x, self.rho)
+        if self.n > _EXACT_GUARD_N and verlet:
+            lam = self._candidate_bound(cand)
+            if lam < self.limit:
+                self._record(self.k * lam / self.gm, t)
+                return
+        pairs = cand.pairs_within(x, self.rho) if verlet else None
         if pairs is None:
             pairs = radius_pairs(x, self.rho)
         graph = (pairs.i, pairs.j, leader_links(x, x0, self.rho))
         lam = gershgorin_bound(self.n, *graph)
         if self.n <= _EXACT_GUARD_N:  # a tiny dense eigvalsh: report the exact ratio
-            lam = min(lam, extreme_eigenvalues(grounded_from_pairs(self.n, *graph)).lambda_max)
+            lam = float(np.linalg.eigvalsh(grounded_from_pairs(self.n, *graph, dense=True))[-1])
         if lam >= self.limit and self.ref is not None:
             lam = min(lam, self.ref_lam + graph_change_bound(self.n, self.ref, graph))
         if lam >= self.limit:
@@ -356,8 +378,7 @@ class _GainGuard:
             self.ref, self.ref_lam = graph, lam
             self.exact_solves += 1
         ratio = self.k * lam / self.gm
-        if ratio > self.worst:
-            self.worst, self.worst_t = ratio, t
+        self._record(ratio, t)
         if ratio < 1:
             return
         why = (

@@ -335,3 +335,17 @@ def test_gain_cli_followers_for_a_scenario(capsys):
     assert d["n_followers"] == 2000 and d["k_ok"] is True
     assert d["lambda_method"] == "lanczos" and d["spectrum_complete"] is False
     assert d["lambda_max"] <= d["lambda_gershgorin"] and len(d["eigenvalues"]) == 2
+
+
+def test_runtime_guard_bounds_every_visited_graph_of_a_large_run():
+    sc = with_overrides(
+        load_scenario("swarm"),
+        {"followers.count": 100, "sim.duration": 0.5, "planner.iterations": 500},
+    )
+    res = simulate(sc)
+    k, rho = sc.control.k, sc.control.rho
+    exact = [
+        k * lambda_max(grounded_laplacian(graph_mod.disk_adjacency(p, rho))) / 40.0
+        for p in res.positions
+    ]
+    assert max(exact) <= res.summary.worst_gain_ratio < 1  # an upper bound above 64 followers
