@@ -302,10 +302,13 @@ def certified_gain(
         return lmi.solve(kk).feasible
 
     best = 0.0
-    if k_max is not None and not (k_max == math.inf or (0 <= k_max < math.inf)):
+    if k_max is not None and (
+        isinstance(k_max, bool) or not isinstance(k_max, numbers.Real) or not k_max >= 0
+    ):
         raise ConsensusInputError("k_max", k_max, "a non-negative upper gain or inf")
     if k_max is not None and k_max == 0:
-        return CertifiedGain(0.0, False, 0.0, 0.0, 0, "the loop is not stable for small gains")
+        reason = "k_max = 0 (the loop is not stable for small gains): nothing to certify"
+        return CertifiedGain(0.0, False, 0.0, 0.0, 0, reason)
     if k_max is None or k_max == math.inf:
         hi = 1.0  # the upper end by doubling from 1 while certified (else halve below 1)
         if ok(hi):
@@ -333,8 +336,8 @@ def certified_gain(
         reason = f"certified k = {best:.6g} (bisection to {tol:g} relative, below {upper:.6g})"
     else:
         reason = (
-            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {int(n_followers)}: "
-            f"lambda_lo = {lo_lam:.3g} is too close to 0 for a common Lyapunov function"
+            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {int(n_followers)} "
+            f"(lambda in [{lo_lam:.3g}, {hi_lam:.3g}]; lambda_lo shrinks like 1/N^2)"
         )
     return CertifiedGain(best, best > 0, floor, upper, solves, reason)
 

@@ -658,8 +658,8 @@ def format_report(a: GainAnalysis) -> str:
         row(
             "k switching",
             f"NOTHING certified at N = {n}: no common quadratic Lyapunov function for k in "
-            f"[{_g(k_floor)}, {_g(k_up)}); lambda_lo = {lo:.3g} is too close to 0 (it shrinks "
-            "like 1/N^2)",
+            f"[{_g(k_floor)}, {_g(k_up)}); lambda_lo = {lo:.3g} (it shrinks like 1/N^2: for "
+            "large N the slowest mode leaves no margin)",
         )
     else:
         row(
