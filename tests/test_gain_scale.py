@@ -340,7 +340,7 @@ def test_gain_cli_followers_for_a_scenario(capsys):
 def test_runtime_guard_bounds_every_visited_graph_of_a_large_run():
     sc = with_overrides(
         load_scenario("swarm"),
-        {"followers.count": 100, "sim.duration": 0.5, "planner.iterations": 500},
+        {"followers.count": 100, "sim.duration": 0.5},
     )
     res = simulate(sc)
     k, rho = sc.control.k, sc.control.rho
