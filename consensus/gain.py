@@ -259,16 +259,37 @@ def _grounded(H: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
 def k_star(controller: Any, H: ArrayLike) -> float:
     """``GM / lambda_max(H)``; ``inf`` if GM is; ``0.0`` if H is singular or GM = 0.
 
+    H may be a ``scipy.sparse`` matrix (lambda_max by Lanczos for large H).
+
     Examples
     --------
     >>> k_star(([1], [1, 1]), [[1.0]])
     inf
     >>> k_star(([4], [1, 2, 4]), [[1.0, 0.0], [0.0, 1.0]])
     2.0
+    >>> k_star(([4], [1, 2, 4]), sparse.csr_array([[1.0, 0.0], [0.0, 1.0]]))
+    2.0
     """
     gm = gain_margin(controller).gm
-    A, h = _grounded(H)
-    if unpinned_components(A) or gm == 0.0:
+    if sparse.issparse(H):
+        h = sparse.csr_array(H, dtype=float)
+        n = h.shape[0]
+        off = -(h - sparse.diags_array(h.diagonal()))
+        pin = np.asarray(h.sum(axis=1)).ravel()
+        pin[np.abs(pin) <= 1e-12 * max(1.0, float(np.abs(h.data).max(initial=0.0)))] = 0.0
+        if (off.nnz and off.data.min() < 0) or pin.min(initial=0.0) < 0:
+            raise ConsensusInputError(
+                "H", "positive off-diagonal or negative row sums", "a grounded Laplacian"
+            )
+        A = sparse.bmat(
+            [[None, sparse.csr_array(pin[None, :])], [sparse.csr_array(pin[:, None]), off]]
+        )
+        A = sparse.csr_array(A, shape=(n + 1, n + 1))
+        unpinned = unpinned_components(A)
+    else:
+        A, h = _grounded(H)
+        unpinned = unpinned_components(A)
+    if unpinned or gm == 0.0:
         return 0.0
     return gm / lambda_max(h)
 

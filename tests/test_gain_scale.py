@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from leadfollow.consensus import graph as graph_mod
 from leadfollow.consensus import switching as switching_mod
 from leadfollow.consensus.closed_loop import closed_loop_matrix, modal_poles
-from leadfollow.consensus.gain import analyse
+from leadfollow.consensus.gain import analyse, k_star
 from leadfollow.consensus.graph import (
     extreme_eigenvalues,
     gershgorin_bound,
@@ -129,6 +129,8 @@ def test_sparse_analysis_matches_dense(A, k):
     assert big.lambda_max == pytest.approx(dense.lambda_max, rel=1e-8)
     assert big.closed_loop_stable == dense.closed_loop_stable  # one stable interval: exact
     assert big.unpinned == dense.unpinned and big.k_ok == dense.k_ok
+    H = grounded_laplacian(A)
+    assert k_star(PAPER_C, sparse.csr_array(H)) == pytest.approx(k_star(PAPER_C, H), rel=1e-10)
 
 
 # -- the switching bisection --------------------------------------------------------------
