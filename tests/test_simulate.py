@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import gain_margin
+from leadfollow.sim.analysis import analyse_scenario
 from leadfollow.sim.cli import main
 from leadfollow.sim.dynamics import Params, State, rhs
 from leadfollow.sim.errors import ScenarioError
@@ -65,6 +66,8 @@ def test_time_series_shapes(paper_run, paper):
 def test_apf_keeps_agents_apart_and_off_obstacles(paper, short_plan, seed):
     """12 s covers the start and the passage past the first obstacle."""
     sc = with_overrides(paper, {"followers.seed": seed, "sim.duration": 12.0})
+    # A spawn whose initial graph leaves a follower unpinned is refused before the run.
+    assume(not analyse_scenario(sc, switching=False).report.unpinned)
     res = simulate(sc, plan=short_plan, record_every=10)
     assert res.summary.min_agent_distance > 0
     assert res.summary.min_obstacle_clearance > 0
