@@ -19,7 +19,7 @@ Two neighbour modes are timed:
 and any of the backends of ``leadfollow.sim.dynamics.rhs`` (``--backend``): ``numpy`` (vectorised
 laws,
 KD-tree rebuilds), ``numba`` (fused compiled kernel, cell-list rebuilds) and ``auto`` (what a
-run uses: numba from ``leadfollow.consensus.laws.COMPILED_MIN_AGENTS`` followers on). Each row
+run uses: numba from ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` followers on). Each row
 reports the
 mean wall time per step of the best repeat, its median, the mean process CPU time per step
 (other jobs share the cores: CPU time is the steadier number), ns per agent-step and the peak
@@ -61,8 +61,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from leadfollow.consensus.laws import kernels_for
-from leadfollow.consensus.neighbors import build_tree, refresh_candidates
+from leadfollow.consensus.backend import kernels_for
+from leadfollow.consensus.neighbors import refresh_candidates
+from leadfollow.consensus.numerics import build_tree
 from leadfollow.sim.dynamics import Params, State, rhs
 from leadfollow.sim.integrator import check_finite, max_stable_dt_hint, rk4_step
 

@@ -75,19 +75,19 @@ from leadfollow.consensus.graph import (
     unpinned_components,
     validate_adjacency,
 )
-from leadfollow.consensus.sni import (
+from leadfollow.consensus.polynomials import (
     Poly,
-    _count_roots,
-    _eval,
-    _frequency_polys,
-    _from_high,
-    _gcd,
-    _positive_roots,
-    _routh_hurwitz,
-    _sign_at,
-    _sqfree,
-    sni_test,
+    count_roots,
+    evaluate,
+    frequency_polys,
+    from_high,
+    poly_gcd,
+    positive_roots,
+    routh_hurwitz,
+    sign_at,
+    square_free,
 )
+from leadfollow.consensus.sni import sni_test
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -165,40 +165,40 @@ def _closed_loop_hurwitz(num: Poly, den: Poly, gain: Fraction) -> bool:
     """Exact Routh test of ``s d(s) + K n(s)``."""
     sd = [Fraction(0), *den]
     poly = [a + gain * (num[i] if i < len(num) else 0) for i, a in enumerate(sd)]
-    return _routh_hurwitz(poly)
+    return routh_hurwitz(poly)
 
 
 def _crossings(num: Poly, den: Poly) -> list[tuple[float, float]]:
     """``(K, w)`` for every imaginary-axis crossing ``s = jw``, w > 0, K > 0; ascending K."""
-    pr, q, dmag = _frequency_polys(num, den)
+    pr, q, dmag = frequency_polys(num, den)
     if not pr or not q:
         return []
-    pr_sf = _sqfree(pr)
-    common = _gcd(pr_sf, q)
+    pr_sf = square_free(pr)
+    common = poly_gcd(pr_sf, q)
     out: list[tuple[float, float]] = []
-    for a, b in _positive_roots(pr):
+    for a, b in positive_roots(pr):
         if a == b:
             x = a
-            if _eval(q, x) == 0:
+            if evaluate(q, x) == 0:
                 continue
         else:
-            if len(common) > 1 and _count_roots(common, a, b) > 0:
+            if len(common) > 1 and count_roots(common, a, b) > 0:
                 continue  # C(jw) = 0 there: K would be infinite
             # shrink (a, b) until q keeps one sign on it
-            while _sign_at(q, a) == 0 or _sign_at(q, b) == 0 or _count_roots(q, a, b) > 0:
+            while sign_at(q, a) == 0 or sign_at(q, b) == 0 or count_roots(q, a, b) > 0:
                 m = (a + b) / 2
-                if _eval(pr_sf, m) == 0:
+                if evaluate(pr_sf, m) == 0:
                     a = b = m
                     break
-                if _sign_at(pr_sf, m) == _sign_at(pr_sf, a):
+                if sign_at(pr_sf, m) == sign_at(pr_sf, a):
                     a = m
                 else:
                     b = m
             x = (a + b) / 2
-        qx = _eval(q, x)
+        qx = evaluate(q, x)
         if qx >= 0:
             continue
-        gain = float(_eval(dmag, x) / -qx)
+        gain = float(evaluate(dmag, x) / -qx)
         out.append((gain, math.sqrt(float(x))))
     return sorted(out)
 
@@ -215,7 +215,7 @@ def _control_gm(c: Controller) -> float:
 
 @lru_cache(maxsize=256)
 def _gain_margin_cached(c: Controller) -> GainMargin:
-    num, den = _from_high(c.num), _from_high(c.den)
+    num, den = from_high(c.num), from_high(c.den)
     cross = _crossings(num, den)
     gains: list[float] = []
     freqs: list[float] = []

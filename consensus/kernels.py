@@ -1,13 +1,11 @@
 """Compiled (numba) kernels for many agents: cell-list neighbour pairs and the fused closed loop.
 
 These are the large-``N`` counterparts of the vectorised NumPy laws in
-``leadfollow.consensus.laws`` and
-of the KD-tree queries in ``leadfollow.consensus.neighbors``; ``leadfollow.sim.dynamics.rhs`` and
-the ``auto``
-methods of ``leadfollow.consensus.neighbors`` switch to them from
-``leadfollow.consensus.laws.COMPILED_MIN_AGENTS``
-points on (see :func:`leadfollow.consensus.laws.kernels_for`). They compute the same quantities
-with the
+``leadfollow.consensus.laws`` and of the KD-tree queries in ``leadfollow.consensus.neighbors``:
+the ``numba`` backend of ``leadfollow.consensus.protocol`` and of the ``auto`` methods of
+``leadfollow.consensus.neighbors``, chosen from
+``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` points on
+(:func:`leadfollow.consensus.backend.kernels_for`). They compute the same quantities with the
 same formulas (same clamps, same cut-off tests) in a few passes, without temporaries:
 
 * :func:`cell_pairs` — every pair within ``r`` from a uniform grid of cells of side ``>= r``
@@ -17,17 +15,17 @@ same formulas (same clamps, same cut-off tests) in a few passes, without tempora
   ``cKDTree`` build + ``query_pairs`` at 10^4 points (and the tree itself when the grid would
   be too sparse: far outliers);
 * :func:`edge_sums` — the edge part of the consensus error, ``sum_j a_ij (x_i - x_j)``, and the
-  inter-agent repulsion ``u_b`` (eq. 7) over candidate edges, keeping only the edges within
+  inter-agent repulsion ``u_b`` (eqs. 7 and 9) over candidate edges, keeping only the edges within
   ``rho`` (the distance filter of a Verlet list) in the same loop;
-* :func:`closed_loop_into` — the whole right-hand side of ``leadfollow.sim.dynamics``: the edge
-pass,
-  then over the agents the leader links, the controller output and derivative, and the
-  dense obstacle repulsion (eq. 8/10), written straight into the caller's output blocks;
+* :func:`closed_loop_into` — the whole closed loop of ``leadfollow.consensus.protocol``
+  (follower law, eq. 11, and leader law, eq. 12): the edge pass, then over the agents the
+  leader links, the controller output and derivative (eq. 4), and the dense obstacle
+  repulsion (eqs. 8 and 10), written straight into the caller's output blocks;
 * :func:`max_displacement` — the Verlet list's staleness test.
 
 Layout: the kernels read positions *axis-major*, ``xt`` of shape ``(d, N)`` C-contiguous (what
-``leadfollow.sim.dynamics.State`` stores); the public wrappers take the usual ``(N, d)`` arrays and
-transpose them (free for a transposed view of an axis-major block, one copy otherwise), and
+``leadfollow.sim.dynamics.State`` stores); the public wrappers take the usual ``(N, d)`` arrays
+and transpose them (free for a transposed view of an axis-major block, one copy otherwise), and
 return ``(N, d)`` views of axis-major results. ``d`` is 2 or 3, from the data. The kernels are
 specialised on ``d`` and on the controller order ``nc`` (passed as the length of a tuple, a
 compile-time constant, so that the short axis and controller loops unroll: about 10x faster
@@ -70,6 +68,7 @@ import warnings
 
 import numba
 import numpy as np
+from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
 from numpy.typing import NDArray
 
 __all__ = [
@@ -221,7 +220,7 @@ def cell_pairs_t(pt: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.intp
     pairs of neighbouring cells (about 3x the result in 2-D). When the grid of cells of side
     ``r`` over the points' bounding box would have more than ``max(4096, 32 n)`` cells (very
     sparse or spread-out points, e.g. one far outlier), the pairs come from a KD-tree instead
-    (:func:`leadfollow.consensus.neighbors.build_tree`), still deterministic and exact.
+    (:func:`leadfollow.consensus.numerics.build_tree`), still deterministic and exact.
     """
     pt = np.ascontiguousarray(pt, dtype=np.float64)
     d, n = pt.shape
@@ -238,8 +237,6 @@ def cell_pairs_t(pt: Array, r: float) -> tuple[NDArray[np.intp], NDArray[np.intp
     if not float(np.prod(counts)) <= max(_MIN_CELLS, _CELLS_PER_POINT * n):
         # sparse or spread-out points (one far outlier is enough): a dense grid would be
         # mostly empty, a coarser one would make O(n^2) candidates; the tree is exact here
-        from leadfollow.consensus.neighbors import build_tree
-
         ij = build_tree(np.ascontiguousarray(pt.T)).query_pairs(r, output_type="ndarray")
         return np.ascontiguousarray(ij[:, 0]), np.ascontiguousarray(ij[:, 1])
     shape = np.ones(3, np.int64)
@@ -335,7 +332,7 @@ def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
             t = (xt[a, p] - xt[a, q]) * w
             e[a, p] += t
             e[a, q] -= t
-        if d2 <= db2 and d2 <= rho2 and d2 > 0.0:  # eq. (7), rare: a branch
+        if d2 <= db2 and d2 <= rho2 and d2 > 0.0:  # eqs. (7), (9), rare: a branch
             dist = math.sqrt(d2)
             de = max(dist, dmin_b)
             scale = (1.0 / de - inv_db) / de * mu_b / dist
@@ -346,7 +343,7 @@ def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
 
 
 def _obstacle_add(pos, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, acc, dtag):
-    """Add the repulsion of every obstacle within reach of ``pos`` to ``acc`` (eq. 8/10)."""
+    """Add the repulsion of every obstacle within reach of ``pos`` to ``acc`` (eqs. 8, 10)."""
     d = len(dtag)
     for k in range(centers.shape[0]):
         s = 0.0
@@ -453,9 +450,9 @@ def edge_sums(
     """Edge terms of the closed loop over candidate edges, filtered to ``|x_i - x_j| <= rho``.
 
     Returns ``(e, u_b)``: ``e_i = sum_j a_ij (x_i - x_j)`` (the consensus error without the
-    leader term, as ``leadfollow.consensus.laws.pair_sum``) and the repulsion of eq. (7) (as
-    ``leadfollow.consensus.laws.pair_repulsion_sum``, which requires both ``a_ij`` and ``b_ij``). No
-    validation of the indices (hot path).
+    leader term, as ``leadfollow.consensus.laws.pair_sum``) and the repulsion of eqs. (7) and (9)
+    (as ``leadfollow.consensus.laws.pair_repulsion_sum``, which requires both ``a_ij`` and
+    ``b_ij``). No validation of the indices (hot path).
 
     Examples
     --------
@@ -464,8 +461,6 @@ def edge_sums(
     >>> e[:, 1].tolist(), ub[:, 1].tolist()  # (1, 2) is 4 apart: beyond rho
     ([-1.0, 1.0, 0.0], [-1.0, 1.0, 0.0])
     """
-    from leadfollow.consensus.laws import MIN_DISTANCE_FRACTION
-
     xt = _contig(np.asarray(x).T)
     d, n = xt.shape
     dmin = MIN_DISTANCE_FRACTION * d_b if min_distance is None else float(min_distance)
@@ -504,7 +499,8 @@ def closed_loop_into(
     *,
     min_distance: float | None = None,
 ) -> None:
-    """The fused right-hand side of ``leadfollow.sim.dynamics.rhs``, written into ``out``.
+    """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
+    ``leadfollow.consensus.protocol.closed_loop``.
 
     Parameters
     ----------
@@ -545,8 +541,6 @@ def closed_loop_into(
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """
-    from leadfollow.consensus.laws import MIN_DISTANCE_FRACTION
-
     am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
     centers, radii, mu_c, d_c, measure = obstacles
     target, gain, gamma, uc0 = leader

@@ -1,13 +1,24 @@
-"""Control laws of the paper (section III, eqs. 4, 7, 8, 10-12) as pure vectorised functions.
+"""Terms of the control laws (paper section III, eqs. 4, 7-10) as pure vectorised functions.
+
+* eq. (4), the consensus input through ``C(s)``: :func:`consensus_error` (the error ``e`` that
+  ``C(s)`` filters), :func:`controller_output` (``y = C z + D e``) and
+  :func:`controller_derivative` (``dz/dt = A z + B e``);
+* eqs. (7) and (9), inter-agent repulsion with ``b_ij``: :func:`pairwise_repulsion`;
+* eqs. (8) and (10), obstacle repulsion with ``c_ik``: :func:`obstacle_repulsion`;
+* the shared magnitude ``mu (1/delta - 1/cutoff) / delta`` with the cut-off test of eqs. (9) and
+  (10): :func:`repulsion_magnitude`.
+
+``leadfollow.consensus.protocol`` composes them into the follower law (eq. 11) and the leader
+law (eq. 12), the closed loop; ``leadfollow.consensus.kernels`` computes the same terms with
+compiled (numba) loops for large groups.
 
 Positions are ``(N, d)`` float arrays (``d`` = 2 or 3 from the data), the leader ``x0`` is
 ``(d,)``, an undirected graph is given by its edge list ``pairs = (i, j)`` with ``i < j`` (see
 ``leadfollow.consensus.neighbors``) and the leader links by a boolean mask ``a_i0`` of shape
 ``(N,)``.
 Nothing here loops over agents in Python; sums over edges are :func:`numpy.bincount` scatters.
-For large groups ``leadfollow.consensus.kernels`` computes the same laws with compiled (numba)
-loops;
-:func:`kernels_for` is the switch (:data:`COMPILED_MIN_AGENTS`).
+The validated functions (``consensus_error``, ``pairwise_repulsion``, ``obstacle_repulsion``,
+``controller_*``) check their arguments; the ``*_sum`` kernels trust them (hot path).
 
 Sign convention (the project's theory notes): the follower consensus input is *negative*
 feedback,
@@ -24,10 +35,9 @@ axis of its consensus error, so the controller state is ``Z`` of shape ``(N, d, 
 
     dZ/dt = Z A^T + e[..., None] B^T,      y = Z C^T + D e.
 
-The leader is not filtered by ``C(s)``: its law (12) is the static ``u_0 = gamma (u_a,0 + u_c,0)``
-with ``u_a,0 = gain (target - x_0)``; it has no body, hence no inter-agent repulsion ``u_b``.
+The leader is not filtered by ``C(s)`` (its law, eq. 12, is in ``leadfollow.consensus.protocol``).
 
-Repulsion (eq. 7 between agents, eq. 8 with 10 from obstacles) has the form
+Repulsion (eqs. 7 and 9 between agents, eqs. 8 and 10 from obstacles) has the form
 ``mu (1/delta - 1/cutoff) * n / delta`` with ``n`` the unit vector away from the source and
 ``delta`` the distance, active iff ``delta <= cutoff``. Below ``min_distance`` (default
 ``1e-3 * cutoff``) the distance is clamped, so coincident agents or an agent inside an obstacle
@@ -47,25 +57,25 @@ Examples
 
 from __future__ import annotations
 
-import functools
-from types import ModuleType
 from typing import Literal
 
 import numpy as np
+from leadfollow.consensus.checks import (
+    check_obstacles,
+    check_pairs,
+    check_positions,
+    check_positive,
+    check_vector,
+)
 from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, TREE_OBSTACLES, Measure
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 __all__ = [
-    "COMPILED_MIN_AGENTS",
-    "MIN_DISTANCE_FRACTION",
-    "TREE_OBSTACLES",
-    "compiled_kernels",
     "consensus_error",
     "controller_derivative",
     "controller_output",
-    "kernels_for",
-    "leader_control",
     "obstacle_repulsion",
     "obstacle_repulsion_sum",
     "pair_repulsion_sum",
@@ -74,97 +84,7 @@ __all__ = [
     "repulsion_magnitude",
 ]
 
-Measure = Literal["surface", "center"]
-
-#: Default clamp of repulsion distances, as a fraction of the cut-off (d_b or d_c).
-MIN_DISTANCE_FRACTION = 1e-3
-
-#: Above this many obstacles, obstacle repulsion uses a KD-tree instead of an (N, M) broadcast.
-TREE_OBSTACLES = 32
-
-#: From this many agents on, ``backend="auto"`` uses the compiled kernels of
-#: ``leadfollow.consensus.kernels`` (numba). They are faster per call at every size (an RK4 step
-#: with a Verlet list, ``benchmarks/sim_scaling.py``: 0.34 vs 1.3 ms for 4 followers, 0.6 vs 2.0 ms
-#: for 1000, 3.4 vs 12 ms for 10 000), but the first use in a process costs about 0.5 s of CPU
-#: with a warm cache (importing numba, loading the machine code), and with a cold one about
-#: 2 s more per dimension (cell list) and per (dimension, controller order) (closed loop),
-#: which small groups - the paper run, the test suite's many short runs - need not pay.
-COMPILED_MIN_AGENTS = 500
-
-Backend = Literal["auto", "numpy", "numba"]
-
 Array = NDArray[np.float64]
-
-
-@functools.cache
-def compiled_kernels() -> ModuleType | None:
-    """The ``leadfollow.consensus.kernels`` module (imported on first use), or ``None`` without
-    numba.
-
-    Examples
-    --------
-    >>> k = compiled_kernels()
-    >>> k is None or hasattr(k, "cell_pairs")
-    True
-    """
-    try:
-        from leadfollow.consensus import kernels
-    except ImportError:
-        return None
-    return kernels
-
-
-def kernels_for(n: int, backend: str = "auto") -> ModuleType | None:
-    """The compiled kernels if ``backend`` selects them for ``n`` agents, else ``None`` (NumPy).
-
-    ``"numpy"`` never, ``"numba"`` always (``ImportError`` without numba), ``"auto"`` from
-    :data:`COMPILED_MIN_AGENTS` agents on when numba is importable. The choice depends on
-    ``n`` and the installation only, so a run takes the same path at every step.
-
-    Examples
-    --------
-    >>> kernels_for(10, "auto") is None, kernels_for(10**6, "numpy") is None
-    (True, True)
-    """
-    if backend == "numpy":
-        return None
-    if backend == "numba":
-        from leadfollow.consensus import kernels
-
-        return kernels
-    if backend != "auto":
-        raise ConsensusInputError("backend", backend, "'auto', 'numpy' or 'numba'")
-    return compiled_kernels() if n >= COMPILED_MIN_AGENTS else None
-
-
-def _positions(x: ArrayLike, name: str = "x") -> Array:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] not in (2, 3):
-        raise ConsensusInputError(name, a.shape, "an (N, 2) or (N, 3) array")
-    return a
-
-
-def _vector(v: ArrayLike, d: int, name: str) -> Array:
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (d,):
-        raise ConsensusInputError(name, a.shape, f"shape ({d},)")
-    return a
-
-
-def _positive(v: float, name: str) -> float:
-    if not (np.isfinite(v) and v > 0):
-        raise ConsensusInputError(name, v, "a positive finite number")
-    return float(v)
-
-
-def _pairs(pairs: tuple[ArrayLike, ArrayLike], n: int) -> tuple[NDArray[np.intp], ...]:
-    i = np.asarray(pairs[0], dtype=np.intp)
-    j = np.asarray(pairs[1], dtype=np.intp)
-    if i.ndim != 1 or i.shape != j.shape:
-        raise ConsensusInputError("pairs", (i.shape, j.shape), "two aligned 1-D index arrays")
-    if len(i) and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
-        raise ConsensusInputError("pairs", "out-of-range index", f"indices in [0, {n})")
-    return i, j
 
 
 def pair_sum(i: NDArray[np.intp], j: NDArray[np.intp], values: Array, n: int) -> Array:
@@ -233,10 +153,10 @@ def consensus_error(
     >>> e[:, 0].tolist()
     [0.0, -1.0, 2.0]
     """
-    xa = _positions(x)
+    xa = check_positions(x)
     n, d = xa.shape
-    xl = _vector(x0, d, "x0")
-    i, j = _pairs(pairs, n)
+    xl = check_vector(x0, d, "x0")
+    i, j = check_pairs(pairs, n)
     mask = np.asarray(leader_mask, dtype=bool)
     if mask.shape != (n,):
         raise ConsensusInputError("leader_mask", mask.shape, f"shape ({n},)")
@@ -253,6 +173,9 @@ def repulsion_magnitude(
     delta: Array, mu: float, cutoff: float, min_distance: float | None = None
 ) -> Array:
     """``mu (1/delta - 1/cutoff) / delta`` where ``delta <= cutoff``, else 0 (eqs. 7-10).
+
+    The cut-off test is the indicator ``b_ij`` of eq. (9) (``delta = |x_i - x_j|``,
+    ``cutoff = d_b``) or ``c_ik`` of eq. (10) (``delta`` the obstacle distance, ``cutoff = d_c``).
 
     ``delta`` is clamped below at ``min_distance`` (default ``MIN_DISTANCE_FRACTION * cutoff``),
     so the result is finite for ``delta <= 0``. The magnitude decreases continuously to 0 at
@@ -291,7 +214,7 @@ def pair_repulsion_sum(
     *,
     min_distance: float | None = None,
 ) -> Array:
-    """Kernel of eq. (7) from precomputed edge data; no validation (hot path of ``sim``).
+    """Kernel of eqs. (7) and (9) from precomputed edge data; no validation (hot path).
 
     Parameters
     ----------
@@ -336,7 +259,7 @@ def pairwise_repulsion(
     *,
     min_distance: float | None = None,
 ) -> Array:
-    """Inter-agent repulsion ``u_b`` of eq. (7) over the given candidate edges.
+    """Inter-agent repulsion ``u_b`` of eq. (7), with ``b_ij`` of eq. (9), over candidate edges.
 
     ``u_b,i = sum_j mu_b b_ij a_ij (1/|x_i - x_j| - 1/d_b) (x_i - x_j) / |x_i - x_j|^2``.
     ``pairs`` are the edges with ``a_ij = 1`` (normally the radius-``rho`` graph); ``b_ij`` is
@@ -358,31 +281,17 @@ def pairwise_repulsion(
     >>> pairwise_repulsion(x, ([0, 1], [1, 2]), 2.0, 2.0)[:, 1].tolist()
     [-1.0, 1.0, 0.0]
     """
-    xa = _positions(x)
+    xa = check_positions(x)
     n, d = xa.shape
-    i, j = _pairs(pairs, n)
-    mu_b = _positive(mu_b, "mu_b")
-    d_b = _positive(d_b, "d_b")
+    i, j = check_pairs(pairs, n)
+    mu_b = check_positive(mu_b, "mu_b")
+    d_b = check_positive(d_b, "d_b")
     diff = np.empty((d, len(i)))
     for a in range(d):
         col = np.ascontiguousarray(xa[:, a])
         np.subtract(col.take(i), col.take(j), out=diff[a])
     dist2 = np.einsum("am,am->m", diff, diff)
     return pair_repulsion_sum(i, j, diff.T, dist2, mu_b, d_b, n, min_distance=min_distance)
-
-
-def _obstacle_arrays(centers: ArrayLike, radii: ArrayLike, d: int) -> tuple[Array, Array]:
-    c = np.asarray(centers, dtype=np.float64)
-    r = np.asarray(radii, dtype=np.float64)
-    if c.size == 0:
-        return np.empty((0, d)), np.empty(0)
-    if c.ndim != 2 or c.shape[1] != d:
-        raise ConsensusInputError("centers", c.shape, f"an (M, {d}) array")
-    if r.shape != (len(c),):
-        raise ConsensusInputError("radii", r.shape, f"shape ({len(c)},)")
-    if np.any(r < 0) or not np.all(np.isfinite(r)):
-        raise ConsensusInputError("radii", r.tolist(), "finite non-negative radii")
-    return c, r
 
 
 def obstacle_repulsion(
@@ -397,7 +306,7 @@ def obstacle_repulsion(
     method: Literal["auto", "dense", "tree"] = "auto",
     tree: cKDTree | None = None,
 ) -> Array:
-    """Obstacle repulsion ``u_c`` of eqs. (8) and (10), summed over obstacles.
+    """Obstacle repulsion ``u_c`` of eq. (8), with ``c_ik`` of eq. (10), summed over obstacles.
 
     ``measure="surface"`` (default) measures the clearance ``delta = |x - w| - r`` to the
     obstacle's boundary: ``u = mu_c (1/delta - 1/d_c) n / delta`` along the outward normal
@@ -445,11 +354,11 @@ def obstacle_repulsion(
     >>> obstacle_repulsion([[3.0, 0.0]], [[0.0, 0.0]], [2.0], 1.0, 2.0, "center").tolist()
     [[0.0, 0.0]]
     """
-    xa = _positions(x)
+    xa = check_positions(x)
     d = xa.shape[1]
-    c, r = _obstacle_arrays(centers, radii, d)
-    mu_c = _positive(mu_c, "mu_c")
-    d_c = _positive(d_c, "d_c")
+    c, r = check_obstacles(centers, radii, d)
+    mu_c = check_positive(mu_c, "mu_c")
+    d_c = check_positive(d_c, "d_c")
     if measure not in ("surface", "center"):
         raise ConsensusInputError("measure", measure, "'surface' or 'center'")
     if method not in ("auto", "dense", "tree"):
@@ -471,7 +380,7 @@ def obstacle_repulsion_sum(
     method: str = "auto",
     tree: cKDTree | None = None,
 ) -> Array:
-    """Kernel of :func:`obstacle_repulsion` without validation (hot path of ``sim``).
+    """Kernel of :func:`obstacle_repulsion` (eqs. 8 and 10) without validation (hot path).
 
     ``x`` (N, d) float64 (fastest with contiguous columns), ``centers`` (M, d), ``radii`` (M,).
 
@@ -522,7 +431,7 @@ def obstacle_repulsion_sum(
 
 
 def controller_derivative(z: ArrayLike, e: ArrayLike, a: ArrayLike, b: ArrayLike) -> Array:
-    """``dZ/dt = Z A^T + e B^T`` for every follower and axis of the realised ``C(s)``.
+    """``dZ/dt = Z A^T + e B^T`` for every follower and axis of the realised ``C(s)`` (eq. 4).
 
     Parameters
     ----------
@@ -563,7 +472,7 @@ def controller_derivative(z: ArrayLike, e: ArrayLike, a: ArrayLike, b: ArrayLike
 
 
 def controller_output(z: ArrayLike, e: ArrayLike, c: ArrayLike, d_mat: ArrayLike) -> Array:
-    """``y = Z C^T + D e``, the filtered consensus error; the follower input is ``-k y``.
+    """``y = Z C^T + D e``, the filtered consensus error; the follower input is ``-k y`` (eq. 4).
 
     Returns an ``(N, d)`` view of a C-contiguous ``(d, N)`` array.
 
@@ -589,41 +498,3 @@ def controller_output(z: ArrayLike, e: ArrayLike, c: ArrayLike, d_mat: ArrayLike
     if dm[0, 0] != 0.0:
         y += dm[0, 0] * ea.T
     return y.T
-
-
-def leader_control(
-    x0: ArrayLike,
-    target: ArrayLike,
-    gamma: float,
-    gain: float,
-    centers: ArrayLike,
-    radii: ArrayLike,
-    mu_c: float,
-    d_c: float,
-    measure: Measure = "surface",
-) -> Array:
-    """Leader law (12): ``u_0 = gamma (gain (target - x_0) + u_c,0)``.
-
-    The leader tracks its current waypoint with a static proportional law; ``C(s)`` filters the
-    followers only. The leader is virtual (no body), so it has no inter-agent repulsion ``u_b``
-    and the followers are not repelled by it; it does avoid obstacles like every agent.
-
-    Returns
-    -------
-    ndarray, shape (d,)
-
-    Examples
-    --------
-    >>> leader_control([0.0, 0.0], [10.0, 0.0], 0.2, 1.0, np.empty((0, 2)), [], 80.0, 2.0)
-    array([2., 0.])
-    """
-    xl = np.asarray(x0, dtype=np.float64)
-    if xl.ndim != 1 or xl.shape[0] not in (2, 3):
-        raise ConsensusInputError("x0", xl.shape, "shape (2,) or (3,)")
-    d = xl.shape[0]
-    tg = _vector(target, d, "target")
-    c, r = _obstacle_arrays(centers, radii, d)
-    uc = obstacle_repulsion_sum(
-        xl[None, :], c, r, _positive(mu_c, "mu_c"), _positive(d_c, "d_c"), measure
-    )[0]
-    return gamma * (gain * (tg - xl) + uc)

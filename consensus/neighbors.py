@@ -30,8 +30,9 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
+from leadfollow.consensus.backend import kernels_for
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.laws import kernels_for
+from leadfollow.consensus.numerics import build_tree
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.sparse import csgraph
@@ -42,7 +43,6 @@ __all__ = [
     "GraphStats",
     "Pairs",
     "adjacency",
-    "build_tree",
     "candidate_pairs",
     "degrees",
     "edge_count",
@@ -53,9 +53,6 @@ __all__ = [
     "radius_pairs",
     "refresh_candidates",
 ]
-
-#: Leaf size of the KD-trees built here (measured fastest for build + query_pairs at 10^4 points).
-LEAFSIZE = 16
 
 
 class Pairs(NamedTuple):
@@ -80,21 +77,6 @@ def _radius(r: float, name: str) -> float:
     return float(r)
 
 
-def build_tree(points: NDArray[np.float64]) -> cKDTree:
-    """The KD-tree used by :func:`radius_pairs`, with the fastest measured build options.
-
-    ``balanced_tree=False`` (sliding midpoint), ``compact_nodes=False`` and ``leafsize=16`` build
-    about 2.5x faster than the defaults for 10^4 spread-out points (1.0 vs 2.7 ms here) and
-    ``query_pairs`` is as fast (3.4 vs 3.6 ms for 30 000 pairs).
-
-    Examples
-    --------
-    >>> build_tree(np.zeros((3, 2))).n
-    3
-    """
-    return cKDTree(points, leafsize=LEAFSIZE, balanced_tree=False, compact_nodes=False)
-
-
 def radius_pairs(
     points: ArrayLike,
     r: float,
@@ -112,12 +94,11 @@ def radius_pairs(
     tree : cKDTree, optional
         A tree already built on ``points`` (skips the build; implies ``method="tree"``).
     method : {"auto", "tree", "cells"}
-        ``tree``: :func:`build_tree` and ``query_pairs``. ``cells``: the compiled cell list of
-        ``leadfollow.consensus.kernels.cell_pairs`` (O(n) for bounded density, about 3.5x faster
-        than the
-        tree at 10^4 points; needs numba). ``auto``: ``cells`` from
-        ``leadfollow.consensus.laws.COMPILED_MIN_AGENTS`` points on when numba is available, else
-        ``tree``.
+        ``tree``: ``leadfollow.consensus.numerics.build_tree`` and ``query_pairs``. ``cells``:
+        the compiled cell list of ``leadfollow.consensus.kernels.cell_pairs`` (O(n) for bounded
+        density, about 3.5x faster than the tree at 10^4 points; needs numba). ``auto``:
+        ``cells`` from ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` points on when numba
+        is available, else ``tree``.
 
     Returns
     -------

@@ -1,4 +1,8 @@
-"""Right-hand side of the leader + followers closed loop (paper eqs. 3, 4, 7, 8, 11, 12).
+"""Packed state of the leader + followers closed loop and its right-hand side (paper eq. 3).
+
+The control laws live in ``leadfollow.consensus.protocol`` (follower law, eq. 11; leader law,
+eq. 12); this module only packs the state into one vector, unpacks it into views and calls
+:func:`leadfollow.consensus.protocol.closed_loop`.
 
 State layout
 ------------
@@ -12,21 +16,11 @@ One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in 
   axis ``a`` (see ``leadfollow.consensus.laws``).
 
 The views share memory with ``flat`` (no copies): the integrator does its arithmetic on
-``flat`` (one vector operation per stage) and :func:`rhs` reads and writes the named blocks.
-The axis-major storage makes every per-axis column contiguous, which is what the ``take`` /
-``bincount`` kernels of ``leadfollow.consensus.laws`` read (about 10x faster than strided columns).
+``flat`` (one vector operation per stage) and :func:`rhs` has the protocol read and write the
+named blocks. The axis-major storage makes every per-axis column contiguous, which is what the
+``take`` / ``bincount`` kernels of ``leadfollow.consensus.laws`` read (about 10x faster than
+strided columns) and what the compiled kernels read and write in place.
 ``nc = 0`` (a static gain ``C(s) = D``) is allowed.
-
-Closed loop
------------
-``dx_i/dt = -k y_i + u_b,i + u_c,i``, ``y = C(s) e`` realised as ``dz/dt = A z + B e``,
-``y = C z + D e``, with ``e`` the consensus error over the radius-``rho`` graph and the leader
-links ``|x_i - x0| <= rho``; ``dx0/dt = gamma (leader_gain (target - x0) + u_c,0)``.
-The graph is recomputed from the positions at *every* evaluation (one KD-tree build and one
-``query_pairs(rho)``, or the candidates of a fresh Verlet list filtered by distance); the
-``d_b`` pairs are the subset of those edges within ``d_b``. For large groups :func:`rhs` runs
-the fused compiled kernel of ``leadfollow.consensus.kernels`` instead of the NumPy laws
-(``backend``).
 
 Examples
 --------
@@ -44,21 +38,13 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from types import ModuleType
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
-from leadfollow.consensus.laws import (
-    TREE_OBSTACLES,
-    Backend,
-    controller_derivative,
-    controller_output,
-    kernels_for,
-    obstacle_repulsion_sum,
-    pair_repulsion_sum,
-    pair_sum,
-)
-from leadfollow.consensus.neighbors import CandidatePairs, build_tree
+from leadfollow.consensus.neighbors import CandidatePairs
+from leadfollow.consensus.numerics import Backend
+from leadfollow.consensus.protocol import ClosedLoopRate, ProtocolParams, closed_loop
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
@@ -200,6 +186,8 @@ class Params:
     measure : {"surface", "center"}
         Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
 
+    :attr:`protocol` holds the same values as the ``ProtocolParams`` the control laws take.
+
     Examples
     --------
     >>> p = Params.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=1.0, rho=6.0, d_b=2.0,
@@ -265,6 +253,27 @@ class Params:
         """Dimension fixed by the obstacles, or ``None`` without obstacles."""
         return self.centers.shape[1] if len(self.centers) else None
 
+    @cached_property
+    def protocol(self) -> ProtocolParams:
+        """The same parameters as ``leadfollow.consensus.protocol.ProtocolParams`` (built once)."""
+        return ProtocolParams(
+            A=self.A,
+            B=self.B,
+            C=self.C,
+            D=self.D,
+            k=self.k,
+            rho=self.rho,
+            d_b=self.d_b,
+            d_c=self.d_c,
+            mu_b=self.mu_b,
+            mu_c=self.mu_c,
+            gamma=self.gamma,
+            leader_gain=self.leader_gain,
+            centers=self.centers,
+            radii=self.radii,
+            measure=self.measure,
+        )
+
     @classmethod
     def from_transfer_function(cls, num: ArrayLike, den: ArrayLike, **kwargs: object) -> Params:
         """Realise ``C(s) = num(s)/den(s)`` (coefficients, highest power first) and build.
@@ -298,7 +307,7 @@ def rhs(
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
 ) -> State:
-    """Time derivative of the packed closed-loop state.
+    """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
     Parameters
     ----------
@@ -310,46 +319,27 @@ def rhs(
         The leader's current waypoint, held constant over a step.
     neighbors : CandidatePairs, optional
         A Verlet list (``leadfollow.consensus.neighbors.refresh_candidates``) of reach at least
-        ``rho``.
-        When it is still exact for the current positions the edges are its candidates filtered
-        by distance (no tree); otherwise, or without it, the graph is searched afresh (KD-tree,
-        or cell list on the compiled path). The edge set is the same either way: the graph is
-        always the one of the current positions.
+        ``rho``; see ``closed_loop``. The graph is always the one of the current positions.
     backend : {"auto", "numpy", "numba"}
-        ``numpy``: vectorised NumPy (``leadfollow.consensus.laws``). ``numba``: the fused compiled
-        kernel
-        ``leadfollow.consensus.kernels.closed_loop_into`` (one pass over the edges, a few over the
-        agents).
-        ``auto``: ``numba`` from ``leadfollow.consensus.laws.COMPILED_MIN_AGENTS`` followers on
-        when numba
-        is installed. Both compute the same terms with the same formulas; their sums are
-        accumulated in different orders, so they agree to rounding (~1e-15 relative), and each
-        is deterministic (bitwise equal for equal inputs).
+        ``numpy``: vectorised NumPy laws. ``numba``: the fused compiled kernel. ``auto``:
+        ``numba`` from ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` followers on when
+        numba is installed. Both agree to rounding (~1e-15 relative) and each is deterministic.
 
     Returns
     -------
     State
-        The derivative, same layout, in a new vector.
+        The derivative, same layout, in a new vector (the protocol writes into its blocks).
 
     Notes
     -----
-    NumPy cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the
-    5 ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles
-    (about 1.3 ms at N = 10^4); no Python loop over agents. With a fresh Verlet list the tree
-    is skipped. Each call allocates ~1 MB of temporaries at N = 10^4; glibc hands them back to
-    the kernel and page-faults them in again, which costs ~0.5 ms in this VM; setting
-    ``MALLOC_TRIM_THRESHOLD_`` and ``MALLOC_MMAP_THRESHOLD_`` to ~1e9 in the environment (or
-    ``benchmarks/sim_scaling.py --tune-malloc``) avoids that.
-
-    Compiled cost per call at N = 10^4 with a fresh Verlet list: about 0.5 ms of CPU (the
-    pass over ~42 000 candidate edges 0.27 ms, the agent passes with 4 obstacles 0.15 ms, the
-    staleness test and Python overhead the rest), allocating only the output vector and one
-    ``(d, N)`` scratch array; without a fresh list, a cell list (about 1.2 ms) replaces the
-    tree. An RK4 step then costs about 2.5-3 ms of CPU, a third of the NumPy path's. With more
-    than ``TREE_OBSTACLES`` obstacles the obstacle term stays on the NumPy KD-tree path.
-    Non-finite positions give a NaN derivative on this path (the integrator's
-    ``check_finite`` then names the time), where the NumPy path raises the KD-tree's
-    ``ValueError``.
+    Cost: see ``closed_loop``. On the NumPy backend each call allocates ~1 MB of temporaries at
+    N = 10^4; glibc hands them back to the kernel and page-faults them in again, which costs
+    ~0.5 ms in this VM; setting ``MALLOC_TRIM_THRESHOLD_`` and ``MALLOC_MMAP_THRESHOLD_`` to
+    ~1e9 in the environment (or ``benchmarks/sim_scaling.py --tune-malloc``) avoids that. An RK4
+    step on the compiled backend costs about 2.5-3 ms of CPU at N = 10^4, a third of the NumPy
+    path's. Non-finite positions give a NaN derivative on the compiled backend (the
+    integrator's ``check_finite`` then names the time), where the NumPy backend raises the
+    KD-tree's ``ValueError``.
     """
     del t
     n, d, nc = state.n, state.dim, state.nc
@@ -359,106 +349,17 @@ def rhs(
         raise ScenarioError("state.nc", nc, f"the controller order {params.nc}")
     if backend not in ("auto", "numpy", "numba"):
         raise ScenarioError("backend", backend, "'auto', 'numpy' or 'numba'")
-    x0, x, xt, z = state.x0, state.x, state.xt, state.z
-    tg = np.asarray(target, dtype=np.float64)
     out = State(np.empty(state.size), n, d, nc)
-    kern = kernels_for(n, backend)
-    if kern is not None:
-        return _rhs_compiled(kern, state, params, tg, neighbors, out)
-    rho2 = params.rho * params.rho
-
-    # the graph of the current positions: edges (i, j), i < j, within rho. With an exact
-    # Verlet list the candidates are used as they are and the edges beyond rho are masked out
-    # (their difference vector is zeroed), which is cheaper than compacting them.
-    tree = None
-    masked = neighbors is not None and neighbors.exact_for(x, params.rho)
-    if masked:
-        i, j = neighbors.i, neighbors.j  # type: ignore[union-attr]
-    elif n >= 2:
-        tree = build_tree(x)
-        ij = tree.query_pairs(params.rho, output_type="ndarray").T
-        i, j = np.ascontiguousarray(ij[0]), np.ascontiguousarray(ij[1])
-    else:
-        i = j = np.empty(0, dtype=np.intp)
-    diff = np.empty((d, len(i)))  # x_i - x_j, axis-major
-    tmp = np.empty(len(i))
-    for a in range(d):
-        np.take(xt[a], i, out=diff[a])
-        np.take(xt[a], j, out=tmp)
-        diff[a] -= tmp
-    dist2 = np.einsum("am,am->m", diff, diff)
-    if masked:
-        diff *= dist2 <= rho2  # a_ij = 0 beyond rho: no consensus term and no repulsion
-
-    # consensus error e = sum_j a_ij (x_i - x_j) + a_i0 (x_i - x0), as an (N, d) view
-    e = pair_sum(i, j, diff.T, n)
-    lead = xt - x0[:, None]
-    pinned = np.einsum("an,an->n", lead, lead) <= rho2
-    lead *= pinned
-    e.T[...] += lead
-
-    # followers: -k C(s) e + u_b + u_c
-    ux = controller_output(z, e, params.C, params.D)
-    ux *= -params.k
-    ux += pair_repulsion_sum(i, j, diff.T, dist2, params.mu_b, params.d_b, n)
-    # obstacles (8); the leader rides along as column n when the dense method is used
-    u0 = tg - x0
-    u0 *= params.leader_gain
-    m = len(params.centers)
-    obst = (params.centers, params.radii, params.mu_c, params.d_c, params.measure)
-    if m and m <= TREE_OBSTACLES:
-        both = np.empty((d, n + 1))
-        both[:, :n] = xt
-        both[:, n] = x0
-        uc = obstacle_repulsion_sum(both.T, *obst, method="dense")
-        ux += uc[:n]
-        u0 += uc[n]
-    elif m:
-        ux += obstacle_repulsion_sum(x, *obst, method="tree", tree=tree)
-        u0 += obstacle_repulsion_sum(x0[None, :], *obst, method="dense")[0]
-    out.xt[...] = ux.T
-    out.zt[...] = controller_derivative(z, e, params.A, params.B).T
-    # leader (12): u0 = gamma (gain (target - x0) + u_c,0); no C(s), no u_b
-    np.multiply(u0, params.gamma, out=out.x0)
-    return out
-
-
-def _rhs_compiled(
-    kern: ModuleType, state: State, params: Params, tg: Array, nb: CandidatePairs | None, out: State
-) -> State:
-    """:func:`rhs` through ``leadfollow.consensus.kernels``: same terms, fused loops, output in
-    ``out``."""
-    xt, x0 = state.xt, state.x0
-    if nb is not None and nb.exact_for(state.x, params.rho):
-        i, j = nb.i, nb.j
-    elif not np.isfinite(xt).all():
-        out.flat.fill(np.nan)  # a blown-up stage: check_finite reports it after the step
-        return out
-    else:
-        i, j = kern.cell_pairs_t(xt, params.rho)
-    m = len(params.centers)
-    dense = m <= TREE_OBSTACLES
-    obst = (params.centers, params.radii, params.mu_c, params.d_c, params.measure)
-    uc0 = None
-    if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
-        uc0 = obstacle_repulsion_sum(x0[None, :], *obst, method="dense")[0]
-    kern.closed_loop_into(
-        xt,
-        x0,
-        state.zt,
-        i,
-        j,
-        (params.A, params.B, params.C, params.D),
-        params.k,
-        params.rho,
-        params.mu_b,
-        params.d_b,
-        obst if dense else (np.empty((0, state.dim)), np.empty(0), *obst[2:]),
-        (tg, params.leader_gain, params.gamma, uc0),
-        (out.xt, out.zt, out.x0),
+    closed_loop(
+        state.x0,
+        state.x,
+        state.z,
+        np.asarray(target, dtype=np.float64),
+        params.protocol,
+        neighbors=neighbors,
+        backend=backend,
+        out=ClosedLoopRate(leader_velocity=out.x0, velocity=out.x, controller_rate=out.z),
     )
-    if not dense:
-        out.xt[...] += obstacle_repulsion_sum(state.x, *obst, method="tree").T
     return out
 
 

@@ -10,11 +10,11 @@ from leadfollow.consensus.laws import (
     consensus_error,
     controller_derivative,
     controller_output,
-    leader_control,
     obstacle_repulsion,
     pairwise_repulsion,
 )
 from leadfollow.consensus.neighbors import candidate_pairs, leader_links, radius_pairs
+from leadfollow.consensus.protocol import leader_law
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step
@@ -42,7 +42,7 @@ def reference_rhs(s: State, p: Params, target: np.ndarray) -> tuple[np.ndarray, 
         ux = ux + pairwise_repulsion(x, pairs, p.mu_b, p.d_b)
     ux = ux + obstacle_repulsion(x, c, r, p.mu_c, p.d_c, p.measure)
     zd = controller_derivative(z, e, p.A, p.B)
-    u0 = leader_control(x0, target, p.gamma, p.leader_gain, c, r, p.mu_c, p.d_c, p.measure)
+    u0 = leader_law(x0, target, p.protocol)
     return u0, ux, zd
 
 

@@ -13,15 +13,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from leadfollow.consensus.backend import kernels_for
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.laws import (
-    COMPILED_MIN_AGENTS,
-    TREE_OBSTACLES,
-    kernels_for,
-    pair_repulsion_sum,
-    pair_sum,
-)
+from leadfollow.consensus.laws import pair_repulsion_sum, pair_sum
 from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs, refresh_candidates
+from leadfollow.consensus.numerics import COMPILED_MIN_AGENTS, TREE_OBSTACLES
 from leadfollow.sim.dynamics import Params, State, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step

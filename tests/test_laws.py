@@ -12,7 +12,6 @@ from leadfollow.consensus.laws import (
     consensus_error,
     controller_derivative,
     controller_output,
-    leader_control,
     obstacle_repulsion,
     pair_sum,
     pairwise_repulsion,
@@ -208,18 +207,6 @@ def test_static_controller_nc_zero():
     np.testing.assert_allclose(controller_output(z, e, np.zeros((1, 0)), [[2.0]]), 2 * e)
 
 
-def test_leader_control():
-    u = leader_control([0.0, 0.0], [10.0, 5.0], 0.2, 1.5, np.empty((0, 2)), [], 80.0, 2.0)
-    np.testing.assert_allclose(u, 0.2 * 1.5 * np.array([10.0, 5.0]))
-    c, r = np.array([[0.0, -4.0]]), np.array([3.0])
-    u2 = leader_control([0.0, 0.0], [10.0, 0.0], 0.2, 1.0, c, r, 80.0, 2.0)
-    uc = obstacle_repulsion([[0.0, 0.0]], c, r, 80.0, 2.0)[0]
-    np.testing.assert_allclose(u2, 0.2 * (np.array([10.0, 0.0]) + uc))
-    assert u2[1] > 0  # pushed away from the obstacle below
-    u3 = leader_control([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.5, 1.0, [], [], 1.0, 1.0)
-    np.testing.assert_allclose(u3, [0.0, 0.0, 0.5])
-
-
 X2 = np.zeros((2, 2))
 BAD = [
     (lambda: consensus_error(np.zeros(2), [0, 0], ([], []), []), ConsensusInputError, "x: got"),
@@ -242,8 +229,6 @@ BAD = [
         ConsensusInputError,
         "controller",
     ),
-    (lambda: leader_control([0.0], [1.0], 0.2, 1, [], [], 1, 1), ConsensusInputError, "x0"),
-    (lambda: leader_control([0, 0], [1.0], 0.2, 1, [], [], 1, 1), ConsensusInputError, "target"),
 ]
 
 

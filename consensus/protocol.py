@@ -1,0 +1,636 @@
+"""The closed loop of the paper in one place: the follower law (eq. 11) and the leader law (eq. 12).
+
+Followers move as ``dx_i/dt = u_i`` (eq. 3) with (eq. 11)
+
+    u_i = u_a,i + u_b,i + u_c,i,
+
+* ``u_a = -k C(s) e`` (eq. 4, with the project's negative sign), ``e_i = sum_j a_ij (x_i - x_j) +
+  a_i0 (x_i - x_0)``, ``a_ij = 1`` iff ``|x_i - x_j| <= rho`` and ``a_i0 = 1`` iff
+  ``|x_i - x_0| <= rho``. ``C(s)`` is realised as ``(A, B, C, D)`` and every follower carries one
+  controller state per axis, ``z`` of shape ``(N, d, nc)``: ``dz/dt = A z + B e``,
+  ``y = C z + D e`` (layout: ``leadfollow.consensus.laws``);
+* ``u_b`` the inter-agent repulsion of eqs. (7) and (9), over the edges within ``rho``;
+* ``u_c`` the obstacle repulsion of eqs. (8) and (10).
+
+The leader moves as ``dx_0/dt = u_0`` with (eq. 12) ``u_0 = gamma (u_a,0 + u_c,0)``,
+``u_a,0 = leader_gain (target - x_0)`` towards its current waypoint: no ``C(s)``, no body (so no
+``u_b``, and the followers are not repelled by it), obstacle repulsion like every agent.
+
+Functions (pure, over ``(n_agents, dim)`` arrays, 2-D and 3-D alike; results are frozen
+dataclasses of arrays):
+
+* :func:`consensus_input` — eq. (4): ``u_a``, the controller-state derivative and ``e``;
+* :func:`follower_law` — eq. (11): the follower velocity and the controller-state derivative;
+* :func:`leader_law` — eq. (12): the leader velocity;
+* :func:`closed_loop` — both at once, with the graph of the current positions searched here
+  (KD-tree, cell list or a Verlet list): what ``leadfollow.sim.dynamics.rhs`` integrates.
+
+Backends: ``backend="numpy"`` runs the vectorised laws of ``leadfollow.consensus.laws``,
+``"numba"`` the fused compiled kernel ``leadfollow.consensus.kernels.closed_loop_into`` (one pass
+over the edges, a few over the agents), ``"auto"`` the compiled one from
+``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` agents on when numba is installed
+(:func:`leadfollow.consensus.backend.kernels_for`). Both compute the same terms with the same
+formulas (clamps, cut-off tests); their sums are accumulated in different orders, so they agree
+to rounding (~1e-15 relative), and each is deterministic (bitwise equal for equal inputs). With
+more than ``leadfollow.consensus.numerics.TREE_OBSTACLES`` obstacles the obstacle term stays on
+the NumPy KD-tree path on both backends.
+
+Examples
+--------
+>>> import numpy as np
+>>> from leadfollow.consensus.controller import Controller
+>>> p = ProtocolParams.from_controller(Controller([1.0], [1.0, 1.0]), k=1.0, rho=6.0, d_b=2.0,
+...                                    d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+>>> x = np.array([[3.0, 0.0], [0.0, 3.0]])
+>>> rate = closed_loop(np.zeros(2), x, np.zeros((2, 2, 1)), np.array([10.0, 0.0]), p)
+>>> rate.leader_velocity.tolist()  # 0.2 * 1.0 * (10 - 0)
+[2.0, 0.0]
+>>> rate.controller_rate[:, :, 0].tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
+[[6.0, -3.0], [-3.0, 6.0]]
+>>> leader_law(np.zeros(2), np.array([10.0, 0.0]), p).tolist()
+[2.0, 0.0]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+from leadfollow.consensus.backend import check_backend, kernels_for
+from leadfollow.consensus.checks import check_pairs, check_positions, check_vector
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.laws import (
+    controller_derivative,
+    controller_output,
+    obstacle_repulsion_sum,
+    pair_repulsion_sum,
+    pair_sum,
+)
+from leadfollow.consensus.neighbors import CandidatePairs
+from leadfollow.consensus.numerics import TREE_OBSTACLES, Backend, Measure, build_tree
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "ClosedLoopRate",
+    "ConsensusInput",
+    "FollowerRate",
+    "ProtocolParams",
+    "closed_loop",
+    "consensus_input",
+    "follower_law",
+    "leader_law",
+]
+
+Array = NDArray[np.float64]
+Index = NDArray[np.intp]
+
+
+def _scalar(name: str, v: object, *, unit: bool = False) -> float:
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConsensusInputError(name, v, "a number") from None
+    if not (np.isfinite(f) and f > 0):
+        raise ConsensusInputError(name, v, "a positive finite number")
+    if unit and not f < 1:
+        raise ConsensusInputError(name, v, "a number in (0, 1)")
+    return f
+
+
+def _matrix(name: str, v: ArrayLike, shape: tuple[int, int]) -> Array:
+    m = np.ascontiguousarray(np.asarray(v, dtype=np.float64))
+    if m.shape != shape or not np.all(np.isfinite(m)):
+        raise ConsensusInputError(name, m.shape, f"a finite array of shape {shape}")
+    return m
+
+
+@dataclass(frozen=True, eq=False)
+class ProtocolParams:
+    """Gains, radii, the realisation of ``C(s)`` and the obstacles of the protocol; validated.
+
+    Attributes
+    ----------
+    A, B, C, D : ndarray
+        State-space realisation of ``C(s)``: ``(nc, nc)``, ``(nc, 1)``, ``(1, nc)``, ``(1, 1)``
+        (``nc = 0``, a static gain ``C(s) = D``, is allowed).
+    k : float
+        Consensus gain (eq. 4; the follower input is ``-k C(s) e``).
+    rho : float
+        Communication radius (follower-follower and follower-leader).
+    d_b, d_c : float
+        Repulsion cut-offs between agents (eq. 9) and from obstacles (eq. 10).
+    mu_b, mu_c : float
+        Repulsion gains (eqs. 7, 8).
+    gamma : float
+        Leader speed factor in (0, 1), eq. (12).
+    leader_gain : float
+        Proportional gain of the leader towards its waypoint (``u_a,0``).
+    centers : ndarray, shape (M, d); radii : ndarray, shape (M,)
+        Obstacles (``M = 0`` allowed; ``centers`` is then stored as shape ``(0, 0)``).
+    measure : {"surface", "center"}
+        Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
+
+    Examples
+    --------
+    >>> p = ProtocolParams.from_controller(Controller([1.0], [0.01, 0.2, 1.0]), k=1.0, rho=6.0,
+    ...     d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+    >>> p.nc, p.dim
+    (2, None)
+    >>> ProtocolParams.from_controller(Controller([1.0], [1.0, 1.0]), k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=1.5, leader_gain=1.0)
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: gamma: got 1.5; expected a number in (0, 1)
+    """
+
+    A: Array
+    B: Array
+    C: Array
+    D: Array
+    k: float
+    rho: float
+    d_b: float
+    d_c: float
+    mu_b: float
+    mu_c: float
+    gamma: float
+    leader_gain: float
+    centers: Array = field(default_factory=lambda: np.empty((0, 0)))
+    radii: Array = field(default_factory=lambda: np.empty(0))
+    measure: Measure = "surface"
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.A, dtype=np.float64)
+        nc = a.shape[0] if a.ndim == 2 else -1
+        set_ = object.__setattr__
+        set_(self, "A", _matrix("A", self.A, (nc, nc) if nc >= 0 else (0, 0)))
+        set_(self, "B", _matrix("B", self.B, (nc, 1)))
+        set_(self, "C", _matrix("C", self.C, (1, nc)))
+        set_(self, "D", _matrix("D", self.D, (1, 1)))
+        for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
+            set_(self, name, _scalar(name, getattr(self, name)))
+        set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
+        c = np.asarray(self.centers, dtype=np.float64)
+        r = np.asarray(self.radii, dtype=np.float64)
+        if c.size == 0:
+            c, r = np.empty((0, 0)), np.empty(0)
+        elif c.ndim != 2 or c.shape[1] not in (2, 3):
+            raise ConsensusInputError("centers", c.shape, "an (M, 2) or (M, 3) array")
+        if r.shape != (c.shape[0],) or np.any(r < 0) or not np.all(np.isfinite(r)):
+            raise ConsensusInputError(
+                "radii", r.tolist(), f"{c.shape[0]} finite non-negative radii"
+            )
+        if not np.all(np.isfinite(c)):
+            raise ConsensusInputError("centers", "non-finite values", "finite coordinates")
+        set_(self, "centers", np.ascontiguousarray(c))
+        set_(self, "radii", np.ascontiguousarray(r))
+        if self.measure not in ("surface", "center"):
+            raise ConsensusInputError("measure", self.measure, "'surface' or 'center'")
+
+    @property
+    def nc(self) -> int:
+        """Order of the controller realisation."""
+        return self.A.shape[0]
+
+    @property
+    def dim(self) -> int | None:
+        """Dimension fixed by the obstacles, or ``None`` without obstacles."""
+        return self.centers.shape[1] if len(self.centers) else None
+
+    @classmethod
+    def from_controller(cls, controller: Controller, **gains: Any) -> ProtocolParams:
+        """Take ``(A, B, C, D)`` from a :class:`~leadfollow.consensus.controller.Controller`."""
+        return cls(A=controller.A, B=controller.B, C=controller.C, D=controller.D, **gains)
+
+
+@dataclass(frozen=True, eq=False)
+class ConsensusInput:
+    """Eq. (4) for every follower: ``u_a = -k y``, ``y = C z + D e``.
+
+    Attributes
+    ----------
+    u_a : ndarray, shape (N, d)
+    controller_rate : ndarray, shape (N, d, nc)
+        ``dz/dt = A z + B e``.
+    error : ndarray, shape (N, d)
+        The consensus error ``e`` that ``C(s)`` filters.
+    """
+
+    u_a: Array
+    controller_rate: Array
+    error: Array
+
+
+@dataclass(frozen=True, eq=False)
+class FollowerRate:
+    """Eq. (11) for every follower: the velocity ``u = u_a + u_b + u_c`` and ``dz/dt``.
+
+    Attributes
+    ----------
+    velocity : ndarray, shape (N, d)
+    controller_rate : ndarray, shape (N, d, nc)
+    """
+
+    velocity: Array
+    controller_rate: Array
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopRate:
+    """Time derivative of the whole closed loop: leader (eq. 12) and followers (eq. 11).
+
+    Attributes
+    ----------
+    leader_velocity : ndarray, shape (d,)
+    velocity : ndarray, shape (N, d)
+        Follower velocities.
+    controller_rate : ndarray, shape (N, d, nc)
+        Derivative of the followers' controller states.
+
+    Built by :func:`closed_loop`; pass one as ``out=`` to have the arrays filled in place (the
+    compiled backend writes straight into them when ``velocity.T`` and ``controller_rate.T``
+    are C-contiguous, as the blocks of ``leadfollow.sim.dynamics.State`` are).
+    """
+
+    leader_velocity: Array
+    velocity: Array
+    controller_rate: Array
+
+
+# -- shared pieces (no validation: every caller below validates once) ----------------------
+
+
+def _arrays(
+    x0: ArrayLike, x: ArrayLike, z: ArrayLike, p: ProtocolParams
+) -> tuple[Array, Array, Array]:
+    """``(x0 (d,), xt (d, N), zt (nc, d, N))`` checked against each other and ``p``."""
+    xa = check_positions(x)
+    n, d = xa.shape
+    xl = check_vector(x0, d, "x0")
+    za = np.asarray(z, dtype=np.float64)
+    if za.shape != (n, d, p.nc):
+        raise ConsensusInputError("z", za.shape, f"shape ({n}, {d}, {p.nc})")
+    if p.dim is not None and p.dim != d:
+        raise ConsensusInputError("centers", p.centers.shape, f"{d}-D obstacles for {d}-D agents")
+    return xl, np.ascontiguousarray(xa.T), np.ascontiguousarray(za.T)
+
+
+def _edge_vectors(xt: Array, i: Index, j: Index, rho2: float, masked: bool) -> tuple[Array, Array]:
+    """``x_i - x_j`` (axis-major ``(d, m)``) and ``|x_i - x_j|^2``; with ``masked`` the edges
+    beyond ``rho`` get a zero difference (``a_ij = 0``: no consensus term, no repulsion)."""
+    d = xt.shape[0]
+    diff = np.empty((d, len(i)))
+    tmp = np.empty(len(i))
+    for a in range(d):
+        np.take(xt[a], i, out=diff[a])
+        np.take(xt[a], j, out=tmp)
+        diff[a] -= tmp
+    dist2 = np.einsum("am,am->m", diff, diff)
+    if masked:
+        diff *= dist2 <= rho2
+    return diff, dist2
+
+
+def _consensus_numpy(
+    xt: Array, x0: Array, zt: Array, i: Index, j: Index, diff: Array, p: ProtocolParams
+) -> tuple[Array, Array, Array]:
+    """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``."""
+    n = xt.shape[1]
+    z = zt.T
+    e = pair_sum(i, j, diff.T, n)  # sum_j a_ij (x_i - x_j), an (N, d) view
+    lead = xt - x0[:, None]
+    pinned = np.einsum("an,an->n", lead, lead) <= p.rho * p.rho
+    lead *= pinned
+    e.T[...] += lead  # + a_i0 (x_i - x0)
+    ua = controller_output(z, e, p.C, p.D)
+    ua *= -p.k
+    return ua, controller_derivative(z, e, p.A, p.B), e
+
+
+def _obstacles(p: ProtocolParams) -> tuple[Array, Array, float, float, str]:
+    return (p.centers, p.radii, p.mu_c, p.d_c, p.measure)
+
+
+def _follower_numpy(
+    xt: Array,
+    x0: Array,
+    zt: Array,
+    i: Index,
+    j: Index,
+    masked: bool,
+    p: ProtocolParams,
+    tree: cKDTree | None,
+) -> tuple[Array, Array]:
+    """Eq. (11) on the NumPy backend: ``(u, dz/dt)``; ``tree`` (on the positions) is reused for
+    many obstacles."""
+    n = xt.shape[1]
+    diff, dist2 = _edge_vectors(xt, i, j, p.rho * p.rho, masked)
+    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p)
+    u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
+    m = len(p.centers)
+    if m and m <= TREE_OBSTACLES:  # eqs. (8), (10)
+        u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="dense")
+    elif m:
+        u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="tree", tree=tree)
+    return u, dz
+
+
+def _leader_numpy(x0: Array, target: Array, p: ProtocolParams, out: Array) -> Array:
+    """Eq. (12) on the NumPy backend, into ``out``."""
+    u0 = target - x0
+    u0 *= p.leader_gain  # u_a,0
+    if len(p.centers):  # + u_c,0
+        u0 += obstacle_repulsion_sum(x0[None, :], *_obstacles(p), method="dense")[0]
+    return np.multiply(u0, p.gamma, out=out)
+
+
+def _numba_into(
+    kern: ModuleType,
+    x0: Array,
+    xt: Array,
+    zt: Array,
+    i: Index,
+    j: Index,
+    target: Array,
+    p: ProtocolParams,
+    out: tuple[Array, Array, Array],
+) -> None:
+    """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks)."""
+    m = len(p.centers)
+    dense = m <= TREE_OBSTACLES
+    obst = _obstacles(p)
+    uc0 = None
+    if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
+        uc0 = obstacle_repulsion_sum(x0[None, :], *obst, method="dense")[0]
+    dx0, dxt, dzt = out
+    kern.closed_loop_into(
+        xt,
+        x0,
+        zt,
+        i,
+        j,
+        (p.A, p.B, p.C, p.D),
+        p.k,
+        p.rho,
+        p.mu_b,
+        p.d_b,
+        obst if dense else (np.empty((0, xt.shape[0])), np.empty(0), *obst[2:]),
+        (target, p.leader_gain, p.gamma, uc0),
+        (dxt, dzt, dx0),
+    )
+    if not dense:
+        dxt += obstacle_repulsion_sum(xt.T, *obst, method="tree").T
+
+
+def _blocks(d: int, n: int, nc: int) -> tuple[Array, Array, Array]:
+    """Fresh C-contiguous ``(d,)``, ``(d, N)``, ``(nc, d, N)`` output blocks."""
+    return np.empty(d), np.empty((d, n)), np.empty((nc, d, n))
+
+
+# -- the protocol ---------------------------------------------------------------------------
+
+
+def consensus_input(
+    x: ArrayLike,
+    x0: ArrayLike,
+    z: ArrayLike,
+    pairs: tuple[ArrayLike, ArrayLike],
+    params: ProtocolParams,
+) -> ConsensusInput:
+    """Eq. (4): ``u_a = -k C(s) e`` through the controller state, for every follower.
+
+    Parameters
+    ----------
+    x : array_like, shape (N, d)
+        Follower positions.
+    x0 : array_like, shape (d,)
+        Leader position.
+    z : array_like, shape (N, d, nc)
+        Controller states.
+    pairs : (i, j) index arrays
+        Candidate follower-follower edges; those longer than ``rho`` are ignored (``a_ij = 0``),
+        so a Verlet list or the exact radius graph give the same result.
+    params : ProtocolParams
+
+    Returns
+    -------
+    ConsensusInput
+
+    Examples
+    --------
+    >>> p = ProtocolParams.from_controller(Controller([2.0], [1.0]), k=0.5, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)  # static C(s) = 2
+    >>> r = consensus_input([[1.0, 0.0], [9.0, 0.0]], [0.0, 0.0], np.zeros((2, 2, 0)),
+    ...                     ([0], [1]), p)
+    >>> r.error.tolist(), (r.u_a + 0.0).tolist()  # 8 apart: no edge; one follower sees x0
+    ([[1.0, 0.0], [0.0, 0.0]], [[-1.0, 0.0], [0.0, 0.0]])
+    """
+    xl, xt, zt = _arrays(x0, x, z, params)
+    i, j = check_pairs(pairs, xt.shape[1])
+    diff, _ = _edge_vectors(xt, i, j, params.rho * params.rho, True)
+    ua, dz, e = _consensus_numpy(xt, xl, zt, i, j, diff, params)
+    return ConsensusInput(u_a=ua, controller_rate=dz, error=e)
+
+
+def follower_law(
+    x: ArrayLike,
+    x0: ArrayLike,
+    z: ArrayLike,
+    pairs: tuple[ArrayLike, ArrayLike],
+    params: ProtocolParams,
+    *,
+    backend: Backend = "auto",
+) -> FollowerRate:
+    """Eq. (11): the follower velocity ``u = u_a + u_b + u_c`` and the controller-state rate.
+
+    Parameters
+    ----------
+    x, x0, z, pairs, params
+        As :func:`consensus_input`; ``u_b`` (eqs. 7, 9) acts along the same edges within
+        ``rho`` when they are also within ``d_b``, ``u_c`` (eqs. 8, 10) from every obstacle
+        within ``d_c``.
+    backend : {"auto", "numpy", "numba"}
+        See the module docstring.
+
+    Returns
+    -------
+    FollowerRate
+
+    Examples
+    --------
+    >>> p = ProtocolParams.from_controller(Controller([1.0], [1.0]), k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=1.0, mu_c=1.0, gamma=0.2, leader_gain=1.0)
+    >>> x = np.array([[0.0, 1.0], [0.0, -1.0]])
+    >>> r = follower_law(x, [0.0, 0.0], np.zeros((2, 2, 0)), ([0], [1]), p)
+    >>> r.velocity[:, 1].tolist()  # -k e = -(2 + 1), -(-2 - 1); u_b = (1/2 - 1/2) / 2 = 0
+    [-3.0, 3.0]
+    """
+    backend = check_backend(backend)  # type: ignore[assignment]
+    xl, xt, zt = _arrays(x0, x, z, params)
+    n = xt.shape[1]
+    i, j = check_pairs(pairs, n)
+    kern = kernels_for(n, backend)
+    if kern is None:
+        u, dz = _follower_numpy(xt, xl, zt, i, j, True, params, None)
+        return FollowerRate(velocity=u, controller_rate=dz)
+    dx0, dxt, dzt = _blocks(xt.shape[0], n, params.nc)
+    _numba_into(kern, xl, xt, zt, i, j, xl, params, (dx0, dxt, dzt))
+    return FollowerRate(velocity=dxt.T, controller_rate=dzt.T)
+
+
+def leader_law(
+    x0: ArrayLike, target: ArrayLike, params: ProtocolParams, *, backend: Backend = "auto"
+) -> Array:
+    """Eq. (12): the leader velocity ``u_0 = gamma (leader_gain (target - x_0) + u_c,0)``.
+
+    The leader tracks its current waypoint with a static proportional law (``C(s)`` filters the
+    followers only); it is virtual (no body), so it has no ``u_b`` and repels no follower, and
+    it avoids obstacles like every agent (eqs. 8, 10).
+
+    Parameters
+    ----------
+    x0, target : array_like, shape (d,)
+        Leader position and its current waypoint.
+    params : ProtocolParams
+    backend : {"auto", "numpy", "numba"}
+        ``auto`` is NumPy (one agent).
+
+    Returns
+    -------
+    ndarray, shape (d,)
+
+    Examples
+    --------
+    >>> p = ProtocolParams.from_controller(Controller([1.0], [1.0, 1.0]), k=1.0, rho=6.0,
+    ...     d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=1.0, gamma=0.5, leader_gain=1.0,
+    ...     centers=[[0.0, -3.0]], radii=[2.0])
+    >>> leader_law([0.0, 0.0], [4.0, 0.0], p).tolist()  # clearance 1: u_c,0 = (1 - 1/2) along +y
+    [2.0, 0.25]
+    """
+    backend = check_backend(backend)  # type: ignore[assignment]
+    xl = np.asarray(x0, dtype=np.float64)
+    if xl.ndim != 1 or xl.shape[0] not in (2, 3):
+        raise ConsensusInputError("x0", xl.shape, "shape (2,) or (3,)")
+    d = xl.shape[0]
+    tg = check_vector(target, d, "target")
+    if params.dim is not None and params.dim != d:
+        raise ConsensusInputError("centers", params.centers.shape, f"{d}-D obstacles for {d}-D")
+    kern = kernels_for(1, backend)
+    if kern is None:
+        return _leader_numpy(xl, tg, params, np.empty(d))
+    dx0, dxt, dzt = _blocks(d, 0, params.nc)
+    empty = np.empty(0, dtype=np.intp)
+    _numba_into(kern, xl, dxt, dzt, empty, empty, tg, params, (dx0, dxt, dzt))
+    return dx0
+
+
+def closed_loop(
+    x0: ArrayLike,
+    x: ArrayLike,
+    z: ArrayLike,
+    target: ArrayLike,
+    params: ProtocolParams,
+    *,
+    neighbors: CandidatePairs | None = None,
+    backend: Backend = "auto",
+    out: ClosedLoopRate | None = None,
+) -> ClosedLoopRate:
+    """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
+
+    Parameters
+    ----------
+    x0 : array_like, shape (d,)
+        Leader position.
+    x : array_like, shape (N, d)
+        Follower positions (fastest when ``x.T`` is C-contiguous).
+    z : array_like, shape (N, d, nc)
+        Controller states (fastest when ``z.T`` is C-contiguous).
+    target : array_like, shape (d,)
+        The leader's current waypoint.
+    params : ProtocolParams
+    neighbors : CandidatePairs, optional
+        A Verlet list (``leadfollow.consensus.neighbors.refresh_candidates``) of reach at least
+        ``rho``. When it is still exact for ``x`` the edges are its candidates filtered by
+        distance (no tree); otherwise, or without it, the graph is searched afresh (KD-tree, or
+        cell list on the compiled backend). The edge set is the same either way: the graph is
+        always the one of the current positions.
+    backend : {"auto", "numpy", "numba"}
+        See the module docstring.
+    out : ClosedLoopRate, optional
+        Arrays to fill (shapes ``(d,)``, ``(N, d)``, ``(N, d, nc)``); returned.
+
+    Returns
+    -------
+    ClosedLoopRate
+
+    Notes
+    -----
+    NumPy cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the
+    5 ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles; no
+    Python loop over agents. With a fresh Verlet list the tree is skipped. Compiled cost per
+    call at N = 10^4 with a fresh Verlet list: about 0.5 ms of CPU, allocating only the output
+    and one ``(d, N)`` scratch array; without a fresh list a cell list (about 1.2 ms) replaces
+    the tree. Non-finite positions give a NaN derivative on the compiled backend, where the
+    NumPy backend raises the KD-tree's ``ValueError``.
+
+    Examples
+    --------
+    >>> p = ProtocolParams.from_controller(Controller([1.0], [1.0]), k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=1.0, mu_c=1.0, gamma=0.5, leader_gain=1.0)
+    >>> r = closed_loop([0.0, 0.0, 0.0], [[1.0, 0.0, 0.0]], np.zeros((1, 3, 0)),
+    ...                 [0.0, 0.0, 2.0], p)  # 3-D, one follower one unit from the leader
+    >>> (r.velocity + 0.0).tolist(), r.leader_velocity.tolist()
+    ([[-1.0, 0.0, 0.0]], [0.0, 0.0, 1.0])
+    """
+    backend = check_backend(backend)  # type: ignore[assignment]
+    xl, xt, zt = _arrays(x0, x, z, params)
+    d, n = xt.shape
+    tg = check_vector(target, d, "target")
+    if out is None:
+        dx0, dxt, dzt = _blocks(d, n, params.nc)
+        result = ClosedLoopRate(leader_velocity=dx0, velocity=dxt.T, controller_rate=dzt.T)
+    else:
+        shapes = (out.leader_velocity.shape, out.velocity.shape, out.controller_rate.shape)
+        if shapes != ((d,), (n, d), (n, d, params.nc)):
+            raise ConsensusInputError("out", shapes, f"shapes ({d},), ({n}, {d}), ({n}, {d}, nc)")
+        result = out
+        dx0, dxt, dzt = out.leader_velocity, out.velocity.T, out.controller_rate.T
+    x_now = xt.T
+    exact = neighbors is not None and neighbors.exact_for(x_now, params.rho)
+    kern = kernels_for(n, backend)
+    if kern is not None:
+        if exact:
+            i, j = neighbors.i, neighbors.j  # type: ignore[union-attr]
+        elif not np.isfinite(xt).all():
+            for block in (dx0, dxt, dzt):  # a blown-up stage: the integrator reports it
+                block.fill(np.nan)
+            return result
+        else:
+            i, j = kern.cell_pairs_t(xt, params.rho)
+        contiguous = all(b.flags.c_contiguous for b in (dx0, dxt, dzt))
+        blocks = (dx0, dxt, dzt) if contiguous else _blocks(d, n, params.nc)
+        _numba_into(kern, xl, xt, zt, i, j, tg, params, blocks)
+        if not contiguous:
+            dx0[...], dxt[...], dzt[...] = blocks
+        return result
+    # the graph of the current positions: edges (i, j), i < j, within rho. With an exact
+    # Verlet list the candidates are used as they are and the edges beyond rho are masked out
+    # (their difference vector is zeroed), which is cheaper than compacting them.
+    tree = None
+    if exact:
+        i, j = neighbors.i, neighbors.j  # type: ignore[union-attr]
+    elif n >= 2:
+        tree = build_tree(x_now)
+        ij = tree.query_pairs(params.rho, output_type="ndarray").T
+        i, j = np.ascontiguousarray(ij[0]), np.ascontiguousarray(ij[1])
+    else:
+        i = j = np.empty(0, dtype=np.intp)
+    u, dz = _follower_numpy(xt, xl, zt, i, j, exact, params, tree)
+    dxt[...] = u.T
+    dzt[...] = dz.T
+    _leader_numpy(xl, tg, params, dx0)
+    return result
