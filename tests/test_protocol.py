@@ -1,0 +1,300 @@
+"""The closed loop (consensus.protocol): backends agree, composition of the laws, leader law,
+symmetries (antisymmetric repulsion, permutation, translation, rotation), 2-D and 3-D."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.laws import obstacle_repulsion, pairwise_repulsion
+from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs
+from leadfollow.consensus.numerics import TREE_OBSTACLES
+from leadfollow.consensus.protocol import (
+    ClosedLoopRate,
+    ProtocolParams,
+    closed_loop,
+    consensus_input,
+    follower_law,
+    leader_law,
+)
+from leadfollow.sim.dynamics import Params
+
+# one worker compiles (or loads) the kernels for these tests and test_kernels.py
+pytestmark = pytest.mark.xdist_group("numba")
+
+GAINS = dict(k=0.7, rho=4.0, d_b=2.0, d_c=1.5, mu_b=5.0, mu_c=4.0, gamma=0.3, leader_gain=1.2)
+CONTROLLERS = [((1.0,), (1.0, 1.0)), ((1.0,), (0.01, 0.2, 1.0)), ((2.0,), (1.0,))]  # nc 1, 2, 0
+
+
+def make(d: int, m: int, ctrl: int, measure: str, rng: np.random.Generator, **kw) -> ProtocolParams:
+    opts = {**GAINS, "measure": measure, **kw}
+    if m:
+        opts.update(centers=rng.uniform(0, 10, (m, d)), radii=rng.uniform(0.2, 1.0, m))
+    return ProtocolParams.from_controller(Controller(*CONTROLLERS[ctrl]), **opts)
+
+
+def scene(d: int, n: int, p: ProtocolParams, rng: np.random.Generator):
+    x = rng.uniform(0, 10, (n, d))
+    if n >= 3:
+        x[1] = x[0] + 1e-4  # nearly coincident followers: clamped repulsion
+    if len(p.centers) and n >= 3:
+        x[2] = p.centers[0]  # at an obstacle's centre
+    x0 = rng.uniform(0, 10, d)
+    z = rng.normal(size=(n, d, p.nc))
+    return x0, x, z, rng.uniform(0, 10, d)
+
+
+def close(got: np.ndarray, ref: np.ndarray, rel: float = 1e-12) -> None:
+    """Equal to ``rel`` relative to the largest magnitude (sums of large repulsions cancel)."""
+    scale = max(1.0, float(np.max(np.abs(ref), initial=0.0)))
+    np.testing.assert_allclose(got, ref, rtol=rel, atol=rel * scale)
+
+
+def rotation(d: int, rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(d, d)))
+    return q * np.sign(np.diag(r))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    d=st.sampled_from([2, 3]),
+    n=st.integers(0, 50),
+    m=st.sampled_from([0, 3, TREE_OBSTACLES + 4]),
+    ctrl=st.sampled_from([0, 1, 2]),
+    measure=st.sampled_from(["surface", "center"]),
+)
+def test_numpy_and_numba_backends_agree(seed, d, n, m, ctrl, measure):
+    rng = np.random.default_rng(seed)
+    p = make(d, m, ctrl, measure, rng)
+    x0, x, z, target = scene(d, n, p, rng)
+    ref = closed_loop(x0, x, z, target, p, backend="numpy")
+    cand = candidate_pairs(x, p.rho, 0.5) if n else None
+    for nb in (None, cand):
+        got = closed_loop(x0, x, z, target, p, neighbors=nb, backend="numba")
+        close(got.leader_velocity, ref.leader_velocity)
+        close(got.velocity, ref.velocity)
+        close(got.controller_rate, ref.controller_rate)
+    pairs = radius_pairs(x, p.rho + 1.0) if n else ([], [])  # a superset: filtered by rho
+    fn = follower_law(x, x0, z, pairs, p, backend="numpy")
+    fc = follower_law(x, x0, z, pairs, p, backend="numba")
+    close(fn.velocity, ref.velocity)
+    close(fc.velocity, fn.velocity)
+    close(fc.controller_rate, fn.controller_rate)
+    close(leader_law(x0, target, p, backend="numba"), leader_law(x0, target, p, backend="numpy"))
+    again = closed_loop(x0, x.copy(), z.copy(), target, p, backend="numba")
+    assert np.array_equal(
+        again.velocity, closed_loop(x0, x, z, target, p, backend="numba").velocity
+    )
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    d=st.sampled_from([2, 3]),
+    n=st.integers(2, 30),
+    ctrl=st.sampled_from([0, 1, 2]),
+)
+def test_follower_law_is_the_sum_of_the_three_terms(seed, d, n, ctrl):
+    """Eq. (11) = eq. (4) + eqs. (7, 9) + eqs. (8, 10), each from its own function."""
+    rng = np.random.default_rng(seed)
+    p = make(d, 4, ctrl, "surface", rng)
+    x0, x, z, target = scene(d, n, p, rng)
+    pairs = radius_pairs(x, p.rho)
+    ua = consensus_input(x, x0, z, pairs, p)
+    ub = pairwise_repulsion(x, pairs, p.mu_b, p.d_b)
+    uc = obstacle_repulsion(x, p.centers, p.radii, p.mu_c, p.d_c, p.measure)
+    law = follower_law(x, x0, z, pairs, p, backend="numpy")
+    close(law.velocity, ua.u_a + ub + uc)
+    np.testing.assert_array_equal(law.controller_rate, ua.controller_rate)
+    loop = closed_loop(x0, x, z, target, p, backend="numpy")
+    close(loop.velocity, law.velocity)
+    np.testing.assert_array_equal(loop.leader_velocity, leader_law(x0, target, p))
+
+
+def test_consensus_input_through_the_controller_state():
+    """u_a = -k (C z + D e), dz/dt = A z + B e, with e the grounded-Laplacian error."""
+    rng = np.random.default_rng(2)
+    p = make(3, 0, 1, "surface", rng)
+    x = rng.uniform(0, 4, (6, 3))
+    x0 = np.full(3, 2.0)
+    z = rng.normal(size=(6, 3, p.nc))
+    pairs = radius_pairs(x, p.rho)
+    r = consensus_input(x, x0, z, pairs, p)
+    adj = np.zeros((6, 6))
+    adj[pairs.i, pairs.j] = adj[pairs.j, pairs.i] = 1.0
+    lead = np.linalg.norm(x - x0, axis=1) <= p.rho
+    h = np.diag(adj.sum(1) + lead) - adj
+    np.testing.assert_allclose(r.error, h @ (x - x0), atol=1e-12)
+    y = np.einsum("r,ndr->nd", p.C[0], z) + p.D[0, 0] * r.error
+    np.testing.assert_allclose(r.u_a, -p.k * y, atol=1e-12)
+    dz = np.einsum("qr,ndr->ndq", p.A, z) + r.error[:, :, None] * p.B[:, 0]
+    np.testing.assert_allclose(r.controller_rate, dz, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("d", [2, 3])
+def test_repulsion_is_antisymmetric_and_the_free_group_conserves_momentum(backend, d):
+    """Without leader links and obstacles, u_a and u_b sum to zero over the pairs."""
+    rng = np.random.default_rng(d)
+    p = make(d, 0, 2, "surface", rng)  # static C(s) = 2
+    x = rng.uniform(0, 6, (25, d))
+    x[3] = x[4] + 0.3  # inside d_b: strong repulsion
+    far = np.full(d, 1e3)  # the leader sees nobody
+    z = np.zeros((25, d, 0))
+    u = closed_loop(far, x, z, far, p, backend=backend).velocity
+    close(u.sum(axis=0), np.zeros(d), rel=1e-12 * np.abs(u).max())
+    two = closed_loop(far, x[3:5], z[:2], far, p, backend=backend).velocity
+    close(two[0], -two[1])
+    assert np.dot(two[0], x[3] - x[4]) > 0  # pushed apart along the line between them
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("d", [2, 3])
+def test_permutation_translation_and_rotation_equivariance(backend, d):
+    rng = np.random.default_rng(10 + d)
+    p = make(d, 3, 1, "surface", rng)
+    x0, x, z, target = scene(d, 20, p, rng)
+    x[2] += 0.05  # not at the centre, where the push is along axis 0 (not rotation-invariant)
+    ref = closed_loop(x0, x, z, target, p, backend=backend)
+    perm = rng.permutation(20)
+    got = closed_loop(x0, x[perm], z[perm], target, p, backend=backend)
+    close(got.velocity, ref.velocity[perm])
+    close(got.controller_rate, ref.controller_rate[perm])
+    shift = rng.uniform(-5, 5, d)
+    rot = rotation(d, rng)
+    moved = ProtocolParams.from_controller(
+        Controller(*CONTROLLERS[1]),
+        **GAINS,
+        centers=p.centers @ rot.T + shift,
+        radii=p.radii,
+    )
+    zr = np.einsum("ab,nbr->nar", rot, z)  # the controller states rotate with their axes
+    got = closed_loop(
+        rot @ x0 + shift, x @ rot.T + shift, zr, rot @ target + shift, moved, backend=backend
+    )
+    close(got.velocity, ref.velocity @ rot.T, rel=1e-9)
+    close(got.leader_velocity, rot @ ref.leader_velocity, rel=1e-9)
+    close(got.controller_rate, np.einsum("ab,nbr->nar", rot, ref.controller_rate), rel=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_leader_law(backend):
+    rng = np.random.default_rng(0)
+    free = make(2, 0, 0, "surface", rng, gamma=0.2, leader_gain=1.5)
+    u = leader_law([0.0, 0.0], [10.0, 5.0], free, backend=backend)
+    np.testing.assert_allclose(u, 0.2 * 1.5 * np.array([10.0, 5.0]))
+    c, r = np.array([[0.0, -4.0]]), np.array([3.0])
+    p = make(2, 0, 0, "surface", rng, gamma=0.2, leader_gain=1.0, mu_c=80.0, d_c=2.0, centers=c,
+             radii=r)  # fmt: skip
+    u2 = leader_law([0.0, 0.0], [10.0, 0.0], p, backend=backend)
+    uc = obstacle_repulsion([[0.0, 0.0]], c, r, 80.0, 2.0)[0]
+    close(u2, 0.2 * (np.array([10.0, 0.0]) + uc))
+    assert u2[1] > 0  # pushed away from the obstacle below
+    p3 = make(3, 0, 0, "surface", rng, gamma=0.5, leader_gain=1.0)
+    close(leader_law([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], p3, backend=backend), [0.0, 0.0, 0.5])
+
+
+def test_the_leader_ignores_the_followers_and_scales_with_gamma():
+    """No C(s), no u_b: the leader's velocity depends on x0, the target and the obstacles only."""
+    rng = np.random.default_rng(5)
+    p = make(2, 3, 1, "surface", rng)
+    x0, x, z, target = scene(2, 12, p, rng)
+    a = closed_loop(x0, x, z, target, p).leader_velocity
+    b = closed_loop(x0, x + 0.5, -z, target, p).leader_velocity
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, leader_law(x0, target, p))
+    half = make(2, 0, 1, "surface", rng, gamma=GAINS["gamma"] / 2)
+    full = make(2, 0, 1, "surface", rng)
+    close(leader_law(x0, target, half), leader_law(x0, target, full) / 2)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_out_is_filled_in_place(backend):
+    rng = np.random.default_rng(1)
+    p = make(3, 2, 1, "surface", rng)
+    x0, x, z, target = scene(3, 9, p, rng)
+    ref = closed_loop(x0, x, z, target, p, backend=backend)
+    blocks = (np.empty(3), np.empty((3, 9)), np.empty((p.nc, 3, 9)))
+    for out in (
+        ClosedLoopRate(blocks[0], blocks[1].T, blocks[2].T),  # axis-major, as sim's State
+        ClosedLoopRate(np.empty(3), np.empty((9, 3)), np.empty((9, 3, p.nc))),  # row-major
+    ):
+        got = closed_loop(x0, x, z, target, p, backend=backend, out=out)
+        assert got is out
+        np.testing.assert_array_equal(out.velocity, ref.velocity)
+        np.testing.assert_array_equal(out.controller_rate, ref.controller_rate)
+        np.testing.assert_array_equal(out.leader_velocity, ref.leader_velocity)
+
+
+def test_inputs_are_not_modified_and_non_finite_positions_give_nan_on_numba():
+    rng = np.random.default_rng(8)
+    p = make(2, 3, 1, "surface", rng)
+    x0, x, z, target = scene(2, 10, p, rng)
+    saved = [a.copy() for a in (x0, x, z, target)]
+    closed_loop(x0, x, z, target, p, backend="numpy")
+    closed_loop(x0, x, z, target, p, backend="numba")
+    for a, b in zip(saved, (x0, x, z, target), strict=True):
+        np.testing.assert_array_equal(a, b)
+    x[4, 1] = np.nan
+    r = closed_loop(x0, x, z, target, p, backend="numba")
+    assert np.isnan(r.velocity).all() and np.isnan(r.leader_velocity).all()
+
+
+def test_sim_params_carry_the_same_protocol_params():
+    sp = Params.from_transfer_function(
+        [1.0], [0.01, 0.2, 1.0], **GAINS, centers=[[1.0, 2.0]], radii=[0.5], measure="center"
+    )
+    pp = sp.protocol
+    assert pp is sp.protocol  # built once
+    for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "gamma", "leader_gain", "measure"):
+        assert getattr(pp, name) == getattr(sp, name)
+    for name in ("A", "B", "C", "D", "centers", "radii"):
+        np.testing.assert_array_equal(getattr(pp, name), getattr(sp, name))
+
+
+RNG = np.random.default_rng(0)
+P2 = make(2, 2, 1, "surface", RNG)
+X = np.zeros((3, 2))
+Z = np.zeros((3, 2, 2))
+OK = dict(GAINS, A=[[-1.0]], B=[[1.0]], C=[[1.0]], D=[[0.0]])
+BAD = [
+    (lambda: closed_loop([0.0, 0.0], X, np.zeros((3, 2, 1)), [1, 1], P2), "z: got (3, 2, 1)"),
+    (lambda: closed_loop([0.0], X, Z, [1, 1], P2), "x0: got (1,)"),
+    (lambda: closed_loop([0.0, 0.0], X, Z, [1, 1, 1], P2), "target: got (3,)"),
+    (lambda: closed_loop([0.0, 0.0], np.zeros(3), Z, [1, 1], P2), "x: got (3,)"),
+    (
+        lambda: closed_loop(np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3, 2)), np.zeros(3), P2),
+        "3-D",
+    ),
+    (lambda: closed_loop([0.0, 0.0], X, Z, [1, 1], P2, backend="gpu"), "backend: got 'gpu'"),
+    (
+        lambda: closed_loop(
+            [0.0, 0.0], X, Z, [1, 1], P2, out=ClosedLoopRate(np.empty(2), X, np.empty((3, 2, 1)))
+        ),
+        "out: got",
+    ),
+    (lambda: follower_law(X, [0.0, 0.0], Z, ([0], [3]), P2), "[0, 3)"),
+    (lambda: follower_law(X, [0.0, 0.0], Z, ([0, 1], [2]), P2), "aligned"),
+    (lambda: leader_law([0.0], [1.0], P2), "x0: got (1,)"),
+    (lambda: leader_law([0.0, 0.0], [1.0], P2), "target: got (1,)"),
+    (lambda: leader_law([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], P2), "centers"),
+    (lambda: ProtocolParams(**{**OK, "gamma": 1.5}), "gamma: got 1.5; expected a number in (0, 1)"),
+    (lambda: ProtocolParams(**{**OK, "k": -1.0}), "k: got -1.0; expected a positive finite"),
+    (lambda: ProtocolParams(**{**OK, "rho": "far"}), "rho: got 'far'; expected a number"),
+    (lambda: ProtocolParams(**{**OK, "B": [[1.0], [1.0]]}), "B: got (2, 1)"),
+    (lambda: ProtocolParams(**OK, centers=np.zeros((1, 4)), radii=[1.0]), "centers: got (1, 4)"),
+    (lambda: ProtocolParams(**OK, centers=[[0.0, 0.0]], radii=[-1.0]), "radii: got [-1.0]"),
+    (lambda: ProtocolParams(**OK, centers=[[np.nan, 0.0]], radii=[1.0]), "finite coordinates"),
+    (lambda: ProtocolParams(**OK, measure="edge"), "measure: got 'edge'"),
+]
+
+
+@pytest.mark.parametrize(("call", "message"), BAD)
+def test_bad_input(call, message):
+    with pytest.raises(ConsensusInputError) as info:
+        call()
+    assert message in str(info.value)
