@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
+
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from leadfollow.consensus import polynomials as P
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.sni import hurwitz_test, is_hurwitz, sni_test
@@ -215,3 +219,51 @@ def test_bad_input(args: tuple[object, object], error: type[Exception], message:
     with pytest.raises(error) as info:
         sni_test(*args)  # type: ignore[arg-type]
     assert message in str(info.value)
+
+
+# -- the exact polynomial toolkit (leadfollow.consensus.polynomials) ------------------------
+poly_st = st.lists(st.integers(-6, 6), min_size=1, max_size=6).map(
+    lambda cs: P.trim([Fraction(c) for c in cs])
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(p=poly_st, q=poly_st.filter(bool), x=st.fractions(-5, 5, max_denominator=7))
+def test_polynomial_arithmetic_is_exact(p, q, x):
+    quo, rem = P.poly_divmod(p, q)
+    assert P.poly_add(P.poly_mul(q, quo), rem) == p  # p = q quo + rem exactly
+    assert len(rem) < len(q)
+    assert P.evaluate(P.poly_mul(p, q), x) == P.evaluate(p, x) * P.evaluate(q, x)
+    assert P.evaluate(P.poly_sub(p, q), x) == P.evaluate(p, x) - P.evaluate(q, x)
+    g = P.poly_gcd(p, q)
+    assert g[-1] == 1  # monic
+    assert not P.poly_divmod(p, g)[1] and not P.poly_divmod(q, g)[1]  # divides both
+    assert P.to_high_float(P.from_high(P.to_high_float(p))) == P.to_high_float(p)
+    assert P.evaluate(P.negate_argument(p), x) == P.evaluate(p, -x)
+
+
+@settings(max_examples=80, deadline=None)
+@given(roots=st.lists(st.integers(-4, 4), min_size=1, max_size=5), lead=st.sampled_from([1, -2]))
+def test_sturm_counts_and_isolates_the_distinct_real_roots(roots, lead):
+    p = [Fraction(lead)]
+    for r in roots:
+        p = P.poly_mul(p, [Fraction(-r), Fraction(1)])  # (s - r)
+    distinct = sorted(set(roots))
+    lo, hi = Fraction(-9, 2), Fraction(9, 2)
+    assert P.count_roots(p, lo, hi) == len(distinct)
+    assert P.count_roots(p, Fraction(1, 2), math.inf) == sum(r > 0 for r in distinct)
+    sf = P.square_free(p)
+    assert len(sf) - 1 == len(distinct)
+    ivs = P.isolate_roots(sf, lo, hi)
+    assert [a < r < b for (a, b), r in zip(ivs, distinct, strict=True)] == [True] * len(distinct)
+    pos = [float(P.midpoint(iv)) for iv in P.positive_roots(p)]
+    np.testing.assert_allclose(pos, [r for r in distinct if r > 0], rtol=1e-15)
+
+
+@settings(max_examples=80, deadline=None)
+@given(cs=st.lists(st.integers(-5, 5), min_size=2, max_size=6).filter(lambda c: c[0] != 0))
+def test_routh_hurwitz_agrees_with_numpy_roots(cs):
+    roots = np.roots(cs)
+    margin = np.max(roots.real)
+    assume(abs(margin) >= 1e-6)  # on or near the axis: float roots cannot decide
+    assert P.routh_hurwitz(P.from_high(cs)) == (margin < 0)
