@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import functools
 from types import ModuleType
+from typing import cast
 
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.numerics import COMPILED_MIN_AGENTS
+from leadfollow.consensus.numerics import COMPILED_MIN_AGENTS, Backend
 
 __all__ = ["check_backend", "compiled_kernels", "kernels_for"]
 
@@ -43,7 +44,7 @@ def compiled_kernels() -> ModuleType | None:
     return kernels
 
 
-def check_backend(backend: object) -> str:
+def check_backend(backend: object) -> Backend:
     """``backend`` if it is ``"auto"``, ``"numpy"`` or ``"numba"``, else ``ConsensusInputError``.
 
     Examples
@@ -57,7 +58,7 @@ def check_backend(backend: object) -> str:
     """  # noqa: E501
     if backend not in _BACKENDS:
         raise ConsensusInputError("backend", backend, "'auto', 'numpy' or 'numba'")
-    return str(backend)
+    return cast(Backend, backend)
 
 
 def kernels_for(n: int, backend: str = "auto") -> ModuleType | None:

@@ -324,26 +324,34 @@ def _follower_numpy(
     masked: bool,
     p: ProtocolParams,
     tree: cKDTree | None,
+    uc: Array | None = None,
 ) -> tuple[Array, Array]:
-    """Eq. (11) on the NumPy backend: ``(u, dz/dt)``; ``tree`` (on the positions) is reused for
-    many obstacles."""
+    """Eq. (11) on the NumPy backend: ``(u, dz/dt)``. ``uc`` is the obstacle term when the
+    caller computed it (for the leader too, in one pass); ``tree`` (on the positions) is reused
+    for many obstacles."""
     n = xt.shape[1]
     diff, dist2 = _edge_vectors(xt, i, j, p.rho * p.rho, masked)
     u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p)
     u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
     m = len(p.centers)
-    if m and m <= TREE_OBSTACLES:  # eqs. (8), (10)
+    if uc is not None:
+        u += uc
+    elif m and m <= TREE_OBSTACLES:  # eqs. (8), (10)
         u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="dense")
     elif m:
         u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="tree", tree=tree)
     return u, dz
 
 
-def _leader_numpy(x0: Array, target: Array, p: ProtocolParams, out: Array) -> Array:
-    """Eq. (12) on the NumPy backend, into ``out``."""
+def _leader_numpy(
+    x0: Array, target: Array, p: ProtocolParams, out: Array, uc0: Array | None = None
+) -> Array:
+    """Eq. (12) on the NumPy backend, into ``out``; ``uc0`` as ``uc`` of :func:`_follower_numpy`."""
     u0 = target - x0
     u0 *= p.leader_gain  # u_a,0
-    if len(p.centers):  # + u_c,0
+    if uc0 is not None:
+        u0 += uc0
+    elif len(p.centers):  # + u_c,0
         u0 += obstacle_repulsion_sum(x0[None, :], *_obstacles(p), method="dense")[0]
     return np.multiply(u0, p.gamma, out=out)
 
@@ -469,7 +477,7 @@ def follower_law(
     >>> r.velocity[:, 1].tolist()  # -k e = -(2 + 1), -(-2 - 1); u_b = (1/2 - 1/2) / 2 = 0
     [-3.0, 3.0]
     """
-    backend = check_backend(backend)  # type: ignore[assignment]
+    backend = check_backend(backend)
     xl, xt, zt = _arrays(x0, x, z, params)
     n = xt.shape[1]
     i, j = check_pairs(pairs, n)
@@ -511,7 +519,7 @@ def leader_law(
     >>> leader_law([0.0, 0.0], [4.0, 0.0], p).tolist()  # clearance 1: u_c,0 = (1 - 1/2) along +y
     [2.0, 0.25]
     """
-    backend = check_backend(backend)  # type: ignore[assignment]
+    backend = check_backend(backend)
     xl = np.asarray(x0, dtype=np.float64)
     if xl.ndim != 1 or xl.shape[0] not in (2, 3):
         raise ConsensusInputError("x0", xl.shape, "shape (2,) or (3,)")
@@ -586,7 +594,7 @@ def closed_loop(
     >>> (r.velocity + 0.0).tolist(), r.leader_velocity.tolist()
     ([[-1.0, 0.0, 0.0]], [0.0, 0.0, 1.0])
     """
-    backend = check_backend(backend)  # type: ignore[assignment]
+    backend = check_backend(backend)
     xl, xt, zt = _arrays(x0, x, z, params)
     d, n = xt.shape
     tg = check_vector(target, d, "target")
@@ -629,8 +637,16 @@ def closed_loop(
         i, j = np.ascontiguousarray(ij[0]), np.ascontiguousarray(ij[1])
     else:
         i = j = np.empty(0, dtype=np.intp)
-    u, dz = _follower_numpy(xt, xl, zt, i, j, exact, params, tree)
+    uc = uc0 = None
+    m = len(params.centers)
+    if m and m <= TREE_OBSTACLES:  # the same obstacle term for every agent: one dense pass
+        both = np.empty((d, n + 1))
+        both[:, :n] = xt
+        both[:, n] = xl
+        uc_all = obstacle_repulsion_sum(both.T, *_obstacles(params), method="dense")
+        uc, uc0 = uc_all[:n], uc_all[n]
+    u, dz = _follower_numpy(xt, xl, zt, i, j, exact, params, tree, uc)
     dxt[...] = u.T
     dzt[...] = dz.T
-    _leader_numpy(xl, tg, params, dx0)
+    _leader_numpy(xl, tg, params, dx0, uc0)
     return result
