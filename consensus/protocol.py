@@ -42,7 +42,7 @@ Examples
 >>> p = ProtocolParams.from_controller(Controller([1.0], [1.0, 1.0]), k=1.0, rho=6.0, d_b=2.0,
 ...                                    d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
 >>> x = np.array([[3.0, 0.0], [0.0, 3.0]])
->>> rate = closed_loop(np.zeros(2), x, np.zeros((2, 2, 1)), np.array([10.0, 0.0]), p)
+>>> rate = closed_loop(x, np.zeros(2), np.zeros((2, 2, 1)), np.array([10.0, 0.0]), p)
 >>> rate.leader_velocity.tolist()  # 0.2 * 1.0 * (10 - 0)
 [2.0, 0.0]
 >>> rate.controller_rate[:, :, 0].tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
@@ -265,7 +265,7 @@ class ClosedLoopRate:
 
 
 def _arrays(
-    x0: ArrayLike, x: ArrayLike, z: ArrayLike, p: ProtocolParams
+    x: ArrayLike, x0: ArrayLike, z: ArrayLike, p: ProtocolParams
 ) -> tuple[Array, Array, Array]:
     """``(x0 (d,), xt (d, N), zt (nc, d, N))`` checked against each other and ``p``."""
     xa = check_positions(x)
@@ -437,7 +437,7 @@ def consensus_input(
     >>> r.error.tolist(), (r.u_a + 0.0).tolist()  # 8 apart: no edge; one follower sees x0
     ([[1.0, 0.0], [0.0, 0.0]], [[-1.0, 0.0], [0.0, 0.0]])
     """
-    xl, xt, zt = _arrays(x0, x, z, params)
+    xl, xt, zt = _arrays(x, x0, z, params)
     i, j = check_pairs(pairs, xt.shape[1])
     diff, _ = _edge_vectors(xt, i, j, params.rho * params.rho, True)
     ua, dz, e = _consensus_numpy(xt, xl, zt, i, j, diff, params)
@@ -478,7 +478,7 @@ def follower_law(
     [-3.0, 3.0]
     """
     backend = check_backend(backend)
-    xl, xt, zt = _arrays(x0, x, z, params)
+    xl, xt, zt = _arrays(x, x0, z, params)
     n = xt.shape[1]
     i, j = check_pairs(pairs, n)
     kern = kernels_for(n, backend)
@@ -537,8 +537,8 @@ def leader_law(
 
 
 def closed_loop(
-    x0: ArrayLike,
     x: ArrayLike,
+    x0: ArrayLike,
     z: ArrayLike,
     target: ArrayLike,
     params: ProtocolParams,
@@ -551,10 +551,10 @@ def closed_loop(
 
     Parameters
     ----------
-    x0 : array_like, shape (d,)
-        Leader position.
     x : array_like, shape (N, d)
         Follower positions (fastest when ``x.T`` is C-contiguous).
+    x0 : array_like, shape (d,)
+        Leader position.
     z : array_like, shape (N, d, nc)
         Controller states (fastest when ``z.T`` is C-contiguous).
     target : array_like, shape (d,)
@@ -589,13 +589,13 @@ def closed_loop(
     --------
     >>> p = ProtocolParams.from_controller(Controller([1.0], [1.0]), k=1.0, rho=6.0, d_b=2.0,
     ...     d_c=2.0, mu_b=1.0, mu_c=1.0, gamma=0.5, leader_gain=1.0)
-    >>> r = closed_loop([0.0, 0.0, 0.0], [[1.0, 0.0, 0.0]], np.zeros((1, 3, 0)),
+    >>> r = closed_loop([[1.0, 0.0, 0.0]], [0.0, 0.0, 0.0], np.zeros((1, 3, 0)),
     ...                 [0.0, 0.0, 2.0], p)  # 3-D, one follower one unit from the leader
     >>> (r.velocity + 0.0).tolist(), r.leader_velocity.tolist()
     ([[-1.0, 0.0, 0.0]], [0.0, 0.0, 1.0])
     """
     backend = check_backend(backend)
-    xl, xt, zt = _arrays(x0, x, z, params)
+    xl, xt, zt = _arrays(x, x0, z, params)
     d, n = xt.shape
     tg = check_vector(target, d, "target")
     if out is None:

@@ -351,8 +351,8 @@ def rhs(
         raise ScenarioError("backend", backend, "'auto', 'numpy' or 'numba'")
     out = State(np.empty(state.size), n, d, nc)
     closed_loop(
-        state.x0,
         state.x,
+        state.x0,
         state.z,
         np.asarray(target, dtype=np.float64),
         params.protocol,

@@ -71,10 +71,10 @@ def test_numpy_and_numba_backends_agree(seed, d, n, m, ctrl, measure):
     rng = np.random.default_rng(seed)
     p = make(d, m, ctrl, measure, rng)
     x0, x, z, target = scene(d, n, p, rng)
-    ref = closed_loop(x0, x, z, target, p, backend="numpy")
+    ref = closed_loop(x, x0, z, target, p, backend="numpy")
     cand = candidate_pairs(x, p.rho, 0.5) if n else None
     for nb in (None, cand):
-        got = closed_loop(x0, x, z, target, p, neighbors=nb, backend="numba")
+        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba")
         close(got.leader_velocity, ref.leader_velocity)
         close(got.velocity, ref.velocity)
         close(got.controller_rate, ref.controller_rate)
@@ -85,9 +85,9 @@ def test_numpy_and_numba_backends_agree(seed, d, n, m, ctrl, measure):
     close(fc.velocity, fn.velocity)
     close(fc.controller_rate, fn.controller_rate)
     close(leader_law(x0, target, p, backend="numba"), leader_law(x0, target, p, backend="numpy"))
-    again = closed_loop(x0, x.copy(), z.copy(), target, p, backend="numba")
+    again = closed_loop(x.copy(), x0, z.copy(), target, p, backend="numba")
     assert np.array_equal(
-        again.velocity, closed_loop(x0, x, z, target, p, backend="numba").velocity
+        again.velocity, closed_loop(x, x0, z, target, p, backend="numba").velocity
     )
 
 
@@ -110,7 +110,7 @@ def test_follower_law_is_the_sum_of_the_three_terms(seed, d, n, ctrl):
     law = follower_law(x, x0, z, pairs, p, backend="numpy")
     close(law.velocity, ua.u_a + ub + uc)
     np.testing.assert_array_equal(law.controller_rate, ua.controller_rate)
-    loop = closed_loop(x0, x, z, target, p, backend="numpy")
+    loop = closed_loop(x, x0, z, target, p, backend="numpy")
     close(loop.velocity, law.velocity)
     np.testing.assert_array_equal(loop.leader_velocity, leader_law(x0, target, p))
 
@@ -145,9 +145,9 @@ def test_repulsion_is_antisymmetric_and_the_free_group_conserves_momentum(backen
     x[3] = x[4] + 0.3  # inside d_b: strong repulsion
     far = np.full(d, 1e3)  # the leader sees nobody
     z = np.zeros((25, d, 0))
-    u = closed_loop(far, x, z, far, p, backend=backend).velocity
+    u = closed_loop(x, far, z, far, p, backend=backend).velocity
     close(u.sum(axis=0), np.zeros(d), rel=1e-12 * np.abs(u).max())
-    two = closed_loop(far, x[3:5], z[:2], far, p, backend=backend).velocity
+    two = closed_loop(x[3:5], far, z[:2], far, p, backend=backend).velocity
     close(two[0], -two[1])
     assert np.dot(two[0], x[3] - x[4]) > 0  # pushed apart along the line between them
 
@@ -159,9 +159,9 @@ def test_permutation_translation_and_rotation_equivariance(backend, d):
     p = make(d, 3, 1, "surface", rng)
     x0, x, z, target = scene(d, 20, p, rng)
     x[2] += 0.05  # not at the centre, where the push is along axis 0 (not rotation-invariant)
-    ref = closed_loop(x0, x, z, target, p, backend=backend)
+    ref = closed_loop(x, x0, z, target, p, backend=backend)
     perm = rng.permutation(20)
-    got = closed_loop(x0, x[perm], z[perm], target, p, backend=backend)
+    got = closed_loop(x[perm], x0, z[perm], target, p, backend=backend)
     close(got.velocity, ref.velocity[perm])
     close(got.controller_rate, ref.controller_rate[perm])
     shift = rng.uniform(-5, 5, d)
@@ -174,7 +174,7 @@ def test_permutation_translation_and_rotation_equivariance(backend, d):
     )
     zr = np.einsum("ab,nbr->nar", rot, z)  # the controller states rotate with their axes
     got = closed_loop(
-        rot @ x0 + shift, x @ rot.T + shift, zr, rot @ target + shift, moved, backend=backend
+        x @ rot.T + shift, rot @ x0 + shift, zr, rot @ target + shift, moved, backend=backend
     )
     close(got.velocity, ref.velocity @ rot.T, rel=1e-9)
     close(got.leader_velocity, rot @ ref.leader_velocity, rel=1e-9)
@@ -203,8 +203,8 @@ def test_the_leader_ignores_the_followers_and_scales_with_gamma():
     rng = np.random.default_rng(5)
     p = make(2, 3, 1, "surface", rng)
     x0, x, z, target = scene(2, 12, p, rng)
-    a = closed_loop(x0, x, z, target, p).leader_velocity
-    b = closed_loop(x0, x + 0.5, -z, target, p).leader_velocity
+    a = closed_loop(x, x0, z, target, p).leader_velocity
+    b = closed_loop(x + 0.5, x0, -z, target, p).leader_velocity
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(a, leader_law(x0, target, p))
     half = make(2, 0, 1, "surface", rng, gamma=GAINS["gamma"] / 2)
@@ -217,13 +217,13 @@ def test_out_is_filled_in_place(backend):
     rng = np.random.default_rng(1)
     p = make(3, 2, 1, "surface", rng)
     x0, x, z, target = scene(3, 9, p, rng)
-    ref = closed_loop(x0, x, z, target, p, backend=backend)
+    ref = closed_loop(x, x0, z, target, p, backend=backend)
     blocks = (np.empty(3), np.empty((3, 9)), np.empty((p.nc, 3, 9)))
     for out in (
         ClosedLoopRate(blocks[0], blocks[1].T, blocks[2].T),  # axis-major, as sim's State
         ClosedLoopRate(np.empty(3), np.empty((9, 3)), np.empty((9, 3, p.nc))),  # row-major
     ):
-        got = closed_loop(x0, x, z, target, p, backend=backend, out=out)
+        got = closed_loop(x, x0, z, target, p, backend=backend, out=out)
         assert got is out
         np.testing.assert_array_equal(out.velocity, ref.velocity)
         np.testing.assert_array_equal(out.controller_rate, ref.controller_rate)
@@ -235,12 +235,12 @@ def test_inputs_are_not_modified_and_non_finite_positions_give_nan_on_numba():
     p = make(2, 3, 1, "surface", rng)
     x0, x, z, target = scene(2, 10, p, rng)
     saved = [a.copy() for a in (x0, x, z, target)]
-    closed_loop(x0, x, z, target, p, backend="numpy")
-    closed_loop(x0, x, z, target, p, backend="numba")
+    closed_loop(x, x0, z, target, p, backend="numpy")
+    closed_loop(x, x0, z, target, p, backend="numba")
     for a, b in zip(saved, (x0, x, z, target), strict=True):
         np.testing.assert_array_equal(a, b)
     x[4, 1] = np.nan
-    r = closed_loop(x0, x, z, target, p, backend="numba")
+    r = closed_loop(x, x0, z, target, p, backend="numba")
     assert np.isnan(r.velocity).all() and np.isnan(r.leader_velocity).all()
 
 
@@ -262,18 +262,18 @@ X = np.zeros((3, 2))
 Z = np.zeros((3, 2, 2))
 OK = dict(GAINS, A=[[-1.0]], B=[[1.0]], C=[[1.0]], D=[[0.0]])
 BAD = [
-    (lambda: closed_loop([0.0, 0.0], X, np.zeros((3, 2, 1)), [1, 1], P2), "z: got (3, 2, 1)"),
-    (lambda: closed_loop([0.0], X, Z, [1, 1], P2), "x0: got (1,)"),
-    (lambda: closed_loop([0.0, 0.0], X, Z, [1, 1, 1], P2), "target: got (3,)"),
-    (lambda: closed_loop([0.0, 0.0], np.zeros(3), Z, [1, 1], P2), "x: got (3,)"),
+    (lambda: closed_loop(X, [0.0, 0.0], np.zeros((3, 2, 1)), [1, 1], P2), "z: got (3, 2, 1)"),
+    (lambda: closed_loop(X, [0.0], Z, [1, 1], P2), "x0: got (1,)"),
+    (lambda: closed_loop(X, [0.0, 0.0], Z, [1, 1, 1], P2), "target: got (3,)"),
+    (lambda: closed_loop(np.zeros(3), [0.0, 0.0], Z, [1, 1], P2), "x: got (3,)"),
     (
-        lambda: closed_loop(np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3, 2)), np.zeros(3), P2),
+        lambda: closed_loop(np.zeros((3, 3)), np.zeros(3), np.zeros((3, 3, 2)), np.zeros(3), P2),
         "3-D",
     ),
-    (lambda: closed_loop([0.0, 0.0], X, Z, [1, 1], P2, backend="gpu"), "backend: got 'gpu'"),
+    (lambda: closed_loop(X, [0.0, 0.0], Z, [1, 1], P2, backend="gpu"), "backend: got 'gpu'"),
     (
         lambda: closed_loop(
-            [0.0, 0.0], X, Z, [1, 1], P2, out=ClosedLoopRate(np.empty(2), X, np.empty((3, 2, 1)))
+            X, [0.0, 0.0], Z, [1, 1], P2, out=ClosedLoopRate(np.empty(2), X, np.empty((3, 2, 1)))
         ),
         "out: got",
     ),
