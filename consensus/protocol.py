@@ -261,7 +261,7 @@ class ClosedLoopRate:
     controller_rate: Array
 
 
-# -- shared pieces (no validation: every caller below validates once) ----------------------
+# -- shared pieces: _arrays validates, the others trust their (validated) arguments ------------
 
 
 def _arrays(
