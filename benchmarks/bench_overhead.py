@@ -86,7 +86,7 @@ def measure(
         "per_run_outside_solve": run_walls - solve,
         "per_run_ompl_benchmark": ompl_benchmark if timed else None,
         "between_runs": timings.get("runs", 0.0) - run_walls,
-        "final_files": timings.get("files", 0.0),
+        "final_files": timings.get("files", 0.0) + timings.get("figures", 0.0),
         "stderr": proc.stderr,
     }
 

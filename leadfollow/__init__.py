@@ -34,13 +34,15 @@ from leadfollow.consensus.gain import GainReport
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.planner.optimal import OptimalPath
 from leadfollow.sim.analysis import GainAnalysis, analyse_edges, analyse_scenario
-from leadfollow.sim.bench import BenchmarkResult, run_benchmark
+from leadfollow.sim.bench.driver import run_benchmark
+from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.results import RunData, load_results
 from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
 from leadfollow.sim.simulate import SimulationResult, Summary
 from leadfollow.sim.simulate import simulate as _simulate
-from leadfollow.sim.sweep import Sweep, SweepReport, build_sweep, run_sweep
+from leadfollow.sim.sweep.driver import SweepReport, run_sweep
+from leadfollow.sim.sweep.grid import Sweep, build_sweep
 
 try:
     __version__ = version("leadfollow")

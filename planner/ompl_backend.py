@@ -57,8 +57,13 @@ __all__ = [
     "build_planner",
     "build_space_information",
     "configure_planner",
+    "join_goal",
+    "log_level",
+    "path_states",
     "plan",
+    "reseed",
     "set_log_level",
+    "termination_condition",
 ]
 
 _LOG_LEVEL_NAMES = ("none", "error", "warn", "info", "debug")
@@ -79,6 +84,20 @@ def set_log_level(level: str) -> None:
     _apply_log_level(level)
 
 
+def log_level() -> str:
+    """OMPL's console log level as last set by :func:`set_log_level` (``"none"`` by default).
+
+    A worker process (:mod:`leadfollow.planner.benchmark.worker`) is given this level so it logs
+    like the caller.
+
+    Examples
+    --------
+    >>> log_level()
+    'none'
+    """
+    return _user_log_level
+
+
 def _apply_log_level(level: str) -> None:
     from ompl import util as ou
 
@@ -93,8 +112,23 @@ def _apply_log_level(level: str) -> None:
     )
 
 
-def _reseed(seed: int) -> None:
-    """Reseed OMPL's global seed generator (mutes its "already started" error line)."""
+def reseed(seed: int) -> None:
+    """Reseed OMPL's process-wide seed generator (see "Determinism" above).
+
+    Every planner and sampler built after the call draws its random streams from ``seed``
+    alone. OMPL ignores seed 0 ("choose a random seed"), so ``seed`` maps to
+    ``seed % (2**32 - 1) + 1``. OMPL's "already started" error line is muted and the log level
+    of :func:`set_log_level` restored.
+
+    Parameters
+    ----------
+    seed : int
+        A non-negative seed.
+
+    Examples
+    --------
+    >>> reseed(3)
+    """
     from ompl import util as ou
 
     ou.setLogLevel(ou.LogLevel.LOG_NONE)
@@ -414,8 +448,26 @@ def configure_planner(si, config: PlannerConfig):
     return planner
 
 
-def _termination(planner, info, config: PlannerConfig, clock: list[float]):
-    """A Python termination condition enforcing the iteration budget and/or time limit."""
+def termination_condition(planner, info, config: PlannerConfig, clock: list[float]):
+    """The termination condition :func:`plan` solves with: the budget of ``config``.
+
+    Parameters
+    ----------
+    planner : ompl.base.Planner
+        The configured planner (its ``numIterations`` / ``milestoneCount`` are read).
+    info : leadfollow.planner.registry.PlannerInfo
+        The planner's registry entry (its budget kind).
+    config : PlannerConfig
+        ``iterations`` (0: no count budget) and ``time_limit`` (0: none).
+    clock : list of float
+        ``[t0]``, the ``time.perf_counter()`` the time limit counts from; set ``clock[0]``
+        right before ``solve``.
+
+    Returns
+    -------
+    (ompl.base.PlannerTerminationCondition, callable)
+        The condition, and ``used()``: the iterations (milestones, checks, samples) spent.
+    """
     from ompl import base as ob
 
     n = config.iterations
@@ -448,7 +500,8 @@ def _termination(planner, info, config: PlannerConfig, clock: list[float]):
     return ob.PlannerTerminationCondition(done), used
 
 
-def _states(path, d: int) -> NDArray[np.float64]:
+def path_states(path, d: int) -> NDArray[np.float64]:
+    """The states of an OMPL ``PathGeometric`` as an array of shape ``(n_states, d)``."""
     return np.array(
         [[path.getState(i)[j] for j in range(d)] for i in range(path.getStateCount())],
         dtype=float,
@@ -469,8 +522,31 @@ def _tree(si, planner, d: int) -> tuple[NDArray[np.float64], int]:
     return np.stack([verts[idx[:, 0]], verts[idx[:, 1]]], axis=1), n
 
 
-def _join_goal(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
-    """End the path exactly at the goal through a checked segment (backing up if needed)."""
+def join_goal(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
+    """End a path exactly at the goal through a checked segment, as :func:`plan` does.
+
+    OMPL's solution ends within ``goal_tolerance`` of the goal. The last state from which a
+    collision-free segment reaches ``goal`` is joined to it (later states are dropped).
+
+    Parameters
+    ----------
+    ws : Workspace
+    pts : ndarray, shape (n, d)
+        The solution's states, start first.
+    goal : ndarray, shape (d,)
+
+    Returns
+    -------
+    ndarray of shape (m, d), or None
+        The path ending at ``goal``; None when no state sees the goal.
+
+    Examples
+    --------
+    >>> from leadfollow.planner.geometry import Workspace
+    >>> ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[1])
+    >>> join_goal(ws, np.array([[1.0, 1.0], [8.8, 9.0]]), np.array([9.0, 9.0])).tolist()
+    [[1.0, 1.0], [8.8, 9.0], [9.0, 9.0]]
+    """
     if np.array_equal(pts[-1], goal):
         return pts
     for k in range(len(pts) - 1, -1, -1):
@@ -578,7 +654,7 @@ def build_planner(problem: PlanningProblem, config: PlannerConfig, *, exact: boo
     """
     from ompl import base as ob
 
-    _reseed(config.seed)
+    reseed(config.seed)
     space, si, keep = build_space_information(problem.workspace, exact=exact)
     start = space.allocState()
     goal = space.allocState()
@@ -607,7 +683,7 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
     space, si, pdef, planner, keep = build_planner(problem, config)
     try:
         clock = [time.perf_counter()]
-        ptc, used = _termination(planner, info, config, clock)
+        ptc, used = termination_condition(planner, info, config, clock)
         clock[0] = time.perf_counter()
         if info.budget == "milestones":
             status = _solve_roadmap(planner, pdef, ptc, config, clock[0])
@@ -624,7 +700,7 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
                 f"goal in {budget.strip(' /')} (status: {status}); raise planner.iterations "
                 "or planner.time_limit"
             )
-        raw = _join_goal(ws, _states(pdef.getSolutionPath(), d), goal_pt)
+        raw = join_goal(ws, path_states(pdef.getSolutionPath(), d), goal_pt)
         if raw is None:
             return (
                 f"{config.algorithm}: no collision-free segment joins the solution to the goal;"
@@ -639,7 +715,7 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
                     st[i] = float(p[i])
                 geo.append(st)
             _simplify(og.PathSimplifier(si), geo)
-            cand = _join_goal(ws, _states(geo, d), goal_pt)
+            cand = join_goal(ws, path_states(geo, d), goal_pt)
             if (
                 cand is not None
                 and np.array_equal(cand[0], raw[0])

@@ -1,6 +1,6 @@
-"""Planner benchmarking (leadfollow.sim.bench, `leadfollow bench`): OMPL's database, CSV agreement,
-replays,
-seeds, bad input, Ctrl-C, clean stderr, the harder map and the benchmark notebook."""
+"""Planner benchmarking (leadfollow.sim.bench, leadfollow.planner.benchmark, `leadfollow bench`):
+OMPL's database, CSV agreement, replays, seeds, bad input, Ctrl-C, clean stderr, the harder map
+and the benchmark notebook."""
 
 from __future__ import annotations
 
@@ -21,17 +21,11 @@ import numpy as np
 import pytest
 from leadfollow.planner.optimal import shortest_path
 from leadfollow.planner.registry import planner_names
-from leadfollow.sim import bench
-from leadfollow.sim.bench import (
-    PAPER_ITERATIONS,
-    RUNS_COLUMNS,
-    SUMMARY_COLUMNS,
-    bench_seed,
-    parse_budgets,
-    parse_planners,
-    run_benchmark,
-    summarise,
-)
+from leadfollow.sim.bench.driver import run_benchmark
+from leadfollow.sim.bench.files import RUNS_COLUMNS, SUMMARY_COLUMNS
+from leadfollow.sim.bench.inputs import PAPER_ITERATIONS, bench_seed, parse_budgets, parse_planners
+from leadfollow.sim.bench.records import RunRecord
+from leadfollow.sim.bench.summary import summarise
 from leadfollow.sim.cli import main
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.scenario import load_scenario
@@ -195,10 +189,17 @@ def test_log_is_read_by_ompls_converter(timed, tmp_path):
     assert "3 planners\ngeometric_RRTstar\n" in text
 
 
-def test_figures_written(timed, swept):
-    for result, keys in ((timed, ("boxplot", "best_cost")), (swept, ("boxplot", "gap"))):
-        for key in keys:
-            path = result.files[key]
+def test_figures_drawn_by_the_caller(timed, swept, tmp_path):
+    """The library writes data files only; the figures come from the results."""
+    from leadfollow.sim.figures.bench import save_bench_figures
+
+    for result, keys in ((timed, {"boxplot", "best_cost"}), (swept, {"boxplot", "gap"})):
+        out = result.files["log"].parent
+        assert set(result.files) == {"log", "db", "runs_csv", "summary_csv"}
+        assert not list(out.glob("*.png"))
+        files = save_bench_figures(result, tmp_path / result.mode)
+        assert set(files) == keys
+        for path in files.values():
             assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b"\x89PNG"
 
 
@@ -272,7 +273,7 @@ def test_iteration_runs_replay(swept):
 
 
 def _record(planner="rrtstar", run=0, solved=True, seconds=1.0, length=10.0, gap=0.1):
-    return bench.RunRecord(
+    return RunRecord(
         planner=planner,
         time_limit=1.0,
         budget=0,
@@ -405,7 +406,6 @@ def test_interrupt_keeps_completed_runs(tmp_path):
         planners=["rrtstar", "bitstar"],
         out=tmp_path,
         on_run=stop_after_two,
-        figures=False,
     )
     assert res.interrupted and len(res.runs) == 2 and res.expected_runs == 6
     assert [(r.planner, r.run) for r in res.runs] == [("rrtstar", 0), ("bitstar", 0)]

@@ -21,15 +21,12 @@ import pytest
 from leadfollow.sim.cli import main
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.scenario import dumps_toml, load_scenario, with_overrides
-from leadfollow.sim.sweep import (
-    METRIC_COLUMNS,
-    build_sweep,
-    parse_values,
-    read_journal,
-    run_sweep,
-    table_rows,
-    write_table,
-)
+from leadfollow.sim.sweep.driver import run_sweep
+from leadfollow.sim.sweep.grid import build_sweep
+from leadfollow.sim.sweep.journal import read_journal, table_rows
+from leadfollow.sim.sweep.tasks import METRIC_COLUMNS, METRIC_TYPES
+from leadfollow.sim.sweep.values import parse_values
+from leadfollow.sim.table import write_table
 
 pytestmark = pytest.mark.xdist_group("sweep")
 
@@ -263,9 +260,11 @@ def test_table_formats(local_sweep, tmp_path):
     with open(copy / "runs.csv", newline="") as fh:
         got = list(csv.DictReader(fh))
     assert len(got) == 4 * SEEDS and list(got[0]) == ["control.k", *METRIC_COLUMNS]
-    assert got[0]["error"] == "" and got[0]["arrived"] == "False"
+    assert got[0]["error"] == "" and got[0]["arrived"] == "0"
     pq = pytest.importorskip("pyarrow.parquet", reason="pyarrow not installed")
-    path = write_table(_rows(copy, sweep), sweep.columns(), copy, parquet=True)
+    path = write_table(
+        copy / "runs.parquet", sweep.columns(), _rows(copy, sweep), types=METRIC_TYPES
+    )
     table = pq.read_table(path)
     assert table.num_rows == 4 * SEEDS and table.column_names == list(sweep.columns())
     assert str(table.schema.field("seed").type) == "int64"

@@ -1,5 +1,6 @@
 """``leadfollow bench SCENARIO``: benchmark leader planners (OMPL's Benchmark, Planner Arena
-database, gap to the exact optimum). See :mod:`leadfollow.sim.bench`.
+database, gap to the exact optimum, figures). See :mod:`leadfollow.sim.bench`; the figures are
+:mod:`leadfollow.sim.figures.bench`.
 
 Examples
 --------
@@ -12,18 +13,20 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
+from pathlib import Path
 
 from leadfollow.planner.registry import planner_names
-from leadfollow.sim.bench import (
+from leadfollow.sim.bench.driver import run_benchmark
+from leadfollow.sim.bench.inputs import (
     DEFAULT_ITERATION_PLANNERS,
     DEFAULT_TIME_LIMIT,
     DEFAULT_TIME_PLANNERS,
     PAPER_ITERATIONS,
-    BenchmarkResult,
     parse_budgets,
     parse_planners,
-    run_benchmark,
 )
+from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
@@ -92,12 +95,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", metavar="DIR", help="output directory (default: out/bench/<scenario name>)"
     )
+    p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)
 
 
-def bench_summary(result: BenchmarkResult) -> dict:
-    """The JSON object of ``bench --json``."""
+def bench_summary(
+    result: BenchmarkResult,
+    figures: dict[str, Path] | None = None,
+    figure_seconds: float | None = None,
+) -> dict:
+    """The JSON object of ``bench --json``; ``figures`` are the figure files the command drew
+    (in ``files``), in ``figure_seconds`` (``timings["figures"]``)."""
+    files = {**result.files, **(figures or {})}
+    timings = dict(result.timings)
+    if figure_seconds is not None:
+        timings["figures"] = figure_seconds
     return {
         "scenario": result.scenario,
         "mode": result.mode,
@@ -112,7 +125,7 @@ def bench_summary(result: BenchmarkResult) -> dict:
         "expected_runs": result.expected_runs,
         "wall_seconds": result.wall_seconds,
         "solve_seconds": result.solve_seconds,
-        "timings": dict(result.timings),
+        "timings": timings,
         "summary": [dict(row.__dict__, seeds=list(row.seeds)) for row in result.summary],
         "runs": [
             {
@@ -133,7 +146,7 @@ def bench_summary(result: BenchmarkResult) -> dict:
             }
             for r in result.runs
         ],
-        "files": {k: str(v) for k, v in result.files.items()},
+        "files": {k: str(v) for k, v in files.items()},
     }
 
 
@@ -141,7 +154,7 @@ def _fmt(v: float | None, spec: str, scale: float = 1.0) -> str:
     return "-" if v is None else format(scale * v, spec)
 
 
-def _print_table(result: BenchmarkResult) -> None:
+def _print_table(result: BenchmarkResult, figures: dict[str, Path]) -> None:
     opt = (
         f"exact optimum {result.optimal_length:.3f}"
         if result.optimal_length is not None
@@ -174,7 +187,7 @@ def _print_table(result: BenchmarkResult) -> None:
     )
     if result.files:
         out = result.files["log"].parent
-        names = ", ".join(p.name for p in result.files.values())
+        names = ", ".join(p.name for p in [*result.files.values(), *figures.values()])
         print(f"wrote        {out}/: {names}")
     replay = next((r.replay for r in result.runs if r.replay), None)
     if replay:
@@ -196,10 +209,18 @@ def _run(args: argparse.Namespace) -> int:
         out=out,
         progress=show,
     )
+    figures: dict[str, Path] = {}
+    figure_seconds = None
+    if not args.no_figures and result.runs:
+        from leadfollow.sim.figures.bench import save_bench_figures
+
+        t0 = time.perf_counter()
+        figures = save_bench_figures(result, out)
+        figure_seconds = time.perf_counter() - t0
     if args.json:
-        print_json(bench_summary(result))
+        print_json(bench_summary(result, figures, figure_seconds))
     else:
-        _print_table(result)
+        _print_table(result, figures)
     if result.interrupted:
         print(
             f"leadfollow bench: interrupted after {len(result.runs)} of {result.expected_runs} "

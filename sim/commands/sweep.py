@@ -86,7 +86,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from leadfollow.sim.sweep import build_sweep, read_journal, run_sweep, table_rows
+    from leadfollow.sim.sweep.driver import run_sweep
+    from leadfollow.sim.sweep.grid import build_sweep
+    from leadfollow.sim.sweep.journal import read_journal, table_rows
 
     base = load_from_args(args)
     sweep = build_sweep(base, args.sets, seeds=args.seeds, plan=args.plan)

@@ -1,4 +1,4 @@
-"""Figures of a planner benchmark (:mod:`leadfollow.sim.bench`).
+"""Figures of a planner benchmark (a :class:`leadfollow.sim.bench.records.BenchmarkResult`).
 
 * :func:`boxplot_figure`: box plots of the solve time and of the path length per planner (and
   budget), the exact optimum as a line, the success count under each box;
@@ -15,7 +15,7 @@ the other two figures are of our paths, joined exactly to the goal.
 
 Examples
 --------
->>> from leadfollow.sim.bench import run_benchmark
+>>> from leadfollow.sim.bench.driver import run_benchmark
 >>> res = run_benchmark("paper", runs=2, time_limit=0.2)  # doctest: +SKIP
 >>> fig = boxplot_figure(res)  # doctest: +SKIP
 """
@@ -26,7 +26,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from leadfollow.sim.bench import BenchmarkResult
+from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.figures.common import new_figure
 from leadfollow.sim.outputs import save_figure
 from matplotlib.figure import Figure

@@ -1,0 +1,257 @@
+"""A sweep's grid: the cartesian product of the swept values times the seeds, one
+:class:`RunSpec` per run, every combination validated before any run (:func:`build_sweep`).
+
+Seeds
+    ``seeds=n`` runs seeds ``0 .. n-1``; seed ``s`` sets ``followers.seed = s`` (the random
+    spawn). The leader's path is planned once per distinct planning input (workspace, start,
+    goal, ``[planner]``) and shared by every run with that input (:attr:`RunSpec.plan_key`);
+    ``plan="per-seed"`` also sets ``planner.seed = s``.
+
+Examples
+--------
+>>> from leadfollow.sim.scenario import load_scenario
+>>> sw = build_sweep(load_scenario("paper"), ["control.k=0.5:2:4", "followers.count=4,8"], seeds=3)
+>>> [ax.values for ax in sw.axes], sw.n_runs, sw.n_plans
+([(0.5, 1.0, 1.5, 2.0), (4, 8)], 24, 1)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.integrator import check_dt
+from leadfollow.sim.planning import planning_problem
+from leadfollow.sim.scenario import Scenario, with_overrides
+from leadfollow.sim.sweep.tasks import METRIC_COLUMNS
+from leadfollow.sim.sweep.values import Axis, parse_set
+
+__all__ = ["RunSpec", "Sweep", "build_sweep"]
+
+_PLAN_KEYS = ("workspace", "planner")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the grid.
+
+    Attributes
+    ----------
+    index : int
+        Position in the grid (the order of the output table).
+    run_id : str
+        Canonical JSON of the swept values and the seed: the journal's key.
+    values : tuple
+        The swept values, in :attr:`Sweep.axes` order.
+    seed : int
+        ``followers.seed`` of this run.
+    plan_key : str
+        Runs with equal plan keys share one leader path.
+    """
+
+    index: int
+    run_id: str
+    values: tuple[Any, ...]
+    seed: int
+    plan_key: str
+
+    def overrides(self, sweep: Sweep) -> dict[str, Any]:
+        """The dotted-key overrides that turn the base scenario into this run's."""
+        out = {ax.key: v for ax, v in zip(sweep.axes, self.values, strict=True)}
+        if sweep.seeded:
+            out["followers.seed"] = self.seed
+            if sweep.plan == "per-seed":
+                out["planner.seed"] = self.seed
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class Sweep:
+    """A validated sweep: the base scenario, the axes, the seeds and every run.
+
+    Attributes
+    ----------
+    base : Scenario
+    axes : tuple of Axis
+    seeds : tuple of int
+    seeded : bool
+        Whether seeds were given (else every run uses the scenario's ``followers.seed``).
+    plan : str
+        ``"shared"`` or ``"per-seed"`` (see the module docstring).
+    runs : tuple of RunSpec
+    plan_keys : dict
+        Plan key -> the overrides of one run with that key (what is planned).
+    """
+
+    base: Scenario
+    axes: tuple[Axis, ...]
+    seeds: tuple[int, ...]
+    seeded: bool
+    plan: str
+    runs: tuple[RunSpec, ...]
+    plan_keys: dict[str, dict[str, Any]] = field(repr=False)
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The swept keys (the table's first columns)."""
+        return tuple(ax.key for ax in self.axes)
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.runs)
+
+    @property
+    def n_plans(self) -> int:
+        return len(self.plan_keys)
+
+    def columns(self) -> tuple[str, ...]:
+        """Every column of the output table."""
+        return self.keys + METRIC_COLUMNS
+
+    def fingerprint(self) -> str:
+        """Identifies the study: base scenario, swept keys, seeding and plan mode (not the
+        values or the number of seeds, so a grid can be extended)."""
+        data = {
+            "scenario": self.base.to_dict(),
+            "keys": list(self.keys),
+            "seeded": self.seeded,
+            "plan": self.plan,
+        }
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+    def describe_plans(self) -> str:
+        """One line: how many leader paths, shared by how many runs, and why."""
+        n, runs = self.n_plans, self.n_runs
+        varying = [a.key for a in self.axes if _affects_plan(a.key) and len(a.values) > 1]
+        if self.plan == "per-seed" and self.seeded:
+            varying.append("planner.seed = seed")
+        if n == 1:
+            return (
+                f"plans: 1 leader path (planner.seed = {self.base.planner.seed}) shared by all "
+                f"{runs} runs (no swept key changes planning)"
+            )
+        why = ", ".join(varying) if varying else "planning inputs"
+        return (
+            f"plans: {n} leader paths, one per distinct planning input ({why}), each shared by "
+            f"the runs with that input ({runs} runs)"
+        )
+
+
+def _affects_plan(key: str) -> bool:
+    section = key.split(".")[0]
+    return section in _PLAN_KEYS or key in ("leader.start", "leader.goal")
+
+
+def _plan_key(scenario: Scenario) -> str:
+    d = scenario.to_dict()
+    data = {
+        "workspace": d["workspace"],
+        "start": d["leader"]["start"],
+        "goal": d["leader"]["goal"],
+        "planner": d["planner"],
+    }
+    return json.dumps(data, sort_keys=True)
+
+
+def _validate(scenario: Scenario, where: str) -> None:
+    """What simulate() would reject before running: the time step and the planning problem."""
+    from leadfollow.sim.simulate import make_params
+
+    try:
+        check_dt(
+            scenario.sim.dt,
+            make_params(scenario),
+            scenario.followers.count,
+            method=scenario.sim.integrator,
+        )
+    except ScenarioError as exc:
+        raise ScenarioError("sim.dt", scenario.sim.dt, f"{exc.expected} (at {where})") from None
+    try:
+        planning_problem(scenario)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.field, exc.value, f"{exc.expected} (at {where})") from None
+
+
+def build_sweep(
+    base: Scenario,
+    sets: Sequence[str | Axis] = (),
+    *,
+    seeds: int | None = None,
+    plan: str = "shared",
+) -> Sweep:
+    """Parse the ``--set`` specs, build every run and validate every combination.
+
+    Parameters
+    ----------
+    base : Scenario
+    sets : sequence of str or Axis
+        ``"key=values"`` specs (see :func:`parse_values`) or ready axes.
+    seeds : int, optional
+        Run seeds ``0 .. seeds-1`` (``followers.seed``); default: the scenario's seed only.
+    plan : {"shared", "per-seed"}
+        ``"per-seed"`` also sets ``planner.seed`` to the seed.
+
+    Raises
+    ------
+    ScenarioError
+        Any bad spec, a repeated key, or the first combination the scenario rejects (its
+        message names the combination).
+    """
+    if plan not in ("shared", "per-seed"):
+        raise ScenarioError("--plan", plan, "'shared' or 'per-seed'")
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
+        raise ScenarioError("--seeds", seeds, "an integer >= 1")
+    axes = tuple(a if isinstance(a, Axis) else parse_set(a, base) for a in sets)
+    keys = [a.key for a in axes]
+    for k in keys:
+        if keys.count(k) > 1:
+            raise ScenarioError("--set", k, "each key at most once")
+    if plan == "per-seed" and "planner.seed" in keys:
+        raise ScenarioError("--set", "planner.seed", "no planner.seed axis with --plan per-seed")
+    seeded = seeds is not None
+    seed_list = tuple(range(seeds)) if seeds is not None else (base.followers.seed,)
+
+    runs: list[RunSpec] = []
+    plan_keys: dict[str, dict[str, Any]] = {}
+    index = 0
+    for combo in itertools.product(*(a.values for a in axes)):
+        over = dict(zip(keys, combo, strict=True))
+        where = ", ".join(f"{k}={v!r}" for k, v in over.items()) or "the base scenario"
+        try:
+            sc = with_overrides(base, over)
+        except ScenarioError as exc:
+            raise ScenarioError(exc.field, exc.value, f"{exc.expected} (at {where})") from None
+        _validate(sc, where)
+        per_seed_key: dict[int, str] = {}
+        for seed in seed_list:
+            run_over = dict(over)
+            if seeded:
+                run_over["followers.seed"] = seed
+                if plan == "per-seed":
+                    run_over["planner.seed"] = seed
+            if seed not in per_seed_key:
+                pk_scenario = (
+                    with_overrides(sc, {"planner.seed": seed})
+                    if seeded and plan == "per-seed"
+                    else sc
+                )
+                per_seed_key[seed] = _plan_key(pk_scenario)
+            pk = per_seed_key[seed]
+            plan_keys.setdefault(pk, run_over)
+            run_id = json.dumps([[k, v] for k, v in over.items()] + [["seed", seed]])
+            runs.append(RunSpec(index, run_id, tuple(combo), seed, pk))
+            index += 1
+    return Sweep(
+        base=base,
+        axes=axes,
+        seeds=seed_list,
+        seeded=seeded,
+        plan=plan,
+        runs=tuple(runs),
+        plan_keys=plan_keys,
+    )
