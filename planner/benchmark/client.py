@@ -23,7 +23,8 @@ Starting it
 Lifetime
     The worker ignores SIGINT (Ctrl-C at the terminal interrupts only the caller, which kills
     the worker, dropping the unfinished run) and dies with the caller: it is killed by the
-    kernel when the caller exits, however it exits (SIGKILL included), and a watchdog on the
+    kernel when the caller exits, however it exits (SIGKILL included; the signal is set
+    between fork and exec, so this holds while the worker still imports), and a watchdog on the
     caller's pid backs that up (:func:`leadfollow.planner.benchmark.lifetime.die_with`). The
     caller kills it when the generator of :func:`run_worker` is closed (finished, interrupted
     or failed).
@@ -33,6 +34,7 @@ Examples
 >>> from leadfollow.planner.geometry import Workspace
 >>> from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem
 >>> from leadfollow.planner.benchmark.job import BenchmarkJob, WorkerOptions
+from leadfollow.planner.benchmark.lifetime import parent_death_signal_setter
 >>> problem = PlanningProblem(Workspace((0, 0), (10, 10), [(5, 5)], [2]), (1, 1), (9, 9))
 >>> jobs = [BenchmarkJob(0, "rrtstar", 0, 3, PlannerConfig(iterations=300, seed=3), 0.0, 300)]
 >>> [kind for kind, _ in run_worker(problem, jobs, WorkerOptions("demo"))]
@@ -49,6 +51,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from leadfollow.planner.benchmark.job import BenchmarkJob, WorkerOptions
+from leadfollow.planner.benchmark.lifetime import parent_death_signal_setter
 from leadfollow.planner.ompl_backend import PlanningProblem
 
 __all__ = ["WORKER_MODULE", "run_worker"]
@@ -72,6 +75,8 @@ def run_worker(
             stdin=subprocess.PIPE,
             pass_fds=(write_fd,),
             process_group=0,
+            # Set between fork and exec, so the worker dies with us even while it imports.
+            preexec_fn=parent_death_signal_setter(),
         )
     except BaseException:
         os.close(read_fd)

@@ -30,11 +30,29 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["die_with", "is_alive", "set_parent_death_signal", "start_time"]
+__all__ = [
+    "die_with",
+    "is_alive",
+    "parent_death_signal_setter",
+    "set_parent_death_signal",
+    "start_time",
+]
 
 _PR_SET_PDEATHSIG = 1
+
+
+def _prctl() -> Callable[..., int] | None:
+    """libc's ``prctl`` (Linux), else None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl
+    except (OSError, AttributeError):  # pragma: no cover - no libc / no prctl
+        return None
 
 
 def set_parent_death_signal(sig: int = signal.SIGKILL) -> bool:
@@ -45,13 +63,25 @@ def set_parent_death_signal(sig: int = signal.SIGKILL) -> bool:
     bool
         Whether it was set (False on other systems or without libc).
     """
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
-    except (OSError, AttributeError):  # pragma: no cover - no libc / no prctl
-        return False
+    prctl = _prctl()
+    return prctl is not None and prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+
+
+def parent_death_signal_setter(sig: int = signal.SIGKILL) -> Callable[[], None] | None:
+    """A ``preexec_fn`` for :class:`subprocess.Popen` that sets the parent-death signal in the
+    child between fork and exec (the signal survives ``exec``), so the child dies with us from
+    its first instruction on. libc is loaded here, in the parent; the child only calls
+    ``prctl``. None where there is no ``prctl``.
+    """
+    prctl = _prctl()
+    if prctl is None:
+        return None
+    signum = int(sig)
+
+    def setter() -> None:
+        prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0)
+
+    return setter
 
 
 def start_time(pid: int) -> int | None:
