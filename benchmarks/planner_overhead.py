@@ -16,9 +16,9 @@ import time
 from leadfollow.planner.ompl_backend import (
     PlannerConfig,
     PlanningProblem,
-    _termination,
     build_planner,
     set_log_level,
+    termination_condition,
 )
 from leadfollow.planner.registry import planner_info
 from leadfollow.sim.planning import planning_problem
@@ -30,7 +30,7 @@ def solve_time(problem: PlanningProblem, config: PlannerConfig, exact: bool) -> 
     does."""
     _space, _si, _pdef, planner, keep = build_planner(problem, config, exact=exact)
     clock = [time.perf_counter()]
-    ptc, _used = _termination(planner, planner_info(config.algorithm), config, clock)
+    ptc, _used = termination_condition(planner, planner_info(config.algorithm), config, clock)
     clock[0] = time.perf_counter()
     planner.solve(ptc)
     dt = time.perf_counter() - clock[0]

@@ -46,7 +46,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from leadfollow.sim.scenario import load_scenario, with_overrides
-from leadfollow.sim.sweep import build_sweep, have_dask, read_journal, run_sweep
+from leadfollow.sim.sweep.driver import run_sweep
+from leadfollow.sim.sweep.executors import have_dask
+from leadfollow.sim.sweep.grid import build_sweep
+from leadfollow.sim.sweep.journal import read_journal
 
 CONFIGS = (("local", 1), ("local", 2), ("dask", 2))
 

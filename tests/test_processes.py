@@ -28,21 +28,12 @@ GRACE = 10.0
 
 def _command(kind: str, out: Path) -> list[str]:
     if kind == "bench":  # one 60 s run: the worker is busy for the whole test
-        return [LEADFOLLOW, "bench", "paper", "--planners", "rrtstar", "--runs", "1"] + [
-            "--time-limit",
-            "60",
-            "--out",
-            str(out),
-        ]
+        args = ["--planners", "rrtstar", "--runs", "1", "--time-limit", "60"]
+        return [LEADFOLLOW, "bench", "paper", *args, "--out", str(out)]
     # one long simulation; a small planning budget gets the worker to it sooner
     sets = ["--set", "sim.duration=300", "--set", "planner.iterations=1000"]
-    return [LEADFOLLOW, "sweep", "paper", *sets, "--seeds", "2"] + [
-        "--workers",
-        "1",
-        "--out",
-        str(out),
-        "--no-figure",
-    ]
+    args = [*sets, "--seeds", "2", "--workers", "1", "--no-figure"]
+    return [LEADFOLLOW, "sweep", "paper", *args, "--out", str(out)]
 
 
 def _is_worker(kind: str, proc: psutil.Process, main: psutil.Process) -> bool:
