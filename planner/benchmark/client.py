@@ -34,7 +34,6 @@ Examples
 >>> from leadfollow.planner.geometry import Workspace
 >>> from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem
 >>> from leadfollow.planner.benchmark.job import BenchmarkJob, WorkerOptions
-from leadfollow.planner.benchmark.lifetime import parent_death_signal_setter
 >>> problem = PlanningProblem(Workspace((0, 0), (10, 10), [(5, 5)], [2]), (1, 1), (9, 9))
 >>> jobs = [BenchmarkJob(0, "rrtstar", 0, 3, PlannerConfig(iterations=300, seed=3), 0.0, 300)]
 >>> [kind for kind, _ in run_worker(problem, jobs, WorkerOptions("demo"))]

@@ -10,7 +10,7 @@ Examples
 --------
 >>> METRIC_COLUMNS[:3]
 ('seed', 'arrived', 'arrival_time')
->>> error_text(ValueError("bad\nmore"))
+>>> error_text(ValueError("bad\\nmore"))
 'ValueError: bad'
 """
 
