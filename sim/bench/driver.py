@@ -76,7 +76,7 @@ def run_benchmark(
     progress_interval: float = 0.05,
     max_memory: float = DEFAULT_MAX_MEMORY,
 ) -> BenchmarkResult:
-    """Benchmark planners on a scenario (see the module docstring).
+    """Benchmark planners on a scenario (see :mod:`leadfollow.sim.bench`).
 
     Parameters
     ----------

@@ -34,9 +34,9 @@ Processes
 Execution
     By default a local pool of processes (``concurrent.futures`` with the ``forkserver`` start
     method where available, else ``spawn``: forking a process that has run OMPL's threads is
-    unsafe; the fork server preloads this module so each worker starts in milliseconds rather
-    than the ~2 s import). ``scheduler="tcp://host:port"`` submits the same tasks to a running
-    Dask scheduler (its workers need this package installed; planning is serialised inside a
+    unsafe; the fork server preloads the simulation stack so each worker starts in milliseconds
+    rather than the ~2 s import). ``scheduler="tcp://host:port"`` submits the same tasks to a
+    running Dask scheduler (its workers need this package installed; planning is serialised inside a
     worker process by a lock, since OMPL's seed generator is process-wide), ``"local"``
     starts a ``dask.distributed.LocalCluster`` of single-threaded worker processes.
 Output

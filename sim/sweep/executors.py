@@ -250,6 +250,15 @@ class DaskBackend:
 
 
 def make_backend(scheduler: str | None, workers: int, timeout: float) -> Any:
+    """The backend for ``scheduler``: None -> :class:`LocalBackend`, ``"local"`` or an address
+    -> :class:`DaskBackend`.
+
+    Raises
+    ------
+    ScenarioError
+        An address that is not ``"local"`` nor ``host:port``; Dask missing; the scheduler
+        unreachable.
+    """
     if scheduler is None:
         return LocalBackend(workers)
     if scheduler != "local" and "://" not in scheduler and ":" not in scheduler:
