@@ -15,12 +15,14 @@ The OMPL side (the worker process, the run events that make time-budget runs rep
 log format and the database conversion) is :mod:`leadfollow.planner.benchmark`. This package
 is the scenario side, one module per job:
 
-* :mod:`~leadfollow.sim.bench.inputs`: defaults, the seed rule (:func:`bench_seed`), parsing of
-  planners and budgets;
-* :mod:`~leadfollow.sim.bench.driver`: :func:`run_benchmark`;
-* :mod:`~leadfollow.sim.bench.records`: :class:`RunRecord`, :class:`SummaryRow`,
-  :class:`BenchmarkResult`;
-* :mod:`~leadfollow.sim.bench.summary`: the statistics (:func:`summarise`);
+* :mod:`~leadfollow.sim.bench.inputs`: defaults, the seed rule
+  (:func:`~leadfollow.sim.bench.inputs.bench_seed`), parsing of planners and budgets;
+* :mod:`~leadfollow.sim.bench.driver`: :func:`~leadfollow.sim.bench.driver.run_benchmark`;
+* :mod:`~leadfollow.sim.bench.records`: :class:`~leadfollow.sim.bench.records.RunRecord`,
+  :class:`~leadfollow.sim.bench.records.SummaryRow`,
+  :class:`~leadfollow.sim.bench.records.BenchmarkResult`;
+* :mod:`~leadfollow.sim.bench.summary`: the statistics
+  (:func:`~leadfollow.sim.bench.summary.summarise`);
 * :mod:`~leadfollow.sim.bench.files`: ``runs.csv``, ``summary.csv``, ``benchmark.db``.
 
 Files (all atomic, see :mod:`leadfollow.sim.outputs`)
@@ -39,9 +41,9 @@ Our path and its gap
     can be shorter than the optimum).
 
 Seeds and replays
-    Run ``r`` of planner ``p`` uses ``seed + 1000 * k + r`` (:func:`bench_seed`). The seed is a
-    run property (``seed``) in the log, the database and ``runs.csv``, with the ``leadfollow
-    plan`` command that replays the run: ``--seed S --iterations N``, with ``N`` the budget
+    Run ``r`` of planner ``p`` uses ``seed + 1000 * k + r``
+    (:func:`~leadfollow.sim.bench.inputs.bench_seed`). The seed is a run property (``seed``) in
+    the log, the database and ``runs.csv``, with the ``leadfollow plan`` command that replays the run: ``--seed S --iterations N``, with ``N`` the budget
     (iteration mode: the very call that ran) or the iterations the run made (time mode; see
     :mod:`leadfollow.planner.benchmark.hooks` for how the pre-run event makes that exact; the
     test suite checks rrtstar, informed_rrtstar and bitstar). Planners that count no
@@ -63,41 +65,16 @@ What OMPL's Python Benchmark cannot do, and how this works around it
     * our exact motion validator does not count valid/invalid motions, so OMPL's ``valid
       segment fraction`` is 0.
 
+The public entry points are :func:`leadfollow.run_benchmark` and
+:class:`leadfollow.BenchmarkResult`; import anything else from its module.
+
 Examples
 --------
+>>> from leadfollow.sim.bench.inputs import bench_seed, parse_budgets
 >>> bench_seed(1, "rrtstar", 2)
 6003
 >>> parse_budgets("1000,2000")
 (1000, 2000)
 """
 
-from leadfollow.sim.bench.driver import run_benchmark
-from leadfollow.sim.bench.files import RUNS_COLUMNS, SUMMARY_COLUMNS
-from leadfollow.sim.bench.inputs import (
-    DEFAULT_ITERATION_PLANNERS,
-    DEFAULT_TIME_LIMIT,
-    DEFAULT_TIME_PLANNERS,
-    PAPER_ITERATIONS,
-    bench_seed,
-    parse_budgets,
-    parse_planners,
-)
-from leadfollow.sim.bench.records import BenchmarkResult, RunRecord, SummaryRow
-from leadfollow.sim.bench.summary import summarise
-
-__all__ = [
-    "DEFAULT_ITERATION_PLANNERS",
-    "DEFAULT_TIME_LIMIT",
-    "DEFAULT_TIME_PLANNERS",
-    "PAPER_ITERATIONS",
-    "RUNS_COLUMNS",
-    "SUMMARY_COLUMNS",
-    "BenchmarkResult",
-    "RunRecord",
-    "SummaryRow",
-    "bench_seed",
-    "parse_budgets",
-    "parse_planners",
-    "run_benchmark",
-    "summarise",
-]
+__all__: list[str] = []

@@ -49,16 +49,24 @@ Output
 
 Modules, one job each
     :mod:`~leadfollow.sim.sweep.values` (the value grammar), :mod:`~leadfollow.sim.sweep.grid`
-    (the runs, :func:`build_sweep`), :mod:`~leadfollow.sim.sweep.tasks` (what a worker runs),
+    (the runs, :func:`~leadfollow.sim.sweep.grid.build_sweep`),
+    :mod:`~leadfollow.sim.sweep.tasks` (what a worker runs),
     :mod:`~leadfollow.sim.sweep.executors` (local pool, Dask),
     :mod:`~leadfollow.sim.sweep.journal` (``runs.jsonl``, the table rows),
     :mod:`~leadfollow.sim.sweep.outdir` (manifest and lock), :mod:`~leadfollow.sim.sweep.driver`
-    (:func:`run_sweep`). The table is written by :mod:`leadfollow.sim.table`, the figure by
-    :mod:`leadfollow.sim.figures.sweep` (``leadfollow sweep`` draws it).
+    (:func:`~leadfollow.sim.sweep.driver.run_sweep`). The table is written by
+    :mod:`leadfollow.sim.table`, the figure by :mod:`leadfollow.sim.figures.sweep` (``leadfollow
+    sweep`` draws it).
+
+The public entry points are :func:`leadfollow.build_sweep`, :func:`leadfollow.run_sweep`,
+:class:`leadfollow.Sweep` and :class:`leadfollow.SweepReport`; import anything else from its
+module.
 
 Examples
 --------
 >>> from leadfollow.sim.scenario import load_scenario
+>>> from leadfollow.sim.sweep.grid import build_sweep
+>>> from leadfollow.sim.sweep.values import parse_values
 >>> sw = build_sweep(load_scenario("paper"), ["control.k=0.5:2:4", "followers.count=4,8"], seeds=3)
 >>> [ax.values for ax in sw.axes], sw.n_runs, sw.n_plans
 ([(0.5, 1.0, 1.5, 2.0), (4, 8)], 24, 1)
@@ -66,25 +74,4 @@ Examples
 (4, 8, 12, 16)
 """
 
-from leadfollow.sim.sweep.driver import SweepReport, run_sweep
-from leadfollow.sim.sweep.executors import default_workers, have_dask
-from leadfollow.sim.sweep.grid import RunSpec, Sweep, build_sweep
-from leadfollow.sim.sweep.journal import read_journal, table_rows
-from leadfollow.sim.sweep.tasks import METRIC_COLUMNS
-from leadfollow.sim.sweep.values import Axis, parse_set, parse_values
-
-__all__ = [
-    "METRIC_COLUMNS",
-    "Axis",
-    "RunSpec",
-    "Sweep",
-    "SweepReport",
-    "build_sweep",
-    "default_workers",
-    "have_dask",
-    "parse_set",
-    "parse_values",
-    "read_journal",
-    "run_sweep",
-    "table_rows",
-]
+__all__: list[str] = []
