@@ -43,12 +43,13 @@ Our path and its gap
 Seeds and replays
     Run ``r`` of planner ``p`` uses ``seed + 1000 * k + r``
     (:func:`~leadfollow.sim.bench.inputs.bench_seed`). The seed is a run property (``seed``) in
-    the log, the database and ``runs.csv``, with the ``leadfollow plan`` command that replays the run: ``--seed S --iterations N``, with ``N`` the budget
-    (iteration mode: the very call that ran) or the iterations the run made (time mode; see
+    the log, the database and ``runs.csv``, with the ``leadfollow plan`` command that replays
+    the run: ``--seed S --iterations N``, with ``N`` the budget (iteration mode: the very call
+    that ran) or the iterations the run made (time mode; see
     :mod:`leadfollow.planner.benchmark.hooks` for how the pre-run event makes that exact; the
-    test suite checks rrtstar, informed_rrtstar and bitstar). Planners that count no
-    iterations (rrt, rrtconnect) or grow a roadmap in a thread (prmstar) get no replay command
-    in time-budget mode.
+    test suite checks rrtstar, informed_rrtstar and bitstar). Planners that count no iterations
+    (rrt, rrtconnect) or grow a roadmap in a thread (prmstar) get no replay command in
+    time-budget mode.
 
 What OMPL's Python Benchmark cannot do, and how this works around it
     * no iteration budgets (``Request`` has only ``maxTime``/``maxMem``): the iteration mode
