@@ -104,3 +104,36 @@ def test_children_die_with_the_main_process(kind, sig, tmp_path):
             except psutil.NoSuchProcess:
                 pass
         proc.wait()
+
+
+# ----------------------------------------------------------------------------- the helpers
+
+
+def test_is_alive_sees_zombies_and_reused_pids():
+    from leadfollow.planner.benchmark.lifetime import is_alive, start_time
+
+    me = os.getpid()
+    assert is_alive(me) and is_alive(me, start_time(me))
+    assert not is_alive(me, (start_time(me) or 0) + 1)  # same pid, another start: not ours
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.monotonic() + 30
+    while psutil.Process(child.pid).status() != psutil.STATUS_ZOMBIE:  # exited, not reaped
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    assert not is_alive(child.pid)
+    child.wait()
+    assert not is_alive(child.pid)
+
+
+def test_die_with_a_process_that_is_already_gone():
+    """A child told to live with a pid that no longer runs exits at once."""
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    code = (
+        "import time\n"
+        "from leadfollow.planner.benchmark.lifetime import die_with\n"
+        f"die_with({gone.pid})\n"
+        "time.sleep(30)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], timeout=60, check=False)
+    assert proc.returncode == 1
