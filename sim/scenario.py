@@ -48,6 +48,7 @@ __all__ = [
     "FollowersSpec",
     "LeaderSpec",
     "PlannerSpec",
+    "ReferenceSpec",
     "Scenario",
     "SimSpec",
     "builtin_names",
@@ -137,6 +138,14 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             "the goal and the leader has reached it",
         ),
     },
+    "reference": {
+        "arrival_time": (
+            _REQUIRED,
+            "published arrival time (s) to compare the run's arrival time with",
+        ),
+        "label": ("reference", "short name of the reference shown in outputs, e.g. `'paper'`"),
+        "source": ("", "where the reference value comes from (free text)"),
+    },
 }
 
 
@@ -204,6 +213,15 @@ class SimSpec:
     collision_distance: float
 
 
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """Published values a run is compared with (the optional ``[reference]`` table)."""
+
+    arrival_time: float
+    label: str
+    source: str
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A complete, validated scenario.
@@ -215,6 +233,8 @@ class Scenario:
     leader, planner, followers, control, sim : the sections
     source : str
         Where it was loaded from (built-in name or file path).
+    reference : ReferenceSpec or None
+        The optional ``[reference]`` table (published values to compare with).
     """
 
     name: str
@@ -226,6 +246,7 @@ class Scenario:
     control: ControlSpec
     sim: SimSpec
     source: str
+    reference: ReferenceSpec | None = None
 
     @property
     def dim(self) -> int:
@@ -277,7 +298,7 @@ class Scenario:
                 "obstacle_distance": c.obstacle_distance,
             },
             "sim": dict(vars(self.sim)),
-        }
+        } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
 
 
 # --------------------------------------------------------------------------- validation helpers
@@ -554,6 +575,25 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if simspec.dt > simspec.duration:
         _fail("sim.dt", simspec.dt, f"a step no longer than sim.duration ({simspec.duration:g})")
 
+    reference = None
+    if "reference" in data:
+        ref = data["reference"]
+        if not isinstance(ref, Mapping):
+            _fail("reference", ref, "a TOML table [reference]")
+        r = _check_keys("reference", ref)
+        for key in ("label", "source"):
+            if not isinstance(r[key], str) or (key == "label" and not r[key]):
+                _fail(
+                    f"reference.{key}",
+                    r[key],
+                    "a non-empty string" if key == "label" else "a string",
+                )
+        reference = ReferenceSpec(
+            arrival_time=_number("reference.arrival_time", r["arrival_time"], lo=0.0, lo_open=True),
+            label=r["label"],
+            source=r["source"],
+        )
+
     name = top["name"]
     if not isinstance(name, str) or not name:
         _fail("name", name, "a non-empty string")
@@ -569,6 +609,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         control=control,
         sim=simspec,
         source=source,
+        reference=reference,
     )
 
 

@@ -13,6 +13,9 @@ Leader
 Arrival
     The first time at which the leader has reached its last waypoint and every follower is
     within ``sim.arrival_radius`` of the goal.
+Reference
+    A scenario's optional ``[reference]`` table (e.g. the paper's arrival time, 35 s) is copied
+    to the summary, which has no ``reference`` otherwise.
 Collisions
     Agents are points; a step counts as a collision when a follower is inside an obstacle or
     two followers are closer than ``sim.collision_distance``.
@@ -46,12 +49,11 @@ from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.planning import plan_scenario
-from leadfollow.sim.scenario import Scenario, initial_positions
+from leadfollow.sim.scenario import ReferenceSpec, Scenario, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 __all__ = [
-    "PAPER_ARRIVAL_TIME",
     "GainCheck",
     "SimulationResult",
     "Summary",
@@ -60,9 +62,6 @@ __all__ = [
     "simulate",
     "tty_progress",
 ]
-
-#: Section IV: "The algorithm takes 35 s to achieve this."
-PAPER_ARRIVAL_TIME = 35.0
 
 #: Verlet skin of the neighbour list (reach rho + skin); rebuilt when agents moved skin/4.
 _SKIN = 1.0
@@ -99,12 +98,15 @@ class GainCheck:
 
 @dataclass(frozen=True)
 class Summary:
-    """What ``summary.json`` holds (see the module docstring for the definitions)."""
+    """What ``summary.json`` holds (see the module docstring for the definitions).
+
+    ``reference`` is the scenario's ``[reference]`` table, or None (then ``summary.json`` has no
+    ``reference`` key).
+    """
 
     scenario: str
     arrived: bool
     arrival_time: float | None
-    paper_arrival_time: float
     min_agent_distance: float
     min_obstacle_clearance: float
     leader_min_clearance: float
@@ -130,13 +132,16 @@ class Summary:
     waypoints: int
     wall_seconds: float
     plan_seconds: float
+    reference: ReferenceSpec | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (infinities become ``None``)."""
+        """JSON-ready (infinities become ``None``; ``reference`` only when there is one)."""
         out = asdict(self)
         for key, value in out.items():
             if isinstance(value, float) and not math.isfinite(value):
                 out[key] = None
+        if out["reference"] is None:
+            del out["reference"]
         return out
 
 
@@ -427,7 +432,6 @@ def simulate(
         scenario=scenario.name,
         arrived=arrival is not None,
         arrival_time=arrival,
-        paper_arrival_time=PAPER_ARRIVAL_TIME,
         min_agent_distance=global_min_dist,
         min_obstacle_clearance=global_clear,
         leader_min_clearance=leader_clear,
@@ -453,6 +457,7 @@ def simulate(
         waypoints=len(waypoints),
         wall_seconds=time.perf_counter() - wall0,
         plan_seconds=plan.seconds,
+        reference=scenario.reference,
     )
     return SimulationResult(
         t=rec.t[:r].copy(),

@@ -12,6 +12,7 @@ built-in scenarios, run ``leadfollow simulate``, and fail to import ``planner``,
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -68,10 +69,17 @@ def _run(cmd: list[str], *, cwd: Path, env: dict[str, str] | None = None, timeou
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    # Build from a copy: setuptools' build/ directory would otherwise keep (and ship) modules
+    # deleted from the source tree, and the worktree stays untouched.
+    src = tmp_path_factory.mktemp("src")
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
+    for top in SOURCE_PACKAGES:
+        shutil.copytree(ROOT / top, src / top, ignore=shutil.ignore_patterns("__pycache__"))
     out = tmp_path_factory.mktemp("wheel")
     proc = _run(
-        [*PIP, "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out), str(ROOT)],
-        cwd=ROOT,
+        [*PIP, "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out), str(src)],
+        cwd=src,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (built,) = out.glob("leadfollow-*.whl")
@@ -116,12 +124,16 @@ def test_wheel_top_level_and_contents(wheel):
     assert {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")} == {
         "leadfollow"
     }
-    # every module of every package folder, and the built-in scenarios
+    # every module of every package folder (and nothing else), and the built-in scenarios
+    expected = set()
     for top in SOURCE_PACKAGES:
         prefix = "leadfollow/" if top == "leadfollow" else f"leadfollow/{top}/"
-        for py in (ROOT / top).rglob("*.py"):
-            rel = py.relative_to(ROOT / top).as_posix()
-            assert prefix + rel in names, f"{prefix + rel} is not in the wheel"
+        expected |= {
+            prefix + p.relative_to(ROOT / top).as_posix() for p in (ROOT / top).rglob("*.py")
+        }
+    shipped = {n for n in names if n.endswith(".py")}
+    assert sorted(expected - shipped) == [], "modules missing from the wheel"
+    assert sorted(shipped - expected) == [], "modules in the wheel that are not in the source"
     tomls = sorted(p.name for p in (ROOT / "sim" / "scenarios").glob("*.toml"))
     assert tomls and all(f"leadfollow/sim/scenarios/{t}" in names for t in tomls)
     for package in _folder_packages():

@@ -170,6 +170,13 @@ BAD = [
     (("sim", "dt"), -0.1, "sim.dt", "(0, inf]"),
     (("sim", "duration"), 0.0, "sim.duration", "(0, inf]"),
     (("sim", "integrator"), "rk45", "leadfollow.sim.integrator", "'rk4'"),
+    (("reference", "arrival_time"), 0.0, "reference.arrival_time", "(0, inf]"),
+    (("reference", "arrival_time"), "35 s", "reference.arrival_time", "finite number"),
+    (("reference", "arrival_time"), _DELETE, "reference.arrival_time", "required"),
+    (("reference", "label"), "", "reference.label", "non-empty string"),
+    (("reference", "source"), 3, "reference.source", "a string"),
+    (("reference", "time"), 35.0, "reference.time", "known key"),
+    (("reference",), 35.0, "reference", "a TOML table [reference]"),
     (("leader", "DELETE"), None, "leader", "required"),
     (("surprise",), {"a": 1}, "surprise", "known key"),
 ]
@@ -192,6 +199,23 @@ def test_bad_scenarios(path, value, field, expected):
     assert msg.startswith(field + ":"), msg
     assert expected in msg, msg
     assert "\n" not in msg
+
+
+def test_reference_is_optional_scenario_data(paper):
+    ref = paper.reference
+    assert ref is not None and (ref.arrival_time, ref.label) == (35.0, "paper")
+    assert load_scenario("maze").reference is None
+    assert "reference" not in load_scenario("maze").to_dict()
+    assert paper.to_dict()["reference"]["arrival_time"] == 35.0
+    # a scenario without one round-trips without one; an override adds one
+    data = _paper_dict()
+    del data["reference"]
+    bare = scenario_from_dict(data)
+    assert bare.reference is None
+    assert load_scenario_text(dumps_toml(bare.to_dict())).reference is None
+    added = with_overrides(bare, {"reference.arrival_time": 20.0})
+    assert added.reference is not None
+    assert (added.reference.arrival_time, added.reference.label) == (20.0, "reference")
 
 
 def test_spawn_box_inside_obstacle():

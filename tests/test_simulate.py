@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import load_scenario, scenario_from_dict, with_overrides
-from leadfollow.sim.simulate import PAPER_ARRIVAL_TIME, simulate
+from leadfollow.sim.simulate import simulate
 
 pytestmark = pytest.mark.xdist_group("ompl")
 
@@ -33,10 +34,12 @@ def short_plan(paper):
     return plan_scenario(paper, iterations=2000)
 
 
-def test_paper_run_reaches_goal_safely(paper_run):
+def test_paper_run_reaches_goal_safely(paper_run, paper):
     s = paper_run.summary
     assert s.arrived, s
-    assert 0.5 * PAPER_ARRIVAL_TIME < s.arrival_time < 1.5 * PAPER_ARRIVAL_TIME
+    assert s.reference == paper.reference and paper.reference is not None
+    reference = paper.reference.arrival_time  # the paper's 35 s
+    assert 0.5 * reference < s.arrival_time < 1.5 * reference
     assert s.collisions == 0
     assert s.min_agent_distance > 0.5
     assert s.min_obstacle_clearance > 0.5
@@ -153,6 +156,49 @@ def test_cli_outputs_and_json(tmp_path, capsys):
     assert not list(out.glob(".*"))  # no temporary files left behind
     again = load_scenario(str(out / "scenario.toml"))
     assert again.sim.duration == 4.0
+
+
+_QUICK = {  # no obstacles, one follower next to a close goal: arrives within a few seconds
+    "name": "quick",
+    "workspace": {"bounds": [[0, 0], [20, 20]]},
+    "leader": {"start": [0, 0], "goal": [6, 6]},
+    "followers": {"count": 1, "positions": [[1.5, 0.5]]},
+    "control": {"k": 1.5, "controller": {"num": [1.0], "den": [0.0025, 0.1, 1.0]}},
+    "planner": {"iterations": 200},
+    "sim": {"duration": 6.0},
+}
+
+
+@pytest.mark.parametrize(
+    ("reference", "shown"),
+    [
+        (None, None),
+        ({"arrival_time": 35.0, "label": "paper"}, "(paper: 35 s)"),
+        ({"arrival_time": 4.5}, "(reference: 4.5 s)"),
+    ],
+)
+def test_reference_printed_and_stored_only_when_the_scenario_has_one(
+    tmp_path, capsys, reference, shown
+):
+    from leadfollow.sim.scenario import dumps_toml
+
+    data = dict(_QUICK, **({"reference": reference} if reference else {}))
+    f = tmp_path / "quick.toml"
+    f.write_text(dumps_toml(data))
+    out = tmp_path / "out"
+    assert main(["simulate", str(f), "--no-figures", "--out", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    (arrival,) = [line for line in stdout.splitlines() if line.startswith("arrival")]
+    assert re.fullmatch(
+        r"arrival +\d+\.\d\d s" + (re.escape(f" {shown}") if shown else ""), arrival
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["arrived"] is True
+    if reference is None:
+        assert "reference" not in summary and "paper" not in stdout
+    else:
+        assert summary["reference"]["arrival_time"] == reference["arrival_time"]
+    assert not any("paper" in key for key in summary)
 
 
 def test_3d_run(paper):

@@ -113,8 +113,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(s.to_dict())
         return 0
+    ref = s.reference
     arrival = (
-        f"{s.arrival_time:.2f} s (paper: {s.paper_arrival_time:g} s)"
+        f"{s.arrival_time:.2f} s"
+        + (f" ({ref.label}: {ref.arrival_time:g} s)" if ref is not None else "")
         if s.arrived
         else f"not within {s.duration:g} s (farthest follower {s.final_goal_distance:.2f} "
         "from the goal)"

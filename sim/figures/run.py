@@ -77,7 +77,9 @@ def snapshots_figure(
     axes[0].legend(loc="upper left", fontsize=7)
     s = res.summary
     arrival = f"arrived at {s.arrival_time:.1f} s" if s.arrived else "did not arrive"
-    fig.suptitle(f"{scenario.name}: {n} followers, {arrival} (paper: {s.paper_arrival_time:g} s)")
+    if s.reference is not None:
+        arrival += f" ({s.reference.label}: {s.reference.arrival_time:g} s)"
+    fig.suptitle(f"{scenario.name}: {n} followers, {arrival}")
     return fig
 
 
