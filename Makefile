@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint format bench clean
+.PHONY: demo test test-fast lint format bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,8 +18,13 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/leadfollow simulate paper --out out/paper
 	@echo "figures: out/paper/paths.png (Fig. 1), out/paper/snapshots.png (Fig. 2), out/paper/tracking_error.png (Fig. 3), out/paper/graph.png"
 
+# The full suite (what CI runs): lint, types, packaging, notebooks and slow tests included.
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n 2 --dist loadgroup
+
+# The edit loop: everything but the notebooks and the tests marked slow (> ~5 s each).
+test-fast: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow and not notebook"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

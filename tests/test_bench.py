@@ -17,6 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+import nbclient
+import nbformat
 import numpy as np
 import pytest
 from leadfollow.planner.optimal import shortest_path
@@ -80,6 +82,7 @@ def _num(text):
 # ----------------------------------------------------------------------------- database and CSV
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["timed", "swept"])
 def test_database_has_ompls_tables_and_one_row_per_run(which, request):
     result = request.getfixturevalue(which)
@@ -144,6 +147,7 @@ def _csv_budget(row):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["timed", "swept"])
 def test_csv_agrees_with_database(which, request):
     result = request.getfixturevalue(which)
@@ -182,6 +186,7 @@ def test_csv_agrees_with_database(which, request):
             assert _num(row[f"{col}_iqr"]) == pytest.approx(q3 - q1, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_log_is_read_by_ompls_converter(timed, tmp_path):
     from ompl.tools import readBenchmarkLog
 
@@ -195,6 +200,7 @@ def test_log_is_read_by_ompls_converter(timed, tmp_path):
     assert "3 planners\ngeometric_RRTstar\n" in text
 
 
+@pytest.mark.slow
 def test_figures_written(timed, swept):
     for result, keys in ((timed, ("boxplot", "best_cost")), (swept, ("boxplot", "gap"))):
         for key in keys:
@@ -202,6 +208,7 @@ def test_figures_written(timed, swept):
             assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_gaps_are_against_the_exact_optimum(timed, swept):
     from leadfollow.sim.planning import planning_problem
 
@@ -227,6 +234,7 @@ def test_seed_rule():
     assert len({bench_seed(1, p, r) for p in names for r in range(10)}) == 10 * len(names)
 
 
+@pytest.mark.slow
 def test_seeds_recorded_and_shared_across_budgets(timed, swept):
     for r in timed.runs:
         assert r.seed == bench_seed(1, r.planner, r.run)
@@ -238,6 +246,7 @@ def test_seeds_recorded_and_shared_across_budgets(timed, swept):
     assert sorted(by_budget[300]) == sorted(by_budget[1500])
 
 
+@pytest.mark.slow
 def test_time_budget_runs_replay_with_leadfollow_plan(timed):
     """Each planner's first run, replayed by `leadfollow plan --seed S --iterations N`."""
     first = {r.planner: r for r in timed.runs if r.run == 0}
@@ -258,6 +267,7 @@ def test_time_budget_runs_replay_with_leadfollow_plan(timed):
         assert replayed["length"] == first[name].length, name  # bit for bit
 
 
+@pytest.mark.slow
 def test_iteration_runs_replay(swept):
     from leadfollow.sim.planning import plan_scenario
 
@@ -391,6 +401,7 @@ def test_parsers():
 # ----------------------------------------------------------------------------- Ctrl-C
 
 
+@pytest.mark.slow
 def test_interrupt_keeps_completed_runs(tmp_path):
     """A KeyboardInterrupt after 2 runs (as from Ctrl-C): valid log, database and CSVs."""
 
@@ -415,6 +426,7 @@ def test_interrupt_keeps_completed_runs(tmp_path):
     assert [r["runs"] for r in _csv_rows(tmp_path / "summary.csv")] == ["1", "1"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_at_the_terminal(tmp_path):
     """SIGINT to the foreground process group mid-benchmark: exit 130, one line, files of
     the completed runs (the worker is in its own group, so only the caller sees Ctrl-C)."""
@@ -444,6 +456,7 @@ def test_ctrl_c_at_the_terminal(tmp_path):
     assert "bench        paper" in stdout
 
 
+@pytest.mark.slow
 def test_stderr_clean_and_json(tmp_path):
     """BIT* under OMPL's Benchmark leaks its SpaceInformation until exit; nothing shows."""
     proc = subprocess.run(
@@ -495,10 +508,9 @@ def test_maze_is_a_harder_map():
 # ----------------------------------------------------------------------------- the notebook
 
 
+@pytest.mark.slow
 @pytest.mark.notebook
 def test_benchmark_notebook_executes(tmp_path):
-    nbclient = pytest.importorskip("nbclient")
-    nbformat = pytest.importorskip("nbformat")
     path = ROOT / "notebooks" / "planner_benchmarking.ipynb"
     nb = nbformat.read(path, as_version=4)
     # A kernel spec that is exactly this interpreter (the venv), whatever else is installed.
@@ -517,9 +529,7 @@ def test_benchmark_notebook_executes(tmp_path):
             timeout=600,
             resources={"metadata": {"path": str(path.parent)}},
         )
-        start = time.perf_counter()
-        client.execute()
-        seconds = time.perf_counter() - start
+        client.execute()  # timed by benchmarks/suite_timings.py
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
@@ -528,4 +538,3 @@ def test_benchmark_notebook_executes(tmp_path):
     assert "tables ['enums', 'experiments', 'plannerConfigs', 'progress', 'runs']" in text
     assert "median gap BIT*" in text
     assert sum("image/png" in o.get("data", {}) for o in outputs) >= 6
-    assert seconds < 60, f"the notebook took {seconds:.0f} s; keep it fast"

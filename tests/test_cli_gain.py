@@ -260,6 +260,7 @@ def test_format_report_scenario_names_the_gap_to_the_leader() -> None:
 
 
 # -- figure ------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [

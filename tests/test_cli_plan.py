@@ -117,6 +117,7 @@ class _null:
         return False
 
 
+@pytest.mark.slow
 def test_figure_paths(capsys, tmp_path):
     png = tmp_path / "fig1.png"
     code, out, _ = run(
@@ -125,6 +126,7 @@ def test_figure_paths(capsys, tmp_path):
     assert code == 0 and png.exists() and "1500 iterations" in out
 
 
+@pytest.mark.slow
 def test_subprocess_stderr_is_clean(tmp_path):
     """No OMPL log lines and no nanobind 'leaked' report at interpreter exit."""
     exe = Path(sys.executable).with_name("leadfollow")

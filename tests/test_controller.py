@@ -8,7 +8,7 @@ import math
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus.controller import Controller, format_polynomial, normalise_coefficients
 from leadfollow.consensus.errors import ConsensusInputError
@@ -80,13 +80,11 @@ def test_state_space_realises_the_transfer_function(
 ) -> None:
     """C (sI - A)^-1 B + D == n(s)/d(s) and the loop realisation gives C(s)/s."""
     den = [lead, *den_tail]
-    if all(v == 0 for v in num) or len(num) > len(den):
-        return
+    assume(any(v != 0 for v in num) and len(num) <= len(den))
     c = Controller(num, den)
     s = s + 0.37 + 0.11j  # keep away from exact poles at the origin of the sample
     d_val = np.polyval(c.den, s)
-    if abs(d_val) < 1e-3 or abs(s) < 1e-3:
-        return
+    assume(abs(d_val) >= 1e-3 and abs(s) >= 1e-3)
     expected = np.polyval(c.num, s) / d_val
     ss_val = (c.C @ np.linalg.solve(s * np.eye(c.order) - c.A, c.B) + c.D)[0, 0]
     assert c.A.shape == (c.order, c.order) and c.B.shape == (c.order, 1)

@@ -9,6 +9,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import leadfollow.consensus.kernels as K  # numba is a runtime dependency: imported plainly
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -25,8 +26,6 @@ from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs, refres
 from leadfollow.sim.dynamics import Params, State, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step
-
-K = pytest.importorskip("leadfollow.consensus.kernels")  # numba is a runtime dependency
 
 # one worker compiles (or loads) the kernels for all of these tests
 pytestmark = pytest.mark.xdist_group("numba")
@@ -59,6 +58,7 @@ def check_pairs(i: np.ndarray, j: np.ndarray, p: np.ndarray, r: float) -> None:
     assert i.dtype == np.intp and j.dtype == np.intp
 
 
+@pytest.mark.slow
 @settings(max_examples=80, deadline=None)
 @given(
     seed=st.integers(0, 2**31),
@@ -188,6 +188,7 @@ def make_params(d: int, m: int, den: tuple, measure: str, rng: np.random.Generat
     return Params.from_transfer_function([1.0], list(den), **opts)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(
     seed=st.integers(0, 2**31),
@@ -294,6 +295,7 @@ def _python(code: str, **env: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_results_repeat_bitwise_in_another_process():
     code = (
         "import numpy as np; from leadfollow.consensus import kernels as K\n"
@@ -309,6 +311,7 @@ def test_results_repeat_bitwise_in_another_process():
     assert _python(code).stdout.strip() == here
 
 
+@pytest.mark.slow
 def test_without_a_writable_cache_it_warns_once_and_still_runs():
     code = (
         "import numpy as np; import leadfollow.consensus.kernels as K\n"

@@ -6,17 +6,15 @@ from __future__ import annotations
 import os
 import re
 import sys
-import time
 from pathlib import Path
 
+import nbclient
+import nbformat
 import pytest
-
-nbclient = pytest.importorskip("nbclient")
-nbformat = pytest.importorskip("nbformat")
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "sni_gain_analysis.ipynb"
 
-pytestmark = [pytest.mark.notebook, pytest.mark.xdist_group("notebook_gain")]
+pytestmark = [pytest.mark.notebook, pytest.mark.slow, pytest.mark.xdist_group("notebook_gain")]
 
 
 def _text(cell) -> str:
@@ -38,21 +36,19 @@ def executed():
         kernel_name="python3",
         resources={"metadata": {"path": str(NOTEBOOK.parent)}},
     )
-    start = time.perf_counter()
-    client.execute()
-    return nb, time.perf_counter() - start
+    client.execute()  # timed by benchmarks/suite_timings.py
+    return nb
 
 
 def test_notebook_runs_without_errors(executed) -> None:
-    nb, seconds = executed
-    errors = [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    errors = [
+        o for c in executed.cells for o in c.get("outputs", []) if o.get("output_type") == "error"
+    ]
     assert not errors
-    assert seconds < 120, f"the notebook took {seconds:.0f} s; keep it fast"
 
 
 def test_notebook_kernel_is_the_test_interpreter(executed) -> None:
-    nb, _ = executed
-    out = _text(nb.cells[1])
+    out = _text(executed.cells[1])
     line = next(x for x in out.splitlines() if x.startswith("kernel python:"))
     kernel_python = line.split(":", 1)[1].strip()
     assert os.path.realpath(kernel_python) == os.path.realpath(sys.executable)
@@ -60,7 +56,7 @@ def test_notebook_kernel_is_the_test_interpreter(executed) -> None:
 
 
 def test_notebook_conclusions(executed) -> None:
-    nb, _ = executed
+    nb = executed
     text = "\n".join(_text(c) for c in nb.cells if c.cell_type == "code")
     assert re.search(
         r"\(2s\^2\+s\+1\)/\(s\+1\)\^3 +not SNI +Im C\(jw\) touches zero at w = 1", text

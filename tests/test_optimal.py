@@ -6,11 +6,10 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.geometry import Workspace
@@ -268,6 +267,7 @@ def test_box_blocks_arc_apex_forces_long_way():
     assert shortest_path(ws_tall, s, g).length == pytest.approx(over, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_overlap_blocks_arc():
     # A second disc overlapping the top of the first makes the top arc inadmissible: the
     # result must wrap the union (longer than the single-circle optimum).
@@ -311,6 +311,7 @@ def layouts(draw, disjoint: bool = True, max_n: int = 6):
 PROPERTY = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("disjoint", [True, False])
 @given(data=st.data())
 @PROPERTY
@@ -321,8 +322,10 @@ def test_bounds_against_straight_line_and_feasible_baseline(disjoint, data):
         p = shortest_path(ws, s, g)
     except PlanningError:
         # Unreachable: then no feasible polyline exists either.
+        event("unreachable")
         assert baseline == math.inf
         return
+    event("reachable")
     assert p.length >= math.dist(s, g) - TOL
     assert p.length <= baseline + TOL
     check_path(ws, s, g, p)
@@ -490,12 +493,7 @@ PAPER_RADII = [5, 6, 4, 4]
 def test_paper_scenario_smoke():
     ws = Workspace(lower=(0, 0), upper=(50, 50), centers=PAPER_CENTERS, radii=PAPER_RADII)
     s, g = np.array([0.0, 0.0]), np.array([49.0, 49.0])
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        p = shortest_path(ws, s, g)
-        best = min(best, time.perf_counter() - t0)
-    assert best < 0.1
+    p = shortest_path(ws, s, g)  # timed by benchmarks/suite_timings.py
     assert math.dist(s, g) <= p.length <= visibility_baseline(ws, s, g, n=25) + TOL
     check_path(ws, s, g, p)
 

@@ -106,7 +106,12 @@ def _mutate(path, value):
     return data
 
 
-_DELETE = object()
+class _Delete:
+    def __repr__(self) -> str:  # a stable test id (xdist workers must collect the same ids)
+        return "<deleted>"
+
+
+_DELETE = _Delete()
 
 BAD = [
     # (mutation path, value, field named in the message, expected-text fragment)

@@ -34,6 +34,7 @@ def short_plan(paper):
     return plan_scenario(paper, iterations=2000)
 
 
+@pytest.mark.slow
 def test_paper_run_reaches_goal_safely(paper_run, paper):
     s = paper_run.summary
     assert s.arrived, s
@@ -51,6 +52,7 @@ def test_paper_run_reaches_goal_safely(paper_run, paper):
     assert s.final_goal_distance <= paper_run.summary.final_tracking_error + 1e-9 + 0.5
 
 
+@pytest.mark.slow
 def test_time_series_shapes(paper_run, paper):
     r = paper_run
     n, d = paper.followers.count, paper.dim
@@ -62,6 +64,7 @@ def test_time_series_shapes(paper_run, paper):
     assert (np.diff(r.targets) >= 0).all()  # waypoints are visited in order
 
 
+@pytest.mark.slow
 @settings(max_examples=4)
 @given(seed=st.integers(0, 10_000))
 def test_apf_keeps_agents_apart_and_off_obstacles(paper, short_plan, seed):
@@ -106,6 +109,7 @@ def _fixed_graph_error(k_factor: float, t_end: float = 15.0) -> tuple[float, flo
     return float(norms[half - window : half].max()), float(norms[-window:].max())
 
 
+@pytest.mark.slow
 def test_gain_boundary_on_a_fixed_graph():
     """Just below k* the consensus error decays, just above it grows, at the rate the
     closed-loop eigenvalues predict (about -0.12/s and +0.12/s at 0.97 and 1.03 k*)."""
@@ -117,6 +121,7 @@ def test_gain_boundary_on_a_fixed_graph():
         assert abs(rate) < 0.25, (factor, rate)
 
 
+@pytest.mark.slow
 def test_same_seed_same_results(tmp_path, capsys):
     argv = ["simulate", "paper", "--duration", "3", "--no-figures", "--json"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
@@ -132,6 +137,7 @@ def test_same_seed_same_results(tmp_path, capsys):
     capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_cli_outputs_and_json(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["simulate", "paper", "--duration", "4", "--out", str(out), "--json"]) == 0
@@ -201,6 +207,7 @@ def test_reference_printed_and_stored_only_when_the_scenario_has_one(
     assert not any("paper" in key for key in summary)
 
 
+@pytest.mark.slow
 def test_3d_run(paper):
     data = paper.to_dict()
     data["workspace"] = {
@@ -282,6 +289,7 @@ def test_unwritable_output(paper, tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_summary_is_finite_json(paper_run):
     d = paper_run.summary.to_dict()
     json.dumps(d, allow_nan=False)

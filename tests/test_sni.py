@@ -5,7 +5,7 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
@@ -143,8 +143,7 @@ def test_routh_cases(den: list[float], expected: tuple[bool, bool]) -> None:
 def test_routh_agrees_with_numpy_roots(coeffs: list[int]) -> None:
     roots = np.roots(coeffs)
     re = roots.real
-    if np.any(np.abs(re) < 1e-6):  # too close to the axis for the float reference
-        return
+    assume(not np.any(np.abs(re) < 1e-6))  # too close to the axis for the float reference
     assert is_hurwitz(coeffs) == bool(np.all(re < 0))
     h, marginal, reason = hurwitz_test(coeffs)
     assert not marginal
@@ -159,8 +158,7 @@ def test_routh_agrees_with_numpy_roots(coeffs: list[int]) -> None:
 )
 def test_sni_agrees_with_sampling(poles: list[int], zeros: list[int], gain: int) -> None:
     """If the exact test says SNI, a dense sample agrees; if a sample finds Im C > 0, not SNI."""
-    if len(zeros) > len(poles):
-        return
+    assume(len(zeros) <= len(poles))
     num = list(gain * np.poly([z / 2 for z in zeros])) if zeros else [gain]
     den = list(np.poly([-p / 2 for p in poles]))
     c = Controller(num, den)
