@@ -328,7 +328,7 @@ a proper transfer function: deg num (2) <= deg den (1)
         """
         s_arr = np.asarray(s, dtype=complex)
         with np.errstate(divide="ignore", invalid="ignore"):
-            val = np.polyval(self.num, s_arr) / np.polyval(self.den, s_arr)
+            val = np.asarray(np.polyval(self.num, s_arr) / np.polyval(self.den, s_arr), complex)
         return complex(val) if val.ndim == 0 else val
 
     def __str__(self) -> str:

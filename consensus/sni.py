@@ -79,7 +79,10 @@ def _to_high_float(p: Poly) -> tuple[float, ...]:
 
 def _add(p: Poly, q: Poly) -> Poly:
     n = max(len(p), len(q))
-    return _trim([(p[i] if i < len(p) else 0) + (q[i] if i < len(q) else 0) for i in range(n)])
+    zero = Fraction(0)
+    return _trim(
+        [(p[i] if i < len(p) else zero) + (q[i] if i < len(q) else zero) for i in range(n)]
+    )
 
 
 def _scale(p: Poly, c: Fraction | int) -> Poly:

@@ -158,7 +158,7 @@ class _LMI:
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.P.value is None:
             return Certificate(False, None, -math.inf, lo, hi, k, math.nan, solver or status)
         P = (self.P.value + self.P.value.T) / 2
-        t = float(self.t.value)
+        t = float(np.asarray(self.t.value))
         eig_p = float(np.linalg.eigvalsh(P)[0])
         max_eig = max(float(np.linalg.eigvalsh(self.lyap(P, k, lam))[-1]) for lam in self.lams)
         ok = t > _MARGIN_MIN and eig_p > 0 and max_eig < 0
@@ -372,7 +372,7 @@ def switching_counterexample() -> SwitchingCounterexample:
     >>> [a.shape for a in ce.adjacencies]
     [(4, 4), (4, 4)]
     """
-    c = Controller([1.0], [1.0, 1.0])
+    c = Controller((1.0,), (1.0, 1.0))
     complete = adjacency_from_edges(4, [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)])
     path = adjacency_from_edges(4, [(0, 1), (0, 2), (1, 3)])
     k, dwell = 20.0, 0.5

@@ -298,7 +298,7 @@ def _build(
         kk = k
     report = analyse(controller, A, kk, switching=switching)
     H = grounded_laplacian(A)
-    eig = np.linalg.eigvalsh(H)
+    eig = np.asarray(np.linalg.eigvalsh(H), dtype=np.float64)
     eig[np.abs(eig) <= 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # rounding of a zero
     positive = A[A > 0]
     w_max = float(positive.max()) if positive.size else 1.0

@@ -1318,7 +1318,9 @@ def _ompl_statistics():
 # ----------------------------------------------------------------------------- summaries
 
 
-def _quartiles(values: Sequence[float]) -> tuple[float | None, float | None, float | None]:
+def _quartiles(
+    values: Sequence[float | None],
+) -> tuple[float | None, float | None, float | None]:
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     if not len(v):
         return None, None, None
@@ -1351,7 +1353,7 @@ def summarise(records: Iterable[RunRecord], planners: Sequence[str] = ()) -> tup
                     f"{key}_median": med,
                     f"{key}_q1": q1,
                     f"{key}_q3": q3,
-                    f"{key}_iqr": None if q1 is None else q3 - q1,
+                    f"{key}_iqr": None if q1 is None or q3 is None else q3 - q1,
                 }
             )
         rows.append(

@@ -19,6 +19,7 @@ import argparse
 import gc
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.planner.errors import PlannerInputError, PlanningError
@@ -39,7 +40,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _command_modules():
+def _command_modules() -> list[ModuleType]:
     from leadfollow.sim.commands import COMMANDS
 
     return COMMANDS

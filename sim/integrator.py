@@ -53,7 +53,7 @@ def _vec(y: State | NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _wrap(like: Y, v: NDArray[np.float64]) -> Y:
-    return like.like(v) if isinstance(like, State) else v  # type: ignore[return-value]
+    return like.like(v) if isinstance(like, State) else v
 
 
 def _axpy(a: float, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -318,7 +318,7 @@ def max_stable_dt_hint(
     m[:, 0, 1:] = -params.k * params.C[0]
     m[:, 1:, 0] = lams[:, None] * params.B[:, 0]
     m[:, 1:, 1:] = params.A
-    evs = np.linalg.eigvals(m).ravel()
+    evs = np.asarray(np.linalg.eigvals(m).ravel(), dtype=np.complex128)
     hs = _stability_limits(evs, method)
     best = int(np.argmin(hs))
     cons_dt, cons_rate = float(hs[best]), float(abs(evs[best]))

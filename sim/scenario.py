@@ -33,7 +33,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError
@@ -304,7 +304,7 @@ class Scenario:
 # --------------------------------------------------------------------------- validation helpers
 
 
-def _fail(field: str, value: object, expected: str) -> None:
+def _fail(field: str, value: object, expected: str) -> NoReturn:
     raise ScenarioError(field, value, expected)
 
 
@@ -327,7 +327,7 @@ def _number(
     expected = f"a finite number{rng}"
     if isinstance(value, bool) or not isinstance(value, int | float):
         _fail(field, value, expected)
-    v = float(value)  # type: ignore[arg-type]
+    v = float(value)
     if not math.isfinite(v):
         _fail(field, value, expected)
     if lo is not None and (v < lo or (lo_open and v == lo)):
@@ -340,29 +340,29 @@ def _number(
 def _integer(field: str, value: object, *, lo: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:
         _fail(field, value, f"an integer >= {lo}")
-    return int(value)  # type: ignore[arg-type]
+    return int(value)
 
 
 def _choice(field: str, value: object, options: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in options:
         _fail(field, value, "one of " + ", ".join(repr(o) for o in options))
-    return value  # type: ignore[return-value]
+    return value
 
 
 def _boolean(field: str, value: object) -> bool:
     if not isinstance(value, bool):
         _fail(field, value, "true or false")
-    return value  # type: ignore[return-value]
+    return value
 
 
 def _vector(field: str, value: object, dim: int | None) -> tuple[float, ...]:
     what = f"a list of {dim} finite numbers" if dim else "a list of 2 or 3 finite numbers"
     if not isinstance(value, list | tuple) or (dim is not None and len(value) != dim):
         _fail(field, value, what)
-    if dim is None and len(value) not in (2, 3):  # type: ignore[arg-type]
+    if dim is None and len(value) not in (2, 3):
         _fail(field, value, what)
     out = []
-    for v in value:  # type: ignore[union-attr]
+    for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             _fail(field, value, what)
         out.append(float(v))
@@ -374,8 +374,8 @@ def _box(field: str, value: object, dim: int | None) -> tuple[tuple[float, ...],
     if not isinstance(value, list | tuple) or len(value) != 2:
         _fail(field, value, expected)
     try:
-        lo = _vector(field, value[0], dim)  # type: ignore[index]
-        hi = _vector(field, value[1], dim if dim else len(lo))  # type: ignore[index]
+        lo = _vector(field, value[0], dim)
+        hi = _vector(field, value[1], dim if dim else len(lo))
     except ScenarioError:
         _fail(field, value, expected)
     if not all(h > low for low, h in zip(lo, hi, strict=True)):
@@ -388,7 +388,7 @@ def _coefficients(field: str, value: object) -> tuple[float, ...]:
     if not isinstance(value, list | tuple) or len(value) == 0:
         _fail(field, value, expected)
     out = []
-    for v in value:  # type: ignore[union-attr]
+    for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             _fail(field, value, expected)
         out.append(float(v))

@@ -42,7 +42,12 @@ from typing import Any
 import numpy as np
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import GainReport
-from leadfollow.consensus.neighbors import graph_stats, refresh_candidates
+from leadfollow.consensus.neighbors import (
+    CandidatePairs,
+    GraphStats,
+    graph_stats,
+    refresh_candidates,
+)
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.analysis import analyse_scenario
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
@@ -264,7 +269,9 @@ class _Recorder:
         self.min_clear = np.empty(rows)
         self.rows = 0
 
-    def add(self, t: float, s: State, target: int, stats, min_dist: float, clear: float) -> None:
+    def add(
+        self, t: float, s: State, target: int, stats: GraphStats, min_dist: float, clear: float
+    ) -> None:
         r = self.rows
         self.t[r] = t
         self.pos[r, 0] = s.x0
@@ -360,7 +367,7 @@ def simulate(
             dt,
             params,
             n,
-            method=scenario.sim.integrator,  # type: ignore[arg-type]
+            method=scenario.sim.integrator,
             min_separation=sep if sep > 0 else None,
             min_clearance=clear if clear > 0 else None,
         )
@@ -383,7 +390,7 @@ def simulate(
     target = advance_waypoint(state.x0, waypoints, 0, tol)
     cand = refresh_candidates(None, state.x, params.rho, _SKIN)
 
-    def stats_of(s: State):
+    def stats_of(s: State) -> GraphStats:
         return graph_stats(s.x, s.x0, params.rho)
 
     min_dist = _min_distance(state.x)
@@ -397,7 +404,9 @@ def simulate(
     for step in range(1, steps + 1):
         wp = waypoints[target]
 
-        def f(tt: float, s: State, _wp=wp, _nb=cand) -> State:
+        def f(
+            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
+        ) -> State:
             return rhs(tt, s, params, _wp, neighbors=_nb)
 
         new = step_fn(f, t, state, dt)

@@ -255,7 +255,9 @@ def _bad_set(spec: str, expected: str) -> ScenarioError:
 
 def _split_items(text: str) -> list[str]:
     """Split on commas outside brackets, braces and quotes."""
-    items, depth, quote, cur = [], 0, "", []
+    items: list[str] = []
+    cur: list[str] = []
+    depth, quote = 0, ""
     for ch in text:
         if quote:
             quote = "" if ch == quote else quote
@@ -723,7 +725,7 @@ class _DaskBackend:
         from distributed import as_completed
 
         it = iter(items)
-        tags: dict[str, Any] = {}
+        tags: dict[Any, Any] = {}
         done = as_completed()
 
         def submit_next() -> bool:

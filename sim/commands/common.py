@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from leadfollow.sim.outputs import jsonable
@@ -36,8 +37,8 @@ def load_from_args(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario)
 
 
-def _typed(kind: str, cast, ok) -> Any:
-    def parse(text: str):
+def _typed(kind: str, cast: Callable[[str], Any], ok: Callable[[Any], bool]) -> Any:
+    def parse(text: str) -> Any:
         try:
             value = cast(text)
         except ValueError:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
+from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.planner.registry import planner_info, planner_names
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
@@ -14,6 +16,7 @@ from leadfollow.sim.commands.common import (
 )
 from leadfollow.sim.outputs import save_figure, write_json
 from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.scenario import Scenario
 
 __all__ = ["plan_summary", "register"]
 
@@ -49,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def plan_summary(result, scenario) -> dict:
+def plan_summary(result: PlanResult, scenario: Scenario) -> dict[str, Any]:
     """The JSON object of ``plan --json``.
 
     ``clearance`` is the path's distance to the real obstacle surfaces; the planner kept

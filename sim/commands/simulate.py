@@ -16,8 +16,8 @@ from leadfollow.sim.commands.common import (
     print_json,
 )
 from leadfollow.sim.outputs import ensure_output_dir, save_figure, save_npz, write_json, write_text
-from leadfollow.sim.scenario import dumps_toml, with_overrides
-from leadfollow.sim.simulate import simulate, tty_progress
+from leadfollow.sim.scenario import Scenario, dumps_toml, with_overrides
+from leadfollow.sim.simulate import SimulationResult, simulate, tty_progress
 
 __all__ = ["register", "write_outputs"]
 
@@ -58,7 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def write_outputs(
-    scenario, result, out: Path, *, figures: bool = True, animate: bool = False
+    scenario: Scenario,
+    result: SimulationResult,
+    out: Path,
+    *,
+    figures: bool = True,
+    animate: bool = False,
 ) -> list[Path]:
     """Write every output of a run into ``out`` (each file atomically); return the paths."""
     written = []

@@ -55,8 +55,12 @@ def boxplot_figure(result: BenchmarkResult) -> Figure:
         f"{name}\n{_label(tlim, budget, result)}\n{sum(r.solved for r in recs)}/{len(recs)} solved"
         for name, tlim, budget, recs in groups
     ]
-    times = [[r.seconds for r in recs if np.isfinite(r.seconds)] for *_, recs in groups]
-    lengths = [[r.length for r in recs if r.solved] for *_, recs in groups]
+    times: list[list[float | None]] = [
+        [r.seconds for r in recs if np.isfinite(r.seconds)] for *_, recs in groups
+    ]
+    lengths: list[list[float | None]] = [
+        [r.length for r in recs if r.solved] for *_, recs in groups
+    ]
     for ax, data, ylabel in (
         (ax_t, times, "solve time (s)"),
         (ax_l, lengths, "path length"),

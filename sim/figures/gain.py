@@ -30,6 +30,7 @@ import numpy as np
 from leadfollow.sim.analysis import GainAnalysis, pole_loci, reference_k
 from leadfollow.sim.figures.common import new_figure
 from matplotlib.axes import Axes
+from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
 
 __all__ = ["draw_nyquist", "draw_pole_loci", "draw_stability_vs_k", "gain_figure"]
@@ -112,7 +113,9 @@ def draw_nyquist(ax: Axes, analysis: GainAnalysis) -> None:
         ins.text(0.03, 0.95, "near -1/GM", transform=ins.transAxes, fontsize=7, va="top")
 
 
-def draw_pole_loci(ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.ndarray) -> object:
+def draw_pole_loci(
+    ax: Axes, analysis: GainAnalysis, ks: np.ndarray, poles: np.ndarray
+) -> PathCollection:
     """Panel (b): closed-loop poles over the k grid, coloured by k; returns the scatter."""
     kk = np.repeat(ks, poles.shape[1])
     sc = ax.scatter(poles.real.ravel(), poles.imag.ravel(), c=kk, s=4, cmap="viridis", lw=0)

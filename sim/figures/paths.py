@@ -18,6 +18,7 @@ from leadfollow.planner.optimal import shortest_path
 from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
 from leadfollow.sim.planning import plan_scenario, planning_workspace
 from leadfollow.sim.scenario import Scenario
+from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
@@ -25,7 +26,7 @@ from matplotlib.patches import Circle
 __all__ = ["PathsFigure", "draw_plan", "paths_figure"]
 
 
-def _draw(ax, scenario: Scenario) -> None:
+def _draw(ax: Axes, scenario: Scenario) -> None:
     """The obstacles, and (dotted) the radii grown by ``planner.clearance`` that the planner
     and the exact optimum avoid."""
     draw_workspace(ax, scenario.workspace)
@@ -71,7 +72,7 @@ def paths_figure(
         _draw(ax, scenario)
         if len(res.tree):
             ax.add_collection(
-                LineCollection(res.tree[:, :, :2], colors="0.75", linewidths=0.4, zorder=2)
+                LineCollection(list(res.tree[:, :, :2]), colors="0.75", linewidths=0.4, zorder=2)
             )
         if opt_pts is not None:
             ax.plot(*as_xy(opt_pts), "k--", lw=1.2, zorder=3, label=f"exact optimum {opt_len:.2f}")
@@ -105,7 +106,7 @@ def draw_plan(scenario: Scenario, result: PlanResult) -> Figure:
     fig, ax = new_figure(size=(5.5, 5.5))
     _draw(ax, scenario)
     if len(result.tree):
-        ax.add_collection(LineCollection(result.tree[:, :, :2], colors="0.8", linewidths=0.4))
+        ax.add_collection(LineCollection(list(result.tree[:, :, :2]), colors="0.8", linewidths=0.4))
     if scenario.dim == 2:
         opt = shortest_path(
             planning_workspace(scenario), scenario.leader.start, scenario.leader.goal

@@ -23,6 +23,7 @@ from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
 from leadfollow.sim.outputs import atomic_path
 from leadfollow.sim.scenario import Scenario
 from leadfollow.sim.simulate import SimulationResult
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
@@ -34,7 +35,7 @@ _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "ta
 def _snapshot_rows(res: SimulationResult, times: Sequence[float] | None, n: int) -> list[int]:
     if times is None:
         end = res.summary.arrival_time or float(res.t[-1])
-        times = np.linspace(0.0, min(float(res.t[-1]), end + 2.0), n)
+        times = np.linspace(0.0, min(float(res.t[-1]), end + 2.0), n).tolist()
     return [int(np.argmin(np.abs(res.t - t))) for t in times]
 
 
@@ -168,7 +169,7 @@ def save_animation(
     stride = max(1, round(seconds_per_second / (fps * dt_rec)))
     frames = list(range(0, len(res.t), stride))
 
-    def update(k: int):
+    def update(k: int) -> tuple[Artist, ...]:
         pts.set_offsets(res.positions[k, 1:, :2])
         lead.set_data([res.positions[k, 0, 0]], [res.positions[k, 0, 1]])
         title.set_text(f"t = {res.t[k]:.1f} s")

@@ -1,0 +1,1 @@
+../../leadfollow/__init__.py
