@@ -676,6 +676,9 @@ class _DaskBackend:
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # the scheduler's HTTP server (metrics, health) on a free port, not 8787: with
+                # 8787 taken (another cluster) distributed warns and leaks a socket
+                scheduler_kwargs={"dashboard_address": ":0"},
                 silence_logs=logging.ERROR,
             )
             self.client = Client(self.cluster, timeout=timeout)
