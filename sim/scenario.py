@@ -33,7 +33,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError
@@ -49,6 +49,7 @@ __all__ = [
     "FollowersSpec",
     "LeaderSpec",
     "PlannerSpec",
+    "ReferenceSpec",
     "Scenario",
     "SimSpec",
     "builtin_names",
@@ -144,6 +145,14 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             "the goal and the leader has reached it",
         ),
     },
+    "reference": {
+        "arrival_time": (
+            _REQUIRED,
+            "published arrival time (s) to compare the run's arrival time with",
+        ),
+        "label": ("reference", "short name of the reference shown in outputs, e.g. `'paper'`"),
+        "source": ("", "where the reference value comes from (free text)"),
+    },
 }
 
 
@@ -227,6 +236,15 @@ class SimSpec:
     collision_distance: float
 
 
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """Published values a run is compared with (the optional ``[reference]`` table)."""
+
+    arrival_time: float
+    label: str
+    source: str
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A complete, validated scenario.
@@ -238,6 +256,8 @@ class Scenario:
     leader, planner, followers, control, sim : the sections
     source : str
         Where it was loaded from (built-in name or file path).
+    reference : ReferenceSpec or None
+        The optional ``[reference]`` table (published values to compare with).
     """
 
     name: str
@@ -249,6 +269,7 @@ class Scenario:
     control: ControlSpec
     sim: SimSpec
     source: str
+    reference: ReferenceSpec | None = None
 
     @property
     def dim(self) -> int:
@@ -302,13 +323,13 @@ class Scenario:
                 "obstacle_distance": c.obstacle_distance,
             },
             "sim": dict(vars(self.sim)),
-        }
+        } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
 
 
 # --------------------------------------------------------------------------- validation helpers
 
 
-def _fail(field: str, value: object, expected: str) -> None:
+def _fail(field: str, value: object, expected: str) -> NoReturn:
     raise ScenarioError(field, value, expected)
 
 
@@ -331,7 +352,7 @@ def _number(
     expected = f"a finite number{rng}"
     if isinstance(value, bool) or not isinstance(value, int | float):
         _fail(field, value, expected)
-    v = float(value)  # type: ignore[arg-type]
+    v = float(value)
     if not math.isfinite(v):
         _fail(field, value, expected)
     if lo is not None and (v < lo or (lo_open and v == lo)):
@@ -344,29 +365,29 @@ def _number(
 def _integer(field: str, value: object, *, lo: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:
         _fail(field, value, f"an integer >= {lo}")
-    return int(value)  # type: ignore[arg-type]
+    return int(value)
 
 
 def _choice(field: str, value: object, options: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in options:
         _fail(field, value, "one of " + ", ".join(repr(o) for o in options))
-    return value  # type: ignore[return-value]
+    return value
 
 
 def _boolean(field: str, value: object) -> bool:
     if not isinstance(value, bool):
         _fail(field, value, "true or false")
-    return value  # type: ignore[return-value]
+    return value
 
 
 def _vector(field: str, value: object, dim: int | None) -> tuple[float, ...]:
     what = f"a list of {dim} finite numbers" if dim else "a list of 2 or 3 finite numbers"
     if not isinstance(value, list | tuple) or (dim is not None and len(value) != dim):
         _fail(field, value, what)
-    if dim is None and len(value) not in (2, 3):  # type: ignore[arg-type]
+    if dim is None and len(value) not in (2, 3):
         _fail(field, value, what)
     out = []
-    for v in value:  # type: ignore[union-attr]
+    for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             _fail(field, value, what)
         out.append(float(v))
@@ -378,8 +399,8 @@ def _box(field: str, value: object, dim: int | None) -> tuple[tuple[float, ...],
     if not isinstance(value, list | tuple) or len(value) != 2:
         _fail(field, value, expected)
     try:
-        lo = _vector(field, value[0], dim)  # type: ignore[index]
-        hi = _vector(field, value[1], dim if dim else len(lo))  # type: ignore[index]
+        lo = _vector(field, value[0], dim)
+        hi = _vector(field, value[1], dim if dim else len(lo))
     except ScenarioError:
         _fail(field, value, expected)
     if not all(h > low for low, h in zip(lo, hi, strict=True)):
@@ -392,7 +413,7 @@ def _coefficients(field: str, value: object) -> tuple[float, ...]:
     if not isinstance(value, list | tuple) or len(value) == 0:
         _fail(field, value, expected)
     out = []
-    for v in value:  # type: ignore[union-attr]
+    for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             _fail(field, value, expected)
         out.append(float(v))
@@ -597,6 +618,25 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if simspec.dt > simspec.duration:
         _fail("sim.dt", simspec.dt, f"a step no longer than sim.duration ({simspec.duration:g})")
 
+    reference = None
+    if "reference" in data:
+        ref = data["reference"]
+        if not isinstance(ref, Mapping):
+            _fail("reference", ref, "a TOML table [reference]")
+        r = _check_keys("reference", ref)
+        for key in ("label", "source"):
+            if not isinstance(r[key], str) or (key == "label" and not r[key]):
+                _fail(
+                    f"reference.{key}",
+                    r[key],
+                    "a non-empty string" if key == "label" else "a string",
+                )
+        reference = ReferenceSpec(
+            arrival_time=_number("reference.arrival_time", r["arrival_time"], lo=0.0, lo_open=True),
+            label=r["label"],
+            source=r["source"],
+        )
+
     name = top["name"]
     if not isinstance(name, str) or not name:
         _fail("name", name, "a non-empty string")
@@ -612,6 +652,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         control=control,
         sim=simspec,
         source=source,
+        reference=reference,
     )
 
 

@@ -43,6 +43,9 @@ Timing
     ``setup_seconds`` is the wall time before the first step (gain analysis, dt check, planning,
     spawn, neighbour lists); ``step_seconds`` the mean wall time of one step of the loop,
     metrics and recording included.
+Reference
+    A scenario's optional ``[reference]`` table (e.g. the paper's arrival time, 35 s) is copied
+    to the summary, which has no ``reference`` otherwise.
 Collisions
     Agents are points; a step counts as a collision when a follower is inside an obstacle or
     two followers are closer than ``sim.collision_distance``.
@@ -79,6 +82,7 @@ from leadfollow.consensus.graph import (
 )
 from leadfollow.consensus.neighbors import (
     CandidatePairs,
+    GraphStats,
     graph_stats,
     leader_links,
     radius_pairs,
@@ -91,12 +95,11 @@ from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.recording import Recorder, recorded_rows
-from leadfollow.sim.scenario import Scenario, initial_positions
+from leadfollow.sim.scenario import ReferenceSpec, Scenario, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 __all__ = [
-    "PAPER_ARRIVAL_TIME",
     "GainCheck",
     "SimulationResult",
     "Summary",
@@ -105,9 +108,6 @@ __all__ = [
     "simulate",
     "tty_progress",
 ]
-
-#: Section IV: "The algorithm takes 35 s to achieve this."
-PAPER_ARRIVAL_TIME = 35.0
 
 #: Up to this many followers the runtime gain guard computes lambda_max(H(t)) exactly each step.
 _EXACT_GUARD_N = 64
@@ -154,12 +154,15 @@ class GainCheck:
 
 @dataclass(frozen=True)
 class Summary:
-    """What ``summary.json`` holds (see the module docstring for the definitions)."""
+    """What ``summary.json`` holds (see the module docstring for the definitions).
+
+    ``reference`` is the scenario's ``[reference]`` table, or None (then ``summary.json`` has no
+    ``reference`` key).
+    """
 
     scenario: str
     arrived: bool
     arrival_time: float | None
-    paper_arrival_time: float
     min_agent_distance: float
     min_obstacle_clearance: float
     leader_min_clearance: float
@@ -190,13 +193,16 @@ class Summary:
     plan_seconds: float
     setup_seconds: float
     step_seconds: float
+    reference: ReferenceSpec | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (infinities become ``None``)."""
+        """JSON-ready (infinities become ``None``; ``reference`` only when there is one)."""
         out = asdict(self)
         for key, value in out.items():
             if isinstance(value, float) and not math.isfinite(value):
                 out[key] = None
+        if out["reference"] is None:
+            del out["reference"]
         return out
 
 
@@ -516,7 +522,7 @@ def _simulate(
             dt,
             params,
             n,
-            method=scenario.sim.integrator,  # type: ignore[arg-type]
+            method=scenario.sim.integrator,
             min_separation=sep if sep > 0 else None,
             min_clearance=clear if clear > 0 else None,
         )
@@ -539,7 +545,7 @@ def _simulate(
     target = advance_waypoint(state.x0, waypoints, 0, tol)
     cand = refresh_candidates(None, state.x, params.rho, _SKIN)
 
-    def stats_of(s: State):
+    def stats_of(s: State) -> GraphStats:
         return graph_stats(s.x, s.x0, params.rho)
 
     min_dist = _min_distance(state.x)
@@ -556,7 +562,9 @@ def _simulate(
     for step in range(1, steps + 1):
         wp = waypoints[target]
 
-        def f(tt: float, s: State, _wp=wp, _nb=cand) -> State:
+        def f(
+            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
+        ) -> State:
             return rhs(tt, s, params, _wp, neighbors=_nb)
 
         new = step_fn(f, t, state, dt)
@@ -592,7 +600,6 @@ def _simulate(
         scenario=scenario.name,
         arrived=arrival is not None,
         arrival_time=arrival,
-        paper_arrival_time=PAPER_ARRIVAL_TIME,
         min_agent_distance=global_min_dist,
         min_obstacle_clearance=global_clear,
         leader_min_clearance=leader_clear,
@@ -623,6 +630,7 @@ def _simulate(
         plan_seconds=plan.seconds,
         setup_seconds=loop0 - wall0,
         step_seconds=(time.perf_counter() - loop0) / steps,
+        reference=scenario.reference,
     )
     return SimulationResult(
         **recording.arrays,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from leadfollow.sim.integrator import rk4_step
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.results import load_results
 from leadfollow.sim.scenario import load_scenario, scenario_from_dict, with_overrides
-from leadfollow.sim.simulate import PAPER_ARRIVAL_TIME, simulate
+from leadfollow.sim.simulate import simulate
 
 pytestmark = pytest.mark.xdist_group("ompl")
 
@@ -35,10 +36,13 @@ def short_plan(paper):
     return plan_scenario(paper, iterations=2000)
 
 
-def test_paper_run_reaches_goal_safely(paper_run):
+@pytest.mark.slow
+def test_paper_run_reaches_goal_safely(paper_run, paper):
     s = paper_run.summary
     assert s.arrived, s
-    assert 0.5 * PAPER_ARRIVAL_TIME < s.arrival_time < 1.5 * PAPER_ARRIVAL_TIME
+    assert s.reference == paper.reference and paper.reference is not None
+    reference = paper.reference.arrival_time  # the paper's 35 s
+    assert 0.5 * reference < s.arrival_time < 1.5 * reference
     assert s.collisions == 0
     assert s.min_agent_distance > 0.5
     assert s.min_obstacle_clearance > 0.5
@@ -50,6 +54,7 @@ def test_paper_run_reaches_goal_safely(paper_run):
     assert s.final_goal_distance <= paper_run.summary.final_tracking_error + 1e-9 + 0.5
 
 
+@pytest.mark.slow
 def test_time_series_shapes(paper_run, paper):
     r = paper_run
     n, d = paper.followers.count, paper.dim
@@ -61,6 +66,7 @@ def test_time_series_shapes(paper_run, paper):
     assert (np.diff(r.targets) >= 0).all()  # waypoints are visited in order
 
 
+@pytest.mark.slow
 @settings(max_examples=4)
 @given(seed=st.integers(0, 10_000))
 def test_apf_keeps_agents_apart_and_off_obstacles(paper, short_plan, seed):
@@ -107,6 +113,7 @@ def _fixed_graph_error(k_factor: float, t_end: float = 15.0) -> tuple[float, flo
     return float(norms[half - window : half].max()), float(norms[-window:].max())
 
 
+@pytest.mark.slow
 def test_gain_boundary_on_a_fixed_graph():
     """Just below k* the consensus error decays, just above it grows, at the rate the
     closed-loop eigenvalues predict (about -0.12/s and +0.12/s at 0.97 and 1.03 k*)."""
@@ -118,6 +125,7 @@ def test_gain_boundary_on_a_fixed_graph():
         assert abs(rate) < 0.25, (factor, rate)
 
 
+@pytest.mark.slow
 def test_same_seed_same_results(tmp_path, capsys):
     argv = ["simulate", "paper", "--duration", "3", "--no-figures", "--json"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
@@ -133,6 +141,7 @@ def test_same_seed_same_results(tmp_path, capsys):
     capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_cli_outputs_and_json(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["simulate", "paper", "--duration", "4", "--out", str(out), "--json"]) == 0
@@ -159,6 +168,50 @@ def test_cli_outputs_and_json(tmp_path, capsys):
     assert again.sim.duration == 4.0
 
 
+_QUICK = {  # no obstacles, one follower next to a close goal: arrives within a few seconds
+    "name": "quick",
+    "workspace": {"bounds": [[0, 0], [20, 20]]},
+    "leader": {"start": [0, 0], "goal": [6, 6]},
+    "followers": {"count": 1, "positions": [[1.5, 0.5]]},
+    "control": {"k": 1.5, "controller": {"num": [1.0], "den": [0.0025, 0.1, 1.0]}},
+    "planner": {"iterations": 200},
+    "sim": {"duration": 6.0},
+}
+
+
+@pytest.mark.parametrize(
+    ("reference", "shown"),
+    [
+        (None, None),
+        ({"arrival_time": 35.0, "label": "paper"}, "(paper: 35 s)"),
+        ({"arrival_time": 4.5}, "(reference: 4.5 s)"),
+    ],
+)
+def test_reference_printed_and_stored_only_when_the_scenario_has_one(
+    tmp_path, capsys, reference, shown
+):
+    from leadfollow.sim.scenario import dumps_toml
+
+    data = dict(_QUICK, **({"reference": reference} if reference else {}))
+    f = tmp_path / "quick.toml"
+    f.write_text(dumps_toml(data))
+    out = tmp_path / "out"
+    assert main(["simulate", str(f), "--no-figures", "--out", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    (arrival,) = [line for line in stdout.splitlines() if line.startswith("arrival")]
+    assert re.fullmatch(
+        r"arrival +\d+\.\d\d s" + (re.escape(f" {shown}") if shown else ""), arrival
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["arrived"] is True
+    if reference is None:
+        assert "reference" not in summary and "paper" not in stdout
+    else:
+        assert summary["reference"]["arrival_time"] == reference["arrival_time"]
+    assert not any("paper" in key for key in summary)
+
+
+@pytest.mark.slow
 def test_3d_run(paper):
     data = paper.to_dict()
     data["workspace"] = {
@@ -240,6 +293,7 @@ def test_unwritable_output(paper, tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_summary_is_finite_json(paper_run):
     d = paper_run.summary.to_dict()
     json.dumps(d, allow_nan=False)

@@ -25,8 +25,8 @@ from leadfollow.sim.outputs import (
     write_text,
 )
 from leadfollow.sim.recording import STREAMED
-from leadfollow.sim.scenario import dumps_toml, with_overrides
-from leadfollow.sim.simulate import simulate, tty_progress
+from leadfollow.sim.scenario import Scenario, dumps_toml, with_overrides
+from leadfollow.sim.simulate import SimulationResult, simulate, tty_progress
 
 __all__ = ["register", "write_outputs"]
 
@@ -72,7 +72,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def write_outputs(
-    scenario, result, out: Path, *, figures: bool = True, animate: bool = False
+    scenario: Scenario,
+    result: SimulationResult,
+    out: Path,
+    *,
+    figures: bool = True,
+    animate: bool = False,
 ) -> list[Path]:
     """Write every output of a run into ``out`` (each file atomically); return the paths."""
     written = []
@@ -136,8 +141,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(s.to_dict())
         return 0
+    ref = s.reference
     arrival = (
-        f"{s.arrival_time:.2f} s (paper: {s.paper_arrival_time:g} s)"
+        f"{s.arrival_time:.2f} s"
+        + (f" ({ref.label}: {ref.arrival_time:g} s)" if ref is not None else "")
         if s.arrived
         else f"not within {s.duration:g} s (farthest follower {s.final_goal_distance:.2f} "
         "from the goal)"

@@ -40,7 +40,7 @@ _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "ta
 def _snapshot_rows(res: SimulationResult, times: Sequence[float] | None, n: int) -> list[int]:
     if times is None:
         end = res.summary.arrival_time or float(res.t[-1])
-        times = np.linspace(0.0, min(float(res.t[-1]), end + 2.0), n)
+        times = np.linspace(0.0, min(float(res.t[-1]), end + 2.0), n).tolist()
     return [int(np.argmin(np.abs(res.t - t))) for t in times]
 
 
@@ -83,7 +83,9 @@ def snapshots_figure(
     axes[0].legend(loc="upper left", fontsize=7)
     s = res.summary
     arrival = f"arrived at {s.arrival_time:.1f} s" if s.arrived else "did not arrive"
-    fig.suptitle(f"{scenario.name}: {n} followers, {arrival} (paper: {s.paper_arrival_time:g} s)")
+    if s.reference is not None:
+        arrival += f" ({s.reference.label}: {s.reference.arrival_time:g} s)"
+    fig.suptitle(f"{scenario.name}: {n} followers, {arrival}")
     return fig
 
 

@@ -161,6 +161,9 @@ class DaskBackend:
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # the scheduler's HTTP server (metrics, health) on a free port, not 8787: with
+                # 8787 taken (another cluster) distributed warns and leaks a socket
+                scheduler_kwargs={"dashboard_address": ":0"},
                 silence_logs=logging.ERROR,
             )
             self.client = Client(self.cluster, timeout=timeout)
@@ -210,7 +213,7 @@ class DaskBackend:
         from distributed import as_completed
 
         it = iter(items)
-        tags: dict[str, Any] = {}
+        tags: dict[Any, Any] = {}
         done = as_completed()
 
         def submit_next() -> bool:
