@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import time
 
-from leadfollow.consensus import switching
 from leadfollow.sim.analysis import analyse_scenario, scenario_graph
 from leadfollow.sim.scenario import initial_positions, load_scenario, with_overrides
 
@@ -38,14 +37,6 @@ def main() -> None:
     args = p.parse_args()
     base = load_scenario("swarm")
     analyse_scenario(with_overrides(base, {"followers.count": 50}))  # warm imports and caches
-    solves = []
-    orig = switching._LMI.solve
-
-    def counting(self, k):
-        solves.append(k)
-        return orig(self, k)
-
-    switching._LMI.solve = counting  # type: ignore[method-assign]
     head = (
         f"{'N':>6} {'spawn s':>8} {'graph s':>8} {'no-sw s':>8} {'cpu':>6} {'full s':>7} "
         f"{'cpu':>6} {'solves':>6} {'lambda_max':>10} {'method':>8} {'gersh':>6} {'k*':>7} "
@@ -57,12 +48,11 @@ def main() -> None:
         _, ws, _ = _timed(lambda sc=sc: initial_positions(sc))
         _, wg, _ = _timed(lambda sc=sc: scenario_graph(sc))
         _, w1, c1 = _timed(lambda sc=sc: analyse_scenario(sc, switching=False))
-        solves.clear()
         a, w2, c2 = _timed(lambda sc=sc: analyse_scenario(sc))
         r = a.report
         print(
             f"{n:>6} {ws:>8.3f} {wg:>8.3f} {w1:>8.3f} {c1:>6.2f} {w2:>7.3f} {c2:>6.2f} "
-            f"{len(solves):>6} {r.lambda_max:>10.5g} {r.lambda_method:>8} "
+            f"{r.switching_solves:>6} {r.lambda_max:>10.5g} {r.lambda_method:>8} "
             f"{r.lambda_gershgorin:>6.0f} {r.k_star:>7.4g} {r.k_certified_switching:>8.4g}"
         )
 

@@ -360,6 +360,8 @@ class GainReport:
     switching_search : tuple of float
         ``(k_floor, k_upper)``: the range the switching bisection searched (empty when not
         computed); ``k_certified_switching = 0`` means nothing in it was certified.
+    switching_solves : int
+        SDP solves the bisection spent (0 when not computed).
     """
 
     sni: bool
@@ -383,6 +385,7 @@ class GainReport:
     lambda_gershgorin: float = math.nan
     lambda_residual: float = 0.0
     switching_search: tuple[float, ...] = ()
+    switching_solves: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly values: ``inf`` becomes None, tuples become lists.
@@ -452,7 +455,7 @@ def analyse(
     kk = check_gain_value(k)
     big = sparse.issparse(graph)
     if grounded:
-        A = adjacency_from_grounded(graph.toarray() if big else graph)
+        A = adjacency_from_grounded(graph.toarray() if big else graph)  # type: ignore[union-attr]
     elif big:
         A = validate_sparse_adjacency(graph)
     else:
@@ -470,7 +473,7 @@ def analyse(
     gm = gain_margin(c)
     sni = sni_test(c)
 
-    positive = A.data if sparse.issparse(A) else A[A > 0]
+    positive: NDArray[np.float64] = np.asarray(A.data if sparse.issparse(A) else A[A > 0])
     positive = positive[positive > 0]
     if w_max is not None:
         wmax = w_max
@@ -490,10 +493,11 @@ def analyse(
     k_cert: float | None = None
     k_ok_sw: bool | None = None
     search: tuple[float, ...] = ()
+    solves = 0
     if switching:
         k_upper = ks_all if gm.small_gain_stable else 0.0
         cert = certified_gain(c, n, lam_lo=lam_lo, lam_hi=lam_hi, k_max=k_upper)
-        k_cert, search = cert.k, (cert.k_floor, cert.k_upper)
+        k_cert, search, solves = cert.k, (cert.k_floor, cert.k_upper), cert.solves
         k_ok_sw = certify(c, kk, n, lam_lo=lam_lo, lam_hi=lam_hi).feasible
 
     if unpinned:
@@ -551,4 +555,5 @@ def analyse(
         lambda_gershgorin=spec.gershgorin,
         lambda_residual=spec.residual,
         switching_search=search,
+        switching_solves=solves,
     )

@@ -118,7 +118,8 @@ def poly_add(p: Poly, q: Poly) -> Poly:
     [Fraction(0, 1), Fraction(1, 1)]
     """
     n = max(len(p), len(q))
-    return trim([(p[i] if i < len(p) else 0) + (q[i] if i < len(q) else 0) for i in range(n)])
+    zero = Fraction(0)
+    return trim([(p[i] if i < len(p) else zero) + (q[i] if i < len(q) else zero) for i in range(n)])
 
 
 def poly_scale(p: Poly, c: Fraction | int) -> Poly:

@@ -330,16 +330,21 @@ def _build(
         A = sparse.csr_array(A)
     report = analyse(controller, A, kk, switching=switching)
     big = sparse.issparse(A)
+    eig: NDArray[np.float64]
+    positive: NDArray[np.float64]
+    pin: NDArray[np.float64]
     if big:
+        S: Any = A
         eig = np.array([report.lambda_min, report.lambda_max])
-        positive = A.data[A.data > 0]
-        pin = A[[0], :].toarray().ravel()[1:]
+        positive = np.asarray(S.data[S.data > 0])
+        pin = np.asarray(S[[0], :].toarray()).ravel()[1:]
     else:
-        eig = extreme_eigenvalues(grounded_laplacian(A)).eigenvalues
-        assert eig is not None
-        eig = eig.copy()
-        positive = A[A > 0]
-        pin = A[0, 1:]
+        D = np.asarray(A)
+        spectrum = extreme_eigenvalues(grounded_laplacian(D)).eigenvalues
+        assert spectrum is not None
+        eig = spectrum.copy()
+        positive = D[D > 0]
+        pin = D[0, 1:]
     eig[np.abs(eig) <= 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # rounding of a zero
     w_max = float(positive.max()) if positive.size else 1.0
     w_min = float(positive.min()) if positive.size else 1.0

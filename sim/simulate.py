@@ -372,7 +372,7 @@ class _GainGuard:
         if ratio > self.worst:
             self.worst, self.worst_t = ratio, t
 
-    def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand) -> None:
+    def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand: Any) -> None:
         if self.limit == math.inf:
             return
         verlet = isinstance(cand, CandidatePairs) and cand.exact_for(x, self.rho)

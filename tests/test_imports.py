@@ -33,32 +33,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Violations present on this branch, to be removed as they are fixed (the set can only shrink).
-KNOWN_VIOLATIONS: frozenset[str] = frozenset(
-    {
-        "cycle: leadfollow.consensus.gain, leadfollow.consensus.switching",
-        "cycle: leadfollow.consensus.kernels, leadfollow.consensus.laws, "
-        "leadfollow.consensus.neighbors",
-        "cycle: leadfollow.sim.bench, leadfollow.sim.figures.bench",
-        "private: leadfollow.consensus.gain imports _count_roots from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _eval from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _frequency_polys from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _from_high from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _gcd from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _positive_roots from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _routh_hurwitz from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _sign_at from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.gain imports _sqfree from leadfollow.consensus.sni",
-        "private: leadfollow.consensus.switching imports _check_k from leadfollow.consensus.gain",
-        "private: leadfollow.sim.bench imports _join_goal from leadfollow.planner.ompl_backend",
-        "private: leadfollow.sim.bench imports _reseed from leadfollow.planner.ompl_backend",
-        "private: leadfollow.sim.bench imports _states from leadfollow.planner.ompl_backend",
-        "private: leadfollow.sim.bench imports _user_log_level from "
-        "leadfollow.planner.ompl_backend",
-        "private: benchmarks.planner_overhead imports _termination from "
-        "leadfollow.planner.ompl_backend",
-    }
-)
+#: Violations being fixed (the set can only shrink): none left.
+KNOWN_VIOLATIONS: frozenset[str] = frozenset()
 
 #: Sub-package -> the sub-packages it must not import.
 FORBIDDEN = {

@@ -70,7 +70,7 @@ def summarise(records: Iterable[RunRecord], planners: Sequence[str] = ()) -> tup
                 solved=len(ok),
                 success_rate=len(ok) / len(recs),
                 seeds=tuple(r.seed for r in recs),
-                **stats,  # type: ignore[arg-type]
+                **stats,
             )
         )
     return tuple(rows)
