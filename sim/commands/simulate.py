@@ -46,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4)")
     p.add_argument(
+        "--view", action="store_true", help="also write replay.html (see `leadfollow view`)"
+    )
+    p.add_argument(
         "--no-figures", action="store_true", help="write only results.npz and summary.json"
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -109,6 +112,10 @@ def _run(args: argparse.Namespace) -> int:
     for w in caught:
         print(f"leadfollow simulate: warning: {w.message}", file=sys.stderr)
     written = write_outputs(sc, result, out, figures=not args.no_figures, animate=args.animate)
+    if args.view:
+        from leadfollow.sim.replay import write_replay
+
+        written.append(write_replay(out).path)
     s = result.summary
     if args.json:
         print_json(s.to_dict())

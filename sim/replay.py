@@ -1,0 +1,274 @@
+"""An interactive, self-contained HTML replay of a finished run (``leadfollow view DIR``).
+
+:func:`write_replay` reads a run directory with :func:`leadfollow.sim.results.load_results` and
+writes ``replay.html``: one file with a small canvas player (plain JavaScript, no library, no
+network request) and the run's data embedded in it, so it can be mailed or attached to a
+supplement. The page shows the obstacles with the planning clearance (dotted), the leader's
+path and the exact optimum (2-D), the agents, the active ρ-graph edges and the ρ disk of the
+selected agent, a time slider with play/pause and speed, a tooltip per agent (id, distance to
+the leader, nearest neighbour, obstacle clearance) and the run's summary in a side panel.
+
+Data
+    Positions are quantised to 16 bits per coordinate over the box that holds every recorded
+    position (the step is ``extent / 65535`` per axis, stored in the page as
+    ``replay.meta.quantum``; 0.0008 for the 50 m paper map, far below a pixel), then base64
+    encoded. Runs whose positions would exceed ``max_bytes`` are decimated in time (every
+    ``stride``-th recorded frame, the last one always kept) and the page says so.
+3-D
+    Drawn as the orthographic projection onto the x–y plane (top view; a sphere's outline is
+    then a circle of its radius); the tooltip and all distances use the full 3-D positions.
+Page API
+    ``window.replay`` exposes ``meta``, ``times``, ``seek(t)``, ``frame()``, ``positionsAt(t)``
+    (the positions drawn at the frame shown for time ``t``), ``toCanvas(p)`` / ``fromCanvas(px)``
+    (the current world-to-canvas transform) and ``drawn()`` (the canvas coordinates of the
+    agents in the last drawn frame); the browser test uses them.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> from leadfollow.sim.scenario import load_scenario, with_overrides
+>>> from leadfollow.sim.simulate import simulate
+>>> from leadfollow.sim.commands.simulate import write_outputs
+>>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2, "planner.iterations": 1500})
+>>> out = pathlib.Path(tempfile.mkdtemp())
+>>> _ = write_outputs(sc, simulate(sc), out, figures=False)
+>>> rep = write_replay(out)
+>>> rep.path.name, rep.frames, rep.stride, rep.bytes < 200_000
+('replay.html', 21, 1, True)
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import os
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from leadfollow.sim.outputs import atomic_path, jsonable
+from leadfollow.sim.results import RunData, load_results
+from numpy.typing import NDArray
+
+__all__ = ["DEFAULT_MAX_BYTES", "Replay", "replay_html", "replay_payload", "write_replay"]
+
+#: Budget for the embedded positions (bytes before base64); beyond it frames are decimated.
+DEFAULT_MAX_BYTES = 1_200_000
+
+_LEVELS = 65535
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The replay page written by :func:`write_replay`.
+
+    Attributes
+    ----------
+    path : Path
+        The HTML file.
+    bytes : int
+        Its size.
+    frames : int
+        Frames embedded.
+    recorded : int
+        Frames in ``results.npz``.
+    stride : int
+        Every ``stride``-th recorded frame is embedded (1: no decimation).
+    projection : str
+        ``"x-y"`` (2-D runs are drawn as they are; 3-D runs are projected onto x–y).
+    """
+
+    path: Path
+    bytes: int
+    frames: int
+    recorded: int
+    stride: int
+    projection: str
+
+
+def _b64(a: NDArray[Any]) -> str:
+    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+
+def _frame_indices(n_frames: int, n_agents: int, dim: int, max_bytes: int) -> NDArray[np.intp]:
+    per_frame = n_agents * dim * 2
+    cap = max(2, max_bytes // per_frame)
+    stride = max(1, math.ceil(n_frames / cap))
+    idx = np.arange(0, n_frames, stride)
+    if idx[-1] != n_frames - 1:
+        idx = np.append(idx, n_frames - 1)
+    return idx
+
+
+def _optimum(run: RunData) -> list[list[float]] | None:
+    """The exact shortest path around the grown obstacles (2-D; ``None`` when not exact)."""
+    from leadfollow.planner.optimal import shortest_path
+    from leadfollow.sim.planning import planning_workspace
+
+    sc = run.scenario
+    try:
+        opt = shortest_path(planning_workspace(sc), sc.leader.start, sc.leader.goal)
+    except (NotImplementedError, ValueError):
+        return None
+    return np.round(opt.waypoints, 4).tolist() if opt.exact else None
+
+
+def replay_payload(
+    run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True
+) -> dict[str, Any]:
+    """The data embedded in the page (JSON-ready).
+
+    Parameters
+    ----------
+    run : RunData
+        A run read by :func:`leadfollow.sim.results.load_results`.
+    max_bytes : int
+        Budget for the quantised positions; longer runs are decimated in time.
+    optimum : bool
+        Compute and include the exact optimum (2-D).
+
+    Returns
+    -------
+    dict
+        ``meta`` (sizes, quantisation, decimation, projection), ``scene`` (bounds, obstacles,
+        clearance, paths), ``series`` (base64 arrays) and ``summary``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from leadfollow.sim.results import RunData
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> sc = load_scenario("paper")
+    >>> x = np.zeros((3, 5, 2)); x[:, :, 0] = np.arange(3)[:, None]
+    >>> arrays = {"t": np.array([0.0, 0.1, 0.2]), "positions": x, "waypoints": x[:, 0]}
+    >>> p = replay_payload(RunData(".", arrays, {}, sc), optimum=False)
+    >>> p["meta"]["frames"], p["meta"]["stride"], p["meta"]["agents"]
+    (3, 1, 5)
+    """
+    a = run.arrays
+    t = np.asarray(a["t"], dtype=float)
+    x = np.asarray(a["positions"], dtype=float)
+    n_t, n_agents, dim = x.shape
+    idx = _frame_indices(n_t, n_agents, dim, max_bytes)
+    xs = x[idx]
+    finite = np.isfinite(xs).all(axis=(1, 2))
+    lo = np.nanmin(xs[finite], axis=(0, 1)) if finite.any() else np.zeros(dim)
+    hi = np.nanmax(xs[finite], axis=(0, 1)) if finite.any() else np.ones(dim)
+    span = np.where(hi - lo > 0, hi - lo, 1.0)
+    q = np.rint((np.nan_to_num(xs, nan=lo[0]) - lo) / span * _LEVELS)
+    q = np.clip(q, 0, _LEVELS).astype("<u2")
+    sc = run.scenario
+    ws = sc.workspace
+    series: dict[str, str] = {
+        "t": _b64(t[idx].astype("<f8")),
+        "positions": _b64(q),
+    }
+    for name in ("min_distance", "min_clearance", "edges", "leader_links", "reachable"):
+        if name in a and len(a[name]) == n_t:
+            series[name] = _b64(np.asarray(a[name], dtype=float)[idx].astype("<f4"))
+    waypoints = np.asarray(a.get("waypoints", np.zeros((0, dim))), dtype=float)
+    meta = {
+        "name": sc.name,
+        "description": sc.description,
+        "dim": dim,
+        "agents": n_agents,
+        "frames": len(idx),
+        "recorded": n_t,
+        "stride": int(idx[1] - idx[0]) if len(idx) > 1 else 1,
+        "origin": lo.tolist(),
+        "quantum": (span / _LEVELS).tolist(),
+        "projection": "x-y",
+        "rho": sc.control.rho,
+        "d_b": sc.control.d_b,
+        "d_c": sc.control.d_c,
+        "arrival_radius": sc.sim.arrival_radius,
+        "distance": sc.control.obstacle_distance,
+    }
+    scene = {
+        "lower": list(ws.lower),
+        "upper": list(ws.upper),
+        "centers": ws.centers.tolist(),
+        "radii": ws.radii.tolist(),
+        "clearance": sc.planner.clearance,
+        "start": list(sc.leader.start),
+        "goal": list(sc.leader.goal),
+        "path": np.round(waypoints, 4).tolist(),
+        "optimum": _optimum(run) if optimum and dim == 2 else None,
+    }
+    return jsonable({"meta": meta, "scene": scene, "series": series, "summary": run.summary})
+
+
+def _template() -> str:
+    return (resources.files("leadfollow.sim") / "replay_template.html").read_text("utf-8")
+
+
+def replay_html(
+    run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True
+) -> str:
+    """The complete replay page for a run: the template with the data embedded.
+
+    Parameters
+    ----------
+    run : RunData
+        A run read by :func:`leadfollow.sim.results.load_results`.
+    max_bytes, optimum
+        See :func:`replay_payload`.
+
+    Returns
+    -------
+    str
+        One HTML document; every script and style is inline.
+    """
+    payload = replay_payload(run, max_bytes=max_bytes, optimum=optimum)
+    data = json.dumps(payload, separators=(",", ":"), allow_nan=False)
+    data = data.replace("</", "<\\/")  # never close the <script> element early
+    title = html.escape(f"leadfollow replay: {run.scenario.name}")
+    return _template().replace("{{TITLE}}", title).replace("{{DATA}}", data)
+
+
+def write_replay(
+    run_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str] | None = None,
+    *,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> Replay:
+    """Write the replay page of a run directory (atomically).
+
+    Parameters
+    ----------
+    run_dir : path
+        A directory written by ``leadfollow simulate`` (``results.npz``, ``summary.json``,
+        ``scenario.toml``).
+    out : path, optional
+        The HTML file; default ``run_dir/replay.html``.
+    max_bytes : int
+        Budget for the embedded positions; see :func:`replay_payload`.
+
+    Returns
+    -------
+    Replay
+
+    Raises
+    ------
+    leadfollow.sim.errors.ScenarioError
+        ``run_dir`` is not a readable run directory.
+    """
+    run = load_results(run_dir)
+    path = Path(out) if out is not None else Path(run_dir) / "replay.html"
+    page = replay_html(run, max_bytes=max_bytes)
+    with atomic_path(path) as tmp:
+        tmp.write_text(page, encoding="utf-8")
+    n_t, n_agents, dim = run.positions.shape
+    idx = _frame_indices(n_t, n_agents, dim, max_bytes)
+    return Replay(
+        path=path,
+        bytes=path.stat().st_size,
+        frames=len(idx),
+        recorded=n_t,
+        stride=int(idx[1] - idx[0]) if len(idx) > 1 else 1,
+        projection="x-y" if dim == 2 else "x-y (orthographic projection of 3-D)",
+    )
