@@ -206,9 +206,7 @@ def _template() -> str:
     return (resources.files("leadfollow.sim") / "replay_template.html").read_text("utf-8")
 
 
-def replay_html(
-    run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True
-) -> str:
+def replay_html(run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True) -> str:
     """The complete replay page for a run: the template with the data embedded.
 
     Parameters
