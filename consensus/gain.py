@@ -344,7 +344,7 @@ class GainReport:
     lambda_max : float
         Largest eigenvalue of the grounded Laplacian H.
     gain_margin, crossover_frequency : float, float or None
-        Of the loop C(s)/s (:func:`gain_margin`).
+        Of the loop C(s)/s (:func:`~leadfollow.consensus.gain.gain_margin`).
     k_star : float
         ``GM / lambda_max`` (``inf`` allowed; 0 when H is singular or the loop is not
         stable for small gains).
@@ -368,6 +368,14 @@ class GainReport:
         is conditionally stable.
     reason : str
         Human-readable summary of k* and of the verdict at k.
+
+    Examples
+    --------
+    >>> from leadfollow.consensus.graph import adjacency_from_edges
+    >>> A = adjacency_from_edges(3, [(0, 1), (1, 2)])  # leader - 1 - 2: a pinned path
+    >>> r = analyse(([1.0], [1.0, 2.0, 1.0]), A, 0.5, switching=False)
+    >>> r.sni, r.gain_margin, round(r.k_star, 4), r.k_ok
+    (True, 2.0, 0.7639, True)
     """
 
     sni: bool

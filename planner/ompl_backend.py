@@ -257,6 +257,14 @@ class PlanResult:
         Exact shortest length (2-D), see :mod:`leadfollow.planner.optimal`; None where not computed.
     gap : float or None
         ``(length - optimal_length) / optimal_length``.
+
+    Examples
+    --------
+    >>> from leadfollow.planner.geometry import Workspace
+    >>> ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[2])
+    >>> res = plan(PlanningProblem(ws, (1, 1), (9, 9)), PlannerConfig(iterations=500, seed=3))
+    >>> res.planner, res.iterations, res.length >= res.optimal_length, res.gap >= 0
+    ('rrtstar', 500, True, True)
     """
 
     planner: str

@@ -149,7 +149,8 @@ class GainAnalysis:
     Attributes
     ----------
     report : GainReport
-        When ``k`` is None it was computed at :func:`reference_k`'s placeholder gain and only
+        When ``k`` is None it was computed at :func:`~leadfollow.sim.analysis.reference_k`'s
+        placeholder gain and only
         its k-free fields mean anything.
     k : float or None
         The gain analysed (None: bounds only).
@@ -178,6 +179,12 @@ class GainAnalysis:
         The scenario's communication radius.
     positions : ndarray or None, shape (N + 1, d)
         Leader start (row 0) and follower start positions in scenario mode.
+
+    Examples
+    --------
+    >>> a = analyse_edges([1], [1, 2, 1], "0-1,1-2", k=0.5, switching=False)
+    >>> a.edges, a.pinned, a.eigenvalues.round(3).tolist(), a.report.k_ok
+    (((0, 1), (1, 2)), (1,), [0.382, 2.618], True)
     """
 
     report: GainReport
@@ -404,6 +411,13 @@ def analyse_edges(
     n_followers : int, optional
         N. Default: the largest node index; then every node 0..N must be in some edge (a gap
         is taken for a typo; pass ``n_followers`` to include isolated followers).
+    switching : bool
+        Also compute the switching certificate (an SDP bisection).
+
+    Returns
+    -------
+    GainAnalysis
+        The report (:class:`leadfollow.GainReport`) and the graph it was computed on.
 
     Raises
     ------

@@ -343,6 +343,12 @@ class BenchmarkResult:
         Where the wall time went: ``worker_start`` (spawning the worker until it has imported
         OMPL), ``runs`` (first to last run, including the incremental files), ``files``
         (database and figures at the end).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> [f.name for f in dataclasses.fields(BenchmarkResult)][:4]
+    ['scenario', 'source', 'mode', 'planners']
     """
 
     scenario: str
@@ -474,17 +480,17 @@ def run_benchmark(
     scenario : Scenario or str
         A scenario, a built-in name or a TOML path.
     planners : sequence of str or str, optional
-        Registry names (``"a,b"`` accepted). Default: :data:`DEFAULT_TIME_PLANNERS` in
-        time-budget mode, :data:`DEFAULT_ITERATION_PLANNERS` in iteration mode.
+        Registry names (``"a,b"`` accepted). Default: :data:`~leadfollow.sim.bench.DEFAULT_TIME_PLANNERS` in
+        time-budget mode, :data:`~leadfollow.sim.bench.DEFAULT_ITERATION_PLANNERS` in iteration mode.
     runs : int
         Runs per planner (and per budget).
     time_limit : float, optional
         Seconds per run: time-budget mode with OMPL's Benchmark. The default mode, with
-        :data:`DEFAULT_TIME_LIMIT`, when ``iterations`` is not given either.
+        :data:`~leadfollow.sim.bench.DEFAULT_TIME_LIMIT`, when ``iterations`` is not given either.
     iterations : sequence of int or str, optional
         Iteration budgets (iteration mode; exclusive with ``time_limit``).
     seed : int
-        Base seed (see :func:`bench_seed`).
+        Base seed (see :func:`~leadfollow.sim.bench.bench_seed`).
     out : path, optional
         Output directory; created. Without it nothing is written.
     progress : bool
@@ -510,6 +516,16 @@ def run_benchmark(
         Bad input (nothing is run).
     PlanningError
         The worker process failed; the files hold the runs completed before.
+
+    Examples
+    --------
+    >>> res = run_benchmark("paper", runs=1, iterations=[300], figures=False)
+    >>> res.mode, res.planners, res.budgets, len(res.runs), round(res.optimal_length, 2)
+    ('iterations', ('rrtstar',), (300,), 1, 72.02)
+    >>> run_benchmark("paper", time_limit=1.0, iterations=[300])
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: time_limit: got 1.0; expected no time limit ...
     """
     t_start = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)

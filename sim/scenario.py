@@ -211,10 +211,20 @@ class Scenario:
     Attributes
     ----------
     name, description : str
+        Shown in outputs; free text.
     workspace : leadfollow.planner.geometry.Workspace
-    leader, planner, followers, control, sim : the sections
+        The box and the obstacles (circles in 2-D, spheres in 3-D).
+    leader, planner, followers, control, sim : LeaderSpec, PlannerSpec, FollowersSpec, ControlSpec, SimSpec
+        The sections of the TOML file, one frozen dataclass each (every key:
+        :doc:`/scenarios`).
     source : str
         Where it was loaded from (built-in name or file path).
+
+    Examples
+    --------
+    >>> sc = load_scenario("paper")
+    >>> sc.name, sc.dim, sc.followers.count, sc.control.k, sc.workspace.n_obstacles
+    ('paper', 2, 4, 1.5, 4)
     """
 
     name: str
@@ -233,7 +243,8 @@ class Scenario:
         return self.workspace.dim
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as a TOML-ready dict (round-trips through :func:`scenario_from_dict`)."""
+        """The scenario as a TOML-ready dict (round-trips through
+        :func:`~leadfollow.sim.scenario.scenario_from_dict`)."""
         ws = self.workspace
         fol = self.followers
         c = self.control
@@ -585,7 +596,18 @@ def load_scenario_text(text: str, source: str = "<text>") -> Scenario:
 
 
 def builtin_names() -> tuple[str, ...]:
-    """Names of the scenarios shipped in ``sim/scenarios``."""
+    """Names of the scenarios shipped in ``sim/scenarios``.
+
+    Returns
+    -------
+    tuple of str
+        Sorted; each is accepted by :func:`load_scenario` (``leadfollow scenario list``).
+
+    Examples
+    --------
+    >>> builtin_names()
+    ('maze', 'paper')
+    """
     files = resources.files("leadfollow.sim").joinpath("scenarios").iterdir()
     return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))
 
@@ -602,10 +624,30 @@ def builtin_text(name: str) -> str:
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a built-in scenario by name, or a TOML file by path.
 
+    Parameters
+    ----------
+    name_or_path : str or path
+        A name from :func:`builtin_names`, or the path of a TOML file (every key:
+        :doc:`/scenarios`).
+
+    Returns
+    -------
+    Scenario
+        Validated: every field checked, unknown keys rejected.
+
     Raises
     ------
     leadfollow.sim.errors.ScenarioError
         Missing file, malformed TOML, or any invalid field.
+
+    Examples
+    --------
+    >>> load_scenario("paper").leader.goal
+    (49.0, 49.0)
+    >>> load_scenario("no-such-scenario")
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: scenario: got 'no-such-scenario'; expected a built-in ...
     """
     key = str(name_or_path)
     if key in builtin_names() and not Path(key).exists():
@@ -629,10 +671,32 @@ def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario
 
     ``control.controller.num`` style keys reach into nested tables. Unknown keys are errors.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to start from (unchanged: scenarios are frozen).
+    overrides : mapping of str to value
+        Dotted keys (``"sim.duration"``, ``"control.k"``, ``"followers.count"``, ...) and
+        their new values, as they would be written in the TOML file.
+
+    Returns
+    -------
+    Scenario
+        The new scenario, validated like a loaded one.
+
+    Raises
+    ------
+    leadfollow.sim.errors.ScenarioError
+        An unknown key, or a value the scenario rejects (one line naming the field).
+
     Examples
     --------
     >>> with_overrides(load_scenario("paper"), {"sim.dt": 0.02}).sim.dt
     0.02
+    >>> with_overrides(load_scenario("paper"), {"control.k": -1})
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: control.k: got -1...
     """
     data = scenario.to_dict()
     for dotted, value in overrides.items():

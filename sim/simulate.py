@@ -99,7 +99,60 @@ class GainCheck:
 
 @dataclass(frozen=True)
 class Summary:
-    """What ``summary.json`` holds (see the module docstring for the definitions)."""
+    """What ``summary.json`` holds (see the module docstring for the definitions).
+
+    Attributes
+    ----------
+    scenario : str
+        Scenario name.
+    arrived : bool
+        The leader reached the goal and every follower came within ``sim.arrival_radius``.
+    arrival_time : float or None
+        When that first happened (None: not within the run).
+    paper_arrival_time : float
+        The paper's 35 s, for comparison.
+    min_agent_distance, min_obstacle_clearance : float
+        Smallest follower-follower distance and follower-obstacle clearance over every step.
+    leader_min_clearance : float
+        Smallest leader-obstacle clearance.
+    collisions : int
+        Steps with a follower inside an obstacle or two closer than ``sim.collision_distance``.
+    final_tracking_error : float
+        ``max_i |x_i - x_0|`` at the end.
+    final_goal_distance : float
+        Largest follower distance to the goal at the end.
+    k : float
+        The consensus gain.
+    k_star, k_star_all_graphs, k_certified_switching : float or None
+        k* of the initial graph, GM/(N+1) (every graph) and the certified switching bound.
+    gain_ok : bool
+        ``k`` is inside the bound the run enforces.
+    n_followers, dim, steps : int
+        N, the dimension and the integration steps taken.
+    dt, duration : float
+        Step and simulated time (s).
+    integrator : str
+        ``"rk4"`` or ``"euler"``.
+    seed, planner_seed : int
+        The followers' spawn seed and the planner's seed.
+    path_length : float
+        Length of the leader's path.
+    optimal_length, gap : float or None
+        Exact optimum (2-D) and the relative gap to it.
+    waypoints : int
+        Waypoints of the leader's path.
+    wall_seconds, plan_seconds : float
+        Wall time of the whole run and of the planning.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                               "planner.iterations": 1500})
+    >>> s = simulate(sc).summary
+    >>> s.steps, s.n_followers, s.arrived, s.collisions, s.to_dict()["arrival_time"]
+    (20, 4, False, 0, None)
+    """
 
     scenario: str
     arrived: bool
@@ -161,6 +214,17 @@ class SimulationResult:
     summary : Summary
     plan : PlanResult
     gain : GainCheck
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
+    ...                                               "planner.iterations": 1500})
+    >>> res = simulate(sc, record_every=10)
+    >>> res.t.tolist(), res.positions.shape, res.edges.dtype.kind
+    ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], (6, 5, 2), 'i')
+    >>> sorted(res.arrays())[:3]
+    ['controller_states', 'edges', 'leader_links']
     """
 
     t: NDArray[np.float64]

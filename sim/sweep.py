@@ -188,6 +188,13 @@ class Sweep:
     runs : tuple of RunSpec
     plan_keys : dict
         Plan key -> the overrides of one run with that key (what is planned).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> sw = build_sweep(load_scenario("paper"), ["control.k=1,1.5"], seeds=2)
+    >>> sw.n_runs, sw.seeds, sw.plan, sw.runs[1].overrides(sw)
+    (4, (0, 1), 'shared', {'control.k': 1.0, 'followers.seed': 1})
     """
 
     base: Scenario
@@ -426,18 +433,35 @@ def build_sweep(
     Parameters
     ----------
     base : Scenario
+        The scenario every run starts from.
     sets : sequence of str or Axis
-        ``"key=values"`` specs (see :func:`parse_values`) or ready axes.
+        ``"key=values"`` specs (see :func:`~leadfollow.sim.sweep.parse_values`) or ready axes.
     seeds : int, optional
         Run seeds ``0 .. seeds-1`` (``followers.seed``); default: the scenario's seed only.
     plan : {"shared", "per-seed"}
         ``"per-seed"`` also sets ``planner.seed`` to the seed.
+
+    Returns
+    -------
+    Sweep
+        The cartesian product of the axes' values times the seeds, each combination validated.
 
     Raises
     ------
     ScenarioError
         Any bad spec, a repeated key, or the first combination the scenario rejects (its
         message names the combination).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> sw = build_sweep(load_scenario("paper"), ["control.k=0.5:2:4", "followers.count=4,8"])
+    >>> [ax.values for ax in sw.axes], sw.n_runs
+    ([(0.5, 1.0, 1.5, 2.0), (4, 8)], 8)
+    >>> build_sweep(load_scenario("paper"), ["control.q=1,2"])
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: control.q: got 1; expected a known key of [control] ...
     """
     if plan not in ("shared", "per-seed"):
         raise ScenarioError("--plan", plan, "'shared' or 'per-seed'")
@@ -947,6 +971,12 @@ class SweepReport:
         Of which the runs (after planning).
     runs_per_second : float
         ``ran / run_seconds`` (NaN when nothing ran).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> [f.name for f in dataclasses.fields(SweepReport)][:4]
+    ['out', 'table', 'table_format', 'rows']
     """
 
     out: Path
@@ -1054,6 +1084,7 @@ def run_sweep(
     Parameters
     ----------
     sweep : Sweep
+        What to run (:func:`build_sweep`).
     out : path
         Output directory (created).
     workers : int, optional
@@ -1070,6 +1101,11 @@ def run_sweep(
     parquet : bool, optional
         Force Parquet (True) or CSV (False); default Parquet when pyarrow imports.
 
+    Returns
+    -------
+    SweepReport
+        Counts, timings and the table's path; the rows themselves are in ``report.table``.
+
     Raises
     ------
     ScenarioError
@@ -1077,6 +1113,16 @@ def run_sweep(
         scheduler unreachable: all before any run.
     SimulationError
         A local worker process died (the journal keeps what finished; rerun to resume).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                               "planner.iterations": 1500})
+    >>> rep = run_sweep(build_sweep(sc, ["control.k=1,1.5"]), tempfile.mkdtemp(), workers=1)
+    >>> rep.n_runs, rep.ran, rep.failed, rep.n_plans_made, rep.table.name[:5]
+    (2, 2, 0, 1, 'runs.')
     """
     wall0 = time.perf_counter()
     say = log or (lambda _msg: None)
