@@ -89,12 +89,19 @@ def plan(scenario: ScenarioLike, **overrides: Any) -> PlanResult:
     scenario : Scenario, str or path
         A scenario, a built-in name or a TOML file.
     **overrides
-        :class:`leadfollow.planner.ompl_backend.PlannerConfig` fields (``seed``, ``iterations``,
+        :class:`~leadfollow.planner.ompl_backend.PlannerConfig` fields (``seed``, ``iterations``,
         ``algorithm``, ``simplify``, ...).
 
     Returns
     -------
     PlanResult
+        The path (from the start to exactly the goal), its length, the exact optimum and the
+        gap (2-D), timings.
+
+    Raises
+    ------
+    leadfollow.planner.errors.PlanningError
+        No path was found within the budget.
 
     Examples
     --------
@@ -114,6 +121,8 @@ def analyse(
     Parameters
     ----------
     scenario : Scenario, str or path
+        A scenario, a built-in name or a TOML file; its ``C(s)``, ``k`` and initial graph
+        (the followers' start positions within ``rho``) are analysed.
     k : float, optional
         Override the scenario's ``control.k``.
     switching : bool
@@ -122,6 +131,8 @@ def analyse(
     Returns
     -------
     GainAnalysis
+        ``report`` (SNI verdict, GM, k*, GM/(N+1), certified switching bound, verdicts at k)
+        and the graph it was computed on.
 
     Examples
     --------
@@ -138,6 +149,7 @@ def simulate(scenario: ScenarioLike, **kwargs: Any) -> SimulationResult:
     Parameters
     ----------
     scenario : Scenario, str or path
+        A scenario, a built-in name or a TOML file.
     **kwargs
         See :func:`leadfollow.sim.simulate.simulate` (``plan``, ``allow_unstable_gain``,
         ``record_every``, ``progress``).
@@ -145,6 +157,15 @@ def simulate(scenario: ScenarioLike, **kwargs: Any) -> SimulationResult:
     Returns
     -------
     SimulationResult
+        The recorded time series and the :class:`Summary`.
+
+    Raises
+    ------
+    leadfollow.sim.errors.ScenarioError
+        ``k`` is outside the bound for every graph (unless ``allow_unstable_gain=True``), or
+        the time step is beyond the repulsion's stability limit.
+    leadfollow.sim.errors.SimulationError
+        The integration blew up (the message names the time and a smaller dt to try).
 
     Examples
     --------

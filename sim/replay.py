@@ -1,6 +1,6 @@
 """An interactive, self-contained HTML replay of a finished run (``leadfollow view DIR``).
 
-:func:`write_replay` reads a run directory with :func:`leadfollow.sim.results.load_results` and
+:func:`write_replay` reads a run directory with :func:`leadfollow.load_results` and
 writes ``replay.html``: one file with a small canvas player (plain JavaScript, no library, no
 network request) and the run's data embedded in it, so it can be mailed or attached to a
 supplement. The page shows the obstacles with the planning clearance (dotted), the leader's
@@ -125,7 +125,7 @@ def replay_payload(
     Parameters
     ----------
     run : RunData
-        A run read by :func:`leadfollow.sim.results.load_results`.
+        A run read by :func:`leadfollow.load_results`.
     max_bytes : int
         Budget for the quantised positions; longer runs are decimated in time.
     optimum : bool
@@ -212,7 +212,7 @@ def replay_html(run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bo
     Parameters
     ----------
     run : RunData
-        A run read by :func:`leadfollow.sim.results.load_results`.
+        A run read by :func:`leadfollow.load_results`.
     max_bytes, optimum
         See :func:`replay_payload`.
 

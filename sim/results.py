@@ -50,6 +50,16 @@ class RunData:
         ``summary.json`` as written.
     scenario : Scenario
         The effective scenario (``scenario.toml``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> x = np.zeros((3, 5, 2))
+    >>> run = RunData(Path("."), {"t": np.array([0.0, 0.1, 0.2]), "positions": x}, {},
+    ...               load_scenario("paper"))
+    >>> run.t.tolist(), run.positions.shape
+    ([0.0, 0.1, 0.2], (3, 5, 2))
     """
 
     path: Path
@@ -89,6 +99,15 @@ def load_results(path: str | os.PathLike[str]) -> RunData:
     ------
     leadfollow.sim.errors.ScenarioError
         The directory or one of its three files is missing or unreadable.
+
+    Examples
+    --------
+    The module's example writes a run and reads it back; a directory that is not a run:
+
+    >>> load_results("/nonexistent/run")
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: results: got '/nonexistent/run'; expected a run ...
     """
     run = Path(path)
     if not run.is_dir():
