@@ -480,8 +480,9 @@ def run_benchmark(
     scenario : Scenario or str
         A scenario, a built-in name or a TOML path.
     planners : sequence of str or str, optional
-        Registry names (``"a,b"`` accepted). Default: :data:`~leadfollow.sim.bench.DEFAULT_TIME_PLANNERS` in
-        time-budget mode, :data:`~leadfollow.sim.bench.DEFAULT_ITERATION_PLANNERS` in iteration mode.
+        Registry names (``"a,b"`` accepted). Default:
+        :data:`~leadfollow.sim.bench.DEFAULT_TIME_PLANNERS` in time-budget mode,
+        :data:`~leadfollow.sim.bench.DEFAULT_ITERATION_PLANNERS` in iteration mode.
     runs : int
         Runs per planner (and per budget).
     time_limit : float, optional

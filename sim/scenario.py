@@ -214,9 +214,9 @@ class Scenario:
         Shown in outputs; free text.
     workspace : leadfollow.planner.geometry.Workspace
         The box and the obstacles (circles in 2-D, spheres in 3-D).
-    leader, planner, followers, control, sim : LeaderSpec, PlannerSpec, FollowersSpec, ControlSpec, SimSpec
-        The sections of the TOML file, one frozen dataclass each (every key:
-        :doc:`/scenarios`).
+    leader, planner, followers, control, sim : frozen dataclasses
+        The sections of the TOML file (``LeaderSpec``, ``PlannerSpec``, ``FollowersSpec``,
+        ``ControlSpec``, ``SimSpec``); every key: :doc:`/scenarios`.
     source : str
         Where it was loaded from (built-in name or file path).
 
