@@ -5,6 +5,7 @@ numpydoc sections."""
 
 from __future__ import annotations
 
+import inspect
 import os
 import re
 import subprocess
@@ -82,7 +83,10 @@ def test_api_pages_cover_the_public_api(site):
         if isinstance(obj, type):
             assert ("Attributes" in text or "Parameters" in text) and "Examples" in text, name
         else:
-            for section in ("Parameters", "Returns", "Examples"):
+            sections = ["Returns", "Examples"]
+            if inspect.signature(obj).parameters:
+                sections.append("Parameters")
+            for section in sections:
                 assert section in text, (name, section)
 
 
