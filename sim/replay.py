@@ -151,10 +151,9 @@ def replay_payload(
     """
     a = run.arrays
     t = np.asarray(a["t"], dtype=float)
-    x = np.asarray(a["positions"], dtype=float)
-    n_t, n_agents, dim = x.shape
+    n_t, n_agents, dim = a["positions"].shape
     idx = _frame_indices(n_t, n_agents, dim, max_bytes)
-    xs = x[idx]
+    xs = np.asarray(a["positions"][idx], dtype=float)  # reads only these frames of a memmap
     finite = np.isfinite(xs).all(axis=(1, 2))
     lo = np.nanmin(xs[finite], axis=(0, 1)) if finite.any() else np.zeros(dim)
     hi = np.nanmax(xs[finite], axis=(0, 1)) if finite.any() else np.ones(dim)
