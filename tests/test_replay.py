@@ -117,7 +117,7 @@ def test_3d_is_projected_onto_xy_and_keeps_z(paper):
 
 BAD = [
     (["view", "/nonexistent/run"], "results: got '/nonexistent/run'"),
-    (["view", "."], "results.npz and summary.json readable"),
+    (["view", "."], "expected a complete run directory"),
     (["view", "x", "--max-bytes", "0"], "expected a positive integer"),
 ]
 
