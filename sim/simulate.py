@@ -156,8 +156,65 @@ class GainCheck:
 class Summary:
     """What ``summary.json`` holds (see the module docstring for the definitions).
 
-    ``reference`` is the scenario's ``[reference]`` table, or None (then ``summary.json`` has no
-    ``reference`` key).
+    Attributes
+    ----------
+    scenario : str
+        Scenario name.
+    arrived : bool
+        The leader reached the goal and every follower came within ``sim.arrival_radius``.
+    arrival_time : float or None
+        When that first happened (None: not within the run).
+    min_agent_distance, min_obstacle_clearance : float
+        Smallest follower-follower distance and follower-obstacle clearance over every step.
+    leader_min_clearance : float
+        Smallest leader-obstacle clearance.
+    collisions : int
+        Steps with a follower inside an obstacle or two closer than ``sim.collision_distance``.
+    final_tracking_error : float
+        ``max_i |x_i - x_0|`` at the end.
+    final_goal_distance : float
+        Largest follower distance to the goal at the end.
+    k : float
+        The consensus gain.
+    k_star, k_star_all_graphs, k_certified_switching : float or None
+        k* of the initial graph, GM/(N+1) (every graph) and the certified switching bound.
+    gain_ok : bool
+        ``k`` is inside the bound the run enforces.
+    n_followers, dim, steps : int
+        N, the dimension and the integration steps taken.
+    dt, duration : float
+        Step and simulated time (s).
+    integrator : str
+        ``"rk4"`` or ``"euler"``.
+    seed, planner_seed : int
+        The followers' spawn seed and the planner's seed.
+    path_length : float
+        Length of the leader's path.
+    optimal_length, gap : float or None
+        Exact optimum (2-D) and the relative gap to it.
+    waypoints : int
+        Waypoints of the leader's path.
+    wall_seconds, plan_seconds : float
+        Wall time of the whole run and of the planning.
+    setup_seconds, step_seconds : float
+        Wall time before the first step, and the mean wall time of one step.
+    worst_gain_ratio, worst_gain_time : float
+        Largest k lambda_max(H(t))/GM over the visited graphs and when (below 1: every visited
+        frozen graph stable).
+    analysis_seconds : float
+        Wall time of the gain analysis before the run.
+    reference : ReferenceSpec or None
+        The scenario's ``[reference]`` table, or None (then ``summary.json`` has no
+        ``reference`` key).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                               "planner.iterations": 1500})
+    >>> s = simulate(sc).summary
+    >>> s.steps, s.n_followers, s.arrived, s.collisions, s.to_dict()["arrival_time"]
+    (20, 4, False, 0, None)
     """
 
     scenario: str
@@ -229,6 +286,17 @@ class SimulationResult:
     gain : GainCheck
     files : dict of str to Path
         The ``.npy`` files behind the streamed arrays (``record_dir``; empty in memory).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
+    ...                                               "planner.iterations": 1500})
+    >>> res = simulate(sc, record_every=10)
+    >>> res.t.tolist(), res.positions.shape, res.edges.dtype.kind
+    ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], (6, 5, 2), 'i')
+    >>> sorted(res.arrays())[:3]
+    ['controller_states', 'edges', 'leader_links']
     """
 
     t: NDArray[np.float64]
