@@ -248,6 +248,7 @@ def test_analyse_with_switching_and_to_dict() -> None:
         "lambda_gershgorin",
         "lambda_residual",
         "switching_search",
+        "switching_solves",
     }
     assert json.loads(json.dumps(d)) == d
     assert d["unpinned"] == []

@@ -104,6 +104,8 @@ def test_children_die_with_the_main_process(kind, sig, tmp_path):
             except psutil.NoSuchProcess:
                 pass
         proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
 
 
 # ----------------------------------------------------------------------------- the helpers

@@ -233,9 +233,13 @@ def test_gain_outside_bound_refused_then_allowed(paper, short_plan):
     sc = with_overrides(paper, {"control.k": 9.0, "sim.duration": 0.5})
     with pytest.raises(ScenarioError, match=r"control\.k: got 9\.0.*GM/\(N\+1\)"):
         simulate(sc, plan=short_plan)
-    with pytest.warns(RuntimeWarning, match="unstable gain"):
+    with pytest.warns(RuntimeWarning) as caught:
         res = simulate(sc, plan=short_plan, allow_unstable_gain=True)
-    assert not res.summary.gain_ok
+    messages = [str(w.message) for w in caught]
+    assert any("unstable gain" in m for m in messages), messages
+    # ... and the runtime guard records the (same, unstable) initial graph
+    assert any("running on: t = 0 s" in m for m in messages), messages
+    assert not res.summary.gain_ok and res.summary.worst_gain_ratio >= 1
 
 
 BAD = [
