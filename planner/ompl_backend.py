@@ -19,6 +19,13 @@ Determinism
     plan then derives from ``config.seed`` alone, however many plans ran before in the process.
     The test suite checks this with interleaved plans. The expected error line is muted.
 
+Seeds
+    ``ompl.util.RNG.setSeed`` takes an unsigned 64-bit seed and treats 0 as "pick a random
+    seed", so it accepts ``1 .. 2**64 - 1``. Seed ``s`` is passed as ``s + 1``: an injective map
+    of ``planner.seed`` in ``[0, SEED_MAX]``, ``SEED_MAX = 2**64 - 2``, onto that range (seeds
+    below ``2**32 - 1`` keep the paths they always had). Larger or negative seeds are refused
+    with one line naming ``planner.seed``, never reduced modulo something (which would alias).
+
 Output
     OMPL logs at ``LOG_NONE`` unless :func:`set_log_level` raises it (``--verbose``). The
     bindings' Python subclasses (our checker and validator) are owned by C++ shared pointers;
@@ -51,6 +58,7 @@ from leadfollow.planner.registry import planner_info
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "SEED_MAX",
     "PlanResult",
     "PlannerConfig",
     "PlanningProblem",
@@ -60,6 +68,9 @@ __all__ = [
     "plan",
     "set_log_level",
 ]
+
+#: Largest planner seed: OMPL takes nonzero 64-bit seeds and :func:`plan` passes ``seed + 1``.
+SEED_MAX = 2**64 - 2
 
 _LOG_LEVEL_NAMES = ("none", "error", "warn", "info", "debug")
 _user_log_level = "none"
@@ -98,8 +109,11 @@ def _reseed(seed: int) -> None:
     from ompl import util as ou
 
     ou.setLogLevel(ou.LogLevel.LOG_NONE)
-    # OMPL ignores seed 0 ("choose a random seed"), so map every non-negative seed to >= 1.
-    ou.RNG.setSeed(int(seed) % (2**32 - 1) + 1)
+    # OMPL ignores seed 0 ("choose a random seed"): seeds 0 .. SEED_MAX map one-to-one onto
+    # OMPL's 1 .. 2**64 - 1 (PlannerConfig refuses the others).
+    if not 0 <= int(seed) <= SEED_MAX:
+        raise PlannerInputError("planner.seed", seed, f"an integer in [0, {SEED_MAX}]")
+    ou.RNG.setSeed(int(seed) + 1)
     _apply_log_level(_user_log_level)
 
 
@@ -147,7 +161,8 @@ class PlannerConfig:
     time_limit : float
         Wall-clock limit in seconds (0: none).
     seed : int
-        Seed of every random stream of the plan.
+        Seed of every random stream of the plan, in ``[0, SEED_MAX]`` (``2**64 - 2``; OMPL's
+        seeds are unsigned 64-bit and nonzero, see the module notes).
     goal_tolerance : float
         Radius of OMPL's goal region; the path is then joined exactly to the goal.
     simplify : bool
@@ -189,8 +204,10 @@ class PlannerConfig:
             (
                 "planner.seed",
                 self.seed,
-                isinstance(self.seed, int) and self.seed >= 0,
-                "an integer >= 0",
+                isinstance(self.seed, int)
+                and not isinstance(self.seed, bool)
+                and 0 <= self.seed <= SEED_MAX,
+                f"an integer in [0, {SEED_MAX}] (OMPL seeds are 64-bit)",
             ),
             (
                 "planner.goal_tolerance",

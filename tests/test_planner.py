@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.ompl_backend import (
+    SEED_MAX,
     PlannerConfig,
     PlanningProblem,
     build_space_information,
@@ -152,12 +153,44 @@ def test_no_solution_is_planning_error():
         ({"goal_tolerance": 0.0}, "planner.goal_tolerance"),
         ({"neighbors": "all"}, "planner.neighbors"),
         ({"seed": -3}, "planner.seed"),
+        ({"seed": -1}, "planner.seed"),
+        ({"seed": 2**64 - 1}, "planner.seed"),  # SEED_MAX + 1: OMPL would get 2**64
+        ({"seed": 2**64}, "planner.seed"),  # aliased seed 0 before (% (2**32 - 1))
+        ({"seed": 18446744073709551616}, "planner.seed"),
+        ({"seed": 10**30}, "planner.seed"),
+        ({"seed": 1.0}, "planner.seed"),
+        ({"seed": True}, "planner.seed"),
+        ({"seed": "1"}, "planner.seed"),
     ],
 )
 def test_bad_config(kwargs, field):
     with pytest.raises(PlannerInputError) as info:
         PlannerConfig(**kwargs)
     assert str(info.value).startswith(field + ":")
+
+
+def test_bad_seed_message_names_the_range():
+    with pytest.raises(PlannerInputError) as info:
+        PlannerConfig(seed=2**64)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith("planner.seed:") and f"[0, {SEED_MAX}]" in msg
+
+
+def test_seeds_do_not_alias():
+    # Seeds that collided under the old ``seed % (2**32 - 1) + 1`` map now give distinct
+    # streams; the edges of the accepted range are accepted.
+    ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[2])
+    problem = PlanningProblem(ws, (1, 1), (9, 9))
+    paths = {
+        seed: plan(problem, PlannerConfig(iterations=300, seed=seed)).waypoints
+        for seed in (0, 1, 2**32 - 1, 2**32, SEED_MAX)
+    }
+    assert not np.array_equal(paths[0], paths[2**32 - 1])
+    assert not np.array_equal(paths[1], paths[2**32])
+    assert len({p.tobytes() for p in paths.values()}) == len(paths)
+    again = plan(problem, PlannerConfig(iterations=300, seed=SEED_MAX)).waypoints
+    np.testing.assert_array_equal(again, paths[SEED_MAX])
 
 
 def test_bad_problem():
