@@ -4,6 +4,15 @@
 All arrays are shaped ``(n, dim)`` for points and ``(m, dim)`` / ``(m,)`` for obstacle centres
 and radii; nothing here loops over points in Python.
 
+Many obstacles: a :class:`Workspace` with more than :data:`GRID_MIN_OBSTACLES` obstacles builds
+(once, on first use) an :class:`ObstacleGrid`, a uniform grid over the box listing in each cell
+every obstacle whose bounding box meets it. Point tests then look at the obstacles of the
+point's cell only, and segment tests (:func:`segments_clear`) march along each segment in steps
+of one cell, testing the obstacles of the cells around each step. Every obstacle that can meet
+the point or segment is among those tested, and the test itself is the same closed-form
+distance, so the answers are exactly those of the brute-force test over all obstacles; only
+the work changes (memory stays bounded: segments are processed in chunks).
+
 Examples
 --------
 >>> import numpy as np
@@ -20,13 +29,27 @@ False
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Workspace", "point_segment_distance"]
+__all__ = [
+    "GRID_MIN_OBSTACLES",
+    "ObstacleGrid",
+    "Workspace",
+    "point_segment_distance",
+    "segments_clear",
+]
+
+#: Workspaces with more obstacles than this index them in an :class:`ObstacleGrid`; with fewer,
+#: testing every obstacle is cheaper than the index.
+GRID_MIN_OBSTACLES = 32
+#: Segments processed per vectorised chunk in :func:`segments_clear` (bounds the memory).
+_SEGMENT_CHUNK = 65536
 
 
 def _as_points(x: ArrayLike, dim: int) -> NDArray[np.float64]:
@@ -62,6 +85,262 @@ def point_segment_distance(points: ArrayLike, a: ArrayLike, b: ArrayLike) -> NDA
     rel = p - a
     t = np.zeros(len(p)) if ll == 0.0 else np.clip(rel @ d / ll, 0.0, 1.0)
     return np.linalg.norm(rel - t[:, None] * d, axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleGrid:
+    """A uniform grid over a box listing, per cell, the obstacles whose padded bounding box
+    meets the cell (2-D or 3-D, the same code).
+
+    Build it with :meth:`build`. Obstacle ``k`` is listed in every cell that meets the box
+    ``centers[k] +- (radii[k] + pad)`` (clipped to the grid), so a point of the box within
+    ``pad`` of obstacle ``k`` lies in a cell that lists ``k``. Points outside the box are
+    clamped to the border cells (a superset is always safe: the lists only select which
+    obstacles an exact test looks at).
+
+    Attributes
+    ----------
+    origin : ndarray, shape (dim,)
+        Lower corner of the grid (the box's).
+    cell : float
+        Cell side.
+    shape : tuple of int
+        Cells per axis.
+    pad : float
+        Padding of the bounding boxes.
+    start, items : ndarray of intp
+        CSR lists: the obstacles of flat cell ``c`` are ``items[start[c]:start[c + 1]]``.
+
+    Examples
+    --------
+    >>> g = ObstacleGrid.build([[1.0, 1.0], [8.0, 8.0]], [0.5, 0.5], (0, 0), (10, 10), cell=2.5)
+    >>> g.shape
+    (4, 4)
+    >>> g.near_points([[1.2, 0.9], [5.0, 5.0]])[1].tolist()  # (point, obstacle) candidates
+    [0]
+    """
+
+    origin: NDArray[np.float64]
+    cell: float
+    shape: tuple[int, ...]
+    pad: float
+    start: NDArray[np.intp] = field(repr=False)
+    items: NDArray[np.intp] = field(repr=False)
+
+    @classmethod
+    def build(
+        cls,
+        centers: ArrayLike,
+        radii: ArrayLike,
+        lower: ArrayLike,
+        upper: ArrayLike,
+        *,
+        pad: float = 0.0,
+        cell: float | None = None,
+    ) -> ObstacleGrid:
+        """Index balls ``(centers, radii)`` in a grid over the box ``lower .. upper``.
+
+        ``cell`` defaults to the larger of the mean obstacle spacing ``(volume / m)^(1/dim)``
+        and the median diameter, and is raised so that the grid has at most ``4 m + 64``
+        cells.
+        """
+        c = np.asarray(centers, dtype=float)
+        r = np.asarray(radii, dtype=float)
+        lo = np.asarray(lower, dtype=float)
+        hi = np.asarray(upper, dtype=float)
+        dim, m = len(lo), len(r)
+        side = hi - lo
+        if cell is None:
+            cell = cls.default_cell(r, lo, hi)
+        shape = tuple(max(1, math.ceil(float(x) / cell)) for x in side)
+        dims = np.asarray(shape)
+        first = np.clip(np.floor((c - (r + pad)[:, None] - lo) / cell), 0, dims - 1).astype(np.intp)
+        last = np.clip(np.floor((c + (r + pad)[:, None] - lo) / cell), 0, dims - 1).astype(np.intp)
+        size = last - first + 1  # (m, dim) cells per axis
+        count = np.prod(size, axis=1)
+        owner = np.repeat(np.arange(m), count)
+        local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        flat = np.zeros(len(owner), dtype=np.intp)
+        for ax in range(dim - 1, -1, -1):  # mixed-radix digits of the local index
+            sz = size[owner, ax]
+            digit = local % sz
+            local = local // sz
+            stride = int(np.prod(dims[ax + 1 :]))
+            flat += (first[owner, ax] + digit) * stride
+        order = np.argsort(flat, kind="stable")
+        n_cells = int(np.prod(dims))
+        start = np.zeros(n_cells + 1, dtype=np.intp)
+        np.cumsum(np.bincount(flat, minlength=n_cells), out=start[1:])
+        return cls(lo, float(cell), shape, float(pad), start, owner[order].astype(np.intp))
+
+    @staticmethod
+    def default_cell(radii: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> float:
+        """The larger of the mean obstacle spacing ``(volume / m)^(1/dim)`` and the median
+        diameter, raised so that the grid has at most ``4 m + 64`` cells."""
+        r = np.asarray(radii, dtype=float)
+        side = np.asarray(upper, dtype=float) - np.asarray(lower, dtype=float)
+        dim, m = len(side), len(r)
+        vol = float(np.prod(side))
+        cell = max((vol / max(m, 1)) ** (1.0 / dim), 2.0 * float(np.median(r)) if m else 0.0)
+        return max(cell, (vol / (4 * m + 64)) ** (1.0 / dim))
+
+    def cells_of(self, points: ArrayLike) -> NDArray[np.intp]:
+        """Multi-index ``(n, dim)`` of the cell of each point (clamped to the grid)."""
+        p = np.asarray(points, dtype=float)
+        idx = np.floor((p - self.origin) / self.cell)
+        return np.clip(idx, 0, np.asarray(self.shape) - 1).astype(np.intp)
+
+    def _flat(self, multi: NDArray[np.intp]) -> NDArray[np.intp]:
+        return np.ravel_multi_index(tuple(multi.T), self.shape, mode="clip")
+
+    def listed(self, cells: NDArray[np.intp]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """``(owner, obstacle)``: for each flat cell ``cells[owner]``, every obstacle it lists."""
+        a, b = self.start[cells], self.start[cells + 1]
+        count = b - a
+        owner = np.repeat(np.arange(len(cells)), count)
+        pos = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        return owner, self.items[np.repeat(a, count) + pos]
+
+    def near_points(self, points: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """``(point, obstacle)`` candidate pairs: every obstacle within ``pad`` of a point."""
+        return self.listed(self._flat(self.cells_of(points)))
+
+    def around(self, points: ArrayLike, reach: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Like :meth:`near_points` over the ``(2 reach + 1)^dim`` cells around each point."""
+        cells = self.cells_of(points)
+        if reach == 0:
+            return self.listed(self._flat(cells))
+        dim = len(self.shape)
+        offs = np.stack(
+            np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij"), -1
+        ).reshape(-1, dim)
+        multi = (cells[:, None, :] + offs[None, :, :]).reshape(-1, dim)
+        multi = np.clip(multi, 0, np.asarray(self.shape) - 1)
+        owner, obs = self.listed(self._flat(multi))
+        return owner // len(offs), obs
+
+
+def segments_clear(
+    a: ArrayLike,
+    b: ArrayLike,
+    centers: ArrayLike,
+    radii: ArrayLike,
+    *,
+    tol: ArrayLike = 0.0,
+    exclude: ArrayLike | None = None,
+    grid: ObstacleGrid | None = None,
+) -> NDArray[np.bool_]:
+    """Whether each closed segment ``a[s] -> b[s]`` clears every obstacle by more than
+    ``tol[s]`` (exact: closest-point distance, no sampling).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (S, dim)
+        Segment ends.
+    centers, radii : array_like, shapes (m, dim), (m,)
+        Obstacles.
+    tol : float or array_like, shape (S,)
+        Required clearance; a segment is blocked by obstacle ``k`` when its distance to the
+        centre is ``<= radii[k] + tol``.
+    exclude : array_like of int, shape (S, k), optional
+        Obstacles each segment ignores (``-1``: none), e.g. the circles it is tangent to.
+    grid : ObstacleGrid, optional
+        An index of the same obstacles with ``pad >= max(tol)``. Without it every segment is
+        tested against every obstacle (memory ``S * m``, in chunks). With it each segment is
+        marched in steps of one cell and tested against the obstacles listed around each step
+        (one cell when ``grid.pad >= grid.cell + max(tol)``, else the ``3^dim`` block): every
+        obstacle that can come within ``tol`` of the segment is tested, so the result is the
+        same.
+
+    Returns
+    -------
+    ndarray of bool, shape (S,)
+
+    Examples
+    --------
+    >>> segments_clear([[0, 0], [0, 2]], [[4, 0], [4, 2]], [[2, 0.5]], [1.0]).tolist()
+    [False, True]
+    """
+    c = np.asarray(centers, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    pa = np.atleast_2d(np.asarray(a, dtype=float))
+    pb = np.atleast_2d(np.asarray(b, dtype=float))
+    n = len(pa)
+    tl = np.broadcast_to(np.asarray(tol, dtype=float), (n,))
+    out = np.ones(n, dtype=bool)
+    if len(r) == 0 or n == 0:
+        return out
+    ex = (
+        np.full((n, 0), -1, dtype=np.intp)
+        if exclude is None
+        else np.asarray(exclude, dtype=np.intp).reshape(n, -1)
+    )
+    if grid is not None and float(tl.max()) > grid.pad:
+        raise ValueError(f"grid pad {grid.pad} below the tolerance {float(tl.max())}")
+    step = max(1, _SEGMENT_CHUNK // (len(r) if grid is None else 1))
+    for lo in range(0, n, step):
+        sl = slice(lo, lo + step)
+        if grid is None:
+            out[sl] = _clear_brute(pa[sl], pb[sl], c, r, tl[sl], ex[sl])
+        else:
+            out[sl] = _clear_marching(pa[sl], pb[sl], c, r, tl[sl], ex[sl], grid)
+    return out
+
+
+def _blocked_pairs(
+    pa: NDArray[np.float64],
+    d: NDArray[np.float64],
+    ll: NDArray[np.float64],
+    c: NDArray[np.float64],
+    r: NDArray[np.float64],
+    tl: NDArray[np.float64],
+    ex: NDArray[np.intp],
+    seg: NDArray[np.intp],
+    obs: NDArray[np.intp],
+) -> NDArray[np.bool_]:
+    """For (segment, obstacle) pairs: the obstacle (not excluded) comes within tol."""
+    rel = c[obs] - pa[seg]
+    dd = d[seg]
+    lls = ll[seg]
+    t = np.divide(np.sum(rel * dd, axis=1), lls, out=np.zeros(len(seg)), where=lls > 0)
+    t = np.clip(t, 0.0, 1.0)
+    dist = np.linalg.norm(rel - t[:, None] * dd, axis=1)
+    hit = ~(dist > r[obs] + tl[seg])
+    for col in ex.T:
+        hit &= col[seg] != obs
+    return hit
+
+
+def _clear_brute(pa, pb, c, r, tl, ex) -> NDArray[np.bool_]:
+    s, m = len(pa), len(r)
+    seg = np.repeat(np.arange(s), m)
+    obs = np.tile(np.arange(m), s)
+    d = pb - pa
+    hit = _blocked_pairs(pa, d, np.sum(d * d, axis=1), c, r, tl, ex, seg, obs)
+    return ~hit.reshape(s, m).any(axis=1)
+
+
+def _clear_marching(pa, pb, c, r, tl, ex, grid: ObstacleGrid) -> NDArray[np.bool_]:
+    d = pb - pa
+    ll = np.sum(d * d, axis=1)
+    length = np.sqrt(ll)
+    h = grid.cell
+    reach = 0 if grid.pad >= h + float(tl.max()) else 1
+    # Samples k * h, k < ceil(L / h): every point of the segment is within h of a sample.
+    n_steps = np.maximum(1, np.ceil(length / h)).astype(np.intp)
+    clear = np.ones(len(pa), dtype=bool)
+    alive = np.arange(len(pa))
+    k = 0
+    while len(alive):
+        frac = np.divide(k * h, length[alive], out=np.zeros(len(alive)), where=length[alive] > 0)
+        pts = pa[alive] + frac[:, None] * d[alive]
+        owner, obs = grid.around(pts, reach)
+        seg = alive[owner]
+        hit = _blocked_pairs(pa, d, ll, c, r, tl, ex, seg, obs)
+        clear[seg[hit]] = False
+        k += 1
+        alive = alive[clear[alive] & (n_steps[alive] > k)]
+    return clear
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,17 +421,37 @@ class Workspace:
         p = _as_points(points, self.dim)
         return np.linalg.norm(p[:, None, :] - self.centers[None, :, :], axis=2) - self.radii
 
+    @cached_property
+    def grid(self) -> ObstacleGrid:
+        """The obstacles indexed in an :class:`ObstacleGrid` over the box (built on first use;
+        the point and segment tests use it above :data:`GRID_MIN_OBSTACLES` obstacles)."""
+        return ObstacleGrid.build(self.centers, self.radii, self.lower, self.upper)
+
+    @property
+    def indexed(self) -> bool:
+        """Whether point and segment tests go through :attr:`grid`."""
+        return self.n_obstacles > GRID_MIN_OBSTACLES
+
     def clearance(self, points: ArrayLike) -> NDArray[np.float64]:
         """Distance from each point to the nearest obstacle surface (inf without obstacles)."""
         p = _as_points(points, self.dim)
         if self.n_obstacles == 0:
             return np.full(len(p), np.inf)
-        return self.surface_distance(p).min(axis=1)
+        step = max(1, 1_000_000 // self.n_obstacles)  # bounded memory for many obstacles
+        return np.concatenate(
+            [self.surface_distance(p[i : i + step]).min(axis=1) for i in range(0, len(p), step)]
+        )
 
     def point_free(self, points: ArrayLike) -> NDArray[np.bool_]:
         """Whether each point is in the box and strictly outside every obstacle."""
         p = _as_points(points, self.dim)
-        return self.in_bounds(p) & (self.clearance(p) > 0)
+        if not self.indexed:
+            return self.in_bounds(p) & (self.clearance(p) > 0)
+        pt, obs = self.grid.near_points(p)
+        gap = np.linalg.norm(p[pt] - self.centers[obs], axis=1) - self.radii[obs]
+        inside = np.zeros(len(p), dtype=bool)
+        inside[pt[~(gap > 0)]] = True
+        return self.in_bounds(p) & ~inside
 
     def segment_free(self, a: ArrayLike, b: ArrayLike) -> bool:
         """Exact test: the closed segment ``[a, b]`` misses every obstacle and stays in the box."""
@@ -161,6 +460,10 @@ class Workspace:
             return False
         if self.n_obstacles == 0:
             return True
+        if self.indexed:
+            return bool(
+                segments_clear(ends[:1], ends[1:], self.centers, self.radii, grid=self.grid)[0]
+            )
         return bool((point_segment_distance(self.centers, ends[0], ends[1]) > self.radii).all())
 
     def path_free(self, waypoints: ArrayLike) -> bool:
@@ -170,11 +473,24 @@ class Workspace:
             return False
         if self.n_obstacles == 0 or len(w) < 2:
             return bool(len(w) >= 1 and (self.clearance(w) > 0).all())
+        if self.indexed:
+            return bool(
+                segments_clear(w[:-1], w[1:], self.centers, self.radii, grid=self.grid).all()
+            )
         return bool((self.path_clearance(w) > 0).all())
 
     def path_clearance(self, waypoints: ArrayLike) -> NDArray[np.float64]:
         """Per-segment minimum distance to obstacle surfaces, shape ``(n_segments,)``."""
         w = _as_points(waypoints, self.dim)
+        step = max(1, 1_000_000 // max(self.n_obstacles, 1))  # bounded memory
+        return np.concatenate(
+            [
+                self._segment_clearance(w[i : i + step + 1])
+                for i in range(0, max(len(w) - 1, 1), step)
+            ]
+        )
+
+    def _segment_clearance(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
         a = w[:-1, None, :]
         d = (w[1:] - w[:-1])[:, None, :]
         rel = self.centers[None, :, :] - a

@@ -62,16 +62,26 @@ True
 
 from __future__ import annotations
 
-import heapq
 import math
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
-from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.geometry import ObstacleGrid, Workspace, segments_clear
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
-__all__ = ["OptimalPath", "optimality_gap", "shortest_path"]
+__all__ = [
+    "EXACT_MAX_OBSTACLES",
+    "EXACT_MAX_PAIRS",
+    "OptimalPath",
+    "OptimumSkipped",
+    "optimality_gap",
+    "shortest_path",
+]
 
 _TWO_PI = 2.0 * math.pi
 #: Largest angular step between consecutive arc samples in the plotting polyline (rad).
@@ -79,6 +89,25 @@ _ARC_STEP = 0.25
 #: Gap tolerance, relative to the box diagonal: passages narrower than this (between two
 #: obstacles, or an obstacle and a wall) count as closed, so touching obstacles block robustly.
 _GAP_RTOL = 1e-9
+#: Above this many obstacles (after dropping contained discs) the optimum is not computed:
+#: :func:`shortest_path` raises :class:`OptimumSkipped` (the planner then reports the gap as
+#: None with this reason).
+EXACT_MAX_OBSTACLES = 20_000
+#: Above this many candidate circle pairs left after the length-bound pruning (each has up to
+#: four bitangents to test) the optimum is not computed either (sparse layouts where most
+#: pairs see each other: the tangent graph itself is quadratic).
+EXACT_MAX_PAIRS = 20_000_000
+#: Up to this many discs every pair is a candidate (one pass, no bound needed).
+_ONE_PASS = 64
+#: Neighbours per circle in the first (upper-bound) pass.
+_FIRST_PASS_NEIGHBOURS = 12
+#: Circle pairs per vectorised chunk (bounds the memory).
+_PAIR_CHUNK = 100_000
+
+
+class OptimumSkipped(PlanningError):
+    """The exact optimum was not computed because the problem exceeds a documented size
+    (:data:`EXACT_MAX_OBSTACLES`, :data:`EXACT_MAX_PAIRS`); the message says which."""
 
 
 @dataclass(frozen=True)
@@ -128,34 +157,6 @@ def _check_endpoint(ws: Workspace, x: ArrayLike, name: str) -> NDArray[np.float6
     return p
 
 
-def _segments_clear(
-    p: NDArray[np.float64],
-    q: NDArray[np.float64],
-    centers: NDArray[np.float64],
-    radii: NDArray[np.float64],
-    own: NDArray[np.intp],
-    tol: NDArray[np.float64],
-) -> NDArray[np.bool_]:
-    """Segments ``p[s] -> q[s]`` clearing all obstacles but ``own[s, :]`` by more than ``tol[s]``.
-
-    ``own`` has shape ``(S, k)``; entries ``-1`` exclude nothing.
-    """
-    d = q - p
-    rel = centers[None, :, :] - p[:, None, :]
-    ll = np.sum(d * d, axis=1)[:, None]
-    t = np.divide(
-        np.sum(rel * d[:, None, :], axis=2), ll, out=np.zeros((len(p), len(radii))), where=ll > 0
-    )
-    t = np.clip(t, 0.0, 1.0)
-    dist = np.linalg.norm(rel - t[..., None] * d[:, None, :], axis=2)
-    free = dist > radii[None, :] + tol[:, None]
-    rows = np.arange(len(p))
-    for col in own.T:
-        ok = col >= 0
-        free[rows[ok], col[ok]] = True
-    return free.all(axis=1)
-
-
 def _inside_box(
     pts: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], tol: float
 ) -> NDArray[np.bool_]:
@@ -181,17 +182,19 @@ def _point_tangents(
 
 
 def _bitangents(
-    centers: NDArray[np.float64], radii: NDArray[np.float64], tol: float
+    centers: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    tol: float,
+    ii: NDArray[np.intp],
+    jj: NDArray[np.intp],
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
-    """All outer and inner bitangents of all circle pairs.
+    """The outer and inner bitangents of the circle pairs ``(ii[p], jj[p])``.
 
     For a pair ``(i, j)`` at distance ``D`` along unit ``v`` and a sign ``s`` (+1 outer,
     -1 inner), the tangent line has unit normal ``n`` with ``n . v = (r_i - s r_j) / D``; it
     touches circle ``i`` at ``c_i + r_i n`` and circle ``j`` at ``c_j + s r_j n``. Returns
     circle indices ``i, j`` and the angles of the touching points on circles ``i`` and ``j``.
     """
-    m = len(radii)
-    ii, jj = np.triu_indices(m, k=1)
     dvec = centers[jj] - centers[ii]
     dist = np.linalg.norm(dvec, axis=1)
     out_i, out_j, out_ti, out_tj = [], [], [], []
@@ -225,17 +228,26 @@ def _bitangents(
     )
 
 
+def _on_circle(
+    centers: NDArray[np.float64], radii: NDArray[np.float64], idx: NDArray[np.intp], th
+) -> NDArray[np.float64]:
+    return centers[idx] + radii[idx, None] * np.column_stack([np.cos(th), np.sin(th)])
+
+
 def _covered_intervals(
     centers: NDArray[np.float64], radii: NDArray[np.float64], tol: float
 ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
     """Angular intervals of each circle passing within ``tol`` of (or inside) another obstacle.
 
     Circle ``i`` is within ``tol`` of disc ``k`` for angles in the open interval ``(a, a + w)``
-    (law of cosines with ``r_k + tol``); ``w`` is ``2π`` when the whole circle is. Returns
-    ``(circle i, start a, width w)`` arrays.
+    (law of cosines with ``r_k + tol``); ``w`` is ``2π`` when the whole circle is. Only pairs
+    closer than ``r_i + r_k + tol`` can overlap, found with a KD-tree. Returns
+    ``(circle i, start a, width w)`` arrays, sorted by circle.
     """
-    m = len(radii)
-    ii, kk = np.nonzero(~np.eye(m, dtype=bool))
+    pairs = cKDTree(centers).query_pairs(2.0 * float(radii.max()) + tol, output_type="ndarray")
+    pairs = pairs.reshape(-1, 2).astype(np.intp)
+    ii = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    kk = np.concatenate([pairs[:, 1], pairs[:, 0]])
     dvec = centers[kk] - centers[ii]
     dist = np.linalg.norm(dvec, axis=1)
     ri, rk = radii[ii], radii[kk] + tol
@@ -248,7 +260,8 @@ def _covered_intervals(
     keep = full | partial
     start = np.where(full, 0.0, phi - alpha)
     width = np.where(full, _TWO_PI, 2.0 * alpha)
-    return ii[keep], np.mod(start[keep], _TWO_PI), width[keep]
+    order = np.argsort(ii[keep], kind="stable")
+    return ii[keep][order], np.mod(start[keep], _TWO_PI)[order], width[keep][order]
 
 
 def _drop_contained(
@@ -257,51 +270,280 @@ def _drop_contained(
     """Remove discs lying (within ``tol``) inside another one; of duplicates keep the first.
 
     A contained disc does not change the free space, but its boundary would hide the tangent
-    points of the disc containing it.
+    points of the disc containing it. Only pairs closer than the largest radius (+ ``tol``) can
+    nest; a KD-tree finds them.
     """
-    gap = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
-    inside = gap + radii[:, None] <= radii[None, :] + tol  # inside[i, k]: disc i within disc k
-    np.fill_diagonal(inside, False)
-    lower = np.tril(np.ones_like(inside), k=-1)  # k < i
-    drop = (inside & (~inside.T | lower)).any(axis=1)
+    pairs = cKDTree(centers).query_pairs(float(radii.max()) + tol, output_type="ndarray")
+    pairs = pairs.reshape(-1, 2).astype(np.intp)
+    i, k = pairs[:, 0], pairs[:, 1]  # i < k
+    gap = np.linalg.norm(centers[i] - centers[k], axis=1)
+    i_in_k = gap + radii[i] <= radii[k] + tol
+    k_in_i = gap + radii[k] <= radii[i] + tol
+    drop = np.zeros(len(radii), dtype=bool)
+    drop[i[i_in_k & ~k_in_i]] = True  # strictly inside
+    drop[k[k_in_i]] = True  # inside, or a duplicate of an earlier disc
     return centers[~drop], radii[~drop]
 
 
 def _arcs_valid(
     center: NDArray[np.float64],
-    radius: float,
+    radius: NDArray[np.float64],
     theta0: NDArray[np.float64],
     sweep: NDArray[np.float64],
-    cov_start: NDArray[np.float64],
-    cov_width: NDArray[np.float64],
     lo: NDArray[np.float64],
     hi: NDArray[np.float64],
     tol: float,
 ) -> NDArray[np.bool_]:
-    """Whether the counter-clockwise arcs ``[theta0, theta0 + sweep]`` are admissible.
+    """Whether the counter-clockwise arcs ``[theta0, theta0 + sweep]`` stay in the box.
 
-    Exact: the arc stays more than ``tol`` inside the box and outside every other obstacle.
+    Exact: the arc's extent is set by its end points and the axis-extreme angles (0, π/2, π,
+    3π/2) it sweeps over; it must stay more than ``tol`` inside the box.
     """
-    # Inside the box: the arc's extent is set by its end points and the axis-extreme angles
-    # (0, π/2, π, 3π/2) it sweeps over.
     ends = np.stack([theta0, theta0 + sweep], axis=1)
-    xs = center[0] + radius * np.cos(ends)
-    ys = center[1] + radius * np.sin(ends)
+    xs = center[:, :1] + radius[:, None] * np.cos(ends)
+    ys = center[:, 1:] + radius[:, None] * np.sin(ends)
     card = np.mod(np.arange(4)[None, :] * (math.pi / 2) - theta0[:, None], _TWO_PI)
     swept = card <= sweep[:, None]
-    x_max = np.where(swept[:, 0], center[0] + radius, xs.max(axis=1))
-    y_max = np.where(swept[:, 1], center[1] + radius, ys.max(axis=1))
-    x_min = np.where(swept[:, 2], center[0] - radius, xs.min(axis=1))
-    y_min = np.where(swept[:, 3], center[1] - radius, ys.min(axis=1))
+    x_max = np.where(swept[:, 0], center[:, 0] + radius, xs.max(axis=1))
+    y_max = np.where(swept[:, 1], center[:, 1] + radius, ys.max(axis=1))
+    x_min = np.where(swept[:, 2], center[:, 0] - radius, xs.min(axis=1))
+    y_min = np.where(swept[:, 3], center[:, 1] - radius, ys.min(axis=1))
     ok = (x_min > lo[0] + tol) & (y_min > lo[1] + tol)
-    ok &= (x_max < hi[0] - tol) & (y_max < hi[1] - tol)
-    if len(cov_start):
-        # The closed arc [0, sweep] (relative to theta0) meets the open interval (u, u + w),
-        # u in [0, 2π), iff the interval starts inside the arc or wraps past angle 0.
-        u = np.mod(cov_start[None, :] - theta0[:, None], _TWO_PI)
-        hit = (u < sweep[:, None]) | (u + cov_width[None, :] > _TWO_PI)
-        ok &= ~hit.any(axis=1)
+    return ok & (x_max < hi[0] - tol) & (y_max < hi[1] - tol)
+
+
+def _arcs_uncovered(
+    circle: NDArray[np.intp],
+    theta0: NDArray[np.float64],
+    sweep: NDArray[np.float64],
+    cov: tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]],
+    n_circles: int,
+) -> NDArray[np.bool_]:
+    """Whether each arc misses every covered interval of its circle (see
+    :func:`_covered_intervals`)."""
+    cov_i, cov_a, cov_w = cov
+    start = np.zeros(n_circles + 1, dtype=np.intp)
+    np.cumsum(np.bincount(cov_i, minlength=n_circles), out=start[1:])
+    count = start[circle + 1] - start[circle]
+    arc = np.repeat(np.arange(len(circle)), count)
+    pos = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    iv = np.repeat(start[circle], count) + pos
+    # The closed arc [0, sweep] (relative to theta0) meets the open interval (u, u + w),
+    # u in [0, 2π), iff the interval starts inside the arc or wraps past angle 0.
+    u = np.mod(cov_a[iv] - theta0[arc], _TWO_PI)
+    hit = (u < sweep[arc]) | (u + cov_w[iv] > _TWO_PI)
+    ok = np.ones(len(circle), dtype=bool)
+    ok[arc[hit]] = False
     return ok
+
+
+@dataclass
+class _Setting:
+    """What both passes share: the discs, box, tolerances, index and end points."""
+
+    s: NDArray[np.float64]
+    g: NDArray[np.float64]
+    centers: NDArray[np.float64]
+    radii: NDArray[np.float64]
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+    tol: float
+    tol_s: float
+    tol_g: float
+    grid: ObstacleGrid
+    cov: tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]
+
+
+@dataclass
+class _Solution:
+    length: float
+    waypoints: NDArray[np.float64]
+
+
+def _free_segments(
+    st: _Setting,
+    a_pt: NDArray[np.float64],
+    b_pt: NDArray[np.float64],
+    a_ci: NDArray[np.intp],
+    b_ci: NDArray[np.intp],
+    seg_tol: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """Tangent points inside the box and the segment clear of every other obstacle.
+
+    Start and goal may lie on a wall; tangent points must lie inside it.
+    """
+    ok = _inside_box(b_pt, st.lo, st.hi, st.tol) & (
+        (a_ci < 0) | _inside_box(a_pt, st.lo, st.hi, st.tol)
+    )
+    ok[ok] = segments_clear(
+        a_pt[ok],
+        b_pt[ok],
+        st.centers,
+        st.radii,
+        tol=seg_tol[ok],
+        exclude=np.column_stack([a_ci, b_ci])[ok],
+        grid=st.grid,
+    )
+    return ok
+
+
+def _solve(
+    st: _Setting, circles: NDArray[np.bool_], pair_chunks: Iterable[NDArray[np.intp]]
+) -> _Solution | None:
+    """Dijkstra on the tangent graph over the given circles and candidate pairs; None when
+    the goal is not reached in it.
+
+    Nodes: 0 start, 1 goal, then one node per segment end on a circle. Every tangent point is
+    its own node; the arcs join angularly consecutive nodes of each circle (both ways round).
+    """
+    centers, radii = st.centers, st.radii
+    idx = np.flatnonzero(circles)
+    # Segment ends: A is (start | goal | circle), B a circle; kept only when free.
+    seg_a, seg_b, seg_ai, seg_bi, seg_ath, seg_bth, seg_kind = [], [], [], [], [], [], []
+    for kind, x, tol_x in ((0, st.s, st.tol_s), (1, st.g, st.tol_g)):
+        th, pts, ci = _point_tangents(x, centers[idx], radii[idx])
+        ci = idx[ci]
+        a_pt = np.broadcast_to(x, pts.shape)
+        neg = np.full(len(ci), -1, dtype=np.intp)
+        ok = _free_segments(st, a_pt, pts, neg, ci, np.full(len(ci), tol_x))
+        seg_a.append(a_pt[ok])
+        seg_b.append(pts[ok])
+        seg_ai.append(neg[ok])
+        seg_bi.append(ci[ok])
+        seg_ath.append(np.zeros(int(ok.sum())))
+        seg_bth.append(th[ok])
+        seg_kind.append(np.full(int(ok.sum()), kind, dtype=np.intp))
+    for pairs in pair_chunks:
+        bi, bj, th_i, th_j = _bitangents(centers, radii, st.tol, pairs[:, 0], pairs[:, 1])
+        p_i, p_j = _on_circle(centers, radii, bi, th_i), _on_circle(centers, radii, bj, th_j)
+        ok = _free_segments(st, p_i, p_j, bi, bj, np.full(len(bi), st.tol))
+        seg_a.append(p_i[ok])
+        seg_b.append(p_j[ok])
+        seg_ai.append(bi[ok])
+        seg_bi.append(bj[ok])
+        seg_ath.append(th_i[ok])
+        seg_bth.append(th_j[ok])
+        seg_kind.append(np.full(int(ok.sum()), -1, dtype=np.intp))
+    a_pt, b_pt = np.concatenate(seg_a), np.concatenate(seg_b)
+    a_ci, b_ci = np.concatenate(seg_ai), np.concatenate(seg_bi)
+    a_th, b_th, a_node = np.concatenate(seg_ath), np.concatenate(seg_bth), np.concatenate(seg_kind)
+
+    n_seg = len(a_pt)
+    on_a = a_node < 0
+    n_a = int(on_a.sum())
+    a_id = a_node.copy()
+    a_id[on_a] = 2 + np.arange(n_a)
+    b_id = 2 + n_a + np.arange(n_seg)
+    n_nodes = 2 + n_a + n_seg
+    node_pt = np.zeros((n_nodes, 2))
+    node_pt[0], node_pt[1] = st.s, st.g
+    node_pt[a_id[on_a]] = a_pt[on_a]
+    node_pt[b_id] = b_pt
+    circ_nodes = np.concatenate([a_id[on_a], b_id])
+    circ_of = np.concatenate([a_ci[on_a], b_ci])
+    circ_th = np.mod(np.concatenate([a_th[on_a], b_th]), _TWO_PI)
+
+    # Arcs between angularly consecutive nodes of each circle (the last one wraps round).
+    order = np.lexsort((circ_th, circ_of))
+    circ_of, circ_nodes, circ_th = circ_of[order], circ_nodes[order], circ_th[order]
+    first = np.ones(len(circ_of), dtype=bool)
+    first[1:] = circ_of[1:] != circ_of[:-1]
+    grp_start = np.maximum.accumulate(np.where(first, np.arange(len(circ_of)), 0))
+    last = np.ones(len(circ_of), dtype=bool)
+    last[:-1] = first[1:]
+    nxt = np.where(last, grp_start, np.arange(len(circ_of)) + 1)
+    sweep = np.where(last, circ_th[nxt] + _TWO_PI - circ_th, circ_th[nxt] - circ_th)
+    sweep = np.where(last, sweep, np.mod(sweep, _TWO_PI))
+    multi = nxt != np.arange(len(circ_of))  # circles with a single node have no arc
+    ci = circ_of
+    valid = multi & _arcs_valid(centers[ci], radii[ci], circ_th, sweep, st.lo, st.hi, st.tol)
+    valid[valid] = _arcs_uncovered(ci[valid], circ_th[valid], sweep[valid], st.cov, len(radii))
+    arc_u, arc_v = circ_nodes[valid], circ_nodes[nxt[valid]]
+    arc_w = radii[ci[valid]] * sweep[valid]
+    arc_c, arc_th, arc_sw = ci[valid], circ_th[valid], sweep[valid]
+    # A circle with two nodes has both arcs between them: keep the shorter (one edge a pair).
+    key = np.minimum(arc_u, arc_v) * n_nodes + np.maximum(arc_u, arc_v)
+    o = np.lexsort((arc_w, key))
+    uniq = np.ones(len(o), dtype=bool)
+    uniq[1:] = key[o][1:] != key[o][:-1]
+    o = o[uniq]
+    arc_u, arc_v, arc_w, arc_c, arc_th, arc_sw, key = (
+        x[o] for x in (arc_u, arc_v, arc_w, arc_c, arc_th, arc_sw, key)
+    )
+
+    seg_len = np.linalg.norm(b_pt - a_pt, axis=1)
+    rows = np.concatenate([a_id, arc_u])
+    cols = np.concatenate([b_id, arc_v])
+    graph = sparse.csr_matrix(
+        (np.concatenate([seg_len, arc_w]), (rows, cols)), shape=(n_nodes, n_nodes)
+    )
+    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    if not math.isfinite(dist[1]):
+        return None
+
+    # Polyline: walk back from the goal, expanding arcs.
+    node_circle = np.full(n_nodes, -1, dtype=np.intp)
+    node_circle[a_id[on_a]] = a_ci[on_a]
+    node_circle[b_id] = b_ci
+    pieces: list[NDArray[np.float64]] = [node_pt[1][None, :]]
+    v = 1
+    while v != 0:
+        u = int(pred[v])
+        if node_circle[u] >= 0 and node_circle[u] == node_circle[v]:  # an arc
+            k = int(np.searchsorted(key, min(u, v) * n_nodes + max(u, v)))
+            circle, theta0, sw = int(arc_c[k]), float(arc_th[k]), float(arc_sw[k])
+            # Stored ccw from arc_u to arc_v; listed from u to v (the list of pieces is
+            # reversed at the end, the points inside a piece are not).
+            if arc_u[k] != u:
+                theta0, sw = theta0 + sw, -sw
+            if sw != 0:
+                pieces.append(_arc_points(centers[circle], float(radii[circle]), theta0, sw))
+        pieces.append(node_pt[u][None, :])
+        v = u
+    way = np.clip(np.vstack(pieces[::-1]), st.lo, st.hi)
+    keep = np.ones(len(way), dtype=bool)
+    keep[1:] = np.any(np.abs(np.diff(way, axis=0)) > 0, axis=1)
+    keep[-1] = True
+    return _Solution(float(dist[1]), way[keep])
+
+
+def _chunks(pairs: NDArray[np.intp]) -> Iterator[NDArray[np.intp]]:
+    for lo in range(0, len(pairs), _PAIR_CHUNK):
+        yield pairs[lo : lo + _PAIR_CHUNK]
+
+
+def _bounded_pairs(
+    cand: NDArray[np.intp],
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    st: _Setting,
+    bound: float,
+) -> Iterator[NDArray[np.intp]]:
+    """Pairs ``i < j`` of candidate circles that a path no longer than ``bound`` can use.
+
+    A path through the bitangent ``u -> v`` (``u`` on circle ``i``, ``v`` on ``j``) is at
+    least ``a_i + gap_ij + b_j`` long, with ``a`` and ``b`` the distances of the discs from
+    the start and the goal and ``gap_ij`` the distance between the discs. Enumerated in row
+    blocks (bounded memory).
+    """
+    c, r = st.centers[cand], st.radii[cand]
+    ac, bc = a[cand], b[cand]
+    rows = max(1, 2_000_000 // max(len(cand), 1))
+    buf: list[NDArray[np.intp]] = []
+    size = 0
+    for lo in range(0, len(cand), rows):
+        i = np.arange(lo, min(lo + rows, len(cand)))
+        gap = np.linalg.norm(c[i, None, :] - c[None, :, :], axis=2) - r[i, None] - r[None, :]
+        lb = np.maximum(gap, 0.0) + np.minimum(ac[i, None] + bc[None, :], ac[None, :] + bc[i, None])
+        ok = (lb <= bound) & (np.arange(len(cand))[None, :] > i[:, None])
+        pi, pj = np.nonzero(ok)
+        buf.append(np.column_stack([cand[i[pi]], cand[pj]]))
+        size += len(pi)
+        if size >= _PAIR_CHUNK:
+            yield np.concatenate(buf)
+            buf, size = [], 0
+    if buf:
+        yield np.concatenate(buf)
 
 
 def _arc_points(
@@ -318,7 +560,14 @@ def _straight(ws: Workspace, s: NDArray[np.float64], g: NDArray[np.float64]) -> 
     return OptimalPath(float(np.linalg.norm(g - s)), np.vstack([s, g]), bool(exact))
 
 
-def shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayLike) -> OptimalPath:
+def shortest_path(
+    workspace: Workspace,
+    start: ArrayLike,
+    goal: ArrayLike,
+    *,
+    max_obstacles: int = EXACT_MAX_OBSTACLES,
+    max_pairs: int = EXACT_MAX_PAIRS,
+) -> OptimalPath:
     """Shortest collision-free path from ``start`` to ``goal``.
 
     Parameters
@@ -327,6 +576,9 @@ def shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayLike) -> Op
         Box and obstacles; obstacles may overlap and may stick out of the box.
     start, goal : array_like, shape (dim,)
         Free points (in the closed box, strictly outside every obstacle).
+    max_obstacles, max_pairs : int
+        Size caps (defaults :data:`EXACT_MAX_OBSTACLES`, :data:`EXACT_MAX_PAIRS`); above
+        them the optimum is not computed.
 
     Returns
     -------
@@ -341,6 +593,9 @@ def shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayLike) -> Op
         ``leader.start`` or ``leader.goal``.
     PlanningError
         No free path joins them (2-D only).
+    OptimumSkipped
+        (a PlanningError) The 2-D problem exceeds ``max_obstacles`` discs or, after the
+        pruning, ``max_pairs`` candidate pairs; the message names the cap.
 
     Examples
     --------
@@ -362,138 +617,88 @@ def shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayLike) -> Op
         return _straight(workspace, s, g)
 
     lo, hi = np.asarray(workspace.lower), np.asarray(workspace.upper)
-    tol = _GAP_RTOL * float(np.linalg.norm(hi - lo))
+    diag = float(np.linalg.norm(hi - lo))
+    tol = _GAP_RTOL * diag
     centers, radii = _drop_contained(workspace.centers, workspace.radii, tol)
-
-    # Segment candidates: end A is (start | goal | circle), end B is a circle.
-    # Arrays: A point, B point, A circle (-1 for start/goal), B circle, A/B angles, A node kind.
-    th_s, pt_s, ci_s = _point_tangents(s, centers, radii)
-    th_g, pt_g, ci_g = _point_tangents(g, centers, radii)
-    bi, bj, bth_i, bth_j = _bitangents(centers, radii, tol)
-    pt_bi = centers[bi] + radii[bi, None] * np.column_stack([np.cos(bth_i), np.sin(bth_i)])
-    pt_bj = centers[bj] + radii[bj, None] * np.column_stack([np.cos(bth_j), np.sin(bth_j)])
-    n_s, n_g = len(ci_s), len(ci_g)
-    a_pt = np.vstack([np.tile(s, (n_s, 1)), np.tile(g, (n_g, 1)), pt_bi])
-    b_pt = np.vstack([pt_s, pt_g, pt_bj])
-    a_ci = np.concatenate([np.full(n_s + n_g, -1, dtype=np.intp), bi])
-    b_ci = np.concatenate([ci_s, ci_g, bj])
-    a_th = np.concatenate([np.zeros(n_s + n_g), bth_i])
-    b_th = np.concatenate([th_s, th_g, bth_j])
-    a_node = np.concatenate(
-        [np.zeros(n_s, dtype=np.intp), np.ones(n_g, dtype=np.intp), np.full(len(bi), -1)]
+    m = len(radii)
+    if m > max_obstacles:
+        raise OptimumSkipped(
+            f"exact optimum skipped: {m} obstacles exceed planner.optimal.EXACT_MAX_OBSTACLES"
+            f" = {max_obstacles}"
+        )
+    cell = ObstacleGrid.default_cell(radii, lo, hi)
+    st = _Setting(
+        s=s,
+        g=g,
+        centers=centers,
+        radii=radii,
+        lo=lo,
+        hi=hi,
+        tol=tol,
+        # The clearance margin is capped at half the start's (goal's) own clearance, so a free
+        # start just next to an obstacle keeps its tangents.
+        tol_s=min(tol, 0.5 * float(workspace.clearance(s)[0])),
+        tol_g=min(tol, 0.5 * float(workspace.clearance(g)[0])),
+        grid=ObstacleGrid.build(centers, radii, lo, hi, pad=cell + tol, cell=cell),
+        cov=_covered_intervals(centers, radii, tol),
     )
+    every = np.ones(m, dtype=bool)
+    unreachable = PlanningError(
+        f"no collision-free path from {tuple(s.tolist())} to {tuple(g.tolist())}"
+    )
+    if m <= _ONE_PASS:
+        ii, jj = np.triu_indices(m, k=1)
+        sol = _solve(st, every, [np.column_stack([ii, jj])])
+        if sol is None:
+            raise unreachable
+        return OptimalPath(sol.length, sol.waypoints, True)
 
-    # Start and goal may lie on a wall; tangent points must lie inside it.
-    ok = _inside_box(b_pt, lo, hi, tol) & ((a_ci < 0) | _inside_box(a_pt, lo, hi, tol))
-    own = np.column_stack([a_ci, b_ci])[ok]
-    # The clearance margin is capped at half the start's (goal's) own clearance, so a free start
-    # just next to an obstacle keeps its tangents.
-    seg_tol = np.full(len(a_pt), tol)
-    seg_tol[:n_s] = min(tol, 0.5 * float(workspace.clearance(s)[0]))
-    seg_tol[n_s : n_s + n_g] = min(tol, 0.5 * float(workspace.clearance(g)[0]))
-    ok[ok] = _segments_clear(a_pt[ok], b_pt[ok], centers, radii, own, seg_tol[ok])
-    a_pt, b_pt, a_ci, b_ci = a_pt[ok], b_pt[ok], a_ci[ok], b_ci[ok]
-    a_th, b_th, a_node = a_th[ok], b_th[ok], a_node[ok]
-
-    # Nodes: 0 start, 1 goal, then one node per segment end on a circle.
-    n_seg = len(a_pt)
-    on_a = a_node < 0
-    a_id = a_node.copy()
-    a_id[on_a] = 2 + np.arange(int(on_a.sum()))
-    b_id = 2 + int(on_a.sum()) + np.arange(n_seg)
-    n_nodes = 2 + int(on_a.sum()) + n_seg
-    node_pt = np.zeros((n_nodes, 2))
-    node_pt[0], node_pt[1] = s, g
-    node_pt[a_id[on_a]] = a_pt[on_a]
-    node_pt[b_id] = b_pt
-    circ_nodes = np.concatenate([a_id[on_a], b_id])
-    circ_of = np.concatenate([a_ci[on_a], b_ci])
-    circ_th = np.mod(np.concatenate([a_th[on_a], b_th]), _TWO_PI)
-
-    # Edges: (u, v, weight, circle or -1, theta0 at u, ccw sweep from u to v).
-    adj: list[list[tuple[int, float, int]]] = [[] for _ in range(n_nodes)]
-    edges: list[tuple[int, float, float]] = []  # (circle, theta at first end, sweep)
-
-    def add(u: int, v: int, w: float, circle: int, theta0: float, sweep: float) -> None:
-        e = len(edges)
-        edges.append((circle, theta0, sweep))
-        adj[u].append((v, w, e))
-        adj[v].append((u, w, ~e))  # ~e: traverse backwards
-
-    seg_len = np.linalg.norm(b_pt - a_pt, axis=1)
-    for u, v, w in zip(a_id.tolist(), b_id.tolist(), seg_len.tolist(), strict=True):
-        add(u, v, w, -1, 0.0, 0.0)
-
-    cov_i, cov_a, cov_w = _covered_intervals(centers, radii, tol)
-    order = np.lexsort((circ_th, circ_of))
-    circ_of, circ_nodes, circ_th = circ_of[order], circ_nodes[order], circ_th[order]
-    bounds = np.flatnonzero(np.diff(circ_of)) + 1
-    for grp in np.split(np.arange(len(circ_of)), bounds):
-        if len(grp) < 2:
-            continue
-        i = int(circ_of[grp[0]])
-        th = circ_th[grp]
-        nxt = np.roll(np.arange(len(grp)), -1)
-        sweep = np.mod(th[nxt] - th, _TWO_PI)
-        sweep[-1] = th[0] + _TWO_PI - th[-1]  # wrap-around gap (also right for ties)
-        sel = cov_i == i
-        valid = _arcs_valid(
-            centers[i], float(radii[i]), th, sweep, cov_a[sel], cov_w[sel], lo, hi, tol
-        )
-        nodes = circ_nodes[grp]
-        for k in np.flatnonzero(valid).tolist():
-            add(
-                int(nodes[k]),
-                int(nodes[nxt[k]]),
-                float(radii[i] * sweep[k]),
-                i,
-                float(th[k]),
-                float(sweep[k]),
+    # Pass 1: an upper bound from the pairs of nearby circles (a subgraph of the tangent
+    # graph: its optimum is a free path, so no shorter than the true one), widened until the
+    # goal is reached.
+    tree = cKDTree(centers)
+    k = min(_FIRST_PASS_NEIGHBOURS + 1, m)
+    radius = float(np.median(tree.query(centers, k=k)[0][:, -1])) + 2.0 * float(radii.max())
+    while True:
+        near = tree.query_pairs(radius, output_type="ndarray").reshape(-1, 2).astype(np.intp)
+        if len(near) > max_pairs:
+            raise OptimumSkipped(
+                f"exact optimum skipped: {len(near)} candidate circle pairs exceed "
+                f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
             )
-
-    # Dijkstra from the start to the goal.
-    dist = [math.inf] * n_nodes
-    prev: list[tuple[int, int] | None] = [None] * n_nodes
-    dist[0] = 0.0
-    heap = [(0.0, 0)]
-    while heap:
-        d, u = heapq.heappop(heap)
-        if d > dist[u]:
-            continue
-        if u == 1:
+        sol = _solve(st, every, _chunks(near))
+        if sol is not None or radius > diag + 2.0 * float(radii.max()):
             break
-        for v, w, e in adj[u]:
-            nd = d + w
-            if nd < dist[v]:
-                dist[v] = nd
-                prev[v] = (u, e)
-                heapq.heappush(heap, (nd, v))
-    if not math.isfinite(dist[1]):
-        raise PlanningError(
-            f"no collision-free path from {tuple(s.tolist())} to {tuple(g.tolist())}"
-        )
+        radius *= 2.0
+    if sol is None:  # the last pass had every pair: the goal is unreachable
+        raise unreachable
 
-    # Polyline: walk back from the goal, expanding arcs.
-    pieces: list[NDArray[np.float64]] = [node_pt[1][None, :]]
-    v = 1
-    while v != 0:
-        step = prev[v]
-        assert step is not None
-        u, e = step
-        circle, theta0, sweep = edges[e if e >= 0 else ~e]
-        if circle >= 0 and sweep > 0:
-            if e < 0:  # stored u' -> v' ccw; traversed v' -> u'
-                theta0, sweep = theta0 + sweep, -sweep
-            pts = _arc_points(centers[circle], float(radii[circle]), theta0, sweep)
-            pieces.append(pts)  # forward order; the piece list is reversed below
-        pieces.append(node_pt[u][None, :])
-        v = u
-    way = np.clip(np.vstack(pieces[::-1]), lo, hi)
-    keep = np.ones(len(way), dtype=bool)
-    keep[1:] = np.any(np.abs(np.diff(way, axis=0)) > 0, axis=1)
-    keep[-1] = True
-    way = way[keep]
-    return OptimalPath(float(dist[1]), way, True)
+    # Pass 2: only circles and pairs a path no longer than the bound can use (see
+    # _bounded_pairs). Pruned edges cannot be on a shortest path, and dropping their tangent
+    # points only merges arcs (an arc is admissible iff its pieces are), so the optimum of
+    # this graph is the optimum of the whole tangent graph.
+    bound = sol.length + 10.0 * tol
+    a = np.maximum(np.linalg.norm(centers - s, axis=1) - radii, 0.0)
+    b = np.maximum(np.linalg.norm(centers - g, axis=1) - radii, 0.0)
+    circles = a + b <= bound
+    cand = np.flatnonzero(circles)
+    n_pairs, widest = 0, 0.0
+    for p in _bounded_pairs(cand, a, b, st, bound):
+        n_pairs += len(p)
+        if len(p):
+            widest = max(
+                widest, float(np.linalg.norm(centers[p[:, 0]] - centers[p[:, 1]], axis=1).max())
+            )
+    if widest <= radius:  # every pair pass 2 would use was in pass 1: its optimum is exact
+        return OptimalPath(sol.length, sol.waypoints, True)
+    if n_pairs > max_pairs:
+        raise OptimumSkipped(
+            f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
+            f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
+        )
+    sol2 = _solve(st, circles, _bounded_pairs(cand, a, b, st, bound))
+    best = sol if sol2 is None or sol.length <= sol2.length else sol2
+    return OptimalPath(best.length, best.waypoints, True)
 
 
 def optimality_gap(length: float, optimal_length: float) -> float:
