@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "GRID_MIN_OBSTACLES",
     "ObstacleGrid",
+    "ScalarIndex",
     "Workspace",
     "point_segment_distance",
     "segments_clear",
@@ -321,26 +322,135 @@ def _clear_brute(pa, pb, c, r, tl, ex) -> NDArray[np.bool_]:
 
 
 def _clear_marching(pa, pb, c, r, tl, ex, grid: ObstacleGrid) -> NDArray[np.bool_]:
-    d = pb - pa
-    ll = np.sum(d * d, axis=1)
-    length = np.sqrt(ll)
+    from leadfollow.planner.kernels import march_clear  # numba: imported only when needed
+
     h = grid.cell
     reach = 0 if grid.pad >= h + float(tl.max()) else 1
-    # Samples k * h, k < ceil(L / h): every point of the segment is within h of a sample.
-    n_steps = np.maximum(1, np.ceil(length / h)).astype(np.intp)
-    clear = np.ones(len(pa), dtype=bool)
-    alive = np.arange(len(pa))
-    k = 0
-    while len(alive):
-        frac = np.divide(k * h, length[alive], out=np.zeros(len(alive)), where=length[alive] > 0)
-        pts = pa[alive] + frac[:, None] * d[alive]
-        owner, obs = grid.around(pts, reach)
-        seg = alive[owner]
-        hit = _blocked_pairs(pa, d, ll, c, r, tl, ex, seg, obs)
-        clear[seg[hit]] = False
-        k += 1
-        alive = alive[clear[alive] & (n_steps[alive] > k)]
-    return clear
+    out = np.ones(len(pa), dtype=bool)
+    march_clear(
+        np.ascontiguousarray(pa),
+        np.ascontiguousarray(pb - pa),
+        np.ascontiguousarray(tl),
+        np.ascontiguousarray(ex, dtype=np.intp),
+        c,
+        r,
+        grid.origin,
+        h,
+        np.asarray(grid.shape, dtype=np.intp),
+        grid.start,
+        grid.items,
+        reach,
+        out,
+    )
+    return out
+
+
+class ScalarIndex:
+    """One-at-a-time point and segment tests in plain Python floats through a workspace's
+    grid, for callers that test a single state per call (OMPL's validity checker and motion
+    validator): a NumPy call costs more than these loops.
+
+    The arithmetic is that of the brute-force loops over every obstacle (a point is inside
+    when its squared distance to the centre is ``<= r**2``; a segment hits when the squared
+    distance from the centre to its closest point is ``<= r**2``), run over the obstacles
+    listed in the grid cells the point or segment meets: the same answers, exactly.
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0), (10, 10), centers=[(2, 2), (8, 8)], radii=[1, 1])
+    >>> idx = ScalarIndex(ws)
+    >>> idx.point_hit([2.5, 2.0]), idx.point_hit([5.0, 5.0])
+    (True, False)
+    >>> idx.segment_hit([0.0, 5.0], [10.0, 5.0]), idx.segment_hit([0.0, 0.0], [10.0, 10.0])
+    (False, True)
+    """
+
+    def __init__(self, workspace: Workspace) -> None:
+        grid = workspace.grid
+        self._grid = grid
+        self._dim = workspace.dim
+        self._origin = tuple(float(v) for v in grid.origin)
+        self._cell = grid.cell
+        self._shape = grid.shape
+        self._strides = tuple(int(np.prod(grid.shape[k + 1 :])) for k in range(self._dim))
+        obs = [
+            (tuple(float(v) for v in c), float(r), float(r) * float(r))
+            for c, r in zip(workspace.centers, workspace.radii, strict=True)
+        ]
+        self._obs = obs
+        items = grid.items.tolist()
+        st = grid.start.tolist()
+        self._cells = [tuple(obs[k] for k in items[st[c] : st[c + 1]]) for c in range(len(st) - 1)]
+
+    def _axis(self, v: float, k: int) -> int:
+        i = math.floor((v - self._origin[k]) / self._cell)
+        n = self._shape[k]
+        return 0 if i < 0 else (n - 1 if i >= n else i)
+
+    def point_hit(self, p: list[float]) -> bool:
+        """Whether ``p`` lies in or on an obstacle."""
+        flat = 0
+        for k in range(self._dim):
+            flat += self._axis(p[k], k) * self._strides[k]
+        for c, r, _ in self._cells[flat]:
+            s = 0.0
+            for v, cv in zip(p, c, strict=True):
+                s += (v - cv) * (v - cv)
+            if s <= r * r:
+                return True
+        return False
+
+    def segment_hit(self, pa: list[float], pb: list[float]) -> bool:
+        """Whether the closed segment ``[pa, pb]`` meets an obstacle."""
+        d = self._dim
+        ranges = []
+        count = 1
+        for k in range(d):
+            lo, hi = (pa[k], pb[k]) if pa[k] <= pb[k] else (pb[k], pa[k])
+            i0, i1 = self._axis(lo, k), self._axis(hi, k)
+            ranges.append(
+                range(i0 * self._strides[k], (i1 + 1) * self._strides[k], self._strides[k])
+            )
+            count *= i1 - i0 + 1
+        if count <= 3**d:  # the cells of the segment's bounding box
+            cand = [o for cell in _flat_cells(ranges) for o in self._cells[cell]]
+        else:  # a long segment: the obstacles listed around steps of one cell along it
+            length = math.dist(pa, pb)
+            n = max(1, math.ceil(length / self._grid.cell))
+            t = np.arange(n + 1) / n
+            pts = np.asarray(pa)[None, :] + t[:, None] * (np.asarray(pb) - np.asarray(pa))
+            cand = [self._obs[k] for k in np.unique(self._grid.around(pts, 1)[1]).tolist()]
+        ab = [pb[i] - pa[i] for i in range(d)]
+        ll = 0.0
+        for v in ab:
+            ll += v * v
+        for c, _, r2 in cand:
+            rel = [c[i] - pa[i] for i in range(d)]
+            t = 0.0
+            for u, v in zip(rel, ab, strict=True):
+                t += u * v
+            t = 0.0 if (t <= 0.0 or ll == 0.0) else (1.0 if t >= ll else t / ll)
+            s = 0.0
+            for u, v in zip(rel, ab, strict=True):
+                w = u - t * v
+                s += w * w
+            if s <= r2:
+                return True
+        return False
+
+    def clearance(self, p: list[float]) -> float:
+        """Distance from ``p`` to the nearest obstacle surface (every obstacle is looked at)."""
+        best = math.inf
+        for c, r, _ in self._obs:
+            best = min(best, math.dist(p, c) - r)
+        return best
+
+
+def _flat_cells(ranges: list[range]) -> list[int]:
+    cells = [0]
+    for rg in ranges:
+        cells = [c + o for c in cells for o in rg]
+    return cells
 
 
 @dataclass(frozen=True, eq=False)
@@ -425,7 +535,14 @@ class Workspace:
     def grid(self) -> ObstacleGrid:
         """The obstacles indexed in an :class:`ObstacleGrid` over the box (built on first use;
         the point and segment tests use it above :data:`GRID_MIN_OBSTACLES` obstacles)."""
-        return ObstacleGrid.build(self.centers, self.radii, self.lower, self.upper)
+        # A hair of padding absorbs rounding in the cell arithmetic (a superset is safe).
+        pad = 1e-9 * float(np.linalg.norm(np.subtract(self.upper, self.lower)))
+        return ObstacleGrid.build(self.centers, self.radii, self.lower, self.upper, pad=pad)
+
+    @cached_property
+    def scalar_index(self) -> ScalarIndex:
+        """A :class:`ScalarIndex` over :attr:`grid` (built on first use)."""
+        return ScalarIndex(self)
 
     @property
     def indexed(self) -> bool:

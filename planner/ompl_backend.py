@@ -8,6 +8,12 @@ A bounded ``RealVectorStateSpace(d)`` with
   exceeds that obstacle's radius (closest point on the segment, no resolution sampling that
   could cut a corner). The box is convex, so a segment between two states in it stays in it.
 
+Both loop over the obstacles in plain Python floats (cheaper than a NumPy call for a few
+obstacles). Above :data:`~leadfollow.planner.geometry.GRID_MIN_OBSTACLES` obstacles they test
+only the obstacles listed in the grid cells the state or segment meets
+(:class:`~leadfollow.planner.geometry.ScalarIndex`, built once per workspace): the same
+arithmetic over a superset of the obstacles that can matter, so the same answers.
+
 The returned path starts at the start and ends exactly at the goal: the last state of OMPL's
 solution (within ``goal_tolerance`` of the goal) is joined to the goal by a checked segment.
 
@@ -274,6 +280,10 @@ class PlanResult:
         Exact shortest length (2-D), see :mod:`leadfollow.planner.optimal`; None where not computed.
     gap : float or None
         ``(length - optimal_length) / optimal_length``.
+    optimum_note : str or None
+        Why ``optimal_length`` is None (3-D, no path in the exact graph, or the problem is
+        above the documented size caps of :mod:`leadfollow.planner.optimal`); None when it is
+        set.
     """
 
     planner: str
@@ -289,6 +299,7 @@ class PlanResult:
     clearance: float
     optimal_length: float | None = None
     gap: float | None = None
+    optimum_note: str | None = None
 
 
 def polyline_length(points: ArrayLike) -> float:
@@ -297,7 +308,7 @@ def polyline_length(points: ArrayLike) -> float:
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
 
 
-def _checker_classes():  # built lazily so importing this module does not import OMPL
+def _checker_classes(indexed: bool = False):  # built lazily: importing this does not import OMPL
     from ompl import base as ob
 
     class ValidityChecker(ob.StateValidityChecker):
@@ -366,6 +377,35 @@ def _checker_classes():  # built lazily so importing this module does not import
                     return False
             return True
 
+    class IndexedValidityChecker(ValidityChecker):
+        """Many obstacles: the same test over the obstacles listed in the state's grid cell
+        only (:class:`~leadfollow.planner.geometry.ScalarIndex`, built once per workspace)."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si, workspace)
+            self._index = workspace.scalar_index
+
+        def isValid(self, state) -> bool:
+            p = [state[i] for i in range(self._d)]
+            for v, lo, hi in zip(p, self._lo, self._hi, strict=True):
+                if v < lo or v > hi:
+                    return False
+            return not self._index.point_hit(p)
+
+    class IndexedMotionValidator(ExactMotionValidator):
+        """Many obstacles: the same test over the obstacles listed in the cells the segment
+        meets only."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si, workspace)
+            self._index = workspace.scalar_index
+
+        def checkMotion(self, a, b) -> bool:
+            d = self._d
+            return not self._index.segment_hit([a[i] for i in range(d)], [b[i] for i in range(d)])
+
+    if indexed:
+        return IndexedValidityChecker, IndexedMotionValidator
     return ValidityChecker, ExactMotionValidator
 
 
@@ -396,7 +436,7 @@ def build_space_information(workspace: Workspace, *, exact: bool = True):
     si = ob.SpaceInformation(space)
     keep: list[object] = []
     if exact:
-        checker_cls, validator_cls = _checker_classes()
+        checker_cls, validator_cls = _checker_classes(workspace.indexed)
         checker = checker_cls(si, workspace)
         validator = validator_cls(si, workspace)
         si.setStateValidityChecker(checker)
@@ -521,7 +561,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
     raw, waypoints, simplified, tree, n_vertices, iterations, seconds = out
     ws = problem.workspace
     length = polyline_length(waypoints)
-    optimal, gap = _optimum(problem, length)
+    optimal, gap, note = _optimum(problem, length)
     clearance = float(ws.path_clearance(waypoints).min()) if ws.n_obstacles else math.inf
     return PlanResult(
         planner=config.algorithm,
@@ -537,6 +577,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
         clearance=clearance,
         optimal_length=optimal,
         gap=gap,
+        optimum_note=note,
     )
 
 
@@ -682,13 +723,18 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
         del keep
 
 
-def _optimum(problem: PlanningProblem, length: float) -> tuple[float | None, float | None]:
-    from leadfollow.planner.optimal import optimality_gap, shortest_path
+def _optimum(
+    problem: PlanningProblem, length: float
+) -> tuple[float | None, float | None, str | None]:
+    """The exact optimum and the gap, or None, None and the reason."""
+    from leadfollow.planner.optimal import OptimumSkipped, optimality_gap, shortest_path
 
     try:
         opt = shortest_path(problem.workspace, problem.start, problem.goal)
-    except (NotImplementedError, PlanningError):
-        return None, None
+    except OptimumSkipped as exc:
+        return None, None, str(exc)
+    except (NotImplementedError, PlanningError) as exc:
+        return None, None, f"no exact optimum: {exc}"
     if not getattr(opt, "exact", True):
-        return None, None
-    return opt.length, optimality_gap(length, opt.length)
+        return None, None, "no exact optimum in 3-D (only a straight-line lower bound)"
+    return opt.length, optimality_gap(length, opt.length), None

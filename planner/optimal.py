@@ -18,9 +18,34 @@ exactly by a shortest-path search on the *tangent (visibility) graph*:
   against the angular interval of the circle covered by every overlapping obstacle). Both ways
   round a circle are in the graph, so the search itself picks the shorter admissible one.
 
-The search is Dijkstra's algorithm on this graph. The box needs no nodes of its own: box
-corners are convex corners of the free space and the points where a circle crosses a wall are
-concave ones, and a shortest path bends at neither.
+The search is Dijkstra's algorithm on this graph (:func:`scipy.sparse.csgraph.dijkstra`). The
+box needs no nodes of its own: box corners are convex corners of the free space and the points
+where a circle crosses a wall are concave ones, and a shortest path bends at neither.
+
+Scaling (many circles). Nothing is quadratic in memory, and the graph is pruned without
+changing its optimum:
+
+* nested discs and overlapping pairs (for the arc intervals) are found with a KD-tree;
+* segments are tested against the obstacles near them only: an
+  :class:`~leadfollow.planner.geometry.ObstacleGrid` padded by one cell, marched one cell per
+  step (:func:`~leadfollow.planner.geometry.segments_clear`; above 64 discs the bitangents are
+  generated and tested in one compiled loop, :mod:`leadfollow.planner.kernels`), in chunks;
+* above 64 discs the search runs twice. Pass 1 uses the pairs of circles closer than about
+  their 12th-neighbour distance (doubled until the goal is reached): a subgraph, so its length
+  ``B`` is that of a free path and bounds the optimum from above. Pass 2 keeps only what a path
+  no longer than ``B`` can use: circles with ``a_i + b_i <= B`` and pairs with
+  ``a_i + gap_ij + b_j <= B`` (either way round), with ``a``, ``b`` the distances of a disc
+  from the start and the goal and ``gap_ij`` the distance between two discs, and bitangents
+  ``u -> v`` with ``|s u| + |u v| + |v g| <= B``. An edge left out cannot lie on a shortest
+  path, and leaving out its tangent points only merges arcs (an arc is admissible iff its
+  pieces are), so the optimum is unchanged. When every pair pass 2 would keep was already in
+  pass 1, pass 1's result is returned.
+
+Where the optimum is still too costly it is skipped, never approximated: above
+:data:`EXACT_MAX_OBSTACLES` discs, or when more than :data:`EXACT_MAX_PAIRS` candidate pairs
+remain after the pruning (sparse or very large layouts, where the tangent graph itself is
+quadratic), :func:`shortest_path` raises :class:`OptimumSkipped` naming the cap, and
+:func:`leadfollow.planner.ompl_backend.plan` reports the gap as None with that reason.
 
 Tolerance: one gap tolerance ``tol = 1e-9 * box diagonal``. Passages narrower than ``tol``
 count as closed: tangent segments and arcs must clear the other obstacles by more than
@@ -96,7 +121,7 @@ EXACT_MAX_OBSTACLES = 20_000
 #: Above this many candidate circle pairs left after the length-bound pruning (each has up to
 #: four bitangents to test) the optimum is not computed either (sparse layouts where most
 #: pairs see each other: the tangent graph itself is quadratic).
-EXACT_MAX_PAIRS = 20_000_000
+EXACT_MAX_PAIRS = 2_000_000
 #: Up to this many discs every pair is a candidate (one pass, no bound needed).
 _ONE_PASS = 64
 #: Neighbours per circle in the first (upper-bound) pass.
@@ -352,6 +377,7 @@ class _Setting:
     tol_g: float
     grid: ObstacleGrid
     cov: tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]
+    compiled: bool  # bitangents by the numba kernel (many circles) or by NumPy
 
 
 @dataclass
@@ -387,11 +413,49 @@ def _free_segments(
     return ok
 
 
+def _free_bitangents_compiled(
+    st: _Setting, pairs: NDArray[np.intp], bound: float
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_bitangents` + :func:`_free_segments` in one compiled loop (many circles)."""
+    from leadfollow.planner.kernels import free_bitangents  # numba: imported only when needed
+
+    cap = 4 * len(pairs)
+    out_i, out_j = np.empty(cap, dtype=np.intp), np.empty(cap, dtype=np.intp)
+    out_ti, out_tj = np.empty(cap), np.empty(cap)
+    g = st.grid
+    n = free_bitangents(
+        np.ascontiguousarray(pairs[:, 0]),
+        np.ascontiguousarray(pairs[:, 1]),
+        st.centers,
+        st.radii,
+        st.tol,
+        st.lo,
+        st.hi,
+        g.origin,
+        g.cell,
+        np.asarray(g.shape, dtype=np.intp),
+        g.start,
+        g.items,
+        0,  # the grid is padded by a cell: one cell per step
+        out_i,
+        out_j,
+        out_ti,
+        out_tj,
+        np.vstack([st.s, st.g]),
+        bound,
+    )
+    return out_i[:n], out_j[:n], out_ti[:n], out_tj[:n]
+
+
 def _solve(
-    st: _Setting, circles: NDArray[np.bool_], pair_chunks: Iterable[NDArray[np.intp]]
+    st: _Setting,
+    circles: NDArray[np.bool_],
+    pair_chunks: Iterable[NDArray[np.intp]],
+    bound: float = math.inf,
 ) -> _Solution | None:
     """Dijkstra on the tangent graph over the given circles and candidate pairs; None when
-    the goal is not reached in it.
+    the goal is not reached in it. Bitangents that no path of length ``<= bound`` can use may
+    be left out.
 
     Nodes: 0 start, 1 goal, then one node per segment end on a circle. Every tangent point is
     its own node; the arcs join angularly consecutive nodes of each circle (both ways round).
@@ -414,16 +478,21 @@ def _solve(
         seg_bth.append(th[ok])
         seg_kind.append(np.full(int(ok.sum()), kind, dtype=np.intp))
     for pairs in pair_chunks:
-        bi, bj, th_i, th_j = _bitangents(centers, radii, st.tol, pairs[:, 0], pairs[:, 1])
-        p_i, p_j = _on_circle(centers, radii, bi, th_i), _on_circle(centers, radii, bj, th_j)
-        ok = _free_segments(st, p_i, p_j, bi, bj, np.full(len(bi), st.tol))
-        seg_a.append(p_i[ok])
-        seg_b.append(p_j[ok])
-        seg_ai.append(bi[ok])
-        seg_bi.append(bj[ok])
-        seg_ath.append(th_i[ok])
-        seg_bth.append(th_j[ok])
-        seg_kind.append(np.full(int(ok.sum()), -1, dtype=np.intp))
+        if st.compiled:
+            bi, bj, th_i, th_j = _free_bitangents_compiled(st, pairs, bound)
+            p_i, p_j = _on_circle(centers, radii, bi, th_i), _on_circle(centers, radii, bj, th_j)
+        else:
+            bi, bj, th_i, th_j = _bitangents(centers, radii, st.tol, pairs[:, 0], pairs[:, 1])
+            p_i, p_j = _on_circle(centers, radii, bi, th_i), _on_circle(centers, radii, bj, th_j)
+            ok = _free_segments(st, p_i, p_j, bi, bj, np.full(len(bi), st.tol))
+            bi, bj, th_i, th_j, p_i, p_j = bi[ok], bj[ok], th_i[ok], th_j[ok], p_i[ok], p_j[ok]
+        seg_a.append(p_i)
+        seg_b.append(p_j)
+        seg_ai.append(bi)
+        seg_bi.append(bj)
+        seg_ath.append(th_i)
+        seg_bth.append(th_j)
+        seg_kind.append(np.full(len(bi), -1, dtype=np.intp))
     a_pt, b_pt = np.concatenate(seg_a), np.concatenate(seg_b)
     a_ci, b_ci = np.concatenate(seg_ai), np.concatenate(seg_bi)
     a_th, b_th, a_node = np.concatenate(seg_ath), np.concatenate(seg_bth), np.concatenate(seg_kind)
@@ -565,8 +634,8 @@ def shortest_path(
     start: ArrayLike,
     goal: ArrayLike,
     *,
-    max_obstacles: int = EXACT_MAX_OBSTACLES,
-    max_pairs: int = EXACT_MAX_PAIRS,
+    max_obstacles: int | None = None,
+    max_pairs: int | None = None,
 ) -> OptimalPath:
     """Shortest collision-free path from ``start`` to ``goal``.
 
@@ -576,9 +645,9 @@ def shortest_path(
         Box and obstacles; obstacles may overlap and may stick out of the box.
     start, goal : array_like, shape (dim,)
         Free points (in the closed box, strictly outside every obstacle).
-    max_obstacles, max_pairs : int
-        Size caps (defaults :data:`EXACT_MAX_OBSTACLES`, :data:`EXACT_MAX_PAIRS`); above
-        them the optimum is not computed.
+    max_obstacles, max_pairs : int, optional
+        Size caps (None: the module's :data:`EXACT_MAX_OBSTACLES`, :data:`EXACT_MAX_PAIRS`);
+        above them the optimum is not computed.
 
     Returns
     -------
@@ -616,6 +685,8 @@ def shortest_path(
     if workspace.dim != 2 or workspace.n_obstacles == 0 or workspace.segment_free(s, g):
         return _straight(workspace, s, g)
 
+    max_obstacles = EXACT_MAX_OBSTACLES if max_obstacles is None else max_obstacles
+    max_pairs = EXACT_MAX_PAIRS if max_pairs is None else max_pairs
     lo, hi = np.asarray(workspace.lower), np.asarray(workspace.upper)
     diag = float(np.linalg.norm(hi - lo))
     tol = _GAP_RTOL * diag
@@ -639,8 +710,10 @@ def shortest_path(
         # start just next to an obstacle keeps its tangents.
         tol_s=min(tol, 0.5 * float(workspace.clearance(s)[0])),
         tol_g=min(tol, 0.5 * float(workspace.clearance(g)[0])),
-        grid=ObstacleGrid.build(centers, radii, lo, hi, pad=cell + tol, cell=cell),
+        # Padded by one cell (and a hair for rounding): one cell per marching step.
+        grid=ObstacleGrid.build(centers, radii, lo, hi, pad=cell * (1 + 1e-9) + tol, cell=cell),
         cov=_covered_intervals(centers, radii, tol),
+        compiled=m > _ONE_PASS,
     )
     every = np.ones(m, dtype=bool)
     unreachable = PlanningError(
@@ -696,7 +769,7 @@ def shortest_path(
             f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
             f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
         )
-    sol2 = _solve(st, circles, _bounded_pairs(cand, a, b, st, bound))
+    sol2 = _solve(st, circles, _bounded_pairs(cand, a, b, st, bound), bound)
     best = sol if sol2 is None or sol.length <= sol2.length else sol2
     return OptimalPath(best.length, best.waypoints, True)
 

@@ -67,6 +67,7 @@ def plan_summary(result, scenario) -> dict:
         "raw_length": result.raw_length,
         "optimal_length": result.optimal_length,
         "gap": result.gap,
+        "optimum_note": result.optimum_note,
         "simplified": result.simplified,
         "clearance": physical,
         "planner_clearance": scenario.planner.clearance,
@@ -102,7 +103,7 @@ def _run(args: argparse.Namespace) -> int:
     gap = (
         f"exact optimum {result.optimal_length:.3f}, gap {100 * result.gap:+.2f} %"
         if result.gap is not None
-        else "no exact optimum in 3-D"
+        else (result.optimum_note or "no exact optimum")
     )
     print(f"planner      {result.planner} ({info.description}), seed {result.seed}")
     print(f"budget       {result.iterations} {info.budget}, solve time {result.seconds:.3f} s")
