@@ -38,7 +38,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["free_bitangents", "march_clear"]
+__all__ = ["bounded_pair_counts", "bounded_pairs", "free_bitangents", "march_clear"]
 
 
 def _cache_probe() -> None:  # a function of this file: can numba cache beside it?
@@ -220,4 +220,42 @@ def free_bitangents(
                 ):
                     out_i[n], out_j[n], out_ti[n], out_tj[n] = i, j, ti, tj
                     n += 1
+    return n
+
+
+@numba.njit(cache=_CACHE, nogil=True)
+def _pair_ok(c, r, a, b, bound, reach, i, j) -> bool:
+    dx, dy = c[j, 0] - c[i, 0], c[j, 1] - c[i, 1]
+    dist = math.sqrt(dx * dx + dy * dy)
+    if dist > reach:
+        return False
+    gap = max(dist - r[i] - r[j], 0.0)
+    return gap + min(a[i] + b[j], a[j] + b[i]) <= bound
+
+
+@numba.njit(cache=_CACHE, nogil=True)
+def bounded_pair_counts(c, r, a, b, bound: float, reach: float) -> NDArray[np.intp]:
+    """For each circle ``i``, how many ``j > i`` have centres within ``reach`` and
+    ``max(|c_i c_j| - r_i - r_j, 0) + min(a_i + b_j, a_j + b_i) <= bound``."""
+    m = len(r)
+    out = np.zeros(m, dtype=np.intp)
+    for i in range(m):
+        for j in range(i + 1, m):
+            if _pair_ok(c, r, a, b, bound, reach, i, j):
+                out[i] += 1
+    return out
+
+
+@numba.njit(cache=_CACHE, nogil=True)
+def bounded_pairs(c, r, a, b, bound: float, reach: float, row0: int, row1: int, out) -> int:
+    """The pairs counted by :func:`bounded_pair_counts` for rows ``row0 <= i < row1``, written
+    to ``out`` (shape ``(>= n, 2)``); returns ``n``."""
+    m = len(r)
+    n = 0
+    for i in range(row0, row1):
+        for j in range(i + 1, m):
+            if _pair_ok(c, r, a, b, bound, reach, i, j):
+                out[n, 0] = i
+                out[n, 1] = j
+                n += 1
     return n

@@ -30,16 +30,18 @@ changing its optimum:
   :class:`~leadfollow.planner.geometry.ObstacleGrid` padded by one cell, marched one cell per
   step (:func:`~leadfollow.planner.geometry.segments_clear`; above 64 discs the bitangents are
   generated and tested in one compiled loop, :mod:`leadfollow.planner.kernels`), in chunks;
-* above 64 discs the search runs twice. Pass 1 uses the pairs of circles closer than about
-  their 12th-neighbour distance (doubled until the goal is reached): a subgraph, so its length
-  ``B`` is that of a free path and bounds the optimum from above. Pass 2 keeps only what a path
-  no longer than ``B`` can use: circles with ``a_i + b_i <= B`` and pairs with
+* above 64 discs the search runs more than once. Pass 1 uses the pairs of circles closer than
+  about their 12th-neighbour distance (doubled until the goal is reached): a subgraph, so its
+  length ``B`` is that of a free path and bounds the optimum from above. The last pass keeps
+  only what a path no longer than ``B`` can use: circles with ``a_i + b_i <= B`` and pairs with
   ``a_i + gap_ij + b_j <= B`` (either way round), with ``a``, ``b`` the distances of a disc
   from the start and the goal and ``gap_ij`` the distance between two discs, and bitangents
   ``u -> v`` with ``|s u| + |u v| + |v g| <= B``. An edge left out cannot lie on a shortest
   path, and leaving out its tangent points only merges arcs (an arc is admissible iff its
-  pieces are), so the optimum is unchanged. When every pair pass 2 would keep was already in
-  pass 1, pass 1's result is returned.
+  pieces are), so the optimum is unchanged. When every pair it would keep was already in
+  pass 1, pass 1's result is returned. While it would keep more than :data:`EXACT_MAX_PAIRS`
+  pairs, or more than 4 times as many as within 3 times the last radius, a pass over the
+  pruned pairs within that radius lowers ``B`` first (a subgraph too), and the radius grows.
 
 Where the optimum is still too costly it is skipped, never approximated: above
 :data:`EXACT_MAX_OBSTACLES` discs, or when more than :data:`EXACT_MAX_PAIRS` candidate pairs
@@ -582,37 +584,46 @@ def _chunks(pairs: NDArray[np.intp]) -> Iterator[NDArray[np.intp]]:
 
 
 def _bounded_pairs(
+    st: _Setting,
     cand: NDArray[np.intp],
     a: NDArray[np.float64],
     b: NDArray[np.float64],
-    st: _Setting,
     bound: float,
+    reach: float,
+    counts: NDArray[np.intp],
 ) -> Iterator[NDArray[np.intp]]:
-    """Pairs ``i < j`` of candidate circles that a path no longer than ``bound`` can use.
+    """Chunks of the pairs ``i < j`` of candidate circles within ``reach`` that a path no
+    longer than ``bound`` can use (``counts`` from :func:`_bounded_counts`, same arguments).
 
     A path through the bitangent ``u -> v`` (``u`` on circle ``i``, ``v`` on ``j``) is at
     least ``a_i + gap_ij + b_j`` long, with ``a`` and ``b`` the distances of the discs from
-    the start and the goal and ``gap_ij`` the distance between the discs. Enumerated in row
-    blocks (bounded memory).
+    the start and the goal and ``gap_ij`` the distance between the discs.
     """
-    c, r = st.centers[cand], st.radii[cand]
-    ac, bc = a[cand], b[cand]
-    rows = max(1, 2_000_000 // max(len(cand), 1))
-    buf: list[NDArray[np.intp]] = []
-    size = 0
-    for lo in range(0, len(cand), rows):
-        i = np.arange(lo, min(lo + rows, len(cand)))
-        gap = np.linalg.norm(c[i, None, :] - c[None, :, :], axis=2) - r[i, None] - r[None, :]
-        lb = np.maximum(gap, 0.0) + np.minimum(ac[i, None] + bc[None, :], ac[None, :] + bc[i, None])
-        ok = (lb <= bound) & (np.arange(len(cand))[None, :] > i[:, None])
-        pi, pj = np.nonzero(ok)
-        buf.append(np.column_stack([cand[i[pi]], cand[pj]]))
-        size += len(pi)
-        if size >= _PAIR_CHUNK:
-            yield np.concatenate(buf)
-            buf, size = [], 0
-    if buf:
-        yield np.concatenate(buf)
+    from leadfollow.planner.kernels import bounded_pairs
+
+    c, r, ac, bc = st.centers[cand], st.radii[cand], a[cand], b[cand]
+    ends = np.cumsum(counts)
+    row0 = 0
+    while row0 < len(cand):
+        base = ends[row0 - 1] if row0 else 0
+        row1 = max(row0 + 1, int(np.searchsorted(ends, base + _PAIR_CHUNK, side="right")))
+        out = np.empty((int(ends[row1 - 1] - base), 2), dtype=np.intp)
+        n = bounded_pairs(c, r, ac, bc, bound, reach, row0, row1, out)
+        yield cand[out[:n]]
+        row0 = row1
+
+
+def _bounded_counts(
+    st: _Setting,
+    cand: NDArray[np.intp],
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    bound: float,
+    reach: float,
+) -> NDArray[np.intp]:
+    from leadfollow.planner.kernels import bounded_pair_counts
+
+    return bounded_pair_counts(st.centers[cand], st.radii[cand], a[cand], b[cand], bound, reach)
 
 
 def _arc_points(
@@ -749,29 +760,41 @@ def shortest_path(
     # Pass 2: only circles and pairs a path no longer than the bound can use (see
     # _bounded_pairs). Pruned edges cannot be on a shortest path, and dropping their tangent
     # points only merges arcs (an arc is admissible iff its pieces are), so the optimum of
-    # this graph is the optimum of the whole tangent graph.
-    bound = sol.length + 10.0 * tol
+    # this graph is the optimum of the whole tangent graph. While that graph is large,
+    # intermediate passes over wider (x3) neighbourhoods tighten the bound.
     a = np.maximum(np.linalg.norm(centers - s, axis=1) - radii, 0.0)
     b = np.maximum(np.linalg.norm(centers - g, axis=1) - radii, 0.0)
-    circles = a + b <= bound
-    cand = np.flatnonzero(circles)
-    n_pairs, widest = 0, 0.0
-    for p in _bounded_pairs(cand, a, b, st, bound):
-        n_pairs += len(p)
-        if len(p):
-            widest = max(
-                widest, float(np.linalg.norm(centers[p[:, 0]] - centers[p[:, 1]], axis=1).max())
+    widest = diag + 2.0 * float(radii.max())
+    while True:
+        bound = sol.length + 10.0 * tol
+        circles = a + b <= bound
+        cand = np.flatnonzero(circles)
+        counts = _bounded_counts(st, cand, a, b, bound, math.inf)
+        n_pairs = int(counts.sum())
+        if int(_bounded_counts(st, cand, a, b, bound, radius).sum()) == n_pairs:
+            return OptimalPath(sol.length, sol.waypoints, True)  # all were in the last pass
+        wider = radius * 3.0
+        mid = _bounded_counts(st, cand, a, b, bound, wider) if wider < widest else counts
+        n_mid = int(mid.sum())
+        if wider >= widest or (n_pairs <= max_pairs and n_pairs <= 4 * n_mid):
+            if n_pairs > max_pairs:
+                raise OptimumSkipped(
+                    f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
+                    f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
+                )
+            pairs = _bounded_pairs(st, cand, a, b, bound, math.inf, counts)
+            final = _solve(st, circles, pairs, bound)
+            best = sol if final is None or sol.length <= final.length else final
+            return OptimalPath(best.length, best.waypoints, True)
+        if n_mid > max_pairs:
+            raise OptimumSkipped(
+                f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
+                f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
             )
-    if widest <= radius:  # every pair pass 2 would use was in pass 1: its optimum is exact
-        return OptimalPath(sol.length, sol.waypoints, True)
-    if n_pairs > max_pairs:
-        raise OptimumSkipped(
-            f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
-            f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
-        )
-    sol2 = _solve(st, circles, _bounded_pairs(cand, a, b, st, bound), bound)
-    best = sol if sol2 is None or sol.length <= sol2.length else sol2
-    return OptimalPath(best.length, best.waypoints, True)
+        radius = wider
+        tighter = _solve(st, circles, _bounded_pairs(st, cand, a, b, bound, radius, mid), bound)
+        if tighter is not None and tighter.length < sol.length:
+            sol = tighter
 
 
 def optimality_gap(length: float, optimal_length: float) -> float:

@@ -3,7 +3,6 @@
 O(m^3) memory). Kept only here, to check that the pruned search gives the same optimum.
 Call :func:`reference_shortest_path` with free start and goal in a 2-D workspace."""
 
-
 from __future__ import annotations
 
 import heapq
@@ -415,5 +414,3 @@ def reference_shortest_path(workspace: Workspace, start: ArrayLike, goal: ArrayL
     keep[-1] = True
     way = way[keep]
     return OptimalPath(float(dist[1]), way, True)
-
-

@@ -14,7 +14,14 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.geometry import Workspace
-from leadfollow.planner.optimal import OptimalPath, optimality_gap, shortest_path
+from leadfollow.planner.optimal import (
+    EXACT_MAX_OBSTACLES,
+    EXACT_MAX_PAIRS,
+    OptimalPath,
+    OptimumSkipped,
+    optimality_gap,
+    shortest_path,
+)
 from scipy.sparse.csgraph import dijkstra
 
 TOL = 1e-9
@@ -509,3 +516,100 @@ def test_many_obstacles():
     p = shortest_path(ws, s, g)
     assert math.dist(s, g) <= p.length <= visibility_baseline(ws, s, g, n=15) + TOL
     check_path(ws, s, g, p)
+
+
+# ----------------------------------------------------------------------------- pruned == full
+
+
+def reference_length(ws: Workspace, s, g) -> float:
+    """The optimum of the unpruned tangent graph (the implementation before the pruning, kept
+    in tests/_optimal_reference.py)."""
+    from _optimal_reference import reference_shortest_path
+
+    try:
+        return reference_shortest_path(ws, s, g).length
+    except PlanningError:
+        return math.inf
+
+
+@pytest.mark.parametrize("disjoint", [True, False])
+@given(data=st.data())
+@PROPERTY
+def test_same_optimum_as_the_unpruned_graph(disjoint, data):
+    ws, s, g = data.draw(layouts(disjoint=disjoint, max_n=10))
+    ref, got = reference_length(ws, s, g), length_or_inf(ws, s, g)
+    assert got == ref or got == pytest.approx(ref, rel=1e-9, abs=TOL)
+
+
+def random_field(rng, m: int, side: float, r_lo: float, r_hi: float):
+    centers = rng.uniform(0, side, (m, 2))
+    radii = rng.uniform(r_lo, r_hi, m)
+    ws = Workspace(lower=(0, 0), upper=(side, side), centers=centers, radii=radii)
+    pts = rng.uniform(0, side, (200, 2))
+    pts = pts[ws.point_free(pts)]
+    return ws, pts[0], pts[1]
+
+
+@pytest.mark.parametrize(
+    ("seed", "m", "side", "r_lo", "r_hi"),
+    [
+        (0, 80, 30.0, 0.3, 1.5),  # above the one-pass size: both passes, compiled kernel
+        (1, 120, 40.0, 0.5, 2.0),
+        (2, 100, 25.0, 0.2, 1.0),
+        (3, 90, 20.0, 0.5, 2.5),  # dense, overlapping: often unreachable
+        (4, 150, 60.0, 0.1, 0.6),  # sparse: long free bitangents
+        (5, 70, 30.0, 1.0, 4.0),
+    ],
+)
+def test_many_circles_same_optimum_as_the_unpruned_graph(seed, m, side, r_lo, r_hi):
+    ws, s, g = random_field(np.random.default_rng(seed), m, side, r_lo, r_hi)
+    ref = reference_length(ws, s, g)
+    got = length_or_inf(ws, s, g)
+    assert got == ref or got == pytest.approx(ref, rel=1e-9, abs=TOL)
+    if math.isfinite(got):
+        check_path(ws, s, g, shortest_path(ws, s, g))
+
+
+def test_grazing_and_touching_many_circles():
+    # A row of 80 discs touching their neighbours (a wall with zero-width gaps) and a start
+    # and goal on either side: the path must go round the end of the row, as the unpruned
+    # graph says; with one disc removed the gap opens.
+    n = 80
+    centers = np.column_stack([np.full(n, 50.0), np.linspace(1.0, 1.0 + 1.0 * (n - 1), n)])
+    ws = Workspace(lower=(0, 0), upper=(100, 100), centers=centers, radii=np.full(n, 0.5))
+    s, g = np.array([40.0, 30.0]), np.array([60.0, 30.0])
+    assert length_or_inf(ws, s, g) == pytest.approx(reference_length(ws, s, g), rel=1e-9)
+    assert length_or_inf(ws, s, g) > 20.0 + 40.0
+    gap = np.delete(np.arange(n), 29)
+    ws2 = Workspace((0, 0), (100, 100), centers[gap], np.full(n - 1, 0.5))
+    assert length_or_inf(ws2, s, g) == pytest.approx(reference_length(ws2, s, g), rel=1e-9)
+    assert length_or_inf(ws2, s, g) < 21.0
+
+
+def test_size_caps_skip_with_a_reason():
+    ws, s, g = random_field(np.random.default_rng(7), 100, 40.0, 0.5, 1.5)
+    assert ws.n_obstacles == 100
+    with pytest.raises(OptimumSkipped, match=r"100 obstacles exceed .*EXACT_MAX_OBSTACLES = 50"):
+        shortest_path(ws, s, g, max_obstacles=50)
+    with pytest.raises(OptimumSkipped, match=r"candidate circle pairs exceed .*EXACT_MAX_PAIRS"):
+        shortest_path(ws, s, g, max_pairs=10)
+    assert issubclass(OptimumSkipped, PlanningError)
+    # Below the caps nothing is skipped, and the defaults are the documented constants.
+    assert EXACT_MAX_OBSTACLES >= 10_000 and EXACT_MAX_PAIRS >= 1_000_000
+    shortest_path(ws, s, g)
+
+
+def test_planner_reports_the_skip(monkeypatch):
+    import leadfollow.planner.optimal as optimal
+    from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem, plan
+
+    ws, s, g = random_field(np.random.default_rng(8), 40, 40.0, 0.5, 1.5)
+    problem = PlanningProblem(ws, tuple(s), tuple(g))
+    cfg = PlannerConfig(iterations=1500, seed=1)
+    full = plan(problem, cfg)
+    assert full.gap is not None and full.optimum_note is None
+    monkeypatch.setattr(optimal, "EXACT_MAX_OBSTACLES", 10)
+    skipped = plan(problem, cfg)
+    assert skipped.gap is None and skipped.optimal_length is None
+    assert "EXACT_MAX_OBSTACLES = 10" in skipped.optimum_note
+    np.testing.assert_array_equal(skipped.waypoints, full.waypoints)
