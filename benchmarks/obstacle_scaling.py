@@ -14,7 +14,7 @@ a fresh child process (so that the peak RSS is that size's alone), it prints
 * the process's peak RSS, and the RSS after the imports (the baseline).
 
     .venv/bin/python benchmarks/obstacle_scaling.py [--sizes 100 1000 10000]
-        [--iterations 5000] [--range 4] [--seed 0]
+        [--iterations 20000] [--range 8] [--seed 0]
 """
 
 from __future__ import annotations
@@ -85,8 +85,8 @@ def child(m: int, iterations: int, step: float, seed: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000])
-    ap.add_argument("--iterations", type=int, default=5000, help="RRT* iterations")
-    ap.add_argument("--range", type=float, default=4.0, help="RRT* steering step")
+    ap.add_argument("--iterations", type=int, default=20000, help="RRT* iterations")
+    ap.add_argument("--range", type=float, default=8.0, help="RRT* steering step")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()

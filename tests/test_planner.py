@@ -199,3 +199,53 @@ def test_bad_problem():
         PlanningProblem(ws, (5, 5), (9, 9))
     with pytest.raises(PlannerInputError, match="leader.goal"):
         PlanningProblem(ws, (1, 1), (11, 9))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_indexed_checker_and_validator_equal_the_brute_force_ones(dim):
+    # Above GRID_MIN_OBSTACLES the checker and validator look at nearby obstacles only; they
+    # must answer exactly as the all-obstacle loops, also on surface points and tangents.
+    from leadfollow.planner.geometry import GRID_MIN_OBSTACLES
+    from leadfollow.planner.ompl_backend import _checker_classes
+
+    rng = np.random.default_rng(dim)
+    m = 250
+    side = 30.0
+    ws = Workspace(
+        (0.0,) * dim, (side,) * dim, rng.uniform(0, side, (m, dim)), rng.uniform(0.1, 2.0, m)
+    )
+    assert ws.n_obstacles > GRID_MIN_OBSTACLES
+    space, si, keep = build_space_information(ws)
+    checker, validator = keep
+    assert type(checker).__name__ == "IndexedValidityChecker"
+    assert type(validator).__name__ == "IndexedMotionValidator"
+    brute_checker_cls, brute_validator_cls = _checker_classes(False)
+    brute_checker, brute_validator = brute_checker_cls(si, ws), brute_validator_cls(si, ws)
+    k = rng.integers(0, m, 400)
+    u = rng.normal(size=(400, dim))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    touch = ws.centers[k] + ws.radii[k, None] * u  # on a surface (up to rounding)
+    tang = rng.normal(size=(400, dim))
+    tang -= np.sum(tang * u, axis=1, keepdims=True) * u
+    a_pts = np.vstack([rng.uniform(0, side, (1500, dim)), touch - tang])
+    b_pts = np.vstack(
+        [
+            a_pts[:1500] + rng.normal(0, 1.0, (1500, dim)) * rng.choice([1, 12], (1500, 1)),
+            touch + tang,
+        ]
+    )
+    a, b = space.allocState(), space.allocState()
+    for p, q in zip(a_pts.tolist(), np.clip(b_pts, 0, side).tolist(), strict=True):
+        for i in range(dim):
+            a[i], b[i] = p[i], q[i]
+        assert checker.isValid(a) == brute_checker.isValid(a)
+        assert validator.checkMotion(a, b) == brute_validator.checkMotion(a, b)
+    del keep, checker, validator, brute_checker, brute_validator
+
+
+def test_plan_among_many_circles_is_collision_free():
+    rng = np.random.default_rng(5)
+    ws = Workspace((0, 0), (40, 40), rng.uniform(2, 38, (300, 2)), rng.uniform(0.3, 0.8, 300))
+    res = plan(PlanningProblem(ws, (0, 0), (40, 40)), PlannerConfig(iterations=3000, seed=4))
+    assert ws.path_free(res.waypoints)
+    assert res.gap is not None and res.gap >= -1e-9
