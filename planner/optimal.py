@@ -708,7 +708,9 @@ def shortest_path(
             f"exact optimum skipped: {m} obstacles exceed planner.optimal.EXACT_MAX_OBSTACLES"
             f" = {max_obstacles}"
         )
-    cell = ObstacleGrid.default_cell(radii, lo, hi)
+    # A quarter of the default cell: padded by a cell, each step tests fewer obstacles
+    # (measured about 1.5x faster than the default cell on the benchmark layouts).
+    cell = 0.25 * ObstacleGrid.default_cell(radii, lo, hi)
     st = _Setting(
         s=s,
         g=g,
