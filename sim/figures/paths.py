@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from leadfollow.planner.errors import PlanningError
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.planner.optimal import shortest_path
 from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
@@ -62,7 +63,7 @@ def paths_figure(
             planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
         )
         opt_pts, opt_len = (opt.waypoints, opt.length) if opt.exact else (None, None)
-    except NotImplementedError:
+    except (NotImplementedError, PlanningError):  # unreachable, or above the optimum's caps
         opt_pts, opt_len = None, None
     fig, axes = new_figure(ncols=len(budgets), size=(4.0, 4.2))
     axes = np.atleast_1d(axes)
@@ -106,7 +107,7 @@ def draw_plan(scenario: Scenario, result: PlanResult) -> Figure:
     _draw(ax, scenario)
     if len(result.tree):
         ax.add_collection(LineCollection(result.tree[:, :, :2], colors="0.8", linewidths=0.4))
-    if scenario.dim == 2:
+    if scenario.dim == 2 and result.optimal_length is not None:  # None: see optimum_note
         opt = shortest_path(
             planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
         )
