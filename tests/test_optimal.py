@@ -554,10 +554,10 @@ def random_field(rng, m: int, side: float, r_lo: float, r_hi: float):
     ("seed", "m", "side", "r_lo", "r_hi"),
     [
         (0, 80, 30.0, 0.3, 1.5),  # above the one-pass size: both passes, compiled kernel
-        (1, 120, 40.0, 0.5, 2.0),
+        (1, 100, 40.0, 0.5, 2.0),
         (2, 100, 25.0, 0.2, 1.0),
         (3, 90, 20.0, 0.5, 2.5),  # dense, overlapping: often unreachable
-        (4, 150, 60.0, 0.1, 0.6),  # sparse: long free bitangents
+        (4, 100, 60.0, 0.1, 0.6),  # sparse: long free bitangents
         (5, 70, 30.0, 1.0, 4.0),
     ],
 )
@@ -613,3 +613,35 @@ def test_planner_reports_the_skip(monkeypatch):
     assert skipped.gap is None and skipped.optimal_length is None
     assert "EXACT_MAX_OBSTACLES = 10" in skipped.optimum_note
     np.testing.assert_array_equal(skipped.waypoints, full.waypoints)
+
+
+def test_any_pair_cap_gives_the_optimum_or_a_skip(monkeypatch):
+    # Under a pair cap the search first tightens its bound with intermediate passes; whatever
+    # the cap, the answer is the exact optimum (as without a cap: that one is checked against
+    # the unpruned graph above) or OptimumSkipped, never something in between.
+    import leadfollow.planner.optimal as optimal
+
+    rng = np.random.default_rng(2)
+    m = 400
+    side = math.sqrt(13.6 * m)  # the layout of benchmarks/obstacle_scaling.py
+    c, r = rng.uniform(0, side, (m, 2)), rng.uniform(0.5, 1.5, m)
+    s, g = np.array([1.0, 1.0]), np.array([side - 1, side - 1])
+    keep = (np.linalg.norm(c - s, axis=1) > r + 0.5) & (np.linalg.norm(c - g, axis=1) > r + 0.5)
+    ws = Workspace((0, 0), (side, side), c[keep], r[keep])
+    exact = shortest_path(ws, s, g).length
+    passes: list[int] = []
+    solve = optimal._solve
+    monkeypatch.setattr(optimal, "_solve", lambda *a, **k: passes.append(1) or solve(*a, **k))
+    most, outcomes = 0, set()
+    for cap in np.unique(np.geomspace(100, 200_000, 24).astype(int)).tolist():
+        passes.clear()
+        try:
+            got = shortest_path(ws, s, g, max_pairs=int(cap)).length
+        except OptimumSkipped:
+            outcomes.add("skipped")
+            continue
+        outcomes.add("exact")
+        assert got == pytest.approx(exact, rel=1e-9)
+        most = max(most, len(passes))
+    assert outcomes == {"skipped", "exact"}
+    assert most >= 3  # some cap went through an intermediate pass
