@@ -8,6 +8,12 @@ A bounded ``RealVectorStateSpace(d)`` with
   exceeds that obstacle's radius (closest point on the segment, no resolution sampling that
   could cut a corner). The box is convex, so a segment between two states in it stays in it.
 
+Both loop over the obstacles in plain Python floats (cheaper than a NumPy call for a few
+obstacles). Above :data:`~leadfollow.planner.geometry.GRID_MIN_OBSTACLES` obstacles they test
+only the obstacles listed in the grid cells the state or segment meets
+(:class:`~leadfollow.planner.geometry.ScalarIndex`, built once per workspace): the same
+arithmetic over a superset of the obstacles that can matter, so the same answers.
+
 The returned path starts at the start and ends exactly at the goal: the last state of OMPL's
 solution (within ``goal_tolerance`` of the goal) is joined to the goal by a checked segment.
 
@@ -18,6 +24,13 @@ Determinism
     before it builds the space, the planner and their samplers; every random stream of that
     plan then derives from ``config.seed`` alone, however many plans ran before in the process.
     The test suite checks this with interleaved plans. The expected error line is muted.
+
+Seeds
+    ``ompl.util.RNG.setSeed`` takes an unsigned 64-bit seed and treats 0 as "pick a random
+    seed", so it accepts ``1 .. 2**64 - 1``. Seed ``s`` is passed as ``s + 1``: an injective map
+    of ``planner.seed`` in ``[0, SEED_MAX]``, ``SEED_MAX = 2**64 - 2``, onto that range (seeds
+    below ``2**32 - 1`` keep the paths they always had). Larger or negative seeds are refused
+    with one line naming ``planner.seed``, never reduced modulo something (which would alias).
 
 Output
     OMPL logs at ``LOG_NONE`` unless :func:`set_log_level` raises it (``--verbose``). The
@@ -51,6 +64,7 @@ from leadfollow.planner.registry import planner_info
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "SEED_MAX",
     "PlanResult",
     "PlannerConfig",
     "PlanningProblem",
@@ -65,6 +79,9 @@ __all__ = [
     "set_log_level",
     "termination_condition",
 ]
+
+#: Largest planner seed: OMPL takes nonzero 64-bit seeds and :func:`plan` passes ``seed + 1``.
+SEED_MAX = 2**64 - 2
 
 _LOG_LEVEL_NAMES = ("none", "error", "warn", "info", "debug")
 _user_log_level = "none"
@@ -132,8 +149,11 @@ def reseed(seed: int) -> None:
     from ompl import util as ou
 
     ou.setLogLevel(ou.LogLevel.LOG_NONE)
-    # OMPL ignores seed 0 ("choose a random seed"), so map every non-negative seed to >= 1.
-    ou.RNG.setSeed(int(seed) % (2**32 - 1) + 1)
+    # OMPL ignores seed 0 ("choose a random seed"): seeds 0 .. SEED_MAX map one-to-one onto
+    # OMPL's 1 .. 2**64 - 1 (PlannerConfig refuses the others).
+    if not 0 <= int(seed) <= SEED_MAX:
+        raise PlannerInputError("planner.seed", seed, f"an integer in [0, {SEED_MAX}]")
+    ou.RNG.setSeed(int(seed) + 1)
     _apply_log_level(_user_log_level)
 
 
@@ -181,7 +201,8 @@ class PlannerConfig:
     time_limit : float
         Wall-clock limit in seconds (0: none).
     seed : int
-        Seed of every random stream of the plan.
+        Seed of every random stream of the plan, in ``[0, SEED_MAX]`` (``2**64 - 2``; OMPL's
+        seeds are unsigned 64-bit and nonzero, see the module notes).
     goal_tolerance : float
         Radius of OMPL's goal region; the path is then joined exactly to the goal.
     simplify : bool
@@ -223,8 +244,10 @@ class PlannerConfig:
             (
                 "planner.seed",
                 self.seed,
-                isinstance(self.seed, int) and self.seed >= 0,
-                "an integer >= 0",
+                isinstance(self.seed, int)
+                and not isinstance(self.seed, bool)
+                and 0 <= self.seed <= SEED_MAX,
+                f"an integer in [0, {SEED_MAX}] (OMPL seeds are 64-bit)",
             ),
             (
                 "planner.goal_tolerance",
@@ -291,6 +314,10 @@ class PlanResult:
         Exact shortest length (2-D), see :mod:`leadfollow.planner.optimal`; None where not computed.
     gap : float or None
         ``(length - optimal_length) / optimal_length``.
+    optimum_note : str or None
+        Why ``optimal_length`` is None (3-D, no path in the exact graph, or the problem is
+        above the documented size caps of :mod:`leadfollow.planner.optimal`); None when it is
+        set.
 
     Examples
     --------
@@ -314,6 +341,7 @@ class PlanResult:
     clearance: float
     optimal_length: float | None = None
     gap: float | None = None
+    optimum_note: str | None = None
 
 
 def polyline_length(points: ArrayLike) -> float:
@@ -322,7 +350,7 @@ def polyline_length(points: ArrayLike) -> float:
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
 
 
-def _checker_classes():  # built lazily so importing this module does not import OMPL
+def _checker_classes(indexed: bool = False):  # built lazily: importing this does not import OMPL
     from ompl import base as ob
 
     class ValidityChecker(ob.StateValidityChecker):
@@ -391,6 +419,35 @@ def _checker_classes():  # built lazily so importing this module does not import
                     return False
             return True
 
+    class IndexedValidityChecker(ValidityChecker):
+        """Many obstacles: the same test over the obstacles listed in the state's grid cell
+        only (:class:`~leadfollow.planner.geometry.ScalarIndex`, built once per workspace)."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si, workspace)
+            self._index = workspace.scalar_index
+
+        def isValid(self, state) -> bool:
+            p = [state[i] for i in range(self._d)]
+            for v, lo, hi in zip(p, self._lo, self._hi, strict=True):
+                if v < lo or v > hi:
+                    return False
+            return not self._index.point_hit(p)
+
+    class IndexedMotionValidator(ExactMotionValidator):
+        """Many obstacles: the same test over the obstacles listed in the cells the segment
+        meets only."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si, workspace)
+            self._index = workspace.scalar_index
+
+        def checkMotion(self, a, b) -> bool:
+            d = self._d
+            return not self._index.segment_hit([a[i] for i in range(d)], [b[i] for i in range(d)])
+
+    if indexed:
+        return IndexedValidityChecker, IndexedMotionValidator
     return ValidityChecker, ExactMotionValidator
 
 
@@ -421,7 +478,7 @@ def build_space_information(workspace: Workspace, *, exact: bool = True):
     si = ob.SpaceInformation(space)
     keep: list[object] = []
     if exact:
-        checker_cls, validator_cls = _checker_classes()
+        checker_cls, validator_cls = _checker_classes(workspace.indexed)
         checker = checker_cls(si, workspace)
         validator = validator_cls(si, workspace)
         si.setStateValidityChecker(checker)
@@ -588,7 +645,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
     raw, waypoints, simplified, tree, n_vertices, iterations, seconds = out
     ws = problem.workspace
     length = polyline_length(waypoints)
-    optimal, gap = _optimum(problem, length)
+    optimal, gap, note = _optimum(problem, length)
     clearance = float(ws.path_clearance(waypoints).min()) if ws.n_obstacles else math.inf
     return PlanResult(
         planner=config.algorithm,
@@ -604,6 +661,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
         clearance=clearance,
         optimal_length=optimal,
         gap=gap,
+        optimum_note=note,
     )
 
 
@@ -749,13 +807,18 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
         del keep
 
 
-def _optimum(problem: PlanningProblem, length: float) -> tuple[float | None, float | None]:
-    from leadfollow.planner.optimal import optimality_gap, shortest_path
+def _optimum(
+    problem: PlanningProblem, length: float
+) -> tuple[float | None, float | None, str | None]:
+    """The exact optimum and the gap, or None, None and the reason."""
+    from leadfollow.planner.optimal import OptimumSkipped, optimality_gap, shortest_path
 
     try:
         opt = shortest_path(problem.workspace, problem.start, problem.goal)
-    except (NotImplementedError, PlanningError):
-        return None, None
+    except OptimumSkipped as exc:
+        return None, None, str(exc)
+    except (NotImplementedError, PlanningError) as exc:
+        return None, None, f"no exact optimum: {exc}"
     if not getattr(opt, "exact", True):
-        return None, None
-    return opt.length, optimality_gap(length, opt.length)
+        return None, None, "no exact optimum in 3-D (only a straight-line lower bound)"
+    return opt.length, optimality_gap(length, opt.length), None
