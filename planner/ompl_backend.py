@@ -133,14 +133,19 @@ def reseed(seed: int) -> None:
     """Reseed OMPL's process-wide seed generator (see "Determinism" above).
 
     Every planner and sampler built after the call draws its random streams from ``seed``
-    alone. OMPL ignores seed 0 ("choose a random seed"), so ``seed`` maps to
-    ``seed % (2**32 - 1) + 1``. OMPL's "already started" error line is muted and the log level
-    of :func:`set_log_level` restored.
+    alone. OMPL ignores seed 0 ("choose a random seed"), so ``seed`` in ``[0, SEED_MAX]``
+    maps one-to-one to OMPL's ``seed + 1`` (others raise). OMPL's "already started" error line
+    is muted and the log level of :func:`set_log_level` restored.
 
     Parameters
     ----------
     seed : int
-        A non-negative seed.
+        A seed in ``[0, SEED_MAX]``.
+
+    Raises
+    ------
+    PlannerInputError
+        ``seed`` outside that range.
 
     Examples
     --------
