@@ -8,8 +8,16 @@ A bounded ``RealVectorStateSpace(d)`` with
   exceeds that obstacle's radius (closest point on the segment, no resolution sampling that
   could cut a corner). The box is convex, so a segment between two states in it stays in it.
 
-The returned path starts at the start and ends exactly at the goal: the last state of OMPL's
-solution (within ``goal_tolerance`` of the goal) is joined to the goal by a checked segment.
+The returned path starts at the start and ends exactly at the goal. OMPL's RRT* optimises the
+cost to the goal *region* (``goal_tolerance``), so the segment that joins its solution to the
+exact goal is a cost the optimiser never saw (a kink of up to ``goal_tolerance``). :func:`plan`
+therefore optimises the approach itself, over everything the planner built: with the planner's
+graph (tree or roadmap, ``getPlannerData``) it takes the vertex ``v`` minimising
+cost-to-come(v) + |v - goal| among those whose straight segment to the goal is free (exact
+check), and follows the graph's shortest path to it. The planner's own solution and every
+vertex of it are candidates, so this is never longer than the plain join. Where the graph is
+not available (BIT*, see the registry) the solution's earliest vertex with a free segment to
+the goal is joined instead, which by the triangle inequality is never longer either.
 
 Determinism
     OMPL draws every planner's and sampler's seed from one process-wide seed generator, which
@@ -57,8 +65,12 @@ __all__ = [
     "build_planner",
     "build_space_information",
     "configure_planner",
+    "optimum",
     "plan",
+    "polyline_length",
+    "resample",
     "set_log_level",
+    "simplify_path",
 ]
 
 _LOG_LEVEL_NAMES = ("none", "error", "warn", "info", "debug")
@@ -238,7 +250,9 @@ class PlanResult:
     seconds : float
         The planner's own solve time (``solve()`` only, not set-up or simplification).
     waypoints : ndarray, shape (k, d)
-        From the start to exactly the goal; collision-free (checked exactly).
+        From the start to exactly the goal; collision-free (checked exactly); at most
+        ``range`` apart (:func:`resample`: long segments, such as the goal join or a
+        simplified path's, are split so the leader is never sent a distant waypoint).
     length : float
         Euclidean length of ``waypoints``.
     raw_length : float
@@ -254,9 +268,19 @@ class PlanResult:
     clearance : float
         Minimum distance from the path to an obstacle surface.
     optimal_length : float or None
-        Exact shortest length (2-D), see :mod:`leadfollow.planner.optimal`; None where not computed.
+        Shortest length, see :mod:`leadfollow.planner.optimal`: exact in 2-D; in 3-D the
+        straight-line distance, a lower bound (exact only when the straight line is free).
+        None where not computed.
     gap : float or None
-        ``(length - optimal_length) / optimal_length``.
+        ``(length - optimal_length) / optimal_length``; an upper bound on the true gap when
+        ``optimal_exact`` is False.
+    optimal_exact : bool or None
+        Whether ``optimal_length`` is the exact optimum (False: a lower bound).
+    restarts : tuple of PlanResult
+        With ``planner.restarts = R > 1`` (:mod:`leadfollow.planner.restarts`): each restart's
+        own result; empty for a single run.
+    hybrid_length : float or None
+        With restarts: the length of the hybridized path before its simplification.
     """
 
     planner: str
@@ -272,12 +296,42 @@ class PlanResult:
     clearance: float
     optimal_length: float | None = None
     gap: float | None = None
+    optimal_exact: bool | None = None
+    restarts: tuple[PlanResult, ...] = field(default=(), repr=False)
+    hybrid_length: float | None = None
 
 
 def polyline_length(points: ArrayLike) -> float:
-    """Euclidean length of a polyline ``(k, d)``."""
+    """Euclidean length of a polyline ``(k, d)``.
+
+    Examples
+    --------
+    >>> polyline_length([[0, 0], [3, 4], [3, 5]])
+    6.0
+    """
     p = np.asarray(points, dtype=float)
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def resample(points: ArrayLike, step: float) -> NDArray[np.float64]:
+    """Split every segment longer than ``step`` into equal pieces of at most ``step``.
+
+    The vertices are kept, so the polyline (and its length, and whether it is collision-free:
+    a piece of a free segment is free) does not change; only the leader gets waypoints at most
+    ``step`` apart.
+
+    Examples
+    --------
+    >>> resample([[0.0, 0.0], [2.5, 0.0]], 1.0).tolist()
+    [[0.0, 0.0], [0.8333333333333334, 0.0], [1.6666666666666667, 0.0], [2.5, 0.0]]
+    """
+    p = np.asarray(points, dtype=float)
+    if len(p) < 2:
+        return p.copy()
+    seg = np.diff(p, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step - 1e-12)).astype(int)
+    pieces = [p[i] + seg[i] * (np.arange(k)[:, None] / k) for i, k in enumerate(n.tolist())]
+    return np.vstack([*pieces, p[-1:]])
 
 
 def _checker_classes():  # built lazily so importing this module does not import OMPL
@@ -455,18 +509,74 @@ def _states(path, d: int) -> NDArray[np.float64]:
     ).reshape(-1, d)
 
 
-def _tree(si, planner, d: int) -> tuple[NDArray[np.float64], int]:
+def _graph(si, planner, d: int):
+    """The planner's graph: vertex states ``(n, d)``, edges ``(e, 2)`` and start indices."""
     from ompl import base as ob
 
     pd = ob.PlannerData(si)
     planner.getPlannerData(pd)
     n = pd.numVertices()
-    verts = np.array([[pd.getVertex(i).getState()[j] for j in range(d)] for i in range(n)])
-    edges = [(i, j) for i in range(n) for j in pd.getEdges(i)]
-    if not edges:
-        return np.zeros((0, 2, d)), n
-    idx = np.array(edges)
-    return np.stack([verts[idx[:, 0]], verts[idx[:, 1]]], axis=1), n
+    verts = np.array(
+        [[pd.getVertex(i).getState()[j] for j in range(d)] for i in range(n)], dtype=float
+    ).reshape(n, d)
+    edges = np.array([(i, j) for i in range(n) for j in pd.getEdges(i)], dtype=np.intp)
+    starts = [int(pd.getStartIndex(k)) for k in range(pd.numStartVertices())]
+    return verts, edges.reshape(-1, 2), starts
+
+
+def _segments_to_goal_free(ws: Workspace, pts: NDArray[np.float64], goal) -> NDArray[np.bool_]:
+    """Exact test of every segment ``pts[k] -> goal`` (vectorised over points and obstacles)."""
+    free = ws.in_bounds(pts)
+    if ws.n_obstacles == 0 or not len(pts):
+        return free
+    d = goal[None, :] - pts  # (k, dim)
+    rel = ws.centers[None, :, :] - pts[:, None, :]  # (k, m, dim)
+    ll = np.sum(d * d, axis=1)[:, None]
+    t = np.divide(
+        np.sum(rel * d[:, None, :], axis=2), ll, out=np.zeros(rel.shape[:2]), where=ll > 0
+    )
+    t = np.clip(t, 0.0, 1.0)
+    dist = np.linalg.norm(rel - t[..., None] * d[:, None, :], axis=2)
+    return free & (dist > ws.radii[None, :]).all(axis=1)
+
+
+def _tail_join(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
+    """Join the goal from the *earliest* vertex of ``pts`` with a free segment to it (never
+    longer than joining the last one, by the triangle inequality)."""
+    ok = np.flatnonzero(_segments_to_goal_free(ws, pts, goal))
+    if not len(ok):
+        return None
+    k = int(ok[0])
+    return pts[: k + 1] if np.array_equal(pts[k], goal) else np.vstack([pts[: k + 1], goal])
+
+
+def _graph_join(ws: Workspace, verts, edges, starts, goal: NDArray[np.float64]):
+    """Shortest start -> v path in the planner's graph plus the free segment v -> goal,
+    minimised over every vertex v (None when no vertex sees the goal)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n = len(verts)
+    if n == 0 or not starts:
+        return None
+    w = np.linalg.norm(verts[edges[:, 0]] - verts[edges[:, 1]], axis=1) if len(edges) else []
+    # Tiny positive weights keep zero-length edges (duplicate states) in the sparse graph.
+    g = coo_matrix((np.maximum(w, 1e-300), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    dist, pred, _src = dijkstra(
+        g, directed=False, indices=starts, return_predecessors=True, min_only=True
+    )
+    total = dist + np.linalg.norm(verts - goal[None, :], axis=1)
+    cand = np.flatnonzero(np.isfinite(total))
+    cand = cand[np.argsort(total[cand], kind="stable")]
+    free = _segments_to_goal_free(ws, verts[cand], goal)
+    if not free.any():
+        return None
+    v = int(cand[np.argmax(free)])
+    chain = [v]
+    while pred[chain[-1]] >= 0:
+        chain.append(int(pred[chain[-1]]))
+    pts = verts[chain[::-1]]
+    return pts if np.array_equal(pts[-1], goal) else np.vstack([pts, goal])
 
 
 def _join_goal(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
@@ -504,7 +614,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
     raw, waypoints, simplified, tree, n_vertices, iterations, seconds = out
     ws = problem.workspace
     length = polyline_length(waypoints)
-    optimal, gap = _optimum(problem, length)
+    optimal, gap, exact = optimum(problem, length)
     clearance = float(ws.path_clearance(waypoints).min()) if ws.n_obstacles else math.inf
     return PlanResult(
         planner=config.algorithm,
@@ -520,6 +630,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
         clearance=clearance,
         optimal_length=optimal,
         gap=gap,
+        optimal_exact=exact,
     )
 
 
@@ -536,6 +647,53 @@ def _simplify(simplifier, path) -> None:
         simplifier.reduceVertices(path)
         simplifier.smoothBSpline(path, 5)
     simplifier.reduceVertices(path)
+
+
+def _simplified(space, si, ws: Workspace, raw, goal_pt):
+    """``raw`` simplified by :func:`_simplify`, re-joined to the goal and re-validated exactly;
+    None when the result is not a free path from the same start that is no longer."""
+    from ompl import geometric as og
+
+    d = ws.dim
+    geo = og.PathGeometric(si)
+    for p in raw:
+        st = space.allocState()
+        for i in range(d):
+            st[i] = float(p[i])
+        geo.append(st)
+    _simplify(og.PathSimplifier(si), geo)
+    cand = _tail_join(ws, _states(geo, d), goal_pt)
+    if (
+        cand is not None
+        and np.array_equal(cand[0], raw[0])
+        and ws.path_free(cand)
+        and polyline_length(cand) <= polyline_length(raw)
+    ):
+        return cand
+    return None
+
+
+def simplify_path(workspace: Workspace, waypoints: ArrayLike) -> NDArray[np.float64]:
+    """OMPL's ``PathSimplifier`` (the steps :func:`plan` uses with ``simplify``) on a given
+    free path from its first to its last point, through our exact validators.
+
+    Returns the simplified path when it is free (checked exactly), starts and ends where the
+    input does and is no longer; otherwise the input unchanged.
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[1])
+    >>> p = simplify_path(ws, [[1, 1], [1, 9], [9, 9]])
+    >>> bool(polyline_length(p) < 16 and ws.path_free(p)), p[-1].tolist()
+    (True, [9.0, 9.0])
+    """
+    pts = np.asarray(waypoints, dtype=float)
+    space, si, keep = build_space_information(workspace)
+    try:
+        cand = _simplified(space, si, workspace, pts, pts[-1].copy())
+    finally:
+        del keep
+    return pts.copy() if cand is None else cand
 
 
 def _solve_roadmap(planner, pdef, ptc, config: PlannerConfig, started: float):
@@ -597,9 +755,6 @@ def build_planner(problem: PlanningProblem, config: PlannerConfig, *, exact: boo
 def _solve(problem: PlanningProblem, config: PlannerConfig):
     """Run OMPL; return the raw data, or an error message (never raise with OMPL objects in
     scope: a traceback would keep them alive until interpreter exit)."""
-    from ompl import base as ob
-    from ompl import geometric as og
-
     info = planner_info(config.algorithm)
     ws = problem.workspace
     d = ws.dim
@@ -624,7 +779,21 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
                 f"goal in {budget.strip(' /')} (status: {status}); raise planner.iterations "
                 "or planner.time_limit"
             )
-        raw = _join_goal(ws, _states(pdef.getSolutionPath(), d), goal_pt)
+        solution = _states(pdef.getSolutionPath(), d)
+        raw = _tail_join(ws, solution, goal_pt)
+        tree, n_vertices = np.zeros((0, 2, d)), None
+        if info.planner_data:
+            verts, edges, starts = _graph(si, planner, d)
+            n_vertices = len(verts)
+            if config.record_tree and len(edges):
+                tree = np.stack([verts[edges[:, 0]], verts[edges[:, 1]]], axis=1)
+            best = _graph_join(ws, verts, edges, starts, goal_pt)
+            if (
+                best is not None
+                and np.array_equal(best[0], solution[0])
+                and (raw is None or polyline_length(best) < polyline_length(raw))
+            ):
+                raw = best
         if raw is None:
             return (
                 f"{config.algorithm}: no collision-free segment joins the solution to the goal;"
@@ -632,29 +801,10 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
             )
         waypoints, simplified = raw, False
         if config.simplify:
-            geo = og.PathGeometric(si)
-            for p in raw:
-                st = space.allocState()
-                for i in range(d):
-                    st[i] = float(p[i])
-                geo.append(st)
-            _simplify(og.PathSimplifier(si), geo)
-            cand = _join_goal(ws, _states(geo, d), goal_pt)
-            if (
-                cand is not None
-                and np.array_equal(cand[0], raw[0])
-                and ws.path_free(cand)
-                and polyline_length(cand) <= polyline_length(raw)
-            ):
+            cand = _simplified(space, si, ws, raw, goal_pt)
+            if cand is not None:
                 waypoints, simplified = cand, True
-        tree, n_vertices = np.zeros((0, 2, d)), None
-        if info.planner_data:
-            if config.record_tree:
-                tree, n_vertices = _tree(si, planner, d)
-            else:
-                pd = ob.PlannerData(si)
-                planner.getPlannerData(pd)
-                n_vertices = pd.numVertices()
+        waypoints = resample(waypoints, config.range)
         if not ws.path_free(waypoints):  # the exact validator makes this unreachable
             return f"{config.algorithm} returned a path that hits an obstacle"
         return raw, waypoints, simplified, tree, n_vertices, iterations, seconds
@@ -665,13 +815,28 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
         del keep
 
 
-def _optimum(problem: PlanningProblem, length: float) -> tuple[float | None, float | None]:
+def optimum(
+    problem: PlanningProblem, length: float
+) -> tuple[float | None, float | None, bool | None]:
+    """``(optimal_length, gap, exact)`` of a path of ``length`` for ``problem``.
+
+    2-D: the exact optimum of :func:`leadfollow.planner.optimal.shortest_path`. 3-D: the
+    straight-line distance, a lower bound (``exact`` False unless the straight line is free), so
+    the gap is an upper bound. ``(None, None, None)`` when the start is the goal.
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0, 0), (10, 10, 10), centers=[(5, 5, 5)], radii=[2])
+    >>> opt, gap, exact = optimum(PlanningProblem(ws, (1, 1, 1), (9, 9, 9)), 15.0)
+    >>> round(opt, 4), round(gap, 4), exact
+    (13.8564, 0.0825, False)
+    """
     from leadfollow.planner.optimal import optimality_gap, shortest_path
 
     try:
         opt = shortest_path(problem.workspace, problem.start, problem.goal)
     except (NotImplementedError, PlanningError):
-        return None, None
-    if not getattr(opt, "exact", True):
-        return None, None
-    return opt.length, optimality_gap(length, opt.length)
+        return None, None, None
+    if not opt.length > 0:
+        return None, None, None
+    return opt.length, optimality_gap(length, opt.length), bool(opt.exact)

@@ -114,7 +114,10 @@ def test_3d_planning():
     )
     assert res.waypoints.shape[1] == 3
     assert ws.path_free(res.waypoints)
-    assert res.optimal_length is None and res.gap is None
+    # 3-D: the straight line is a lower bound, so the gap is an upper bound, flagged as such.
+    assert res.optimal_exact is False
+    assert res.optimal_length == pytest.approx(np.sqrt(3) * 9.0)
+    assert res.gap == pytest.approx(res.length / res.optimal_length - 1)
 
 
 def test_iteration_budget_is_exact(paper):
