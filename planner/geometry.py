@@ -163,6 +163,34 @@ class Workspace:
             return True
         return bool((point_segment_distance(self.centers, ends[0], ends[1]) > self.radii).all())
 
+    def segments_free(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.bool_]:
+        """Exact test of many segments ``a[s] -> b[s]`` at once (the test of
+        :meth:`segment_free`, vectorised over segments and obstacles, in blocks of bounded
+        memory).
+
+        Examples
+        --------
+        >>> ws = Workspace(lower=(0, 0), upper=(10, 10), centers=[(5, 5)], radii=[1])
+        >>> ws.segments_free([[0, 5], [0, 0]], [[10, 5], [10, 0]]).tolist()
+        [False, True]
+        """
+        pa, pb = _as_points(a, self.dim), _as_points(b, self.dim)
+        free = self.in_bounds(pa) & self.in_bounds(pb)
+        m = self.n_obstacles
+        if m == 0:
+            return free
+        block = max(1, 2_000_000 // m)
+        for lo in range(0, len(pa), block):
+            sl = slice(lo, lo + block)
+            d = pb[sl] - pa[sl]
+            rel = self.centers[None, :, :] - pa[sl, None, :]
+            ll = np.sum(d * d, axis=1)[:, None]
+            num = np.sum(rel * d[:, None, :], axis=2)
+            t = np.clip(np.divide(num, ll, out=np.zeros_like(num), where=ll > 0), 0.0, 1.0)
+            dist = np.linalg.norm(rel - t[..., None] * d[:, None, :], axis=2)
+            free[sl] &= (dist > self.radii[None, :]).all(axis=1)
+        return free
+
     def path_free(self, waypoints: ArrayLike) -> bool:
         """Whether every segment of a polyline is free (vectorised over segments and obstacles)."""
         w = _as_points(waypoints, self.dim)

@@ -524,26 +524,10 @@ def _graph(si, planner, d: int):
     return verts, edges.reshape(-1, 2), starts
 
 
-def _segments_to_goal_free(ws: Workspace, pts: NDArray[np.float64], goal) -> NDArray[np.bool_]:
-    """Exact test of every segment ``pts[k] -> goal`` (vectorised over points and obstacles)."""
-    free = ws.in_bounds(pts)
-    if ws.n_obstacles == 0 or not len(pts):
-        return free
-    d = goal[None, :] - pts  # (k, dim)
-    rel = ws.centers[None, :, :] - pts[:, None, :]  # (k, m, dim)
-    ll = np.sum(d * d, axis=1)[:, None]
-    t = np.divide(
-        np.sum(rel * d[:, None, :], axis=2), ll, out=np.zeros(rel.shape[:2]), where=ll > 0
-    )
-    t = np.clip(t, 0.0, 1.0)
-    dist = np.linalg.norm(rel - t[..., None] * d[:, None, :], axis=2)
-    return free & (dist > ws.radii[None, :]).all(axis=1)
-
-
 def _tail_join(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
     """Join the goal from the *earliest* vertex of ``pts`` with a free segment to it (never
     longer than joining the last one, by the triangle inequality)."""
-    ok = np.flatnonzero(_segments_to_goal_free(ws, pts, goal))
+    ok = np.flatnonzero(ws.segments_free(pts, np.broadcast_to(goal, pts.shape)))
     if not len(ok):
         return None
     k = int(ok[0])
@@ -568,7 +552,7 @@ def _graph_join(ws: Workspace, verts, edges, starts, goal: NDArray[np.float64]):
     total = dist + np.linalg.norm(verts - goal[None, :], axis=1)
     cand = np.flatnonzero(np.isfinite(total))
     cand = cand[np.argsort(total[cand], kind="stable")]
-    free = _segments_to_goal_free(ws, verts[cand], goal)
+    free = ws.segments_free(verts[cand], np.broadcast_to(goal, verts[cand].shape))
     if not free.any():
         return None
     v = int(cand[np.argmax(free)])
@@ -634,13 +618,18 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
     )
 
 
-def _simplify(simplifier, path) -> None:
+def _simplify(simplifier, path, *, full: bool = True) -> None:
     """OMPL's ``simplifyMax``, then three rounds of densify / partial shortcut / vertex reduction
     / B-spline smoothing, then a last vertex reduction. ``simplifyMax`` alone leaves polyline
     corners standing off the obstacles (about 1-1.5 % longer than the taut path on the paper
     map); densifying lets the shortcuts pull the path onto the arcs. Every step uses our exact
-    motion validator, and :func:`plan` re-validates the result exactly."""
-    simplifier.simplifyMax(path)
+    motion validator, and :func:`plan` re-validates the result exactly.
+
+    ``full=False`` skips ``simplifyMax``: on a path that is already nearly taut (a hybrid of
+    simplified paths) its loop "until nothing improves" keeps finding rounding-size
+    improvements and does not end."""
+    if full:
+        simplifier.simplifyMax(path)
     for _ in range(3):
         path.interpolate(int(max(50, path.length() / 0.2)))
         simplifier.partialShortcutPath(path)
@@ -649,7 +638,7 @@ def _simplify(simplifier, path) -> None:
     simplifier.reduceVertices(path)
 
 
-def _simplified(space, si, ws: Workspace, raw, goal_pt):
+def _simplified(space, si, ws: Workspace, raw, goal_pt, *, full: bool = True):
     """``raw`` simplified by :func:`_simplify`, re-joined to the goal and re-validated exactly;
     None when the result is not a free path from the same start that is no longer."""
     from ompl import geometric as og
@@ -661,7 +650,7 @@ def _simplified(space, si, ws: Workspace, raw, goal_pt):
         for i in range(d):
             st[i] = float(p[i])
         geo.append(st)
-    _simplify(og.PathSimplifier(si), geo)
+    _simplify(og.PathSimplifier(si), geo, full=full)
     cand = _tail_join(ws, _states(geo, d), goal_pt)
     if (
         cand is not None
@@ -673,12 +662,16 @@ def _simplified(space, si, ws: Workspace, raw, goal_pt):
     return None
 
 
-def simplify_path(workspace: Workspace, waypoints: ArrayLike) -> NDArray[np.float64]:
+def simplify_path(
+    workspace: Workspace, waypoints: ArrayLike, *, seed: int = 1, full: bool = True
+) -> NDArray[np.float64]:
     """OMPL's ``PathSimplifier`` (the steps :func:`plan` uses with ``simplify``) on a given
     free path from its first to its last point, through our exact validators.
 
     Returns the simplified path when it is free (checked exactly), starts and ends where the
-    input does and is no longer; otherwise the input unchanged.
+    input does and is no longer; otherwise the input unchanged. OMPL is reseeded with ``seed``
+    first (the shortcuts are random). ``full=False`` skips ``simplifyMax`` (for nearly taut
+    paths, see :func:`_simplify`).
 
     Examples
     --------
@@ -688,9 +681,10 @@ def simplify_path(workspace: Workspace, waypoints: ArrayLike) -> NDArray[np.floa
     (True, [9.0, 9.0])
     """
     pts = np.asarray(waypoints, dtype=float)
+    _reseed(seed)
     space, si, keep = build_space_information(workspace)
     try:
-        cand = _simplified(space, si, workspace, pts, pts[-1].copy())
+        cand = _simplified(space, si, workspace, pts, pts[-1].copy(), full=full)
     finally:
         del keep
     return pts.copy() if cand is None else cand
