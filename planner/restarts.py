@@ -53,7 +53,10 @@ from leadfollow.planner.ompl_backend import (
     simplify_path,
 )
 
-__all__ = ["plan_restarts", "restart_seeds"]
+__all__ = ["MAX_RESTARTS", "connect_radius", "plan_restarts", "restart_seeds"]
+
+#: Most restarts one plan may ask for (each is a full planner run).
+MAX_RESTARTS = 256
 
 #: Sub-seeds stay below 2**31 - 1, inside every range OMPL's seeding takes.
 _SEED_SPAN = 2**31 - 2
@@ -78,8 +81,12 @@ def restart_seeds(seed: int, restarts: int) -> tuple[int, ...]:
 
 
 def _check_restarts(restarts: object) -> None:
-    if isinstance(restarts, bool) or not isinstance(restarts, int | np.integer) or restarts < 1:
-        raise PlannerInputError("planner.restarts", restarts, "an integer >= 1")
+    if (
+        isinstance(restarts, bool)
+        or not isinstance(restarts, int | np.integer)
+        or not 1 <= restarts <= MAX_RESTARTS
+    ):
+        raise PlannerInputError("planner.restarts", restarts, f"an integer in 1..{MAX_RESTARTS}")
 
 
 def connect_radius(config: PlannerConfig) -> float:

@@ -37,8 +37,10 @@ from typing import Any
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError
+from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_names
+from leadfollow.planner.restarts import MAX_RESTARTS
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import NDArray
 
@@ -79,7 +81,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         "waypoint_tolerance": (0.5, "distance at which the leader moves on to the next waypoint"),
     },
     "planner": {
-        "algorithm": ("rrtstar", "OMPL planner name (see `leadfollow plan --help`)"),
+        "algorithm": (
+            "rrtstar",
+            "OMPL planner name (see `leadfollow plan --help`), or 'exact': the tangent-graph "
+            "optimum among disks (2-D only), sampled at range",
+        ),
         "range": (1.0, "steering step, the paper's epsilon"),
         "iterations": (5000, "RRT* iteration budget, the paper's n (0: use time_limit only)"),
         "time_limit": (
@@ -96,6 +102,12 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         ),
         "neighbors": ("knearest", "RRT* rewiring neighbourhood: 'knearest' or 'radius'"),
         "rewire_factor": (1.1, "OMPL's rewire factor (scales k or the rewiring radius)"),
+        "restarts": (
+            4,
+            "independently seeded runs of the planner (seed, then hashes of seed and run), "
+            "hybridized into one path, then simplified when simplify is set; iterations are per "
+            "run, a time_limit is shared",
+        ),
     },
     "followers": {
         "count": (_REQUIRED, "number of followers N"),
@@ -164,6 +176,7 @@ class PlannerSpec:
     clearance: float
     neighbors: str
     rewire_factor: float
+    restarts: int = 1
 
 
 @dataclass(frozen=True)
@@ -463,8 +476,14 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     )
 
     p = sections["planner"]
-    names = planner_names()
+    names = (*planner_names(), EXACT_PLANNER)
     algorithm = _choice("planner.algorithm", p["algorithm"], names)
+    if algorithm == EXACT_PLANNER and dim != 2:
+        _fail(
+            "planner.algorithm",
+            algorithm,
+            "an OMPL planner in 3-D ('exact' is the 2-D tangent-graph optimum among disks)",
+        )
     planner = PlannerSpec(
         algorithm=algorithm,
         range=_number("planner.range", p["range"], lo=0.0, lo_open=True),
@@ -476,7 +495,10 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         clearance=_number("planner.clearance", p["clearance"], lo=0.0),
         neighbors=_choice("planner.neighbors", p["neighbors"], ("knearest", "radius")),
         rewire_factor=_number("planner.rewire_factor", p["rewire_factor"], lo=0.0, lo_open=True),
+        restarts=_integer("planner.restarts", p["restarts"], lo=1),
     )
+    if planner.restarts > MAX_RESTARTS:
+        _fail("planner.restarts", planner.restarts, f"an integer in 1..{MAX_RESTARTS}")
     if planner.iterations == 0 and planner.time_limit == 0:
         _fail("planner.iterations", 0, "a positive iteration budget, or a planner.time_limit > 0")
 

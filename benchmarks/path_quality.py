@@ -1,0 +1,124 @@
+"""Leader path quality with restarts: the gap to the exact optimum, seed by seed and layout by
+layout, and the planning time per restart against OMPL's accept-all floor.
+
+1. The paper scenario, RRT* at 5000 iterations per restart, ``--simplify``, the default
+   ``planner.restarts``: the gap of every seed 1..20 (target: every gap <= 1 %).
+2. The same over random layouts of 6-8 disks (seeded) in the paper's box, planned around the
+   radii grown by the paper's ``planner.clearance``.
+3. The solve time of each restart against the same RRT* with OMPL's
+   ``AllValidStateValidityChecker`` (every state valid; ``benchmarks/planner_overhead.py``):
+   restarts leave the per-run overhead factor unchanged.
+
+    .venv/bin/python benchmarks/path_quality.py [--restarts R] [--seeds 20] [--layouts 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+from leadfollow.planner.errors import PlanningError
+from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.ompl_backend import PlanningProblem, set_log_level
+from leadfollow.planner.optimal import shortest_path
+from leadfollow.planner.restarts import plan_restarts
+from leadfollow.sim.planning import planner_config, planning_problem
+from leadfollow.sim.scenario import SCHEMA, load_scenario, with_overrides
+from planner_overhead import solve_time
+
+
+def random_layout(seed: int, clearance: float) -> PlanningProblem:
+    """6-8 disks of radius 1.5-4 in [0, 50]^2 between (0, 0) and (49, 49), radii grown by
+    ``clearance``; redrawn until start and goal are free and connected."""
+    rng = np.random.default_rng(seed)
+    while True:
+        m = int(rng.integers(6, 9))
+        centers = rng.uniform(5.0, 45.0, size=(m, 2))
+        radii = rng.uniform(1.5, 4.0, size=m) + clearance
+        ws = Workspace((0.0, 0.0), (50.0, 50.0), centers=centers, radii=radii)
+        if not ws.point_free([(0.0, 0.0), (49.0, 49.0)]).all():
+            continue
+        try:
+            opt = shortest_path(ws, (0.0, 0.0), (49.0, 49.0))
+        except PlanningError:
+            continue
+        if not ws.segment_free((0.0, 0.0), (49.0, 49.0)) and opt.exact:
+            return PlanningProblem(ws, (0.0, 0.0), (49.0, 49.0))
+
+
+def table(title: str, rows: list[tuple[int, float, list[float], float]]) -> list[float]:
+    print(title)
+    print(f"  {'seed':>6}  {'gap %':>7}  {'hybrid':>8}  restart lengths")
+    for s, gap, lengths, hyb in rows:
+        print(f"  {s:>6}  {100 * gap:7.3f}  {hyb:8.3f}  " + " ".join(f"{v:.2f}" for v in lengths))
+    gaps = [r[1] for r in rows]
+    within = sum(g <= 0.01 for g in gaps)
+    print(
+        f"  worst {100 * max(gaps):.3f} %, median {100 * statistics.median(gaps):.3f} %, "
+        f"{within} of {len(gaps)} within 1 %"
+    )
+    return gaps
+
+
+def main() -> None:
+    default_r = SCHEMA["planner"]["restarts"][0]
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--restarts", type=int, default=default_r)
+    ap.add_argument("--iterations", type=int, default=5000)
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--layouts", type=int, default=20)
+    ap.add_argument("--floor-runs", type=int, default=5)
+    args = ap.parse_args()
+    set_log_level("none")
+    sc = with_overrides(load_scenario("paper"), {"planner.restarts": args.restarts})
+    clearance = sc.planner.clearance
+    print(
+        f"RRT*, {args.iterations} iterations per restart, --simplify, restarts = {args.restarts}"
+        f" (default {default_r}), clearance {clearance:g}"
+    )
+    per_restart: list[float] = []
+    t0 = time.perf_counter()
+    rows = []
+    problem = planning_problem(sc)
+    for s in range(1, args.seeds + 1):
+        cfg = planner_config(sc, seed=s, simplify=True, iterations=args.iterations)
+        res = plan_restarts(problem, cfg, args.restarts)
+        runs = res.restarts or (res,)
+        per_restart += [r.seconds for r in runs]
+        rows.append((s, res.gap, [r.length for r in runs], res.raw_length))
+    paper_gaps = table(f"paper scenario, seeds 1..{args.seeds}:", rows)
+    rows = []
+    for k in range(args.layouts):
+        lp = random_layout(1000 + k, clearance)
+        cfg = planner_config(sc, seed=1 + k, simplify=True, iterations=args.iterations)
+        res = plan_restarts(lp, cfg, args.restarts)
+        runs = res.restarts or (res,)
+        rows.append((1000 + k, res.gap, [r.length for r in runs], res.raw_length))
+    layout_gaps = table(
+        f"{args.layouts} random layouts of 6-8 disks (layout seed 1000 + k, planner seed 1 + k):",
+        rows,
+    )
+    wall = time.perf_counter() - t0
+    ours, floor = [], []
+    for r in range(args.floor_runs):
+        cfg = planner_config(sc, seed=100 + r, iterations=args.iterations)
+        ours.append(solve_time(problem, cfg, True))
+        floor.append(solve_time(problem, cfg, False))
+    mr = statistics.median(per_restart)
+    mo, mf = statistics.median(ours), statistics.median(floor)
+    print("planning time per restart (solve only), paper map:")
+    print(f"  each restart (paper table)     : median {mr:.3f} s over {len(per_restart)} runs")
+    print(f"  one run, exact checkers        : median {mo:.3f} s ({args.floor_runs} seeds)")
+    print(f"  one run, accept-all floor      : median {mf:.3f} s ({args.floor_runs} seeds)")
+    print(
+        f"  overhead factor per restart: {mr / mf:.2f}x (single run {mo / mf:.2f}x); "
+        f"wall time of the tables {wall:.0f} s"
+    )
+    worst = max(paper_gaps + layout_gaps)
+    print(f"worst gap over both tables: {100 * worst:.3f} %")
+
+
+if __name__ == "__main__":
+    main()
