@@ -56,6 +56,7 @@ import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_info
+from leadfollow.planner.shortcut import shortcut
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -281,6 +282,8 @@ class PlanResult:
         own result; empty for a single run.
     hybrid_length : float or None
         With restarts: the length of the hybridized path before its simplification.
+    failed_seeds : tuple of int
+        With restarts: the seeds of the restarts that found no path (left out of the hybrid).
     """
 
     planner: str
@@ -299,6 +302,7 @@ class PlanResult:
     optimal_exact: bool | None = None
     restarts: tuple[PlanResult, ...] = field(default=(), repr=False)
     hybrid_length: float | None = None
+    failed_seeds: tuple[int, ...] = ()
 
 
 def polyline_length(points: ArrayLike) -> float:
@@ -623,7 +627,8 @@ def _simplify(simplifier, path, *, full: bool = True) -> None:
     / B-spline smoothing, then a last vertex reduction. ``simplifyMax`` alone leaves polyline
     corners standing off the obstacles (about 1-1.5 % longer than the taut path on the paper
     map); densifying lets the shortcuts pull the path onto the arcs. Every step uses our exact
-    motion validator, and :func:`plan` re-validates the result exactly.
+    motion validator, and :func:`plan` re-validates the result exactly. The result is then
+    thinned by :func:`leadfollow.planner.shortcut.shortcut` (exact, never longer).
 
     ``full=False`` skips ``simplifyMax``: on a path that is already nearly taut (a hybrid of
     simplified paths) its loop "until nothing improves" keeps finding rounding-size
@@ -652,6 +657,8 @@ def _simplified(space, si, ws: Workspace, raw, goal_pt, *, full: bool = True):
         geo.append(st)
     _simplify(og.PathSimplifier(si), geo, full=full)
     cand = _tail_join(ws, _states(geo, d), goal_pt)
+    if cand is not None and ws.path_free(cand):
+        cand = shortcut(ws, cand)
     if (
         cand is not None
         and np.array_equal(cand[0], raw[0])

@@ -109,8 +109,9 @@ def plan_restarts(problem: PlanningProblem, config: PlannerConfig, restarts: int
     Returns
     -------
     PlanResult
-        The hybrid: ``restarts`` holds each solved restart's own result, ``hybrid_length`` the
-        hybrid's length before simplification; ``iterations`` and ``seconds`` are totals.
+        The hybrid: ``restarts`` holds each solved restart's own result, ``failed_seeds`` the
+        seeds of those that found no path, ``hybrid_length`` the hybrid's length before
+        simplification; ``iterations`` and ``seconds`` are totals over the solved restarts.
 
     Raises
     ------
@@ -125,11 +126,13 @@ def plan_restarts(problem: PlanningProblem, config: PlannerConfig, restarts: int
     share = config.time_limit / restarts if config.time_limit else 0.0
     runs: list[PlanResult] = []
     first_error: PlanningError | None = None
+    failed: list[int] = []
     for s in restart_seeds(config.seed, restarts):
         try:
             runs.append(plan(problem, replace(config, seed=s, time_limit=share)))
         except PlanningError as exc:
             first_error = first_error or exc
+            failed.append(s)
     if not runs:
         assert first_error is not None
         raise first_error
@@ -165,4 +168,5 @@ def plan_restarts(problem: PlanningProblem, config: PlannerConfig, restarts: int
         optimal_exact=exact,
         restarts=tuple(runs),
         hybrid_length=hybrid.length,
+        failed_seeds=tuple(failed),
     )

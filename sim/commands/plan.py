@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+from leadfollow.planner.errors import PlannerInputError
+from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.registry import planner_info, planner_names
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     nonneg_float,
     nonneg_int,
+    positive_int,
     print_json,
 )
 from leadfollow.sim.outputs import save_figure, write_json
@@ -30,13 +33,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--planner",
         metavar="NAME",
-        help="one of " + ", ".join(planner_names()) + " (default: the scenario's)",
+        help="one of "
+        + ", ".join((*planner_names(), EXACT_PLANNER))
+        + " (default: the scenario's; exact: the 2-D tangent-graph optimum)",
     )
     p.add_argument(
         "--iterations", type=nonneg_int, metavar="N", help="iteration budget (0: time limit only)"
     )
     p.add_argument("--time-limit", type=nonneg_float, metavar="S", help="seconds (0: none)")
     p.add_argument("--seed", type=nonneg_int, metavar="S", help="planner seed")
+    p.add_argument(
+        "--restarts",
+        type=positive_int,
+        metavar="R",
+        help="seeded planner runs hybridized into one path (default: planner.restarts)",
+    )
     p.add_argument(
         "--simplify",
         action=argparse.BooleanOptionalAction,
@@ -57,6 +68,16 @@ def plan_summary(result, scenario) -> dict:
     """
     ws = scenario.workspace
     physical = float(ws.path_clearance(result.waypoints).min()) if ws.n_obstacles else None
+    restarts = [
+        {
+            "seed": r.seed,
+            "length": r.length,
+            "raw_length": r.raw_length,
+            "iterations": r.iterations,
+            "seconds": r.seconds,
+        }
+        for r in result.restarts
+    ]
     return {
         "scenario": scenario.name,
         "planner": result.planner,
@@ -67,6 +88,10 @@ def plan_summary(result, scenario) -> dict:
         "raw_length": result.raw_length,
         "optimal_length": result.optimal_length,
         "gap": result.gap,
+        "optimal_exact": result.optimal_exact,
+        "restarts": restarts,
+        "hybrid_length": result.hybrid_length,
+        "failed_restarts": list(result.failed_seeds),
         "simplified": result.simplified,
         "clearance": physical,
         "planner_clearance": scenario.planner.clearance,
@@ -77,8 +102,9 @@ def plan_summary(result, scenario) -> dict:
 
 def _run(args: argparse.Namespace) -> int:
     sc = load_from_args(args)
-    if args.planner is not None:
-        planner_info(args.planner)  # one line listing the known names if unknown
+    names = (*planner_names(), EXACT_PLANNER)
+    if args.planner is not None and args.planner not in names:
+        raise PlannerInputError("planner", args.planner, "one of " + ", ".join(names))
     result = plan_scenario(
         sc,
         algorithm=args.planner,
@@ -87,6 +113,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         simplify=args.simplify,
         record_tree=bool(args.plot),
+        restarts=args.restarts,
     )
     summary = plan_summary(result, sc)
     if args.out:
@@ -98,14 +125,36 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
         return 0
-    info = planner_info(result.planner)
-    gap = (
-        f"exact optimum {result.optimal_length:.3f}, gap {100 * result.gap:+.2f} %"
-        if result.gap is not None
-        else "no exact optimum in 3-D"
-    )
-    print(f"planner      {result.planner} ({info.description}), seed {result.seed}")
-    print(f"budget       {result.iterations} {info.budget}, solve time {result.seconds:.3f} s")
+    if result.gap is None:
+        gap = "no optimum: start and goal coincide"
+    elif result.optimal_exact:
+        gap = f"exact optimum {result.optimal_length:.3f}, gap {100 * result.gap:+.2f} %"
+    else:
+        gap = (
+            f"straight-line lower bound {result.optimal_length:.3f}, gap at most "
+            f"{100 * result.gap:+.2f} %"
+        )
+    if result.planner == EXACT_PLANNER:
+        print(
+            f"planner      exact (tangent-graph optimum, waypoints at range {sc.planner.range:g})"
+        )
+        print(f"budget       none (deterministic), time {result.seconds:.3f} s")
+    else:
+        info = planner_info(result.planner)
+        print(f"planner      {result.planner} ({info.description}), seed {result.seed}")
+        print(f"budget       {result.iterations} {info.budget}, solve time {result.seconds:.3f} s")
+    if result.restarts:
+        lengths = ", ".join(f"{r.length:.3f}" for r in result.restarts)
+        seeds = ", ".join(str(r.seed) for r in result.restarts)
+        failed = (
+            f"; {len(result.failed_seeds)} more found no path (seeds "
+            + ", ".join(map(str, result.failed_seeds))
+            + ")"
+            if result.failed_seeds
+            else ""
+        )
+        print(f"restarts     {len(result.restarts)} (seeds {seeds}){failed}")
+        print(f"             lengths {lengths}; hybrid {result.hybrid_length:.3f}")
     print(f"length       {result.length:.3f}  ({gap})")
     if result.simplified:
         print(f"             {result.raw_length:.3f} before simplification")
