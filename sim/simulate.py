@@ -16,6 +16,10 @@ Arrival
 Collisions
     Agents are points; a step counts as a collision when a follower is inside an obstacle or
     two followers are closer than ``sim.collision_distance``.
+Gap
+    ``gap`` is the leader path's excess length over the optimum ``optimal_length``;
+    ``gap_exact`` is True when that optimum is exact (2-D) and False when it is the straight-line
+    lower bound (3-D), which makes ``gap`` an upper bound.
 
 Examples
 --------
@@ -127,6 +131,7 @@ class Summary:
     path_length: float
     optimal_length: float | None
     gap: float | None
+    gap_exact: bool | None
     waypoints: int
     wall_seconds: float
     plan_seconds: float
@@ -450,6 +455,7 @@ def simulate(
         path_length=plan.length,
         optimal_length=plan.optimal_length,
         gap=plan.gap,
+        gap_exact=plan.optimal_exact,
         waypoints=len(waypoints),
         wall_seconds=time.perf_counter() - wall0,
         plan_seconds=plan.seconds,

@@ -119,7 +119,14 @@ def _run(args: argparse.Namespace) -> int:
         else f"not within {s.duration:g} s (farthest follower {s.final_goal_distance:.2f} "
         "from the goal)"
     )
-    gap = f", gap {100 * s.gap:+.2f} % to the exact optimum" if s.gap is not None else ""
+    gap = (
+        ""
+        if s.gap is None
+        else f", gap {100 * s.gap:+.2f} % to the exact optimum {s.optimal_length:.2f}"
+        if s.gap_exact
+        else f", gap at most {100 * s.gap:+.2f} % (to the straight-line lower bound "
+        f"{s.optimal_length:.2f})"
+    )
     print(
         f"scenario      {sc.name}: {s.n_followers} followers, {s.dim}-D, {s.integrator} "
         f"dt = {s.dt:g} s, {s.steps} steps"

@@ -1,5 +1,7 @@
 """The paper's Fig. 1: the leader's RRT* path after several iteration budgets, side by side,
-with the tree and the exact optimum.
+with the tree and the exact optimum, and (2-D) a last panel with the ``exact`` planner's path:
+the tangent-graph optimum sampled into waypoints, what the leader drives with
+``planner.algorithm = "exact"``.
 
 Examples
 --------
@@ -13,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.planner.optimal import shortest_path
 from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
@@ -38,11 +41,12 @@ def _draw(ax, scenario: Scenario) -> None:
 
 @dataclass(frozen=True, eq=False)
 class PathsFigure:
-    """The figure and the plans drawn in it (one per budget)."""
+    """The figure and the plans drawn in it (one per budget, and the exact planner's in 2-D)."""
 
     figure: Figure
     results: tuple[PlanResult, ...]
     optimal_length: float | None
+    exact: PlanResult | None = None
 
 
 def paths_figure(
@@ -52,11 +56,22 @@ def paths_figure(
     seed: int | None = None,
     simplify: bool = False,
 ) -> PathsFigure:
-    """Plan with each iteration budget (same seed) and draw the panels of Fig. 1."""
+    """Plan with each iteration budget (same seed) and draw the panels of Fig. 1, then (2-D)
+    the ``exact`` planner's path in a last panel. A scenario whose algorithm is ``exact`` gets
+    RRT* in the budget panels."""
+    algorithm = "rrtstar" if scenario.planner.algorithm == EXACT_PLANNER else None
     results = tuple(
-        plan_scenario(scenario, iterations=n, seed=seed, simplify=simplify, record_tree=True)
+        plan_scenario(
+            scenario,
+            iterations=n,
+            seed=seed,
+            simplify=simplify,
+            record_tree=True,
+            algorithm=algorithm,
+        )
         for n in budgets
     )
+    exact = plan_scenario(scenario, algorithm=EXACT_PLANNER) if scenario.dim == 2 else None
     try:
         opt = shortest_path(
             planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
@@ -64,10 +79,10 @@ def paths_figure(
         opt_pts, opt_len = (opt.waypoints, opt.length) if opt.exact else (None, None)
     except NotImplementedError:
         opt_pts, opt_len = None, None
-    fig, axes = new_figure(ncols=len(budgets), size=(4.0, 4.2))
+    fig, axes = new_figure(ncols=len(budgets) + (exact is not None), size=(4.0, 4.2))
     axes = np.atleast_1d(axes)
     letters = "abcdefghij"
-    for i, (ax, res) in enumerate(zip(axes, results, strict=True)):
+    for i, (ax, res) in enumerate(zip(axes, results, strict=False)):
         _draw(ax, scenario)
         if len(res.tree):
             ax.add_collection(
@@ -81,23 +96,50 @@ def paths_figure(
             color="tab:red",
             lw=2,
             zorder=4,
-            label=f"RRT* {res.length:.2f}"
+            label=f"{_label(res.planner)} {res.length:.2f}"
             + (f" (+{100 * res.gap:.1f} %)" if res.gap is not None else ""),
         )
+        _ends(ax, scenario)
+        runs = f", {len(res.restarts)} restarts" if res.restarts else ""
+        ax.set_title(f"({letters[i % len(letters)]}) {res.iterations} iterations{runs}")
+        ax.legend(loc="lower right", fontsize=7)
+    if exact is not None:
+        ax = axes[len(results)]
+        _draw(ax, scenario)
         ax.plot(
-            *as_xy(np.array([scenario.leader.start, scenario.leader.goal])),
-            "o",
-            color="tab:blue",
-            ms=5,
-            zorder=5,
+            *as_xy(exact.waypoints),
+            ".-",
+            color="tab:green",
+            lw=1.5,
+            ms=3,
+            zorder=4,
+            label=f"exact {exact.length:.2f} (+{100 * exact.gap:.3f} %)",
         )
-        ax.set_title(f"({letters[i % len(letters)]}) {res.iterations} iterations")
+        _ends(ax, scenario)
+        ax.set_title(
+            f"({letters[len(results) % len(letters)]}) exact: {len(exact.waypoints)} waypoints"
+        )
         ax.legend(loc="lower right", fontsize=7)
     fig.suptitle(
         f"Leader path, {scenario.name}: {results[0].planner}, "
         f"range {scenario.planner.range:g}, seed {results[0].seed}"
+        + (", and the exact planner" if exact is not None else "")
     )
-    return PathsFigure(figure=fig, results=results, optimal_length=opt_len)
+    return PathsFigure(figure=fig, results=results, optimal_length=opt_len, exact=exact)
+
+
+def _label(planner: str) -> str:
+    return {"rrtstar": "RRT*"}.get(planner, planner)
+
+
+def _ends(ax, scenario: Scenario) -> None:
+    ax.plot(
+        *as_xy(np.array([scenario.leader.start, scenario.leader.goal])),
+        "o",
+        color="tab:blue",
+        ms=5,
+        zorder=5,
+    )
 
 
 def draw_plan(scenario: Scenario, result: PlanResult) -> Figure:

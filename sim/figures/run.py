@@ -50,13 +50,15 @@ def snapshots_figure(
     communication disk of radius rho.
     """
     rows = _snapshot_rows(res, times, panels)
+    s = res.summary
+    path_label = f"{res.plan.planner} path {s.path_length:.2f}"
     fig, axes = new_figure(ncols=len(rows), size=(3.6, 3.8))
     axes = np.atleast_1d(axes)
     n = res.positions.shape[1] - 1
     many = n > len(_COLORS)
     for ax, r in zip(axes, rows, strict=True):
         draw_workspace(ax, scenario.workspace)
-        ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6, label="RRT* path")
+        ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6, label=path_label)
         trail = res.positions[: r + 1]
         if not many:
             for i in range(1, n + 1):
@@ -75,9 +77,17 @@ def snapshots_figure(
         )
         ax.set_title(f"t = {res.t[r]:.1f} s", fontsize=10)
     axes[0].legend(loc="upper left", fontsize=7)
-    s = res.summary
     arrival = f"arrived at {s.arrival_time:.1f} s" if s.arrived else "did not arrive"
-    fig.suptitle(f"{scenario.name}: {n} followers, {arrival} (paper: {s.paper_arrival_time:g} s)")
+    gap = (
+        ""
+        if s.gap is None
+        else f"; leader path {s.path_length:.2f}, gap {100 * s.gap:+.2f} % to the optimum"
+        if s.gap_exact
+        else f"; leader path {s.path_length:.2f}, gap at most {100 * s.gap:+.2f} % (lower bound)"
+    )
+    fig.suptitle(
+        f"{scenario.name}: {n} followers, {arrival} (paper: {s.paper_arrival_time:g} s){gap}"
+    )
     return fig
 
 
