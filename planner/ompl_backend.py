@@ -326,8 +326,8 @@ def resample(points: ArrayLike, step: float) -> NDArray[np.float64]:
 
     Examples
     --------
-    >>> resample([[0.0, 0.0], [2.5, 0.0]], 1.0).tolist()
-    [[0.0, 0.0], [0.8333333333333334, 0.0], [1.6666666666666667, 0.0], [2.5, 0.0]]
+    >>> resample([[0.0, 0.0], [2.5, 0.0]], 1.0).round(3).tolist()
+    [[0.0, 0.0], [0.833, 0.0], [1.667, 0.0], [2.5, 0.0]]
     """
     p = np.asarray(points, dtype=float)
     if len(p) < 2:

@@ -6,7 +6,7 @@ Examples
 >>> cfg = planner_config(load_scenario("paper"), iterations=1000)
 >>> cfg.algorithm, cfg.iterations, cfg.range
 ('rrtstar', 1000, 1.0)
->>> plan_scenario(load_scenario("paper"), iterations=300, restarts=2).restarts[1].seed
+>>> plan_scenario(load_scenario("paper"), iterations=1500, restarts=2).restarts[1].seed
 423447359
 """
 
