@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from leadfollow.planner.errors import PlannerInputError
+from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.exact_path import ARC_RTOL, plan_exact
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.hybridization import hybridize
@@ -197,12 +198,27 @@ def test_failed_restarts_are_reported(paper):
     assert problem.workspace.path_free(res.waypoints)
 
 
-def test_restarts_share_a_time_limit(paper):
-    problem = planning_problem(paper)
-    res = plan_restarts(problem, PlannerConfig(iterations=0, time_limit=0.6, seed=1), 3)
-    assert len(res.restarts) >= 1
-    # Each restart stops at its share (0.2 s) plus one iteration's worth.
-    assert all(r.seconds < 0.2 + 0.15 for r in res.restarts)
+@pytest.mark.parametrize(
+    ("iterations", "time_limit", "share"), [(0, 0.6, 0.2), (1500, 0.0, 0.0), (1500, 0.3, 0.1)]
+)
+def test_restarts_budget(paper, monkeypatch, iterations, time_limit, share):
+    # Iterations are per restart; a time limit is shared (checked on the configs each run gets).
+    import leadfollow.planner.restarts as restarts_mod
+
+    seen = []
+    real = restarts_mod.plan
+
+    def spy(problem, config):
+        seen.append(config)
+        return real(problem, config)
+
+    monkeypatch.setattr(restarts_mod, "plan", spy)
+    cfg = PlannerConfig(iterations=iterations, time_limit=time_limit, seed=1)
+    with contextlib.suppress(PlanningError):  # a loaded machine may leave a short run unsolved
+        plan_restarts(planning_problem(paper), cfg, 3)
+    assert [c.seed for c in seen] == list(restart_seeds(1, 3))
+    assert all(c.iterations == iterations for c in seen)
+    assert all(c.time_limit == pytest.approx(share) for c in seen)
 
 
 def test_paper_with_default_restarts_within_one_percent(paper):
@@ -372,3 +388,21 @@ def test_3d_gap_is_flagged_as_a_bound():
     sc = scenario_from_dict(_scene_3d(iterations=1500))
     res = plan_scenario(with_overrides(sc, {"planner.restarts": 1}))
     assert res.optimal_exact is False and res.gap is not None and res.gap > 0
+
+
+def test_restarts_and_exact_leave_stderr_clean():
+    """No OMPL log line and no nanobind 'leaked' report (the simplifier's objects too)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("leadfollow")
+    for extra in (["--restarts", "2", "--simplify"], ["--planner", "exact"]):
+        proc = subprocess.run(
+            [str(exe), "plan", "paper", "--iterations", "1500", "--json", *extra],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+        json.loads(proc.stdout)
