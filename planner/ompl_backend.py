@@ -66,8 +66,10 @@ __all__ = [
     "build_planner",
     "build_space_information",
     "configure_planner",
+    "join_to_goal",
     "optimum",
     "plan",
+    "planner_graph",
     "polyline_length",
     "resample",
     "set_log_level",
@@ -513,8 +515,9 @@ def _states(path, d: int) -> NDArray[np.float64]:
     ).reshape(-1, d)
 
 
-def _graph(si, planner, d: int):
-    """The planner's graph: vertex states ``(n, d)``, edges ``(e, 2)`` and start indices."""
+def planner_graph(si, planner, d: int):
+    """The planner's graph (``getPlannerData``): vertex states ``(n, d)``, edges ``(e, 2)`` and
+    the start vertices' indices. Not for planners whose ``planner_data`` is False (BIT*)."""
     from ompl import base as ob
 
     pd = ob.PlannerData(si)
@@ -536,6 +539,47 @@ def _tail_join(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64
         return None
     k = int(ok[0])
     return pts[: k + 1] if np.array_equal(pts[k], goal) else np.vstack([pts[: k + 1], goal])
+
+
+def join_to_goal(
+    workspace: Workspace, solution: ArrayLike, goal: ArrayLike, graph=None
+) -> NDArray[np.float64] | None:
+    """The path that ends exactly at ``goal``, with the approach optimised (module docstring).
+
+    Parameters
+    ----------
+    workspace : Workspace
+    solution : array_like, shape (k, d)
+        The planner's solution (ending in the goal region).
+    goal : array_like, shape (d,)
+    graph : tuple, optional
+        :func:`planner_graph` of the planner: the join is then minimised over all its
+        vertices; without it, the solution's earliest vertex that sees the goal is joined.
+
+    Returns
+    -------
+    ndarray or None
+        None when no vertex has a free segment to the goal.
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0), (10, 10))
+    >>> join_to_goal(ws, [[0, 0], [6.39, 9.77]], [6, 10]).tolist()  # issue 11's kink
+    [[0.0, 0.0], [6.0, 10.0]]
+    """
+    ws = workspace
+    sol = np.asarray(solution, dtype=float)
+    g = np.asarray(goal, dtype=float)
+    raw = _tail_join(ws, sol, g)
+    if graph is not None:
+        best = _graph_join(ws, *graph, g)
+        if (
+            best is not None
+            and np.array_equal(best[0], sol[0])
+            and (raw is None or polyline_length(best) < polyline_length(raw))
+        ):
+            raw = best
+    return raw
 
 
 def _graph_join(ws: Workspace, verts, edges, starts, goal: NDArray[np.float64]):
@@ -781,20 +825,14 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
                 "or planner.time_limit"
             )
         solution = _states(pdef.getSolutionPath(), d)
-        raw = _tail_join(ws, solution, goal_pt)
-        tree, n_vertices = np.zeros((0, 2, d)), None
+        tree, n_vertices, graph = np.zeros((0, 2, d)), None, None
         if info.planner_data:
-            verts, edges, starts = _graph(si, planner, d)
+            graph = planner_graph(si, planner, d)
+            verts, edges, _starts = graph
             n_vertices = len(verts)
             if config.record_tree and len(edges):
                 tree = np.stack([verts[edges[:, 0]], verts[edges[:, 1]]], axis=1)
-            best = _graph_join(ws, verts, edges, starts, goal_pt)
-            if (
-                best is not None
-                and np.array_equal(best[0], solution[0])
-                and (raw is None or polyline_length(best) < polyline_length(raw))
-            ):
-                raw = best
+        raw = join_to_goal(ws, solution, goal_pt, graph)
         if raw is None:
             return (
                 f"{config.algorithm}: no collision-free segment joins the solution to the goal;"

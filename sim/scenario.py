@@ -103,7 +103,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         "neighbors": ("knearest", "RRT* rewiring neighbourhood: 'knearest' or 'radius'"),
         "rewire_factor": (1.1, "OMPL's rewire factor (scales k or the rewiring radius)"),
         "restarts": (
-            4,
+            8,
             "independently seeded runs of the planner (seed, then hashes of seed and run), "
             "hybridized into one path, then simplified when simplify is set; iterations are per "
             "run, a time_limit is shared",
