@@ -51,7 +51,8 @@ def snapshots_figure(
     """
     rows = _snapshot_rows(res, times, panels)
     s = res.summary
-    path_label = f"{res.plan.planner} path {s.path_length:.2f}"
+    name = {"rrtstar": "RRT*"}.get(res.plan.planner, res.plan.planner)
+    path_label = f"{name} path {s.path_length:.2f}"
     fig, axes = new_figure(ncols=len(rows), size=(3.6, 3.8))
     axes = np.atleast_1d(axes)
     n = res.positions.shape[1] - 1
