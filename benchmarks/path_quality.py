@@ -49,6 +49,8 @@ def random_layout(seed: int, clearance: float) -> PlanningProblem:
 
 
 def table(title: str, rows: list[tuple[int, float, list[float], float]]) -> list[float]:
+    if not rows:
+        return []
     print(title)
     print(f"  {'seed':>6}  {'gap %':>7}  {'hybrid':>8}  restart lengths")
     for s, gap, lengths, hyb in rows:
@@ -69,7 +71,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=5000)
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--layouts", type=int, default=20)
-    ap.add_argument("--floor-runs", type=int, default=5)
+    ap.add_argument("--floor-runs", type=int, default=3, help="plans timed against the floor")
     args = ap.parse_args()
     set_log_level("none")
     sc = with_overrides(load_scenario("paper"), {"planner.restarts": args.restarts})
@@ -78,7 +80,6 @@ def main() -> None:
         f"RRT*, {args.iterations} iterations per restart, --simplify, restarts = {args.restarts}"
         f" (default {default_r}), clearance {clearance:g}"
     )
-    per_restart: list[float] = []
     t0 = time.perf_counter()
     rows = []
     problem = planning_problem(sc)
@@ -86,7 +87,6 @@ def main() -> None:
         cfg = planner_config(sc, seed=s, simplify=True, iterations=args.iterations)
         res = plan_restarts(problem, cfg, args.restarts)
         runs = res.restarts or (res,)
-        per_restart += [r.seconds for r in runs]
         rows.append((s, res.gap, [r.length for r in runs], res.raw_length))
     paper_gaps = table(f"paper scenario, seeds 1..{args.seeds}:", rows)
     rows = []
@@ -101,23 +101,35 @@ def main() -> None:
         rows,
     )
     wall = time.perf_counter() - t0
-    ours, floor = [], []
-    for r in range(args.floor_runs):
-        cfg = planner_config(sc, seed=100 + r, iterations=args.iterations)
-        ours.append(solve_time(problem, cfg, True))
-        floor.append(solve_time(problem, cfg, False))
-    mr = statistics.median(per_restart)
-    mo, mf = statistics.median(ours), statistics.median(floor)
-    print("planning time per restart (solve only), paper map:")
-    print(f"  each restart (paper table)     : median {mr:.3f} s over {len(per_restart)} runs")
-    print(f"  one run, exact checkers        : median {mo:.3f} s ({args.floor_runs} seeds)")
-    print(f"  one run, accept-all floor      : median {mf:.3f} s ({args.floor_runs} seeds)")
+    # Timing, interleaved so that the machine's load hits all three alike: each restart's solve
+    # inside plan_restarts, then the same seed's single run with our exact checkers and with
+    # OMPL's accept-all checker (the floor).
+    per_restart, ours, floor, extra = [], [], [], []
+    for k in range(args.floor_runs):
+        cfg = planner_config(sc, seed=100 + k, simplify=True, iterations=args.iterations)
+        t1 = time.perf_counter()
+        res = plan_restarts(problem, cfg, args.restarts)
+        runs = res.restarts or (res,)
+        extra.append(time.perf_counter() - t1 - sum(r.seconds for r in runs))
+        for r in runs:
+            per_restart.append(r.seconds)
+            one = planner_config(sc, seed=r.seed, iterations=args.iterations)
+            ours.append(solve_time(problem, one, True))
+            floor.append(solve_time(problem, one, False))
+    mr, mo, mf = (statistics.median(v) for v in (per_restart, ours, floor))
+    n = len(per_restart)
+    print(f"planning time per restart (solve only), paper map, {n} runs interleaved:")
+    print(f"  each restart inside plan_restarts : median {mr:.3f} s")
+    print(f"  the same seed alone, exact checks : median {mo:.3f} s")
+    print(f"  the same seed, accept-all floor   : median {mf:.3f} s")
     print(
-        f"  overhead factor per restart: {mr / mf:.2f}x (single run {mo / mf:.2f}x); "
-        f"wall time of the tables {wall:.0f} s"
+        f"  overhead factor per restart {mr / mf:.2f}x, single run {mo / mf:.2f}x; "
+        f"per plan, hybridization + simplification + gap add a median "
+        f"{statistics.median(extra):.2f} s; wall time of the tables {wall:.0f} s"
     )
-    worst = max(paper_gaps + layout_gaps)
-    print(f"worst gap over both tables: {100 * worst:.3f} %")
+    if paper_gaps + layout_gaps:
+        worst = max(paper_gaps + layout_gaps)
+        print(f"worst gap over both tables: {100 * worst:.3f} %")
 
 
 if __name__ == "__main__":
