@@ -17,11 +17,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from dataclasses import replace
 
 import numpy as np
 from leadfollow.planner.errors import PlanningError
 from leadfollow.planner.geometry import Workspace
-from leadfollow.planner.ompl_backend import PlanningProblem, set_log_level
+from leadfollow.planner.ompl_backend import PlanningProblem, plan, set_log_level
 from leadfollow.planner.optimal import shortest_path
 from leadfollow.planner.restarts import plan_restarts
 from leadfollow.sim.planning import planner_config, planning_problem
@@ -101,10 +102,11 @@ def main() -> None:
         rows,
     )
     wall = time.perf_counter() - t0
-    # Timing, interleaved so that the machine's load hits all three alike: each restart's solve
-    # inside plan_restarts, then the same seed's single run with our exact checkers and with
-    # OMPL's accept-all checker (the floor).
-    per_restart, ours, floor, extra = [], [], [], []
+    # Timing. Each restart is one plan() call with its sub-seed; it is re-run alone (checked to be
+    # the same run: same length) right next to the same seed's solve with OMPL's accept-all
+    # checker (the floor), so the machine's load hits each pair alike; the factor is the median
+    # of the paired ratios.
+    inside, alone, floor, ratios, extra = [], [], [], [], []
     for k in range(args.floor_runs):
         cfg = planner_config(sc, seed=100 + k, simplify=True, iterations=args.iterations)
         t1 = time.perf_counter()
@@ -112,20 +114,23 @@ def main() -> None:
         runs = res.restarts or (res,)
         extra.append(time.perf_counter() - t1 - sum(r.seconds for r in runs))
         for r in runs:
-            per_restart.append(r.seconds)
-            one = planner_config(sc, seed=r.seed, iterations=args.iterations)
-            ours.append(solve_time(problem, one, True))
-            floor.append(solve_time(problem, one, False))
-    mr, mo, mf = (statistics.median(v) for v in (per_restart, ours, floor))
-    n = len(per_restart)
-    print(f"planning time per restart (solve only), paper map, {n} runs interleaved:")
-    print(f"  each restart inside plan_restarts : median {mr:.3f} s")
-    print(f"  the same seed alone, exact checks : median {mo:.3f} s")
-    print(f"  the same seed, accept-all floor   : median {mf:.3f} s")
+            again = plan(problem, replace(cfg, seed=r.seed))
+            assert again.length == r.length, "a restart is not reproducible"
+            base = solve_time(problem, planner_config(sc, seed=r.seed), False)
+            inside.append(r.seconds)
+            alone.append(again.seconds)
+            floor.append(base)
+            ratios.append(again.seconds / base)
+    med = statistics.median
+    print(f"planning time per restart (solve only), paper map, {len(inside)} restarts:")
+    print(f"  each restart inside plan_restarts     : median {med(inside):.3f} s")
+    print(f"  the same run again (paired)            : median {med(alone):.3f} s")
+    print(f"  the same seed, accept-all floor (pair) : median {med(floor):.3f} s")
     print(
-        f"  overhead factor per restart {mr / mf:.2f}x, single run {mo / mf:.2f}x; "
-        f"per plan, hybridization + simplification + gap add a median "
-        f"{statistics.median(extra):.2f} s; wall time of the tables {wall:.0f} s"
+        f"  overhead factor per restart: {med(ratios):.2f}x (median of paired ratios, "
+        f"quartiles {np.percentile(ratios, 25):.2f}-{np.percentile(ratios, 75):.2f}); "
+        f"hybridization + simplification + gap add a median {med(extra):.2f} s per plan; "
+        f"wall time of the tables {wall:.0f} s"
     )
     if paper_gaps + layout_gaps:
         worst = max(paper_gaps + layout_gaps)
