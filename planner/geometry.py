@@ -312,16 +312,31 @@ def _blocked_pairs(
     return hit
 
 
-def _clear_brute(pa, pb, c, r, tl, ex) -> NDArray[np.bool_]:
+def _clear_brute(
+    pa: NDArray[np.float64],
+    pb: NDArray[np.float64],
+    c: NDArray[np.float64],
+    r: NDArray[np.float64],
+    tl: NDArray[np.float64],
+    ex: NDArray[np.intp],
+) -> NDArray[np.bool_]:
     s, m = len(pa), len(r)
     seg = np.repeat(np.arange(s), m)
     obs = np.tile(np.arange(m), s)
     d = pb - pa
     hit = _blocked_pairs(pa, d, np.sum(d * d, axis=1), c, r, tl, ex, seg, obs)
-    return ~hit.reshape(s, m).any(axis=1)
+    return np.asarray(~hit.reshape(s, m).any(axis=1))
 
 
-def _clear_marching(pa, pb, c, r, tl, ex, grid: ObstacleGrid) -> NDArray[np.bool_]:
+def _clear_marching(
+    pa: NDArray[np.float64],
+    pb: NDArray[np.float64],
+    c: NDArray[np.float64],
+    r: NDArray[np.float64],
+    tl: NDArray[np.float64],
+    ex: NDArray[np.intp],
+    grid: ObstacleGrid,
+) -> NDArray[np.bool_]:
     from leadfollow.planner.kernels import march_clear  # numba: imported only when needed
 
     h = grid.cell
@@ -417,8 +432,8 @@ class ScalarIndex:
         else:  # a long segment: the obstacles listed around steps of one cell along it
             length = math.dist(pa, pb)
             n = max(1, math.ceil(length / self._grid.cell))
-            t = np.arange(n + 1) / n
-            pts = np.asarray(pa)[None, :] + t[:, None] * (np.asarray(pb) - np.asarray(pa))
+            steps = np.arange(n + 1) / n
+            pts = np.asarray(pa)[None, :] + steps[:, None] * (np.asarray(pb) - np.asarray(pa))
             cand = [self._obs[k] for k in np.unique(self._grid.around(pts, 1)[1]).tolist()]
         ab = [pb[i] - pa[i] for i in range(d)]
         ll = 0.0
@@ -582,6 +597,34 @@ class Workspace:
                 segments_clear(ends[:1], ends[1:], self.centers, self.radii, grid=self.grid)[0]
             )
         return bool((point_segment_distance(self.centers, ends[0], ends[1]) > self.radii).all())
+
+    def segments_free(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.bool_]:
+        """Exact test of many segments ``a[s] -> b[s]`` at once (the test of
+        :meth:`segment_free`, vectorised over segments and obstacles, in blocks of bounded
+        memory).
+
+        Examples
+        --------
+        >>> ws = Workspace(lower=(0, 0), upper=(10, 10), centers=[(5, 5)], radii=[1])
+        >>> ws.segments_free([[0, 5], [0, 0]], [[10, 5], [10, 0]]).tolist()
+        [False, True]
+        """
+        pa, pb = _as_points(a, self.dim), _as_points(b, self.dim)
+        free = self.in_bounds(pa) & self.in_bounds(pb)
+        m = self.n_obstacles
+        if m == 0:
+            return free
+        block = max(1, 2_000_000 // m)
+        for lo in range(0, len(pa), block):
+            sl = slice(lo, lo + block)
+            d = pb[sl] - pa[sl]
+            rel = self.centers[None, :, :] - pa[sl, None, :]
+            ll = np.sum(d * d, axis=1)[:, None]
+            num = np.sum(rel * d[:, None, :], axis=2)
+            t = np.clip(np.divide(num, ll, out=np.zeros_like(num), where=ll > 0), 0.0, 1.0)
+            dist = np.linalg.norm(rel - t[..., None] * d[:, None, :], axis=2)
+            free[sl] &= (dist > self.radii[None, :]).all(axis=1)
+        return free
 
     def path_free(self, waypoints: ArrayLike) -> bool:
         """Whether every segment of a polyline is free (vectorised over segments and obstacles)."""

@@ -14,8 +14,16 @@ only the obstacles listed in the grid cells the state or segment meets
 (:class:`~leadfollow.planner.geometry.ScalarIndex`, built once per workspace): the same
 arithmetic over a superset of the obstacles that can matter, so the same answers.
 
-The returned path starts at the start and ends exactly at the goal: the last state of OMPL's
-solution (within ``goal_tolerance`` of the goal) is joined to the goal by a checked segment.
+The returned path starts at the start and ends exactly at the goal. OMPL's RRT* optimises the
+cost to the goal *region* (``goal_tolerance``), so the segment that joins its solution to the
+exact goal is a cost the optimiser never saw (a kink of up to ``goal_tolerance``). :func:`plan`
+therefore optimises the approach itself, over everything the planner built: with the planner's
+graph (tree or roadmap, ``getPlannerData``) it takes the vertex ``v`` minimising
+cost-to-come(v) + |v - goal| among those whose straight segment to the goal is free (exact
+check), and follows the graph's shortest path to it. The planner's own solution and every
+vertex of it are candidates, so this is never longer than the plain join. Where the graph is
+not available (BIT*, see the registry) the solution's earliest vertex with a free segment to
+the goal is joined instead, which by the triangle inequality is never longer either.
 
 Determinism
     OMPL draws every planner's and sampler's seed from one process-wide seed generator, which
@@ -56,15 +64,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_info
+from leadfollow.planner.shortcut import shortcut
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "SEED_MAX",
+    "Optimum",
     "PlanResult",
     "PlannerConfig",
     "PlanningProblem",
@@ -72,11 +83,17 @@ __all__ = [
     "build_space_information",
     "configure_planner",
     "join_goal",
+    "join_to_goal",
     "log_level",
+    "optimum",
     "path_states",
     "plan",
+    "planner_graph",
+    "polyline_length",
+    "resample",
     "reseed",
     "set_log_level",
+    "simplify_path",
     "termination_condition",
 ]
 
@@ -300,7 +317,9 @@ class PlanResult:
     seconds : float
         The planner's own solve time (``solve()`` only, not set-up or simplification).
     waypoints : ndarray, shape (k, d)
-        From the start to exactly the goal; collision-free (checked exactly).
+        From the start to exactly the goal; collision-free (checked exactly); at most
+        ``range`` apart (:func:`resample`: long segments, such as the goal join or a
+        simplified path's, are split so the leader is never sent a distant waypoint).
     length : float
         Euclidean length of ``waypoints``.
     raw_length : float
@@ -316,9 +335,21 @@ class PlanResult:
     clearance : float
         Minimum distance from the path to an obstacle surface.
     optimal_length : float or None
-        Exact shortest length (2-D), see :mod:`leadfollow.planner.optimal`; None where not computed.
+        Shortest length, see :mod:`leadfollow.planner.optimal`: exact in 2-D; in 3-D the
+        straight-line distance, a lower bound (exact only when the straight line is free).
+        None where not computed.
     gap : float or None
-        ``(length - optimal_length) / optimal_length``.
+        ``(length - optimal_length) / optimal_length``; an upper bound on the true gap when
+        ``optimal_exact`` is False.
+    optimal_exact : bool or None
+        Whether ``optimal_length`` is the exact optimum (False: a lower bound).
+    restarts : tuple of PlanResult
+        With ``planner.restarts = R > 1`` (:mod:`leadfollow.planner.restarts`): each restart's
+        own result; empty for a single run.
+    hybrid_length : float or None
+        With restarts: the length of the hybridized path before its simplification.
+    failed_seeds : tuple of int
+        With restarts: the seeds of the restarts that found no path (left out of the hybrid).
     optimum_note : str or None
         Why ``optimal_length`` is None (3-D, no path in the exact graph, or the problem is
         above the documented size caps of :mod:`leadfollow.planner.optimal`); None when it is
@@ -346,13 +377,44 @@ class PlanResult:
     clearance: float
     optimal_length: float | None = None
     gap: float | None = None
+    optimal_exact: bool | None = None
+    restarts: tuple[PlanResult, ...] = field(default=(), repr=False)
+    hybrid_length: float | None = None
+    failed_seeds: tuple[int, ...] = ()
     optimum_note: str | None = None
 
 
 def polyline_length(points: ArrayLike) -> float:
-    """Euclidean length of a polyline ``(k, d)``."""
+    """Euclidean length of a polyline ``(k, d)``.
+
+    Examples
+    --------
+    >>> polyline_length([[0, 0], [3, 4], [3, 5]])
+    6.0
+    """
     p = np.asarray(points, dtype=float)
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def resample(points: ArrayLike, step: float) -> NDArray[np.float64]:
+    """Split every segment longer than ``step`` into equal pieces of at most ``step``.
+
+    The vertices are kept, so the polyline (and its length, and whether it is collision-free:
+    a piece of a free segment is free) does not change; only the leader gets waypoints at most
+    ``step`` apart.
+
+    Examples
+    --------
+    >>> resample([[0.0, 0.0], [2.5, 0.0]], 1.0).round(3).tolist()
+    [[0.0, 0.0], [0.833, 0.0], [1.667, 0.0], [2.5, 0.0]]
+    """
+    p = np.asarray(points, dtype=float)
+    if len(p) < 2:
+        return p.copy()
+    seg = np.diff(p, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step - 1e-12)).astype(int)
+    pieces = [p[i] + seg[i] * (np.arange(k)[:, None] / k) for i, k in enumerate(n.tolist())]
+    return np.vstack([*pieces, p[-1:]])
 
 
 def _checker_classes(indexed: bool = False):  # built lazily: importing this does not import OMPL
@@ -578,18 +640,103 @@ def path_states(path, d: int) -> NDArray[np.float64]:
     ).reshape(-1, d)
 
 
-def _tree(si, planner, d: int) -> tuple[NDArray[np.float64], int]:
+def planner_graph(si, planner, d: int):
+    """The planner's graph (``getPlannerData``): vertex states ``(n, d)``, edges ``(e, 2)`` and
+    the start vertices' indices. Not for planners whose ``planner_data`` is False (BIT*)."""
     from ompl import base as ob
 
     pd = ob.PlannerData(si)
     planner.getPlannerData(pd)
     n = pd.numVertices()
-    verts = np.array([[pd.getVertex(i).getState()[j] for j in range(d)] for i in range(n)])
-    edges = [(i, j) for i in range(n) for j in pd.getEdges(i)]
-    if not edges:
-        return np.zeros((0, 2, d)), n
-    idx = np.array(edges)
-    return np.stack([verts[idx[:, 0]], verts[idx[:, 1]]], axis=1), n
+    verts = np.array(
+        [[pd.getVertex(i).getState()[j] for j in range(d)] for i in range(n)], dtype=float
+    ).reshape(n, d)
+    edges = np.array([(i, j) for i in range(n) for j in pd.getEdges(i)], dtype=np.intp)
+    starts = [int(pd.getStartIndex(k)) for k in range(pd.numStartVertices())]
+    return verts, edges.reshape(-1, 2), starts
+
+
+def _tail_join(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
+    """Join the goal from the *earliest* vertex of ``pts`` with a free segment to it (never
+    longer than joining the last one, by the triangle inequality)."""
+    ok = np.flatnonzero(ws.segments_free(pts, np.broadcast_to(goal, pts.shape)))
+    if not len(ok):
+        return None
+    k = int(ok[0])
+    return pts[: k + 1] if np.array_equal(pts[k], goal) else np.vstack([pts[: k + 1], goal])
+
+
+def join_to_goal(
+    workspace: Workspace,
+    solution: ArrayLike,
+    goal: ArrayLike,
+    graph: tuple[NDArray[Any], NDArray[Any], NDArray[Any]] | None = None,
+) -> NDArray[np.float64] | None:
+    """The path that ends exactly at ``goal``, with the approach optimised (module docstring).
+
+    Parameters
+    ----------
+    workspace : Workspace
+    solution : array_like, shape (k, d)
+        The planner's solution (ending in the goal region).
+    goal : array_like, shape (d,)
+    graph : tuple, optional
+        :func:`planner_graph` of the planner: the join is then minimised over all its
+        vertices; without it, the solution's earliest vertex that sees the goal is joined.
+
+    Returns
+    -------
+    ndarray or None
+        None when no vertex has a free segment to the goal.
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0), (10, 10))
+    >>> join_to_goal(ws, [[0, 0], [6.39, 9.77]], [6, 10]).tolist()  # issue 11's kink
+    [[0.0, 0.0], [6.0, 10.0]]
+    """
+    ws = workspace
+    sol = np.asarray(solution, dtype=float)
+    g = np.asarray(goal, dtype=float)
+    raw = _tail_join(ws, sol, g)
+    if graph is not None:
+        best = _graph_join(ws, *graph, g)
+        if (
+            best is not None
+            and np.array_equal(best[0], sol[0])
+            and (raw is None or polyline_length(best) < polyline_length(raw))
+        ):
+            raw = best
+    return raw
+
+
+def _graph_join(ws: Workspace, verts, edges, starts, goal: NDArray[np.float64]):
+    """Shortest start -> v path in the planner's graph plus the free segment v -> goal,
+    minimised over every vertex v (None when no vertex sees the goal)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n = len(verts)
+    if n == 0 or not starts:
+        return None
+    w = np.linalg.norm(verts[edges[:, 0]] - verts[edges[:, 1]], axis=1) if len(edges) else []
+    # Tiny positive weights keep zero-length edges (duplicate states) in the sparse graph.
+    g = coo_matrix((np.maximum(w, 1e-300), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    dist, pred, _src = dijkstra(
+        g, directed=False, indices=starts, return_predecessors=True, min_only=True
+    )
+    total = dist + np.linalg.norm(verts - goal[None, :], axis=1)
+    cand = np.flatnonzero(np.isfinite(total))
+    cand = cand[np.argsort(total[cand], kind="stable")]
+    free = ws.segments_free(verts[cand], np.broadcast_to(goal, verts[cand].shape))
+    if not free.any():
+        return None
+    v = int(cand[np.argmax(free)])
+    chain = [v]
+    while pred[chain[-1]] >= 0:
+        chain.append(int(pred[chain[-1]]))
+    pts = verts[chain[::-1]]
+    return pts if np.array_equal(pts[-1], goal) else np.vstack([pts, goal])
 
 
 def join_goal(ws: Workspace, pts: NDArray[np.float64], goal: NDArray[np.float64]):
@@ -650,7 +797,8 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
     raw, waypoints, simplified, tree, n_vertices, iterations, seconds = out
     ws = problem.workspace
     length = polyline_length(waypoints)
-    optimal, gap, note = _optimum(problem, length)
+    opt = optimum(problem, length)
+    optimal, gap, exact, note = opt.length, opt.gap, opt.exact, opt.note
     clearance = float(ws.path_clearance(waypoints).min()) if ws.n_obstacles else math.inf
     return PlanResult(
         planner=config.algorithm,
@@ -666,23 +814,84 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
         clearance=clearance,
         optimal_length=optimal,
         gap=gap,
+        optimal_exact=exact,
         optimum_note=note,
     )
 
 
-def _simplify(simplifier, path) -> None:
+def _simplify(simplifier, path, *, full: bool = True) -> None:
     """OMPL's ``simplifyMax``, then three rounds of densify / partial shortcut / vertex reduction
     / B-spline smoothing, then a last vertex reduction. ``simplifyMax`` alone leaves polyline
     corners standing off the obstacles (about 1-1.5 % longer than the taut path on the paper
     map); densifying lets the shortcuts pull the path onto the arcs. Every step uses our exact
-    motion validator, and :func:`plan` re-validates the result exactly."""
-    simplifier.simplifyMax(path)
+    motion validator, and :func:`plan` re-validates the result exactly. The result is then
+    thinned by :func:`leadfollow.planner.shortcut.shortcut` (exact, never longer).
+
+    ``full=False`` skips ``simplifyMax``: on a path that is already nearly taut (a hybrid of
+    simplified paths) its loop "until nothing improves" keeps finding rounding-size
+    improvements and does not end."""
+    if full:
+        simplifier.simplifyMax(path)
     for _ in range(3):
         path.interpolate(int(max(50, path.length() / 0.2)))
         simplifier.partialShortcutPath(path)
         simplifier.reduceVertices(path)
         simplifier.smoothBSpline(path, 5)
     simplifier.reduceVertices(path)
+
+
+def _simplified(space, si, ws: Workspace, raw, goal_pt, *, full: bool = True):
+    """``raw`` simplified by :func:`_simplify`, re-joined to the goal and re-validated exactly;
+    None when the result is not a free path from the same start that is no longer."""
+    from ompl import geometric as og
+
+    d = ws.dim
+    geo = og.PathGeometric(si)
+    for p in raw:
+        st = space.allocState()
+        for i in range(d):
+            st[i] = float(p[i])
+        geo.append(st)
+    _simplify(og.PathSimplifier(si), geo, full=full)
+    cand = _tail_join(ws, path_states(geo, d), goal_pt)
+    if cand is not None and ws.path_free(cand):
+        cand = shortcut(ws, cand)
+    if (
+        cand is not None
+        and np.array_equal(cand[0], raw[0])
+        and ws.path_free(cand)
+        and polyline_length(cand) <= polyline_length(raw)
+    ):
+        return cand
+    return None
+
+
+def simplify_path(
+    workspace: Workspace, waypoints: ArrayLike, *, seed: int = 1, full: bool = True
+) -> NDArray[np.float64]:
+    """OMPL's ``PathSimplifier`` (the steps :func:`plan` uses with ``simplify``) on a given
+    free path from its first to its last point, through our exact validators.
+
+    Returns the simplified path when it is free (checked exactly), starts and ends where the
+    input does and is no longer; otherwise the input unchanged. OMPL is reseeded with ``seed``
+    first (the shortcuts are random). ``full=False`` skips ``simplifyMax`` (for nearly taut
+    paths, see :func:`_simplify`).
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0), (10, 10), centers=[(5, 5)], radii=[1])
+    >>> p = simplify_path(ws, [[1, 1], [1, 9], [9, 9]])
+    >>> bool(polyline_length(p) < 16 and ws.path_free(p)), p[-1].tolist()
+    (True, [9.0, 9.0])
+    """
+    pts = np.asarray(waypoints, dtype=float)
+    reseed(seed)
+    space, si, keep = build_space_information(workspace)
+    try:
+        cand = _simplified(space, si, workspace, pts, pts[-1].copy(), full=full)
+    finally:
+        del keep
+    return pts.copy() if cand is None else cand
 
 
 def _solve_roadmap(planner, pdef, ptc, config: PlannerConfig, started: float):
@@ -744,9 +953,6 @@ def build_planner(problem: PlanningProblem, config: PlannerConfig, *, exact: boo
 def _solve(problem: PlanningProblem, config: PlannerConfig):
     """Run OMPL; return the raw data, or an error message (never raise with OMPL objects in
     scope: a traceback would keep them alive until interpreter exit)."""
-    from ompl import base as ob
-    from ompl import geometric as og
-
     info = planner_info(config.algorithm)
     ws = problem.workspace
     d = ws.dim
@@ -771,7 +977,15 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
                 f"goal in {budget.strip(' /')} (status: {status}); raise planner.iterations "
                 "or planner.time_limit"
             )
-        raw = join_goal(ws, path_states(pdef.getSolutionPath(), d), goal_pt)
+        solution = path_states(pdef.getSolutionPath(), d)
+        tree, n_vertices, graph = np.zeros((0, 2, d)), None, None
+        if info.planner_data:
+            graph = planner_graph(si, planner, d)
+            verts, edges, _starts = graph
+            n_vertices = len(verts)
+            if config.record_tree and len(edges):
+                tree = np.stack([verts[edges[:, 0]], verts[edges[:, 1]]], axis=1)
+        raw = join_to_goal(ws, solution, goal_pt, graph)
         if raw is None:
             return (
                 f"{config.algorithm}: no collision-free segment joins the solution to the goal;"
@@ -779,29 +993,10 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
             )
         waypoints, simplified = raw, False
         if config.simplify:
-            geo = og.PathGeometric(si)
-            for p in raw:
-                st = space.allocState()
-                for i in range(d):
-                    st[i] = float(p[i])
-                geo.append(st)
-            _simplify(og.PathSimplifier(si), geo)
-            cand = join_goal(ws, path_states(geo, d), goal_pt)
-            if (
-                cand is not None
-                and np.array_equal(cand[0], raw[0])
-                and ws.path_free(cand)
-                and polyline_length(cand) <= polyline_length(raw)
-            ):
+            cand = _simplified(space, si, ws, raw, goal_pt)
+            if cand is not None:
                 waypoints, simplified = cand, True
-        tree, n_vertices = np.zeros((0, 2, d)), None
-        if info.planner_data:
-            if config.record_tree:
-                tree, n_vertices = _tree(si, planner, d)
-            else:
-                pd = ob.PlannerData(si)
-                planner.getPlannerData(pd)
-                n_vertices = pd.numVertices()
+        waypoints = resample(waypoints, config.range)
         if not ws.path_free(waypoints):  # the exact validator makes this unreachable
             return f"{config.algorithm} returned a path that hits an obstacle"
         return raw, waypoints, simplified, tree, n_vertices, iterations, seconds
@@ -812,18 +1007,54 @@ def _solve(problem: PlanningProblem, config: PlannerConfig):
         del keep
 
 
-def _optimum(
-    problem: PlanningProblem, length: float
-) -> tuple[float | None, float | None, str | None]:
-    """The exact optimum and the gap, or None, None and the reason."""
+@dataclass(frozen=True)
+class Optimum:
+    """What :func:`optimum` found for a path.
+
+    Attributes
+    ----------
+    length : float or None
+        The optimum (2-D, exact) or the straight-line lower bound (3-D); None when unknown.
+    gap : float or None
+        ``(path length - length) / length``: exact, or an upper bound when ``exact`` is False.
+    exact : bool or None
+        Whether ``length`` is the exact optimum.
+    note : str or None
+        Why there is no exact figure (3-D bound, size caps, start = goal, no path); None when
+        ``exact``.
+    """
+
+    length: float | None
+    gap: float | None
+    exact: bool | None
+    note: str | None
+
+
+def optimum(problem: PlanningProblem, length: float) -> Optimum:
+    """The optimum of ``problem`` and the gap of a path of ``length`` to it.
+
+    2-D: the exact optimum of :func:`leadfollow.planner.optimal.shortest_path`, unless the
+    problem is above its documented size caps (then skipped, with the reason in ``note``).
+    3-D: the straight-line distance, a lower bound (``exact`` False unless the straight line is
+    free), so the gap is an upper bound.
+
+    Examples
+    --------
+    >>> ws = Workspace((0, 0, 0), (10, 10, 10), centers=[(5, 5, 5)], radii=[2])
+    >>> o = optimum(PlanningProblem(ws, (1, 1, 1), (9, 9, 9)), 15.0)
+    >>> round(o.length, 4), round(o.gap, 4), o.exact
+    (13.8564, 0.0825, False)
+    """
     from leadfollow.planner.optimal import OptimumSkipped, optimality_gap, shortest_path
 
     try:
         opt = shortest_path(problem.workspace, problem.start, problem.goal)
     except OptimumSkipped as exc:
-        return None, None, str(exc)
+        return Optimum(None, None, None, str(exc))
     except (NotImplementedError, PlanningError) as exc:
-        return None, None, f"no exact optimum: {exc}"
-    if not getattr(opt, "exact", True):
-        return None, None, "no exact optimum in 3-D (only a straight-line lower bound)"
-    return opt.length, optimality_gap(length, opt.length), None
+        return Optimum(None, None, None, f"no exact optimum: {exc}")
+    if not opt.length > 0:
+        return Optimum(None, None, None, "no optimum: start and goal coincide")
+    exact = bool(opt.exact)
+    note = None if exact else "3-D: the straight-line distance, a lower bound"
+    return Optimum(opt.length, optimality_gap(length, opt.length), exact, note)

@@ -92,6 +92,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
@@ -256,7 +257,7 @@ def _bitangents(
 
 
 def _on_circle(
-    centers: NDArray[np.float64], radii: NDArray[np.float64], idx: NDArray[np.intp], th
+    centers: NDArray[np.float64], radii: NDArray[np.float64], idx: NDArray[np.intp], th: Any
 ) -> NDArray[np.float64]:
     return centers[idx] + radii[idx, None] * np.column_stack([np.cos(th), np.sin(th)])
 

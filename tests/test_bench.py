@@ -276,7 +276,9 @@ def test_iteration_runs_replay(swept):
     paper = load_scenario("paper")
     res = plan_scenario(paper, iterations=rec.iterations, seed=rec.seed, simplify=False)
     assert res.length == rec.length
-    assert rec.replay.endswith(f"--seed {rec.seed} --iterations 1500 --time-limit 0 --no-simplify")
+    assert rec.replay.endswith(
+        f"--seed {rec.seed} --iterations 1500 --time-limit 0 --no-simplify --restarts 1"
+    )
 
 
 # ----------------------------------------------------------------------------- summaries

@@ -15,7 +15,7 @@ Pre-run: replayable seeds
 Post-run: our path
     The iterations the planner made, and the length of *our* path: OMPL's solution joined to
     the exact goal by a checked segment
-    (:func:`~leadfollow.planner.ompl_backend.join_goal`), as ``plan`` returns it.
+    (:func:`~leadfollow.planner.ompl_backend.join_to_goal`), as ``plan`` returns it.
     ``Benchmark`` hands the event a *copy* of the run properties (assigning to it is lost), so
     the results are kept on the :class:`RunEvents` object instead.
 
@@ -37,8 +37,9 @@ from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.ompl_backend import (
     PlannerConfig,
     configure_planner,
-    join_goal,
+    join_to_goal,
     path_states,
+    planner_graph,
     polyline_length,
     reseed,
 )
@@ -125,7 +126,13 @@ class RunEvents:
             if p.hasExactSolution():
                 ws = self.workspace
                 pts = path_states(p.getSolutionPath(), ws.dim)
-                joined = join_goal(ws, pts, self.goal)
+                # the approach to the goal optimised over the planner's graph, as plan() does
+                graph = (
+                    planner_graph(planner.getSpaceInformation(), planner, ws.dim)
+                    if self.info.planner_data
+                    else None
+                )
+                joined = join_to_goal(ws, pts, self.goal, graph)
                 if joined is not None and ws.path_free(joined):
                     self.length = polyline_length(joined)
         except Exception as exc:  # never raise into OMPL's C++ loop

@@ -287,7 +287,8 @@ def _record(payload: Mapping[str, Any], job: BenchmarkJob, state: _State) -> Run
     if n_replay is not None:
         replay = (
             f"leadfollow plan {shlex.quote(state.sc.source)} --planner {job.planner} "
-            f"--seed {job.seed} --iterations {int(n_replay)} --time-limit 0 --no-simplify"
+            f"--seed {job.seed} --iterations {int(n_replay)} --time-limit 0 --no-simplify "
+            "--restarts 1"
         )
     return RunRecord(
         planner=job.planner,
