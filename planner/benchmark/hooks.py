@@ -41,6 +41,7 @@ from leadfollow.planner.ompl_backend import (
     path_states,
     planner_graph,
     polyline_length,
+    resample,
     reseed,
 )
 from leadfollow.planner.registry import planner_info
@@ -134,7 +135,9 @@ class RunEvents:
                 )
                 joined = join_to_goal(ws, pts, self.goal, graph)
                 if joined is not None and ws.path_free(joined):
-                    self.length = polyline_length(joined)
+                    # plan() returns the path with waypoints at most `range` apart: the same
+                    # polyline, summed over the same pieces, so a replay gives the same length
+                    self.length = polyline_length(resample(joined, self.config.range))
         except Exception as exc:  # never raise into OMPL's C++ loop
             self.error = self.error or f"post-run event: {type(exc).__name__}: {exc}"
         self.seconds += time.perf_counter() - t0

@@ -20,6 +20,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shlex
@@ -171,24 +172,26 @@ def run_benchmark(
         )
         t_spawn = time.perf_counter()
         t_runs = t_spawn
-        for kind, payload in run_worker(problem, jobs, options):
-            if kind == "ready":
-                state.timings["worker_start"] = time.perf_counter() - t_spawn
-                t_runs = time.perf_counter()
-                continue
-            if kind == "error":
-                failure = str(payload)
-                break
-            record = _record(payload, jobs[payload["index"]], state)
-            state.records.append(record)
-            state.info.update(payload.get("context", {}))
-            state.write_incremental()
-            if bar is not None:
-                bar.set_postfix_str(_postfix(record), refresh=False)
-                bar.update(1)
-            state.timings["runs"] = time.perf_counter() - t_runs
-            if on_run is not None:
-                on_run(record, len(state.records), len(jobs))
+        messages = contextlib.closing(run_worker(problem, jobs, options))
+        with messages as worker:  # closing it kills the worker, however the loop ends
+            for kind, payload in worker:
+                if kind == "ready":
+                    state.timings["worker_start"] = time.perf_counter() - t_spawn
+                    t_runs = time.perf_counter()
+                    continue
+                if kind == "error":
+                    failure = str(payload)
+                    break
+                record = _record(payload, jobs[payload["index"]], state)
+                state.records.append(record)
+                state.info.update(payload.get("context", {}))
+                state.write_incremental()
+                if bar is not None:
+                    bar.set_postfix_str(_postfix(record), refresh=False)
+                    bar.update(1)
+                state.timings["runs"] = time.perf_counter() - t_runs
+                if on_run is not None:
+                    on_run(record, len(state.records), len(jobs))
     except KeyboardInterrupt:
         interrupted = True
     finally:
