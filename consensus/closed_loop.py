@@ -79,7 +79,8 @@ def closed_loop_matrix(controller: Any, H: ArrayLike, k: float) -> NDArray[np.fl
     """The network's closed loop ``I (x) A_g - k H (x) (B_g C_g)`` for one coordinate.
 
     ``(A_g, B_g, C_g)`` realise ``G(s) = C(s)/s`` (position integrator + controller state,
-    :meth:`Controller.loop_state_space`); the state stacks ``(x_i - x_0, xi_i)`` per follower.
+    :meth:`~leadfollow.Controller.loop_state_space`); the state stacks ``(x_i - x_0, xi_i)``
+    per follower.
     Its eigenvalues are those of ``A_g - k lambda_m B_g C_g`` over the eigenvalues of H, and
     they are the roots of ``s d(s) + k lambda_m n(s)`` (:func:`modal_poles`). Dense: meant for
     small graphs and as a reference.

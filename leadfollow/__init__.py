@@ -20,6 +20,10 @@ Examples
 >>> res = lf.simulate(lf.with_overrides(sc, {"sim.duration": 0.5, "planner.iterations": 1500}))
 >>> res.summary.steps, res.positions.shape[1:]
 (50, (5, 2))
+
+A finished run directory (``leadfollow simulate --out DIR``) is read back by
+:func:`load_results` and replayed in a browser by the self-contained page
+:func:`write_replay` writes.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from leadfollow.sim.analysis import GainAnalysis, analyse_edges, analyse_scenari
 from leadfollow.sim.bench.driver import run_benchmark
 from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.planning import plan_scenario
+from leadfollow.sim.replay import Replay, write_replay
 from leadfollow.sim.results import RunData, load_results
 from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
 from leadfollow.sim.simulate import SimulationResult, Summary
@@ -56,6 +61,7 @@ __all__ = [
     "GainReport",
     "OptimalPath",
     "PlanResult",
+    "Replay",
     "RunData",
     "Scenario",
     "SimulationResult",
@@ -74,6 +80,7 @@ __all__ = [
     "run_sweep",
     "simulate",
     "with_overrides",
+    "write_replay",
 ]
 
 ScenarioLike = Scenario | str | os.PathLike[str]

@@ -75,11 +75,17 @@ class Replay:
     frames : int
         Frames embedded.
     recorded : int
-        Frames in ``results.npz``.
+        Frames the run recorded (``positions.npy``).
     stride : int
         Every ``stride``-th recorded frame is embedded (1: no decimation).
     projection : str
         ``"x-y"`` (2-D runs are drawn as they are; 3-D runs are projected onto x–y).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> [f.name for f in dataclasses.fields(Replay)]
+    ['path', 'bytes', 'frames', 'recorded', 'stride', 'projection']
     """
 
     path: Path
@@ -238,21 +244,39 @@ def write_replay(
     Parameters
     ----------
     run_dir : path
-        A directory written by ``leadfollow simulate`` (``results.npz``, ``summary.json``,
-        ``scenario.toml``).
+        A directory written by ``leadfollow simulate`` (``positions.npy``, ``results.npz``,
+        ``summary.json``, ``scenario.toml``), read with :func:`leadfollow.load_results` (the
+        positions memory-mapped: only the embedded frames are read).
     out : path, optional
         The HTML file; default ``run_dir/replay.html``.
     max_bytes : int
-        Budget for the embedded positions; see :func:`replay_payload`.
+        Budget for the embedded positions; see :func:`~leadfollow.sim.replay.replay_payload`.
 
     Returns
     -------
     Replay
+        The page's path and size, and how many of the recorded frames it embeds.
 
     Raises
     ------
     leadfollow.sim.errors.ScenarioError
         ``run_dir`` is not a readable run directory.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import leadfollow as lf
+    >>> from leadfollow.sim.commands.simulate import write_outputs
+    >>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.2})
+    >>> out = tempfile.mkdtemp()
+    >>> _ = write_outputs(sc, lf.simulate(sc), __import__("pathlib").Path(out), figures=False)
+    >>> rep = lf.write_replay(out)
+    >>> rep.path.name, rep.frames, rep.recorded, rep.stride, rep.projection
+    ('replay.html', 21, 21, 1, 'x-y')
+    >>> rep.bytes < 2_000_000
+    True
+    >>> lf.write_replay(out, max_bytes=10 * 5 * 2 * 2).stride  # 10 frames' worth: decimated
+    3
     """
     run = load_results(run_dir)
     path = Path(out) if out is not None else Path(run_dir) / "replay.html"

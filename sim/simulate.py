@@ -518,7 +518,7 @@ def simulate(
     record_dir : path, optional
         Stream the recorded positions and controller states to ``.npy`` files in this
         directory (:mod:`leadfollow.sim.recording`) instead of keeping them in memory; the
-        result's arrays are then read-only memory maps and :attr:`SimulationResult.files`
+        result's arrays are then read-only memory maps and ``SimulationResult.files``
         names the files. ``leadfollow simulate`` streams into its ``--out``.
     progress : callable, optional
         Called as ``progress(step, total)`` after each step.

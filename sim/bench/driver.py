@@ -76,24 +76,26 @@ def run_benchmark(
     progress_interval: float = 0.05,
     max_memory: float = DEFAULT_MAX_MEMORY,
 ) -> BenchmarkResult:
-    """Benchmark planners on a scenario (see :mod:`leadfollow.sim.bench`).
+    """Benchmark planners on a scenario (the modes, files and seeds: :mod:`leadfollow.sim.bench`).
 
     Parameters
     ----------
     scenario : Scenario or str
         A scenario, a built-in name or a TOML path.
     planners : sequence of str or str, optional
-        Registry names (``"a,b"`` accepted). Default: :data:`DEFAULT_TIME_PLANNERS` in
-        time-budget mode, :data:`DEFAULT_ITERATION_PLANNERS` in iteration mode.
+        Registry names (``"a,b"`` accepted). Default:
+        :data:`~leadfollow.sim.bench.inputs.DEFAULT_TIME_PLANNERS` in time-budget mode,
+        :data:`~leadfollow.sim.bench.inputs.DEFAULT_ITERATION_PLANNERS` in iteration mode.
     runs : int
         Runs per planner (and per budget).
     time_limit : float, optional
         Seconds per run: time-budget mode with OMPL's Benchmark. The default mode, with
-        :data:`DEFAULT_TIME_LIMIT`, when ``iterations`` is not given either.
+        :data:`~leadfollow.sim.bench.inputs.DEFAULT_TIME_LIMIT`, when ``iterations`` is not
+        given either.
     iterations : sequence of int or str, optional
         Iteration budgets (iteration mode; exclusive with ``time_limit``).
     seed : int
-        Base seed (see :func:`bench_seed`).
+        Base seed (see :func:`~leadfollow.sim.bench.inputs.bench_seed`).
     out : path, optional
         Output directory; created. Without it nothing is written.
     progress : bool
@@ -117,6 +119,29 @@ def run_benchmark(
         Bad input (nothing is run).
     PlanningError
         The worker process failed; the files hold the runs completed before.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from leadfollow.sim.figures.bench import save_bench_figures
+    >>> out = tempfile.mkdtemp()
+    >>> res = run_benchmark("paper", runs=1, iterations=[2000], out=out)
+    >>> res.mode, res.planners, res.budgets, len(res.runs), round(res.optimal_length, 2)
+    ('iterations', ('rrtstar',), (2000,), 1, 72.02)
+    >>> r = res.runs[0]  # r.replay: the leadfollow plan command that reruns it
+    >>> r.seed, r.solved, round(r.gap, 3)
+    (6001, True, 0.231)
+    >>> sorted(res.files)
+    ['db', 'log', 'runs_csv', 'summary_csv']
+
+    It draws no figures; ``leadfollow bench`` draws them from the result:
+
+    >>> sorted(save_bench_figures(res, out))
+    ['boxplot', 'gap']
+    >>> run_benchmark("paper", time_limit=1.0, iterations=[300])
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: time_limit: got 1.0; expected no time limit ...
     """
     t_start = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)

@@ -158,7 +158,7 @@ class SummaryRow:
 
 @dataclass(frozen=True, eq=False)
 class BenchmarkResult:
-    """Outcome of :func:`leadfollow.sim.bench.driver.run_benchmark`.
+    """Outcome of :func:`leadfollow.run_benchmark`.
 
     Attributes
     ----------
@@ -190,11 +190,18 @@ class BenchmarkResult:
         Wall time of the whole call (worker start, runs, files).
     files : dict
         Written files by kind (``log``, ``db``, ``runs_csv``, ``summary_csv``); the figures
-        are drawn by the caller (``leadfollow bench``: :mod:`leadfollow.sim.figures.bench`).
+        are drawn by the caller (``leadfollow bench``:
+        :func:`leadfollow.sim.figures.bench.save_bench_figures`).
     timings : dict
         Where the wall time went: ``worker_start`` (spawning the worker until it has imported
         OMPL), ``runs`` (first to last run, including the incremental files), ``files``
         (the database at the end).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> [f.name for f in dataclasses.fields(BenchmarkResult)][:4]
+    ['scenario', 'source', 'mode', 'planners']
     """
 
     scenario: str

@@ -50,7 +50,7 @@ __all__ = ["SweepReport", "run_sweep"]
 
 @dataclass(frozen=True)
 class SweepReport:
-    """What :func:`run_sweep` did.
+    """What :func:`leadfollow.run_sweep` did.
 
     Attributes
     ----------
@@ -72,7 +72,7 @@ class SweepReport:
     executor : str
     workers : int
     plans : str
-        :meth:`Sweep.describe_plans`.
+        :meth:`Sweep.describe_plans() <leadfollow.Sweep.describe_plans>`.
     n_plans_made : int
         Leader paths planned by this call.
     seconds : float
@@ -83,6 +83,12 @@ class SweepReport:
         Of which the runs (after planning).
     runs_per_second : float
         ``ran / run_seconds`` (NaN when nothing ran).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> [f.name for f in dataclasses.fields(SweepReport)][:4]
+    ['out', 'table', 'table_format', 'rows']
     """
 
     out: Path
@@ -138,6 +144,7 @@ def run_sweep(
     Parameters
     ----------
     sweep : Sweep
+        What to run (:func:`leadfollow.build_sweep`).
     out : path
         Output directory (created).
     workers : int, optional
@@ -154,6 +161,11 @@ def run_sweep(
     parquet : bool, optional
         Force Parquet (True) or CSV (False); default Parquet when pyarrow imports.
 
+    Returns
+    -------
+    SweepReport
+        Counts, timings and the table's path; the rows themselves are in ``report.table``.
+
     Raises
     ------
     ScenarioError
@@ -161,6 +173,17 @@ def run_sweep(
         scheduler unreachable: all before any run.
     SimulationError
         A local worker process died (the journal keeps what finished; rerun to resume).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> from leadfollow.sim.sweep.grid import build_sweep
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                               "planner.iterations": 1500})
+    >>> rep = run_sweep(build_sweep(sc, ["control.k=1,1.5"]), tempfile.mkdtemp(), workers=1)
+    >>> rep.n_runs, rep.ran, rep.failed, rep.n_plans_made, rep.table.name[:5]
+    (2, 2, 0, 1, 'runs.')
     """
     wall0 = time.perf_counter()
     say = log or (lambda _msg: None)

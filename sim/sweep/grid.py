@@ -86,6 +86,13 @@ class Sweep:
     runs : tuple of RunSpec
     plan_keys : dict
         Plan key -> the overrides of one run with that key (what is planned).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> sw = build_sweep(load_scenario("paper"), ["control.k=1,1.5"], seeds=2)
+    >>> sw.n_runs, sw.seeds, sw.plan, sw.runs[1].overrides(sw)
+    (4, (0, 1), 'shared', {'control.k': 1.0, 'followers.seed': 1})
     """
 
     base: Scenario
@@ -189,18 +196,36 @@ def build_sweep(
     Parameters
     ----------
     base : Scenario
+        The scenario every run starts from.
     sets : sequence of str or Axis
-        ``"key=values"`` specs (see :func:`parse_values`) or ready axes.
+        ``"key=values"`` specs (see :func:`~leadfollow.sim.sweep.values.parse_values`) or ready
+        axes.
     seeds : int, optional
         Run seeds ``0 .. seeds-1`` (``followers.seed``); default: the scenario's seed only.
     plan : {"shared", "per-seed"}
         ``"per-seed"`` also sets ``planner.seed`` to the seed.
+
+    Returns
+    -------
+    Sweep
+        The cartesian product of the axes' values times the seeds, each combination validated.
 
     Raises
     ------
     ScenarioError
         Any bad spec, a repeated key, or the first combination the scenario rejects (its
         message names the combination).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> sw = build_sweep(load_scenario("paper"), ["control.k=0.5:2:4", "followers.count=4,8"])
+    >>> [ax.values for ax in sw.axes], sw.n_runs
+    ([(0.5, 1.0, 1.5, 2.0), (4, 8)], 8)
+    >>> build_sweep(load_scenario("paper"), ["control.q=1,2"])
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: control.q: got 1; expected a known key of [control] ...
     """
     if plan not in ("shared", "per-seed"):
         raise ScenarioError("--plan", plan, "'shared' or 'per-seed'")

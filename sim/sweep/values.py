@@ -88,6 +88,11 @@ def parse_values(key: str, text: str, current: Any = None) -> tuple[Any, ...]:
         integral value are accepted and converted, others rejected), a ``float`` turns integer
         items into floats.
 
+    Returns
+    -------
+    tuple
+        The values, in the given order (a range: ``count`` values from ``start`` to ``stop``).
+
     Raises
     ------
     ScenarioError
@@ -97,7 +102,7 @@ def parse_values(key: str, text: str, current: Any = None) -> tuple[Any, ...]:
     --------
     >>> parse_values("control.k", "0.1:1.0:10")[:3]
     (0.1, 0.2, 0.3)
-    >>> parse_values("leadfollow.sim.integrator", "rk4,euler")
+    >>> parse_values("sim.integrator", "rk4,euler")
     ('rk4', 'euler')
     """
     spec = f"{key}={text}"
