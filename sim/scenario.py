@@ -690,7 +690,7 @@ def builtin_names() -> tuple[str, ...]:
     Examples
     --------
     >>> builtin_names()
-    ('maze', 'paper')
+    ('maze', 'paper', 'swarm')
     """
     files = resources.files("leadfollow.sim").joinpath("scenarios").iterdir()
     return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))

@@ -4,8 +4,9 @@ in a real headless Chromium (Playwright driving Debian's ``chromium``).
 The browser tests open the replay of a 12 s paper run, check that it loads with no console
 error and no network request, move the slider to t = 10 s, and compare the positions the page
 drew (read back through ``window.replay`` and its canvas transform, and by the pixel colour
-under the leader) with ``results.npz``. They skip with one line when no browser is installed
-(``apt-get install chromium``; ``make test`` installs it when run as root).
+under the leader) with the run read back by ``load_results`` (``positions.npy``). They skip
+with one line when no browser is installed (``apt-get install chromium``; ``make test``
+installs it when run as root).
 
 ``LEADFOLLOW_UPDATE_SCREENSHOT=1`` also copies the screenshot to ``docs/_static/replay.png``.
 """
@@ -246,6 +247,12 @@ def test_replay_in_browser_matches_results(browser, run_dir, tmp_path):
     )
     page.mouse.click(*at)
     assert "follower 2" in page.inner_text("#agent")
+
+    # the summary panel: the run's arrival beside the scenario's reference, the gain guard
+    summary = page.inner_text("#summary")
+    ref = run.summary["reference"]
+    assert f"arrival ({ref['label']})\t{ref['arrival_time']:.2f} s" in summary
+    assert f"{run.summary['worst_gain_ratio']:.3f} at t = " in summary
 
     # play / pause: time moves on
     page.click("#play")
