@@ -252,7 +252,7 @@ def test_replay_in_browser_matches_results(browser, run_dir, tmp_path):
     summary = page.inner_text("#summary")
     ref = run.summary["reference"]
     assert f"arrival ({ref['label']})\t{ref['arrival_time']:.2f} s" in summary
-    assert f"{run.summary['worst_gain_ratio']:.3f} at t = " in summary
+    assert f"{run.summary['worst_gain_ratio']:.3f} (t = " in summary
 
     # play / pause: time moves on
     page.click("#play")
