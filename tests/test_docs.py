@@ -94,6 +94,10 @@ def test_method_page_links_the_equations_to_functions(site):
     html, _ = site
     text = (html / "method.html").read_text("utf-8")
     for target in (
+        "leadfollow.consensus.protocol.consensus_input",
+        "leadfollow.consensus.protocol.follower_law",
+        "leadfollow.consensus.protocol.leader_law",
+        "leadfollow.consensus.protocol.closed_loop",
         "leadfollow.consensus.laws.consensus_error",
         "leadfollow.consensus.laws.pairwise_repulsion",
         "leadfollow.consensus.laws.obstacle_repulsion",
@@ -102,6 +106,26 @@ def test_method_page_links_the_equations_to_functions(site):
     ):
         assert 'href="api/' in text and f"#{target}" in text, target
     assert "k^{*} = \\frac{\\mathrm{GM}}{\\lambda_{\\max}(H)}" in text  # the bound, as math
+
+
+def _readme_equation_functions() -> set[str]:
+    """The ``module.function`` names of the README's equation table (in leadfollow.consensus)."""
+    readme = (DOCS.parent / "README.md").read_text("utf-8")
+    table = readme.split("| paper | what | function |", 1)[1].split("\n\n", 1)[0]
+    names = set()
+    for row in table.splitlines():
+        cells = row.split("|")
+        if len(cells) > 3:
+            names |= set(re.findall(r"`([a-z_]+\.[a-z_]+)`", cells[3]))
+    return names
+
+
+def test_method_page_and_readme_tables_agree(site):
+    names = _readme_equation_functions()
+    assert {"protocol.closed_loop", "gain.k_star", "laws.pairwise_repulsion"} <= names
+    text = (site[0] / "method.html").read_text("utf-8")
+    for name in sorted(names):
+        assert f"#leadfollow.consensus.{name}" in text, name
 
 
 def test_scenario_page_is_the_checked_reference(site):
