@@ -97,6 +97,9 @@ class NpyStream:
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.path, 0o666 & ~umask)  # mkstemp creates 0600; give the usual mode
         if self.written != self.rows:
             raise ValueError(f"{self.path.name}: {self.written} rows written of {self.rows}")
 

@@ -3,6 +3,7 @@ interrupted run leaves nothing half-written."""
 
 from __future__ import annotations
 
+import os
 from types import SimpleNamespace
 
 import numpy as np
@@ -84,6 +85,9 @@ def test_simulate_streams_and_the_cli_loads_back(paper, tmp_path, capsys):
     assert run.positions.shape == (101, 5, 2)
     assert run.arrays["controller_states"].shape[:3] == (101, 4, 2)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (out / "positions.npy").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_failed_run_leaves_no_temporaries(paper, tmp_path):
