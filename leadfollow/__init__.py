@@ -24,23 +24,66 @@ Examples
 
 from __future__ import annotations
 
-import os
+import importlib
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from leadfollow.consensus.controller import Controller
-from leadfollow.consensus.gain import GainReport
-from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.planner.optimal import OptimalPath
-from leadfollow.sim.analysis import GainAnalysis, analyse_edges, analyse_scenario
-from leadfollow.sim.bench import BenchmarkResult, run_benchmark
-from leadfollow.sim.planning import plan_scenario
-from leadfollow.sim.results import RunData, load_results
-from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
-from leadfollow.sim.simulate import SimulationResult, Summary
-from leadfollow.sim.simulate import simulate as _simulate
-from leadfollow.sim.sweep import Sweep, SweepReport, build_sweep, run_sweep
+if TYPE_CHECKING:
+    import os
+
+    from leadfollow.consensus.controller import Controller
+    from leadfollow.consensus.gain import GainReport
+    from leadfollow.planner.ompl_backend import PlanResult
+    from leadfollow.planner.optimal import OptimalPath
+    from leadfollow.sim.analysis import GainAnalysis, analyse_edges
+    from leadfollow.sim.bench import BenchmarkResult, run_benchmark
+    from leadfollow.sim.results import RunData, load_results
+    from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
+    from leadfollow.sim.simulate import SimulationResult, Summary
+    from leadfollow.sim.sweep import Sweep, SweepReport, build_sweep, run_sweep
+
+    ScenarioLike = Scenario | str | os.PathLike[str]
+
+#: Public name -> the module defining it. Imported on first use (PEP 562), so that
+#: ``import leadfollow`` (and the ``leadfollow`` command, which must handle Ctrl-C from its first
+#: instant) does not pay for NumPy, OMPL and python-control up front.
+_LAZY = {
+    "Controller": "leadfollow.consensus.controller",
+    "GainReport": "leadfollow.consensus.gain",
+    "PlanResult": "leadfollow.planner.ompl_backend",
+    "OptimalPath": "leadfollow.planner.optimal",
+    "GainAnalysis": "leadfollow.sim.analysis",
+    "analyse_edges": "leadfollow.sim.analysis",
+    "BenchmarkResult": "leadfollow.sim.bench",
+    "run_benchmark": "leadfollow.sim.bench",
+    "RunData": "leadfollow.sim.results",
+    "load_results": "leadfollow.sim.results",
+    "Scenario": "leadfollow.sim.scenario",
+    "builtin_names": "leadfollow.sim.scenario",
+    "load_scenario": "leadfollow.sim.scenario",
+    "with_overrides": "leadfollow.sim.scenario",
+    "SimulationResult": "leadfollow.sim.simulate",
+    "Summary": "leadfollow.sim.simulate",
+    "Sweep": "leadfollow.sim.sweep",
+    "SweepReport": "leadfollow.sim.sweep",
+    "build_sweep": "leadfollow.sim.sweep",
+    "run_sweep": "leadfollow.sim.sweep",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'leadfollow' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 try:
     __version__ = version("leadfollow")
@@ -74,10 +117,10 @@ __all__ = [
     "with_overrides",
 ]
 
-ScenarioLike = Scenario | str | os.PathLike[str]
 
+def _scenario(scenario: Any) -> Scenario:
+    from leadfollow.sim.scenario import Scenario, load_scenario
 
-def _scenario(scenario: ScenarioLike) -> Scenario:
     return scenario if isinstance(scenario, Scenario) else load_scenario(Path(scenario))
 
 
@@ -103,6 +146,8 @@ def plan(scenario: ScenarioLike, **overrides: Any) -> PlanResult:
     >>> p.waypoints.shape[1], p.length > p.optimal_length
     (2, True)
     """
+    from leadfollow.sim.planning import plan_scenario
+
     return plan_scenario(_scenario(scenario), **overrides)
 
 
@@ -129,6 +174,8 @@ def analyse(
     >>> lf.analyse("paper", switching=False).report.gain_margin
     40.0
     """
+    from leadfollow.sim.analysis import analyse_scenario
+
     return analyse_scenario(_scenario(scenario), k, switching=switching)
 
 
@@ -153,4 +200,6 @@ def simulate(scenario: ScenarioLike, **kwargs: Any) -> SimulationResult:
     >>> lf.simulate(sc).summary.steps
     10
     """
-    return _simulate(_scenario(scenario), **kwargs)
+    from leadfollow.sim.simulate import simulate as run
+
+    return run(_scenario(scenario), **kwargs)

@@ -2,8 +2,13 @@
 
 Each subcommand lives in ``sim/commands/<name>.py`` and registers itself through
 ``register(subparsers)``. Errors are one line on stderr: exit 2 for bad input (a scenario field,
-an option, a file), 1 for a run that failed (no path found, an unstable integration), 130 when
-interrupted.
+an option, a file), 1 for a run that failed (no path found, an unstable integration, a write
+that failed), 130 when interrupted. With ``--json`` a failure also prints
+``{"error": {"kind", "field", "message"}}`` on stdout, so a script never reads an empty string.
+
+Ctrl-C at any time, including while the heavy libraries (NumPy, OMPL, python-control) are still
+being imported, prints ``interrupted`` and exits 130: this module imports nothing heavy at load
+time and :func:`main` installs the SIGINT handling before it imports the subcommands.
 
 Examples
 --------
@@ -16,27 +21,40 @@ paper ...
 from __future__ import annotations
 
 import argparse
-import gc
+import errno
+import json
+import os
+import re
+import signal
 import sys
 from collections.abc import Sequence
 
-from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.planner.errors import PlannerInputError, PlanningError
-from leadfollow.sim.errors import ScenarioError, SimulationError
+__all__ = ["MAX_ECHO", "build_parser", "error_line", "main"]
 
-__all__ = ["INPUT_ERRORS", "RUN_ERRORS", "build_parser", "main"]
+#: Longest echoed value in an error message (longer ones end in an ellipsis).
+MAX_ECHO = 80
 
-#: Exceptions that are a user's mistake: one line, exit 2.
-INPUT_ERRORS = (ScenarioError, PlannerInputError, ConsensusInputError)
-#: Exceptions that are a failed run: one line, exit 1.
-RUN_ERRORS = (PlanningError, SimulationError)
+#: Options whose values may start with ``-`` (negative coefficients): ``--num -1,1`` is read
+#: as ``--num=-1,1``.
+_SIGNED_LIST_OPTIONS = ("--num", "--den", "--weights")
+
+
+class _UsageError(Exception):
+    """A usage error from argparse, reported by :func:`main` (one line, exit 2)."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+        self.message = message
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (and exit 2), not a usage dump."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        if len(message) > 4 * MAX_ECHO:
+            message = message[: 4 * MAX_ECHO - 3] + "..."
+        raise _UsageError(self.prog, message)
 
 
 def _command_modules():
@@ -66,29 +84,157 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= MAX_ECHO else text[: MAX_ECHO - 3] + "..."
+
+
+def error_line(exc: BaseException) -> tuple[str | None, str]:
+    """``(field, message)`` of an error, its echoed value capped at :data:`MAX_ECHO` chars.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.errors import ScenarioError
+    >>> field, msg = error_line(ScenarioError("edges", "0-1," * 100, "pairs"))
+    >>> field, len(msg) < 120, msg.endswith("...; expected pairs")
+    ('edges', True, True)
+    """
+    field = getattr(exc, "field", None)
+    if field is not None and hasattr(exc, "expected"):
+        return str(field), f"{field}: got {_short(exc.value)}; expected {exc.expected}"
+    text = " ".join(str(exc).split())
+    if isinstance(exc, OSError) and exc.filename is not None:
+        field = str(exc.filename)
+        text = f"{exc.filename}: {exc.strerror or text}"
+    if len(text) > 4 * MAX_ECHO:
+        text = text[: 4 * MAX_ECHO - 3] + "..."
+    return (None if field is None else str(field)), text
+
+
+def _split_signed(argv: list[str]) -> list[str]:
+    out: list[str] = []
+    it = iter(range(len(argv)))
+    for i in it:
+        tok = argv[i]
+        if tok in _SIGNED_LIST_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            nxt = argv[i + 1]
+            if nxt[1:2].isdigit() or nxt[1:2] == ".":
+                out.append(f"{tok}={nxt}")
+                next(it, None)
+                continue
+        out.append(tok)
+    return out
+
+
+def _wants_json(argv: Sequence[str]) -> bool:
+    return "--json" in argv
+
+
+def _report(
+    command: str, kind: str, exc: BaseException | None, message: str, as_json: bool
+) -> None:
+    field = None
+    if exc is not None:
+        field, message = error_line(exc)
+    word = {"input": "error", "run": "failed", "interrupted": "interrupted"}[kind]
+    line = f"leadfollow {command}: {word}" + (f": {message}" if message else "")
+    if as_json:
+        obj = {"error": {"kind": kind, "field": field, "message": message or word}}
+        try:
+            sys.stdout.write(json.dumps(obj) + "\n")
+            sys.stdout.flush()
+        except (OSError, ValueError):
+            pass
+    try:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def _silence_stdout() -> None:
+    """After a failed write to stdout, let the interpreter's final flush go nowhere."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
+    raw = list(sys.argv[1:] if argv is None else argv)
+    as_json = _wants_json(raw)
+    command = next((a for a in raw if not a.startswith("-")), "")
+    if signal.getsignal(signal.SIGINT) is signal.SIG_DFL:  # pragma: no cover - embedded use
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return _main(_split_signed(raw), as_json)
+    except KeyboardInterrupt:
+        _report(command, "interrupted", None, "", as_json)
+        return 130
+
+
+def _main(argv: list[str], as_json: bool) -> int:
+    from leadfollow.consensus.errors import ConsensusInputError
+    from leadfollow.planner.errors import PlannerInputError, PlanningError
+    from leadfollow.sim.errors import ScenarioError, SimulationError
+
+    input_errors = (ScenarioError, PlannerInputError, ConsensusInputError)
+    run_errors = (PlanningError, SimulationError)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        if as_json:
+            m = re.match(r"argument ([^:]+):", exc.message)
+            field = m.group(1).split("/")[-1] if m else None
+            obj = {"error": {"kind": "input", "field": field, "message": exc.message}}
+            print(json.dumps(obj))
+        print(f"{exc.prog}: error: {exc.message} (see {exc.prog} --help)", file=sys.stderr)
+        return 2
+    command = args.command + (f" {args.action}" if getattr(args, "action", None) else "")
+    command += f" {args.kind}" if getattr(args, "kind", None) else ""
+    as_json = bool(getattr(args, "json", False))
     if args.verbose:
         from leadfollow.planner.ompl_backend import set_log_level
 
         set_log_level("info" if args.verbose == 1 else "debug")
+    status = 0
     try:
         status = int(args.func(args) or 0)
-    except INPUT_ERRORS as exc:
-        print(f"leadfollow {args.command}: error: {exc}", file=sys.stderr)
+        sys.stdout.flush()
+    except input_errors as exc:
+        _report(command, "input", exc, "", as_json)
         status = 2
-    except RUN_ERRORS as exc:
-        print(f"leadfollow {args.command}: failed: {exc}", file=sys.stderr)
+    except run_errors as exc:
+        _report(command, "run", exc, "", as_json)
         status = 1
     except KeyboardInterrupt:
-        print(f"leadfollow {args.command}: interrupted", file=sys.stderr)
+        _report(command, "interrupted", None, "", as_json)
         status = 130
     except BrokenPipeError:
+        _silence_stdout()
         status = 0
-    # Collect reference cycles that still hold OMPL objects before interpreter shutdown.
-    gc.collect()
+    except MemoryError:
+        _report(command, "run", None, "out of memory (see docs: sizes are checked up front)", False)
+        status = 1
+    except OSError as exc:
+        if exc.errno == errno.EPIPE:
+            _silence_stdout()
+            return 0
+        on_stdout = exc.filename is None and exc.errno in (errno.ENOSPC, errno.EIO, errno.EBADF)
+        if on_stdout:
+            _silence_stdout()
+            exc = OSError(exc.errno, exc.strerror, "<stdout>")
+        _report(command, "run", exc, "", as_json and not on_stdout)
+        status = 1
+    finally:
+        # Collect reference cycles that still hold OMPL objects before interpreter shutdown.
+        import gc
+
+        gc.collect()
     return status
 
 
