@@ -52,9 +52,12 @@ from leadfollow.sim.scenario import Scenario, initial_positions
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "MAX_MAGNITUDE",
     "GainAnalysis",
     "analyse_edges",
     "analyse_scenario",
+    "check_conditioning",
+    "check_magnitudes",
     "format_report",
     "parse_edges",
     "parse_numbers",
@@ -272,6 +275,70 @@ def _edges_of(A: NDArray[np.float64]) -> tuple[tuple[tuple[int, int], ...], tupl
     )
 
 
+#: Largest magnitude accepted for k, the edge weights and the coefficients of C(s) relative to
+#: the leading denominator coefficient: beyond it the closed-loop matrices and the switching
+#: SDP overflow or lose every digit (cvxpy "Problem data contains NaN or Inf").
+MAX_MAGNITUDE = 1e12
+
+
+def check_conditioning(
+    num: Sequence[float],
+    den: Sequence[float],
+    k: float | None = None,
+    *,
+    prefix: str = "controller.",
+    k_field: str = "k",
+) -> None:
+    """Refuse finite inputs whose arithmetic would not be: a C(s) whose coefficients, divided
+    by the leading denominator coefficient, exceed :data:`MAX_MAGNITUDE`, or a k with
+    ``k * max(1, |num| / |den[0]|)`` above it. The message names the input.
+
+    Examples
+    --------
+    >>> check_conditioning([1e308], [1e-308, 1, 1])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: controller.den: got [1e-308, 1.0, 1.0]; ...
+    >>> check_conditioning([1], [1, 1], k=1e308)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: k: got 1e+308; expected a gain with k ...
+    """
+    try:
+        lead = float(den[0])
+        nums = [abs(float(v)) for v in num]
+        dens = [abs(float(v)) for v in den]
+    except (TypeError, ValueError, IndexError):
+        return  # malformed: the controller's own validation reports it
+    if lead == 0 or not all(math.isfinite(v) for v in nums + dens):
+        return
+    for name, values, raw in (("den", dens, den), ("num", nums, num)):
+        with np.errstate(over="ignore"):
+            ratio = max(v / abs(lead) for v in values)
+        if not ratio <= MAX_MAGNITUDE:
+            raise ConsensusInputError(
+                f"{prefix}{name}",
+                [float(v) for v in raw],
+                f"coefficients at most {MAX_MAGNITUDE:g} times the leading one "
+                f"(|{name}[i] / den[0]| up to {ratio:.3g}: ill-conditioned)",
+            )
+    if k is not None and isinstance(k, int | float) and math.isfinite(k):
+        scale = max(1.0, max(nums) / abs(lead))
+        if abs(k) * scale > MAX_MAGNITUDE:
+            raise ConsensusInputError(
+                k_field,
+                k,
+                f"a gain with k * max(1, |num| / |den[0]|) at most {MAX_MAGNITUDE:g} "
+                f"(here {abs(k) * scale:.3g}; larger gains overflow the closed-loop analysis)",
+            )
+
+
+def check_magnitudes(scenario: Scenario) -> None:
+    """:func:`check_conditioning` for a scenario's C(s) and ``control.k``."""
+    c = scenario.control
+    check_conditioning(c.num, c.den, c.k, prefix="control.controller.", k_field="control.k")
+
+
 def _check_optional_k(k: Any) -> float | None:
     if k is None:
         return None
@@ -364,8 +431,14 @@ def analyse_scenario(
     >>> a.report.sni, a.report.n_followers, a.source
     (True, 4, 'scenario')
     """
-    ctrl = Controller.from_coefficients(scenario.control.num, scenario.control.den)
-    kk = _check_optional_k(scenario.control.k if k is None else k)
+    from leadfollow.sim.budget import check_gain_size
+
+    c = scenario.control
+    check_conditioning(c.num, c.den, prefix="control.controller.")
+    kk = _check_optional_k(c.k if k is None else k)
+    check_conditioning(c.num, c.den, kk, k_field="control.k" if k is None else "k")
+    ctrl = Controller.from_coefficients(c.num, c.den)
+    check_gain_size(scenario.followers.count, ctrl.A.shape[0], "followers.count")
     pts, A = scenario_graph(scenario)
     return _build(
         ctrl,
@@ -423,16 +496,25 @@ def analyse_edges(
     in \
 some edge (node 2 is in none; give the number of followers to include isolated ones)
     """
-    ctrl = Controller.from_coefficients(num, den)
+    from leadfollow.sim.budget import check_gain_size
+
     kk = _check_optional_k(k)
+    check_conditioning(num, den, kk)
+    ctrl = Controller.from_coefficients(num, den)
+    order = ctrl.A.shape[0]
     pairs = parse_edges(edges) if isinstance(edges, str) else tuple(tuple(e) for e in edges)
     if not pairs:
         raise ConsensusInputError("edges", edges, "at least one edge")
+    if weights is not None:
+        big = [w for w in weights if isinstance(w, int | float) and abs(w) > MAX_MAGNITUDE]
+        if big:
+            raise ConsensusInputError("weights", big[0], f"a weight at most {MAX_MAGNITUDE:g}")
     if n_followers is None:
         flat = [v for e in pairs for v in e if isinstance(v, int)]
         top = max(flat, default=0)
         if top < 1:
             raise ConsensusInputError("edges", edges, "at least one follower (nodes 1..N)")
+        check_gain_size(top, order, "edges")
         named = set(flat)
         missing = [v for v in range(top + 1) if v not in named]
         if missing:
@@ -447,6 +529,12 @@ some edge (node 2 is in none; give the number of followers to include isolated o
     else:
         if isinstance(n_followers, bool) or not isinstance(n_followers, int) or n_followers < 1:
             raise ConsensusInputError("followers", n_followers, "an integer >= 1")
+        check_gain_size(n_followers, order, "followers")
+        too_big = [v for e in pairs for v in e if isinstance(v, int) and v > n_followers]
+        if too_big:
+            raise ConsensusInputError(
+                "edges", max(too_big), f"node indices 0..{n_followers} (--followers)"
+            )
         n_nodes = n_followers + 1
     A = adjacency_from_edges(n_nodes, pairs, weights)
     return _build(ctrl, A, kk, switching=switching, source="edges")

@@ -12,9 +12,11 @@ Examples
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
+import re
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -25,9 +27,14 @@ import numpy as np
 from leadfollow.sim.errors import ScenarioError
 
 __all__ = [
+    "FIGURE_FORMATS",
     "atomic_path",
+    "check_output_file",
+    "clean_stale_temporaries",
     "ensure_output_dir",
     "jsonable",
+    "replace_run_files",
+    "safe_label",
     "save_figure",
     "save_npz",
     "write_json",
@@ -118,3 +125,110 @@ def ensure_output_dir(path: str | os.PathLike[str], field: str = "--out") -> Pat
     except OSError as exc:
         raise ScenarioError(field, str(path), f"a writable directory ({exc.strerror})") from None
     return out
+
+
+#: Extensions :func:`save_figure` writes (Matplotlib's Agg, PDF, PS, SVG and PGF backends).
+FIGURE_FORMATS = (
+    ".png",
+    ".jpg",
+    ".jpeg",
+    ".tif",
+    ".tiff",
+    ".webp",
+    ".pdf",
+    ".ps",
+    ".eps",
+    ".svg",
+    ".svgz",
+    ".pgf",
+    ".raw",
+    ".rgba",
+)
+
+
+def check_output_file(
+    path: str | os.PathLike[str], field: str, suffixes: tuple[str, ...] | None = None
+) -> Path:
+    """Check, before any work, that ``path`` can be written as a file; create its folder.
+
+    Raises a one-line :class:`ScenarioError` naming ``field`` when ``path`` is a directory,
+    its extension is not one of ``suffixes`` (case-insensitive; None: any), or its folder
+    cannot be created or written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> check_output_file(d / "f.png", "--out", FIGURE_FORMATS).name
+    'f.png'
+    >>> check_output_file(d / "f.xyz", "--out", FIGURE_FORMATS)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: --out: got '...f.xyz'; expected a file ending in .png, ...
+    >>> check_output_file(d, "--out")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: --out: got '...'; expected a file path (this is a ...)
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise ScenarioError(field, str(path), "a file path (this is a directory)")
+    if suffixes is not None and target.suffix.lower() not in suffixes:
+        raise ScenarioError(field, str(path), "a file ending in " + ", ".join(suffixes))
+    ensure_output_dir(target.parent, field)
+    return target
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
+
+
+def safe_label(name: str) -> str:
+    """A scenario name made safe as one path component (a label, never a path).
+
+    Examples
+    --------
+    >>> safe_label("../../escape_dir"), safe_label("paper"), safe_label("..")
+    ('escape_dir', 'paper', 'scenario')
+    >>> safe_label("my run / 2")
+    'my_run_2'
+    """
+    label = _UNSAFE.sub("_", name).strip("._ ")
+    return label or "scenario"
+
+
+def clean_stale_temporaries(out: str | os.PathLike[str], names: tuple[str, ...]) -> list[Path]:
+    """Remove the temporary siblings :func:`atomic_path` left for ``names`` (a killed run)."""
+    removed = []
+    folder = Path(out)
+    for name in names:
+        for tmp in folder.glob(f".{glob.escape(name)}.*"):
+            if tmp.is_file():
+                tmp.unlink(missing_ok=True)
+                removed.append(tmp)
+    return removed
+
+
+def replace_run_files(
+    out: str | os.PathLike[str], known: tuple[str, ...], keep: tuple[str, ...]
+) -> list[Path]:
+    """Make ``out`` hold one run: delete the ``known`` output files not in ``keep`` (a previous
+    run's), and every temporary file a killed run left for ``known``. Returns what was removed.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> for n in ("a.png", "b.json", ".a.png.x1.png", "mine.txt"):
+    ...     _ = (d / n).write_text("x")
+    >>> sorted(p.name for p in replace_run_files(d, ("a.png", "b.json"), keep=("b.json",)))
+    ['.a.png.x1.png', 'a.png']
+    >>> sorted(p.name for p in d.iterdir())
+    ['b.json', 'mine.txt']
+    """
+    folder = Path(out)
+    removed = clean_stale_temporaries(folder, known)
+    for name in known:
+        if name not in keep and (folder / name).is_file():
+            (folder / name).unlink()
+            removed.append(folder / name)
+    return removed

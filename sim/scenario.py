@@ -39,8 +39,9 @@ import numpy as np
 from leadfollow.planner.errors import PlannerInputError
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_names
+from leadfollow.sim.budget import MAX_FOLLOWERS, MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.errors import ScenarioError
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "SCHEMA",
@@ -57,6 +58,7 @@ __all__ = [
     "load_scenario",
     "load_scenario_text",
     "scenario_from_dict",
+    "spawn_capacity",
     "with_overrides",
 ]
 
@@ -316,9 +318,11 @@ def _number(
     return v
 
 
-def _integer(field: str, value: object, *, lo: int) -> int:
+def _integer(field: str, value: object, *, lo: int, hi: int | None = None, cap: str = "") -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:
         _fail(field, value, f"an integer >= {lo}")
+    if hi is not None and value > hi:  # type: ignore[operator]
+        _fail(field, value, f"an integer in [{lo}, {hi}] (the documented cap {cap})")
     return int(value)  # type: ignore[arg-type]
 
 
@@ -381,7 +385,11 @@ def _check_keys(section: str, table: Mapping[str, Any]) -> dict[str, Any]:
     for key in table:
         if key not in spec and not (section == "" and key in SCHEMA):
             known = ", ".join(sorted(spec))
-            _fail(f"{where}{key}", table[key], f"a known key ({known})")
+            if section == "":
+                sections = ", ".join(f"[{s}]" for s in SCHEMA if s)
+                what = "section" if isinstance(table[key], Mapping) else "key or section"
+                _fail(key, table[key], f"a known {what} (top-level keys {known}; {sections})")
+            _fail(f"{where}{key}", table[key], f"a known key of [{section}] ({known})")
     out: dict[str, Any] = {}
     for key, (default, _) in spec.items():
         if key in table:
@@ -399,6 +407,44 @@ def _point_check(ws: Workspace, field: str, p: tuple[float, ...]) -> None:
     if ws.n_obstacles and ws.clearance(p)[0] <= 0:
         i = int(np.argmin(ws.surface_distance(p)[0]))
         _fail(field, list(p), f"a point outside every obstacle (it is inside obstacle {i})")
+
+
+def _check_positions(
+    positions: tuple[tuple[float, ...], ...],
+    leader: tuple[float, ...],
+    min_separation: float | None,
+    collision: float,
+) -> None:
+    """Explicit followers: apart from each other and from the leader's start."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(positions, dtype=float)
+    need = max(collision, min_separation or 0.0)
+    what = (
+        f"followers.min_separation = {need:g}"
+        if min_separation is not None and min_separation >= collision
+        else f"sim.collision_distance = {need:g}"
+    )
+    gap = np.linalg.norm(pts - np.asarray(leader), axis=1)
+    if gap.min() < need or gap.min() == 0:
+        i = int(np.argmin(gap))
+        _fail(
+            f"followers.positions[{i}]",
+            list(positions[i]),
+            f"a point at least {what} from leader.start {list(leader)} (it is {gap[i]:.3g} away)",
+        )
+    if len(pts) < 2:
+        return
+    dist, idx = cKDTree(pts).query(pts, k=2)
+    i = int(np.argmin(dist[:, 1]))
+    if dist[i, 1] < need or dist[i, 1] == 0:
+        j = int(idx[i, 1])
+        a, b = sorted((i, j))
+        _fail(
+            f"followers.positions[{b}]",
+            list(positions[b]),
+            f"a point at least {what} from followers.positions[{a}] (it is {dist[i, 1]:.3g} away)",
+        )
 
 
 # --------------------------------------------------------------------------- loading
@@ -453,6 +499,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     goal = _vector("leader.goal", le["goal"], dim)
     _point_check(ws, "leader.start", start)
     _point_check(ws, "leader.goal", goal)
+    if math.dist(start, goal) == 0:
+        _fail("leader.goal", list(goal), "a goal different from leader.start (nothing to plan)")
     leader = LeaderSpec(
         start=start,
         goal=goal,
@@ -468,8 +516,10 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     planner = PlannerSpec(
         algorithm=algorithm,
         range=_number("planner.range", p["range"], lo=0.0, lo_open=True),
-        iterations=_integer("planner.iterations", p["iterations"], lo=0),
-        time_limit=_number("planner.time_limit", p["time_limit"], lo=0.0),
+        iterations=_integer(
+            "planner.iterations", p["iterations"], lo=0, hi=MAX_ITERATIONS, cap="MAX_ITERATIONS"
+        ),
+        time_limit=_number("planner.time_limit", p["time_limit"], lo=0.0, hi=MAX_TIME_LIMIT),
         seed=_integer("planner.seed", p["seed"], lo=0),
         goal_tolerance=_number("planner.goal_tolerance", p["goal_tolerance"], lo=0.0, lo_open=True),
         simplify=_boolean("planner.simplify", p["simplify"]),
@@ -481,7 +531,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         _fail("planner.iterations", 0, "a positive iteration budget, or a planner.time_limit > 0")
 
     fo = sections["followers"]
-    count = _integer("followers.count", fo["count"], lo=1)
+    count = _integer("followers.count", fo["count"], lo=1, hi=MAX_FOLLOWERS, cap="MAX_FOLLOWERS")
     spawn_box = positions = None
     if (fo["spawn_box"] is None) == (fo["positions"] is None):
         _fail(
@@ -553,6 +603,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     )
     if simspec.dt > simspec.duration:
         _fail("sim.dt", simspec.dt, f"a step no longer than sim.duration ({simspec.duration:g})")
+    if positions is not None:
+        _check_positions(positions, start, followers.min_separation, simspec.collision_distance)
 
     name = top["name"]
     if not isinstance(name, str) or not name:
@@ -608,7 +660,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         Missing file, malformed TOML, or any invalid field.
     """
     key = str(name_or_path)
-    if key in builtin_names() and not Path(key).exists():
+    if key in builtin_names() and not Path(key).is_file():
         return load_scenario_text(builtin_text(key), source=key)
     path = Path(key)
     if not path.is_file():
@@ -689,12 +741,22 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     lo, hi = (np.asarray(v, dtype=float) for v in fol.spawn_box)
     rng = np.random.default_rng(fol.seed)
     ws = scenario.workspace
-    chosen = np.empty((0, scenario.dim))
     min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
+    room = spawn_capacity(lo, hi, min_sep)
+    if fol.count > room:
+        _fail(
+            "followers.count",
+            fol.count,
+            f"at most about {room:.0f} followers in followers.spawn_box "
+            f"{[lo.tolist(), hi.tolist()]} at least {min_sep:g} apart (random packing "
+            "limit; enlarge the box or lower followers.min_separation)",
+        )
+    chosen = np.empty((fol.count, scenario.dim))
+    m = 0
     sep2 = min_sep**2
     attempts = 0
     batch = max(64, 4 * fol.count)
-    while len(chosen) < fol.count:
+    while m < fol.count:
         attempts += batch
         if attempts > 200 * fol.count + 10_000:
             _fail(
@@ -706,11 +768,39 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
         cand = rng.uniform(lo, hi, size=(batch, scenario.dim))
         cand = cand[ws.clearance(cand) > 0] if ws.n_obstacles else cand
         for q in cand:  # sequential rejection keeps the draw order-stable; spawn only
-            if len(chosen) == fol.count:
+            if m == fol.count:
                 break
-            if len(chosen) == 0 or np.min(np.sum((chosen - q) ** 2, axis=1)) >= sep2:
-                chosen = np.vstack([chosen, q])
+            if m == 0 or np.min(np.sum((chosen[:m] - q) ** 2, axis=1)) >= sep2:
+                chosen[m] = q
+                m += 1
     return chosen
+
+
+#: Random sequential packing ("jamming") densities: no rejection sampler places more disks
+#: (2-D) or balls (3-D) of diameter s than this fraction of the region's volume.
+_JAMMING = {2: 0.547, 3: 0.385}
+
+
+def spawn_capacity(lo: ArrayLike, hi: ArrayLike, min_separation: float) -> float:
+    """Followers a spawn box can hold at ``min_separation`` by random sequential packing
+    (an estimate from its volume, no sampling; ``inf`` when the separation is 0).
+
+    Balls of diameter ``min_separation`` around the followers are disjoint and lie in the box
+    grown by half that; random packing fills at most ~55 % (2-D) / ~38 % (3-D) of it.
+
+    Examples
+    --------
+    >>> round(spawn_capacity([0, 0], [8, 8], 1.0))
+    56
+    """
+    lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    if min_separation <= 0:
+        return math.inf
+    d = len(lo_a)
+    r = min_separation / 2
+    volume = float(np.prod(hi_a - lo_a + 2 * r))
+    ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1) * r**d
+    return _JAMMING.get(d, 0.3) * volume / ball
 
 
 # --------------------------------------------------------------------------- writing

@@ -41,9 +41,10 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import GainReport
 from leadfollow.consensus.neighbors import graph_stats, refresh_candidates
 from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.sim.analysis import analyse_scenario
+from leadfollow.sim.analysis import analyse_scenario, check_magnitudes
+from leadfollow.sim.budget import check_run
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
-from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import Scenario, initial_positions
@@ -286,6 +287,17 @@ def _clearance(x: NDArray[np.float64], scenario: Scenario) -> float:
     return float(ws.clearance(x).min()) if ws.n_obstacles else math.inf
 
 
+def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
+    """The integrator's failure, blamed on the gain when k is outside the bound (not the dt)."""
+    head = message.split(";")[0]
+    why = (
+        "C(s) is not SNI"
+        if not gain.sni
+        else f"k = {gain.k:g} is outside the gain bound 0 < k < {gain.bound:.4g} (GM/(N+1))"
+    )
+    return f"{head}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -323,9 +335,11 @@ def simulate(
     SimulationError
         The state became non-finite or exploded.
     """
-    if record_every < 1:
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ScenarioError("record_every", record_every, "an integer >= 1")
     wall0 = time.perf_counter()
+    check_run(scenario, record_every)  # sizes first: nothing below allocates beyond this
+    check_magnitudes(scenario)
     gain = check_gain(scenario)
     if not gain.ok:
         why = (
@@ -397,7 +411,12 @@ def simulate(
 
         new = step_fn(f, t, state, dt)
         t = step * dt
-        check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
+        try:
+            check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
+        except SimulationError as exc:
+            if gain.ok:
+                raise
+            raise SimulationError(_unstable_gain_failure(str(exc), gain)) from None
         state = new
         cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
         target = advance_waypoint(state.x0, waypoints, target, tol)

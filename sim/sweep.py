@@ -73,6 +73,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from leadfollow.sim.budget import MAX_SWEEP_RUNS, check_sweep_size
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.outputs import atomic_path, ensure_output_dir, jsonable, write_json
 from leadfollow.sim.scenario import Scenario, scenario_from_dict, with_overrides
@@ -336,6 +337,8 @@ def parse_values(key: str, text: str, current: Any = None) -> tuple[Any, ...]:
             raise _bad_set(spec, expected) from None
         if not (math.isfinite(start) and math.isfinite(stop)) or count < 1:
             raise _bad_set(spec, expected)
+        if count > MAX_SWEEP_RUNS:
+            raise _bad_set(spec, f"a count of at most {MAX_SWEEP_RUNS} (MAX_SWEEP_RUNS)")
         raw: list[Any] = [_round(v) for v in np.linspace(start, stop, count)]
     else:
         raw = [_toml_item(item) for item in _split_items(text)]
@@ -394,11 +397,20 @@ def _plan_key(scenario: Scenario) -> str:
 
 
 def _validate(scenario: Scenario, where: str) -> None:
-    """What simulate() would reject before running: the time step and the planning problem."""
+    """What simulate() would reject before running: sizes, magnitudes, the time step and the
+    planning problem."""
+    from leadfollow.sim.analysis import check_magnitudes
+    from leadfollow.sim.budget import check_run
     from leadfollow.sim.integrator import check_dt
     from leadfollow.sim.planning import planning_problem
     from leadfollow.sim.simulate import make_params
 
+    try:
+        check_run(scenario, record_every=10**9)  # the stride _run_task uses
+        check_magnitudes(scenario)
+    except ValueError as exc:
+        field, value, expected = exc.field, exc.value, exc.expected  # type: ignore[attr-defined]
+        raise ScenarioError(field, value, f"{expected} (at {where})") from None
     try:
         check_dt(
             scenario.sim.dt,
@@ -450,6 +462,7 @@ def build_sweep(
             raise ScenarioError("--set", k, "each key at most once")
     if plan == "per-seed" and "planner.seed" in keys:
         raise ScenarioError("--set", "planner.seed", "no planner.seed axis with --plan per-seed")
+    check_sweep_size(math.prod(len(a.values) for a in axes), seeds or 1)
     seeded = seeds is not None
     seed_list = tuple(range(seeds)) if seeds is not None else (base.followers.seed,)
 

@@ -33,6 +33,7 @@ from leadfollow.sim.commands.common import (
     print_json,
 )
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.outputs import safe_label
 
 __all__ = ["bench_summary", "register"]
 
@@ -90,7 +91,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=nonneg_int, default=1, metavar="S", help="base seed")
     p.add_argument(
-        "--out", metavar="DIR", help="output directory (default: out/bench/<scenario name>)"
+        "--out",
+        metavar="DIR",
+        help="output directory (default: out/bench/<scenario name>, made a safe file name)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)
@@ -184,7 +187,7 @@ def _print_table(result: BenchmarkResult) -> None:
 def _run(args: argparse.Namespace) -> int:
     sc = load_from_args(args)
     planners = parse_planners(args.planners) if args.planners is not None else None
-    out = args.out if args.out is not None else f"out/bench/{sc.name}"
+    out = args.out if args.out is not None else f"out/bench/{safe_label(sc.name)}"
     show = not args.json and sys.stdout.isatty()
     result = run_benchmark(
         sc,

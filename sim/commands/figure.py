@@ -15,7 +15,7 @@ from leadfollow.sim.commands.common import (
     positive_int,
 )
 from leadfollow.sim.commands.gain import register_figure as _register_gain
-from leadfollow.sim.outputs import save_figure
+from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figure
 
 __all__ = ["KINDS", "register"]
 
@@ -39,6 +39,7 @@ def _register_paths(kinds: argparse._SubParsersAction) -> None:
 def _paths(args: argparse.Namespace) -> int:
     from leadfollow.sim.figures.paths import paths_figure
 
+    check_output_file(args.out, "--out", FIGURE_FORMATS)
     sc = load_from_args(args)
     out = paths_figure(sc, budgets=args.iterations, seed=args.seed)
     save_figure(out.figure, args.out, dpi=110)

@@ -20,7 +20,7 @@ from leadfollow.sim.commands.common import (
     print_json,
 )
 from leadfollow.sim.errors import ScenarioError
-from leadfollow.sim.outputs import save_figure
+from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figure
 
 if TYPE_CHECKING:
     from leadfollow.sim.analysis import GainAnalysis
@@ -139,6 +139,7 @@ def register_figure(kinds: argparse._SubParsersAction) -> None:
 def _figure(args: argparse.Namespace) -> int:
     from leadfollow.sim.figures.gain import gain_figure
 
+    check_output_file(args.out, "--out", FIGURE_FORMATS)
     analysis = analysis_from_args(args)
     save_figure(gain_figure(analysis), args.out, dpi=110)
     r = analysis.report

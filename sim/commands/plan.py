@@ -12,7 +12,7 @@ from leadfollow.sim.commands.common import (
     nonneg_int,
     print_json,
 )
-from leadfollow.sim.outputs import save_figure, write_json
+from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figure, write_json
 from leadfollow.sim.planning import plan_scenario
 
 __all__ = ["plan_summary", "register"]
@@ -44,8 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="shortcut and smooth with OMPL's PathSimplifier",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
-    p.add_argument("--plot", metavar="FILE.png", help="draw the path over the obstacles")
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON to FILE.json")
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="draw the path over the obstacles (.png, .pdf, .svg, ...)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -76,6 +80,10 @@ def plan_summary(result, scenario) -> dict:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.out:
+        check_output_file(args.out, "--out", (".json",))
+    if args.plot:
+        check_output_file(args.plot, "--plot", FIGURE_FORMATS)
     sc = load_from_args(args)
     if args.planner is not None:
         planner_info(args.planner)  # one line listing the known names if unknown

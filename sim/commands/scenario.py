@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from leadfollow.sim.commands.common import add_scenario_argument, load_from_args
 from leadfollow.sim.scenario import (
@@ -44,7 +45,7 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    if args.scenario in builtin_names():
+    if args.scenario in builtin_names() and not Path(args.scenario).is_file():
         print(builtin_text(args.scenario), end="")
     else:
         print(dumps_toml(load_from_args(args).to_dict()), end="")

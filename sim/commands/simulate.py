@@ -15,11 +15,34 @@ from leadfollow.sim.commands.common import (
     positive_int,
     print_json,
 )
-from leadfollow.sim.outputs import ensure_output_dir, save_figure, save_npz, write_json, write_text
+from leadfollow.sim.outputs import (
+    clean_stale_temporaries,
+    ensure_output_dir,
+    replace_run_files,
+    safe_label,
+    save_figure,
+    save_npz,
+    write_json,
+    write_text,
+)
 from leadfollow.sim.scenario import dumps_toml, with_overrides
 from leadfollow.sim.simulate import simulate, tty_progress
 
-__all__ = ["register", "write_outputs"]
+__all__ = ["RUN_FILES", "register", "write_outputs"]
+
+#: Every file a run may write into --out. A new run into the same folder removes the ones it
+#: does not write (a previous run's figures never sit next to this run's results) and any
+#: temporary file a killed run left behind; other files in the folder are not touched.
+RUN_FILES = (
+    "results.npz",
+    "summary.json",
+    "scenario.toml",
+    "snapshots.png",
+    "tracking_error.png",
+    "graph.png",
+    "animation.gif",
+    "animation.mp4",
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,10 +52,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run the leader-follower simulation and write its data and figures",
         description="Plan the leader's path, check the gain against Theorem 1's bound, integrate "
         "the followers over the switching rho-graph, and write results.npz, summary.json and "
-        "the figures (snapshots, tracking error, graph) to --out.",
+        "the figures (snapshots, tracking error, graph) to --out. The folder holds one run: "
+        "rerunning into it replaces the previous run's files (those this run does not write, "
+        "e.g. figures after --no-figures, are deleted, as are temporary files of a killed "
+        "run); other files are left alone.",
     )
     add_scenario_argument(p)
-    p.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output directory, replacing the previous run's files in it (default: "
+        "out/<scenario name>, made a safe file name)",
+    )
     p.add_argument("--followers", type=positive_int, metavar="N", help="number of followers")
     p.add_argument("--seed", type=nonneg_int, metavar="S", help="seed of the followers' spawn")
     p.add_argument("--duration", type=positive_float, metavar="T", help="simulated seconds")
@@ -61,7 +92,13 @@ def write_outputs(
     scenario, result, out: Path, *, figures: bool = True, animate: bool = False
 ) -> list[Path]:
     """Write every output of a run into ``out`` (each file atomically); return the paths."""
-    written = []
+    written: list[Path] = []
+    names = ["results.npz", "summary.json", "scenario.toml"]
+    if figures:
+        names += ["snapshots.png", "tracking_error.png", "graph.png"]
+    if animate:
+        names += ["animation.gif", "animation.mp4"]
+    replace_run_files(out, RUN_FILES, keep=tuple(names))
     save_npz(out / "results.npz", **result.arrays())
     written.append(out / "results.npz")
     write_json(out / "summary.json", result.summary.to_dict())
@@ -96,7 +133,8 @@ def _run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
         sc = with_overrides(sc, overrides)
-    out = ensure_output_dir(args.out or Path("out") / sc.name)
+    out = ensure_output_dir(args.out or Path("out") / safe_label(sc.name))
+    clean_stale_temporaries(out, RUN_FILES)
     progress = None if args.json else tty_progress(f"simulate {sc.name}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
