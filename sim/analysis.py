@@ -530,11 +530,6 @@ some edge (node 2 is in none; give the number of followers to include isolated o
         if isinstance(n_followers, bool) or not isinstance(n_followers, int) or n_followers < 1:
             raise ConsensusInputError("followers", n_followers, "an integer >= 1")
         check_gain_size(n_followers, order, "followers")
-        too_big = [v for e in pairs for v in e if isinstance(v, int) and v > n_followers]
-        if too_big:
-            raise ConsensusInputError(
-                "edges", max(too_big), f"node indices 0..{n_followers} (--followers)"
-            )
         n_nodes = n_followers + 1
     A = adjacency_from_edges(n_nodes, pairs, weights)
     return _build(ctrl, A, kk, switching=switching, source="edges")

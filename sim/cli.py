@@ -193,9 +193,8 @@ def _main(argv: list[str], as_json: bool) -> int:
             obj = {"error": {"kind": "input", "field": field, "message": exc.message}}
             print(json.dumps(obj))
         print(f"{exc.prog}: error: {exc.message} (see {exc.prog} --help)", file=sys.stderr)
-        return 2
-    command = args.command + (f" {args.action}" if getattr(args, "action", None) else "")
-    command += f" {args.kind}" if getattr(args, "kind", None) else ""
+        raise SystemExit(2) from None  # as argparse does
+    command = args.command
     as_json = bool(getattr(args, "json", False))
     if args.verbose:
         from leadfollow.planner.ompl_backend import set_log_level

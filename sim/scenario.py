@@ -387,8 +387,7 @@ def _check_keys(section: str, table: Mapping[str, Any]) -> dict[str, Any]:
             known = ", ".join(sorted(spec))
             if section == "":
                 sections = ", ".join(f"[{s}]" for s in SCHEMA if s)
-                what = "section" if isinstance(table[key], Mapping) else "key or section"
-                _fail(key, table[key], f"a known {what} (top-level keys {known}; {sections})")
+                _fail(key, table[key], f"a known key: a section ({sections}) or {known}")
             _fail(f"{where}{key}", table[key], f"a known key of [{section}] ({known})")
     out: dict[str, Any] = {}
     for key, (default, _) in spec.items():

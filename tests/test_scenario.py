@@ -203,7 +203,7 @@ def test_spawn_box_inside_obstacle():
 def test_spawn_box_too_small_for_count():
     data = _mutate(("followers", "spawn_box"), [[0, 0], [0.1, 0.1]])
     sc = scenario_from_dict(data)
-    with pytest.raises(ScenarioError, match="followers.spawn_box.*room for 4"):
+    with pytest.raises(ScenarioError, match="followers.count.*at most about 1 followers"):
         initial_positions(sc)
 
 
