@@ -59,6 +59,7 @@ __all__ = [
     "check_gain",
     "make_params",
     "simulate",
+    "spawn_margins",
     "tty_progress",
 ]
 
@@ -287,6 +288,19 @@ def _clearance(x: NDArray[np.float64], scenario: Scenario) -> float:
     return float(ws.clearance(x).min()) if ws.n_obstacles else math.inf
 
 
+def spawn_margins(scenario: Scenario, x: NDArray[np.float64]) -> tuple[float | None, float | None]:
+    """The separation and clearance the time-step check assumes for start positions ``x``.
+
+    The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
+    (d_c / 2 from a surface), or closer if the followers start closer than that (None: the
+    default).
+    """
+    c = scenario.control
+    sep = min(c.d_b / 2, _min_distance(x))
+    clear = min(c.d_c / 2, _clearance(x, scenario))
+    return (sep if sep > 0 else None), (clear if clear > 0 else None)
+
+
 def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
     """The integrator's failure, blamed on the gain when k is outside the bound (not the dt)."""
     head = message.split(";")[0]
@@ -360,18 +374,15 @@ def simulate(
     n, d = scenario.followers.count, scenario.dim
     dt, duration = scenario.sim.dt, scenario.sim.duration
     x = initial_positions(scenario)
-    # The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
-    # (d_c / 2 from a surface), or closer if the followers start closer than that.
-    sep = min(params.d_b / 2, _min_distance(x))
-    clear = min(params.d_c / 2, _clearance(x, scenario))
+    sep, clear = spawn_margins(scenario, x)
     try:
         check_dt(
             dt,
             params,
             n,
             method=scenario.sim.integrator,  # type: ignore[arg-type]
-            min_separation=sep if sep > 0 else None,
-            min_clearance=clear if clear > 0 else None,
+            min_separation=sep,
+            min_clearance=clear,
         )
     except ScenarioError as exc:
         raise ScenarioError("sim.dt", dt, exc.expected) from None

@@ -53,22 +53,112 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
+    import time
+
+    from leadfollow.planner.errors import PlanningError
+    from leadfollow.sim.analysis import check_magnitudes
+    from leadfollow.sim.budget import available_memory, check_run, estimate_run, format_bytes
+    from leadfollow.sim.errors import ScenarioError
+    from leadfollow.sim.integrator import check_dt
+    from leadfollow.sim.planning import planning_problem
+    from leadfollow.sim.simulate import check_gain, make_params, spawn_margins
+
     sc = load_from_args(args)
-    x = initial_positions(sc)
     ws = sc.workspace
-    print(f"{sc.source}: ok")
-    print(f"  {sc.dim}-D box {list(ws.lower)} .. {list(ws.upper)}, {ws.n_obstacles} obstacles")
-    print(
-        f"  leader {list(sc.leader.start)} -> {list(sc.leader.goal)}; "
-        f"{sc.planner.algorithm}, {sc.planner.iterations} iterations, seed {sc.planner.seed}"
+    lines: list[str] = []
+
+    def say(label: str, text: str) -> None:
+        lines.append(f"  {label:<10} {text}")
+
+    say(
+        "schema",
+        f"ok: {sc.dim}-D box {list(ws.lower)} .. {list(ws.upper)}, {ws.n_obstacles} obstacles",
     )
-    print(
-        f"  {sc.followers.count} followers, min clearance at spawn "
-        f"{float(ws.clearance(x).min()) if ws.n_obstacles else float('inf'):.3g}"
+    # 1. sizes: the steps cap and the memory of everything but the recorded series
+    check_run(sc, record_every=10**9)
+    every = estimate_run(
+        n_followers=sc.followers.count,
+        dim=sc.dim,
+        order=len(sc.control.den) - 1,
+        dt=sc.sim.dt,
+        duration=sc.sim.duration,
     )
+    full = every.total_bytes
+    say(
+        "size",
+        f"ok: {every.steps:.0f} steps; ~{format_bytes(full)} recording every step "
+        f"({format_bytes(available_memory())} available; --record-every K divides the series)",
+    )
+    # 2. magnitudes of k and C(s)
+    check_magnitudes(sc)
+    # 3. the planning problem and the goal's reachability in the exact (2-D) tangent graph
+    problem = planning_problem(sc)
+    margin = f" around radii + {sc.planner.clearance:g}" if sc.planner.clearance else ""
+    if sc.dim == 2:
+        from leadfollow.planner.optimal import shortest_path
+
+        try:
+            opt = shortest_path(problem.workspace, problem.start, problem.goal)
+        except PlanningError as exc:
+            raise ScenarioError(
+                "leader.goal",
+                list(sc.leader.goal),
+                f"a goal reachable from leader.start{margin} ({exc})",
+            ) from None
+        reach = f"goal reachable, exact shortest path {opt.length:.2f}{margin}"
+    else:
+        reach = "start and goal free (no exact reachability test in 3-D)"
+    say(
+        "leader",
+        f"ok: {list(sc.leader.start)} -> {list(sc.leader.goal)}; {reach}; "
+        f"{sc.planner.algorithm}, {sc.planner.iterations} iterations, seed {sc.planner.seed}",
+    )
+    # 4. the followers' spawn (capacity estimate, then the draw itself)
+    t0 = time.perf_counter()
+    x = initial_positions(sc)
+    sep, clear = spawn_margins(sc, x)
+    spawn_clear = float(ws.clearance(x).min()) if ws.n_obstacles else float("inf")
+    how = "listed" if sc.followers.positions is not None else "spawned"
+    say(
+        "followers",
+        f"ok: {sc.followers.count} followers {how} in {time.perf_counter() - t0:.2f} s, min "
+        f"clearance at spawn {spawn_clear:.3g}",
+    )
+    # 5. the gain: C(s) SNI and k inside the bound for every graph (what simulate enforces)
+    gain = check_gain(sc)
     c = sc.control
-    print(
-        f"  k = {c.k:g}, C(s) = {list(c.num)} / {list(c.den)}, rho = {c.rho:g}, gamma = {c.gamma:g}"
+    if not gain.ok:
+        why = (
+            f"C(s) is not SNI ({gain.report.sni_reason})"
+            if not gain.sni
+            else f"k inside 0 < k < {gain.bound:.4g} = GM/(N+1) (simulate refuses it without "
+            "--allow-unstable-gain)"
+        )
+        field = "control.controller" if not gain.sni else "control.k"
+        raise ScenarioError(field, c.k if gain.sni else [list(c.num), list(c.den)], why)
+    say(
+        "gain",
+        f"ok: k = {c.k:g}, C(s) = {list(c.num)} / {list(c.den)} SNI, bound GM/(N+1) = "
+        f"{gain.bound:.4g}, certified switching {gain.k_certified_switching:.4g}; "
+        f"rho = {c.rho:g}, gamma = {c.gamma:g}",
     )
-    print(f"  dt = {sc.sim.dt:g} s, duration = {sc.sim.duration:g} s, {sc.sim.integrator}")
+    # 6. the time step against the stiffest repulsion at the spawn
+    try:
+        hint = check_dt(
+            sc.sim.dt,
+            make_params(sc),
+            sc.followers.count,
+            method=sc.sim.integrator,  # type: ignore[arg-type]
+            min_separation=sep,
+            min_clearance=clear,
+        )
+    except ScenarioError as exc:
+        raise ScenarioError("sim.dt", sc.sim.dt, exc.expected) from None
+    say(
+        "dt",
+        f"ok: dt = {sc.sim.dt:g} s <= {hint.dt:.3g} ({sc.sim.integrator}, limited by "
+        f"{hint.limiting}), duration = {sc.sim.duration:g} s",
+    )
+    print(f"{sc.source}: ok (every check that needs no simulation)")
+    print("\n".join(lines))
     return 0
