@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.gain import GainReport, analyse, closed_loop_matrix
+from leadfollow.consensus.gain import GainReport, analyse, closed_loop_matrix, gain_margin
 from leadfollow.consensus.graph import (
     adjacency_from_edges,
     disk_adjacency,
@@ -64,6 +64,7 @@ __all__ = [
     "pole_loci",
     "reference_k",
     "scenario_graph",
+    "stable_k_intervals",
 ]
 
 _EDGE = re.compile(r"^\s*(\d+)\s*-\s*(\d+)\s*$")
@@ -571,6 +572,42 @@ def pole_loci(
     return ks, poles
 
 
+def stable_k_intervals(analysis: GainAnalysis) -> tuple[tuple[float, float], ...]:
+    """Every k > 0 for which the network on this graph is stable, as open intervals.
+
+    The network is stable at k iff every ``k lambda_i`` (eigenvalues of H) lies in a stable
+    interval of the loop gain (:attr:`leadfollow.consensus.gain.GainMargin.stable_intervals`),
+    so the set is the intersection over i of those intervals divided by ``lambda_i``. It is
+    ``((0, k*),)`` for the usual loop; a conditionally stable loop adds or shifts intervals.
+    Empty when H is singular.
+
+    Examples
+    --------
+    >>> stable_k_intervals(analyse_edges([1], [1, 2, 1], "0-1", switching=False))
+    ((0.0, 2.0),)
+    >>> a = analyse_edges([1, 0.2, 0.01], [1, 1, 0, 0], "0-1", switching=False)
+    >>> stable_k_intervals(a)
+    ((0.0625, inf),)
+    """
+    eig = [float(v) for v in analysis.eigenvalues]
+    if not eig or min(eig) <= 0:
+        return ()
+    loop = gain_margin(analysis.controller).stable_intervals
+    current: list[tuple[float, float]] = [(0.0, math.inf)]
+    for lam in eig:
+        scaled = [(lo / lam, hi / lam) for lo, hi in loop]
+        current = [
+            (max(a, c), min(b, d)) for a, b in current for c, d in scaled if max(a, c) < min(b, d)
+        ]
+    return tuple(sorted(current))
+
+
+def _intervals_text(intervals: tuple[tuple[float, float], ...]) -> str:
+    if not intervals:
+        return "none"
+    return ", ".join(f"({_g(lo)}, {_g(hi)})" for lo, hi in intervals)
+
+
 # ---------------------------------------------------------------------------------------
 # Human-readable report
 # ---------------------------------------------------------------------------------------
@@ -669,6 +706,14 @@ def format_report(a: GainAnalysis) -> str:
         return "\n".join(lines)
 
     k = a.k
+    intervals = stable_k_intervals(a) if not r.unpinned else ()
+    usual = len(intervals) == 1 and intervals[0][0] == 0 and intervals[0][1] == r.k_star
+    if not r.unpinned and not usual:
+        row(
+            "stable k",
+            f"{_intervals_text(intervals)} on this graph: the stable set is not (0, k*) "
+            "(conditionally stable loop); Theorem 1's bounds cover (0, k*) only",
+        )
     lines.append(f"k = {_g(k)}")
 
     def verdict(label: str, word: str, text: str) -> None:
@@ -679,6 +724,13 @@ def format_report(a: GainAnalysis) -> str:
         verdict("this graph", "FAILS", f"followers {who} have no path to the leader at t = 0")
     elif r.k_ok:
         verdict("this graph", "ok", f"k = {_g(k)} < k* = {_g(r.k_star)}{_pct(k, r.k_star, 'k*')}")
+    elif r.closed_loop_stable:
+        verdict(
+            "this graph",
+            "BEYOND k*",
+            f"k = {_g(k)} >= k* = {_g(r.k_star)}, outside Theorem 1's bound, yet inside a "
+            f"stable interval {_intervals_text(intervals)} of this frozen graph",
+        )
     else:
         verdict("this graph", "EXCEEDED", f"k = {_g(k)} >= k* = {_g(r.k_star)}")
     if r.k_ok_all_graphs:
@@ -688,12 +740,19 @@ def format_report(a: GainAnalysis) -> str:
             f"k = {_g(k)} < {_g(r.k_star_all_graphs)}{_pct(k, r.k_star_all_graphs, 'bound')}: "
             "every frozen graph is stable",
         )
-    else:
+    elif usual or r.unpinned:
         verdict(
             "all graphs",
             "EXCEEDED",
             f"k = {_g(k)} >= {_g(r.k_star_all_graphs)}: some graph on {n} followers is "
             "unstable at this k",
+        )
+    else:
+        verdict(
+            "all graphs",
+            "EXCEEDED",
+            f"k = {_g(k)} >= {_g(r.k_star_all_graphs)} = GM/(N+1): not covered by the bound "
+            "(the loop is conditionally stable, so this does not say some graph is unstable)",
         )
     if r.k_ok_switching is None:
         verdict("switching", "-", "not computed")
@@ -716,7 +775,12 @@ def format_report(a: GainAnalysis) -> str:
         verdict("closed loop", "marginal", "a pole stays at s = 0 for every k (H singular)")
     else:
         stable = "stable" if r.closed_loop_stable else "UNSTABLE"
-        verdict("closed loop", stable, f"max Re(pole) = {a.max_real_pole:.4g} on this graph")
+        where = "" if r.k_ok or not r.closed_loop_stable else " (frozen graph only)"
+        verdict(
+            "closed loop",
+            stable,
+            f"max Re(pole) = {a.max_real_pole:.4g} on this graph at k = {_g(k)}{where}",
+        )
     checks = [("this graph", r.k_ok), ("all graphs", r.k_ok_all_graphs)]
     if r.k_ok_switching is not None:
         checks.append(("switching", r.k_ok_switching))
@@ -727,7 +791,7 @@ def format_report(a: GainAnalysis) -> str:
         lines.append(f"verdict        k = {_g(k)} is within every bound{unchecked}")
     else:
         lines.append(
-            f"verdict        k = {_g(k)} is outside: {', '.join(bad)}"
+            f"verdict        k = {_g(k)} is outside the bounds of: {', '.join(bad)}"
             + (f"; within: {', '.join(good)}" if good else "")
             + unchecked
         )
