@@ -24,6 +24,7 @@ from leadfollow.sim.bench import (
     parse_planners,
     run_benchmark,
 )
+from leadfollow.sim.budget import MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
@@ -39,12 +40,37 @@ __all__ = ["bench_summary", "register"]
 
 
 def _budget_list(text: str) -> tuple[int, ...]:
+    expected = (
+        f"comma-separated distinct positive integers, each at most {MAX_ITERATIONS} "
+        "(MAX_ITERATIONS)"
+    )
     try:
-        return parse_budgets(text)
+        budgets = parse_budgets(text)
     except ScenarioError:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected {expected}") from None
+    if max(budgets) > MAX_ITERATIONS:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected {expected}")
+    return budgets
+
+
+#: Runs per planner and budget (``--runs``).
+MAX_RUNS = 100_000
+
+
+def _runs(text: str) -> int:
+    runs = positive_int(text)
+    if runs > MAX_RUNS:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected at most {MAX_RUNS} runs")
+    return runs
+
+
+def _time_limit(text: str) -> float:
+    seconds = positive_float(text)
+    if seconds > MAX_TIME_LIMIT:
         raise argparse.ArgumentTypeError(
-            f"got {text!r}; expected comma-separated distinct positive integers"
-        ) from None
+            f"got {text!r}; expected at most {MAX_TIME_LIMIT:g} seconds (MAX_TIME_LIMIT)"
+        )
+    return seconds
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,11 +100,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         + ",".join(DEFAULT_ITERATION_PLANNERS)
         + " with --iterations)",
     )
-    p.add_argument("--runs", type=positive_int, default=5, metavar="R", help="runs per planner")
+    p.add_argument(
+        "--runs",
+        type=_runs,
+        default=5,
+        metavar="R",
+        help=f"runs per planner (at most {MAX_RUNS})",
+    )
     budget = p.add_mutually_exclusive_group()
     budget.add_argument(
         "--time-limit",
-        type=positive_float,
+        type=_time_limit,
         metavar="S",
         help=f"seconds per run, through OMPL's Benchmark (default {DEFAULT_TIME_LIMIT:g})",
     )

@@ -8,16 +8,20 @@ import math
 import sys
 from typing import Any
 
+from leadfollow.sim.budget import MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.outputs import jsonable
 from leadfollow.sim.scenario import Scenario, load_scenario
 
 __all__ = [
     "add_scenario_argument",
+    "iterations_int",
     "load_from_args",
     "nonneg_int",
     "positive_float",
     "positive_int",
+    "positive_iterations",
     "print_json",
+    "time_limit_float",
 ]
 
 
@@ -54,6 +58,20 @@ positive_float = _typed("a positive number", float, lambda v: math.isfinite(v) a
 nonneg_float = _typed("a number >= 0", float, lambda v: math.isfinite(v) and v >= 0)
 positive_int = _typed("a positive integer", int, lambda v: v > 0)
 nonneg_int = _typed("an integer >= 0", int, lambda v: v >= 0)
+#: Planner iteration budgets: 0 (time limit only) up to the documented cap MAX_ITERATIONS.
+iterations_int = _typed(
+    f"an integer in [0, {MAX_ITERATIONS}] (MAX_ITERATIONS)", int, lambda v: 0 <= v <= MAX_ITERATIONS
+)
+#: Positive iteration budgets (``figure paths --iterations``).
+positive_iterations = _typed(
+    f"an integer in [1, {MAX_ITERATIONS}] (MAX_ITERATIONS)", int, lambda v: 0 < v <= MAX_ITERATIONS
+)
+#: Planner seconds: 0 (none) up to MAX_TIME_LIMIT.
+time_limit_float = _typed(
+    f"a number in [0, {MAX_TIME_LIMIT:g}] seconds (MAX_TIME_LIMIT)",
+    float,
+    lambda v: math.isfinite(v) and 0 <= v <= MAX_TIME_LIMIT,
+)
 
 
 def print_json(data: Any) -> None:

@@ -12,7 +12,7 @@ from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
     nonneg_int,
-    positive_int,
+    positive_iterations,
 )
 from leadfollow.sim.commands.gain import register_figure as _register_gain
 from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figure
@@ -26,7 +26,7 @@ def _register_paths(kinds: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, metavar="FILE.png")
     p.add_argument(
         "--iterations",
-        type=positive_int,
+        type=positive_iterations,
         nargs="+",
         metavar="N",
         default=[1000, 2000, 3000, 5000],

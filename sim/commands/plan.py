@@ -7,10 +7,11 @@ import argparse
 from leadfollow.planner.registry import planner_info, planner_names
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
+    iterations_int,
     load_from_args,
-    nonneg_float,
     nonneg_int,
     print_json,
+    time_limit_float,
 )
 from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figure, write_json
 from leadfollow.sim.planning import plan_scenario
@@ -33,9 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="one of " + ", ".join(planner_names()) + " (default: the scenario's)",
     )
     p.add_argument(
-        "--iterations", type=nonneg_int, metavar="N", help="iteration budget (0: time limit only)"
+        "--iterations",
+        type=iterations_int,
+        metavar="N",
+        help="iteration budget (0: time limit only)",
     )
-    p.add_argument("--time-limit", type=nonneg_float, metavar="S", help="seconds (0: none)")
+    p.add_argument("--time-limit", type=time_limit_float, metavar="S", help="seconds (0: none)")
     p.add_argument("--seed", type=nonneg_int, metavar="S", help="planner seed")
     p.add_argument(
         "--simplify",
