@@ -519,7 +519,8 @@ some edge (node 2 is in none; give the number of followers to include isolated o
         named = set(flat)
         missing = [v for v in range(top + 1) if v not in named]
         if missing:
-            who = ", ".join(str(v) for v in missing)
+            who = ", ".join(str(v) for v in missing[:5])
+            who += f", ... ({len(missing)} nodes)" if len(missing) > 5 else ""
             raise ConsensusInputError(
                 "edges",
                 edges if isinstance(edges, str) else [list(e) for e in pairs],

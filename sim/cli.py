@@ -21,10 +21,7 @@ paper ...
 from __future__ import annotations
 
 import argparse
-import errno
-import json
 import os
-import re
 import signal
 import sys
 from collections.abc import Sequence
@@ -101,7 +98,10 @@ def error_line(exc: BaseException) -> tuple[str | None, str]:
     """
     field = getattr(exc, "field", None)
     if field is not None and hasattr(exc, "expected"):
-        return str(field), f"{field}: got {_short(exc.value)}; expected {exc.expected}"
+        expected = str(exc.expected)
+        if len(expected) > 4 * MAX_ECHO:
+            expected = expected[: 4 * MAX_ECHO - 3] + "..."
+        return str(field), f"{field}: got {_short(exc.value)}; expected {expected}"
     text = " ".join(str(exc).split())
     if isinstance(exc, OSError) and exc.filename is not None:
         field = str(exc.filename)
@@ -139,6 +139,8 @@ def _report(
     word = {"input": "error", "run": "failed", "interrupted": "interrupted"}[kind]
     line = f"leadfollow {command}: {word}" + (f": {message}" if message else "")
     if as_json:
+        import json
+
         obj = {"error": {"kind": kind, "field": field, "message": message or word}}
         try:
             sys.stdout.write(json.dumps(obj) + "\n")
@@ -188,6 +190,9 @@ def _main(argv: list[str], as_json: bool) -> int:
         args = parser.parse_args(argv)
     except _UsageError as exc:
         if as_json:
+            import json
+            import re
+
             m = re.match(r"argument ([^:]+):", exc.message)
             field = m.group(1).split("/")[-1] if m else None
             obj = {"error": {"kind": "input", "field": field, "message": exc.message}}
@@ -220,6 +225,8 @@ def _main(argv: list[str], as_json: bool) -> int:
         _report(command, "run", None, "out of memory (see docs: sizes are checked up front)", False)
         status = 1
     except OSError as exc:
+        import errno
+
         if exc.errno == errno.EPIPE:
             _silence_stdout()
             return 0

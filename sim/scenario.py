@@ -434,15 +434,18 @@ def _check_positions(
         )
     if len(pts) < 2:
         return
-    dist, idx = cKDTree(pts).query(pts, k=2)
-    i = int(np.argmin(dist[:, 1]))
-    if dist[i, 1] < need or dist[i, 1] == 0:
-        j = int(idx[i, 1])
-        a, b = sorted((i, j))
+    close = [
+        (a, b)
+        for a, b in sorted(cKDTree(pts).query_pairs(need), key=lambda p: (p[1], p[0]))
+        if math.dist(positions[a], positions[b]) < need or positions[a] == positions[b]
+    ]
+    if close:
+        a, b = close[0]
         _fail(
             f"followers.positions[{b}]",
             list(positions[b]),
-            f"a point at least {what} from followers.positions[{a}] (it is {dist[i, 1]:.3g} away)",
+            f"a point at least {what} from followers.positions[{a}] "
+            f"(it is {math.dist(positions[a], positions[b]):.3g} away)",
         )
 
 

@@ -364,9 +364,10 @@ def simulate(
             f" = {gain.k_star:.4g})"
         )
         if not allow_unstable_gain:
+            c = scenario.control
             raise ScenarioError(
-                "control.k",
-                gain.k,
+                "control.k" if gain.sni else "control.controller",
+                gain.k if gain.sni else {"num": list(c.num), "den": list(c.den)},
                 f"a stable gain: {why}; pass --allow-unstable-gain to run anyway",
             )
         warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=2)

@@ -21,7 +21,7 @@ from leadfollow.sim.commands.common import (
     positive_int,
     print_json,
 )
-from leadfollow.sim.outputs import safe_label, save_figure
+from leadfollow.sim.outputs import ensure_output_dir, safe_label, save_figure
 
 __all__ = ["register"]
 
@@ -91,6 +91,7 @@ def _run(args: argparse.Namespace) -> int:
     base = load_from_args(args)
     sweep = build_sweep(base, args.sets, seeds=args.seeds, plan=args.plan)
     out = Path(args.out) if args.out else Path("out") / f"sweep-{safe_label(base.name)}"
+    ensure_output_dir(out, "--out")  # before any word on stdout
     say = None if args.json else print
     if say:
         axes = (
