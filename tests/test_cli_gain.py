@@ -138,7 +138,8 @@ def test_human_report_has_every_verdict(capsys) -> None:
         "all graphs   EXCEEDED",
         "switching    UNCERTIFIED",
         "closed loop  stable",
-        "verdict        k = 0.5 is outside the bounds of: all graphs, switching; within: this graph",
+        "verdict        k = 0.5 is outside the bounds of: all graphs, switching; "
+        "within: this graph",
     ):
         assert text in out, text
 

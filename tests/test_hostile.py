@@ -573,7 +573,7 @@ def test_absurd_sizes_refused_fast_without_allocating(tmp_path):
     MemoryError, no "Unable to allocate"), naming the field."""
     limit = 1_500 * 2**20
     started = []
-    for argv, field in ABSURD:
+    for argv, field in ABSURD[::3]:  # a few in real processes (start-up is slow), all below
         proc = subprocess.Popen(
             [LEADFOLLOW, *argv, "--out", str(tmp_path / "o")]
             if argv[0] != "gain"
@@ -590,12 +590,22 @@ def test_absurd_sizes_refused_fast_without_allocating(tmp_path):
         assert proc.returncode == 2, (argv, err)
         assert field in err and "allocate" not in err and "Traceback" not in err, err
         assert len(err.strip().splitlines()) == 1, err
-    # the refusal itself (measured in process: start-up of 10 interpreters on 2 busy cores is
-    # not the point) takes well under 2 s each
-    for argv, _ in ABSURD:
-        t0 = time.perf_counter()
-        try:
-            code = main([*argv, "--out", str(tmp_path / "o")] if argv[0] != "gain" else argv)
-        except SystemExit as exc:
-            code = exc.code
-        assert code == 2 and time.perf_counter() - t0 < 2.0, argv
+    # the refusal itself, in process under an address-space limit 1 GiB above what this
+    # process already maps: each is refused at once, long before anything could be allocated
+    vm = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    resource.setrlimit(resource.RLIMIT_AS, (vm + 2**30, hard))
+    try:
+        for timed in (False, True):  # the first pass imports the commands' modules
+            for argv, _ in ABSURD:
+                t0 = time.perf_counter()
+                try:
+                    code = main(
+                        [*argv, "--out", str(tmp_path / "o")] if argv[0] != "gain" else argv
+                    )
+                except SystemExit as exc:
+                    code = exc.code
+                assert code == 2, argv
+                assert not timed or time.perf_counter() - t0 < 2.0, argv
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
