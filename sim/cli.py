@@ -83,7 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _short(value: object) -> str:
     text = repr(value)
-    return text if len(text) <= MAX_ECHO else text[: MAX_ECHO - 3] + "..."
+    if len(text) <= MAX_ECHO:
+        return text
+    if isinstance(value, str | os.PathLike) and os.sep in str(value):  # keep the file name
+        return text[:24] + "..." + text[-(MAX_ECHO - 27) :]
+    return text[: MAX_ECHO - 3] + "..."
 
 
 def error_line(exc: BaseException) -> tuple[str | None, str]:
