@@ -90,9 +90,9 @@ def test_plan_human_out_and_plot(capsys, tmp_path):
 
 PLAN_ERRORS = [
     (["plan", "paper", "--planner", "astar"], 2, "planner: got 'astar'; expected one of"),
-    (["plan", "paper", "--iterations", "-5"], 2, "expected an integer >= 0"),
+    (["plan", "paper", "--iterations", "-5"], 2, "expected an integer in [0, 10000000]"),
     (["plan", "paper", "--iterations", "0"], 2, "planner.iterations"),
-    (["plan", "paper", "--time-limit", "abc"], 2, "expected a number >= 0"),
+    (["plan", "paper", "--time-limit", "abc"], 2, "expected a number in [0, 86400]"),
     (["plan", "nosuch"], 2, "scenario: got 'nosuch'"),
     (["plan", "paper", "--iterations", "30"], 1, "found no path"),
 ]
