@@ -28,31 +28,81 @@ A finished run directory (``leadfollow simulate --out DIR``) is read back by
 
 from __future__ import annotations
 
-import os
-from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from leadfollow.consensus.controller import Controller
-from leadfollow.consensus.gain import GainReport
-from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.planner.optimal import OptimalPath
-from leadfollow.sim.analysis import GainAnalysis, analyse_edges, analyse_scenario
-from leadfollow.sim.bench.driver import run_benchmark
-from leadfollow.sim.bench.records import BenchmarkResult
-from leadfollow.sim.planning import plan_scenario
-from leadfollow.sim.replay import Replay, write_replay
-from leadfollow.sim.results import RunData, load_results
-from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
-from leadfollow.sim.simulate import SimulationResult, Summary
-from leadfollow.sim.simulate import simulate as _simulate
-from leadfollow.sim.sweep.driver import SweepReport, run_sweep
-from leadfollow.sim.sweep.grid import Sweep, build_sweep
+if TYPE_CHECKING:
+    import os
 
-try:
-    __version__ = version("leadfollow")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+    from leadfollow.consensus.controller import Controller
+    from leadfollow.consensus.gain import GainReport
+    from leadfollow.planner.ompl_backend import PlanResult
+    from leadfollow.planner.optimal import OptimalPath
+    from leadfollow.sim.analysis import GainAnalysis, analyse_edges
+    from leadfollow.sim.bench.driver import run_benchmark
+    from leadfollow.sim.bench.records import BenchmarkResult
+    from leadfollow.sim.replay import Replay, write_replay
+    from leadfollow.sim.results import RunData, load_results
+    from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
+    from leadfollow.sim.simulate import SimulationResult, Summary
+    from leadfollow.sim.sweep.driver import SweepReport, run_sweep
+    from leadfollow.sim.sweep.grid import Sweep, build_sweep
+
+    ScenarioLike = Scenario | str | os.PathLike[str]
+
+#: Public name -> the module defining it. Imported on first use (PEP 562), so that
+#: ``import leadfollow`` (and the ``leadfollow`` command, which must handle Ctrl-C from its first
+#: instant) does not pay for NumPy, OMPL and python-control up front.
+_LAZY = {
+    "Controller": "leadfollow.consensus.controller",
+    "GainReport": "leadfollow.consensus.gain",
+    "PlanResult": "leadfollow.planner.ompl_backend",
+    "OptimalPath": "leadfollow.planner.optimal",
+    "GainAnalysis": "leadfollow.sim.analysis",
+    "analyse_edges": "leadfollow.sim.analysis",
+    "BenchmarkResult": "leadfollow.sim.bench.records",
+    "run_benchmark": "leadfollow.sim.bench.driver",
+    "Replay": "leadfollow.sim.replay",
+    "write_replay": "leadfollow.sim.replay",
+    "RunData": "leadfollow.sim.results",
+    "load_results": "leadfollow.sim.results",
+    "Scenario": "leadfollow.sim.scenario",
+    "builtin_names": "leadfollow.sim.scenario",
+    "load_scenario": "leadfollow.sim.scenario",
+    "with_overrides": "leadfollow.sim.scenario",
+    "SimulationResult": "leadfollow.sim.simulate",
+    "Summary": "leadfollow.sim.simulate",
+    "Sweep": "leadfollow.sim.sweep.grid",
+    "SweepReport": "leadfollow.sim.sweep.driver",
+    "build_sweep": "leadfollow.sim.sweep.grid",
+    "run_sweep": "leadfollow.sim.sweep.driver",
+}
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("leadfollow")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "0+unknown"
+
+
+def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        globals()["__version__"] = value = _version()
+        return value
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'leadfollow' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "BenchmarkResult",
@@ -83,10 +133,12 @@ __all__ = [
     "write_replay",
 ]
 
-ScenarioLike = Scenario | str | os.PathLike[str]
 
+def _scenario(scenario: Any) -> Scenario:
+    from pathlib import Path
 
-def _scenario(scenario: ScenarioLike) -> Scenario:
+    from leadfollow.sim.scenario import Scenario, load_scenario
+
     return scenario if isinstance(scenario, Scenario) else load_scenario(Path(scenario))
 
 
@@ -119,6 +171,8 @@ def plan(scenario: ScenarioLike, **overrides: Any) -> PlanResult:
     >>> p.waypoints.shape[1], p.length > p.optimal_length
     (2, True)
     """
+    from leadfollow.sim.planning import plan_scenario
+
     return plan_scenario(_scenario(scenario), **overrides)
 
 
@@ -149,6 +203,8 @@ def analyse(
     >>> lf.analyse("paper", switching=False).report.gain_margin
     40.0
     """
+    from leadfollow.sim.analysis import analyse_scenario
+
     return analyse_scenario(_scenario(scenario), k, switching=switching)
 
 
@@ -183,4 +239,6 @@ def simulate(scenario: ScenarioLike, **kwargs: Any) -> SimulationResult:
     >>> lf.simulate(sc).summary.steps
     10
     """
-    return _simulate(_scenario(scenario), **kwargs)
+    from leadfollow.sim.simulate import simulate as run
+
+    return run(_scenario(scenario), **kwargs)

@@ -49,7 +49,7 @@ import numpy as np
 from leadfollow.consensus.closed_loop import modal_poles
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.gain import GainReport, analyse
+from leadfollow.consensus.gain import GainReport, analyse, gain_margin
 from leadfollow.consensus.graph import (
     DENSE_LIMIT,
     adjacency_from_edges,
@@ -66,15 +66,19 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 __all__ = [
+    "MAX_MAGNITUDE",
     "GainAnalysis",
     "analyse_edges",
     "analyse_scenario",
+    "check_conditioning",
+    "check_magnitudes",
     "format_report",
     "parse_edges",
     "parse_numbers",
     "pole_loci",
     "reference_k",
     "scenario_graph",
+    "stable_k_intervals",
 ]
 
 _EDGE = re.compile(r"^\s*(\d+)\s*-\s*(\d+)\s*$")
@@ -309,6 +313,70 @@ def _edges_of(A: Any) -> tuple[tuple[tuple[int, int], ...], tuple[float, ...]]:
     )
 
 
+#: Largest magnitude accepted for k, the edge weights and the coefficients of C(s) relative to
+#: the leading denominator coefficient: beyond it the closed-loop matrices and the switching
+#: SDP overflow or lose every digit (cvxpy "Problem data contains NaN or Inf").
+MAX_MAGNITUDE = 1e12
+
+
+def check_conditioning(
+    num: Sequence[float],
+    den: Sequence[float],
+    k: float | None = None,
+    *,
+    prefix: str = "controller.",
+    k_field: str = "k",
+) -> None:
+    """Refuse finite inputs whose arithmetic would not be: a C(s) whose coefficients, divided
+    by the leading denominator coefficient, exceed :data:`MAX_MAGNITUDE`, or a k with
+    ``k * max(1, |num| / |den[0]|)`` above it. The message names the input.
+
+    Examples
+    --------
+    >>> check_conditioning([1e308], [1e-308, 1, 1])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: controller.den: got [1e-308, 1.0, 1.0]; ...
+    >>> check_conditioning([1], [1, 1], k=1e308)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: k: got 1e+308; expected a gain with k ...
+    """
+    try:
+        lead = float(den[0])
+        nums = [abs(float(v)) for v in num]
+        dens = [abs(float(v)) for v in den]
+    except (TypeError, ValueError, IndexError):
+        return  # malformed: the controller's own validation reports it
+    if lead == 0 or not all(math.isfinite(v) for v in nums + dens):
+        return
+    for name, values, raw in (("den", dens, den), ("num", nums, num)):
+        with np.errstate(over="ignore"):
+            ratio = max(v / abs(lead) for v in values)
+        if not ratio <= MAX_MAGNITUDE:
+            raise ConsensusInputError(
+                f"{prefix}{name}",
+                [float(v) for v in raw],
+                f"coefficients at most {MAX_MAGNITUDE:g} times the leading one "
+                f"(|{name}[i] / den[0]| up to {ratio:.3g}: ill-conditioned)",
+            )
+    if k is not None and isinstance(k, int | float) and math.isfinite(k):
+        scale = max(1.0, max(nums) / abs(lead))
+        if abs(k) * scale > MAX_MAGNITUDE:
+            raise ConsensusInputError(
+                k_field,
+                k,
+                f"a gain with k * max(1, |num| / |den[0]|) at most {MAX_MAGNITUDE:g} "
+                f"(here {abs(k) * scale:.3g}; larger gains overflow the closed-loop analysis)",
+            )
+
+
+def check_magnitudes(scenario: Scenario) -> None:
+    """:func:`check_conditioning` for a scenario's C(s) and ``control.k``."""
+    c = scenario.control
+    check_conditioning(c.num, c.den, c.k, prefix="control.controller.", k_field="control.k")
+
+
 def _check_optional_k(k: Any) -> float | None:
     if k is None:
         return None
@@ -424,8 +492,14 @@ def analyse_scenario(
     >>> a.report.sni, a.report.n_followers, a.source
     (True, 4, 'scenario')
     """
-    ctrl = Controller.from_coefficients(scenario.control.num, scenario.control.den)
-    kk = _check_optional_k(scenario.control.k if k is None else k)
+    from leadfollow.sim.budget import check_gain_size
+
+    c = scenario.control
+    check_conditioning(c.num, c.den, prefix="control.controller.")
+    kk = _check_optional_k(c.k if k is None else k)
+    check_conditioning(c.num, c.den, kk, k_field="control.k" if k is None else "k")
+    ctrl = Controller.from_coefficients(c.num, c.den)
+    check_gain_size(scenario.followers.count, ctrl.A.shape[0], "followers.count")
     pts, A = scenario_graph(scenario)
     return _build(
         ctrl,
@@ -490,20 +564,30 @@ def analyse_edges(
     in \
 some edge (node 2 is in none; give the number of followers to include isolated ones)
     """
-    ctrl = Controller.from_coefficients(num, den)
+    from leadfollow.sim.budget import check_gain_size
+
     kk = _check_optional_k(k)
+    check_conditioning(list(num), list(den), kk)  # type: ignore[arg-type]
+    ctrl = Controller.from_coefficients(num, den)
+    order = ctrl.A.shape[0]
     pairs = parse_edges(edges) if isinstance(edges, str) else tuple(tuple(e) for e in edges)
     if not pairs:
         raise ConsensusInputError("edges", edges, "at least one edge")
+    if weights is not None:
+        big = [w for w in weights if isinstance(w, int | float) and abs(w) > MAX_MAGNITUDE]
+        if big:
+            raise ConsensusInputError("weights", big[0], f"a weight at most {MAX_MAGNITUDE:g}")
     if n_followers is None:
         flat = [v for e in pairs for v in e if isinstance(v, int)]
         top = max(flat, default=0)
         if top < 1:
             raise ConsensusInputError("edges", edges, "at least one follower (nodes 1..N)")
+        check_gain_size(top, order, "edges")
         named = set(flat)
         missing = [v for v in range(top + 1) if v not in named]
         if missing:
-            who = ", ".join(str(v) for v in missing)
+            who = ", ".join(str(v) for v in missing[:5])
+            who += f", ... ({len(missing)} nodes)" if len(missing) > 5 else ""
             raise ConsensusInputError(
                 "edges",
                 edges if isinstance(edges, str) else [list(e) for e in pairs],
@@ -514,6 +598,7 @@ some edge (node 2 is in none; give the number of followers to include isolated o
     else:
         if isinstance(n_followers, bool) or not isinstance(n_followers, int) or n_followers < 1:
             raise ConsensusInputError("followers", n_followers, "an integer >= 1")
+        check_gain_size(n_followers, order, "followers")
         n_nodes = n_followers + 1
     A = adjacency_from_edges(n_nodes, pairs, weights)
     return _build(ctrl, A, kk, switching=switching, source="edges")
@@ -555,6 +640,42 @@ def pole_loci(
     lams = np.maximum(analysis.eigenvalues, 0.0)
     poles = np.array([modal_poles(analysis.controller, k, lams).ravel() for k in ks])
     return ks, poles
+
+
+def stable_k_intervals(analysis: GainAnalysis) -> tuple[tuple[float, float], ...]:
+    """Every k > 0 for which the network on this graph is stable, as open intervals.
+
+    The network is stable at k iff every ``k lambda_i`` (eigenvalues of H) lies in a stable
+    interval of the loop gain (:attr:`leadfollow.consensus.gain.GainMargin.stable_intervals`),
+    so the set is the intersection over i of those intervals divided by ``lambda_i``. It is
+    ``((0, k*),)`` for the usual loop; a conditionally stable loop adds or shifts intervals.
+    Empty when H is singular.
+
+    Examples
+    --------
+    >>> stable_k_intervals(analyse_edges([1], [1, 2, 1], "0-1", switching=False))
+    ((0.0, 2.0),)
+    >>> a = analyse_edges([1, 0.2, 0.01], [1, 1, 0, 0], "0-1", switching=False)
+    >>> stable_k_intervals(a)
+    ((0.0625, inf),)
+    """
+    eig = [float(v) for v in analysis.eigenvalues]
+    if not eig or min(eig) <= 0:
+        return ()
+    loop = gain_margin(analysis.controller).stable_intervals
+    current: list[tuple[float, float]] = [(0.0, math.inf)]
+    for lam in eig:
+        scaled = [(lo / lam, hi / lam) for lo, hi in loop]
+        current = [
+            (max(a, c), min(b, d)) for a, b in current for c, d in scaled if max(a, c) < min(b, d)
+        ]
+    return tuple(sorted(current))
+
+
+def _intervals_text(intervals: tuple[tuple[float, float], ...]) -> str:
+    if not intervals:
+        return "none"
+    return ", ".join(f"({_g(lo)}, {_g(hi)})" for lo, hi in intervals)
 
 
 # ---------------------------------------------------------------------------------------
@@ -694,6 +815,14 @@ def format_report(a: GainAnalysis) -> str:
         return "\n".join(lines)
 
     k = a.k
+    intervals = stable_k_intervals(a) if not r.unpinned else ()
+    usual = len(intervals) == 1 and intervals[0][0] == 0 and intervals[0][1] == r.k_star
+    if not r.unpinned and not usual:
+        row(
+            "stable k",
+            f"{_intervals_text(intervals)} on this graph: the stable set is not (0, k*) "
+            "(conditionally stable loop); Theorem 1's bounds cover (0, k*) only",
+        )
     lines.append(f"k = {_g(k)}")
 
     def verdict(label: str, word: str, text: str) -> None:
@@ -704,6 +833,13 @@ def format_report(a: GainAnalysis) -> str:
         verdict("this graph", "FAILS", f"followers {who} have no path to the leader at t = 0")
     elif r.k_ok:
         verdict("this graph", "ok", f"k = {_g(k)} < k* = {_g(r.k_star)}{_pct(k, r.k_star, 'k*')}")
+    elif r.closed_loop_stable:
+        verdict(
+            "this graph",
+            "BEYOND k*",
+            f"k = {_g(k)} >= k* = {_g(r.k_star)}, outside Theorem 1's bound, yet inside a "
+            f"stable interval {_intervals_text(intervals)} of this frozen graph",
+        )
     else:
         verdict("this graph", "EXCEEDED", f"k = {_g(k)} >= k* = {_g(r.k_star)}")
     if r.k_ok_all_graphs:
@@ -713,12 +849,19 @@ def format_report(a: GainAnalysis) -> str:
             f"k = {_g(k)} < {_g(r.k_star_all_graphs)}{_pct(k, r.k_star_all_graphs, 'bound')}: "
             "every frozen graph is stable",
         )
-    else:
+    elif usual or r.unpinned:
         verdict(
             "all graphs",
             "EXCEEDED",
             f"k = {_g(k)} >= {_g(r.k_star_all_graphs)}: some graph on {n} followers is "
             "unstable at this k",
+        )
+    else:
+        verdict(
+            "all graphs",
+            "EXCEEDED",
+            f"k = {_g(k)} >= {_g(r.k_star_all_graphs)} = GM/(N+1): not covered by the bound "
+            "(the loop is conditionally stable, so this does not say some graph is unstable)",
         )
     if r.k_ok_switching is None:
         verdict("switching", "-", "not computed")
@@ -742,7 +885,12 @@ def format_report(a: GainAnalysis) -> str:
     else:
         stable = "stable" if r.closed_loop_stable else "UNSTABLE"
         modes = "" if a.spectrum_complete else " (modes at lambda_min and lambda_max)"
-        verdict("closed loop", stable, f"max Re(pole) = {a.max_real_pole:.4g} on this graph{modes}")
+        where = "" if r.k_ok or not r.closed_loop_stable else " (frozen graph only)"
+        verdict(
+            "closed loop",
+            stable,
+            f"max Re(pole) = {a.max_real_pole:.4g} on this graph at k = {_g(k)}{where}{modes}",
+        )
     checks = [("this graph", r.k_ok), ("all graphs", r.k_ok_all_graphs)]
     if r.k_ok_switching is not None:
         checks.append(("switching", r.k_ok_switching))
@@ -753,7 +901,7 @@ def format_report(a: GainAnalysis) -> str:
         lines.append(f"verdict        k = {_g(k)} is within every bound{unchecked}")
     else:
         lines.append(
-            f"verdict        k = {_g(k)} is outside: {', '.join(bad)}"
+            f"verdict        k = {_g(k)} is outside the bounds of: {', '.join(bad)}"
             + (f"; within: {', '.join(good)}" if good else "")
             + unchecked
         )

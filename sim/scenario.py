@@ -41,8 +41,9 @@ from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_names
 from leadfollow.planner.restarts import MAX_RESTARTS
+from leadfollow.sim.budget import MAX_FOLLOWERS, MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.errors import ScenarioError
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -61,6 +62,7 @@ __all__ = [
     "load_scenario",
     "load_scenario_text",
     "scenario_from_dict",
+    "spawn_capacity",
     "with_overrides",
 ]
 
@@ -386,9 +388,11 @@ def _number(
     return v
 
 
-def _integer(field: str, value: object, *, lo: int) -> int:
+def _integer(field: str, value: object, *, lo: int, hi: int | None = None, cap: str = "") -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:
         _fail(field, value, f"an integer >= {lo}")
+    if hi is not None and value > hi:
+        _fail(field, value, f"an integer in [{lo}, {hi}] (the documented cap {cap})")
     return int(value)
 
 
@@ -451,7 +455,10 @@ def _check_keys(section: str, table: Mapping[str, Any]) -> dict[str, Any]:
     for key in table:
         if key not in spec and not (section == "" and key in SCHEMA):
             known = ", ".join(sorted(spec))
-            _fail(f"{where}{key}", table[key], f"a known key ({known})")
+            if section == "":
+                sections = ", ".join(f"[{s}]" for s in SCHEMA if s)
+                _fail(key, table[key], f"a known key: a section ({sections}) or {known}")
+            _fail(f"{where}{key}", table[key], f"a known key of [{section}] ({known})")
     out: dict[str, Any] = {}
     for key, (default, _) in spec.items():
         if key in table:
@@ -469,6 +476,47 @@ def _point_check(ws: Workspace, field: str, p: tuple[float, ...]) -> None:
     if ws.n_obstacles and ws.clearance(p)[0] <= 0:
         i = int(np.argmin(ws.surface_distance(p)[0]))
         _fail(field, list(p), f"a point outside every obstacle (it is inside obstacle {i})")
+
+
+def _check_positions(
+    positions: tuple[tuple[float, ...], ...],
+    leader: tuple[float, ...],
+    min_separation: float | None,
+    collision: float,
+) -> None:
+    """Explicit followers: apart from each other and from the leader's start."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(positions, dtype=float)
+    need = max(collision, min_separation or 0.0)
+    what = (
+        f"followers.min_separation = {need:g}"
+        if min_separation is not None and min_separation >= collision
+        else f"sim.collision_distance = {need:g}"
+    )
+    gap = np.linalg.norm(pts - np.asarray(leader), axis=1)
+    if gap.min() < need or gap.min() == 0:
+        i = int(np.argmin(gap))
+        _fail(
+            f"followers.positions[{i}]",
+            list(positions[i]),
+            f"a point at least {what} from leader.start {list(leader)} (it is {gap[i]:.3g} away)",
+        )
+    if len(pts) < 2:
+        return
+    close = [
+        (a, b)
+        for a, b in sorted(cKDTree(pts).query_pairs(need), key=lambda p: (p[1], p[0]))
+        if math.dist(positions[a], positions[b]) < need or positions[a] == positions[b]
+    ]
+    if close:
+        a, b = close[0]
+        _fail(
+            f"followers.positions[{b}]",
+            list(positions[b]),
+            f"a point at least {what} from followers.positions[{a}] "
+            f"(it is {math.dist(positions[a], positions[b]):.3g} away)",
+        )
 
 
 # --------------------------------------------------------------------------- loading
@@ -523,6 +571,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     goal = _vector("leader.goal", le["goal"], dim)
     _point_check(ws, "leader.start", start)
     _point_check(ws, "leader.goal", goal)
+    if math.dist(start, goal) == 0:
+        _fail("leader.goal", list(goal), "a goal different from leader.start (nothing to plan)")
     leader = LeaderSpec(
         start=start,
         goal=goal,
@@ -544,8 +594,10 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     planner = PlannerSpec(
         algorithm=algorithm,
         range=_number("planner.range", p["range"], lo=0.0, lo_open=True),
-        iterations=_integer("planner.iterations", p["iterations"], lo=0),
-        time_limit=_number("planner.time_limit", p["time_limit"], lo=0.0),
+        iterations=_integer(
+            "planner.iterations", p["iterations"], lo=0, hi=MAX_ITERATIONS, cap="MAX_ITERATIONS"
+        ),
+        time_limit=_number("planner.time_limit", p["time_limit"], lo=0.0, hi=MAX_TIME_LIMIT),
         seed=_integer("planner.seed", p["seed"], lo=0),
         goal_tolerance=_number("planner.goal_tolerance", p["goal_tolerance"], lo=0.0, lo_open=True),
         simplify=_boolean("planner.simplify", p["simplify"]),
@@ -560,7 +612,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         _fail("planner.iterations", 0, "a positive iteration budget, or a planner.time_limit > 0")
 
     fo = sections["followers"]
-    count = _integer("followers.count", fo["count"], lo=1)
+    count = _integer("followers.count", fo["count"], lo=1, hi=MAX_FOLLOWERS, cap="MAX_FOLLOWERS")
     spawn_box = positions = None
     if (fo["spawn_box"] is None) == (fo["positions"] is None):
         _fail(
@@ -650,6 +702,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     )
     if simspec.dt > simspec.duration:
         _fail("sim.dt", simspec.dt, f"a step no longer than sim.duration ({simspec.duration:g})")
+    if positions is not None:
+        _check_positions(positions, start, followers.min_separation, simspec.collision_distance)
 
     reference = None
     if "reference" in data:
@@ -756,7 +810,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     leadfollow.sim.errors.ScenarioError: scenario: got 'no-such-scenario'; expected a built-in ...
     """
     key = str(name_or_path)
-    if key in builtin_names() and not Path(key).exists():
+    if key in builtin_names() and not Path(key).is_file():
         return load_scenario_text(builtin_text(key), source=key)
     path = Path(key)
     if not path.is_file():
@@ -902,8 +956,17 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     lo, hi = (np.asarray(v, dtype=float) for v in region)
     rng = np.random.default_rng(fol.seed)
     ws = scenario.workspace
-    chosen = np.empty((0, scenario.dim))
     min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
+    room = spawn_capacity(lo, hi, min_sep)
+    if fol.count > room:
+        _fail(
+            "followers.count",
+            fol.count,
+            f"at most about {room:.0f} followers in followers.spawn_box "
+            f"{[lo.tolist(), hi.tolist()]} at least {min_sep:g} apart (random packing "
+            "limit; enlarge the box or lower followers.min_separation)",
+        )
+    chosen = np.empty((0, scenario.dim))
     attempts = 0
     batch = max(64, 4 * fol.count)
     while len(chosen) < fol.count:
@@ -920,6 +983,33 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
         new = _greedy_separated(chosen, cand, min_sep, fol.count - len(chosen))
         chosen = np.vstack([chosen, new])
     return chosen
+
+
+#: Random sequential packing ("jamming") densities: no rejection sampler places more disks
+#: (2-D) or balls (3-D) of diameter s than this fraction of the region's volume.
+_JAMMING = {2: 0.547, 3: 0.385}
+
+
+def spawn_capacity(lo: ArrayLike, hi: ArrayLike, min_separation: float) -> float:
+    """Followers a spawn box can hold at ``min_separation`` by random sequential packing
+    (an estimate from its volume, no sampling; ``inf`` when the separation is 0).
+
+    Balls of diameter ``min_separation`` around the followers are disjoint and lie in the box
+    grown by half that; random packing fills at most ~55 % (2-D) / ~38 % (3-D) of it.
+
+    Examples
+    --------
+    >>> round(spawn_capacity([0, 0], [8, 8], 1.0))
+    56
+    """
+    lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    if min_separation <= 0:
+        return math.inf
+    d = len(lo_a)
+    r = min_separation / 2
+    volume = float(np.prod(hi_a - lo_a + 2 * r))
+    ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1) * r**d
+    return _JAMMING.get(d, 0.3) * volume / ball
 
 
 # --------------------------------------------------------------------------- writing

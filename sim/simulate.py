@@ -93,7 +93,8 @@ from leadfollow.consensus.neighbors import (
     refresh_candidates,
 )
 from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.sim.analysis import analyse_scenario
+from leadfollow.sim.analysis import analyse_scenario, check_magnitudes
+from leadfollow.sim.budget import check_run
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
@@ -110,6 +111,7 @@ __all__ = [
     "check_gain",
     "make_params",
     "simulate",
+    "spawn_margins",
     "tty_progress",
 ]
 
@@ -498,6 +500,30 @@ def _clearance(x: NDArray[np.float64], scenario: Scenario) -> float:
     return float(ws.clearance(x).min()) if ws.n_obstacles else math.inf
 
 
+def spawn_margins(scenario: Scenario, x: NDArray[np.float64]) -> tuple[float | None, float | None]:
+    """The separation and clearance the time-step check assumes for start positions ``x``.
+
+    The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
+    (d_c / 2 from a surface), or closer if the followers start closer than that (None: the
+    default).
+    """
+    c = scenario.control
+    sep = min(c.d_b / 2, _min_distance(x))
+    clear = min(c.d_c / 2, _clearance(x, scenario))
+    return (sep if sep > 0 else None), (clear if clear > 0 else None)
+
+
+def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
+    """The integrator's failure, blamed on the gain when k is outside the bound (not the dt)."""
+    head = message.split(";")[0]
+    why = (
+        "C(s) is not SNI"
+        if not gain.sni
+        else f"k = {gain.k:g} is outside the gain bound 0 < k < {gain.bound:.4g} (GM/(N+1))"
+    )
+    return f"{head}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -571,9 +597,11 @@ def _simulate(
     progress: Callable[[int, int], None] | None,
     _recorders: list[Recorder],
 ) -> SimulationResult:
-    if record_every < 1:
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ScenarioError("record_every", record_every, "an integer >= 1")
     wall0 = time.perf_counter()
+    check_run(scenario, record_every)  # sizes first: nothing below allocates beyond this
+    check_magnitudes(scenario)
     gain = check_gain(scenario)
     if not gain.ok:
         field, why, value = _refusal(gain, scenario)
@@ -586,18 +614,15 @@ def _simulate(
     n, d = scenario.followers.count, scenario.dim
     dt, duration = scenario.sim.dt, scenario.sim.duration
     x = initial_positions(scenario)
-    # The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
-    # (d_c / 2 from a surface), or closer if the followers start closer than that.
-    sep = min(params.d_b / 2, _min_distance(x))
-    clear = min(params.d_c / 2, _clearance(x, scenario))
+    sep, clear = spawn_margins(scenario, x)
     try:
         check_dt(
             dt,
             params,
             n,
             method=scenario.sim.integrator,
-            min_separation=sep if sep > 0 else None,
-            min_clearance=clear if clear > 0 else None,
+            min_separation=sep,
+            min_clearance=clear,
         )
     except ScenarioError as exc:
         raise ScenarioError("sim.dt", dt, exc.expected) from None
@@ -642,7 +667,12 @@ def _simulate(
 
         new = step_fn(f, t, state, dt)
         t = step * dt
-        check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
+        try:
+            check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
+        except SimulationError as exc:
+            if gain.ok:
+                raise
+            raise SimulationError(_unstable_gain_failure(str(exc), gain)) from None
         state = new
         cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
         guard.check(t, state.x, state.x0, cand)

@@ -46,7 +46,7 @@ import os
 import pickle
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Sequence
 from typing import Any
 
 from leadfollow.planner.benchmark.job import BenchmarkJob, WorkerOptions
@@ -61,7 +61,7 @@ WORKER_MODULE = "leadfollow.planner.benchmark.worker"
 
 def run_worker(
     problem: PlanningProblem, jobs: Sequence[BenchmarkJob], options: WorkerOptions
-) -> Iterator[tuple[str, Any]]:
+) -> Generator[tuple[str, Any], None, None]:
     """Start the worker and yield its messages ``(kind, payload)`` (see the module docstring).
 
     ``("error", ...)`` is also yielded when the worker exits before it is done. Closing the

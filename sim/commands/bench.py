@@ -27,6 +27,7 @@ from leadfollow.sim.bench.inputs import (
     parse_planners,
 )
 from leadfollow.sim.bench.records import BenchmarkResult
+from leadfollow.sim.budget import MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
@@ -36,17 +37,43 @@ from leadfollow.sim.commands.common import (
     print_json,
 )
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.outputs import safe_label
 
 __all__ = ["bench_summary", "register"]
 
 
 def _budget_list(text: str) -> tuple[int, ...]:
+    expected = (
+        f"comma-separated distinct positive integers, each at most {MAX_ITERATIONS} "
+        "(MAX_ITERATIONS)"
+    )
     try:
-        return parse_budgets(text)
+        budgets = parse_budgets(text)
     except ScenarioError:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected {expected}") from None
+    if max(budgets) > MAX_ITERATIONS:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected {expected}")
+    return budgets
+
+
+#: Runs per planner and budget (``--runs``).
+MAX_RUNS = 100_000
+
+
+def _runs(text: str) -> int:
+    runs = positive_int(text)
+    if runs > MAX_RUNS:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected at most {MAX_RUNS} runs")
+    return runs
+
+
+def _time_limit(text: str) -> float:
+    seconds = positive_float(text)
+    if seconds > MAX_TIME_LIMIT:
         raise argparse.ArgumentTypeError(
-            f"got {text!r}; expected comma-separated distinct positive integers"
-        ) from None
+            f"got {text!r}; expected at most {MAX_TIME_LIMIT:g} seconds (MAX_TIME_LIMIT)"
+        )
+    return seconds
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -76,11 +103,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         + ",".join(DEFAULT_ITERATION_PLANNERS)
         + " with --iterations)",
     )
-    p.add_argument("--runs", type=positive_int, default=5, metavar="R", help="runs per planner")
+    p.add_argument(
+        "--runs",
+        type=_runs,
+        default=5,
+        metavar="R",
+        help=f"runs per planner (at most {MAX_RUNS})",
+    )
     budget = p.add_mutually_exclusive_group()
     budget.add_argument(
         "--time-limit",
-        type=positive_float,
+        type=_time_limit,
         metavar="S",
         help=f"seconds per run, through OMPL's Benchmark (default {DEFAULT_TIME_LIMIT:g})",
     )
@@ -93,7 +126,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=nonneg_int, default=1, metavar="S", help="base seed")
     p.add_argument(
-        "--out", metavar="DIR", help="output directory (default: out/bench/<scenario name>)"
+        "--out",
+        metavar="DIR",
+        help="output directory (default: out/bench/<scenario name>, made a safe file name)",
     )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -197,7 +232,7 @@ def _print_table(result: BenchmarkResult, figures: dict[str, Path]) -> None:
 def _run(args: argparse.Namespace) -> int:
     sc = load_from_args(args)
     planners = parse_planners(args.planners) if args.planners is not None else None
-    out = args.out if args.out is not None else f"out/bench/{sc.name}"
+    out = args.out if args.out is not None else f"out/bench/{safe_label(sc.name)}"
     show = not args.json and sys.stdout.isatty()
     result = run_benchmark(
         sc,

@@ -11,13 +11,14 @@ from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.planner.registry import planner_info, planner_names
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
+    iterations_int,
     load_from_args,
-    nonneg_float,
     nonneg_int,
     positive_int,
     print_json,
+    time_limit_float,
 )
-from leadfollow.sim.outputs import save_figure, write_json
+from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figure, write_json
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import Scenario
 
@@ -41,9 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         + " (default: the scenario's; exact: the 2-D tangent-graph optimum)",
     )
     p.add_argument(
-        "--iterations", type=nonneg_int, metavar="N", help="iteration budget (0: time limit only)"
+        "--iterations",
+        type=iterations_int,
+        metavar="N",
+        help="iteration budget (0: time limit only)",
     )
-    p.add_argument("--time-limit", type=nonneg_float, metavar="S", help="seconds (0: none)")
+    p.add_argument("--time-limit", type=time_limit_float, metavar="S", help="seconds (0: none)")
     p.add_argument("--seed", type=nonneg_int, metavar="S", help="planner seed")
     p.add_argument(
         "--restarts",
@@ -58,8 +62,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="shortcut and smooth with OMPL's PathSimplifier",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
-    p.add_argument("--plot", metavar="FILE.png", help="draw the path over the obstacles")
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON to FILE.json")
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="draw the path over the obstacles (.png, .pdf, .svg, ...)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -105,6 +113,10 @@ def plan_summary(result: PlanResult, scenario: Scenario) -> dict[str, Any]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.out:
+        check_output_file(args.out, "--out", (".json",))
+    if args.plot:
+        check_output_file(args.plot, "--plot", FIGURE_FORMATS)
     sc = load_from_args(args)
     names = (*planner_names(), EXACT_PLANNER)
     if args.planner is not None and args.planner not in names:

@@ -20,10 +20,13 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from leadfollow.sim.analysis import check_magnitudes
+from leadfollow.sim.budget import check_run, check_sweep_size
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import check_dt
 from leadfollow.sim.planning import planning_problem
@@ -166,9 +169,16 @@ def _plan_key(scenario: Scenario) -> str:
 
 
 def _validate(scenario: Scenario, where: str) -> None:
-    """What simulate() would reject before running: the time step and the planning problem."""
+    """What simulate() would reject before running: sizes, magnitudes, the time step and the
+    planning problem."""
     from leadfollow.sim.simulate import make_params
 
+    try:
+        check_run(scenario, record_every=10**9)  # the stride run_task uses
+        check_magnitudes(scenario)
+    except ValueError as exc:
+        field, value, expected = exc.field, exc.value, exc.expected  # type: ignore[attr-defined]
+        raise ScenarioError(field, value, f"{expected} (at {where})") from None
     try:
         check_dt(
             scenario.sim.dt,
@@ -238,6 +248,7 @@ def build_sweep(
             raise ScenarioError("--set", k, "each key at most once")
     if plan == "per-seed" and "planner.seed" in keys:
         raise ScenarioError("--set", "planner.seed", "no planner.seed axis with --plan per-seed")
+    check_sweep_size(math.prod(len(a.values) for a in axes), seeds or 1)
     seeded = seeds is not None
     seed_list = tuple(range(seeds)) if seeds is not None else (base.followers.seed,)
 

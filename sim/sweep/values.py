@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from leadfollow.sim.budget import MAX_SWEEP_RUNS
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.scenario import Scenario, with_overrides
 
@@ -130,6 +131,8 @@ def parse_values(key: str, text: str, current: Any = None) -> tuple[Any, ...]:
             raise _bad_set(spec, expected) from None
         if not (math.isfinite(start) and math.isfinite(stop)) or count < 1:
             raise _bad_set(spec, expected)
+        if count > MAX_SWEEP_RUNS:
+            raise _bad_set(spec, f"a count of at most {MAX_SWEEP_RUNS} (MAX_SWEEP_RUNS)")
         raw: list[Any] = [_round(v) for v in np.linspace(start, stop, count)]
     else:
         raw = [_toml_item(item) for item in _split_items(text)]
