@@ -582,7 +582,7 @@ some edge (node 2 is in none; give the number of followers to include isolated o
         top = max(flat, default=0)
         if top < 1:
             raise ConsensusInputError("edges", edges, "at least one follower (nodes 1..N)")
-        check_gain_size(top, order, "edges")
+        check_gain_size(top, order, "edges", dense=True)
         named = set(flat)
         missing = [v for v in range(top + 1) if v not in named]
         if missing:
@@ -598,7 +598,7 @@ some edge (node 2 is in none; give the number of followers to include isolated o
     else:
         if isinstance(n_followers, bool) or not isinstance(n_followers, int) or n_followers < 1:
             raise ConsensusInputError("followers", n_followers, "an integer >= 1")
-        check_gain_size(n_followers, order, "followers")
+        check_gain_size(n_followers, order, "followers", dense=True)
         n_nodes = n_followers + 1
     A = adjacency_from_edges(n_nodes, pairs, weights)
     return _build(ctrl, A, kk, switching=switching, source="edges")

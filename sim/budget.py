@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from leadfollow.consensus.graph import DENSE_LIMIT
 from leadfollow.sim.errors import ScenarioError
 
 if TYPE_CHECKING:
@@ -180,17 +181,28 @@ def check_steps(dt: float, duration: float, cap: int = MAX_STEPS) -> int:
     )
 
 
-def gain_bytes(n_followers: int, order: int) -> int:
-    """Peak bytes of the gain analysis of one graph on ``n_followers`` (dense today): the
-    ``(N+1)^2`` adjacency, Laplacian and distance matrices and the ``N(nc+1)``-square
-    closed-loop matrix with its eigenvalue workspace.
+def gain_bytes(n_followers: int, order: int, *, dense: bool | None = None) -> int:
+    """Peak bytes of the gain analysis of one graph on ``n_followers``.
+
+    Dense (up to :data:`~leadfollow.consensus.graph.DENSE_LIMIT` followers, or ``dense=True``
+    for an edge list, which is read into a dense adjacency): the ``(N+1)^2`` adjacency,
+    Laplacian and distance matrices and the ``N(nc+1)``-square closed-loop matrix with its
+    eigenvalue workspace. Sparse above that (a scenario's graph): a generous 512 stored
+    entries a node for the neighbour pairs, the sparse H and the Lanczos workspace; the poles
+    are computed mode by mode.
 
     Examples
     --------
     >>> gain_bytes(4, 2)
     4656
+    >>> gain_bytes(10_000, 2) < 50e6 < gain_bytes(10_000, 2, dense=True)
+    True
     """
     nodes = n_followers + 1
+    if dense is None:
+        dense = n_followers <= DENSE_LIMIT
+    if not dense:
+        return _F8 * 512 * nodes
     m = n_followers * (order + 1)
     return _F8 * (6 * nodes * nodes + 3 * m * m)
 
@@ -296,7 +308,9 @@ def check_memory(field: str, value: object, need: float, what: str) -> None:
         )
 
 
-def check_gain_size(n_followers: int, order: int, field: str = "followers") -> None:
+def check_gain_size(
+    n_followers: int, order: int, field: str = "followers", *, dense: bool | None = None
+) -> None:
     """Refuse a gain analysis (graph on ``n_followers``) that does not fit in memory.
 
     Examples
@@ -313,7 +327,7 @@ def check_gain_size(n_followers: int, order: int, field: str = "followers") -> N
     check_memory(
         field,
         n_followers,
-        gain_bytes(n_followers, order),
+        gain_bytes(n_followers, order, dense=dense),
         f"the gain analysis of a graph on {n_followers} followers",
     )
 
