@@ -318,7 +318,7 @@ class PlanResult:
         The planner's own solve time (``solve()`` only, not set-up or simplification).
     waypoints : ndarray, shape (k, d)
         From the start to exactly the goal; collision-free (checked exactly); at most
-        ``range`` apart (:func:`resample`: long segments, such as the goal join or a
+        ``range`` apart (``resample``: long segments, such as the goal join or a
         simplified path's, are split so the leader is never sent a distant waypoint).
     length : float
         Euclidean length of ``waypoints``.
@@ -344,7 +344,7 @@ class PlanResult:
     optimal_exact : bool or None
         Whether ``optimal_length`` is the exact optimum (False: a lower bound).
     restarts : tuple of PlanResult
-        With ``planner.restarts = R > 1`` (:mod:`leadfollow.planner.restarts`): each restart's
+        With ``planner.restarts = R > 1`` (``leadfollow.planner.restarts``): each restart's
         own result; empty for a single run.
     hybrid_length : float or None
         With restarts: the length of the hybridized path before its simplification.

@@ -658,7 +658,7 @@ def shortest_path(
     start, goal : array_like, shape (dim,)
         Free points (in the closed box, strictly outside every obstacle).
     max_obstacles, max_pairs : int, optional
-        Size caps (None: the module's :data:`EXACT_MAX_OBSTACLES`, :data:`EXACT_MAX_PAIRS`);
+        Size caps (None: the module's ``EXACT_MAX_OBSTACLES``, ``EXACT_MAX_PAIRS``);
         above them the optimum is not computed.
 
     Returns

@@ -45,6 +45,13 @@ from typing import TYPE_CHECKING
 
 from leadfollow.consensus.graph import DENSE_LIMIT
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.limits import (
+    MAX_FOLLOWERS,
+    MAX_ITERATIONS,
+    MAX_STEPS,
+    MAX_SWEEP_RUNS,
+    MAX_TIME_LIMIT,
+)
 
 if TYPE_CHECKING:
     from leadfollow.sim.scenario import Scenario
@@ -68,16 +75,7 @@ __all__ = [
     "run_steps",
 ]
 
-#: Integration steps per run (``sim.duration / sim.dt``).
-MAX_STEPS = 100_000_000
-#: Followers per scenario.
-MAX_FOLLOWERS = 10_000_000
-#: Runs per sweep (product of the ``--set`` value counts times ``--seeds``).
-MAX_SWEEP_RUNS = 1_000_000
-#: Planner iterations per plan (``planner.iterations``, ``--iterations``).
-MAX_ITERATIONS = 10_000_000
-#: Planner wall-clock limit per plan, seconds (one day).
-MAX_TIME_LIMIT = 86_400.0
+# The caps live in leadfollow.sim.limits (the scenario validation reads them too).
 
 _F8 = 8  # bytes per float64 / intp
 
@@ -315,7 +313,7 @@ def check_gain_size(
 
     Examples
     --------
-    >>> check_gain_size(10**6, 2)  # doctest: +ELLIPSIS
+    >>> check_gain_size(10**6, 2, dense=True)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     leadfollow.sim.errors.ScenarioError: followers: got 1000000; expected a size that fits in...

@@ -41,8 +41,8 @@ from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_names
 from leadfollow.planner.restarts import MAX_RESTARTS
-from leadfollow.sim.budget import MAX_FOLLOWERS, MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.limits import MAX_FOLLOWERS, MAX_ITERATIONS, MAX_TIME_LIMIT
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
@@ -57,6 +57,7 @@ __all__ = [
     "SimSpec",
     "builtin_names",
     "builtin_text",
+    "check_spawn_room",
     "dumps_toml",
     "initial_positions",
     "load_scenario",
@@ -956,16 +957,7 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     lo, hi = (np.asarray(v, dtype=float) for v in region)
     rng = np.random.default_rng(fol.seed)
     ws = scenario.workspace
-    min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
-    room = spawn_capacity(lo, hi, min_sep)
-    if fol.count > room:
-        _fail(
-            "followers.count",
-            fol.count,
-            f"at most about {room:.0f} followers in followers.spawn_box "
-            f"{[lo.tolist(), hi.tolist()]} at least {min_sep:g} apart (random packing "
-            "limit; enlarge the box or lower followers.min_separation)",
-        )
+    min_sep = check_spawn_room(scenario)
     chosen = np.empty((0, scenario.dim))
     attempts = 0
     batch = max(64, 4 * fol.count)
@@ -988,6 +980,39 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
 #: Random sequential packing ("jamming") densities: no rejection sampler places more disks
 #: (2-D) or balls (3-D) of diameter s than this fraction of the region's volume.
 _JAMMING = {2: 0.547, 3: 0.385}
+
+
+def check_spawn_room(scenario: Scenario) -> float:
+    """Refuse a spawn region that cannot hold ``followers.count`` followers
+    ``followers.min_separation`` apart (:func:`spawn_capacity`); return that separation.
+
+    Cheap (no sampling), so callers run it before anything that scales with the group.
+
+    Examples
+    --------
+    >>> check_spawn_room(load_scenario("paper"))
+    1.0
+    >>> check_spawn_room(with_overrides(load_scenario("paper"), {"followers.count": 100_000}))
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: followers.count: got 100000; expected at most about ...
+    """
+    fol = scenario.followers
+    min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
+    region = fol.spawn_region()
+    if fol.positions is not None or region is None:
+        return min_sep
+    lo, hi = (np.asarray(v, dtype=float) for v in region)
+    room = spawn_capacity(lo, hi, min_sep)
+    if fol.count > room:
+        _fail(
+            "followers.count",
+            fol.count,
+            f"at most about {room:.0f} followers in followers.spawn_box "
+            f"{[lo.tolist(), hi.tolist()]} at least {min_sep:g} apart (random packing "
+            "limit; enlarge the box or lower followers.min_separation)",
+        )
+    return min_sep
 
 
 def spawn_capacity(lo: ArrayLike, hi: ArrayLike, min_separation: float) -> float:

@@ -100,7 +100,7 @@ from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.recording import Recorder, recorded_rows
-from leadfollow.sim.scenario import ReferenceSpec, Scenario, initial_positions
+from leadfollow.sim.scenario import ReferenceSpec, Scenario, check_spawn_room, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -600,6 +600,7 @@ def _simulate(
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ScenarioError("record_every", record_every, "an integer >= 1")
     wall0 = time.perf_counter()
+    check_spawn_room(scenario)  # an impossible spawn is the first thing to say
     check_run(scenario, record_every)  # sizes first: nothing below allocates beyond this
     check_magnitudes(scenario)
     gain = check_gain(scenario)

@@ -491,7 +491,14 @@ def test_reused_out_holds_one_run(tmp_path, capsys):
     )
     assert code == 0, err
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["notes.txt", "results.npz", "scenario.toml", "summary.json"]
+    assert names == [
+        "controller_states.npy",
+        "notes.txt",
+        "positions.npy",
+        "results.npz",
+        "scenario.toml",
+        "summary.json",
+    ]
     assert json.loads((out / "summary.json").read_text())["seed"] == 2
 
 

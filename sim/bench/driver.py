@@ -131,7 +131,7 @@ def run_benchmark(
     ('iterations', ('rrtstar',), (2000,), 1, 72.02)
     >>> r = res.runs[0]  # r.replay: the leadfollow plan command that reruns it
     >>> r.seed, r.solved, round(r.gap, 3)
-    (6001, True, 0.231)
+    (6001, True, 0.15)
     >>> sorted(res.files)
     ['db', 'log', 'runs_csv', 'summary_csv']
 

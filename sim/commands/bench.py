@@ -27,7 +27,6 @@ from leadfollow.sim.bench.inputs import (
     parse_planners,
 )
 from leadfollow.sim.bench.records import BenchmarkResult
-from leadfollow.sim.budget import MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
     load_from_args,
@@ -37,6 +36,7 @@ from leadfollow.sim.commands.common import (
     print_json,
 )
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.limits import MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.outputs import safe_label
 
 __all__ = ["bench_summary", "register"]

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from leadfollow.sim.budget import MAX_ITERATIONS, MAX_TIME_LIMIT
+from leadfollow.sim.limits import MAX_ITERATIONS, MAX_TIME_LIMIT
 from leadfollow.sim.outputs import jsonable
 from leadfollow.sim.scenario import Scenario, load_scenario
 

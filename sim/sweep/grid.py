@@ -30,7 +30,7 @@ from leadfollow.sim.budget import check_run, check_sweep_size
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import check_dt
 from leadfollow.sim.planning import planning_problem
-from leadfollow.sim.scenario import Scenario, with_overrides
+from leadfollow.sim.scenario import Scenario, check_spawn_room, with_overrides
 from leadfollow.sim.sweep.tasks import METRIC_COLUMNS
 from leadfollow.sim.sweep.values import Axis, parse_set
 
@@ -174,6 +174,7 @@ def _validate(scenario: Scenario, where: str) -> None:
     from leadfollow.sim.simulate import make_params
 
     try:
+        check_spawn_room(scenario)
         check_run(scenario, record_every=10**9)  # the stride run_task uses
         check_magnitudes(scenario)
     except ValueError as exc:

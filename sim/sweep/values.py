@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from leadfollow.sim.budget import MAX_SWEEP_RUNS
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.limits import MAX_SWEEP_RUNS
 from leadfollow.sim.scenario import Scenario, with_overrides
 
 __all__ = ["Axis", "parse_set", "parse_values"]
