@@ -21,6 +21,9 @@ same formulas (same clamps, same cut-off tests) in a few passes, without tempora
   (follower law, eq. 11, and leader law, eq. 12): the edge pass, then over the agents the
   leader links, the controller output and derivative (eq. 4), and the dense obstacle
   repulsion (eqs. 8 and 10), written straight into the caller's output blocks;
+* :func:`closed_loop_rate` — the same fused closed loop as a compiled function that other
+  compiled code calls (``leadfollow.sim.stepper``'s many-steps loop), with its constants packed
+  once by :func:`rate_constants`;
 * :func:`max_displacement` — the Verlet list's staleness test.
 
 Layout: the kernels read positions *axis-major*, ``xt`` of shape ``(d, N)`` C-contiguous (what
@@ -75,9 +78,11 @@ __all__ = [
     "cell_pairs",
     "cell_pairs_t",
     "closed_loop_into",
+    "closed_loop_rate",
     "edge_sums",
     "max_displacement",
     "max_displacement_t",
+    "rate_constants",
 ]
 
 #: Largest number of cells of the grid, as a multiple of the number of points, or at least
@@ -588,4 +593,98 @@ def closed_loop_into(
         np.empty((d, xt.shape[1])),
         (0,) * d,
         (0,) * zt.shape[0],
+    )
+
+
+@_jit
+def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e):
+    """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
+
+    ``consts`` is the tuple of :func:`rate_constants` (built once per run); ``e`` a ``(d, N)``
+    scratch array; ``offsets_t`` the ``(d, N)`` formation offsets, axis-major (zeros: the
+    paper's protocol; the formation law lands in ``_closed_loop_kernel``, and callers already
+    pass them through). No validation: a hot path inside a compiled loop.
+
+    Examples
+    --------
+    >>> xt = np.array([[3.0, 0.0], [0.0, 3.0]])
+    >>> real = ([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    >>> c = rate_constants(real, 1.0, 6.0, 80.0, 2.0, (np.empty((0, 2)), np.empty(0), 80.0,
+    ...                    2.0, "surface"), 1.0, 0.2, 2)
+    >>> dx, dz, d0 = np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
+    >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
+    ...                  np.array([1]), np.array([10.0, 0.0]), c, dx, dz, d0, np.empty((2, 2)))
+    >>> d0.tolist(), dz[0].T.tolist()
+    ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
+    """
+    (am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b, centers, radii, reach2, mu_c, inv_dc,
+     d_c, dmin_c, surface, leader_gain, gamma, uc0, dtag, ctag) = consts  # fmt: skip
+    _closed_loop_kernel(
+        xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
+        centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
+        target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
+    )  # fmt: skip
+
+
+def rate_constants(
+    realisation: tuple[Array, Array, Array, Array],
+    k: float,
+    rho: float,
+    mu_b: float,
+    d_b: float,
+    obstacles: tuple[Array, Array, float, float, str],
+    leader_gain: float,
+    gamma: float,
+    dim: int,
+    *,
+    min_distance: float | None = None,
+) -> tuple:
+    """The constant arguments of :func:`closed_loop_rate`, packed once (same conversions as
+    :func:`closed_loop_into`; every obstacle handled densely, per agent).
+
+    The last two entries are the ``(0,) * d`` and ``(0,) * nc`` tuples whose lengths specialise
+    the compiled code on the dimension and the controller order.
+
+    Examples
+    --------
+    >>> c = rate_constants(([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), 1.0, 6.0, 80.0, 2.0,
+    ...                    (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface"), 1.0, 0.2, 2)
+    >>> len(c), c[-2], c[-1]
+    (23, (0, 0), (0,))
+    """
+    am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
+    centers, radii, mu_c, d_c, measure = obstacles
+    c = _contig(centers)
+    r = _contig(radii)
+    if len(r) == 0:
+        c = np.empty((0, dim))
+    surface = measure == "surface"
+    reach = d_c + r if surface else np.full(len(r), float(d_c))
+    dmin_b = MIN_DISTANCE_FRACTION * d_b if min_distance is None else float(min_distance)
+    dmin_c = MIN_DISTANCE_FRACTION * d_c if min_distance is None else float(min_distance)
+    nc = am.shape[0]
+    return (
+        _contig(am.reshape(nc, nc)),
+        _contig(bm.reshape(nc, -1)[:, 0] if nc else np.empty(0)),
+        _contig(cm.reshape(-1, nc)[0] if nc else np.empty(0)),
+        float(dm.reshape(-1)[0]),
+        float(k),
+        float(rho) * float(rho),
+        float(d_b) * float(d_b),
+        float(mu_b),
+        1.0 / float(d_b),
+        dmin_b,
+        c,
+        r,
+        _contig(reach * reach),
+        float(mu_c),
+        1.0 / float(d_c),
+        float(d_c),
+        dmin_c,
+        bool(surface),
+        float(leader_gain),
+        float(gamma),
+        np.zeros(dim),
+        (0,) * dim,
+        (0,) * nc,
     )

@@ -72,6 +72,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.backend import compiled_kernels
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import GainReport
 from leadfollow.consensus.graph import (
@@ -501,6 +502,7 @@ def simulate(
     record_every: int = 1,
     record_dir: str | os.PathLike[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    loop: str = "auto",
 ) -> SimulationResult:
     """Run the scenario end to end.
 
@@ -521,7 +523,13 @@ def simulate(
         result's arrays are then read-only memory maps and :attr:`SimulationResult.files`
         names the files. ``leadfollow simulate`` streams into its ``--out``.
     progress : callable, optional
-        Called as ``progress(step, total)`` after each step.
+        Called as ``progress(step, total)`` after each step (on the compiled loop, for the
+        steps of a chunk when it returns).
+    loop : {"auto", "compiled", "python"}
+        ``compiled``: many steps per call of :func:`leadfollow.sim.stepper.advance` (numba),
+        metrics fused in; ``python``: one Python iteration per step (the reference the
+        compiled loop is tested against); ``auto``: compiled when numba is installed. Both
+        give the same run up to rounding (see :mod:`leadfollow.sim.stepper`).
 
     Returns
     -------
@@ -548,6 +556,7 @@ def simulate(
             record_every=record_every,
             record_dir=record_dir,
             progress=progress,
+            loop=loop,
             _recorders=recorders,
         )
     except BaseException:
@@ -564,10 +573,15 @@ def _simulate(
     record_every: int,
     record_dir: str | os.PathLike[str] | None,
     progress: Callable[[int, int], None] | None,
+    loop: str,
     _recorders: list[Recorder],
 ) -> SimulationResult:
     if record_every < 1:
         raise ScenarioError("record_every", record_every, "an integer >= 1")
+    if loop not in ("auto", "compiled", "python"):
+        raise ScenarioError("loop", loop, "'auto', 'compiled' or 'python'")
+    if loop == "auto":
+        loop = "python" if compiled_kernels() is None else "compiled"
     wall0 = time.perf_counter()
     gain = check_gain(scenario)
     if not gain.ok:
@@ -606,62 +620,13 @@ def _simulate(
         steps = math.ceil(duration / dt)
     rec = Recorder(recorded_rows(steps, record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
-    step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
-    tol = scenario.leader.waypoint_tolerance
     goal = np.asarray(scenario.leader.goal, dtype=float)
-    last = len(waypoints) - 1
-    target = advance_waypoint(state.x0, waypoints, 0, tol)
-    cand = refresh_candidates(None, state.x, params.rho, _SKIN)
-
-    def stats_of(s: State) -> GraphStats:
-        return graph_stats(s.x, s.x0, params.rho)
-
-    min_dist = _min_distance(state.x)
-    clear = _clearance(state.x, scenario)
-    global_min_dist, global_clear = min_dist, clear
-    leader_clear = _clearance(state.x0[None, :], scenario)
-    collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
     guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
-    guard.check(0.0, state.x, state.x0, cand)
-    rec.add(0.0, state, target, stats_of(state), min_dist, clear)
-    arrival: float | None = None
-    t = 0.0
     loop0 = time.perf_counter()
-    for step in range(1, steps + 1):
-        wp = waypoints[target]
-
-        def f(
-            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
-        ) -> State:
-            return rhs(tt, s, params, _wp, neighbors=_nb)
-
-        new = step_fn(f, t, state, dt)
-        t = step * dt
-        check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
-        state = new
-        cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
-        guard.check(t, state.x, state.x0, cand)
-        target = advance_waypoint(state.x0, waypoints, target, tol)
-        min_dist = _min_distance(state.x)
-        clear = _clearance(state.x, scenario)
-        global_min_dist = min(global_min_dist, min_dist)
-        global_clear = min(global_clear, clear)
-        leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
-        if clear <= 0 or min_dist < scenario.sim.collision_distance:
-            collisions += 1
-        if (
-            arrival is None
-            and target == last
-            and np.linalg.norm(state.x0 - goal) <= tol
-            and np.max(np.linalg.norm(state.x - goal, axis=1)) <= scenario.sim.arrival_radius
-        ):
-            arrival = t
-        if step % record_every == 0:
-            rec.add(t, state, target, stats_of(state), min_dist, clear)
-        if progress is not None:
-            progress(step, steps)
-    if step % record_every:  # always keep the final state
-        rec.add(t, state, target, stats_of(state), min_dist, clear)
+    run = _compiled_loop if loop == "compiled" else _python_loop
+    state, m = run(scenario, params, state, waypoints, steps, record_every, rec, guard, progress)
+    global_min_dist, global_clear, leader_clear = m.min_distance, m.clearance, m.leader_clearance
+    collisions, arrival = m.collisions, m.arrival
     recording = rec.finish()
     tracking = np.linalg.norm(state.x - state.x0, axis=1)
     summary = Summary(
@@ -707,6 +672,237 @@ def _simulate(
         plan=plan,
         gain=gain,
         files=recording.files,
+    )
+
+
+@dataclass(frozen=True)
+class _LoopMetrics:
+    """What a step loop measured over every step (the Summary's per-step figures)."""
+
+    min_distance: float
+    clearance: float
+    leader_clearance: float
+    collisions: int
+    arrival: float | None
+    min_leader_distance: float = math.nan
+    excursions: int = 0
+    max_excursion: float = math.nan
+
+
+def _python_loop(
+    scenario: Scenario,
+    params: Params,
+    state: State,
+    waypoints: NDArray[np.float64],
+    steps: int,
+    record_every: int,
+    rec: Recorder,
+    guard: _GainGuard,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[State, _LoopMetrics]:
+    """The reference loop: one Python iteration per step (:func:`simulate` ``loop="python"``)."""
+    dt = scenario.sim.dt
+    step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
+    tol = scenario.leader.waypoint_tolerance
+    goal = np.asarray(scenario.leader.goal, dtype=float)
+    last = len(waypoints) - 1
+    target = advance_waypoint(state.x0, waypoints, 0, tol)
+    cand = refresh_candidates(None, state.x, params.rho, _SKIN)
+
+    def stats_of(s: State) -> GraphStats:
+        return graph_stats(s.x, s.x0, params.rho)
+
+    min_dist = _min_distance(state.x)
+    clear = _clearance(state.x, scenario)
+    global_min_dist, global_clear = min_dist, clear
+    leader_clear = _clearance(state.x0[None, :], scenario)
+    collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
+    guard.check(0.0, state.x, state.x0, cand)
+    rec.add(0.0, state, target, stats_of(state), min_dist, clear)
+    arrival: float | None = None
+    t = 0.0
+    for step in range(1, steps + 1):
+        wp = waypoints[target]
+
+        def f(
+            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
+        ) -> State:
+            return rhs(tt, s, params, _wp, neighbors=_nb)
+
+        new = step_fn(f, t, state, dt)
+        t = step * dt
+        check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
+        state = new
+        cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
+        guard.check(t, state.x, state.x0, cand)
+        target = advance_waypoint(state.x0, waypoints, target, tol)
+        min_dist = _min_distance(state.x)
+        clear = _clearance(state.x, scenario)
+        global_min_dist = min(global_min_dist, min_dist)
+        global_clear = min(global_clear, clear)
+        leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
+        if clear <= 0 or min_dist < scenario.sim.collision_distance:
+            collisions += 1
+        if (
+            arrival is None
+            and target == last
+            and np.linalg.norm(state.x0 - goal) <= tol
+            and np.max(np.linalg.norm(state.x - goal, axis=1)) <= scenario.sim.arrival_radius
+        ):
+            arrival = t
+        if step % record_every == 0:
+            rec.add(t, state, target, stats_of(state), min_dist, clear)
+        if progress is not None:
+            progress(step, steps)
+    if step % record_every:  # always keep the final state
+        rec.add(t, state, target, stats_of(state), min_dist, clear)
+    return state, _LoopMetrics(global_min_dist, global_clear, leader_clear, collisions, arrival)
+
+
+def _compiled_loop(
+    scenario: Scenario,
+    params: Params,
+    state: State,
+    waypoints: NDArray[np.float64],
+    steps: int,
+    record_every: int,
+    rec: Recorder,
+    guard: _GainGuard,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[State, _LoopMetrics]:
+    """Many steps per call of :func:`leadfollow.sim.stepper.advance` (``loop="compiled"``).
+
+    Python runs only at chunk boundaries: the recorder (rows buffered by the chunk), progress,
+    the Verlet list rebuild, the exact gain guard when the fused bound reaches GM / k, and the
+    error message of a failed state (:func:`leadfollow.sim.integrator.check_finite` on it).
+    """
+    from leadfollow.consensus.kernels import rate_constants
+    from leadfollow.sim import stepper as st
+
+    n, d = state.n, state.dim
+    dt = scenario.sim.dt
+    ws = scenario.workspace
+    consts = rate_constants(
+        (params.A, params.B, params.C, params.D),
+        params.k,
+        params.rho,
+        params.mu_b,
+        params.d_b,
+        (params.centers, params.radii, params.mu_c, params.d_c, params.measure),
+        params.leader_gain,
+        params.gamma,
+        d,
+    )
+    centers = np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d)
+    radii = np.ascontiguousarray(ws.radii, dtype=float)
+    verlet = n > st.ALL_PAIRS_N
+    geo = (
+        centers,
+        radii,
+        np.asarray(ws.lower, dtype=float),
+        np.asarray(ws.upper, dtype=float),
+        verlet,
+        st.EXACT_GUARD_N,
+        float(params.d_b),
+    )
+    cand: CandidatePairs | None = None
+
+    def lists() -> dict[str, Any]:
+        nonlocal cand
+        if not verlet:
+            i, j = st.all_pairs(n)
+            return {"ci": i, "cj": j, "ref": np.zeros((d, n)), "reach": math.inf, "cb": math.inf}
+        cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
+        return {
+            "ci": np.ascontiguousarray(cand.i, dtype=np.intp),
+            "cj": np.ascontiguousarray(cand.j, dtype=np.intp),
+            "ref": np.ascontiguousarray(cand.reference.T),
+            "reach": float(cand.reach),
+            "cb": gershgorin_bound(n, cand.i, cand.j, np.ones(n)) if n > st.EXACT_GUARD_N else 0.0,
+        }
+
+    row_bytes = 8 * state.size
+    rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // row_bytes))
+    size = state.size
+    chunk = st.Chunk(
+        y=state.flat,
+        work=np.zeros((6, max(size, d * n))),
+        failed=np.zeros(size),
+        rec_y=np.zeros((rows, size)),
+        rec_f=np.zeros((rows, 3)),
+        rec_i=np.zeros((rows, 4), dtype=np.int64),
+        acc=np.array([math.inf] * 4 + [0.0, guard.worst, guard.worst_t, 0.0, 0.0, 0.0]),
+        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0], dtype=np.int64),
+    )
+    fixed: dict[str, Any] = {
+        "n": n,
+        "total": steps,
+        "rk4": scenario.sim.integrator == "rk4",
+        "dt": float(dt),
+        "offs": np.zeros((d, n)),
+        "consts": consts,
+        "geo": geo,
+        "rho": float(params.rho),
+        "skin": float(_SKIN),
+        "waypoints": np.ascontiguousarray(waypoints, dtype=float),
+        "tol": float(scenario.leader.waypoint_tolerance),
+        "goal": np.asarray(scenario.leader.goal, dtype=float),
+        "arrival_radius": float(scenario.sim.arrival_radius),
+        "collision_dist": float(scenario.sim.collision_distance),
+        "record_every": int(record_every),
+        "deg": np.zeros(n, dtype=np.int64),
+        "parent": np.zeros(n + 1, dtype=np.int64),
+    }
+    nb = lists()
+    reported = 0
+    span = max(record_every, 1) * rows  # steps per call: one record buffer
+    while True:
+        start = int(chunk.iacc[0])
+        status = st.advance(
+            chunk,
+            end=min(steps, start + span),
+            ci=nb["ci"],
+            cj=nb["cj"],
+            ref=nb["ref"],
+            reach=nb["reach"],
+            guard=(guard.limit, guard.k, guard.gm, nb["cb"]),
+            **fixed,
+        )
+        step = int(chunk.iacc[0])
+        guard.worst, guard.worst_t = float(chunk.acc[5]), float(chunk.acc[6])
+        for r in range(int(chunk.iacc[7])):  # hand the buffered rows to the recorder
+            row = state.like(chunk.rec_y[r])
+            t_r, md, cl = chunk.rec_f[r]
+            tg, edges, links, reach_r = (int(v) for v in chunk.rec_i[r])
+            rec.add(float(t_r), row, tg, (edges, links, reach_r), float(md), float(cl))
+        chunk.iacc[7] = 0
+        if status == st.Status.ERROR:
+            t = float(chunk.acc[9])
+            check_finite(state.like(chunk.failed), t, previous=state, max_step=params.d_b, dt=dt)
+            raise SimulationError(f"state failed the finite/jump test at t = {t:.6g}")
+        if status == st.Status.GUARD:
+            guard.check(step * dt, state.x, state.x0, cand if verlet else None)
+            chunk.acc[5], chunk.acc[6] = guard.worst, guard.worst_t
+        if progress is not None:
+            for s_ in range(max(reported, 1), step + 1):
+                progress(s_, steps)
+            reported = step + 1
+        if status in (st.Status.REBUILD, st.Status.STAGE):
+            if status == st.Status.STAGE:
+                cand = None  # a fresh list at the step's start; the step is repeated
+            nb = lists()
+        elif status == st.Status.DONE and step >= steps:
+            break
+    acc, iacc = chunk.acc, chunk.iacc
+    return state, _LoopMetrics(
+        min_distance=float(acc[0]),
+        clearance=float(acc[1]),
+        leader_clearance=float(acc[2]),
+        collisions=int(iacc[2]),
+        arrival=float(iacc[4] * dt) if iacc[8] else None,
+        min_leader_distance=float(acc[3]),
+        excursions=int(iacc[3]),
+        max_excursion=float(acc[4]),
     )
 
 
