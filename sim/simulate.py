@@ -622,9 +622,10 @@ def _simulate(
     _recorders.append(rec)
     goal = np.asarray(scenario.leader.goal, dtype=float)
     guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
-    loop0 = time.perf_counter()
     run = _compiled_loop if loop == "compiled" else _python_loop
-    state, m = run(scenario, params, state, waypoints, steps, record_every, rec, guard, progress)
+    state, m, loop0 = run(
+        scenario, params, state, waypoints, steps, record_every, rec, guard, progress
+    )
     global_min_dist, global_clear, leader_clear = m.min_distance, m.clearance, m.leader_clearance
     collisions, arrival = m.collisions, m.arrival
     recording = rec.finish()
@@ -699,7 +700,7 @@ def _python_loop(
     rec: Recorder,
     guard: _GainGuard,
     progress: Callable[[int, int], None] | None,
-) -> tuple[State, _LoopMetrics]:
+) -> tuple[State, _LoopMetrics, float]:
     """The reference loop: one Python iteration per step (:func:`simulate` ``loop="python"``)."""
     dt = scenario.sim.dt
     step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
@@ -721,6 +722,7 @@ def _python_loop(
     rec.add(0.0, state, target, stats_of(state), min_dist, clear)
     arrival: float | None = None
     t = 0.0
+    loop0 = time.perf_counter()
     for step in range(1, steps + 1):
         wp = waypoints[target]
 
@@ -756,7 +758,8 @@ def _python_loop(
             progress(step, steps)
     if step % record_every:  # always keep the final state
         rec.add(t, state, target, stats_of(state), min_dist, clear)
-    return state, _LoopMetrics(global_min_dist, global_clear, leader_clear, collisions, arrival)
+    metrics = _LoopMetrics(global_min_dist, global_clear, leader_clear, collisions, arrival)
+    return state, metrics, loop0
 
 
 def _compiled_loop(
@@ -769,7 +772,7 @@ def _compiled_loop(
     rec: Recorder,
     guard: _GainGuard,
     progress: Callable[[int, int], None] | None,
-) -> tuple[State, _LoopMetrics]:
+) -> tuple[State, _LoopMetrics, float]:
     """Many steps per call of :func:`leadfollow.sim.stepper.advance` (``loop="compiled"``).
 
     Python runs only at chunk boundaries: the recorder (rows buffered by the chunk), progress,
@@ -856,11 +859,12 @@ def _compiled_loop(
     nb = lists()
     reported = 0
     span = max(record_every, 1) * rows  # steps per call: one record buffer
+    loop0 = math.nan  # after the first call: step 0's metrics (and loading the compiled code)
     while True:
         start = int(chunk.iacc[0])
         status = st.advance(
             chunk,
-            end=min(steps, start + span),
+            end=0 if math.isnan(loop0) else min(steps, start + span),
             ci=nb["ci"],
             cj=nb["cj"],
             ref=nb["ref"],
@@ -893,16 +897,22 @@ def _compiled_loop(
             nb = lists()
         elif status == st.Status.DONE and step >= steps:
             break
+        if math.isnan(loop0) and status == st.Status.DONE:
+            loop0 = time.perf_counter()
     acc, iacc = chunk.acc, chunk.iacc
-    return state, _LoopMetrics(
-        min_distance=float(acc[0]),
-        clearance=float(acc[1]),
-        leader_clearance=float(acc[2]),
-        collisions=int(iacc[2]),
-        arrival=float(iacc[4] * dt) if iacc[8] else None,
-        min_leader_distance=float(acc[3]),
-        excursions=int(iacc[3]),
-        max_excursion=float(acc[4]),
+    return (
+        state,
+        _LoopMetrics(
+            min_distance=float(acc[0]),
+            clearance=float(acc[1]),
+            leader_clearance=float(acc[2]),
+            collisions=int(iacc[2]),
+            arrival=float(iacc[4] * dt) if iacc[8] else None,
+            min_leader_distance=float(acc[3]),
+            excursions=int(iacc[3]),
+            max_excursion=float(acc[4]),
+        ),
+        loop0,
     )
 
 

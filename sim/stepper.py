@@ -60,6 +60,7 @@ __all__ = [
     "Status",
     "advance",
     "all_pairs",
+    "kernel_steps",
 ]
 
 #: Up to this many followers the neighbour candidates are every pair (no Verlet list).
@@ -488,3 +489,67 @@ def advance(chunk: Chunk, *, end: int, **kw: object) -> int:
         kw["deg"], kw["parent"],
     )  # fmt: skip
     return c.status
+
+
+@_jit
+def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
+    size = y.shape[0]
+    d = len(consts[-2])
+    k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
+    e = work[5, : d * n].reshape((d, n))
+    h = 0.5 * dt
+    for _ in range(steps):
+        _rate(y, k1, n, offs, ci, cj, target, consts, e)
+        if rk4:
+            for q in range(size):
+                ys[q] = k1[q] * h + y[q]
+            _rate(ys, k2, n, offs, ci, cj, target, consts, e)
+            for q in range(size):
+                ys[q] = k2[q] * h + y[q]
+            _rate(ys, k3, n, offs, ci, cj, target, consts, e)
+            for q in range(size):
+                ys[q] = k3[q] * dt + y[q]
+            _rate(ys, k4, n, offs, ci, cj, target, consts, e)
+            for q in range(size):
+                v = k2[q] + k3[q]
+                v *= 2.0
+                v += k1[q]
+                v += k4[q]
+                v *= dt / 6.0
+                v += y[q]
+                y[q] = v
+        else:
+            for q in range(size):
+                y[q] = k1[q] * dt + y[q]
+
+
+def kernel_steps(
+    y: NDArray[np.float64],
+    n: int,
+    ci: NDArray[np.intp],
+    cj: NDArray[np.intp],
+    target: NDArray[np.float64],
+    consts: tuple,
+    dt: float,
+    *,
+    rk4: bool = True,
+    steps: int = 1,
+) -> None:
+    """``steps`` bare integration steps of the packed state ``y`` (in place) with the same
+    compiled right-hand side as :func:`advance` and nothing else (no metrics, no checks, a
+    fixed candidate list and target): the kernel-only cost the benchmarks compare with.
+
+    Examples
+    --------
+    >>> from leadfollow.consensus.kernels import rate_constants
+    >>> c = rate_constants(([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), 1.0, 6.0, 80.0, 2.0,
+    ...                    (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface"), 1.0, 0.2, 2)
+    >>> y = np.zeros(2 + 2 * 1 * 2)  # leader at 0, one follower at 0, no controller state
+    >>> kernel_steps(y, 1, np.empty(0, np.intp), np.empty(0, np.intp), np.array([1.0, 0.0]),
+    ...              c, 0.1, rk4=False)
+    >>> np.round(y[:2], 12).tolist()  # 0.1 * 0.2 * (1 - 0)
+    [0.02, 0.0]
+    """
+    d = len(consts[-2])
+    work = np.zeros((6, max(y.shape[0], d * n)))
+    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work)
