@@ -6,9 +6,13 @@ For each N the CLI runs in its own process (``leadfollow simulate SCENARIO --fol
 * set-up before the first step (load, plan, spawn, gain analysis, dt check), from
   ``summary.json``'s ``setup_seconds``, and the process's whole wall time;
 * ``simulate``'s cost per step (``step_seconds``: the loop with metrics and recording) next to
-  the kernel-only cost per step, measured here on the run's own final state: one RK4 step of
-  :func:`leadfollow.sim.dynamics.rhs` with the Verlet neighbour list, the same backend the run
-  used, nothing else;
+  the kernel-only cost per step, measured here on the run's own final state with the same
+  neighbour candidates the loop uses (a Verlet list; every pair up to
+  ``leadfollow.sim.stepper.ALL_PAIRS_N`` followers): ``kernel`` is the compiled loop's own
+  right-hand side, bare integration steps of :func:`leadfollow.sim.stepper.kernel_steps` (what
+  ``--loop compiled``, the default, integrates), ``py-kernel`` one RK4 step of
+  :func:`leadfollow.sim.dynamics.rhs` from Python (what the reference Python loop integrates);
+  ``ratio`` is step / kernel;
 * the process's peak RSS (``wait4``'s ``ru_maxrss``);
 * arrival (time or "no") and collision steps.
 
@@ -34,11 +38,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from leadfollow.consensus.kernels import rate_constants
 from leadfollow.consensus.neighbors import refresh_candidates
 from leadfollow.sim.dynamics import State, rhs
 from leadfollow.sim.integrator import rk4_step
 from leadfollow.sim.results import load_results
 from leadfollow.sim.simulate import make_params
+from leadfollow.sim.stepper import ALL_PAIRS_N, all_pairs, kernel_steps
 
 LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
 
@@ -58,8 +64,9 @@ def run_cli(scenario: str, n: int, duration: float, out: Path) -> tuple[dict, fl
     return json.loads(stdout), wall, usage.ru_maxrss / 1024
 
 
-def kernel_step_seconds(out: Path, reps: int) -> float:
-    """One RK4 step of the closed loop alone, on the run's final state (median of ``reps``)."""
+def kernel_step_seconds(out: Path, reps: int) -> tuple[float, float]:
+    """One step of the closed loop alone on the run's final state (median of ``reps``): the
+    compiled loop's right-hand side, and RK4 over :func:`leadfollow.sim.dynamics.rhs`."""
     run = load_results(out)
     sc = run.scenario
     params = make_params(sc)
@@ -78,7 +85,30 @@ def kernel_step_seconds(out: Path, reps: int) -> float:
         t0 = time.perf_counter()
         rk4_step(f, 0.0, state, sc.sim.dt)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    n, d = state.n, state.dim
+    consts = rate_constants(
+        (params.A, params.B, params.C, params.D),
+        params.k,
+        params.rho,
+        params.mu_b,
+        params.d_b,
+        (params.centers, params.radii, params.mu_c, params.d_c, params.measure),
+        params.leader_gain,
+        params.gamma,
+        d,
+    )
+    i, j = all_pairs(n) if n <= ALL_PAIRS_N else (cand.i, cand.j)
+    rk4 = sc.sim.integrator == "rk4"
+    y = state.flat.copy()
+    kernel_steps(y, n, i, j, wp, consts, sc.sim.dt, rk4=rk4)  # warm-up (JIT cache)
+    batch = max(1, min(200, 20_000_000 // max(1, n * 200)))  # steps per timed call
+    compiled = []
+    for _ in range(reps):
+        y = state.flat.copy()
+        t0 = time.perf_counter()
+        kernel_steps(y, n, i, j, wp, consts, sc.sim.dt, rk4=rk4, steps=batch)
+        compiled.append((time.perf_counter() - t0) / batch)
+    return float(np.median(compiled)), float(np.median(times))
 
 
 def main() -> None:
@@ -95,19 +125,21 @@ def main() -> None:
     args = ap.parse_args()
     print(
         f"{'N':>7} {'T (s)':>6} {'setup (s)':>9} {'wall (s)':>8} {'step (ms)':>9} "
-        f"{'kernel (ms)':>11} {'ratio':>6} {'peak RSS (MB)':>13}  arrival, collisions"
+        f"{'kernel (ms)':>11} {'ratio':>6} {'py-kernel (ms)':>14} {'peak RSS (MB)':>13}  "
+        "arrival, collisions"
     )
     for n in (int(v) for v in args.followers.split(",")):
         duration = args.duration or (60.0 if n <= 1000 else 10.0)
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             summary, wall, rss = run_cli(args.scenario, n, duration, out)
-            kernel = kernel_step_seconds(out, args.reps)
+            kernel, py_kernel = kernel_step_seconds(out, args.reps)
         step = summary["step_seconds"]
         arrival = f"{summary['arrival_time']:.1f} s" if summary["arrived"] else "no"
         print(
             f"{n:>7} {duration:>6g} {summary['setup_seconds']:>9.2f} {wall:>8.1f} "
-            f"{1e3 * step:>9.3f} {1e3 * kernel:>11.3f} {step / kernel:>6.2f} {rss:>13.0f}  "
+            f"{1e3 * step:>9.3f} {1e3 * kernel:>11.3f} {step / kernel:>6.2f} "
+            f"{1e3 * py_kernel:>14.3f} {rss:>13.0f}  "
             f"{arrival}, {summary['collisions']}",
             flush=True,
         )

@@ -207,6 +207,12 @@ class Summary:
     reference : ReferenceSpec or None
         The scenario's ``[reference]`` table, or None (then ``summary.json`` has no
         ``reference`` key).
+    min_leader_distance : float
+        Closest follower-leader approach over every step.
+    excursions : int
+        Steps with a follower outside the workspace box.
+    max_excursion : float
+        Largest Euclidean distance of a follower outside the box (0 when none left it).
 
     Examples
     --------
@@ -252,6 +258,9 @@ class Summary:
     setup_seconds: float
     step_seconds: float
     reference: ReferenceSpec | None = None
+    min_leader_distance: float = math.inf
+    excursions: int = 0
+    max_excursion: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities become ``None``; ``reference`` only when there is one)."""
@@ -665,6 +674,9 @@ def _simulate(
         setup_seconds=loop0 - wall0,
         step_seconds=(time.perf_counter() - loop0) / steps,
         reference=scenario.reference,
+        min_leader_distance=m.min_leader_distance,
+        excursions=m.excursions,
+        max_excursion=m.max_excursion,
     )
     return SimulationResult(
         **recording.arrays,
@@ -685,9 +697,22 @@ class _LoopMetrics:
     leader_clearance: float
     collisions: int
     arrival: float | None
-    min_leader_distance: float = math.nan
-    excursions: int = 0
-    max_excursion: float = math.nan
+    min_leader_distance: float
+    excursions: int
+    max_excursion: float
+
+
+def _leader_distance(s: State) -> float:
+    """Closest follower-leader distance (inf without followers)."""
+    if s.n == 0:
+        return math.inf
+    return float(np.sqrt(np.min(np.einsum("ij,ij->i", s.x - s.x0, s.x - s.x0))))
+
+
+def _excursion(x: NDArray[np.float64], lower: NDArray[Any], upper: NDArray[Any]) -> float:
+    """Largest Euclidean distance of a follower outside the workspace box (0 inside)."""
+    out = np.maximum(lower - x, 0.0) + np.maximum(x - upper, 0.0)
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", out, out), initial=0.0)))
 
 
 def _python_loop(
@@ -718,6 +743,9 @@ def _python_loop(
     global_min_dist, global_clear = min_dist, clear
     leader_clear = _clearance(state.x0[None, :], scenario)
     collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
+    lower, upper = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
+    lead_dist, exc = _leader_distance(state), _excursion(state.x, lower, upper)
+    excursions = int(exc > 0)
     guard.check(0.0, state.x, state.x0, cand)
     rec.add(0.0, state, target, stats_of(state), min_dist, clear)
     arrival: float | None = None
@@ -745,6 +773,10 @@ def _python_loop(
         leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
         if clear <= 0 or min_dist < scenario.sim.collision_distance:
             collisions += 1
+        lead_dist = min(lead_dist, _leader_distance(state))
+        step_exc = _excursion(state.x, lower, upper)
+        excursions += step_exc > 0
+        exc = max(exc, step_exc)
         if (
             arrival is None
             and target == last
@@ -758,7 +790,9 @@ def _python_loop(
             progress(step, steps)
     if step % record_every:  # always keep the final state
         rec.add(t, state, target, stats_of(state), min_dist, clear)
-    metrics = _LoopMetrics(global_min_dist, global_clear, leader_clear, collisions, arrival)
+    metrics = _LoopMetrics(
+        global_min_dist, global_clear, leader_clear, collisions, arrival, lead_dist, excursions, exc
+    )
     return state, metrics, loop0
 
 
