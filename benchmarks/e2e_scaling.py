@@ -24,6 +24,7 @@ Usage::
     .venv/bin/python benchmarks/e2e_scaling.py                       # swarm, N = 100, 1000, 10000
     .venv/bin/python benchmarks/e2e_scaling.py --followers 100,1000 --duration 60
     .venv/bin/python benchmarks/e2e_scaling.py --scenario paper --followers 4 --duration 60
+    .venv/bin/python benchmarks/e2e_scaling.py --followers 10000 --record-every 10
 """
 
 from __future__ import annotations
@@ -49,9 +50,12 @@ from leadfollow.sim.stepper import ALL_PAIRS_N, all_pairs, kernel_steps
 LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
 
 
-def run_cli(scenario: str, n: int, duration: float, out: Path) -> tuple[dict, float, float]:
+def run_cli(
+    scenario: str, n: int, duration: float, out: Path, record_every: int = 1
+) -> tuple[dict, float, float]:
     """Run the CLI; return (summary, wall seconds, peak RSS in MB)."""
     cmd = [LEADFOLLOW, "simulate", scenario, "--followers", str(n), "--duration", str(duration)]
+    cmd += ["--record-every", str(record_every)]
     cmd += ["--no-figures", "--json", "--out", str(out), "--allow-unstable-gain"]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -122,6 +126,12 @@ def main() -> None:
         help="simulated seconds (default: 60 at N <= 1000, 10 above)",
     )
     ap.add_argument("--reps", type=int, default=30, help="kernel-only repetitions")
+    ap.add_argument(
+        "--record-every",
+        type=int,
+        default=1,
+        help="the CLI's --record-every (default 1, the CLI's: every step streamed to disk)",
+    )
     args = ap.parse_args()
     print(
         f"{'N':>7} {'T (s)':>6} {'setup (s)':>9} {'wall (s)':>8} {'step (ms)':>9} "
@@ -132,7 +142,7 @@ def main() -> None:
         duration = args.duration or (60.0 if n <= 1000 else 10.0)
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
-            summary, wall, rss = run_cli(args.scenario, n, duration, out)
+            summary, wall, rss = run_cli(args.scenario, n, duration, out, args.record_every)
             kernel, py_kernel = kernel_step_seconds(out, args.reps)
         step = summary["step_seconds"]
         arrival = f"{summary['arrival_time']:.1f} s" if summary["arrived"] else "no"
