@@ -2,9 +2,17 @@
 
 :func:`simulate` composes the packages: the leader's path from :mod:`planner` (OMPL RRT*),
 the gain analysis from :mod:`consensus` (refusing a ``k`` at or above k* of the initial graph,
-unless explicitly allowed), and a fixed-step RK4 or Euler loop over
+unless explicitly allowed), and a fixed-step RK4 or Euler loop over the closed loop of
 :func:`leadfollow.sim.dynamics.rhs`, whose ρ-disk graph is rebuilt from the positions at every
 evaluation.
+
+Step loop
+    ``loop="compiled"`` (the default when numba is installed) runs many steps per Python call
+    with every per-step metric fused in (:mod:`leadfollow.sim.stepper`); ``loop="python"`` is
+    the reference, one Python iteration per step over :func:`leadfollow.sim.integrator.rk4_step`
+    / ``euler_step``. They agree bit for bit where both use the compiled kernel (from
+    ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` followers on), to rounding below (the
+    paper run: same arrival, collisions and minima, positions within 1e-12).
 
 Gain guard
     Before the run: ``k < k* = GM / lambda_max(H(0))`` on the initial graph (an initial graph
@@ -41,7 +49,8 @@ Arrival
     within ``sim.arrival_radius`` of the goal.
 Timing
     ``setup_seconds`` is the wall time before the first step (gain analysis, dt check, planning,
-    spawn, neighbour lists); ``step_seconds`` the mean wall time of one step of the loop,
+    spawn, neighbour lists, the metrics of t = 0, and on the compiled loop loading its machine
+    code from numba's cache); ``step_seconds`` the mean wall time of one step of the loop,
     metrics and recording included.
 Reference
     A scenario's optional ``[reference]`` table (e.g. the paper's arrival time, 35 s) is copied

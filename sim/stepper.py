@@ -163,20 +163,28 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
     # nearest pair from the candidates, exact within reach - 2 m
     best2 = math.inf
     edges = 0
-    for p in range(n):
-        deg[p] = 0
-    for m in range(ci.shape[0]):
-        p, q = ci[m], cj[m]
-        d2 = 0.0
-        for a in range(d):
-            t = xt[a, p] - xt[a, q]
-            d2 += t * t
-        if d2 < best2:
-            best2 = d2
-        if d2 <= rho2:
-            deg[p] += 1
-            deg[q] += 1
-            edges += 1
+    if want_stats or want_guard:  # degrees: the guard's bound, the recorded edge count
+        for p in range(n):
+            deg[p] = 0
+        for m in range(ci.shape[0]):
+            p, q = ci[m], cj[m]
+            d2 = 0.0
+            for a in range(d):
+                t = xt[a, p] - xt[a, q]
+                d2 += t * t
+            best2 = min(best2, d2)
+            if d2 <= rho2:
+                deg[p] += 1
+                deg[q] += 1
+                edges += 1
+    else:  # the nearest pair only
+        for m in range(ci.shape[0]):
+            p, q = ci[m], cj[m]
+            d2 = 0.0
+            for a in range(d):
+                t = xt[a, p] - xt[a, q]
+                d2 += t * t
+            best2 = min(best2, d2)
     mind = math.sqrt(best2) if n >= 2 else math.inf
     if verlet and n >= 2:
         trust = reach - 2.0 * _max_disp(xt, ref)
