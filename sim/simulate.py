@@ -544,10 +544,10 @@ def simulate(
         Called as ``progress(step, total)`` after each step (on the compiled loop, for the
         steps of a chunk when it returns).
     loop : {"auto", "compiled", "python"}
-        ``compiled``: many steps per call of :func:`leadfollow.sim.stepper.advance` (numba),
+        ``compiled``: many steps per call of ``leadfollow.sim.stepper.advance`` (numba),
         metrics fused in; ``python``: one Python iteration per step (the reference the
         compiled loop is tested against); ``auto``: compiled when numba is installed. Both
-        give the same run up to rounding (see :mod:`leadfollow.sim.stepper`).
+        give the same run up to rounding (see ``leadfollow.sim.stepper``).
 
     Returns
     -------
