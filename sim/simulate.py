@@ -852,13 +852,14 @@ def _compiled_loop(
         float(params.d_b),
     )
     cand: CandidatePairs | None = None
+    skin = _SKIN  # doubled while a step moves agents too far for the list (STAGE, rare)
 
     def lists() -> dict[str, Any]:
         nonlocal cand
         if not verlet:
             i, j = st.all_pairs(n)
             return {"ci": i, "cj": j, "ref": np.zeros((d, n)), "reach": math.inf, "cb": math.inf}
-        cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
+        cand = refresh_candidates(cand, state.x, params.rho, skin)
         return {
             "ci": np.ascontiguousarray(cand.i, dtype=np.intp),
             "cj": np.ascontiguousarray(cand.j, dtype=np.intp),
@@ -889,7 +890,6 @@ def _compiled_loop(
         "consts": consts,
         "geo": geo,
         "rho": float(params.rho),
-        "skin": float(_SKIN),
         "waypoints": np.ascontiguousarray(waypoints, dtype=float),
         "tol": float(scenario.leader.waypoint_tolerance),
         "goal": np.asarray(scenario.leader.goal, dtype=float),
@@ -900,7 +900,7 @@ def _compiled_loop(
         "parent": np.zeros(n + 1, dtype=np.int64),
     }
     nb = lists()
-    reported = 0
+    reported, stage_step = 0, -1
     span = max(record_every, 1) * rows  # steps per call: one record buffer
     loop0 = math.nan  # after the first call: step 0's metrics (and loading the compiled code)
     while True:
@@ -913,6 +913,7 @@ def _compiled_loop(
             ref=nb["ref"],
             reach=nb["reach"],
             guard=(guard.limit, guard.k, guard.gm, nb["cb"]),
+            skin=float(skin),
             **fixed,
         )
         step = int(chunk.iacc[0])
@@ -934,9 +935,12 @@ def _compiled_loop(
             for s_ in range(max(reported, 1), step + 1):
                 progress(s_, steps)
             reported = step + 1
-        if status in (st.Status.REBUILD, st.Status.STAGE):
-            if status == st.Status.STAGE:
-                cand = None  # a fresh list at the step's start; the step is repeated
+        if status == st.Status.REBUILD:
+            skin = _SKIN
+            nb = lists()
+        elif status == st.Status.STAGE:  # a fresh list at the step's start; the step repeats
+            skin = 2.0 * skin if step == stage_step else _SKIN  # no progress: a wider list
+            stage_step, cand = step, None
             nb = lists()
         elif status == st.Status.DONE and step >= steps:
             break

@@ -247,3 +247,25 @@ def test_kernel_steps_integrates_the_leader_law():
     kernel_steps(y, 1, *all_pairs(1), np.array([1.0, 0.0]), c, 0.01, steps=100)
     assert y[0] == pytest.approx(1 - math.exp(-0.5), rel=1e-9)  # x0' = 0.5 (1 - x0)
     assert y[1] == 0.0
+
+
+def test_stale_lists_mid_step_are_rebuilt(monkeypatch):
+    """A skin so thin that the Verlet list goes stale within a step (RK4 stages beyond it): the
+    compiled loop rebuilds at the step's start and repeats the step, the reference searches
+    afresh for that stage; the runs agree to rounding."""
+    monkeypatch.setattr("leadfollow.sim.simulate._SKIN", 0.002)
+    sc = with_overrides(load_scenario("swarm"), {"followers.count": 600, "sim.duration": 0.03})
+    calls: list[int] = []
+    from leadfollow.sim import stepper
+
+    real = stepper.advance
+
+    def spy(chunk, **kw):
+        status = real(chunk, **kw)
+        calls.append(status)
+        return status
+
+    monkeypatch.setattr(stepper, "advance", spy)
+    a, b = _both(sc)
+    assert stepper.Status.STAGE in calls and stepper.Status.REBUILD in calls
+    _assert_same(a, b, 1e-9)
