@@ -2,9 +2,17 @@
 
 :func:`simulate` composes the packages: the leader's path from :mod:`planner` (OMPL RRT*),
 the gain analysis from :mod:`consensus` (refusing a ``k`` at or above k* of the initial graph,
-unless explicitly allowed), and a fixed-step RK4 or Euler loop over
+unless explicitly allowed), and a fixed-step RK4 or Euler loop over the closed loop of
 :func:`leadfollow.sim.dynamics.rhs`, whose ρ-disk graph is rebuilt from the positions at every
 evaluation.
+
+Step loop
+    ``loop="compiled"`` (the default when numba is installed) runs many steps per Python call
+    with every per-step metric fused in (:mod:`leadfollow.sim.stepper`); ``loop="python"`` is
+    the reference, one Python iteration per step over :func:`leadfollow.sim.integrator.rk4_step`
+    / ``euler_step``. They agree bit for bit where both use the compiled kernel (from
+    ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` followers on), to rounding below (the
+    paper run: same arrival, collisions and minima, positions within 1e-12).
 
 Gain guard
     Before the run: ``k < k* = GM / lambda_max(H(0))`` on the initial graph (an initial graph
@@ -41,7 +49,8 @@ Arrival
     within ``sim.arrival_radius`` of the goal.
 Timing
     ``setup_seconds`` is the wall time before the first step (gain analysis, dt check, planning,
-    spawn, neighbour lists); ``step_seconds`` the mean wall time of one step of the loop,
+    spawn, neighbour lists, the metrics of t = 0, and on the compiled loop loading its machine
+    code from numba's cache); ``step_seconds`` the mean wall time of one step of the loop,
     metrics and recording included.
 Reference
     A scenario's optional ``[reference]`` table (e.g. the paper's arrival time, 35 s) is copied
@@ -76,6 +85,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.backend import compiled_kernels
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import GainReport
 from leadfollow.consensus.graph import (
@@ -212,6 +222,12 @@ class Summary:
     reference : ReferenceSpec or None
         The scenario's ``[reference]`` table, or None (then ``summary.json`` has no
         ``reference`` key).
+    min_leader_distance : float
+        Closest follower-leader approach over every step.
+    excursions : int
+        Steps with a follower outside the workspace box.
+    max_excursion : float
+        Largest Euclidean distance of a follower outside the box (0 when none left it).
 
     Examples
     --------
@@ -258,6 +274,9 @@ class Summary:
     setup_seconds: float
     step_seconds: float
     reference: ReferenceSpec | None = None
+    min_leader_distance: float = math.inf
+    excursions: int = 0
+    max_excursion: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities become ``None``; ``reference`` only when there is one)."""
@@ -519,7 +538,7 @@ def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
     why = (
         "C(s) is not SNI"
         if not gain.sni
-        else f"k = {gain.k:g} is outside the gain bound 0 < k < {gain.bound:.4g} (GM/(N+1))"
+        else f"k = {gain.k:g} is outside 0 < k < k* = {gain.bound:.4g} of the initial graph"
     )
     return f"{head}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
 
@@ -532,6 +551,7 @@ def simulate(
     record_every: int = 1,
     record_dir: str | os.PathLike[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    loop: str = "auto",
 ) -> SimulationResult:
     """Run the scenario end to end.
 
@@ -552,7 +572,13 @@ def simulate(
         result's arrays are then read-only memory maps and ``SimulationResult.files``
         names the files. ``leadfollow simulate`` streams into its ``--out``.
     progress : callable, optional
-        Called as ``progress(step, total)`` after each step.
+        Called as ``progress(step, total)`` after each step (on the compiled loop, for the
+        steps of a chunk when it returns).
+    loop : {"auto", "compiled", "python"}
+        ``compiled``: many steps per call of ``leadfollow.sim.stepper.advance`` (numba),
+        metrics fused in; ``python``: one Python iteration per step (the reference the
+        compiled loop is tested against); ``auto``: compiled when numba is installed. Both
+        give the same run up to rounding (see ``leadfollow.sim.stepper``).
 
     Returns
     -------
@@ -579,6 +605,7 @@ def simulate(
             record_every=record_every,
             record_dir=record_dir,
             progress=progress,
+            loop=loop,
             _recorders=recorders,
         )
     except BaseException:
@@ -595,10 +622,15 @@ def _simulate(
     record_every: int,
     record_dir: str | os.PathLike[str] | None,
     progress: Callable[[int, int], None] | None,
+    loop: str,
     _recorders: list[Recorder],
 ) -> SimulationResult:
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ScenarioError("record_every", record_every, "an integer >= 1")
+    if loop not in ("auto", "compiled", "python"):
+        raise ScenarioError("loop", loop, "'auto', 'compiled' or 'python'")
+    if loop == "auto":
+        loop = "python" if compiled_kernels() is None else "compiled"
     wall0 = time.perf_counter()
     check_spawn_room(scenario)  # an impossible spawn is the first thing to say
     check_run(scenario, record_every)  # sizes first: nothing below allocates beyond this
@@ -637,67 +669,19 @@ def _simulate(
         steps = math.ceil(duration / dt)
     rec = Recorder(recorded_rows(steps, record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
-    step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
-    tol = scenario.leader.waypoint_tolerance
     goal = np.asarray(scenario.leader.goal, dtype=float)
-    last = len(waypoints) - 1
-    target = advance_waypoint(state.x0, waypoints, 0, tol)
-    cand = refresh_candidates(None, state.x, params.rho, _SKIN)
-
-    def stats_of(s: State) -> GraphStats:
-        return graph_stats(s.x, s.x0, params.rho)
-
-    min_dist = _min_distance(state.x)
-    clear = _clearance(state.x, scenario)
-    global_min_dist, global_clear = min_dist, clear
-    leader_clear = _clearance(state.x0[None, :], scenario)
-    collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
     guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
-    guard.check(0.0, state.x, state.x0, cand)
-    rec.add(0.0, state, target, stats_of(state), min_dist, clear)
-    arrival: float | None = None
-    t = 0.0
-    loop0 = time.perf_counter()
-    for step in range(1, steps + 1):
-        wp = waypoints[target]
-
-        def f(
-            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
-        ) -> State:
-            return rhs(tt, s, params, _wp, neighbors=_nb)
-
-        new = step_fn(f, t, state, dt)
-        t = step * dt
-        try:
-            check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
-        except SimulationError as exc:
-            if gain.ok:
-                raise
-            raise SimulationError(_unstable_gain_failure(str(exc), gain)) from None
-        state = new
-        cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
-        guard.check(t, state.x, state.x0, cand)
-        target = advance_waypoint(state.x0, waypoints, target, tol)
-        min_dist = _min_distance(state.x)
-        clear = _clearance(state.x, scenario)
-        global_min_dist = min(global_min_dist, min_dist)
-        global_clear = min(global_clear, clear)
-        leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
-        if clear <= 0 or min_dist < scenario.sim.collision_distance:
-            collisions += 1
-        if (
-            arrival is None
-            and target == last
-            and np.linalg.norm(state.x0 - goal) <= tol
-            and np.max(np.linalg.norm(state.x - goal, axis=1)) <= scenario.sim.arrival_radius
-        ):
-            arrival = t
-        if step % record_every == 0:
-            rec.add(t, state, target, stats_of(state), min_dist, clear)
-        if progress is not None:
-            progress(step, steps)
-    if step % record_every:  # always keep the final state
-        rec.add(t, state, target, stats_of(state), min_dist, clear)
+    run = _compiled_loop if loop == "compiled" else _python_loop
+    try:
+        state, m, loop0 = run(
+            scenario, params, state, waypoints, steps, record_every, rec, guard, progress
+        )
+    except SimulationError as exc:
+        if gain.ok:
+            raise
+        raise SimulationError(_unstable_gain_failure(str(exc), gain)) from None
+    global_min_dist, global_clear, leader_clear = m.min_distance, m.clearance, m.leader_clearance
+    collisions, arrival = m.collisions, m.arrival
     recording = rec.finish()
     tracking = np.linalg.norm(state.x - state.x0, axis=1)
     summary = Summary(
@@ -736,6 +720,9 @@ def _simulate(
         setup_seconds=loop0 - wall0,
         step_seconds=(time.perf_counter() - loop0) / steps,
         reference=scenario.reference,
+        min_leader_distance=m.min_leader_distance,
+        excursions=m.excursions,
+        max_excursion=m.max_excursion,
     )
     return SimulationResult(
         **recording.arrays,
@@ -744,6 +731,272 @@ def _simulate(
         plan=plan,
         gain=gain,
         files=recording.files,
+    )
+
+
+@dataclass(frozen=True)
+class _LoopMetrics:
+    """What a step loop measured over every step (the Summary's per-step figures)."""
+
+    min_distance: float
+    clearance: float
+    leader_clearance: float
+    collisions: int
+    arrival: float | None
+    min_leader_distance: float
+    excursions: int
+    max_excursion: float
+
+
+def _leader_distance(s: State) -> float:
+    """Closest follower-leader distance (inf without followers)."""
+    if s.n == 0:
+        return math.inf
+    return float(np.sqrt(np.min(np.einsum("ij,ij->i", s.x - s.x0, s.x - s.x0))))
+
+
+def _excursion(x: NDArray[np.float64], lower: NDArray[Any], upper: NDArray[Any]) -> float:
+    """Largest Euclidean distance of a follower outside the workspace box (0 inside)."""
+    out = np.maximum(lower - x, 0.0) + np.maximum(x - upper, 0.0)
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", out, out), initial=0.0)))
+
+
+def _python_loop(
+    scenario: Scenario,
+    params: Params,
+    state: State,
+    waypoints: NDArray[np.float64],
+    steps: int,
+    record_every: int,
+    rec: Recorder,
+    guard: _GainGuard,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[State, _LoopMetrics, float]:
+    """The reference loop: one Python iteration per step (:func:`simulate` ``loop="python"``)."""
+    dt = scenario.sim.dt
+    step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
+    tol = scenario.leader.waypoint_tolerance
+    goal = np.asarray(scenario.leader.goal, dtype=float)
+    last = len(waypoints) - 1
+    target = advance_waypoint(state.x0, waypoints, 0, tol)
+    cand = refresh_candidates(None, state.x, params.rho, _SKIN)
+
+    def stats_of(s: State) -> GraphStats:
+        return graph_stats(s.x, s.x0, params.rho)
+
+    min_dist = _min_distance(state.x)
+    clear = _clearance(state.x, scenario)
+    global_min_dist, global_clear = min_dist, clear
+    leader_clear = _clearance(state.x0[None, :], scenario)
+    collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
+    lower, upper = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
+    lead_dist, exc = _leader_distance(state), _excursion(state.x, lower, upper)
+    excursions = int(exc > 0)
+    guard.check(0.0, state.x, state.x0, cand)
+    rec.add(0.0, state, target, stats_of(state), min_dist, clear)
+    arrival: float | None = None
+    t = 0.0
+    loop0 = time.perf_counter()
+    for step in range(1, steps + 1):
+        wp = waypoints[target]
+
+        def f(
+            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
+        ) -> State:
+            return rhs(tt, s, params, _wp, neighbors=_nb)
+
+        new = step_fn(f, t, state, dt)
+        t = step * dt
+        check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
+        state = new
+        cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
+        guard.check(t, state.x, state.x0, cand)
+        target = advance_waypoint(state.x0, waypoints, target, tol)
+        min_dist = _min_distance(state.x)
+        clear = _clearance(state.x, scenario)
+        global_min_dist = min(global_min_dist, min_dist)
+        global_clear = min(global_clear, clear)
+        leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
+        if clear <= 0 or min_dist < scenario.sim.collision_distance:
+            collisions += 1
+        lead_dist = min(lead_dist, _leader_distance(state))
+        step_exc = _excursion(state.x, lower, upper)
+        excursions += step_exc > 0
+        exc = max(exc, step_exc)
+        if (
+            arrival is None
+            and target == last
+            and np.linalg.norm(state.x0 - goal) <= tol
+            and np.max(np.linalg.norm(state.x - goal, axis=1)) <= scenario.sim.arrival_radius
+        ):
+            arrival = t
+        if step % record_every == 0:
+            rec.add(t, state, target, stats_of(state), min_dist, clear)
+        if progress is not None:
+            progress(step, steps)
+    if step % record_every:  # always keep the final state
+        rec.add(t, state, target, stats_of(state), min_dist, clear)
+    metrics = _LoopMetrics(
+        global_min_dist, global_clear, leader_clear, collisions, arrival, lead_dist, excursions, exc
+    )
+    return state, metrics, loop0
+
+
+def _compiled_loop(
+    scenario: Scenario,
+    params: Params,
+    state: State,
+    waypoints: NDArray[np.float64],
+    steps: int,
+    record_every: int,
+    rec: Recorder,
+    guard: _GainGuard,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[State, _LoopMetrics, float]:
+    """Many steps per call of :func:`leadfollow.sim.stepper.advance` (``loop="compiled"``).
+
+    Python runs only at chunk boundaries: the recorder (rows buffered by the chunk), progress,
+    the Verlet list rebuild, the exact gain guard when the fused bound reaches GM / k, and the
+    error message of a failed state (:func:`leadfollow.sim.integrator.check_finite` on it).
+    """
+    from leadfollow.consensus.kernels import rate_constants
+    from leadfollow.sim import stepper as st
+
+    n, d = state.n, state.dim
+    dt = scenario.sim.dt
+    ws = scenario.workspace
+    consts = rate_constants(
+        (params.A, params.B, params.C, params.D),
+        params.k,
+        params.rho,
+        params.mu_b,
+        params.d_b,
+        (params.centers, params.radii, params.mu_c, params.d_c, params.measure),
+        params.leader_gain,
+        params.gamma,
+        d,
+    )
+    centers = np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d)
+    radii = np.ascontiguousarray(ws.radii, dtype=float)
+    verlet = n > st.ALL_PAIRS_N
+    geo = (
+        centers,
+        radii,
+        np.asarray(ws.lower, dtype=float),
+        np.asarray(ws.upper, dtype=float),
+        verlet,
+        st.EXACT_GUARD_N,
+        float(params.d_b),
+    )
+    cand: CandidatePairs | None = None
+    skin = _SKIN  # doubled while a step moves agents too far for the list (STAGE, rare)
+
+    def lists() -> dict[str, Any]:
+        nonlocal cand
+        if not verlet:
+            i, j = st.all_pairs(n)
+            return {"ci": i, "cj": j, "ref": np.zeros((d, n)), "reach": math.inf, "cb": math.inf}
+        cand = refresh_candidates(cand, state.x, params.rho, skin)
+        return {
+            "ci": np.ascontiguousarray(cand.i, dtype=np.intp),
+            "cj": np.ascontiguousarray(cand.j, dtype=np.intp),
+            "ref": np.ascontiguousarray(cand.reference.T),
+            "reach": float(cand.reach),
+            "cb": gershgorin_bound(n, cand.i, cand.j, np.ones(n)) if n > st.EXACT_GUARD_N else 0.0,
+        }
+
+    row_bytes = 8 * state.size
+    rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // row_bytes))
+    size = state.size
+    chunk = st.Chunk(
+        y=state.flat,
+        work=np.zeros((6, max(size, d * n))),
+        failed=np.zeros(size),
+        rec_y=np.zeros((rows, size)),
+        rec_f=np.zeros((rows, 3)),
+        rec_i=np.zeros((rows, 4), dtype=np.int64),
+        acc=np.array([math.inf] * 4 + [0.0, guard.worst, guard.worst_t, 0.0, 0.0, 0.0]),
+        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0], dtype=np.int64),
+    )
+    fixed: dict[str, Any] = {
+        "n": n,
+        "total": steps,
+        "rk4": scenario.sim.integrator == "rk4",
+        "dt": float(dt),
+        "offs": np.zeros((d, n)),
+        "consts": consts,
+        "geo": geo,
+        "rho": float(params.rho),
+        "waypoints": np.ascontiguousarray(waypoints, dtype=float),
+        "tol": float(scenario.leader.waypoint_tolerance),
+        "goal": np.asarray(scenario.leader.goal, dtype=float),
+        "arrival_radius": float(scenario.sim.arrival_radius),
+        "collision_dist": float(scenario.sim.collision_distance),
+        "record_every": int(record_every),
+        "deg": np.zeros(n, dtype=np.int64),
+        "parent": np.zeros(n + 1, dtype=np.int64),
+    }
+    nb = lists()
+    reported, stage_step = 0, -1
+    span = max(record_every, 1) * rows  # steps per call: one record buffer
+    loop0 = math.nan  # after the first call: step 0's metrics (and loading the compiled code)
+    while True:
+        start = int(chunk.iacc[0])
+        status = st.advance(
+            chunk,
+            end=0 if math.isnan(loop0) else min(steps, start + span),
+            ci=nb["ci"],
+            cj=nb["cj"],
+            ref=nb["ref"],
+            reach=nb["reach"],
+            guard=(guard.limit, guard.k, guard.gm, nb["cb"]),
+            skin=float(skin),
+            **fixed,
+        )
+        step = int(chunk.iacc[0])
+        guard.worst, guard.worst_t = float(chunk.acc[5]), float(chunk.acc[6])
+        for r in range(int(chunk.iacc[7])):  # hand the buffered rows to the recorder
+            row = state.like(chunk.rec_y[r])
+            t_r, md, cl = chunk.rec_f[r]
+            tg, edges, links, reach_r = (int(v) for v in chunk.rec_i[r])
+            rec.add(float(t_r), row, tg, (edges, links, reach_r), float(md), float(cl))
+        chunk.iacc[7] = 0
+        if status == st.Status.ERROR:
+            t = float(chunk.acc[9])
+            check_finite(state.like(chunk.failed), t, previous=state, max_step=params.d_b, dt=dt)
+            raise SimulationError(f"state failed the finite/jump test at t = {t:.6g}")
+        if status == st.Status.GUARD:
+            guard.check(step * dt, state.x, state.x0, cand if verlet else None)
+            chunk.acc[5], chunk.acc[6] = guard.worst, guard.worst_t
+        if progress is not None:
+            for s_ in range(max(reported, 1), step + 1):
+                progress(s_, steps)
+            reported = step + 1
+        if status == st.Status.REBUILD:
+            skin = _SKIN
+            nb = lists()
+        elif status == st.Status.STAGE:  # a fresh list at the step's start; the step repeats
+            skin = 2.0 * skin if step == stage_step else _SKIN  # no progress: a wider list
+            stage_step, cand = step, None
+            nb = lists()
+        elif status == st.Status.DONE and step >= steps:
+            break
+        if math.isnan(loop0) and status == st.Status.DONE:
+            loop0 = time.perf_counter()
+    acc, iacc = chunk.acc, chunk.iacc
+    return (
+        state,
+        _LoopMetrics(
+            min_distance=float(acc[0]),
+            clearance=float(acc[1]),
+            leader_clearance=float(acc[2]),
+            collisions=int(iacc[2]),
+            arrival=float(iacc[4] * dt) if iacc[8] else None,
+            min_leader_distance=float(acc[3]),
+            excursions=int(iacc[3]),
+            max_excursion=float(acc[4]),
+        ),
+        loop0,
     )
 
 
