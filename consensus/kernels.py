@@ -317,7 +317,7 @@ def max_displacement(points: Array, reference: Array) -> float:
 
 
 @_jit
-def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
+def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
     d = len(dtag)
     for m in range(ci.shape[0]):
         p, q = ci[m], cj[m]
@@ -328,8 +328,8 @@ def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
         # a_ij = 0 beyond rho: the difference is masked (branch-free; most candidates are
         # edges, but which ones is unpredictable), and there is no repulsion either
         w = 1.0 if d2 <= rho2 else 0.0
-        for a in range(d):
-            t = (xt[a, p] - xt[a, q]) * w
+        for a in range(d):  # consensus on x - delta (ot: the offsets, zeros for the paper)
+            t = ((xt[a, p] - xt[a, q]) - (ot[a, p] - ot[a, q])) * w
             e[a, p] += t
             e[a, q] -= t
         if d2 <= db2 and d2 <= rho2 and d2 > 0.0:  # eqs. (7), (9), rare: a branch
@@ -374,6 +374,7 @@ def _closed_loop_kernel(
     xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
     centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
     target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
+    ot, leader_rep, walls, wlo, whi,
 ):  # fmt: skip
     d = len(dtag)  # compile-time constants (tuple lengths): the small loops unroll, which
     nc = len(ctag)  # makes the agent pass about 10x faster than with run-time bounds
@@ -382,7 +383,7 @@ def _closed_loop_kernel(
         for p in range(n):
             e[a, p] = 0.0
             out_xt[a, p] = 0.0
-    _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b into out_xt
+    _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b: out_xt
     # separate passes, each with loop-invariant branches only (LLVM unswitches and vectorises
     # them; one fused per-agent loop is 3x slower)
     for p in range(n):  # leader links: e_i += a_i0 (x_i - x0)
@@ -392,7 +393,24 @@ def _closed_loop_kernel(
             l2 += t * t
         if l2 <= rho2:
             for a in range(d):
-                e[a, p] += xt[a, p] - x0[a]
+                e[a, p] += (xt[a, p] - ot[a, p]) - x0[a]
+        if leader_rep and l2 <= db2 and l2 <= rho2 and l2 > 0.0:  # eq. (7) over j = 0
+            dist = math.sqrt(l2)
+            de = max(dist, dmin_b)
+            scale = (1.0 / de - inv_db) / de * mu_b / dist
+            for a in range(d):
+                out_xt[a, p] += (xt[a, p] - x0[a]) * scale
+    if walls:  # the box faces as surfaces, eqs. (8), (10)
+        for a in range(d):
+            for p in range(n):
+                lo = xt[a, p] - wlo[a]
+                if lo <= d_c:
+                    de = max(lo, dmin_c)
+                    out_xt[a, p] += (1.0 / de - inv_dc) / de * mu_c
+                hi = whi[a] - xt[a, p]
+                if hi <= d_c:
+                    de = max(hi, dmin_c)
+                    out_xt[a, p] -= (1.0 / de - inv_dc) / de * mu_c
     for a in range(d):
         for p in range(n):  # -k y + u_b with y = C z + D e
             y = 0.0
@@ -468,6 +486,7 @@ def edge_sums(
     ub = np.zeros((d, n))
     _edge_pass(
         xt,
+        np.zeros_like(xt),
         _contig(i, np.intp),
         _contig(j, np.intp),
         float(rho) * float(rho),
@@ -498,6 +517,9 @@ def closed_loop_into(
     out: tuple[Array, Array, Array],
     *,
     min_distance: float | None = None,
+    offsets: Array | None = None,
+    leader_repulsion: bool = False,
+    walls: Array | None = None,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -521,6 +543,13 @@ def closed_loop_into(
         share when it handles some obstacles itself.
     out : (dxt, dzt, dx0)
         C-contiguous outputs of shapes ``(d, N)``, ``(nc, d, N)``, ``(d,)``.
+    offsets : ndarray, shape (d, N), optional
+        Formation offsets, axis-major: the consensus error is taken on ``x - delta``
+        (``leadfollow.consensus.protocol``, "Formations"); ``None`` is zeros (the paper).
+    leader_repulsion : bool
+        Add eq. (7) over ``j = 0`` (the leader pushes followers within ``min(d_b, rho)``).
+    walls : ndarray, shape (2, d), optional
+        ``[lower, upper]``: the box faces repel the followers within ``d_c`` with ``mu_c``.
 
     Notes
     -----
@@ -588,4 +617,9 @@ def closed_loop_into(
         np.empty((d, xt.shape[1])),
         (0,) * d,
         (0,) * zt.shape[0],
+        np.zeros((d, xt.shape[1])) if offsets is None else _contig(offsets),
+        bool(leader_repulsion),
+        walls is not None,
+        np.zeros(d) if walls is None else _contig(walls[0]),
+        np.zeros(d) if walls is None else _contig(walls[1]),
     )

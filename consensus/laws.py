@@ -81,7 +81,9 @@ __all__ = [
     "pair_repulsion_sum",
     "pair_sum",
     "pairwise_repulsion",
+    "leader_repulsion",
     "repulsion_magnitude",
+    "wall_repulsion",
 ]
 
 Array = NDArray[np.float64]
@@ -249,6 +251,66 @@ def pair_repulsion_sum(
     for a in range(d):
         np.multiply(diff[:, a].take(act), scale, out=f[a])
     return pair_sum(i.take(act), j.take(act), f.T, n)
+
+
+def leader_repulsion(
+    x: Array,
+    x0: Array,
+    mu_b: float,
+    d_b: float,
+    rho: float,
+    *,
+    min_distance: float | None = None,
+) -> Array:
+    """Eq. (7) with the leader as neighbour ``j = 0``: the push of the leader on every follower.
+
+    ``u_b,i0 = mu_b (1/|x_i - x_0| - 1/d_b) (x_i - x_0) / |x_i - x_0|^2`` where
+    ``|x_i - x_0| <= min(d_b, rho)`` (``b_i0`` of eq. 9, on the leader link ``a_i0``), else 0.
+    The leader gets no such term (eq. 12 has no ``u_b``): it is not pushed back. No validation
+    (hot path): ``x`` is ``(N, d)``, ``x0`` ``(d,)``.
+
+    Examples
+    --------
+    >>> leader_repulsion(np.array([[1.0, 0.0], [0.0, 5.0]]), np.zeros(2), 1.0, 2.0, 6.0).tolist()
+    [[0.5, 0.0], [0.0, 0.0]]
+    """
+    diff = x - x0
+    dist = np.sqrt(np.einsum("nd,nd->n", diff, diff))
+    mag = repulsion_magnitude(dist, mu_b, d_b, min_distance)
+    mag[dist > rho] = 0.0
+    return diff * _scale_by_distance(mag, dist)[:, None]
+
+
+def wall_repulsion(
+    x: Array,
+    lower: Array,
+    upper: Array,
+    mu: float,
+    cutoff: float,
+    *,
+    min_distance: float | None = None,
+) -> Array:
+    """The box faces as repelling surfaces: eqs. (8) and (10) with a face as the obstacle.
+
+    For every axis ``a`` the lower face pushes along ``+e_a`` with
+    ``mu (1/delta - 1/cutoff) / delta`` at ``delta = x_a - lower_a`` and the upper face along
+    ``-e_a`` at ``delta = upper_a - x_a``, each only within ``cutoff`` (``c_ik`` of eq. 10).
+    Outside the box ``delta <= 0`` is clamped at ``min_distance`` (default
+    ``MIN_DISTANCE_FRACTION * cutoff``): a large finite push back in. The faces are independent,
+    so near a corner the two pushes add. No validation (hot path).
+
+    Examples
+    --------
+    >>> x = np.array([[1.0, 5.0], [5.0, 9.5], [5.0, 5.0]])
+    >>> wall_repulsion(x, np.zeros(2), np.full(2, 10.0), 1.0, 2.0).tolist()
+    [[0.5, 0.0], [0.0, -3.0], [0.0, 0.0]]
+    """
+    lo = x - lower
+    hi = upper - x
+    shape = lo.shape
+    push = repulsion_magnitude(lo.ravel(), mu, cutoff, min_distance).reshape(shape)
+    push -= repulsion_magnitude(hi.ravel(), mu, cutoff, min_distance).reshape(shape)
+    return push
 
 
 def pairwise_repulsion(

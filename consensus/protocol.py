@@ -13,8 +13,31 @@ Followers move as ``dx_i/dt = u_i`` (eq. 3) with (eq. 11)
 * ``u_c`` the obstacle repulsion of eqs. (8) and (10).
 
 The leader moves as ``dx_0/dt = u_0`` with (eq. 12) ``u_0 = gamma (u_a,0 + u_c,0)``,
-``u_a,0 = leader_gain (target - x_0)`` towards its current waypoint: no ``C(s)``, no body (so no
-``u_b``, and the followers are not repelled by it), obstacle repulsion like every agent.
+``u_a,0 = leader_gain (target - x_0)`` towards its current waypoint: no ``C(s)``, no ``u_b``
+(it is never pushed back), obstacle repulsion like every agent. With
+``ProtocolParams.leader_repulsion`` the *followers* are repelled by it (eq. 7 with ``j = 0``:
+the leader is a robot too); without it (the paper-literal law) they may run through it. With
+``ProtocolParams.walls`` the faces of the box repel the followers like obstacle surfaces
+(eqs. 8, 10 with ``mu_c``, ``d_c``).
+
+Formations
+----------
+With offsets ``delta_i`` (``ProtocolParams.offsets``, shape ``(N, d)``; zeros are the paper)
+consensus acts on ``x_i - delta_i``:
+
+    u_a,i = -k C(s) [ sum_j a_ij ((x_i - delta_i) - (x_j - delta_j)) + a_i0 ((x_i - delta_i) - x_0) ].
+
+The graph (``a_ij``, ``a_i0``), the repulsion and the obstacles stay on the real positions
+``x_i``, so a formation bends around obstacles. Why the analysis does not change: write
+``e_i = x_i - delta_i - x_0`` (the formation error; ``delta`` is constant, so
+``de_i/dt = u_i`` when the leader is still). The bracket is
+``sum_j a_ij (e_i - e_j) + a_i0 e_i``, i.e. ``(H kron I_d) e`` with the *same* grounded
+Laplacian ``H = L + D_0`` as without offsets (``x_0`` cancels in the differences and appears
+once in the leader term exactly as before). Hence ``s E = -k C(s) (H kron I_d) E``: the same
+modes ``s d(s) + k lambda_m n(s) = 0`` for every eigenvalue ``lambda_m`` of ``H``, the same
+``k* = GM / lambda_max(H)``, the same switching certificate; only the equilibrium moves, from
+``x_i = x_0`` to ``x_i = x_0 + delta_i``. (That the graph is the one of the real positions is
+what it always was: ``H(t)`` switches with them.)
 
 Functions (pure, over ``(n_agents, dim)`` arrays, 2-D and 3-D alike; results are frozen
 dataclasses of arrays):
@@ -65,9 +88,11 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import (
     controller_derivative,
     controller_output,
+    leader_repulsion,
     obstacle_repulsion_sum,
     pair_repulsion_sum,
     pair_sum,
+    wall_repulsion,
 )
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import TREE_OBSTACLES, Backend, Measure, build_tree
@@ -133,6 +158,18 @@ class ProtocolParams:
         Obstacles (``M = 0`` allowed; ``centers`` is then stored as shape ``(0, 0)``).
     measure : {"surface", "center"}
         Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
+    offsets : ndarray, shape (N, d), optional
+        Formation offsets ``delta_i``: consensus acts on ``x_i - delta_i`` (module docstring,
+        "Formations"). ``None`` (or zeros) is the paper: every follower converges on the
+        leader. Checked against the positions at every call.
+    leader_repulsion : bool
+        Followers are repelled by the leader (eq. 7 with ``j = 0``,
+        :func:`leadfollow.consensus.laws.leader_repulsion`); the leader is still not repelled.
+        ``False`` (the default here) is the paper-literal law; scenarios turn it on.
+    walls : ndarray, shape (2, d), optional
+        ``[lower, upper]`` corners of a box whose faces repel the followers like obstacle
+        surfaces (eqs. 8, 10 with ``mu_c``, ``d_c``; :func:`leadfollow.consensus.laws.
+        wall_repulsion`); ``None``: no walls. The leader is not repelled by them.
 
     Examples
     --------
@@ -162,6 +199,9 @@ class ProtocolParams:
     centers: Array = field(default_factory=lambda: np.empty((0, 0)))
     radii: Array = field(default_factory=lambda: np.empty(0))
     measure: Measure = "surface"
+    offsets: Array | None = None
+    leader_repulsion: bool = False
+    walls: Array | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -190,6 +230,31 @@ class ProtocolParams:
         set_(self, "radii", np.ascontiguousarray(r))
         if self.measure not in ("surface", "center"):
             raise ConsensusInputError("measure", self.measure, "'surface' or 'center'")
+        if self.offsets is not None:
+            o = np.ascontiguousarray(np.asarray(self.offsets, dtype=np.float64))
+            if o.ndim != 2 or o.shape[1] not in (2, 3) or not np.all(np.isfinite(o)):
+                raise ConsensusInputError("offsets", o.shape, "a finite (N, 2) or (N, 3) array")
+            set_(self, "offsets", o)
+        if not isinstance(self.leader_repulsion, bool | np.bool_):
+            raise ConsensusInputError("leader_repulsion", self.leader_repulsion, "True or False")
+        set_(self, "leader_repulsion", bool(self.leader_repulsion))
+        if self.walls is not None:
+            w = np.ascontiguousarray(np.asarray(self.walls, dtype=np.float64))
+            if w.ndim != 2 or w.shape[0] != 2 or w.shape[1] not in (2, 3):
+                raise ConsensusInputError("walls", w.shape, "a (2, d) array [lower, upper]")
+            if not (np.all(np.isfinite(w)) and np.all(w[0] < w[1])):
+                raise ConsensusInputError("walls", w.tolist(), "finite corners, lower < upper")
+            set_(self, "walls", w)
+
+    def offsets_t(self, n: int, d: int) -> Array:
+        """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""
+        if self.offsets is None:
+            return np.zeros((d, n))
+        if self.offsets.shape != (n, d):
+            raise ConsensusInputError(
+                "offsets", self.offsets.shape, f"one {d}-D offset per follower: shape ({n}, {d})"
+            )
+        return np.ascontiguousarray(self.offsets.T)
 
     @property
     def nc(self) -> int:
@@ -276,6 +341,10 @@ def _arrays(
         raise ConsensusInputError("z", za.shape, f"shape ({n}, {d}, {p.nc})")
     if p.dim is not None and p.dim != d:
         raise ConsensusInputError("centers", p.centers.shape, f"{d}-D obstacles for {d}-D agents")
+    if p.offsets is not None:
+        p.offsets_t(n, d)  # shape check
+    if p.walls is not None and p.walls.shape[1] != d:
+        raise ConsensusInputError("walls", p.walls.shape, f"a (2, {d}) box for {d}-D agents")
     return xl, np.ascontiguousarray(xa.T), np.ascontiguousarray(za.T)
 
 
@@ -296,16 +365,35 @@ def _edge_vectors(xt: Array, i: Index, j: Index, rho2: float, masked: bool) -> t
 
 
 def _consensus_numpy(
-    xt: Array, x0: Array, zt: Array, i: Index, j: Index, diff: Array, p: ProtocolParams
+    xt: Array,
+    x0: Array,
+    zt: Array,
+    i: Index,
+    j: Index,
+    diff: Array,
+    p: ProtocolParams,
+    dist2: Array | None = None,
 ) -> tuple[Array, Array, Array]:
-    """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``."""
+    """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``.
+
+    ``diff`` is masked (zero beyond ``rho``) or every edge is within ``rho``; with a formation,
+    ``dist2`` (the real squared edge lengths) masks the offset differences the same way."""
     n = xt.shape[1]
     z = zt.T
     e = pair_sum(i, j, diff.T, n)  # sum_j a_ij (x_i - x_j), an (N, d) view
     lead = xt - x0[:, None]
-    pinned = np.einsum("an,an->n", lead, lead) <= p.rho * p.rho
+    pinned = np.einsum("an,an->n", lead, lead) <= p.rho * p.rho  # a_i0 on the real positions
+    if p.offsets is not None:  # consensus on x_i - delta_i: subtract H(t) delta
+        ot = p.offsets_t(n, xt.shape[0])
+        od = np.empty_like(diff)
+        for a in range(xt.shape[0]):
+            np.subtract(ot[a].take(i), ot[a].take(j), out=od[a])
+        if dist2 is not None:
+            od *= dist2 <= p.rho * p.rho
+        e -= pair_sum(i, j, od.T, n)
+        lead -= ot
     lead *= pinned
-    e.T[...] += lead  # + a_i0 (x_i - x0)
+    e.T[...] += lead  # + a_i0 (x_i - delta_i - x0)
     ua = controller_output(z, e, p.C, p.D)
     ua *= -p.k
     return ua, controller_derivative(z, e, p.A, p.B), e
@@ -331,8 +419,12 @@ def _follower_numpy(
     for many obstacles."""
     n = xt.shape[1]
     diff, dist2 = _edge_vectors(xt, i, j, p.rho * p.rho, masked)
-    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p)
+    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p, dist2 if masked else None)
     u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
+    if p.leader_repulsion:  # eq. (7) over j = 0
+        u += leader_repulsion(xt.T, x0, p.mu_b, p.d_b, p.rho)
+    if p.walls is not None:  # the box faces, eqs. (8), (10)
+        u += wall_repulsion(xt.T, p.walls[0], p.walls[1], p.mu_c, p.d_c)
     m = len(p.centers)
     if uc is not None:
         u += uc
@@ -389,6 +481,9 @@ def _numba_into(
         obst if dense else (np.empty((0, xt.shape[0])), np.empty(0), *obst[2:]),
         (target, p.leader_gain, p.gamma, uc0),
         (dxt, dzt, dx0),
+        offsets=p.offsets_t(xt.shape[1], xt.shape[0]) if p.offsets is not None else None,
+        leader_repulsion=p.leader_repulsion,
+        walls=p.walls,
     )
     if not dense:
         dxt += obstacle_repulsion_sum(xt.T, *obst, method="tree").T
@@ -439,8 +534,8 @@ def consensus_input(
     """
     xl, xt, zt = _arrays(x, x0, z, params)
     i, j = check_pairs(pairs, xt.shape[1])
-    diff, _ = _edge_vectors(xt, i, j, params.rho * params.rho, True)
-    ua, dz, e = _consensus_numpy(xt, xl, zt, i, j, diff, params)
+    diff, dist2 = _edge_vectors(xt, i, j, params.rho * params.rho, True)
+    ua, dz, e = _consensus_numpy(xt, xl, zt, i, j, diff, params, dist2)
     return ConsensusInput(u_a=ua, controller_rate=dz, error=e)
 
 

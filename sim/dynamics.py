@@ -185,6 +185,12 @@ class Params:
         Obstacles (``M = 0`` allowed; then ``centers`` may be given as ``[]``).
     measure : {"surface", "center"}
         Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
+    offsets : ndarray, shape (N, d), optional
+        Formation offsets (``leadfollow.consensus.protocol``, "Formations"); None: the paper.
+    leader_repulsion : bool
+        Followers are repelled by the leader (eq. 7 over ``j = 0``).
+    walls : ndarray, shape (2, d), optional
+        Box ``[lower, upper]`` whose faces repel the followers (eqs. 8, 10); None: no walls.
 
     :attr:`protocol` holds the same values as the ``ProtocolParams`` the control laws take.
 
@@ -216,6 +222,9 @@ class Params:
     centers: Array = field(default_factory=lambda: np.empty((0, 0)))
     radii: Array = field(default_factory=lambda: np.empty(0))
     measure: Literal["surface", "center"] = "surface"
+    offsets: Array | None = None
+    leader_repulsion: bool = False
+    walls: Array | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -272,6 +281,9 @@ class Params:
             centers=self.centers,
             radii=self.radii,
             measure=self.measure,
+            offsets=self.offsets,
+            leader_repulsion=self.leader_repulsion,
+            walls=self.walls,
         )
 
     @classmethod

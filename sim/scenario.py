@@ -40,6 +40,7 @@ from leadfollow.planner.errors import PlannerInputError
 from leadfollow.planner.geometry import Workspace
 from leadfollow.planner.registry import planner_names
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.formations import FORMATIONS, formation_offsets
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -73,6 +74,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
     "workspace": {
         "bounds": (_REQUIRED, "[[lo...], [hi...]] box corners; 2 or 3 numbers each (dimension)"),
         "obstacles": ([], "list of {center = [...], radius = r}: circles (2-D) or spheres (3-D)"),
+        "walls": (
+            False,
+            "the box faces repel the followers like obstacle surfaces (mu_c, d_c; eqs. 8, 10)",
+        ),
     },
     "leader": {
         "start": (_REQUIRED, "leader start position"),
@@ -115,6 +120,13 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             "(cube) of that density for followers.count, centred on spawn_box's centre, so "
             "--followers scales it",
         ),
+        "formation": (
+            "none",
+            "'none' (the paper: all converge on the leader), 'grid', 'ring' or 'wedge': "
+            "consensus on x_i - delta_i, followers start near their slots",
+        ),
+        "spacing": (3.0, "distance between neighbouring slots of a named formation"),
+        "offsets": (None, "explicit formation offsets [[...], ...], one per follower"),
     },
     "control": {
         "k": (_REQUIRED, "consensus gain k (Theorem 1: 0 < k < k*)"),
@@ -129,6 +141,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             "surface",
             "'surface' (distance to the obstacle surface) or "
             "'center' (the paper's literal reading)",
+        ),
+        "leader_repulsion": (
+            True,
+            "followers are repelled by the leader (eq. 7 over j = 0); false: the paper-literal law",
         ),
     },
     "sim": {
@@ -192,6 +208,22 @@ class FollowersSpec:
     positions: tuple[tuple[float, ...], ...] | None
     min_separation: float | None
     spawn_density: float | None = None
+    formation: str = "none"
+    spacing: float = 3.0
+    offsets: tuple[tuple[float, ...], ...] | None = None
+
+    @property
+    def has_formation(self) -> bool:
+        """A named shape or explicit offsets (``formation = "none"`` without offsets: no)."""
+        return self.formation != "none" or self.offsets is not None
+
+    def offsets_array(self, dim: int) -> NDArray[np.float64] | None:
+        """The ``(count, dim)`` offsets ``delta_i``, or None without a formation (the paper)."""
+        if self.offsets is not None:
+            return np.array(self.offsets, dtype=float).reshape(self.count, dim)
+        if self.formation == "none":
+            return None
+        return formation_offsets(self.formation, self.count, dim, self.spacing)
 
     def spawn_region(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
         """The box followers are drawn from: ``spawn_box``, or its density-sized version.
@@ -223,6 +255,7 @@ class ControlSpec:
     mu_b: float
     mu_c: float
     obstacle_distance: str
+    leader_repulsion: bool = True
 
 
 @dataclass(frozen=True)
@@ -280,6 +313,7 @@ class Scenario:
     sim: SimSpec
     source: str
     reference: ReferenceSpec | None = None
+    walls: bool = False
 
     @property
     def dim(self) -> int:
@@ -304,11 +338,16 @@ class Scenario:
             followers["spawn_density"] = fol.spawn_density
         if fol.positions is not None:
             followers["positions"] = [list(p) for p in fol.positions]
+        followers["formation"] = fol.formation
+        followers["spacing"] = fol.spacing
+        if fol.offsets is not None:
+            followers["offsets"] = [list(p) for p in fol.offsets]
         return {
             "name": self.name,
             "description": self.description,
             "workspace": {
                 "bounds": [list(ws.lower), list(ws.upper)],
+                "walls": self.walls,
                 "obstacles": [
                     {"center": [float(v) for v in cen], "radius": float(r)}
                     for cen, r in zip(ws.centers, ws.radii, strict=True)
@@ -332,6 +371,7 @@ class Scenario:
                 "mu_b": c.mu_b,
                 "mu_c": c.mu_c,
                 "obstacle_distance": c.obstacle_distance,
+                "leader_repulsion": c.leader_repulsion,
             },
             "sim": dict(vars(self.sim)),
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
@@ -537,10 +577,30 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if planner.iterations == 0 and planner.time_limit == 0:
         _fail("planner.iterations", 0, "a positive iteration budget, or a planner.time_limit > 0")
 
+    walls = _boolean("workspace.walls", w["walls"])
     fo = sections["followers"]
     count = _integer("followers.count", fo["count"], lo=1)
+    formation = _choice("followers.formation", fo["formation"], FORMATIONS)
+    spacing = _number("followers.spacing", fo["spacing"], lo=0.0, lo_open=True)
+    offsets = None
+    if fo["offsets"] is not None:
+        if formation != "none":
+            _fail("followers.offsets", "given", f"no offsets with formation = {formation!r}")
+        raw = fo["offsets"]
+        if not isinstance(raw, list) or len(raw) != count:
+            _fail("followers.offsets", raw, f"a list of {count} offsets (followers.count)")
+        offsets = tuple(_vector(f"followers.offsets[{i}]", q, dim) for i, q in enumerate(raw))
+    shaped = formation != "none" or offsets is not None
     spawn_box = positions = None
-    if (fo["spawn_box"] is None) == (fo["positions"] is None):
+    if shaped and fo["spawn_box"] is not None:
+        _fail(
+            "followers.spawn_box",
+            fo["spawn_box"],
+            "no spawn_box with a formation (followers start near their slots; or give positions)",
+        )
+    if shaped and fo["positions"] is None:
+        pass  # spawned around the slots (initial_positions)
+    elif (fo["spawn_box"] is None) == (fo["positions"] is None):
         _fail(
             "followers",
             sorted(k for k in ("spawn_box", "positions") if fo[k] is not None),
@@ -579,7 +639,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
                 [list(region[0]), list(region[1])],
                 "a region not inside an obstacle",
             )
-    else:
+    elif fo["positions"] is not None:
         raw = fo["positions"]
         if not isinstance(raw, list) or len(raw) != count:
             _fail("followers.positions", raw, f"a list of {count} points (followers.count)")
@@ -595,6 +655,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         if fo["min_separation"] is None
         else _number("followers.min_separation", fo["min_separation"], lo=0.0),
         spawn_density=density,
+        formation=formation,
+        spacing=spacing,
+        offsets=offsets,
     )
 
     c = sections["control"]
@@ -614,6 +677,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         obstacle_distance=_choice(
             "control.obstacle_distance", c["obstacle_distance"], ("surface", "center")
         ),
+        leader_repulsion=_boolean("control.leader_repulsion", c["leader_repulsion"]),
     )
     if control.den[0] == 0:
         _fail("control.controller.den", list(control.den), "a non-zero leading coefficient")
@@ -664,6 +728,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         sim=simspec,
         source=source,
         reference=reference,
+        walls=walls,
     )
 
 
@@ -808,6 +873,9 @@ def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario
             table.pop("spawn_box", None)
         if dotted == "followers.spawn_box":
             table.pop("positions", None)
+        if dotted in ("followers.formation", "followers.offsets") and value not in ("none", None):
+            table.pop("spawn_box", None)  # a formation spawns around its slots
+            table.pop("spawn_density", None)
     return scenario_from_dict(data, source=scenario.source)
 
 
@@ -850,6 +918,46 @@ def _greedy_separated(
     return cand[:need]
 
 
+def _slot_spawn(scenario: Scenario) -> NDArray[np.float64]:
+    """Followers near their formation slots around the leader's start (seeded jitter).
+
+    Follower ``i`` starts at ``leader.start + delta_i + u_i``, ``u_i`` uniform in the cube of
+    half-side ``0.2 s`` with ``s`` the smallest distance between two slots or a slot and the
+    leader (drawn from ``followers.seed``), so followers start at least
+    ``s (1 - 0.4 sqrt(d))`` apart and from the leader (``0.43 s`` in 2-D, ``0.31 s`` in 3-D).
+    Every start must be in the box and outside the obstacles, or the error names the first
+    follower that is not.
+    """
+    fol = scenario.followers
+    off = fol.offsets_array(scenario.dim)
+    assert off is not None
+    pts = np.vstack([np.zeros((1, scenario.dim)), off])
+    if len(pts) > 1:
+        dist, _ = cKDTree(pts).query(pts, k=2)
+        sep = float(dist[:, 1].min())
+    else:
+        sep = 0.0
+    if not sep > 0:
+        _fail("followers.offsets", "coincident slots", "distinct offsets, none at the leader (0)")
+    rng = np.random.default_rng(fol.seed)
+    x = np.asarray(scenario.leader.start, dtype=float) + off
+    x += rng.uniform(-0.2 * sep, 0.2 * sep, size=x.shape)
+    ws = scenario.workspace
+    bad = ~ws.in_bounds(x)
+    if ws.n_obstacles:
+        bad |= ws.clearance(x) <= 0
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        _fail(
+            "followers.formation",
+            fol.formation if fol.offsets is None else "offsets",
+            f"every slot start inside the box and outside the obstacles (follower {i} would "
+            f"start at {np.round(x[i], 3).tolist()}; {int(bad.sum())} in all): move "
+            "leader.start, shrink followers.spacing or lower followers.count",
+        )
+    return x
+
+
 def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     """Follower start positions ``(N, dim)``: explicit, or drawn from the spawn region.
 
@@ -875,6 +983,8 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     fol = scenario.followers
     if fol.positions is not None:
         return np.array(fol.positions, dtype=float)
+    if fol.has_formation:
+        return _slot_spawn(scenario)
     region = fol.spawn_region()
     assert region is not None
     lo, hi = (np.asarray(v, dtype=float) for v in region)

@@ -38,7 +38,12 @@ Leader
     target, where it stops.
 Arrival
     The first time at which the leader has reached its last waypoint and every follower is
-    within ``sim.arrival_radius`` of the goal.
+    within ``sim.arrival_radius`` of the goal. With a formation this is measured on
+    ``x_i - delta_i`` (where the follower's slot would put the leader): a follower holding its
+    slot around the leader at the goal has arrived, however wide the formation.
+Tracking error
+    ``|x_i - delta_i - x_0|``, the distance to the follower's slot (``delta = 0`` without a
+    formation: the distance to the leader).
 Timing
     ``setup_seconds`` is the wall time before the first step (gain analysis, dt check, planning,
     spawn, neighbour lists); ``step_seconds`` the mean wall time of one step of the loop,
@@ -47,8 +52,13 @@ Reference
     A scenario's optional ``[reference]`` table (e.g. the paper's arrival time, 35 s) is copied
     to the summary, which has no ``reference`` otherwise.
 Collisions
-    Agents are points; a step counts as a collision when a follower is inside an obstacle or
-    two followers are closer than ``sim.collision_distance``.
+    Agents are points; a step counts as a collision when a follower is inside an obstacle, two
+    followers are closer than ``sim.collision_distance``, or a follower is that close to the
+    leader (the leader is a robot too). The follower-leader steps are also counted on their own
+    (``leader_collisions``), and the closest approach is ``min_leader_distance``.
+Excursions
+    Steps with a follower outside the workspace box (``excursions``) and the largest distance
+    outside (``max_excursion``); with ``workspace.walls`` the box faces repel the followers.
 
 Examples
 --------
@@ -93,6 +103,7 @@ from leadfollow.sim.analysis import analyse_scenario
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
+from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.recording import Recorder, recorded_rows
 from leadfollow.sim.scenario import ReferenceSpec, Scenario, initial_positions
@@ -169,9 +180,19 @@ class Summary:
     leader_min_clearance : float
         Smallest leader-obstacle clearance.
     collisions : int
-        Steps with a follower inside an obstacle or two closer than ``sim.collision_distance``.
+        Steps with a follower inside an obstacle, or closer than ``sim.collision_distance`` to
+        another follower or to the leader.
+    min_leader_distance : float
+        Smallest follower-leader distance over every step.
+    leader_collisions : int
+        Steps with a follower closer than ``sim.collision_distance`` to the leader (also
+        counted in ``collisions``).
+    excursions : int
+        Steps with a follower outside the workspace box.
+    max_excursion : float
+        Largest distance of a follower outside the box (0: never left it).
     final_tracking_error : float
-        ``max_i |x_i - x_0|`` at the end.
+        ``max_i |x_i - delta_i - x_0|`` at the end (``delta``: formation offsets, 0 without).
     final_goal_distance : float
         Largest follower distance to the goal at the end.
     k : float
@@ -224,6 +245,10 @@ class Summary:
     min_obstacle_clearance: float
     leader_min_clearance: float
     collisions: int
+    min_leader_distance: float
+    leader_collisions: int
+    excursions: int
+    max_excursion: float
     final_tracking_error: float
     final_goal_distance: float
     k: float
@@ -350,6 +375,11 @@ def make_params(scenario: Scenario) -> Params:
         centers=scenario.workspace.centers,
         radii=scenario.workspace.radii,
         measure=c.obstacle_distance,  # type: ignore[arg-type]
+        offsets=scenario.followers.offsets_array(scenario.dim),
+        leader_repulsion=c.leader_repulsion,
+        walls=np.array([scenario.workspace.lower, scenario.workspace.upper], dtype=float)
+        if scenario.walls
+        else None,
     )
 
 
@@ -581,10 +611,16 @@ def _simulate(
     n, d = scenario.followers.count, scenario.dim
     dt, duration = scenario.sim.dt, scenario.sim.duration
     x = initial_positions(scenario)
+    x_lead = np.asarray(scenario.leader.start, dtype=float)
     # The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
     # (d_c / 2 from a surface), or closer if the followers start closer than that.
     sep = min(params.d_b / 2, _min_distance(x))
+    if params.leader_repulsion:
+        sep = min(sep, leader_distance(x, x_lead))
     clear = min(params.d_c / 2, _clearance(x, scenario))
+    if scenario.walls:
+        ws = scenario.workspace
+        clear = min(clear, float(np.min(np.minimum(x - ws.lower, ws.upper - x))))
     try:
         check_dt(
             dt,
@@ -599,7 +635,7 @@ def _simulate(
     if plan is None:
         plan = plan_scenario(scenario)
     waypoints = plan.waypoints
-    state = State.pack(np.asarray(scenario.leader.start, dtype=float), x, nc=params.nc)
+    state = State.pack(x_lead, x, nc=params.nc)
 
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
@@ -616,11 +652,20 @@ def _simulate(
     def stats_of(s: State) -> GraphStats:
         return graph_stats(s.x, s.x0, params.rho)
 
+    offsets = params.offsets
+    lower, upper = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
+    coll = scenario.sim.collision_distance
     min_dist = _min_distance(state.x)
     clear = _clearance(state.x, scenario)
     global_min_dist, global_clear = min_dist, clear
     leader_clear = _clearance(state.x0[None, :], scenario)
-    collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
+    lead_dist = leader_distance(state.x, state.x0)
+    global_lead = lead_dist
+    excursion = box_excursion(state.x, lower, upper)
+    max_excursion = excursion
+    excursions = int(excursion > 0)
+    leader_collisions = int(lead_dist < coll)
+    collisions = int(clear <= 0 or min_dist < coll or lead_dist < coll)
     guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
     guard.check(0.0, state.x, state.x0, cand)
     rec.add(0.0, state, target, stats_of(state), min_dist, clear)
@@ -647,13 +692,19 @@ def _simulate(
         global_min_dist = min(global_min_dist, min_dist)
         global_clear = min(global_clear, clear)
         leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
-        if clear <= 0 or min_dist < scenario.sim.collision_distance:
+        lead_dist = leader_distance(state.x, state.x0)
+        global_lead = min(global_lead, lead_dist)
+        excursion = box_excursion(state.x, lower, upper)
+        max_excursion = max(max_excursion, excursion)
+        excursions += excursion > 0
+        leader_collisions += lead_dist < coll
+        if clear <= 0 or min_dist < coll or lead_dist < coll:
             collisions += 1
         if (
             arrival is None
             and target == last
             and np.linalg.norm(state.x0 - goal) <= tol
-            and np.max(np.linalg.norm(state.x - goal, axis=1)) <= scenario.sim.arrival_radius
+            and np.max(tracking_errors(state.x, goal, offsets)) <= scenario.sim.arrival_radius
         ):
             arrival = t
         if step % record_every == 0:
@@ -663,7 +714,7 @@ def _simulate(
     if step % record_every:  # always keep the final state
         rec.add(t, state, target, stats_of(state), min_dist, clear)
     recording = rec.finish()
-    tracking = np.linalg.norm(state.x - state.x0, axis=1)
+    tracking = tracking_errors(state.x, state.x0, offsets)
     summary = Summary(
         scenario=scenario.name,
         arrived=arrival is not None,
@@ -672,6 +723,10 @@ def _simulate(
         min_obstacle_clearance=global_clear,
         leader_min_clearance=leader_clear,
         collisions=collisions,
+        min_leader_distance=global_lead,
+        leader_collisions=int(leader_collisions),
+        excursions=int(excursions),
+        max_excursion=max_excursion,
         final_tracking_error=float(tracking.max()),
         final_goal_distance=float(np.max(np.linalg.norm(state.x - goal, axis=1))),
         k=gain.k,

@@ -178,7 +178,16 @@ def _run(args: argparse.Namespace) -> int:
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
         f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps"
     )
-    print(f"tracking      final max |x_i - x_0| = {s.final_tracking_error:.3f}")
+    print(
+        f"leader        min follower-leader distance {s.min_leader_distance:.3f}, "
+        f"{s.leader_collisions} follower-leader collision steps (in the count above)"
+    )
+    print(
+        f"workspace     {s.excursions} steps with a follower outside the box"
+        + (f" (at most {s.max_excursion:.3f} outside)" if s.excursions else "")
+    )
+    slot = "x_i - delta_i - x_0" if sc.followers.has_formation else "x_i - x_0"
+    print(f"tracking      final max |{slot}| = {s.final_tracking_error:.3f}")
     print(f"wall time     {s.wall_seconds:.1f} s")
     print(f"wrote         {out}/: " + ", ".join(p.name for p in written))
     return 0
