@@ -76,12 +76,12 @@ __all__ = [
     "consensus_error",
     "controller_derivative",
     "controller_output",
+    "leader_repulsion",
     "obstacle_repulsion",
     "obstacle_repulsion_sum",
     "pair_repulsion_sum",
     "pair_sum",
     "pairwise_repulsion",
-    "leader_repulsion",
     "repulsion_magnitude",
     "wall_repulsion",
 ]

@@ -25,7 +25,7 @@ Formations
 With offsets ``delta_i`` (``ProtocolParams.offsets``, shape ``(N, d)``; zeros are the paper)
 consensus acts on ``x_i - delta_i``:
 
-    u_a,i = -k C(s) [ sum_j a_ij ((x_i - delta_i) - (x_j - delta_j)) + a_i0 ((x_i - delta_i) - x_0) ].
+    u_a,i = -k C(s) [sum_j a_ij ((x_i - delta_i) - (x_j - delta_j)) + a_i0 ((x_i - delta_i) - x_0)]
 
 The graph (``a_ij``, ``a_i0``), the repulsion and the obstacles stay on the real positions
 ``x_i``, so a formation bends around obstacles. Why the analysis does not change: write
