@@ -10,7 +10,8 @@ leader (``delta_i != 0``):
   the leader, the leader's own lattice point left out: a disk (ball) of followers with the
   leader at its centre;
 * ``"ring"`` — ``N`` points evenly on a circle (in the x-y plane in 3-D) of radius
-  ``max(spacing, N spacing / (2 pi))``: neighbours ``spacing`` apart (or more);
+  ``max(spacing, spacing / (2 sin(pi / N)))``: neighbours (chords) ``spacing`` apart, or more
+  for ``N < 6``, where the radius is ``spacing``;
 * ``"wedge"`` — a V behind the leader (opening towards ``-x``): two arms at +-30 degrees from
   the ``-x`` axis, follower ``m`` on arm ``m mod 2`` at distance ``(m // 2 + 1) spacing``.
 
@@ -78,7 +79,7 @@ def formation_offsets(shape: str, n: int, dim: int, spacing: float) -> NDArray[n
     if shape == "grid":
         out[:] = _grid(n, dim)
     elif shape == "ring":
-        radius = max(1.0, n / (2 * math.pi))
+        radius = 1.0 if n < 6 else max(1.0, 0.5 / math.sin(math.pi / n))
         angle = 2 * math.pi * np.arange(n) / n
         out[:, 0] = radius * np.cos(angle)
         out[:, 1] = radius * np.sin(angle)

@@ -103,7 +103,14 @@ def write_outputs(
 
         for name, fig in (
             ("snapshots.png", snapshots_figure(scenario, result)),
-            ("tracking_error.png", tracking_error_figure(result)),
+            (
+                "tracking_error.png",
+                tracking_error_figure(
+                    result,
+                    scenario.followers.offsets_array(scenario.dim),
+                    scenario.sim.collision_distance,
+                ),
+            ),
             ("graph.png", graph_figure(result)),
         ):
             save_figure(fig, out / name, dpi=110)

@@ -53,9 +53,11 @@ def snapshots_figure(
     """Fig. 2: the group at several times over the obstacles and the leader's path.
 
     Each panel shows the trails so far (thin), the followers (dots), the leader (star) and its
-    communication disk of radius rho.
+    communication disk of radius rho; with a formation also the slots ``x_0 + delta_i``
+    (hollow grey circles) the followers converge to.
     """
     rows = _snapshot_rows(res, times, panels)
+    offsets = scenario.followers.offsets_array(scenario.dim)
     fig, axes = new_figure(ncols=len(rows), size=(3.6, 3.8))
     axes = np.atleast_1d(axes)
     n = res.positions.shape[1] - 1
@@ -75,6 +77,16 @@ def snapshots_figure(
             zorder=5,
             c="tab:blue" if many else list(_COLORS[:n]),
         )
+        if offsets is not None:
+            ax.scatter(
+                *as_xy(x[0] + offsets),
+                s=10 if many else 40,
+                facecolors="none",
+                edgecolors="0.55",
+                lw=0.6,
+                zorder=4,
+                label="slots",
+            )
         ax.plot(x[0, 0], x[0, 1], "*", color="k", ms=10, zorder=6, label="leader")
         ax.add_patch(
             Circle((x[0, 0], x[0, 1]), scenario.control.rho, fill=False, ls=":", color="0.3")
@@ -89,10 +101,23 @@ def snapshots_figure(
     return fig
 
 
-def tracking_error_figure(res: SimulationResult) -> Figure:
-    """Fig. 3: each follower's distance to the leader, and the leader's distance to its target."""
-    fig, (ax1, ax2) = new_figure(ncols=2, size=(5.0, 3.6))
-    d = np.linalg.norm(res.positions[:, 1:] - res.positions[:, :1], axis=2)
+def tracking_error_figure(
+    res: SimulationResult,
+    offsets: np.ndarray | None = None,
+    collision_distance: float | None = None,
+) -> Figure:
+    """Fig. 3: tracking error, follower-leader distance, and the leader's distance to its target.
+
+    The tracking error is ``|x_i - delta_i - x_0|`` (``offsets`` ``delta``, shape ``(N, d)``;
+    None: the paper's ``|x_i - x_0|``). The middle panel is the closest follower-leader
+    distance (per follower when there are few), with ``collision_distance`` as a red line.
+    """
+    fig, (ax1, ax3, ax2) = new_figure(ncols=3, size=(4.6, 3.6))
+    rel = res.positions[:, 1:] - res.positions[:, :1]
+    near = np.linalg.norm(rel, axis=2)
+    if offsets is not None:
+        rel = rel - np.asarray(offsets)[None]
+    d = np.linalg.norm(rel, axis=2)
     n = d.shape[1]
     if n <= 12:
         for i in range(n):
@@ -106,8 +131,19 @@ def tracking_error_figure(res: SimulationResult) -> Figure:
         ax1.plot(res.t, q[1], lw=1.2, label="median")
         ax1.legend(fontsize=7)
     ax1.set_xlabel("t (s)")
-    ax1.set_ylabel("|x_i - x_0|")
+    ax1.set_ylabel("|x_i - delta_i - x_0|" if offsets is not None else "|x_i - x_0|")
     ax1.set_title("follower tracking error")
+    if n <= 12:
+        for i in range(n):
+            ax3.plot(res.t, near[:, i], lw=0.8, color=_COLORS[i % len(_COLORS)])
+    ax3.plot(res.t, near.min(axis=1), color="k", lw=1.2, label="closest follower")
+    if collision_distance is not None:
+        ax3.axhline(collision_distance, color="tab:red", lw=0.8, label="collision distance")
+    ax3.set_yscale("symlog", linthresh=0.1)
+    ax3.set_xlabel("t (s)")
+    ax3.set_ylabel("|x_i - x_0|")
+    ax3.set_title(f"follower-leader distance (min {res.summary.min_leader_distance:.3g})")
+    ax3.legend(fontsize=7)
     targets = res.waypoints[res.targets]
     ax2.plot(res.t, np.linalg.norm(res.positions[:, 0] - targets, axis=1), color="k", lw=1)
     goal = res.waypoints[-1]
@@ -123,7 +159,7 @@ def tracking_error_figure(res: SimulationResult) -> Figure:
     ax2.set_title("leader to current waypoint (black)")
     ax2.legend(fontsize=7)
     if res.summary.arrived:
-        for ax in (ax1, ax2):
+        for ax in (ax1, ax3, ax2):
             ax.axvline(res.summary.arrival_time, color="0.5", ls="--", lw=0.8)
     return fig
 
