@@ -1,4 +1,4 @@
-"""Formations: shapes, scenario keys, spawn at the slots, and error dynamics that are the paper's."""
+"""Formations: shapes, scenario keys, spawn at the slots, and the error dynamics of the paper."""
 
 from __future__ import annotations
 

@@ -298,3 +298,96 @@ def test_bad_input(call, message):
     with pytest.raises(ConsensusInputError) as info:
         call()
     assert message in str(info.value)
+
+
+# -- formations, leader repulsion, walls (issues 9 and 11) ----------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    d=st.sampled_from([2, 3]),
+    n=st.integers(1, 50),
+    m=st.sampled_from([0, 3]),
+    ctrl=st.sampled_from([0, 1, 2]),
+    lead=st.booleans(),
+    walls=st.booleans(),
+    offsets=st.booleans(),
+)
+def test_backends_agree_with_offsets_leader_repulsion_and_walls(
+    seed, d, n, m, ctrl, lead, walls, offsets
+):
+    rng = np.random.default_rng(seed)
+    extra = dict(
+        leader_repulsion=lead,
+        walls=np.array([np.full(d, 1.0), np.full(d, 9.0)]) if walls else None,
+        offsets=rng.normal(scale=2.0, size=(n, d)) if offsets else None,
+    )
+    p = make(d, m, ctrl, "surface", rng, **extra)
+    x0, x, z, target = scene(d, n, p, rng)
+    x[0] = x0 + rng.normal(scale=0.5, size=d)  # inside the leader's repulsion
+    if walls:
+        x[-1, 0] = 9.7  # outside the box: the clamped push back
+    ref = closed_loop(x, x0, z, target, p, backend="numpy")
+    cand = candidate_pairs(x, p.rho, 0.5) if n > 1 else None
+    for nb in (None, cand):
+        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba")
+        close(got.leader_velocity, ref.leader_velocity)
+        close(got.velocity, ref.velocity)
+        close(got.controller_rate, ref.controller_rate)
+    pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
+    close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
+    close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_leader_repulsion_pushes_followers_away_and_not_the_leader(backend):
+    rng = np.random.default_rng(4)
+    x0 = np.array([5.0, 5.0])
+    x = x0 + rng.uniform(-3, 3, (30, 2))
+    z = np.zeros((30, 2, 1))
+    base = make(2, 0, 0, "surface", rng)
+    with_rep = make(2, 0, 0, "surface", rng, leader_repulsion=True)
+    a = closed_loop(x, x0, z, x0 + 1, base, backend=backend)
+    b = closed_loop(x, x0, z, x0 + 1, with_rep, backend=backend)
+    push = b.velocity - a.velocity
+    dist = np.linalg.norm(x - x0, axis=1)
+    near = dist <= with_rep.d_b
+    assert near.any() and (~near).any()
+    assert np.all(push[~near] == 0)  # only within d_b
+    radial = np.einsum("nd,nd->n", push[near], (x - x0)[near]) / dist[near]
+    np.testing.assert_allclose(radial, np.linalg.norm(push[near], axis=1))  # straight away
+    expect = with_rep.mu_b * (1 / dist[near] - 1 / with_rep.d_b) / dist[near]
+    np.testing.assert_allclose(radial, expect)  # eq. (7)
+    assert np.array_equal(a.leader_velocity, b.leader_velocity)  # the leader is not pushed
+    assert np.array_equal(a.controller_rate, b.controller_rate)  # not a consensus term
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("d", [2, 3])
+def test_walls_push_inwards_symmetrically_within_d_c(backend, d):
+    rng = np.random.default_rng(5)
+    lo, hi = np.zeros(d), np.full(d, 10.0)
+    p = make(2 if d == 2 else 3, 0, 2, "surface", rng, walls=np.array([lo, hi]), k=1e-9)
+    free = make(2 if d == 2 else 3, 0, 2, "surface", rng, k=1e-9)
+    x = rng.uniform(-0.5, 10.5, (40, d))
+    x0 = np.full(d, -50.0)  # far: no leader links
+
+    def wall(points):
+        zz = np.zeros((len(points), d, 0))
+        return (
+            closed_loop(points, x0, zz, x0, p, backend=backend).velocity
+            - closed_loop(points, x0, zz, x0, free, backend=backend).velocity
+        )
+
+    f = wall(x)
+    mirrored = wall(hi - x)  # the box is symmetric about its centre
+    np.testing.assert_allclose(mirrored, -f, atol=1e-9)
+    lo_gap, hi_gap = x - lo, hi - x
+    inside_band = (lo_gap > p.d_c) & (hi_gap > p.d_c)
+    assert np.all(f[inside_band] == 0)  # beyond d_c from every face: no push
+    assert np.all(f[lo_gap < p.d_c] > 0) and np.all(f[hi_gap < p.d_c] < 0)  # inwards
+    assert np.all(np.isfinite(f))  # outside the box: clamped, finite
+    one = np.full((1, d), 5.0)
+    one[0, 0] = 1.0
+    np.testing.assert_allclose(wall(one)[0, 0], p.mu_c * (1 / 1.0 - 1 / p.d_c) / 1.0)  # eq. (8)
