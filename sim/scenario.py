@@ -755,7 +755,7 @@ def builtin_names() -> tuple[str, ...]:
     Examples
     --------
     >>> builtin_names()
-    ('maze', 'paper')
+    ('maze', 'paper', 'swarm')
     """
     files = resources.files("leadfollow.sim").joinpath("scenarios").iterdir()
     return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))
@@ -965,7 +965,8 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     ``followers.spawn_density`` for ``followers.count``, :meth:`FollowersSpec.spawn_region`),
     drawn in batches, rejected when inside an obstacle's repulsion-free
     clearance (closer than ``min(d_c, ...)`` to a surface is allowed but inside is not) or
-    closer than ``followers.min_separation`` to an earlier follower (sequential rejection,
+    closer than ``followers.min_separation`` to an earlier follower or to the leader's start,
+    or (with ``workspace.walls``) closer than ``d_c / 2`` to a face (sequential rejection,
     evaluated with KD-trees: O(N log N), 10 000 followers in well under a second). The draw
     depends only on ``followers.seed``.
 
@@ -990,11 +991,13 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
     lo, hi = (np.asarray(v, dtype=float) for v in region)
     rng = np.random.default_rng(fol.seed)
     ws = scenario.workspace
-    chosen = np.empty((0, scenario.dim))
+    # the leader's start counts as an earlier point: no follower starts within min_sep of it
+    # (the leader repels followers within d_b, so the time-step check assumes that distance)
+    chosen = np.asarray(scenario.leader.start, dtype=float)[None, :]
     min_sep = scenario.control.d_b / 2 if fol.min_separation is None else fol.min_separation
     attempts = 0
     batch = max(64, 4 * fol.count)
-    while len(chosen) < fol.count:
+    while len(chosen) < fol.count + 1:
         attempts += batch
         if attempts > 200 * fol.count + 10_000:
             _fail(
@@ -1005,9 +1008,12 @@ def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
             )
         cand = rng.uniform(lo, hi, size=(batch, scenario.dim))
         cand = cand[ws.clearance(cand) > 0] if ws.n_obstacles else cand
-        new = _greedy_separated(chosen, cand, min_sep, fol.count - len(chosen))
+        if scenario.walls:  # repelling faces: start at least d_c / 2 inside (the dt check's)
+            face = np.minimum(cand - ws.lower, ws.upper - cand).min(axis=1)
+            cand = cand[face >= scenario.control.d_c / 2]
+        new = _greedy_separated(chosen, cand, min_sep, fol.count + 1 - len(chosen))
         chosen = np.vstack([chosen, new])
-    return chosen
+    return chosen[1:]
 
 
 # --------------------------------------------------------------------------- writing

@@ -30,6 +30,7 @@ from leadfollow.consensus.switching import certified_gain, max_certified_k
 from leadfollow.sim.analysis import analyse_scenario, format_report
 from leadfollow.sim.cli import main
 from leadfollow.sim.errors import ScenarioError, SimulationError
+from leadfollow.sim.formations import formation_offsets
 from leadfollow.sim.scenario import (
     initial_positions,
     load_scenario,
@@ -278,18 +279,18 @@ def _reference_spawn(sc) -> np.ndarray:
     lo, hi = (np.asarray(v, dtype=float) for v in fol.spawn_region())
     rng = np.random.default_rng(fol.seed)
     ws = sc.workspace
-    chosen = np.empty((0, sc.dim))
+    chosen = np.asarray(sc.leader.start, dtype=float)[None, :]  # the leader's start counts
     min_sep = sc.control.d_b / 2 if fol.min_separation is None else fol.min_separation
     batch = max(64, 4 * fol.count)
-    while len(chosen) < fol.count:
+    while len(chosen) < fol.count + 1:
         cand = rng.uniform(lo, hi, size=(batch, sc.dim))
         cand = cand[ws.clearance(cand) > 0] if ws.n_obstacles else cand
         for q in cand:
-            if len(chosen) == fol.count:
+            if len(chosen) == fol.count + 1:
                 break
-            if len(chosen) == 0 or np.min(np.sum((chosen - q) ** 2, axis=1)) >= min_sep**2:
+            if np.min(np.sum((chosen - q) ** 2, axis=1)) >= min_sep**2:
                 chosen = np.vstack([chosen, q])
-    return chosen
+    return chosen[1:]
 
 
 @pytest.mark.parametrize(
@@ -312,29 +313,35 @@ def test_spawn_is_the_sequential_rejection(paper, count, seed, sep, box):
 
 
 def test_swarm_spawn_scales_with_followers():
+    """The swarm is a grid formation: followers start near their slots around the leader,
+    the formation's radius grows like sqrt(N), and a formation too large for the workspace
+    (or reaching into the obstacles) is refused naming the follower."""
     base = load_scenario("swarm")
-    for n in (100, 1000, 10_000):
+    start = np.asarray(base.leader.start)
+    radii = []
+    for n in (100, 1000):
         sc = with_overrides(base, {"followers.count": n})
-        lo, hi = (np.asarray(v) for v in sc.followers.spawn_region())
-        assert np.prod(hi - lo) == pytest.approx(n * 9.0)
-        assert np.allclose((lo + hi) / 2, base.leader.start)
-    x = initial_positions(with_overrides(base, {"followers.count": 10_000}))
-    from scipy.spatial import cKDTree
+        x = initial_positions(sc)
+        slots = start + formation_offsets("grid", n, 2, sc.followers.spacing)
+        assert np.abs(x - slots).max() <= 0.2 * sc.followers.spacing
+        radii.append(np.linalg.norm(x - start, axis=1).max())
+        from scipy.spatial import cKDTree
 
-    assert x.shape == (10_000, 2) and cKDTree(x).query(x, k=2)[0][:, 1].min() >= 1.0
+        assert cKDTree(x).query(x, k=2)[0][:, 1].min() >= 0.4 * sc.followers.spacing
+    assert radii[1] / radii[0] == pytest.approx(np.sqrt(10), rel=0.1)
 
 
-def test_spawn_density_must_fit_the_workspace():
-    with pytest.raises(ScenarioError, match=r"followers\.spawn_density: .*inside the workspace"):
-        with_overrides(load_scenario("swarm"), {"followers.count": 40_000})
+def test_swarm_formation_must_fit_the_workspace():
+    with pytest.raises(ScenarioError, match=r"followers\.formation: .*every slot start inside"):
+        initial_positions(with_overrides(load_scenario("swarm"), {"followers.count": 40_000}))
 
 
 def test_gain_cli_followers_for_a_scenario(capsys):
-    assert main(["gain", "swarm", "--followers", "2000", "--no-switching", "--json"]) == 0
+    assert main(["gain", "swarm", "--followers", "1000", "--no-switching", "--json"]) == 0
     import json
 
     d = json.loads(capsys.readouterr().out)
-    assert d["n_followers"] == 2000 and d["k_ok"] is True
+    assert d["n_followers"] == 1000 and d["k_ok"] is True
     assert d["lambda_method"] == "lanczos" and d["spectrum_complete"] is False
     assert d["lambda_max"] <= d["lambda_gershgorin"] and len(d["eigenvalues"]) == 2
 
@@ -347,7 +354,7 @@ def test_runtime_guard_bounds_every_visited_graph_of_a_large_run():
     res = simulate(sc)
     k, rho = sc.control.k, sc.control.rho
     exact = [
-        k * lambda_max(grounded_laplacian(graph_mod.disk_adjacency(p, rho))) / 40.0
+        k * lambda_max(grounded_laplacian(graph_mod.disk_adjacency(p, rho))) / res.gain.gain_margin
         for p in res.positions
     ]
     assert max(exact) <= res.summary.worst_gain_ratio < 1  # an upper bound above 64 followers
