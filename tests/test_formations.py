@@ -12,7 +12,8 @@ from leadfollow.sim.dynamics import Params, State, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.formations import formation_offsets
 from leadfollow.sim.integrator import rk4_step
-from leadfollow.sim.scenario import initial_positions, with_overrides
+from leadfollow.sim.scenario import initial_positions, load_scenario, with_overrides
+from leadfollow.sim.simulate import simulate
 from scipy.spatial.distance import pdist
 
 pytestmark = pytest.mark.xdist_group("numba")
@@ -166,3 +167,30 @@ def test_formation_error_obeys_the_papers_error_dynamics_at_the_predicted_rate()
     rate = np.log(norms[-1] / norms[300]) / ((steps - 1 - 300) * dt)
     assert rate == pytest.approx(sigma, rel=0.05)
     assert norms[-1] < 1e-2 * norms[0]
+
+
+@pytest.mark.slow
+def test_swarm_at_reduced_size_crosses_the_field_and_arrives_without_collisions():
+    """The built-in swarm with 40 followers (its own k, dt, C(s), rho and obstacles), started
+    30 units closer and with a faster leader (a small grid lags far less: max (H^-1 1)_i is
+    about 1.6 at 40 followers against 43 at 1000): the formation crosses the disks and
+    arrives with 0 collisions, within the gain guard."""
+    sc = with_overrides(
+        load_scenario("swarm"),
+        {
+            "followers.count": 40,
+            "leader.start": [100.0, 100.0],
+            "leader.gain": 4.0,
+            "sim.duration": 60.0,
+        },
+    )
+    res = simulate(sc, record_every=100)
+    s = res.summary
+    assert s.gain_ok and s.worst_gain_ratio < 1
+    assert s.arrived, s
+    assert s.collisions == 0 and s.leader_collisions == 0
+    assert s.min_obstacle_clearance > 0 and s.min_leader_distance > sc.sim.collision_distance
+    # it crossed: the group started left of every obstacle and ends right of them
+    xs = sc.workspace.centers[:, 0]
+    assert res.positions[0, 1:, 0].max() < xs.min() < xs.max() < res.positions[-1, 1:, 0].min()
+    assert s.final_tracking_error < sc.sim.arrival_radius
