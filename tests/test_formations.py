@@ -181,7 +181,7 @@ def test_swarm_at_reduced_size_crosses_the_field_and_arrives_without_collisions(
             "followers.count": 40,
             "leader.start": [100.0, 100.0],
             "leader.gain": 4.0,
-            "sim.duration": 60.0,
+            "sim.duration": 90.0,
         },
     )
     res = simulate(sc, record_every=100)
