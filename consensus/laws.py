@@ -267,7 +267,24 @@ def leader_repulsion(
     ``u_b,i0 = mu_b (1/|x_i - x_0| - 1/d_b) (x_i - x_0) / |x_i - x_0|^2`` where
     ``|x_i - x_0| <= min(d_b, rho)`` (``b_i0`` of eq. 9, on the leader link ``a_i0``), else 0.
     The leader gets no such term (eq. 12 has no ``u_b``): it is not pushed back. No validation
-    (hot path): ``x`` is ``(N, d)``, ``x0`` ``(d,)``.
+    (hot path).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        Follower positions.
+    x0 : ndarray, shape (d,)
+        Leader position.
+    mu_b, d_b : float
+        Repulsion gain and range (eqs. 7, 9).
+    rho : float
+        Communication radius (``a_i0``).
+    min_distance : float, optional
+        Clamp of the distance (default ``MIN_DISTANCE_FRACTION * d_b``).
+
+    Returns
+    -------
+    ndarray, shape (N, d)
 
     Examples
     --------
@@ -298,6 +315,21 @@ def wall_repulsion(
     Outside the box ``delta <= 0`` is clamped at ``min_distance`` (default
     ``MIN_DISTANCE_FRACTION * cutoff``): a large finite push back in. The faces are independent,
     so near a corner the two pushes add. No validation (hot path).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        Follower positions.
+    lower, upper : ndarray, shape (d,)
+        The box corners.
+    mu, cutoff : float
+        Gain and range (``mu_c``, ``d_c``).
+    min_distance : float, optional
+        Clamp of the distance (default ``MIN_DISTANCE_FRACTION * cutoff``).
+
+    Returns
+    -------
+    ndarray, shape (N, d)
 
     Examples
     --------
