@@ -481,7 +481,7 @@ def _numba_into(
         obst if dense else (np.empty((0, xt.shape[0])), np.empty(0), *obst[2:]),
         (target, p.leader_gain, p.gamma, uc0),
         (dxt, dzt, dx0),
-        offsets=p.offsets_t(xt.shape[1], xt.shape[0]) if p.offsets is not None else None,
+        offsets=None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1]),
         leader_repulsion=p.leader_repulsion,
         walls=p.walls,
     )
