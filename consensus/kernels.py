@@ -322,7 +322,7 @@ def max_displacement(points: Array, reference: Array) -> float:
 
 
 @_jit
-def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
+def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
     d = len(dtag)
     for m in range(ci.shape[0]):
         p, q = ci[m], cj[m]
@@ -333,8 +333,8 @@ def _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
         # a_ij = 0 beyond rho: the difference is masked (branch-free; most candidates are
         # edges, but which ones is unpredictable), and there is no repulsion either
         w = 1.0 if d2 <= rho2 else 0.0
-        for a in range(d):
-            t = (xt[a, p] - xt[a, q]) * w
+        for a in range(d):  # consensus on x - delta (ot: the offsets, zeros for the paper)
+            t = ((xt[a, p] - xt[a, q]) - (ot[a, p] - ot[a, q])) * w
             e[a, p] += t
             e[a, q] -= t
         if d2 <= db2 and d2 <= rho2 and d2 > 0.0:  # eqs. (7), (9), rare: a branch
@@ -379,6 +379,7 @@ def _closed_loop_kernel(
     xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
     centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
     target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
+    ot, leader_rep, walls, wlo, whi,
 ):  # fmt: skip
     d = len(dtag)  # compile-time constants (tuple lengths): the small loops unroll, which
     nc = len(ctag)  # makes the agent pass about 10x faster than with run-time bounds
@@ -387,7 +388,7 @@ def _closed_loop_kernel(
         for p in range(n):
             e[a, p] = 0.0
             out_xt[a, p] = 0.0
-    _edge_pass(xt, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b into out_xt
+    _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b: out_xt
     # separate passes, each with loop-invariant branches only (LLVM unswitches and vectorises
     # them; one fused per-agent loop is 3x slower)
     for p in range(n):  # leader links: e_i += a_i0 (x_i - x0)
@@ -397,7 +398,24 @@ def _closed_loop_kernel(
             l2 += t * t
         if l2 <= rho2:
             for a in range(d):
-                e[a, p] += xt[a, p] - x0[a]
+                e[a, p] += (xt[a, p] - ot[a, p]) - x0[a]
+        if leader_rep and l2 <= db2 and l2 <= rho2 and l2 > 0.0:  # eq. (7) over j = 0
+            dist = math.sqrt(l2)
+            de = max(dist, dmin_b)
+            scale = (1.0 / de - inv_db) / de * mu_b / dist
+            for a in range(d):
+                out_xt[a, p] += (xt[a, p] - x0[a]) * scale
+    if walls:  # the box faces as surfaces, eqs. (8), (10)
+        for a in range(d):
+            for p in range(n):
+                lo = xt[a, p] - wlo[a]
+                if lo <= d_c:
+                    de = max(lo, dmin_c)
+                    out_xt[a, p] += (1.0 / de - inv_dc) / de * mu_c
+                hi = whi[a] - xt[a, p]
+                if hi <= d_c:
+                    de = max(hi, dmin_c)
+                    out_xt[a, p] -= (1.0 / de - inv_dc) / de * mu_c
     for a in range(d):
         for p in range(n):  # -k y + u_b with y = C z + D e
             y = 0.0
@@ -473,6 +491,7 @@ def edge_sums(
     ub = np.zeros((d, n))
     _edge_pass(
         xt,
+        np.zeros_like(xt),
         _contig(i, np.intp),
         _contig(j, np.intp),
         float(rho) * float(rho),
@@ -503,6 +522,9 @@ def closed_loop_into(
     out: tuple[Array, Array, Array],
     *,
     min_distance: float | None = None,
+    offsets: Array | None = None,
+    leader_repulsion: bool = False,
+    walls: Array | None = None,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -526,6 +548,13 @@ def closed_loop_into(
         share when it handles some obstacles itself.
     out : (dxt, dzt, dx0)
         C-contiguous outputs of shapes ``(d, N)``, ``(nc, d, N)``, ``(d,)``.
+    offsets : ndarray, shape (d, N), optional
+        Formation offsets, axis-major: the consensus error is taken on ``x - delta``
+        (``leadfollow.consensus.protocol``, "Formations"); ``None`` is zeros (the paper).
+    leader_repulsion : bool
+        Add eq. (7) over ``j = 0`` (the leader pushes followers within ``min(d_b, rho)``).
+    walls : ndarray, shape (2, d), optional
+        ``[lower, upper]``: the box faces repel the followers within ``d_c`` with ``mu_c``.
 
     Notes
     -----
@@ -593,6 +622,11 @@ def closed_loop_into(
         np.empty((d, xt.shape[1])),
         (0,) * d,
         (0,) * zt.shape[0],
+        np.zeros((d, xt.shape[1])) if offsets is None else _contig(offsets),
+        bool(leader_repulsion),
+        walls is not None,
+        np.zeros(d) if walls is None else _contig(walls[0]),
+        np.zeros(d) if walls is None else _contig(walls[1]),
     )
 
 
@@ -602,8 +636,8 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
 
     ``consts`` is the tuple of :func:`rate_constants` (built once per run); ``e`` a ``(d, N)``
     scratch array; ``offsets_t`` the ``(d, N)`` formation offsets, axis-major (zeros: the
-    paper's protocol; the formation law lands in ``_closed_loop_kernel``, and callers already
-    pass them through). No validation: a hot path inside a compiled loop.
+    paper's protocol). Leader repulsion and walls come with ``consts``. No validation: a hot
+    path inside a compiled loop.
 
     Examples
     --------
@@ -618,11 +652,13 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """
     (am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b, centers, radii, reach2, mu_c, inv_dc,
-     d_c, dmin_c, surface, leader_gain, gamma, uc0, dtag, ctag) = consts  # fmt: skip
+     d_c, dmin_c, surface, leader_gain, gamma, uc0, leader_rep, walls, wlo, whi,
+     dtag, ctag) = consts  # fmt: skip
     _closed_loop_kernel(
         xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
         centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
         target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
+        offsets_t, leader_rep, walls, wlo, whi,
     )  # fmt: skip
 
 
@@ -638,6 +674,8 @@ def rate_constants(
     dim: int,
     *,
     min_distance: float | None = None,
+    leader_repulsion: bool = False,
+    walls: Array | None = None,
 ) -> tuple:
     """The constant arguments of :func:`closed_loop_rate`, packed once (same conversions as
     :func:`closed_loop_into`; every obstacle handled densely, per agent).
@@ -650,7 +688,7 @@ def rate_constants(
     >>> c = rate_constants(([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), 1.0, 6.0, 80.0, 2.0,
     ...                    (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface"), 1.0, 0.2, 2)
     >>> len(c), c[-2], c[-1]
-    (23, (0, 0), (0,))
+    (27, (0, 0), (0,))
     """
     am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
     centers, radii, mu_c, d_c, measure = obstacles
@@ -685,6 +723,10 @@ def rate_constants(
         float(leader_gain),
         float(gamma),
         np.zeros(dim),
+        bool(leader_repulsion),
+        walls is not None,
+        np.zeros(dim) if walls is None else _contig(np.asarray(walls, dtype=float)[0]),
+        np.zeros(dim) if walls is None else _contig(np.asarray(walls, dtype=float)[1]),
         (0,) * dim,
         (0,) * nc,
     )

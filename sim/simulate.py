@@ -46,7 +46,12 @@ Leader
     target, where it stops.
 Arrival
     The first time at which the leader has reached its last waypoint and every follower is
-    within ``sim.arrival_radius`` of the goal.
+    within ``sim.arrival_radius`` of the goal. With a formation this is measured on
+    ``x_i - delta_i`` (where the follower's slot would put the leader): a follower holding its
+    slot around the leader at the goal has arrived, however wide the formation.
+Tracking error
+    ``|x_i - delta_i - x_0|``, the distance to the follower's slot (``delta = 0`` without a
+    formation: the distance to the leader).
 Timing
     ``setup_seconds`` is the wall time before the first step (gain analysis, dt check, planning,
     spawn, neighbour lists, the metrics of t = 0, and on the compiled loop loading its machine
@@ -56,8 +61,13 @@ Reference
     A scenario's optional ``[reference]`` table (e.g. the paper's arrival time, 35 s) is copied
     to the summary, which has no ``reference`` otherwise.
 Collisions
-    Agents are points; a step counts as a collision when a follower is inside an obstacle or
-    two followers are closer than ``sim.collision_distance``.
+    Agents are points; a step counts as a collision when a follower is inside an obstacle, two
+    followers are closer than ``sim.collision_distance``, or a follower is that close to the
+    leader (the leader is a robot too). The follower-leader steps are also counted on their own
+    (``leader_collisions``), and the closest approach is ``min_leader_distance``.
+Excursions
+    Steps with a follower outside the workspace box (``excursions``) and the largest distance
+    outside (``max_excursion``); with ``workspace.walls`` the box faces repel the followers.
 Gap
     ``gap`` is the leader path's excess length over the optimum ``optimal_length``;
     ``gap_exact`` is True when that optimum is exact (2-D) and False when it is the straight-line
@@ -108,6 +118,7 @@ from leadfollow.sim.budget import check_run
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
+from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.recording import Recorder, recorded_rows
 from leadfollow.sim.scenario import ReferenceSpec, Scenario, check_spawn_room, initial_positions
@@ -185,9 +196,19 @@ class Summary:
     leader_min_clearance : float
         Smallest leader-obstacle clearance.
     collisions : int
-        Steps with a follower inside an obstacle or two closer than ``sim.collision_distance``.
+        Steps with a follower inside an obstacle, or closer than ``sim.collision_distance`` to
+        another follower or to the leader.
+    min_leader_distance : float
+        Smallest follower-leader distance over every step.
+    leader_collisions : int
+        Steps with a follower closer than ``sim.collision_distance`` to the leader (also
+        counted in ``collisions``).
+    excursions : int
+        Steps with a follower outside the workspace box.
+    max_excursion : float
+        Largest distance of a follower outside the box (0: never left it).
     final_tracking_error : float
-        ``max_i |x_i - x_0|`` at the end.
+        ``max_i |x_i - delta_i - x_0|`` at the end (``delta``: formation offsets, 0 without).
     final_goal_distance : float
         Largest follower distance to the goal at the end.
     k : float
@@ -246,6 +267,10 @@ class Summary:
     min_obstacle_clearance: float
     leader_min_clearance: float
     collisions: int
+    min_leader_distance: float
+    leader_collisions: int
+    excursions: int
+    max_excursion: float
     final_tracking_error: float
     final_goal_distance: float
     k: float
@@ -274,9 +299,6 @@ class Summary:
     setup_seconds: float
     step_seconds: float
     reference: ReferenceSpec | None = None
-    min_leader_distance: float = math.inf
-    excursions: int = 0
-    max_excursion: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities become ``None``; ``reference`` only when there is one)."""
@@ -376,6 +398,11 @@ def make_params(scenario: Scenario) -> Params:
         centers=scenario.workspace.centers,
         radii=scenario.workspace.radii,
         measure=c.obstacle_distance,  # type: ignore[arg-type]
+        offsets=scenario.followers.offsets_array(scenario.dim),
+        leader_repulsion=c.leader_repulsion,
+        walls=np.array([scenario.workspace.lower, scenario.workspace.upper], dtype=float)
+        if scenario.walls
+        else None,
     )
 
 
@@ -648,6 +675,13 @@ def _simulate(
     dt, duration = scenario.sim.dt, scenario.sim.duration
     x = initial_positions(scenario)
     sep, clear = spawn_margins(scenario, x)
+    if params.leader_repulsion:  # the leader repels within d_b too
+        lead = leader_distance(x, np.asarray(scenario.leader.start, dtype=float))
+        sep = lead if sep is None else min(sep, lead)
+    if scenario.walls:
+        ws = scenario.workspace
+        wall = float(np.min(np.minimum(x - ws.lower, ws.upper - x)))
+        clear = wall if clear is None else min(clear, wall)
     try:
         check_dt(
             dt,
@@ -683,7 +717,7 @@ def _simulate(
     global_min_dist, global_clear, leader_clear = m.min_distance, m.clearance, m.leader_clearance
     collisions, arrival = m.collisions, m.arrival
     recording = rec.finish()
-    tracking = np.linalg.norm(state.x - state.x0, axis=1)
+    tracking = tracking_errors(state.x, state.x0, params.offsets)
     summary = Summary(
         scenario=scenario.name,
         arrived=arrival is not None,
@@ -692,6 +726,10 @@ def _simulate(
         min_obstacle_clearance=global_clear,
         leader_min_clearance=leader_clear,
         collisions=collisions,
+        min_leader_distance=m.min_leader_distance,
+        leader_collisions=m.leader_collisions,
+        excursions=m.excursions,
+        max_excursion=m.max_excursion,
         final_tracking_error=float(tracking.max()),
         final_goal_distance=float(np.max(np.linalg.norm(state.x - goal, axis=1))),
         k=gain.k,
@@ -720,9 +758,6 @@ def _simulate(
         setup_seconds=loop0 - wall0,
         step_seconds=(time.perf_counter() - loop0) / steps,
         reference=scenario.reference,
-        min_leader_distance=m.min_leader_distance,
-        excursions=m.excursions,
-        max_excursion=m.max_excursion,
     )
     return SimulationResult(
         **recording.arrays,
@@ -746,19 +781,7 @@ class _LoopMetrics:
     min_leader_distance: float
     excursions: int
     max_excursion: float
-
-
-def _leader_distance(s: State) -> float:
-    """Closest follower-leader distance (inf without followers)."""
-    if s.n == 0:
-        return math.inf
-    return float(np.sqrt(np.min(np.einsum("ij,ij->i", s.x - s.x0, s.x - s.x0))))
-
-
-def _excursion(x: NDArray[np.float64], lower: NDArray[Any], upper: NDArray[Any]) -> float:
-    """Largest Euclidean distance of a follower outside the workspace box (0 inside)."""
-    out = np.maximum(lower - x, 0.0) + np.maximum(x - upper, 0.0)
-    return float(np.sqrt(np.max(np.einsum("ij,ij->i", out, out), initial=0.0)))
+    leader_collisions: int
 
 
 def _python_loop(
@@ -788,10 +811,14 @@ def _python_loop(
     clear = _clearance(state.x, scenario)
     global_min_dist, global_clear = min_dist, clear
     leader_clear = _clearance(state.x0[None, :], scenario)
-    collisions = int(clear <= 0 or min_dist < scenario.sim.collision_distance)
+    coll = scenario.sim.collision_distance
+    offsets = params.offsets
     lower, upper = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
-    lead_dist, exc = _leader_distance(state), _excursion(state.x, lower, upper)
+    lead_dist = leader_distance(state.x, state.x0)
+    exc = box_excursion(state.x, lower, upper)
     excursions = int(exc > 0)
+    leader_collisions = int(lead_dist < coll)
+    collisions = int(clear <= 0 or min_dist < coll or lead_dist < coll)
     guard.check(0.0, state.x, state.x0, cand)
     rec.add(0.0, state, target, stats_of(state), min_dist, clear)
     arrival: float | None = None
@@ -817,17 +844,19 @@ def _python_loop(
         global_min_dist = min(global_min_dist, min_dist)
         global_clear = min(global_clear, clear)
         leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
-        if clear <= 0 or min_dist < scenario.sim.collision_distance:
+        step_lead = leader_distance(state.x, state.x0)
+        if clear <= 0 or min_dist < coll or step_lead < coll:
             collisions += 1
-        lead_dist = min(lead_dist, _leader_distance(state))
-        step_exc = _excursion(state.x, lower, upper)
+        leader_collisions += step_lead < coll
+        lead_dist = min(lead_dist, step_lead)
+        step_exc = box_excursion(state.x, lower, upper)
         excursions += step_exc > 0
         exc = max(exc, step_exc)
         if (
             arrival is None
             and target == last
             and np.linalg.norm(state.x0 - goal) <= tol
-            and np.max(np.linalg.norm(state.x - goal, axis=1)) <= scenario.sim.arrival_radius
+            and np.max(tracking_errors(state.x, goal, offsets)) <= scenario.sim.arrival_radius
         ):
             arrival = t
         if step % record_every == 0:
@@ -837,7 +866,15 @@ def _python_loop(
     if step % record_every:  # always keep the final state
         rec.add(t, state, target, stats_of(state), min_dist, clear)
     metrics = _LoopMetrics(
-        global_min_dist, global_clear, leader_clear, collisions, arrival, lead_dist, excursions, exc
+        global_min_dist,
+        global_clear,
+        leader_clear,
+        collisions,
+        arrival,
+        lead_dist,
+        excursions,
+        exc,
+        int(leader_collisions),
     )
     return state, metrics, loop0
 
@@ -875,6 +912,8 @@ def _compiled_loop(
         params.leader_gain,
         params.gamma,
         d,
+        leader_repulsion=params.leader_repulsion,
+        walls=params.walls,
     )
     centers = np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d)
     radii = np.ascontiguousarray(ws.radii, dtype=float)
@@ -916,14 +955,16 @@ def _compiled_loop(
         rec_f=np.zeros((rows, 3)),
         rec_i=np.zeros((rows, 4), dtype=np.int64),
         acc=np.array([math.inf] * 4 + [0.0, guard.worst, guard.worst_t, 0.0, 0.0, 0.0]),
-        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0], dtype=np.int64),
+        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0, 0], dtype=np.int64),
     )
     fixed: dict[str, Any] = {
         "n": n,
         "total": steps,
         "rk4": scenario.sim.integrator == "rk4",
         "dt": float(dt),
-        "offs": np.zeros((d, n)),
+        "offs": np.ascontiguousarray(
+            np.zeros((d, n)) if params.offsets is None else np.asarray(params.offsets).T
+        ),
         "consts": consts,
         "geo": geo,
         "rho": float(params.rho),
@@ -995,6 +1036,7 @@ def _compiled_loop(
             min_leader_distance=float(acc[3]),
             excursions=int(iacc[3]),
             max_excursion=float(acc[4]),
+            leader_collisions=int(iacc[9]),
         ),
         loop0,
     )

@@ -365,8 +365,10 @@ def _advance(
             acc[3] = min(acc[3], lead)
             acc[4] = max(acc[4], exc)
             acc[7], acc[8] = mind, clear
-            if clear <= 0 or mind < collision_dist:
+            if clear <= 0 or mind < collision_dist or lead < collision_dist:
                 iacc[2] += 1
+            if lead < collision_dist:
+                iacc[9] += 1
             if exc > 0:
                 iacc[3] += 1
             if step > 0 and iacc[8] == 0 and tgt == last:  # arrival
@@ -380,7 +382,7 @@ def _advance(
                     for p in range(n):
                         s = 0.0
                         for a in range(d):
-                            v = xt[a, p] - goal[a]
+                            v = xt[a, p] - offs[a, p] - goal[a]  # on x_i - delta_i
                             s += v * v
                         far = max(far, math.sqrt(s))
                     if far <= arrival_radius:
