@@ -15,8 +15,8 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/leadfollow gain paper
 	MPLBACKEND=Agg $(BIN)/leadfollow figure paths paper --out out/paper/paths.png
-	MPLBACKEND=Agg $(BIN)/leadfollow simulate paper --out out/paper
-	@echo "figures: out/paper/paths.png (Fig. 1), out/paper/snapshots.png (Fig. 2), out/paper/tracking_error.png (Fig. 3), out/paper/graph.png"
+	MPLBACKEND=Agg $(BIN)/leadfollow simulate paper --out out/paper --view
+	@echo "figures: out/paper/paths.png (Fig. 1), out/paper/snapshots.png (Fig. 2), out/paper/tracking_error.png (Fig. 3), out/paper/graph.png; interactive replay: out/paper/replay.html"
 
 # The replay's browser test drives Debian's chromium with Playwright (no browser download).
 # Installed here when missing and we are root; without it those tests skip with one line.

@@ -50,6 +50,10 @@ from leadfollow.sim.stepper import ALL_PAIRS_N, all_pairs, kernel_steps
 LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
 
 
+class RefusedRun(RuntimeError):
+    """The CLI refused or failed the run (its one-line message)."""
+
+
 def run_cli(
     scenario: str, n: int, duration: float, out: Path, record_every: int = 1
 ) -> tuple[dict, float, float]:
@@ -64,7 +68,7 @@ def run_cli(
     stdout, stderr = proc.stdout.read(), proc.stderr.read()  # type: ignore[union-attr]
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
-        raise SystemExit(f"N = {n}: exit {proc.returncode}: {stderr.strip() or stdout.strip()}")
+        raise RefusedRun(f"exit {proc.returncode}: {stderr.strip() or stdout.strip()}")
     return json.loads(stdout), wall, usage.ru_maxrss / 1024
 
 
@@ -142,7 +146,11 @@ def main() -> None:
         duration = args.duration or (60.0 if n <= 1000 else 10.0)
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
-            summary, wall, rss = run_cli(args.scenario, n, duration, out, args.record_every)
+            try:
+                summary, wall, rss = run_cli(args.scenario, n, duration, out, args.record_every)
+            except RefusedRun as exc:  # e.g. a formation that does not fit the workspace
+                print(f"{n:>7} {duration:>6g}  not run: {exc}", flush=True)
+                continue
             kernel, py_kernel = kernel_step_seconds(out, args.reps)
         step = summary["step_seconds"]
         arrival = f"{summary['arrival_time']:.1f} s" if summary["arrived"] else "no"

@@ -168,8 +168,9 @@ class ProtocolParams:
         ``False`` (the default here) is the paper-literal law; scenarios turn it on.
     walls : ndarray, shape (2, d), optional
         ``[lower, upper]`` corners of a box whose faces repel the followers like obstacle
-        surfaces (eqs. 8, 10 with ``mu_c``, ``d_c``; :func:`leadfollow.consensus.laws.
-        wall_repulsion`); ``None``: no walls. The leader is not repelled by them.
+        surfaces (eqs. 8, 10 with ``mu_c``, ``d_c``;
+        :func:`~leadfollow.consensus.laws.wall_repulsion`); ``None``: no walls. The leader is
+        not repelled by them.
 
     Examples
     --------
