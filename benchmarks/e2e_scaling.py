@@ -39,7 +39,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from leadfollow.consensus.kernels import rate_constants
 from leadfollow.consensus.neighbors import refresh_candidates
 from leadfollow.sim.dynamics import State, rhs
 from leadfollow.sim.integrator import rk4_step
@@ -94,17 +93,7 @@ def kernel_step_seconds(out: Path, reps: int) -> tuple[float, float]:
         rk4_step(f, 0.0, state, sc.sim.dt)
         times.append(time.perf_counter() - t0)
     n, d = state.n, state.dim
-    consts = rate_constants(
-        (params.A, params.B, params.C, params.D),
-        params.k,
-        params.rho,
-        params.mu_b,
-        params.d_b,
-        (params.centers, params.radii, params.mu_c, params.d_c, params.measure),
-        params.leader_gain,
-        params.gamma,
-        d,
-    )
+    consts = params.rate_constants(d)  # the run's own right-hand side (leader repulsion, walls)
     i, j = all_pairs(n) if n <= ALL_PAIRS_N else (cand.i, cand.j)
     rk4 = sc.sim.integrator == "rk4"
     y = state.flat.copy()

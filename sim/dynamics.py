@@ -286,6 +286,36 @@ class Params:
             walls=self.walls,
         )
 
+    def rate_constants(self, dim: int) -> tuple:
+        """The constant arguments of the compiled closed loop for these parameters
+        (:func:`leadfollow.consensus.kernels.rate_constants`, leader repulsion and walls
+        included): what the compiled step loop and its kernel-only benchmark both pass to
+        :func:`leadfollow.consensus.kernels.closed_loop_rate`.
+
+        Examples
+        --------
+        >>> p = Params.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+        ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+        >>> c = p.rate_constants(2)
+        >>> len(c), c[-2]
+        (27, (0, 0))
+        """
+        from leadfollow.consensus.kernels import rate_constants  # numba: only when compiled
+
+        return rate_constants(
+            (self.A, self.B, self.C, self.D),
+            self.k,
+            self.rho,
+            self.mu_b,
+            self.d_b,
+            (self.centers, self.radii, self.mu_c, self.d_c, self.measure),
+            self.leader_gain,
+            self.gamma,
+            dim,
+            leader_repulsion=self.leader_repulsion,
+            walls=self.walls,
+        )
+
     @classmethod
     def from_transfer_function(cls, num: ArrayLike, den: ArrayLike, **kwargs: object) -> Params:
         """Realise ``C(s) = num(s)/den(s)`` (coefficients, highest power first) and build.

@@ -896,25 +896,12 @@ def _compiled_loop(
     the Verlet list rebuild, the exact gain guard when the fused bound reaches GM / k, and the
     error message of a failed state (:func:`leadfollow.sim.integrator.check_finite` on it).
     """
-    from leadfollow.consensus.kernels import rate_constants
     from leadfollow.sim import stepper as st
 
     n, d = state.n, state.dim
     dt = scenario.sim.dt
     ws = scenario.workspace
-    consts = rate_constants(
-        (params.A, params.B, params.C, params.D),
-        params.k,
-        params.rho,
-        params.mu_b,
-        params.d_b,
-        (params.centers, params.radii, params.mu_c, params.d_c, params.measure),
-        params.leader_gain,
-        params.gamma,
-        d,
-        leader_repulsion=params.leader_repulsion,
-        walls=params.walls,
-    )
+    consts = params.rate_constants(d)
     centers = np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d)
     radii = np.ascontiguousarray(ws.radii, dtype=float)
     verlet = n > st.ALL_PAIRS_N
