@@ -30,8 +30,10 @@ False
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError
@@ -43,6 +45,7 @@ __all__ = [
     "ScalarIndex",
     "Workspace",
     "point_segment_distance",
+    "segment_meets",
     "segments_clear",
 ]
 
@@ -312,6 +315,45 @@ def _blocked_pairs(
     return hit
 
 
+def segment_meets(
+    pa: Sequence[float], pb: Sequence[float], obstacles: Iterable[tuple[Any, ...]]
+) -> bool:
+    """Whether the closed segment ``[pa, pb]`` comes within reach of an obstacle: the distance
+    from its centre to the segment's closest point is at most its radius.
+
+    The scalar form of the exact segment test, in plain Python floats (cheaper than a NumPy
+    call for the few obstacles a state or a grid cell sees): the OMPL motion validator and
+    :meth:`ScalarIndex.segment_hit` both use it. Each obstacle is a tuple whose first item is
+    its centre and whose last item is its squared radius.
+
+    Examples
+    --------
+    >>> segment_meets([0.0, 0.0], [4.0, 0.0], [((2.0, 1.0), 1.0)])  # tangent: meets
+    True
+    >>> segment_meets([0.0, 0.0], [4.0, 0.0], [((2.0, 1.5), 1.0)])
+    False
+    """
+    d = len(pa)
+    ab = [pb[i] - pa[i] for i in range(d)]
+    ll = 0.0
+    for v in ab:
+        ll += v * v
+    for o in obstacles:
+        c, r2 = o[0], o[-1]
+        rel = [c[i] - pa[i] for i in range(d)]
+        t = 0.0
+        for u, v in zip(rel, ab, strict=True):
+            t += u * v
+        t = 0.0 if (t <= 0.0 or ll == 0.0) else (1.0 if t >= ll else t / ll)
+        s = 0.0
+        for u, v in zip(rel, ab, strict=True):
+            w = u - t * v
+            s += w * w
+        if s <= r2:
+            return True
+    return False
+
+
 def _clear_brute(
     pa: NDArray[np.float64],
     pb: NDArray[np.float64],
@@ -435,23 +477,7 @@ class ScalarIndex:
             steps = np.arange(n + 1) / n
             pts = np.asarray(pa)[None, :] + steps[:, None] * (np.asarray(pb) - np.asarray(pa))
             cand = [self._obs[k] for k in np.unique(self._grid.around(pts, 1)[1]).tolist()]
-        ab = [pb[i] - pa[i] for i in range(d)]
-        ll = 0.0
-        for v in ab:
-            ll += v * v
-        for c, _, r2 in cand:
-            rel = [c[i] - pa[i] for i in range(d)]
-            t = 0.0
-            for u, v in zip(rel, ab, strict=True):
-                t += u * v
-            t = 0.0 if (t <= 0.0 or ll == 0.0) else (1.0 if t >= ll else t / ll)
-            s = 0.0
-            for u, v in zip(rel, ab, strict=True):
-                w = u - t * v
-                s += w * w
-            if s <= r2:
-                return True
-        return False
+        return segment_meets(pa, pb, cand)
 
     def clearance(self, p: list[float]) -> float:
         """Distance from ``p`` to the nearest obstacle surface (every obstacle is looked at)."""

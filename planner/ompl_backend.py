@@ -68,7 +68,7 @@ from typing import Any
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
-from leadfollow.planner.geometry import Workspace
+from leadfollow.planner.geometry import Workspace, segment_meets
 from leadfollow.planner.registry import planner_info
 from leadfollow.planner.shortcut import shortcut
 from numpy.typing import ArrayLike, NDArray
@@ -467,24 +467,7 @@ def _checker_classes(indexed: bool = False):  # built lazily: importing this doe
 
         def checkMotion(self, a, b) -> bool:
             d = self._d
-            pa = [a[i] for i in range(d)]
-            ab = [b[i] - pa[i] for i in range(d)]
-            ll = 0.0
-            for v in ab:
-                ll += v * v
-            for c, r2 in self._obs:
-                rel = [c[i] - pa[i] for i in range(d)]
-                t = 0.0
-                for u, v in zip(rel, ab, strict=True):
-                    t += u * v
-                t = 0.0 if (t <= 0.0 or ll == 0.0) else (1.0 if t >= ll else t / ll)
-                s = 0.0
-                for u, v in zip(rel, ab, strict=True):
-                    w = u - t * v
-                    s += w * w
-                if s <= r2:
-                    return False
-            return True
+            return not segment_meets([a[i] for i in range(d)], [b[i] for i in range(d)], self._obs)
 
     class IndexedValidityChecker(ValidityChecker):
         """Many obstacles: the same test over the obstacles listed in the state's grid cell
