@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import os
 import resource
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -62,6 +63,7 @@ __all__ = [
     "MAX_STEPS",
     "MAX_SWEEP_RUNS",
     "MAX_TIME_LIMIT",
+    "STREAM_BUFFER_BYTES",
     "RunEstimate",
     "available_memory",
     "check_gain_size",
@@ -330,13 +332,21 @@ def check_gain_size(
     )
 
 
-def check_run(scenario: Scenario, record_every: int = 1) -> RunEstimate:
+def check_run(
+    scenario: Scenario,
+    record_every: int = 1,
+    *,
+    stream_dir: str | os.PathLike[str] | None = None,
+) -> RunEstimate:
     """Refuse, before anything is allocated, a run whose steps exceed :data:`MAX_STEPS` or
     whose memory exceeds :func:`available_memory`; return the estimate.
 
     The field named is the one to change: ``sim.dt``/``sim.duration`` for the step count,
     ``followers.count`` when the per-agent arrays or the gain analysis do not fit, and
-    ``record_every`` when only the recorded series does not.
+    ``record_every`` when only the recorded series does not. With ``stream_dir`` (the
+    per-agent series stream to ``.npy`` files there, :mod:`leadfollow.sim.recording`) only
+    their write buffers are in memory, and the files must fit in the free space of that
+    file system instead.
     """
     sim = scenario.sim
     n = scenario.followers.count
@@ -354,6 +364,8 @@ def check_run(scenario: Scenario, record_every: int = 1) -> RunEstimate:
         duration=sim.duration,
         record_every=record_every,
     )
+    if stream_dir is not None:
+        return _check_streamed(est, n, record_every, Path(stream_dir))
     have = available_memory()
     fixed = max(est.working_bytes, est.gain_bytes)
     if fixed > have:
@@ -373,6 +385,40 @@ def check_run(scenario: Scenario, record_every: int = 1) -> RunEstimate:
             f"a size that fits in memory: {est.steps:.0f} steps of {n} followers recorded "
             f"every {record_every} need {format_bytes(est.total_bytes)}, "
             f"{format_bytes(have)} available (try --record-every {stride:.0f})",
+        )
+    return est
+
+
+#: Memory a streamed recording holds at once: the recorder's chunk and the step loop's buffer.
+STREAM_BUFFER_BYTES = 96 << 20
+
+
+def _check_streamed(est: RunEstimate, n: int, record_every: int, where: Path) -> RunEstimate:
+    have = available_memory()
+    fixed = max(est.working_bytes, est.gain_bytes)
+    scalars = _F8 * 8 * est.record_rows  # t, targets, graph statistics, minima: in memory
+    need = fixed + min(STREAM_BUFFER_BYTES, est.record_bytes) + scalars
+    if need > have:
+        what = "the gain analysis" if est.gain_bytes >= est.working_bytes else "the state"
+        raise ScenarioError(
+            "followers.count",
+            n,
+            f"a size that fits in memory: {what} of {n} followers and the recording buffers "
+            f"need {format_bytes(need)}, {format_bytes(have)} available",
+        )
+    disk = est.record_rows * est.row_bytes
+    try:
+        free = float(shutil.disk_usage(where).free)
+    except OSError:  # the directory's own errors are reported where it is written
+        return est
+    if disk > free:
+        stride = math.ceil(record_every * disk / max(free, 1.0))
+        raise ScenarioError(
+            "record_every",
+            record_every,
+            f"a recording that fits on disk: {est.steps:.0f} steps of {n} followers recorded "
+            f"every {record_every} are {format_bytes(disk)}, {format_bytes(free)} free in "
+            f"{where} (try --record-every {stride})",
         )
     return est
 

@@ -251,6 +251,7 @@ def max_stable_dt_hint(
     min_separation: float | None = None,
     min_clearance: float | None = None,
     close_neighbours: int = 1,
+    max_lambda: float | None = None,
 ) -> DtHint:
     """Estimate the largest stable step from the stiffest linearised modes of the closed loop.
 
@@ -262,7 +263,11 @@ def max_stable_dt_hint(
     * obstacle repulsion at clearance ``min_clearance`` (default ``d_c / 2``): ``-mu_c |g'|``;
     * consensus + controller: the eigenvalues of the per-mode closed loop
       ``[[-k lam D, -k C], [lam B, A]]`` for ``lam`` on a grid of ``[0, lam_max]``, with
-      ``lam_max = min(N + 1, 2 max_degree + 1)`` (Gershgorin on ``H = L + D0``);
+      ``lam_max = min(N + 1, 2 max_degree + 1, max_lambda)`` (``N + 1`` bounds every graph on
+      ``N`` followers, ``2 max_degree + 1`` is Gershgorin on ``H = L + D0``, and ``max_lambda``
+      is what the run lets through: :func:`leadfollow.sim.simulate.simulate`'s runtime gain
+      guard stops a run on a graph with ``k lambda_max(H) >= GM``, so it passes ``GM / k``
+      unless the guard is off);
     * the leader: ``-gamma leader_gain``.
 
     (Pair repulsion is skipped for fewer than two followers and obstacle repulsion without
@@ -306,6 +311,10 @@ def max_stable_dt_hint(
     lam_max = float(n_followers + 1)
     if max_degree is not None:
         lam_max = min(lam_max, 2.0 * max_degree + 1.0)
+    if max_lambda is not None:
+        if not max_lambda > 0:
+            raise ScenarioError("max_lambda", max_lambda, "a positive number")
+        lam_max = min(lam_max, float(max_lambda))
     nc = params.nc
     limits = {
         "pair repulsion": stability_limit(-rate_b, method) if rate_b > 0 else np.inf,

@@ -41,10 +41,23 @@ from typing import Any, BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["STREAMED", "NpyStream", "Recorder", "Recording", "recorded_rows"]
+__all__ = [
+    "AUTO_RECORD_BYTES",
+    "STREAMED",
+    "NpyStream",
+    "Recorder",
+    "Recording",
+    "auto_record_every",
+    "recorded_rows",
+    "row_bytes",
+]
 
 #: The per-agent series that are streamed to ``<name>.npy`` (the others stay in results.npz).
 STREAMED = ("positions", "controller_states")
+
+#: ``record_every="auto"`` (the default) records every step while the per-agent series stay
+#: within this many bytes, and otherwise the smallest stride that keeps them within it.
+AUTO_RECORD_BYTES = 256 << 20
 
 
 def recorded_rows(steps: int, record_every: int) -> int:
@@ -56,6 +69,42 @@ def recorded_rows(steps: int, record_every: int) -> int:
     (6001, 859, 2, 2)
     """
     return 1 + steps // record_every + (1 if steps % record_every else 0)
+
+
+def row_bytes(n: int, d: int, nc: int) -> int:
+    """Bytes of one recorded row of the per-agent series: positions ``(n + 1, d)`` and
+    controller states ``(n, d, nc)``, float64.
+
+    Examples
+    --------
+    >>> row_bytes(4, 2, 2)  # the paper: 10 + 16 numbers
+    208
+    """
+    return 8 * ((n + 1) * d + n * d * nc)
+
+
+def auto_record_every(steps: int, n: int, d: int, nc: int, budget: int = AUTO_RECORD_BYTES) -> int:
+    """The stride ``record_every="auto"`` picks: 1 when every step fits in ``budget`` bytes of
+    per-agent series (:func:`row_bytes` per row), else the smallest stride that fits.
+
+    Examples
+    --------
+    >>> auto_record_every(6000, 4, 2, 2)  # the paper run: every step (1.2 MB)
+    1
+    >>> auto_record_every(42000, 1000, 2, 2)  # swarm: 2 GB every step, 256 MiB every 8th
+    8
+    >>> k = auto_record_every(1000, 10000, 2, 2)  # 10 000 followers, 10 s
+    >>> k, recorded_rows(1000, k) * row_bytes(10000, 2, 2) <= AUTO_RECORD_BYTES
+    (2, True)
+    """
+    row = row_bytes(n, d, nc)
+    if steps < 1 or recorded_rows(steps, 1) * row <= budget:
+        return 1
+    fits = budget // row  # rows that fit; a stride that fits has steps / k < rows(k) <= fits
+    k = max(1, steps // max(fits, 1))  # a lower bound: the first stride up from it that fits
+    while k < steps and recorded_rows(steps, k) * row > budget:
+        k += 1
+    return k
 
 
 class NpyStream:

@@ -114,13 +114,13 @@ from leadfollow.consensus.neighbors import (
 )
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.analysis import analyse_scenario, check_magnitudes
-from leadfollow.sim.budget import check_run
+from leadfollow.sim.budget import check_run, run_steps
 from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
-from leadfollow.sim.recording import Recorder, recorded_rows
+from leadfollow.sim.recording import Recorder, auto_record_every, recorded_rows
 from leadfollow.sim.scenario import ReferenceSpec, Scenario, check_spawn_room, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -130,7 +130,9 @@ __all__ = [
     "SimulationResult",
     "Summary",
     "check_gain",
+    "guarded_lambda",
     "make_params",
+    "resolve_record_every",
     "simulate",
     "spawn_margins",
     "tty_progress",
@@ -233,6 +235,8 @@ class Summary:
         Waypoints of the leader's path.
     wall_seconds, plan_seconds : float
         Wall time of the whole run and of the planning.
+    record_every : int
+        The recording stride used (``simulate``'s ``record_every``, "auto" resolved).
     setup_seconds, step_seconds : float
         Wall time before the first step, and the mean wall time of one step.
     worst_gain_ratio, worst_gain_time : float
@@ -298,6 +302,7 @@ class Summary:
     plan_seconds: float
     setup_seconds: float
     step_seconds: float
+    record_every: int = 1
     reference: ReferenceSpec | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -438,6 +443,24 @@ def check_gain(scenario: Scenario, *, switching: bool = True) -> GainCheck:
     )
 
 
+def guarded_lambda(gain: GainCheck, allow_unstable_gain: bool = False) -> float | None:
+    """The largest ``lambda_max(H(t))`` a run can reach with the runtime gain guard on: ``GM / k``
+    (the guard stops the run on a graph at or beyond it), or None when nothing bounds it (the
+    guard off, a non-SNI or unbounded gain margin). The dt check takes it
+    (:func:`leadfollow.sim.integrator.max_stable_dt_hint`'s ``max_lambda``).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> round(guarded_lambda(check_gain(load_scenario("paper"), switching=False)), 3)
+    26.667
+    """
+    gm = gain.gain_margin
+    if allow_unstable_gain or not (gain.sni and gain.k > 0 and math.isfinite(gm) and gm > 0):
+        return None
+    return gm / gain.k
+
+
 def _refusal(gain: GainCheck, scenario: Scenario) -> tuple[str, str, object]:
     """``(field, why, value)`` of a refused gain check, one line."""
     rep = gain.report
@@ -570,12 +593,37 @@ def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
     return f"{head}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
 
 
+def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
+    """The recording stride of a run: an integer >= 1 as given, or for ``"auto"`` the one of
+    :func:`leadfollow.sim.recording.auto_record_every` (every step while the per-agent series
+    stay within ``AUTO_RECORD_BYTES`` = 256 MiB, else the smallest stride that keeps them
+    there). Anything else is a :class:`ScenarioError` naming ``record_every``.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> resolve_record_every("auto", load_scenario("paper")), resolve_record_every(
+    ...     "auto", load_scenario("swarm")), resolve_record_every(3, load_scenario("swarm"))
+    (1, 8, 3)
+    """
+    if record_every == "auto":
+        steps = run_steps(scenario.sim.dt, scenario.sim.duration)
+        if not math.isfinite(steps):
+            return 1  # the step cap refuses it (check_run)
+        nc = max(len(scenario.control.den) - 1, 0)
+        n, d = scenario.followers.count, scenario.dim
+        return auto_record_every(int(steps), n, d, nc)
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ScenarioError("record_every", record_every, "an integer >= 1 or 'auto'")
+    return record_every
+
+
 def simulate(
     scenario: Scenario,
     *,
     plan: PlanResult | None = None,
     allow_unstable_gain: bool = False,
-    record_every: int = 1,
+    record_every: int | str = "auto",
     record_dir: str | os.PathLike[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
     loop: str = "auto",
@@ -591,8 +639,11 @@ def simulate(
         Run even when k is at or above k* of the initial graph, and go on through visited
         graphs that are unstable when frozen (a warning is issued, ``worst_gain_ratio >= 1``
         records it): how a user demonstrates instability.
-    record_every : int
-        Record every n-th step (the summary metrics use every step).
+    record_every : int or "auto"
+        Record every n-th step (the summary metrics use every step); ``"auto"`` (default):
+        every step while the positions and controller states stay within 256 MiB, else the
+        smallest stride that keeps them there (:func:`resolve_record_every`;
+        ``summary.record_every`` is the stride used).
     record_dir : path, optional
         Stream the recorded positions and controller states to ``.npy`` files in this
         directory (:mod:`leadfollow.sim.recording`) instead of keeping them in memory; the
@@ -646,21 +697,21 @@ def _simulate(
     *,
     plan: PlanResult | None,
     allow_unstable_gain: bool,
-    record_every: int,
+    record_every: int | str,
     record_dir: str | os.PathLike[str] | None,
     progress: Callable[[int, int], None] | None,
     loop: str,
     _recorders: list[Recorder],
 ) -> SimulationResult:
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
-        raise ScenarioError("record_every", record_every, "an integer >= 1")
+    record_every = resolve_record_every(record_every, scenario)
     if loop not in ("auto", "compiled", "python"):
         raise ScenarioError("loop", loop, "'auto', 'compiled' or 'python'")
     if loop == "auto":
         loop = "python" if compiled_kernels() is None else "compiled"
     wall0 = time.perf_counter()
     check_spawn_room(scenario)  # an impossible spawn is the first thing to say
-    check_run(scenario, record_every)  # sizes first: nothing below allocates beyond this
+    check_run(scenario, record_every, stream_dir=record_dir)  # sizes first: nothing below
+    # allocates beyond this
     check_magnitudes(scenario)
     gain = check_gain(scenario)
     if not gain.ok:
@@ -690,9 +741,12 @@ def _simulate(
             method=scenario.sim.integrator,
             min_separation=sep,
             min_clearance=clear,
+            max_lambda=guarded_lambda(gain, allow_unstable_gain),
         )
     except ScenarioError as exc:
-        raise ScenarioError("sim.dt", dt, exc.expected) from None
+        unguarded = " (the guard is off: every graph on N followers is covered)"
+        more = unguarded if allow_unstable_gain and "consensus" in exc.expected else ""
+        raise ScenarioError("sim.dt", dt, exc.expected + more) from None
     if plan is None:
         plan = plan_scenario(scenario)
     waypoints = plan.waypoints
@@ -757,6 +811,7 @@ def _simulate(
         plan_seconds=plan.seconds,
         setup_seconds=loop0 - wall0,
         step_seconds=(time.perf_counter() - loop0) / steps,
+        record_every=record_every,
         reference=scenario.reference,
     )
     return SimulationResult(

@@ -160,10 +160,15 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
     rho2 = consts[5]
     centers, radii, lo, hi, verlet, n_exact, _ = geo
     x0, xt, _ = _views(y, d, n, nc)
-    # nearest pair from the candidates, exact within reach - 2 m
+    # one pass over the candidates: the nearest pair (exact within reach - 2 m), and on demand
+    # the degrees (the guard's bound, the edge count) and the union-find of the recorded
+    # graph statistics (followers with a path to the leader)
     best2 = math.inf
     edges = 0
-    if want_stats or want_guard:  # degrees: the guard's bound, the recorded edge count
+    if want_stats:
+        for p in range(n + 1):
+            parent[p] = p
+    if want_stats or want_guard:
         for p in range(n):
             deg[p] = 0
         for m in range(ci.shape[0]):
@@ -172,11 +177,16 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             for a in range(d):
                 t = xt[a, p] - xt[a, q]
                 d2 += t * t
-            best2 = min(best2, d2)
+            if d2 < best2:
+                best2 = d2
             if d2 <= rho2:
                 deg[p] += 1
                 deg[q] += 1
                 edges += 1
+                if want_stats:
+                    rp, rq = _find(parent, p), _find(parent, q)
+                    if rp != rq:
+                        parent[max(rp, rq)] = min(rp, rq)
     else:  # the nearest pair only
         for m in range(ci.shape[0]):
             p, q = ci[m], cj[m]
@@ -184,7 +194,8 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             for a in range(d):
                 t = xt[a, p] - xt[a, q]
                 d2 += t * t
-            best2 = min(best2, d2)
+            if d2 < best2:
+                best2 = d2
     mind = math.sqrt(best2) if n >= 2 else math.inf
     if verlet and n >= 2:
         trust = reach - 2.0 * _max_disp(xt, ref)
@@ -211,9 +222,11 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             for a in range(d):
                 t = xt[a, p] - centers[k, a]
                 s += t * t
-            c = math.sqrt(s) - radii[k]
-            if c < clear:
-                clear = c
+            cr = clear + radii[k]  # only a centre closer than clear + r can beat the best
+            if cr > 0.0 and s <= cr * cr * (1.0 + 1e-12):  # (a margin for rounding)
+                c = math.sqrt(s) - radii[k]
+                if c < clear:
+                    clear = c
         l2 = 0.0
         o2 = 0.0
         for a in range(d):
@@ -262,20 +275,8 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             h[p, p] = deg[p] + (1.0 if l2 <= rho2 else 0.0)
         lam = np.linalg.eigvalsh(h)[-1]
     reachable = 0
-    if want_stats:  # followers with a path to the leader: union-find over the edges
-        for p in range(n + 1):
-            parent[p] = p
-        for m in range(ci.shape[0]):
-            p, q = ci[m], cj[m]
-            d2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - xt[a, q]
-                d2 += t * t
-            if d2 <= rho2:
-                rp, rq = _find(parent, p), _find(parent, q)
-                if rp != rq:
-                    parent[max(rp, rq)] = min(rp, rq)
-        for p in range(n):  # the leader is node n
+    if want_stats:  # the leader (node n) joins the union-find through its links
+        for p in range(n):
             l2 = 0.0
             for a in range(d):
                 t = xt[a, p] - x0[a]

@@ -358,3 +358,17 @@ def test_runtime_guard_bounds_every_visited_graph_of_a_large_run():
         for p in res.positions
     ]
     assert max(exact) <= res.summary.worst_gain_ratio < 1  # an upper bound above 64 followers
+
+
+def test_swarm10k_passes_every_static_check_and_its_dt_follows_the_guard(capsys):
+    """The 10 000-follower swarm: its formation fits, k is inside k* of the initial graph and
+    dt = 0.01 is within the dt check because the runtime guard bounds lambda_max(H(t)) by
+    GM/k; with the guard off (--allow-unstable-gain) every graph on N followers is covered,
+    which dt = 0.01 is not."""
+    assert main(["scenario", "check", "swarm10k"]) == 0
+    out = capsys.readouterr().out
+    assert "10000 followers" in out and "dt         ok: dt = 0.01 s" in out
+    with pytest.raises(ScenarioError) as info:
+        simulate(load_scenario("swarm10k"), allow_unstable_gain=True)
+    msg = str(info.value)
+    assert msg.startswith("sim.dt: got 0.01; expected at most") and "guard is off" in msg

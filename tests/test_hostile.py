@@ -566,7 +566,8 @@ ABSURD = [
     (["simulate", "paper", "--followers", BIG], "followers.count"),
     (["simulate", "paper", "--dt", "1e-12"], "sim.dt"),
     (["simulate", "paper", "--duration", "1e9"], "sim.duration"),
-    (["simulate", "paper", "--duration", "200000", "--dt", "0.01"], "record_every"),
+    # 20 M steps of 10 000 followers streamed every step: ~9.6 TB of positions, refused on disk
+    (["simulate", "swarm10k", "--duration", "200000", "--record-every", "1"], "record_every"),
     (["sweep", "paper", "--seeds", "1000000000"], "--seeds"),
     (["sweep", "paper", "--set", "sim.dt=1e-12"], "sim.dt"),
     (["gain", *C, "--edges", f"0-{BIG}"], "edges"),

@@ -146,6 +146,18 @@ def test_check_dt_accepts_and_rejects():
     assert "separation 1" in msg and "\n" not in msg
 
 
+def test_the_guard_bounds_the_graphs_the_dt_check_covers():
+    """``max_lambda`` caps the modes checked at ``min(N + 1, max_lambda)``: a run whose guard
+    stops at ``k lambda >= GM`` needs the step of ``GM/k - 1`` followers, not of N."""
+    p = Params.from_transfer_function([1.0], [0.0004, 0.04, 1.0], k=1.2, **BASE)
+    big = max_stable_dt_hint(p, 10_000)
+    guarded = max_stable_dt_hint(p, 10_000, max_lambda=100 / 1.2)
+    assert big.limiting == "consensus/controller" and big.dt < 0.01 < guarded.dt
+    assert max_stable_dt_hint(p, 83, max_lambda=1e9).dt == max_stable_dt_hint(p, 83).dt
+    assert max_stable_dt_hint(p, 10_000, max_lambda=84.0).dt == max_stable_dt_hint(p, 83).dt
+    assert max_stable_dt_hint(p, 10, max_lambda=84.0).dt == max_stable_dt_hint(p, 10).dt
+
+
 BAD = [
     (lambda p: check_dt(0.0, p, 4), ScenarioError, "dt: got 0.0; expected a positive"),
     (lambda p: check_dt(float("nan"), p, 4), ScenarioError, "dt: got nan"),
@@ -153,6 +165,7 @@ BAD = [
     (lambda p: max_stable_dt_hint(p, 4, method="rk2"), ScenarioError, "method: got 'rk2'"),
     (lambda p: max_stable_dt_hint(p, 4, min_separation=0.0), ScenarioError, "min_separation"),
     (lambda p: max_stable_dt_hint(p, 4, min_clearance=-1.0), ScenarioError, "min_clearance"),
+    (lambda p: max_stable_dt_hint(p, 4, max_lambda=0.0), ScenarioError, "max_lambda: got 0.0"),
 ]
 
 

@@ -3,6 +3,7 @@ interrupted run leaves nothing half-written."""
 
 from __future__ import annotations
 
+import json
 import os
 from types import SimpleNamespace
 
@@ -10,11 +11,21 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from leadfollow.sim import budget
+from leadfollow.sim.budget import check_run
 from leadfollow.sim.cli import main
-from leadfollow.sim.recording import NpyStream, Recorder, recorded_rows
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.recording import (
+    AUTO_RECORD_BYTES,
+    NpyStream,
+    Recorder,
+    auto_record_every,
+    recorded_rows,
+    row_bytes,
+)
 from leadfollow.sim.results import load_results
-from leadfollow.sim.scenario import with_overrides
-from leadfollow.sim.simulate import simulate
+from leadfollow.sim.scenario import load_scenario, with_overrides
+from leadfollow.sim.simulate import resolve_record_every, simulate
 
 
 def _fill(rec: Recorder, rows: int, n: int, d: int, nc: int) -> np.ndarray:
@@ -100,3 +111,92 @@ def test_failed_run_leaves_no_temporaries(paper, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         simulate(sc, record_dir=tmp_path, progress=boom)
     assert list(tmp_path.iterdir()) == []
+
+
+# -- the default stride ("auto") and the budget of a streamed run ----------------------------
+
+
+@settings(max_examples=60)
+@given(
+    steps=st.integers(1, 10**6),
+    n=st.integers(1, 200_000),
+    d=st.sampled_from([2, 3]),
+    nc=st.integers(0, 4),
+)
+def test_auto_stride_is_the_smallest_that_fits(steps, n, d, nc):
+    """``auto`` records every step when it fits in AUTO_RECORD_BYTES, and otherwise the
+    smallest stride that fits (unless even t = 0 and the last row overflow it)."""
+    k = auto_record_every(steps, n, d, nc)
+    row = row_bytes(n, d, nc)
+    assert 1 <= k <= max(steps, 1)
+    if recorded_rows(steps, k) * row > AUTO_RECORD_BYTES:  # only when nothing fits
+        assert recorded_rows(steps, steps) * row > AUTO_RECORD_BYTES or k == steps
+    if k > 1:
+        assert recorded_rows(steps, k - 1) * row > AUTO_RECORD_BYTES
+
+
+def test_auto_stride_of_the_builtins():
+    """The paper run keeps every step; the swarms are thinned to ~256 MiB; the stride is in
+    the summary."""
+    assert resolve_record_every("auto", load_scenario("paper")) == 1
+    swarm = load_scenario("swarm")  # 42 000 steps of 1 000 followers: 2 GB every step
+    k = resolve_record_every("auto", swarm)
+    n, d = swarm.followers.count, swarm.dim
+    assert k == 8 and recorded_rows(42_000, k) * row_bytes(n, d, 2) <= AUTO_RECORD_BYTES
+    sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5, "planner.iterations": 1500})
+    assert simulate(sc).summary.record_every == 1
+
+
+BAD_STRIDES = [
+    (0, ScenarioError, "record_every: got 0; expected an integer >= 1 or 'auto'"),
+    (-3, ScenarioError, "record_every: got -3"),
+    (True, ScenarioError, "record_every: got True"),
+    (2.5, ScenarioError, "record_every: got 2.5"),
+    ("sometimes", ScenarioError, "record_every: got 'sometimes'"),
+]
+
+
+@pytest.mark.parametrize(("value", "error", "message"), BAD_STRIDES)
+def test_bad_stride(value, error, message):
+    with pytest.raises(error) as info:
+        resolve_record_every(value, load_scenario("paper"))
+    assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_cli_stride_words(tmp_path, capsys):
+    argv = ["simulate", "paper", "--duration", "0.5", "--no-figures", "--json"]
+    assert main([*argv, "--record-every", "auto", "--out", str(tmp_path / "a")]) == 0
+    assert json.loads(capsys.readouterr().out)["record_every"] == 1
+    with pytest.raises(SystemExit) as info:
+        main([*argv, "--record-every", "never", "--out", str(tmp_path / "b")])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--record-every" in err and "'never'" in err and "'auto'" in err
+
+
+def _disk(free: float):
+    return lambda path: SimpleNamespace(total=2 * free, used=free, free=free)
+
+
+def test_a_streamed_run_needs_disk_not_memory(monkeypatch, tmp_path):
+    """Streamed to disk, a run's recording costs its write buffers in memory and its size on
+    disk: a run too big for memory is admitted when the disk has room, and refused on
+    ``record_every`` with a stride that fits when it has not."""
+    sc = with_overrides(load_scenario("swarm10k"), {"sim.duration": 600.0})  # 29 GB, stride 1
+    monkeypatch.setattr(budget, "available_memory", lambda: 8 * 2**30)
+    with pytest.raises(ScenarioError, match=r"^record_every: got 1; expected a size that fits"):
+        check_run(sc, 1)  # in memory: refused
+    monkeypatch.setattr(budget.shutil, "disk_usage", _disk(2.0**40))
+    est = check_run(sc, 1, stream_dir=tmp_path)  # streamed, 1 TiB free: admitted
+    assert est.record_rows * est.row_bytes > 8 * 2**30
+    monkeypatch.setattr(budget.shutil, "disk_usage", _disk(2.0**30))
+    with pytest.raises(ScenarioError) as info:
+        check_run(sc, 1, stream_dir=tmp_path)
+    msg = str(info.value)
+    assert msg.startswith("record_every: got 1; expected a recording that fits on disk")
+    assert str(tmp_path) in msg and "\n" not in msg
+    stride = int(msg.rsplit("--record-every ", 1)[1].rstrip(")"))
+    check_run(sc, stride, stream_dir=tmp_path)  # the suggested stride fits
+    monkeypatch.setattr(budget, "available_memory", lambda: 2**20)  # the buffers still count
+    with pytest.raises(ScenarioError, match=r"^followers.count: got 10000; .*recording buffers"):
+        check_run(sc, stride, stream_dir=tmp_path)

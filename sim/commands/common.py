@@ -22,6 +22,7 @@ __all__ = [
     "positive_int",
     "positive_iterations",
     "print_json",
+    "record_stride",
     "time_limit_float",
 ]
 
@@ -59,6 +60,12 @@ positive_float = _typed("a positive number", float, lambda v: math.isfinite(v) a
 nonneg_float = _typed("a number >= 0", float, lambda v: math.isfinite(v) and v >= 0)
 positive_int = _typed("a positive integer", int, lambda v: v > 0)
 nonneg_int = _typed("an integer >= 0", int, lambda v: v >= 0)
+#: ``--record-every``: a positive integer or ``auto``.
+record_stride = _typed(
+    "a positive integer or 'auto'",
+    lambda t: t if t == "auto" else int(t),
+    lambda v: v == "auto" or v > 0,
+)
 #: Planner iteration budgets: 0 (time limit only) up to the documented cap MAX_ITERATIONS.
 iterations_int = _typed(
     f"an integer in [0, {MAX_ITERATIONS}] (MAX_ITERATIONS)", int, lambda v: 0 <= v <= MAX_ITERATIONS

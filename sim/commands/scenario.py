@@ -61,7 +61,7 @@ def _check(args: argparse.Namespace) -> int:
     from leadfollow.sim.errors import ScenarioError
     from leadfollow.sim.integrator import check_dt
     from leadfollow.sim.planning import planning_problem
-    from leadfollow.sim.simulate import check_gain, make_params, spawn_margins
+    from leadfollow.sim.simulate import check_gain, guarded_lambda, make_params, spawn_margins
 
     sc = load_from_args(args)
     ws = sc.workspace
@@ -131,15 +131,16 @@ def _check(args: argparse.Namespace) -> int:
         why = (
             f"C(s) is not SNI ({gain.report.sni_reason})"
             if not gain.sni
-            else f"k inside 0 < k < {gain.bound:.4g} = GM/(N+1) (simulate refuses it without "
-            "--allow-unstable-gain)"
+            else f"k inside 0 < k < k* = {gain.bound:.4g} = GM/lambda_max(H) of the initial graph "
+            "(simulate refuses it without --allow-unstable-gain)"
         )
         field = "control.controller" if not gain.sni else "control.k"
         raise ScenarioError(field, c.k if gain.sni else [list(c.num), list(c.den)], why)
     say(
         "gain",
-        f"ok: k = {c.k:g}, C(s) = {list(c.num)} / {list(c.den)} SNI, bound GM/(N+1) = "
-        f"{gain.bound:.4g}, certified switching {gain.k_certified_switching:.4g}; "
+        f"ok: k = {c.k:g}, C(s) = {list(c.num)} / {list(c.den)} SNI, below k* = {gain.bound:.4g} "
+        f"of the initial graph (GM/(N+1) = {gain.k_star_all_graphs:.4g}), certified switching "
+        f"{gain.k_certified_switching:.4g}; "
         f"rho = {c.rho:g}, gamma = {c.gamma:g}",
     )
     # 6. the time step against the stiffest repulsion at the spawn
@@ -151,6 +152,7 @@ def _check(args: argparse.Namespace) -> int:
             method=sc.sim.integrator,
             min_separation=sep,
             min_clearance=clear,
+            max_lambda=guarded_lambda(gain),
         )
     except ScenarioError as exc:
         raise ScenarioError("sim.dt", sc.sim.dt, exc.expected) from None

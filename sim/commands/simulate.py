@@ -15,6 +15,7 @@ from leadfollow.sim.commands.common import (
     positive_float,
     positive_int,
     print_json,
+    record_stride,
 )
 from leadfollow.sim.outputs import (
     clean_stale_temporaries,
@@ -77,11 +78,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=positive_float, metavar="DT", help="integration step (s)")
     p.add_argument(
         "--record-every",
-        type=positive_int,
-        default=1,
+        type=record_stride,
+        default="auto",
         metavar="K",
         help="record every K-th step (metrics use every step); positions and controller "
-        "states stream to DIR/positions.npy and controller_states.npy during the run",
+        "states stream to DIR/positions.npy and controller_states.npy during the run. "
+        "Default auto: every step while those files stay within 256 MiB, else the smallest "
+        "K that keeps them there (printed, and record_every in summary.json)",
     )
     p.add_argument("--animate", action="store_true", help="also write animation.gif (and .mp4)")
     p.add_argument(
@@ -210,6 +213,7 @@ def _run(args: argparse.Namespace) -> int:
     print(
         f"scenario      {sc.name}: {s.n_followers} followers, {s.dim}-D, {s.integrator} "
         f"dt = {s.dt:g} s, {s.steps} steps"
+        + (f", recorded every {s.record_every}" if s.record_every > 1 else "")
     )
     print(f"leader path   {s.waypoints} waypoints, length {s.path_length:.2f}{gap}")
     ratio = (
