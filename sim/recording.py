@@ -85,7 +85,7 @@ def row_bytes(n: int, d: int, nc: int) -> int:
 
 def auto_record_every(steps: int, n: int, d: int, nc: int, budget: int = AUTO_RECORD_BYTES) -> int:
     """The stride ``record_every="auto"`` picks: 1 when every step fits in ``budget`` bytes of
-    per-agent series (:func:`row_bytes` per row), else the smallest stride that fits.
+    per-agent series (``row_bytes(n, d, nc)`` per row), else the smallest stride that fits.
 
     Examples
     --------

@@ -832,7 +832,7 @@ def builtin_names() -> tuple[str, ...]:
     Examples
     --------
     >>> builtin_names()
-    ('maze', 'paper', 'swarm')
+    ('maze', 'paper', 'swarm', 'swarm10k')
     """
     files = resources.files("leadfollow.sim").joinpath("scenarios").iterdir()
     return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))

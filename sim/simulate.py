@@ -597,7 +597,8 @@ def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
     """The recording stride of a run: an integer >= 1 as given, or for ``"auto"`` the one of
     :func:`leadfollow.sim.recording.auto_record_every` (every step while the per-agent series
     stay within ``AUTO_RECORD_BYTES`` = 256 MiB, else the smallest stride that keeps them
-    there). Anything else is a :class:`ScenarioError` naming ``record_every``.
+    there). Anything else is a ``ScenarioError`` (one line) naming
+    ``record_every``.
 
     Examples
     --------
@@ -642,7 +643,8 @@ def simulate(
     record_every : int or "auto"
         Record every n-th step (the summary metrics use every step); ``"auto"`` (default):
         every step while the positions and controller states stay within 256 MiB, else the
-        smallest stride that keeps them there (:func:`resolve_record_every`;
+        smallest stride that keeps them there
+        (:func:`leadfollow.sim.simulate.resolve_record_every`;
         ``summary.record_every`` is the stride used).
     record_dir : path, optional
         Stream the recorded positions and controller states to ``.npy`` files in this
