@@ -323,13 +323,17 @@ def max_displacement(points: Array, reference: Array) -> float:
 
 @_jit
 def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
+    """Consensus differences and pair repulsion over the candidate pairs; returns the smallest
+    squared distance of a candidate pair (inf without pairs): the step loop's nearest pair."""
     d = len(dtag)
+    best2 = math.inf
     for m in range(ci.shape[0]):
         p, q = ci[m], cj[m]
         d2 = 0.0
         for a in range(d):
             t = xt[a, p] - xt[a, q]
             d2 += t * t
+        best2 = min(best2, d2)
         # a_ij = 0 beyond rho: the difference is masked (branch-free; most candidates are
         # edges, but which ones is unpredictable), and there is no repulsion either
         w = 1.0 if d2 <= rho2 else 0.0
@@ -345,6 +349,7 @@ def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
                 f = (xt[a, p] - xt[a, q]) * scale
                 ub[a, p] += f
                 ub[a, q] -= f
+    return best2
 
 
 def _obstacle_add(pos, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, acc, dtag):
@@ -388,7 +393,7 @@ def _closed_loop_kernel(
         for p in range(n):
             e[a, p] = 0.0
             out_xt[a, p] = 0.0
-    _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b: out_xt
+    best2 = _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b
     # separate passes, each with loop-invariant branches only (LLVM unswitches and vectorises
     # them; one fused per-agent loop is 3x slower)
     for p in range(n):  # leader links: e_i += a_i0 (x_i - x0)
@@ -454,6 +459,7 @@ def _closed_loop_kernel(
         u += uc[a]
         u += uc0[a]
         out_x0[a] = u * gamma
+    return best2
 
 
 def _contig(a: object, dtype: type = np.float64) -> np.ndarray:
@@ -637,7 +643,8 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     ``consts`` is the tuple of :func:`rate_constants` (built once per run); ``e`` a ``(d, N)``
     scratch array; ``offsets_t`` the ``(d, N)`` formation offsets, axis-major (zeros: the
     paper's protocol). Leader repulsion and walls come with ``consts``. No validation: a hot
-    path inside a compiled loop.
+    path inside a compiled loop. Returns the smallest squared distance over the candidate
+    pairs (``inf`` without pairs), which the step loop's metrics take instead of another pass.
 
     Examples
     --------
@@ -648,13 +655,14 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     >>> dx, dz, d0 = np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
     >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
     ...                  np.array([1]), np.array([10.0, 0.0]), c, dx, dz, d0, np.empty((2, 2)))
+    18.0
     >>> d0.tolist(), dz[0].T.tolist()
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """
     (am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b, centers, radii, reach2, mu_c, inv_dc,
      d_c, dmin_c, surface, leader_gain, gamma, uc0, leader_rep, walls, wlo, whi,
      dtag, ctag) = consts  # fmt: skip
-    _closed_loop_kernel(
+    return _closed_loop_kernel(
         xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
         centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
         target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,

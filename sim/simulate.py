@@ -999,7 +999,7 @@ def _compiled_loop(
         rec_f=np.zeros((rows, 3)),
         rec_i=np.zeros((rows, 4), dtype=np.int64),
         acc=np.array([math.inf] * 4 + [0.0, guard.worst, guard.worst_t, 0.0, 0.0, 0.0]),
-        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0, 0], dtype=np.int64),
+        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0, 0, 0], dtype=np.int64),
     )
     fixed: dict[str, Any] = {
         "n": n,
@@ -1060,10 +1060,12 @@ def _compiled_loop(
         if status == st.Status.REBUILD:
             skin = _SKIN
             nb = lists()
+            chunk.iacc[10] = 0  # a rate computed with the old list is stale
         elif status == st.Status.STAGE:  # a fresh list at the step's start; the step repeats
             skin = 2.0 * skin if step == stage_step else _SKIN  # no progress: a wider list
             stage_step, cand = step, None
             nb = lists()
+            chunk.iacc[10] = 0
         elif status == st.Status.DONE and step >= steps:
             break
         if math.isnan(loop0) and status == st.Status.DONE:

@@ -91,7 +91,9 @@ class Chunk:
     ``acc`` (float): global min distance, global clearance, leader clearance, min leader
     distance, max excursion, worst gain ratio, its time, last min distance, last clearance,
     failed-step time. ``iacc`` (int): step, target, collisions, excursions, arrival step (-1),
-    pending metrics (0/1), status, recorded rows in the buffer, arrival (0/1).
+    pending metrics (0/1), status, recorded rows in the buffer, arrival (0/1), follower-leader
+    collisions, k1 valid (0/1: ``work[0]`` holds the rate of ``y`` with the current list; the
+    caller clears it when it changes the list).
     """
 
     y: NDArray[np.float64]
@@ -152,18 +154,18 @@ def _find(parent, p):
 
 
 @_jit
-def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard):
+def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2):
     """Post-step figures of state ``y``: (min dist, clearance, leader clearance, min leader
-    distance, max excursion, gain bound, edges, links, reachable, gershgorin)."""
+    distance, max excursion, gain bound, edges, links, reachable, gershgorin). ``best2`` is the
+    smallest squared candidate distance (the rate at ``y`` computed it)."""
     dtag, ctag = consts[-2], consts[-1]
     d, nc = len(dtag), len(ctag)
     rho2 = consts[5]
     centers, radii, lo, hi, verlet, n_exact, _ = geo
     x0, xt, _ = _views(y, d, n, nc)
-    # one pass over the candidates: the nearest pair (exact within reach - 2 m), and on demand
-    # the degrees (the guard's bound, the edge count) and the union-find of the recorded
-    # graph statistics (followers with a path to the leader)
-    best2 = math.inf
+    # on demand, one pass over the candidates: the degrees (the guard's bound, the edge count)
+    # and the union-find of the recorded graph statistics (followers with a path to the
+    # leader); the nearest candidate pair came with best2 (exact within reach - 2 m)
     edges = 0
     if want_stats:
         for p in range(n + 1):
@@ -177,8 +179,6 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             for a in range(d):
                 t = xt[a, p] - xt[a, q]
                 d2 += t * t
-            if d2 < best2:
-                best2 = d2
             if d2 <= rho2:
                 deg[p] += 1
                 deg[q] += 1
@@ -187,15 +187,6 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
                     rp, rq = _find(parent, p), _find(parent, q)
                     if rp != rq:
                         parent[max(rp, rq)] = min(rp, rq)
-    else:  # the nearest pair only
-        for m in range(ci.shape[0]):
-            p, q = ci[m], cj[m]
-            d2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - xt[a, q]
-                d2 += t * t
-            if d2 < best2:
-                best2 = d2
     mind = math.sqrt(best2) if n >= 2 else math.inf
     if verlet and n >= 2:
         trust = reach - 2.0 * _max_disp(xt, ref)
@@ -307,7 +298,7 @@ def _rate(y, out, n, offs, ci, cj, target, consts, e):
     d, nc = len(consts[-2]), len(consts[-1])
     x0, xt, zt = _views(y, d, n, nc)
     o0, oxt, ozt = _views(out, d, n, nc)
-    closed_loop_rate(xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e)
+    return closed_loop_rate(xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e)
 
 
 @_jit
@@ -344,11 +335,6 @@ def _advance(
             rec = step % record_every == 0 or step == total
             use_guard = limit < math.inf
             big = n > EXACT_GUARD_N
-            m = _metrics(
-                ch_y, n, ci, cj, consts, geo, ref, reach, deg, parent, rec,
-                use_guard and not (big and cand_bound < limit),
-            )  # fmt: skip
-            mind, clear, lclear, lead, exc, lam = m[0], m[1], m[2], m[3], m[4], m[5]
             x0 = ch_y[:d]
             tgt = iacc[1]
             while tgt < last:  # waypoint advance
@@ -360,6 +346,18 @@ def _advance(
                     break
                 tgt += 1
             iacc[1] = tgt
+            # the next step's first stage, at this state: its pass over the candidates gives
+            # the nearest pair, so the metrics need no pass of their own for it
+            if not _stage_ok(ch_y, n, d, ref, rho, reach, verlet):
+                iacc[6] = _STAGE
+                return
+            best2 = _rate(ch_y, k1, n, offs, ci, cj, waypoints[tgt], consts, e)
+            iacc[10] = 1
+            m = _metrics(
+                ch_y, n, ci, cj, consts, geo, ref, reach, deg, parent, rec,
+                use_guard and not (big and cand_bound < limit), best2,
+            )  # fmt: skip
+            mind, clear, lclear, lead, exc, lam = m[0], m[1], m[2], m[3], m[4], m[5]
             acc[0] = min(acc[0], mind)
             acc[1] = min(acc[1], clear)
             acc[2] = min(acc[2], lclear)
@@ -408,12 +406,14 @@ def _advance(
         if step >= end:
             iacc[6] = _DONE
             return
-        # one step from ch_y
+        # one step from ch_y (k1 is its rate when the metrics just computed it)
         target = waypoints[iacc[1]]
-        if not _stage_ok(ch_y, n, d, ref, rho, reach, verlet):
-            iacc[6] = _STAGE
-            return
-        _rate(ch_y, k1, n, offs, ci, cj, target, consts, e)
+        if not iacc[10]:
+            if not _stage_ok(ch_y, n, d, ref, rho, reach, verlet):
+                iacc[6] = _STAGE
+                return
+            _rate(ch_y, k1, n, offs, ci, cj, target, consts, e)
+            iacc[10] = 1
         if rk4:
             for q in range(size):
                 ys[q] = k1[q] * h + ch_y[q]
@@ -478,6 +478,7 @@ def _advance(
         step += 1
         iacc[0] = step
         iacc[5] = 1
+        iacc[10] = 0
         if verlet and _max_disp(ch_y[d:n_pos].reshape((d, n)), ref) > skin / 4:
             iacc[6] = _REBUILD
             return

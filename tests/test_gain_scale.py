@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -372,3 +373,23 @@ def test_swarm10k_passes_every_static_check_and_its_dt_follows_the_guard(capsys)
         simulate(load_scenario("swarm10k"), allow_unstable_gain=True)
     msg = str(info.value)
     assert msg.startswith("sim.dt: got 0.01; expected at most") and "guard is off" in msg
+
+
+def test_the_benchmark_layout_rule_is_swarm10k(tmp_path):
+    """benchmarks/e2e_scaling.py lays out 100 000 followers by the rule that gives swarm10k at
+    10 000: the same rule reproduces the built-in exactly, and at 100 000 the formation fits
+    (every slot inside the box, off the obstacles, clear of the obstacle columns)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "e2e_scaling.py"
+    spec = importlib.util.spec_from_file_location("e2e_scaling", path)
+    e2e = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(e2e)
+    same = load_scenario(e2e.scaled_swarm(10_000, tmp_path / "a.toml")).to_dict()
+    built = load_scenario("swarm10k").to_dict()
+    for key in ("name", "description"):
+        del same[key], built[key]
+    assert same == built
+    big = load_scenario(e2e.scaled_swarm(100_000, tmp_path / "b.toml"))
+    x = initial_positions(big)
+    assert x.shape == (100_000, 2) and big.workspace.clearance(x).min() > 20

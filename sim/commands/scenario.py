@@ -57,11 +57,18 @@ def _check(args: argparse.Namespace) -> int:
 
     from leadfollow.planner.errors import PlanningError
     from leadfollow.sim.analysis import check_magnitudes
-    from leadfollow.sim.budget import available_memory, check_run, estimate_run, format_bytes
+    from leadfollow.sim.budget import available_memory, check_run, format_bytes, run_steps
     from leadfollow.sim.errors import ScenarioError
     from leadfollow.sim.integrator import check_dt
     from leadfollow.sim.planning import planning_problem
-    from leadfollow.sim.simulate import check_gain, guarded_lambda, make_params, spawn_margins
+    from leadfollow.sim.recording import recorded_rows, row_bytes
+    from leadfollow.sim.simulate import (
+        check_gain,
+        guarded_lambda,
+        make_params,
+        resolve_record_every,
+        spawn_margins,
+    )
 
     sc = load_from_args(args)
     ws = sc.workspace
@@ -74,20 +81,20 @@ def _check(args: argparse.Namespace) -> int:
         "schema",
         f"ok: {sc.dim}-D box {list(ws.lower)} .. {list(ws.upper)}, {ws.n_obstacles} obstacles",
     )
-    # 1. sizes: the steps cap and the memory of everything but the recorded series
+    # 1. sizes: the steps cap and the memory of everything but the recorded series; what the
+    # default recording (--record-every auto) writes
     check_run(sc, record_every=10**9)
-    every = estimate_run(
-        n_followers=sc.followers.count,
-        dim=sc.dim,
-        order=len(sc.control.den) - 1,
-        dt=sc.sim.dt,
-        duration=sc.sim.duration,
-    )
-    full = every.total_bytes
+    nc = len(sc.control.den) - 1
+    steps = int(run_steps(sc.sim.dt, sc.sim.duration))
+    stride = resolve_record_every("auto", sc)
+    row = row_bytes(sc.followers.count, sc.dim, nc)
+    kept = "every step" if stride == 1 else f"one step in {stride}"
+    full = "" if stride == 1 else f"every step: {format_bytes(recorded_rows(steps, 1) * row)}; "
     say(
         "size",
-        f"ok: {every.steps:.0f} steps; ~{format_bytes(full)} recording every step "
-        f"({format_bytes(available_memory())} available; --record-every K divides the series)",
+        f"ok: {steps} steps; --record-every auto keeps {kept}: "
+        f"{format_bytes(recorded_rows(steps, stride) * row)} of positions and controller states "
+        f"({full}{format_bytes(available_memory())} of memory available)",
     )
     # 2. magnitudes of k and C(s)
     check_magnitudes(sc)

@@ -213,7 +213,7 @@ def _run(args: argparse.Namespace) -> int:
     print(
         f"scenario      {sc.name}: {s.n_followers} followers, {s.dim}-D, {s.integrator} "
         f"dt = {s.dt:g} s, {s.steps} steps"
-        + (f", recorded every {s.record_every}" if s.record_every > 1 else "")
+        + (f", recorded one step in {s.record_every}" if s.record_every > 1 else "")
     )
     print(f"leader path   {s.waypoints} waypoints, length {s.path_length:.2f}{gap}")
     ratio = (
