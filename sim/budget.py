@@ -81,6 +81,9 @@ __all__ = [
 
 _F8 = 8  # bytes per float64 / intp
 
+#: Memory a streamed recording holds at once: the recorder's chunk and the step loop's buffer.
+STREAM_BUFFER_BYTES = 96 << 20
+
 
 def format_bytes(n: float) -> str:
     """``n`` bytes in B, KiB, MiB, GiB, TiB or PiB (one decimal above bytes)."""
@@ -364,18 +367,22 @@ def check_run(
         duration=sim.duration,
         record_every=record_every,
     )
-    if stream_dir is not None:
-        return _check_streamed(est, n, record_every, Path(stream_dir))
     have = available_memory()
     fixed = max(est.working_bytes, est.gain_bytes)
-    if fixed > have:
+    need, buffers = fixed, ""
+    if stream_dir is not None:  # the recording's write buffers and its scalars are in memory
+        need += min(STREAM_BUFFER_BYTES, est.record_bytes) + _F8 * 8 * est.record_rows
+        buffers = " and the recording buffers"
+    if need > have:
         what = "the gain analysis" if est.gain_bytes >= est.working_bytes else "the state"
         raise ScenarioError(
             "followers.count",
             n,
-            f"a size that fits in memory: {what} of {n} followers needs "
-            f"{format_bytes(fixed)}, {format_bytes(have)} available",
+            f"a size that fits in memory: {what} of {n} followers{buffers} needs "
+            f"{format_bytes(need)}, {format_bytes(have)} available",
         )
+    if stream_dir is not None:
+        return _check_disk(est, n, record_every, Path(stream_dir))
     if est.total_bytes > have:
         fits = max(1, have - fixed) / (2.0 * est.row_bytes)
         stride = math.ceil(est.steps / max(fits - 2, 1)) if math.isfinite(est.steps) else math.inf
@@ -389,23 +396,7 @@ def check_run(
     return est
 
 
-#: Memory a streamed recording holds at once: the recorder's chunk and the step loop's buffer.
-STREAM_BUFFER_BYTES = 96 << 20
-
-
-def _check_streamed(est: RunEstimate, n: int, record_every: int, where: Path) -> RunEstimate:
-    have = available_memory()
-    fixed = max(est.working_bytes, est.gain_bytes)
-    scalars = _F8 * 8 * est.record_rows  # t, targets, graph statistics, minima: in memory
-    need = fixed + min(STREAM_BUFFER_BYTES, est.record_bytes) + scalars
-    if need > have:
-        what = "the gain analysis" if est.gain_bytes >= est.working_bytes else "the state"
-        raise ScenarioError(
-            "followers.count",
-            n,
-            f"a size that fits in memory: {what} of {n} followers and the recording buffers "
-            f"need {format_bytes(need)}, {format_bytes(have)} available",
-        )
+def _check_disk(est: RunEstimate, n: int, record_every: int, where: Path) -> RunEstimate:
     disk = est.record_rows * est.row_bytes
     try:
         free = float(shutil.disk_usage(where).free)
