@@ -85,6 +85,7 @@ Examples
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import sys
 import time
@@ -614,9 +615,13 @@ def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
         nc = max(len(scenario.control.den) - 1, 0)
         n, d = scenario.followers.count, scenario.dim
         return auto_record_every(int(steps), n, d, nc)
-    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+    if (
+        isinstance(record_every, bool)
+        or not isinstance(record_every, numbers.Integral)
+        or int(record_every) < 1
+    ):
         raise ScenarioError("record_every", record_every, "an integer >= 1 or 'auto'")
-    return record_every
+    return int(record_every)
 
 
 def simulate(

@@ -145,6 +145,7 @@ def test_auto_stride_of_the_builtins():
     assert k == 8 and recorded_rows(42_000, k) * row_bytes(n, d, 2) <= AUTO_RECORD_BYTES
     sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5, "planner.iterations": 1500})
     assert simulate(sc).summary.record_every == 1
+    assert resolve_record_every(np.int64(3), sc) == 3  # any integer type
 
 
 BAD_STRIDES = [
