@@ -10,7 +10,10 @@ computes after a step:
 * the nearest follower-follower distance, from the neighbour candidates (exact: the
   candidates hold every pair within ``reach - 2 m`` of the current positions, ``m`` the
   largest displacement since they were built; when the nearest candidate is farther than
-  that, an exact all-pairs search);
+  that, an exact all-pairs search). The candidate pass is the one of the next step's first
+  RK4 stage, which the metrics compute (it is kept for that step), so they need no pass of
+  their own; the degrees and the union-find below take one only on recorded steps or when
+  the guard needs the current degrees;
 * the follower-obstacle clearance (surface distance), the leader's clearance, collision steps,
   the closest follower-leader approach (``min_leader_distance``), the steps with a follower
   outside the workspace box (``excursions``) and the largest distance outside it
