@@ -81,8 +81,9 @@ __all__ = [
 
 _F8 = 8  # bytes per float64 / intp
 
-#: Memory a streamed recording holds at once: the recorder's chunk and the step loop's buffer.
-STREAM_BUFFER_BYTES = 96 << 20
+#: Memory a streamed recording holds at once: the recorder's two chunks (one being written in
+#: the background) and the step loop's buffer.
+STREAM_BUFFER_BYTES = 128 << 20
 
 
 def format_bytes(n: float) -> str:

@@ -10,7 +10,9 @@ in memory (a few numbers per row) and either
   sweep does), or
 * **streams** them to NumPy ``.npy`` files (the standard NumPy format: a header with the full
   shape, then the rows in C order) through a buffer of ``chunk_rows`` rows, so memory stays at
-  one chunk whatever the length of the run. The files are hidden temporaries in ``directory``
+  two chunks whatever the length of the run: a full chunk is written by one background thread
+  while the run fills the other (a write error, e.g. a full disk, is raised in the run at the
+  next chunk or at :meth:`Recorder.finish`). The files are hidden temporaries in ``directory``
   until :meth:`Recorder.finish`; after it the result's arrays are read-only memory maps of them,
   and ``leadfollow simulate`` renames them into place as ``positions.npy`` and
   ``controller_states.npy`` (:func:`leadfollow.sim.results.load_results` reads them back the same
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -138,7 +141,7 @@ class NpyStream:
         block = np.ascontiguousarray(block, dtype="<f8")
         if block.shape[1:] != self.row_shape or self.written + len(block) > self.rows:
             raise ValueError(f"{self.path.name}: block {block.shape} does not fit")
-        self._fh.write(block.tobytes())
+        self._fh.write(memoryview(block))  # no copy: the file takes the array's buffer
         self.written += len(block)
 
     def close(self) -> None:
@@ -230,6 +233,13 @@ class Recorder:
                 raise
         self.buffers = {name: np.empty((self.chunk, *s)) for name, s in shapes.items()}
         self._in_buffer = 0
+        # streamed: a second set of buffers, written by one background thread while the run
+        # fills the first (the write releases the GIL, the compiled loop runs without it)
+        self._spare = (
+            {name: np.empty_like(b) for name, b in self.buffers.items()} if self.streams else {}
+        )
+        self._writer: ThreadPoolExecutor | None = None
+        self._pending: Future[None] | None = None
 
     def add(
         self, t: float, state: Any, target: int, stats: Any, min_dist: float, clear: float
@@ -262,10 +272,34 @@ class Recorder:
         if self.streams and self._in_buffer == self.chunk:
             self._flush()
 
-    def _flush(self) -> None:
+    def _wait(self) -> None:
+        """Wait for the background write in flight (its error, e.g. a full disk, is raised)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def _write_blocks(self, blocks: dict[str, NDArray[np.float64]]) -> None:
         for name, stream in self.streams.items():
-            stream.write(self.buffers[name][: self._in_buffer])
+            stream.write(blocks[name])
+
+    def _flush(self, *, background: bool = True) -> None:
+        """Hand the filled rows to the writer thread (at most one write in flight) and go on
+        in the spare buffers; ``background=False`` writes them here."""
+        self._wait()
+        blocks = {name: buf[: self._in_buffer] for name, buf in self.buffers.items()}
+        if background:
+            if self._writer is None:
+                self._writer = ThreadPoolExecutor(1, thread_name_prefix="leadfollow-recorder")
+            self._pending = self._writer.submit(self._write_blocks, blocks)
+            self.buffers, self._spare = self._spare, self.buffers
+        else:
+            self._write_blocks(blocks)
         self._in_buffer = 0
+
+    def _stop_writer(self) -> None:
+        if self._writer is not None:
+            self._writer.shutdown(wait=True)
+            self._writer = None
 
     def finish(self) -> Recording:
         """Close the recording (exactly ``rows`` rows must have been added)."""
@@ -275,7 +309,13 @@ class Recorder:
         arrays: dict[str, NDArray[Any]] = dict(self.scalars)
         files: dict[str, Path] = {}
         if self.streams:
-            self._flush()
+            try:
+                self._flush(background=False)  # after the write in flight, the rest here
+            except BaseException:
+                self.abort()
+                raise
+            finally:
+                self._stop_writer()
             for name, stream in self.streams.items():
                 stream.close()
                 arrays[name] = np.load(stream.path, mmap_mode="r")
@@ -286,5 +326,11 @@ class Recorder:
 
     def abort(self) -> None:
         """Delete the streamed temporaries (after a failed or interrupted run)."""
-        for stream in self.streams.values():
-            stream.abort()
+        try:
+            self._wait()
+        except Exception:  # the run has failed already; its files are deleted below
+            pass
+        finally:
+            self._stop_writer()
+            for stream in self.streams.values():
+                stream.abort()

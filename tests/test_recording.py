@@ -3,6 +3,7 @@ interrupted run leaves nothing half-written."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from types import SimpleNamespace
@@ -201,3 +202,24 @@ def test_a_streamed_run_needs_disk_not_memory(monkeypatch, tmp_path):
     monkeypatch.setattr(budget, "available_memory", lambda: 2**20)  # the buffers still count
     with pytest.raises(ScenarioError, match=r"^followers.count: got 10000; .*recording buffers"):
         check_run(sc, stride, stream_dir=tmp_path)
+
+
+def test_a_failed_background_write_surfaces_and_leaves_nothing(tmp_path, monkeypatch):
+    """Chunks are written by a background thread; its error (a full disk) is raised in the
+    run at the next chunk or at the end, and aborting removes the temporaries."""
+    calls = []
+    real = NpyStream.write
+
+    def flaky(self, block):
+        calls.append(len(block))
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(self, block)
+
+    monkeypatch.setattr(NpyStream, "write", flaky)
+    rec = Recorder(6, 2, 2, 1, directory=tmp_path, chunk_rows=1)
+    with pytest.raises(OSError, match="No space left"):
+        _fill(rec, 6, 2, 2, 1)
+        rec.finish()
+    rec.abort()
+    assert list(tmp_path.iterdir()) == []
