@@ -11,7 +11,7 @@ figures are those of the user's command:
   neighbour candidates the loop uses (a Verlet list; every pair up to
   ``leadfollow.sim.stepper.ALL_PAIRS_N`` followers): ``kernel`` is the compiled loop's own
   right-hand side, bare integration steps of :func:`leadfollow.sim.stepper.kernel_steps` (what
-  ``--loop compiled``, the default, integrates), ``py-kernel`` one RK4 step of
+  ``simulate(loop="compiled")``, the default, integrates), ``py-kernel`` one RK4 step of
   :func:`leadfollow.sim.dynamics.rhs` from Python (what the reference Python loop integrates);
   ``ratio`` is step / kernel;
 * the recording stride ``auto`` chose (``every``), the process's peak RSS (``wait4``'s

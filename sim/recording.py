@@ -141,7 +141,7 @@ class NpyStream:
         block = np.ascontiguousarray(block, dtype="<f8")
         if block.shape[1:] != self.row_shape or self.written + len(block) > self.rows:
             raise ValueError(f"{self.path.name}: block {block.shape} does not fit")
-        self._fh.write(memoryview(block))  # no copy: the file takes the array's buffer
+        self._fh.write(block.data)  # no copy: the file takes the array's buffer
         self.written += len(block)
 
     def close(self) -> None:
