@@ -40,7 +40,10 @@ FORMATIONS = ("none", "grid", "ring", "wedge")
 
 
 def _grid(n: int, dim: int) -> NDArray[np.float64]:
-    m = math.ceil(0.5 * (n + 1) ** (1.0 / dim)) + 1
+    # a box of lattice points holding the whole ball of n + 1 points (radius r: the ball's volume
+    # pi r^2 or 4/3 pi r^3 is about n + 1), so the n nearest are a ball, not a clipped box
+    volume = math.pi if dim == 2 else 4.0 * math.pi / 3.0
+    m = math.ceil(((n + 1) / volume) ** (1.0 / dim)) + 2
     axis = np.arange(-m, m + 1, dtype=float)
     pts = np.stack(np.meshgrid(*([axis] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
     r2 = np.einsum("nd,nd->n", pts, pts)

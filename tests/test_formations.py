@@ -45,6 +45,20 @@ def test_grid_is_the_nearest_lattice_points_and_ring_and_wedge_geometry():
     assert np.allclose(np.abs(np.arctan2(w[:, 1], -w[:, 0])), np.pi / 6)
 
 
+@pytest.mark.parametrize(("n", "dim"), [(1000, 2), (10_000, 2), (40_000, 2), (5000, 3)])
+def test_large_grids_are_balls_not_clipped_boxes(n, dim):
+    """For any N the grid is the N lattice points nearest the leader (a disk or ball: its
+    radii equal those of a brute-force search in a box far larger than the ball)."""
+    r = np.sort(np.linalg.norm(formation_offsets("grid", n, dim, 1.0), axis=1))
+    m = int(np.ceil((n / (np.pi if dim == 2 else 4 * np.pi / 3)) ** (1 / dim))) + 6
+    axis = np.arange(-m, m + 1)
+    pts = np.stack(np.meshgrid(*([axis] * dim), indexing="ij"), -1).reshape(-1, dim)
+    brute = np.sort(np.linalg.norm(pts, axis=1))[1 : n + 1]
+    np.testing.assert_allclose(r, brute)
+    ball = (n / (np.pi if dim == 2 else 4 * np.pi / 3)) ** (1 / dim)
+    assert abs(r[-1] - ball) < 1.5  # radius sqrt(N / pi) (2-D), not half a box side
+
+
 def test_no_offsets_and_zero_offsets_are_the_paper_on_both_backends():
     rng = np.random.default_rng(1)
     x, x0, z = rng.uniform(0, 8, (20, 2)), rng.uniform(0, 8, 2), rng.normal(size=(20, 2, 2))
