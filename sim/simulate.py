@@ -608,7 +608,7 @@ def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
     ...     "auto", load_scenario("swarm")), resolve_record_every(3, load_scenario("swarm"))
     (1, 8, 3)
     """
-    if record_every == "auto":
+    if isinstance(record_every, str) and record_every == "auto":
         steps = run_steps(scenario.sim.dt, scenario.sim.duration)
         if not math.isfinite(steps):
             return 1  # the step cap refuses it (check_run)

@@ -155,6 +155,8 @@ BAD_STRIDES = [
     (True, ScenarioError, "record_every: got True"),
     (2.5, ScenarioError, "record_every: got 2.5"),
     ("sometimes", ScenarioError, "record_every: got 'sometimes'"),
+    (np.array([3, 4]), ScenarioError, "record_every: got "),
+    (None, ScenarioError, "record_every: got None"),
 ]
 
 
