@@ -204,7 +204,7 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
                     if d2 < best2:
                         best2 = d2
             mind = math.sqrt(best2)
-    # per follower: clearance, leader link, leader distance, box excursion
+    # per follower: clearance, leader link (and its union), leader distance, box excursion
     clear = math.inf
     lead2 = math.inf
     exc2 = 0.0
@@ -237,6 +237,10 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             exc2 = o2
         pinned = l2 <= rho2
         links += pinned
+        if want_stats and pinned:  # the leader (node n) joins the union-find by its links
+            rp, rq = _find(parent, p), _find(parent, n)
+            if rp != rq:
+                parent[max(rp, rq)] = min(rp, rq)
         g = 2.0 * deg[p] + (1.0 if pinned else 0.0)
         if g > gersh:
             gersh = g
@@ -269,16 +273,7 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             h[p, p] = deg[p] + (1.0 if l2 <= rho2 else 0.0)
         lam = np.linalg.eigvalsh(h)[-1]
     reachable = 0
-    if want_stats:  # the leader (node n) joins the union-find through its links
-        for p in range(n):
-            l2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - x0[a]
-                l2 += t * t
-            if l2 <= rho2:
-                rp, rq = _find(parent, p), _find(parent, n)
-                if rp != rq:
-                    parent[max(rp, rq)] = min(rp, rq)
+    if want_stats:  # followers in the leader's set
         root = _find(parent, n)
         for p in range(n):
             reachable += _find(parent, p) == root
@@ -312,6 +307,42 @@ def _stage_ok(y, n, d, ref, rho, reach, verlet):
     return rho + 2.0 * _max_disp(xt, ref) <= reach
 
 
+@numba.njit(inline="always", cache=False)
+def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, reach, verlet):
+    """Stages 2-4 of an RK4 step from ``y`` (its rate, k1, already in ``work[0]``) and the new
+    state into ``out`` (``y`` itself is allowed); False, leaving ``out`` undefined, when a
+    stage finds the candidate list not exact (:func:`_stage_ok`)."""
+    d = len(consts[-2])
+    size = y.shape[0]
+    k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
+    h = 0.5 * dt
+    for q in range(size):
+        ys[q] = k1[q] * h + y[q]
+    if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
+        return False
+    _rate(ys, k2, n, offs, ci, cj, target, consts, e)
+    for q in range(size):
+        ys[q] = k2[q] * h + y[q]
+    if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
+        return False
+    _rate(ys, k3, n, offs, ci, cj, target, consts, e)
+    for q in range(size):
+        ys[q] = k3[q] * dt + y[q]
+    if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
+        return False
+    _rate(ys, k4, n, offs, ci, cj, target, consts, e)
+    c6 = dt / 6.0
+    for q in range(size):
+        v = k2[q] + k3[q]
+        v *= 2.0
+        v += k1[q]
+        v += k4[q]
+        v *= c6
+        v += y[q]
+        out[q] = v
+    return True
+
+
 @_jit
 def _advance(
     ch_y, work, failed, rec_y, rec_f, rec_i, acc, iacc, n, end, total, rk4, dt, offs, ci, cj,
@@ -323,11 +354,10 @@ def _advance(
     verlet = geo[4]
     size = ch_y.shape[0]
     n_pos = d * (1 + n)
-    k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
+    k1, ys = work[0], work[4]  # the rate at ch_y, the new state (work[1:4]: _rk4_rest's)
     e = work[5, : d * n].reshape((d, n))
     limit, k_gain, gm, cand_bound = guard
     last = waypoints.shape[0] - 1
-    h = 0.5 * dt
     step = iacc[0]
     while True:
         if iacc[7] == rec_y.shape[0]:
@@ -418,33 +448,10 @@ def _advance(
             _rate(ch_y, k1, n, offs, ci, cj, target, consts, e)
             iacc[10] = 1
         if rk4:
-            for q in range(size):
-                ys[q] = k1[q] * h + ch_y[q]
-            if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
+            if not _rk4_rest(ch_y, ys, work, n, offs, ci, cj, target, consts, e, dt, ref, rho,
+                             reach, verlet):  # fmt: skip
                 iacc[6] = _STAGE
                 return
-            _rate(ys, k2, n, offs, ci, cj, target, consts, e)
-            for q in range(size):
-                ys[q] = k2[q] * h + ch_y[q]
-            if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
-                iacc[6] = _STAGE
-                return
-            _rate(ys, k3, n, offs, ci, cj, target, consts, e)
-            for q in range(size):
-                ys[q] = k3[q] * dt + ch_y[q]
-            if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
-                iacc[6] = _STAGE
-                return
-            _rate(ys, k4, n, offs, ci, cj, target, consts, e)
-            c6 = dt / 6.0
-            for q in range(size):
-                v = k2[q] + k3[q]
-                v *= 2.0
-                v += k1[q]
-                v += k4[q]
-                v *= c6
-                v += ch_y[q]
-                ys[q] = v
         else:
             for q in range(size):
                 ys[q] = k1[q] * dt + ch_y[q]
@@ -510,29 +517,13 @@ def advance(chunk: Chunk, *, end: int, **kw: object) -> int:
 def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
     size = y.shape[0]
     d = len(consts[-2])
-    k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
+    k1 = work[0]
     e = work[5, : d * n].reshape((d, n))
-    h = 0.5 * dt
+    none = np.zeros((d, n))
     for _ in range(steps):
         _rate(y, k1, n, offs, ci, cj, target, consts, e)
-        if rk4:
-            for q in range(size):
-                ys[q] = k1[q] * h + y[q]
-            _rate(ys, k2, n, offs, ci, cj, target, consts, e)
-            for q in range(size):
-                ys[q] = k2[q] * h + y[q]
-            _rate(ys, k3, n, offs, ci, cj, target, consts, e)
-            for q in range(size):
-                ys[q] = k3[q] * dt + y[q]
-            _rate(ys, k4, n, offs, ci, cj, target, consts, e)
-            for q in range(size):
-                v = k2[q] + k3[q]
-                v *= 2.0
-                v += k1[q]
-                v += k4[q]
-                v *= dt / 6.0
-                v += y[q]
-                y[q] = v
+        if rk4:  # every candidate pair is exact here (no stage check): the step into y
+            _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, dt, none, 0.0, 0.0, False)
         else:
             for q in range(size):
                 y[q] = k1[q] * dt + y[q]
