@@ -581,58 +581,37 @@ def closed_loop_into(
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """
-    am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
-    centers, radii, mu_c, d_c, measure = obstacles
     target, gain, gamma, uc0 = leader
-    d = xt.shape[0]
-    c = _contig(centers)
-    r = _contig(radii)
-    if len(r) == 0:
-        c = np.empty((0, d))
-    surface = measure == "surface"
-    reach = d_c + r if surface else np.full(len(r), float(d_c))
-    dmin_b = MIN_DISTANCE_FRACTION * d_b if min_distance is None else float(min_distance)
-    dmin_c = MIN_DISTANCE_FRACTION * d_c if min_distance is None else float(min_distance)
+    d, n = xt.shape
+    consts = rate_constants(
+        realisation,
+        k,
+        rho,
+        mu_b,
+        d_b,
+        obstacles,
+        gain,
+        gamma,
+        d,
+        min_distance=min_distance,
+        leader_repulsion=leader_repulsion,
+        walls=walls,
+        leader_force=uc0,
+    )
     dxt, dzt, dx0 = out
-    _closed_loop_kernel(
+    closed_loop_rate(
         xt,
         _contig(x0),
         zt,
+        np.zeros((d, n)) if offsets is None else _contig(offsets),
         _contig(i, np.intp),
         _contig(j, np.intp),
-        _contig(am),
-        _contig(bm[:, 0]),
-        _contig(cm[0]),
-        float(dm[0, 0]),
-        float(k),
-        float(rho) * float(rho),
-        float(d_b) * float(d_b),
-        float(mu_b),
-        1.0 / float(d_b),
-        dmin_b,
-        c,
-        r,
-        _contig(reach * reach),
-        float(mu_c),
-        1.0 / float(d_c),
-        float(d_c),
-        dmin_c,
-        bool(surface),
         _contig(target),
-        float(gain),
-        float(gamma),
-        np.zeros(d) if uc0 is None else _contig(uc0),
+        consts,
         dxt,
         dzt,
         dx0,
-        np.empty((d, xt.shape[1])),
-        (0,) * d,
-        (0,) * zt.shape[0],
-        np.zeros((d, xt.shape[1])) if offsets is None else _contig(offsets),
-        bool(leader_repulsion),
-        walls is not None,
-        np.zeros(d) if walls is None else _contig(walls[0]),
-        np.zeros(d) if walls is None else _contig(walls[1]),
+        np.empty((d, n)),
     )
 
 
@@ -684,9 +663,11 @@ def rate_constants(
     min_distance: float | None = None,
     leader_repulsion: bool = False,
     walls: Array | None = None,
+    leader_force: Array | None = None,
 ) -> tuple:
-    """The constant arguments of :func:`closed_loop_rate`, packed once (same conversions as
-    :func:`closed_loop_into`; every obstacle handled densely, per agent).
+    """The constant arguments of :func:`closed_loop_rate`, packed once (what
+    :func:`closed_loop_into` passes too; every obstacle handled densely, per agent).
+    ``leader_force`` is the extra obstacle force ``u_c,0`` on the leader (``None``: zeros).
 
     The last two entries are the ``(0,) * d`` and ``(0,) * nc`` tuples whose lengths specialise
     the compiled code on the dimension and the controller order.
@@ -730,7 +711,7 @@ def rate_constants(
         bool(surface),
         float(leader_gain),
         float(gamma),
-        np.zeros(dim),
+        np.zeros(dim) if leader_force is None else _contig(leader_force),
         bool(leader_repulsion),
         walls is not None,
         np.zeros(dim) if walls is None else _contig(np.asarray(walls, dtype=float)[0]),
