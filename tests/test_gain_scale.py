@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _scenarios import contracting
 from _strategies import connected_pinned
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -35,7 +36,6 @@ from leadfollow.sim.formations import formation_offsets
 from leadfollow.sim.scenario import (
     initial_positions,
     load_scenario,
-    scenario_from_dict,
     with_overrides,
 )
 from leadfollow.sim.simulate import check_gain, simulate
@@ -205,27 +205,10 @@ def test_paper_numbers_unchanged(paper):
 
 
 # -- the gain guard ------------------------------------------------------------------------
-def _contracting(k: float, duration: float):
-    """12 followers on a circle of radius 5.9 around the leader: all pinned, 4 neighbours each
-    (lambda_max 7) ; they contract into a cluster whose graph is complete (lambda_max 13)."""
-    d = load_scenario("paper").to_dict()
-    n = 12
-    ang = 2 * np.pi * np.arange(n) / n
-    c = np.array([25.0, 8.0])
-    d["leader"]["start"] = c.tolist()
-    d["followers"] = {
-        "count": n,
-        "seed": 0,
-        "positions": (c + 5.9 * np.c_[np.cos(ang), np.sin(ang)]).tolist(),
-    }
-    d["control"]["k"] = k
-    d["sim"]["duration"] = duration
-    d["planner"]["iterations"] = 1500
-    return scenario_from_dict(d)
 
 
 def test_runtime_guard_stops_on_a_denser_graph():
-    sc = _contracting(4.5, 2.0)
+    sc = contracting(4.5, 2.0)
     g = check_gain(sc, switching=False)
     assert g.ok and g.k < g.k_star and g.k > g.k_star_all_graphs  # fine on the initial graph
     with pytest.raises(SimulationError, match=r"t = 0\.\d+ s: .* k\* = GM/lambda_max = 4\.4"):
@@ -233,7 +216,7 @@ def test_runtime_guard_stops_on_a_denser_graph():
 
 
 def test_runtime_guard_records_with_allow_unstable_gain():
-    sc = _contracting(4.5, 0.16)
+    sc = contracting(4.5, 0.16)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = simulate(sc, allow_unstable_gain=True)
@@ -245,7 +228,7 @@ def test_runtime_guard_records_with_allow_unstable_gain():
 
 def test_runtime_guard_ratio_is_the_worst_visited_graph():
     k = 1.0
-    res = simulate(_contracting(k, 3.0))
+    res = simulate(contracting(k, 3.0))
     s = res.summary
     lams = [lambda_max(grounded_laplacian(graph_mod.disk_adjacency(p, 6.0))) for p in res.positions]
     ratios = k * np.asarray(lams) / 40.0
@@ -260,7 +243,7 @@ def test_initial_graph_refusals(paper, tmp_path, capsys):
     with pytest.raises(ScenarioError, match=r"control\.k: got 9\.0.*k\* = 8 "):
         simulate(with_overrides(paper, {"control.k": 9.0}))
     # k = 4 is above GM/(N+1) = 40/13 for 12 followers but below k* of the initial graph
-    assert check_gain(_contracting(4.0, 1.0), switching=False).ok
+    assert check_gain(contracting(4.0, 1.0), switching=False).ok
     far = paper.to_dict()
     far["followers"] = {"count": 2, "positions": [[30.0, 5.0], [30.0, 9.0]]}
     f = tmp_path / "far.toml"

@@ -10,6 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
+from _scenarios import contracting
 from leadfollow.consensus.kernels import rate_constants
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.planning import plan_scenario
@@ -161,24 +162,6 @@ def test_nearest_distance_exact_when_no_pair_is_within_reach(paper):
     assert math.isinf(b.summary.min_obstacle_clearance)
 
 
-def _contracting(k: float, duration: float):
-    """12 followers on a circle of radius 5.9 around the leader; the graph gets denser."""
-    d = load_scenario("paper").to_dict()
-    n = 12
-    ang = 2 * np.pi * np.arange(n) / n
-    c = np.array([25.0, 8.0])
-    d["leader"]["start"] = c.tolist()
-    d["followers"] = {
-        "count": n,
-        "seed": 0,
-        "positions": (c + 5.9 * np.c_[np.cos(ang), np.sin(ang)]).tolist(),
-    }
-    d["control"]["k"] = k
-    d["sim"]["duration"] = duration
-    d["planner"]["iterations"] = 1500
-    return scenario_from_dict(d)
-
-
 def _error(sc, loop: str, **kw) -> str:
     with pytest.raises(SimulationError) as err:
         simulate(sc, loop=loop, **kw)
@@ -193,7 +176,7 @@ def _error(sc, loop: str, **kw) -> str:
     ],
 )
 def test_guard_and_finite_check_fail_alike(k, allow, message):
-    sc = _contracting(k, 4.0)
+    sc = contracting(k, 4.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         texts = [_error(sc, loop, allow_unstable_gain=allow) for loop in ("python", "compiled")]
@@ -202,7 +185,7 @@ def test_guard_and_finite_check_fail_alike(k, allow, message):
 
 
 def test_guard_records_the_worst_graph_alike():
-    sc = _contracting(4.5, 0.16)
+    sc = contracting(4.5, 0.16)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         a, b = _both(sc, allow_unstable_gain=True)
