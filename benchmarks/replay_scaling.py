@@ -16,15 +16,18 @@ import argparse
 import shutil
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from leadfollow.sim.replay import replay_html
-from leadfollow.sim.results import RunData
-from leadfollow.sim.scenario import load_scenario
+from leadfollow.sim.results import SimulationResult
+from leadfollow.sim.scenario import load_scenario, with_overrides
+from leadfollow.sim.simulate import simulate
 
 
-def synthetic_run(n_followers: int, frames: int = 6001, seed: int = 0) -> RunData:
+def synthetic_run(n_followers: int, frames: int = 6001, seed: int = 0) -> SimulationResult:
+    """Random walks of ``n_followers + 1`` agents, in a short paper run's result (its summary)."""
     rng = np.random.default_rng(seed)
     side = 50.0
     x0 = rng.uniform(0, side, size=(n_followers + 1, 2))
@@ -32,8 +35,22 @@ def synthetic_run(n_followers: int, frames: int = 6001, seed: int = 0) -> RunDat
     x = np.clip(x0 + steps, 0, side)
     t = np.arange(frames) * 0.01
     m = np.full(frames, 1.0)
-    arrays = {"t": t, "positions": x, "waypoints": x[:, 0][::100], "min_distance": m}
-    return RunData(Path("."), arrays, {"n_followers": n_followers}, load_scenario("paper"))
+    count = np.zeros(frames, dtype=np.intp)
+    base = simulate(with_overrides(load_scenario("paper"), {"sim.duration": 0.1}))
+    return replace(
+        base,
+        t=t,
+        positions=x,
+        controller_states=np.zeros((frames, n_followers, 2, 1)),
+        targets=count,
+        edges=count,
+        leader_links=count,
+        reachable=count,
+        min_distance=m,
+        min_clearance=m,
+        waypoints=x[:, 0][::100],
+        summary=replace(base.summary, n_followers=n_followers),
+    )
 
 
 def browser_times(html: Path) -> tuple[float, float] | None:

@@ -22,14 +22,19 @@ Examples
 (50, (5, 2))
 
 A finished run directory (``leadfollow simulate --out DIR``) is read back by
-:func:`load_results` and replayed in a browser by the self-contained page
-:func:`write_replay` writes.
+:func:`load_results` as the same :class:`SimulationResult`, and replayed in a browser by the
+self-contained page :func:`write_replay` writes (from the run in memory or its directory).
 """
 
 from __future__ import annotations
 
 import importlib
 from typing import TYPE_CHECKING, Any
+
+#: The version: the one place it is written. The wheel reads it (pyproject.toml's dynamic
+#: ``version``), and so do the docs (docs/conf.py), CITATION.cff and CHANGELOG.md repeat it
+#: (tests/test_packaging.py checks that they agree).
+__version__ = "0.1.0"
 
 if TYPE_CHECKING:
     import os
@@ -42,9 +47,8 @@ if TYPE_CHECKING:
     from leadfollow.sim.bench.driver import run_benchmark
     from leadfollow.sim.bench.records import BenchmarkResult
     from leadfollow.sim.replay import Replay, write_replay
-    from leadfollow.sim.results import RunData, load_results
+    from leadfollow.sim.results import SimulationResult, Summary, load_results
     from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
-    from leadfollow.sim.simulate import SimulationResult, Summary
     from leadfollow.sim.sweep.driver import SweepReport, run_sweep
     from leadfollow.sim.sweep.grid import Sweep, build_sweep
 
@@ -64,14 +68,13 @@ _LAZY = {
     "run_benchmark": "leadfollow.sim.bench.driver",
     "Replay": "leadfollow.sim.replay",
     "write_replay": "leadfollow.sim.replay",
-    "RunData": "leadfollow.sim.results",
     "load_results": "leadfollow.sim.results",
     "Scenario": "leadfollow.sim.scenario",
     "builtin_names": "leadfollow.sim.scenario",
     "load_scenario": "leadfollow.sim.scenario",
     "with_overrides": "leadfollow.sim.scenario",
-    "SimulationResult": "leadfollow.sim.simulate",
-    "Summary": "leadfollow.sim.simulate",
+    "SimulationResult": "leadfollow.sim.results",
+    "Summary": "leadfollow.sim.results",
     "Sweep": "leadfollow.sim.sweep.grid",
     "SweepReport": "leadfollow.sim.sweep.driver",
     "build_sweep": "leadfollow.sim.sweep.grid",
@@ -79,19 +82,7 @@ _LAZY = {
 }
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("leadfollow")
-    except PackageNotFoundError:  # running from a source tree that was never installed
-        return "0+unknown"
-
-
 def __getattr__(name: str) -> Any:
-    if name == "__version__":
-        globals()["__version__"] = value = _version()
-        return value
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'leadfollow' has no attribute {name!r}")
@@ -112,7 +103,6 @@ __all__ = [
     "OptimalPath",
     "PlanResult",
     "Replay",
-    "RunData",
     "Scenario",
     "SimulationResult",
     "Summary",

@@ -161,4 +161,5 @@ def plan_exact(problem: PlanningProblem, *, step: float, seed: int = 0) -> PlanR
         optimal_length=opt.length,
         gap=optimality_gap(length, opt.length) if opt.length > 0 else None,
         optimal_exact=True,
+        optimal_path=opt.waypoints,
     )

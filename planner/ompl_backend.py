@@ -354,6 +354,10 @@ class PlanResult:
         Why ``optimal_length`` is None (3-D, no path in the exact graph, or the problem is
         above the documented size caps of :mod:`leadfollow.planner.optimal`); None when it is
         set.
+    optimal_path : ndarray, shape (K, d), or None
+        The optimum's polyline (:attr:`leadfollow.planner.optimal.OptimalPath.waypoints`: in
+        3-D the straight line of the lower bound), kept so nothing downstream recomputes it;
+        None where ``optimal_length`` is None.
 
     Examples
     --------
@@ -382,6 +386,7 @@ class PlanResult:
     hybrid_length: float | None = None
     failed_seeds: tuple[int, ...] = ()
     optimum_note: str | None = None
+    optimal_path: NDArray[np.float64] | None = field(default=None, repr=False)
 
 
 def polyline_length(points: ArrayLike) -> float:
@@ -799,6 +804,7 @@ def plan(problem: PlanningProblem, config: PlannerConfig | None = None) -> PlanR
         gap=gap,
         optimal_exact=exact,
         optimum_note=note,
+        optimal_path=opt.path,
     )
 
 
@@ -1005,12 +1011,15 @@ class Optimum:
     note : str or None
         Why there is no exact figure (3-D bound, size caps, start = goal, no path); None when
         ``exact``.
+    path : ndarray, shape (K, d), or None
+        The optimum's polyline (the straight line in 3-D); None when ``length`` is.
     """
 
     length: float | None
     gap: float | None
     exact: bool | None
     note: str | None
+    path: NDArray[np.float64] | None = None
 
 
 def optimum(problem: PlanningProblem, length: float) -> Optimum:
@@ -1040,4 +1049,4 @@ def optimum(problem: PlanningProblem, length: float) -> Optimum:
         return Optimum(None, None, None, "no optimum: start and goal coincide")
     exact = bool(opt.exact)
     note = None if exact else "3-D: the straight-line distance, a lower bound"
-    return Optimum(opt.length, optimality_gap(length, opt.length), exact, note)
+    return Optimum(opt.length, optimality_gap(length, opt.length), exact, note, opt.waypoints)

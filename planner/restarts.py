@@ -167,6 +167,7 @@ def plan_restarts(problem: PlanningProblem, config: PlannerConfig, restarts: int
         gap=opt.gap,
         optimal_exact=opt.exact,
         optimum_note=opt.note,
+        optimal_path=opt.path,
         restarts=tuple(runs),
         hybrid_length=hybrid.length,
         failed_seeds=tuple(failed),

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import glob
 import json
-import math
 import os
 import re
 import tempfile
@@ -25,6 +24,8 @@ from typing import IO, Any
 
 import numpy as np
 from leadfollow.sim.errors import ScenarioError
+
+from leadfollow.jsonsafe import json_safe
 
 __all__ = [
     "FIGURE_FORMATS",
@@ -80,27 +81,13 @@ def write_text(path: str | os.PathLike[str], text: str) -> None:
     _write(path, "w", lambda fh: fh.write(text))
 
 
-def jsonable(value: Any) -> Any:
-    """Convert NumPy values and non-finite floats (to ``None``) for JSON."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    return value
+#: The package's one JSON conversion (:func:`leadfollow.jsonsafe.json_safe`), by its old name.
+jsonable = json_safe
 
 
 def write_json(path: str | os.PathLike[str], data: Any) -> None:
     """Write JSON atomically (NaN/inf become ``null``)."""
-    write_text(path, json.dumps(jsonable(data), indent=2) + "\n")
+    write_text(path, json.dumps(json_safe(data), indent=2) + "\n")
 
 
 def save_npz(path: str | os.PathLike[str], **arrays: Any) -> None:

@@ -49,7 +49,6 @@ __all__ = [
     "STREAMED",
     "NpyStream",
     "Recorder",
-    "Recording",
     "auto_record_every",
     "recorded_rows",
     "row_bytes",
@@ -163,8 +162,9 @@ class NpyStream:
 
 
 @dataclass(frozen=True, eq=False)
-class Recording:
-    """What :meth:`Recorder.finish` returns.
+class _Recording:
+    """What :meth:`Recorder.finish` returns (internal: the run wraps it in its
+    :class:`~leadfollow.sim.results.SimulationResult`).
 
     Attributes
     ----------
@@ -301,7 +301,7 @@ class Recorder:
             self._writer.shutdown(wait=True)
             self._writer = None
 
-    def finish(self) -> Recording:
+    def finish(self) -> _Recording:
         """Close the recording (exactly ``rows`` rows must have been added)."""
         if self.count != self.rows:
             self.abort()
@@ -322,7 +322,7 @@ class Recorder:
                 files[name] = stream.path
         else:
             arrays.update(self.buffers)
-        return Recording(arrays=arrays, files=files)
+        return _Recording(arrays=arrays, files=files)
 
     def abort(self) -> None:
         """Delete the streamed temporaries (after a failed or interrupted run)."""

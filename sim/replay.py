@@ -1,12 +1,13 @@
 """An interactive, self-contained HTML replay of a finished run (``leadfollow view DIR``).
 
-:func:`write_replay` reads a run directory with :func:`leadfollow.load_results` and
-writes ``replay.html``: one file with a small canvas player (plain JavaScript, no library, no
-network request) and the run's data embedded in it, so it can be mailed or attached to a
-supplement. The page shows the obstacles with the planning clearance (dotted), the leader's
-path and the exact optimum (2-D), the agents, the active ρ-graph edges and the ρ disk of the
-selected agent, a time slider with play/pause and speed, a tooltip per agent (id, distance to
-the leader, nearest neighbour, obstacle clearance) and the run's summary in a side panel.
+:func:`write_replay` takes a run in memory (what :func:`leadfollow.simulate` returns) or reads
+a run directory with :func:`leadfollow.load_results`, and writes ``replay.html``: one file with
+a small canvas player (plain JavaScript, no library, no network request) and the run's data
+embedded in it, so it can be mailed or attached to a supplement. The page shows the obstacles
+with the planning clearance (dotted), the leader's path and the exact optimum (2-D), the
+agents, the active ρ-graph edges and the ρ disk of the selected agent, a time slider with
+play/pause and speed, a tooltip per agent (id, distance to the leader, nearest neighbour,
+obstacle clearance) and the run's summary in a side panel.
 
 Data
     Positions are quantised to 16 bits per coordinate over the box that holds every recorded
@@ -50,9 +51,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from leadfollow.sim.outputs import atomic_path, jsonable
-from leadfollow.sim.results import RunData, load_results
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.outputs import atomic_path
+from leadfollow.sim.results import SimulationResult, load_results
 from numpy.typing import NDArray
+
+from leadfollow.jsonsafe import json_safe
 
 __all__ = ["DEFAULT_MAX_BYTES", "Replay", "replay_html", "replay_payload", "write_replay"]
 
@@ -110,73 +114,58 @@ def _frame_indices(n_frames: int, n_agents: int, dim: int, max_bytes: int) -> ND
     return idx
 
 
-def _optimum(run: RunData) -> list[list[float]] | None:
-    """The exact shortest path around the grown obstacles (2-D; ``None`` when not exact)."""
-    from leadfollow.planner.optimal import shortest_path
-    from leadfollow.sim.planning import planning_workspace
+def _optimum(run: SimulationResult) -> list[list[float]] | None:
+    """The exact optimum's polyline (2-D), as the run carries it; ``None`` when not exact.
 
-    sc = run.scenario
-    try:
-        opt = shortest_path(planning_workspace(sc), sc.leader.start, sc.leader.goal)
-    except (NotImplementedError, ValueError):
-        return None
-    return np.round(opt.waypoints, 4).tolist() if opt.exact else None
-
-
-def replay_payload(
-    run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True
-) -> dict[str, Any]:
-    """The data embedded in the page (JSON-ready).
-
-    Parameters
-    ----------
-    run : RunData
-        A run read by :func:`leadfollow.load_results`.
-    max_bytes : int
-        Budget for the quantised positions; longer runs are decimated in time.
-    optimum : bool
-        Compute and include the exact optimum (2-D).
-
-    Returns
-    -------
-    dict
-        ``meta`` (sizes, quantisation, decimation, projection), ``scene`` (bounds, obstacles,
-        clearance, paths), ``series`` (base64 arrays) and ``summary``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from leadfollow.sim.results import RunData
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> sc = load_scenario("paper")
-    >>> x = np.zeros((3, 5, 2)); x[:, :, 0] = np.arange(3)[:, None]
-    >>> arrays = {"t": np.array([0.0, 0.1, 0.2]), "positions": x, "waypoints": x[:, 0]}
-    >>> p = replay_payload(RunData(".", arrays, {}, sc), optimum=False)
-    >>> p["meta"]["frames"], p["meta"]["stride"], p["meta"]["agents"]
-    (3, 1, 5)
+    A run directory written before ``results.npz`` kept the optimum has none: then it is
+    computed here, around the grown obstacles the leader planned in.
     """
-    a = run.arrays
-    t = np.asarray(a["t"], dtype=float)
-    n_t, n_agents, dim = a["positions"].shape
-    idx = _frame_indices(n_t, n_agents, dim, max_bytes)
-    xs = np.asarray(a["positions"][idx], dtype=float)  # reads only these frames of a memmap
+    s = run.summary
+    if not s.gap_exact:
+        return None
+    path = run.optimal_path
+    if path is None:
+        from leadfollow.planner.optimal import shortest_path
+        from leadfollow.sim.planning import planning_workspace
+
+        sc = run.scenario
+        try:
+            opt = shortest_path(planning_workspace(sc), sc.leader.start, sc.leader.goal)
+        except (NotImplementedError, ValueError):
+            return None
+        path = opt.waypoints
+    return np.round(np.asarray(path, dtype=float), 4).tolist()
+
+
+def _quantised(xs: NDArray[np.float64]) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any]]:
+    """Positions as 16-bit steps over the box of every finite frame: ``(q, origin, span)``."""
+    dim = xs.shape[2]
     finite = np.isfinite(xs).all(axis=(1, 2))
     lo = np.nanmin(xs[finite], axis=(0, 1)) if finite.any() else np.zeros(dim)
     hi = np.nanmax(xs[finite], axis=(0, 1)) if finite.any() else np.ones(dim)
     span = np.where(hi - lo > 0, hi - lo, 1.0)
     q = np.rint((np.nan_to_num(xs, nan=lo[0]) - lo) / span * _LEVELS)
-    q = np.clip(q, 0, _LEVELS).astype("<u2")
-    sc = run.scenario
-    ws = sc.workspace
-    series: dict[str, str] = {
-        "t": _b64(t[idx].astype("<f8")),
-        "positions": _b64(q),
-    }
+    return np.clip(q, 0, _LEVELS).astype("<u2"), lo, span
+
+
+def _series(run: SimulationResult, idx: NDArray[np.intp], q: NDArray[Any]) -> dict[str, str]:
+    """The embedded time series (base64): times, quantised positions, per-step graph figures."""
+    t = np.asarray(run.t, dtype=float)
+    series = {"t": _b64(t[idx].astype("<f8")), "positions": _b64(q)}
     for name in ("min_distance", "min_clearance", "edges", "leader_links", "reachable"):
-        if name in a and len(a[name]) == n_t:
-            series[name] = _b64(np.asarray(a[name], dtype=float)[idx].astype("<f4"))
-    waypoints = np.asarray(a.get("waypoints", np.zeros((0, dim))), dtype=float)
-    meta = {
+        values = getattr(run, name)
+        if len(values) == len(t):
+            series[name] = _b64(np.asarray(values, dtype=float)[idx].astype("<f4"))
+    return series
+
+
+def _meta(
+    run: SimulationResult, idx: NDArray[np.intp], lo: NDArray[Any], span: NDArray[Any]
+) -> dict[str, Any]:
+    """Sizes, quantisation, decimation and the radii the page draws."""
+    sc = run.scenario
+    n_t, n_agents, dim = run.positions.shape
+    return {
         "name": sc.name,
         "description": sc.description,
         "dim": dim,
@@ -193,7 +182,13 @@ def replay_payload(
         "arrival_radius": sc.sim.arrival_radius,
         "distance": sc.control.obstacle_distance,
     }
-    scene = {
+
+
+def _scene(run: SimulationResult, optimum: bool) -> dict[str, Any]:
+    """The map: box, obstacles, planning clearance, start, goal, the path and the optimum."""
+    sc = run.scenario
+    ws = sc.workspace
+    return {
         "lower": list(ws.lower),
         "upper": list(ws.upper),
         "centers": ws.centers.tolist(),
@@ -201,23 +196,68 @@ def replay_payload(
         "clearance": sc.planner.clearance,
         "start": list(sc.leader.start),
         "goal": list(sc.leader.goal),
-        "path": np.round(waypoints, 4).tolist(),
-        "optimum": _optimum(run) if optimum and dim == 2 else None,
+        "path": np.round(np.asarray(run.waypoints, dtype=float), 4).tolist(),
+        "optimum": _optimum(run) if optimum and sc.dim == 2 else None,
     }
-    return jsonable({"meta": meta, "scene": scene, "series": series, "summary": run.summary})
+
+
+def replay_payload(
+    run: SimulationResult, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True
+) -> dict[str, Any]:
+    """The data embedded in the page (JSON-ready).
+
+    Parameters
+    ----------
+    run : SimulationResult
+        A run, from :func:`leadfollow.simulate` or read by :func:`leadfollow.load_results`.
+    max_bytes : int
+        Budget for the quantised positions; longer runs are decimated in time.
+    optimum : bool
+        Include the exact optimum (2-D; the one the run's plan computed).
+
+    Returns
+    -------
+    dict
+        ``meta`` (sizes, quantisation, decimation, projection), ``scene`` (bounds, obstacles,
+        clearance, paths), ``series`` (base64 arrays) and ``summary``.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> from leadfollow.sim.simulate import simulate
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                               "planner.iterations": 1500})
+    >>> p = replay_payload(simulate(sc))
+    >>> p["meta"]["frames"], p["meta"]["stride"], p["meta"]["agents"], len(p["scene"]["optimum"])
+    (21, 1, 5, 36)
+    """
+    n_t, n_agents, dim = run.positions.shape
+    idx = _frame_indices(n_t, n_agents, dim, max_bytes)
+    xs = np.asarray(run.positions[idx], dtype=float)  # reads only these frames of a memmap
+    q, lo, span = _quantised(xs)
+    return json_safe(
+        {
+            "meta": _meta(run, idx, lo, span),
+            "scene": _scene(run, optimum),
+            "series": _series(run, idx, q),
+            "summary": run.summary.to_dict(),
+        }
+    )
 
 
 def _template() -> str:
     return (resources.files("leadfollow.sim") / "replay_template.html").read_text("utf-8")
 
 
-def replay_html(run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True) -> str:
+def replay_html(
+    run: SimulationResult, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bool = True
+) -> str:
     """The complete replay page for a run: the template with the data embedded.
 
     Parameters
     ----------
-    run : RunData
-        A run read by :func:`leadfollow.load_results`.
+    run : SimulationResult
+        A run, in memory or read by :func:`leadfollow.load_results`.
     max_bytes, optimum
         See :func:`replay_payload`.
 
@@ -234,21 +274,24 @@ def replay_html(run: RunData, *, max_bytes: int = DEFAULT_MAX_BYTES, optimum: bo
 
 
 def write_replay(
-    run_dir: str | os.PathLike[str],
+    run: SimulationResult | str | os.PathLike[str],
     out: str | os.PathLike[str] | None = None,
     *,
     max_bytes: int = DEFAULT_MAX_BYTES,
 ) -> Replay:
-    """Write the replay page of a run directory (atomically).
+    """Write the replay page of a run (atomically).
 
     Parameters
     ----------
-    run_dir : path
-        A directory written by ``leadfollow simulate`` (``positions.npy``, ``results.npz``,
-        ``summary.json``, ``scenario.toml``), read with :func:`leadfollow.load_results` (the
-        positions memory-mapped: only the embedded frames are read).
+    run : SimulationResult or path
+        A run in memory (what :func:`leadfollow.simulate` returned: nothing is read from disk
+        and its plan's optimum is used as it is), or a directory written by
+        ``leadfollow simulate`` (``positions.npy``, ``results.npz``, ``summary.json``,
+        ``scenario.toml``), read with :func:`leadfollow.load_results` (the positions
+        memory-mapped: only the embedded frames are read).
     out : path, optional
-        The HTML file; default ``run_dir/replay.html``.
+        The HTML file; default ``replay.html`` in the run directory (required for a run in
+        memory).
     max_bytes : int
         Budget for the embedded positions; see :func:`~leadfollow.sim.replay.replay_payload`.
 
@@ -260,7 +303,7 @@ def write_replay(
     Raises
     ------
     leadfollow.sim.errors.ScenarioError
-        ``run_dir`` is not a readable run directory.
+        ``run`` is not a readable run directory, or a run in memory is given no ``out``.
 
     Examples
     --------
@@ -277,9 +320,16 @@ def write_replay(
     True
     >>> lf.write_replay(out, max_bytes=10 * 5 * 2 * 2).stride  # 10 frames' worth: decimated
     3
+    >>> lf.write_replay(lf.simulate(sc), __import__("os").path.join(out, "mem.html")).frames
+    21
     """
-    run = load_results(run_dir)
-    path = Path(out) if out is not None else Path(run_dir) / "replay.html"
+    if isinstance(run, SimulationResult):
+        if out is None:
+            raise ScenarioError("out", None, "the replay's file (a run in memory has no folder)")
+        path = Path(out)
+    else:
+        path = Path(out) if out is not None else Path(run) / "replay.html"
+        run = load_results(run)
     page = replay_html(run, max_bytes=max_bytes)
     with atomic_path(path) as tmp:
         tmp.write_text(page, encoding="utf-8")

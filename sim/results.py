@@ -1,14 +1,16 @@
-"""Reading a finished run back: :func:`load_results` over the directory ``simulate`` wrote.
+"""A run's results: :class:`SimulationResult` (what :func:`leadfollow.simulate` returns and
+:func:`load_results` reads back), its typed :class:`Summary` and the :class:`GainCheck` it was
+admitted with.
 
 A run directory holds ``positions.npy`` ``(T, N + 1, d)`` (index 0 the leader) and
 ``controller_states.npy`` ``(T, N, d, nc)`` (streamed to disk during the run, see
-:mod:`leadfollow.sim.recording`), ``results.npz`` (the recorded times, the leader's waypoints
-and the per-step graph and distance series, see
-:class:`leadfollow.sim.simulate.SimulationResult`), ``summary.json`` and ``scenario.toml`` (the
-effective scenario). :func:`load_results` is the one documented way to read it, whatever the
-size of the run: the two per-agent series are memory-mapped (read-only), so opening a run of
-10 000 followers costs nothing until its frames are read. Directories written before the
-``.npy`` files existed (everything in ``results.npz``) load the same way.
+:mod:`leadfollow.sim.recording`), ``results.npz`` (the recorded times, the leader's waypoints,
+the optimum's polyline and the per-step graph and distance series), ``summary.json``
+(:meth:`Summary.to_dict`) and ``scenario.toml`` (the effective scenario). :func:`load_results`
+is the one documented way to read it, whatever the size of the run: the two per-agent series
+are memory-mapped (read-only), so opening a run of 10 000 followers costs nothing until its
+frames are read. Directories written before the ``.npy`` files existed (everything in
+``results.npz``) load the same way.
 
 Examples
 --------
@@ -18,79 +20,375 @@ Examples
 >>> from leadfollow.sim.commands.simulate import write_outputs
 >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2, "planner.iterations": 1500})
 >>> out = tempfile.mkdtemp()
->>> _ = write_outputs(sc, simulate(sc), __import__("pathlib").Path(out), figures=False)
+>>> res = simulate(sc)
+>>> _ = write_outputs(sc, res, __import__("pathlib").Path(out), figures=False)
 >>> run = load_results(out)
->>> run.positions.shape, run.summary["n_followers"], run.scenario.name
-((21, 5, 2), 4, 'paper')
+>>> type(run).__name__, run.positions.shape, run.summary.n_followers, run.scenario.name
+('SimulationResult', (21, 5, 2), 4, 'paper')
+>>> run.summary.to_dict() == res.summary.to_dict(), run.plan is None
+(True, True)
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import typing
 import zipfile
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.gain import GainReport
+from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.recording import STREAMED
-from leadfollow.sim.scenario import Scenario, load_scenario
+from leadfollow.sim.scenario import ReferenceSpec, Scenario, load_scenario
 from numpy.typing import NDArray
 
-__all__ = ["RunData", "load_results"]
+from leadfollow.jsonsafe import json_safe
+
+__all__ = ["SERIES", "GainCheck", "SimulationResult", "Summary", "load_results"]
 
 
-@dataclass(frozen=True, eq=False)
-class RunData:
-    """A run read back from its directory.
+@dataclass(frozen=True)
+class GainCheck:
+    """The gain analysis the run was admitted with.
 
     Attributes
     ----------
-    path : Path
-        The run directory.
-    arrays : dict of str to ndarray
-        Every recorded array by name (``t``, ``positions``, ``controller_states``,
-        ``waypoints``, ``min_distance``, ...); the per-agent series are read-only memory maps.
-    summary : dict
-        ``summary.json`` as written.
-    scenario : Scenario
-        The effective scenario (``scenario.toml``).
+    k, k_star, k_star_all_graphs, k_certified_switching : float
+        The scenario's gain, k* on the initial graph, GM/(N+1) (every graph on N followers) and
+        the largest k certified for arbitrary switching (NaN when not computed, 0 when nothing
+        could be certified).
+    bound : float
+        The bound enforced before the run: ``k_star`` of the initial graph (0 when some
+        follower has no path to the leader at t = 0). The graphs the run visits are checked
+        as it goes (module docstring); GM/(N+1) and the certificate are reported only.
+    ok : bool
+        ``0 < k < bound`` and C(s) SNI.
+    sni : bool
+    report : GainReport
+    gain_margin : float
+        GM of C(s)/s: the runtime guard stops at ``k lambda_max(H(t)) >= GM``.
+    seconds : float
+        Wall time of the analysis.
+    """
+
+    k: float
+    k_star: float
+    k_star_all_graphs: float
+    k_certified_switching: float
+    bound: float
+    ok: bool
+    sni: bool
+    report: GainReport
+    gain_margin: float = math.inf
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What ``summary.json`` holds (see the module docstring for the definitions).
+
+    Attributes
+    ----------
+    scenario : str
+        Scenario name.
+    arrived : bool
+        The leader reached the goal and every follower came within ``sim.arrival_radius``.
+    arrival_time : float or None
+        When that first happened (None: not within the run).
+    min_agent_distance, min_obstacle_clearance : float
+        Smallest follower-follower distance and follower-obstacle clearance over every step.
+    leader_min_clearance : float
+        Smallest leader-obstacle clearance.
+    collisions : int
+        Steps with a follower inside an obstacle, or closer than ``sim.collision_distance`` to
+        another follower or to the leader.
+    min_leader_distance : float
+        Smallest follower-leader distance over every step.
+    leader_collisions : int
+        Steps with a follower closer than ``sim.collision_distance`` to the leader (also
+        counted in ``collisions``).
+    excursions : int
+        Steps with a follower outside the workspace box.
+    max_excursion : float
+        Largest distance of a follower outside the box (0: never left it).
+    final_tracking_error : float
+        ``max_i |x_i - delta_i - x_0|`` at the end (``delta``: formation offsets, 0 without).
+    final_goal_distance : float
+        Largest follower distance to the goal at the end.
+    k : float
+        The consensus gain.
+    k_star, k_star_all_graphs, k_certified_switching : float or None
+        k* of the initial graph, GM/(N+1) (every graph) and the certified switching bound.
+    gain_ok : bool
+        ``k`` is inside the bound the run enforces.
+    n_followers, dim, steps : int
+        N, the dimension and the integration steps taken.
+    dt, duration : float
+        Step and simulated time (s).
+    integrator : str
+        ``"rk4"`` or ``"euler"``.
+    seed, planner_seed : int
+        The followers' spawn seed and the planner's seed.
+    path_length : float
+        Length of the leader's path.
+    optimal_length, gap : float or None
+        Exact optimum (2-D) and the relative gap to it.
+    waypoints : int
+        Waypoints of the leader's path.
+    wall_seconds, plan_seconds : float
+        Wall time of the whole run and of the planning.
+    record_every : int
+        The recording stride used (``simulate``'s ``record_every``, "auto" resolved).
+    setup_seconds, step_seconds : float
+        Wall time before the first step, and the mean wall time of one step.
+    worst_gain_ratio, worst_gain_time : float
+        Largest k lambda_max(H(t))/GM over the visited graphs and when (below 1: every visited
+        frozen graph stable).
+    analysis_seconds : float
+        Wall time of the gain analysis before the run.
+    reference : ReferenceSpec or None
+        The scenario's ``[reference]`` table, or None (then ``summary.json`` has no
+        ``reference`` key).
+    min_leader_distance : float
+        Closest follower-leader approach over every step.
+    excursions : int
+        Steps with a follower outside the workspace box.
+    max_excursion : float
+        Largest Euclidean distance of a follower outside the box (0 when none left it).
 
     Examples
     --------
-    >>> import numpy as np
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> x = np.zeros((3, 5, 2))
-    >>> run = RunData(Path("."), {"t": np.array([0.0, 0.1, 0.2]), "positions": x}, {},
-    ...               load_scenario("paper"))
-    >>> run.t.tolist(), run.positions.shape
-    ([0.0, 0.1, 0.2], (3, 5, 2))
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> from leadfollow.sim.simulate import simulate
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                               "planner.iterations": 1500})
+    >>> s = simulate(sc).summary
+    >>> s.steps, s.n_followers, s.arrived, s.collisions, s.to_dict()["arrival_time"]
+    (20, 4, False, 0, None)
     """
 
-    path: Path
-    arrays: dict[str, NDArray[Any]]
-    summary: dict[str, Any]
+    scenario: str
+    arrived: bool
+    arrival_time: float | None
+    min_agent_distance: float
+    min_obstacle_clearance: float
+    leader_min_clearance: float
+    collisions: int
+    min_leader_distance: float
+    leader_collisions: int
+    excursions: int
+    max_excursion: float
+    final_tracking_error: float
+    final_goal_distance: float
+    k: float
+    k_star: float | None
+    k_star_all_graphs: float | None
+    k_certified_switching: float | None
+    gain_ok: bool
+    worst_gain_ratio: float
+    worst_gain_time: float
+    analysis_seconds: float
+    n_followers: int
+    dim: int
+    steps: int
+    dt: float
+    duration: float
+    integrator: str
+    seed: int
+    planner_seed: int
+    path_length: float
+    optimal_length: float | None
+    gap: float | None
+    gap_exact: bool | None
+    waypoints: int
+    wall_seconds: float
+    plan_seconds: float
+    setup_seconds: float
+    step_seconds: float
+    record_every: int = 1
+    reference: ReferenceSpec | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (infinities and NaN become ``None``; ``reference`` only when there is one).
+
+        :meth:`from_dict` reads it back.
+        """
+        out: dict[str, Any] = json_safe(asdict(self))
+        if out["reference"] is None:
+            del out["reference"]
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Summary:
+        """The summary :meth:`to_dict` wrote (``summary.json``).
+
+        A ``null`` in a field typed ``float`` (not ``float or None``) reads back as ``inf``:
+        what the run writes for "nothing to measure" (e.g. the obstacle clearance of a map
+        without obstacles). Keys this version does not know are ignored.
+
+        Raises
+        ------
+        ValueError
+            A field is missing (a summary older than its run's reader), or has the wrong type.
+
+        Examples
+        --------
+        >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+        >>> from leadfollow.sim.simulate import simulate
+        >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
+        ...                                               "planner.iterations": 1500})
+        >>> d = simulate(sc).summary.to_dict()
+        >>> s = Summary.from_dict({**d, "min_obstacle_clearance": None})
+        >>> s.min_obstacle_clearance, s.arrival_time, s.reference.label
+        (inf, None, 'paper')
+        >>> Summary.from_dict(d).to_dict() == d
+        True
+        >>> Summary.from_dict({"scenario": "paper"})
+        Traceback (most recent call last):
+        ...
+        ValueError: summary.json has no arrived, arrival_time, ...
+        """
+        hints = typing.get_type_hints(cls)
+        values: dict[str, Any] = {}
+        missing = []
+        for f in fields(cls):
+            if f.name not in data:
+                if f.default is MISSING:
+                    missing.append(f.name)
+                continue
+            values[f.name] = _summary_value(f.name, hints[f.name], data[f.name])
+        if missing:
+            raise ValueError("summary.json has no " + ", ".join(missing))
+        return cls(**values)
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """One run: its time series (recorded every ``record_every`` steps) and its summary.
+
+    :func:`leadfollow.simulate` returns it, and :func:`load_results` reads it back from the
+    directory ``leadfollow simulate`` wrote (then ``plan`` and ``gain`` are None: the planner's
+    tree and the gain report are not written, their figures are in ``summary``).
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+    positions : ndarray, shape (T, N + 1, d)
+        Index 0 is the leader.
+    controller_states : ndarray, shape (T, N, d, nc)
+    targets : ndarray of int, shape (T,)
+        Index of the leader's current waypoint.
+    edges, leader_links, reachable : ndarray of int, shape (T,)
+        Follower-follower edges of the ρ-graph, followers within ρ of the leader, followers
+        with a path to the leader.
+    min_distance, min_clearance : ndarray, shape (T,)
+        Smallest follower-follower distance and follower-obstacle clearance.
+    waypoints : ndarray, shape (M, d)
+    summary : Summary
+    plan : PlanResult or None
+        The leader's plan (None when read back from disk).
+    gain : GainCheck or None
+        The gain analysis the run was admitted with (None when read back from disk).
+    scenario : Scenario
+        The effective scenario.
+    files : dict of str to Path
+        The temporary ``.npy`` files behind the streamed arrays (``record_dir``), which
+        ``leadfollow simulate`` renames into the run directory; empty in memory and when read
+        back.
+    optimal_path : ndarray, shape (K, d), or None
+        The polyline of the optimum the gap is measured against (``plan.optimal_path``; read
+        back from ``results.npz``); None where there is none.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> from leadfollow.sim.simulate import simulate
+    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
+    ...                                               "planner.iterations": 1500})
+    >>> res = simulate(sc, record_every=10)
+    >>> res.t.tolist(), res.positions.shape, res.edges.dtype.kind
+    ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], (6, 5, 2), 'i')
+    >>> sorted(res.arrays)[:3], res.optimal_path.shape[1], res.scenario.name
+    (['controller_states', 'edges', 'leader_links'], 2, 'paper')
+    """
+
+    t: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    controller_states: NDArray[np.float64]
+    targets: NDArray[np.intp]
+    edges: NDArray[np.intp]
+    leader_links: NDArray[np.intp]
+    reachable: NDArray[np.intp]
+    min_distance: NDArray[np.float64]
+    min_clearance: NDArray[np.float64]
+    waypoints: NDArray[np.float64]
+    summary: Summary
+    plan: PlanResult | None
+    gain: GainCheck | None
     scenario: Scenario
+    files: dict[str, Path] = field(default_factory=dict)
+    optimal_path: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        if self.optimal_path is None and self.plan is not None:
+            object.__setattr__(self, "optimal_path", self.plan.optimal_path)
 
     @property
-    def t(self) -> NDArray[np.float64]:
-        """Recorded times, shape ``(T,)``."""
-        return self.arrays["t"]
-
-    @property
-    def positions(self) -> NDArray[np.float64]:
-        """Positions, shape ``(T, N + 1, d)``; index 0 is the leader."""
-        return self.arrays["positions"]
-
-    @property
-    def waypoints(self) -> NDArray[np.float64]:
-        """The leader's path, shape ``(M, d)``."""
-        return self.arrays["waypoints"]
+    def arrays(self) -> dict[str, NDArray[Any]]:
+        """Every array of the run by name: the streamed series (``positions.npy``,
+        ``controller_states.npy``) and those of ``results.npz`` (``optimal_path`` when there
+        is one)."""
+        out = {name: getattr(self, name) for name in SERIES}
+        if self.optimal_path is not None:
+            out["optimal_path"] = self.optimal_path
+        return out
 
 
-def load_results(path: str | os.PathLike[str]) -> RunData:
+#: The arrays every run has (:attr:`SimulationResult.arrays`, besides ``optimal_path``).
+SERIES = (
+    "t",
+    "positions",
+    "controller_states",
+    "targets",
+    "edges",
+    "leader_links",
+    "reachable",
+    "min_distance",
+    "min_clearance",
+    "waypoints",
+)
+
+
+def _summary_value(name: str, hint: Any, value: Any) -> Any:
+    """One ``summary.json`` value as the :class:`Summary` field ``name`` (typed ``hint``)."""
+    args = typing.get_args(hint)
+    optional = type(None) in args
+    base = next((a for a in args if a is not type(None)), hint) if args else hint
+    if value is None:
+        if optional:
+            return None
+        if base is float:
+            return math.inf
+        raise ValueError(f"summary.json {name}: got null; expected {base.__name__}")
+    if base is ReferenceSpec:
+        if not isinstance(value, dict):
+            raise ValueError(f"summary.json {name}: got {value!r}; expected a table")
+        return ReferenceSpec(**value)
+    if base is float and isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, base) or (base is int and isinstance(value, bool)):
+        raise ValueError(f"summary.json {name}: got {value!r}; expected {base.__name__}")
+    return value
+
+
+def load_results(path: str | os.PathLike[str]) -> SimulationResult:
     """Read the run directory written by ``leadfollow simulate`` (or ``simulate`` + outputs).
 
     Parameters
@@ -100,12 +398,14 @@ def load_results(path: str | os.PathLike[str]) -> RunData:
 
     Returns
     -------
-    RunData
+    SimulationResult
+        The class :func:`leadfollow.simulate` returns, with ``plan`` and ``gain`` None; the
+        per-agent series are read-only memory maps.
 
     Raises
     ------
     leadfollow.sim.errors.ScenarioError
-        The directory or one of its three files is missing or unreadable.
+        The directory or one of its files is missing or unreadable.
 
     Examples
     --------
@@ -125,11 +425,18 @@ def load_results(path: str | os.PathLike[str]) -> RunData:
         for name in STREAMED:
             if (run / f"{name}.npy").exists():
                 arrays[name] = np.load(run / f"{name}.npy", mmap_mode="r")
-        missing = [name for name in ("t", *STREAMED) if name not in arrays]
+        missing = [name for name in SERIES if name not in arrays]
         if missing:
             raise ValueError(f"no {', '.join(missing)}")
-        summary = json.loads((run / "summary.json").read_text("utf-8"))
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        summary = Summary.from_dict(json.loads((run / "summary.json").read_text("utf-8")))
+    except (OSError, ValueError, TypeError, zipfile.BadZipFile) as exc:
         raise ScenarioError("results", str(path), f"a complete run directory ({exc})") from None
     scenario = load_scenario(run / "scenario.toml")
-    return RunData(path=run, arrays=arrays, summary=summary, scenario=scenario)
+    return SimulationResult(
+        **{name: arrays[name] for name in SERIES},
+        summary=summary,
+        plan=None,
+        gain=None,
+        scenario=scenario,
+        optimal_path=arrays.get("optimal_path"),
+    )

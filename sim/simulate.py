@@ -91,14 +91,12 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from leadfollow.consensus.backend import compiled_kernels
 from leadfollow.consensus.controller import Controller
-from leadfollow.consensus.gain import GainReport
 from leadfollow.consensus.graph import (
     extreme_eigenvalues,
     gershgorin_bound,
@@ -122,14 +120,12 @@ from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_st
 from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.recording import Recorder, auto_record_every, recorded_rows
-from leadfollow.sim.scenario import ReferenceSpec, Scenario, check_spawn_room, initial_positions
+from leadfollow.sim.results import GainCheck, SimulationResult, Summary
+from leadfollow.sim.scenario import Scenario, check_spawn_room, initial_positions
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 __all__ = [
-    "GainCheck",
-    "SimulationResult",
-    "Summary",
     "check_gain",
     "guarded_lambda",
     "make_params",
@@ -144,244 +140,6 @@ _EXACT_GUARD_N = 64
 
 #: Verlet skin of the neighbour list (reach rho + skin); rebuilt when agents moved skin/4.
 _SKIN = 1.0
-
-
-@dataclass(frozen=True)
-class GainCheck:
-    """The gain analysis the run was admitted with.
-
-    Attributes
-    ----------
-    k, k_star, k_star_all_graphs, k_certified_switching : float
-        The scenario's gain, k* on the initial graph, GM/(N+1) (every graph on N followers) and
-        the largest k certified for arbitrary switching (NaN when not computed, 0 when nothing
-        could be certified).
-    bound : float
-        The bound enforced before the run: ``k_star`` of the initial graph (0 when some
-        follower has no path to the leader at t = 0). The graphs the run visits are checked
-        as it goes (module docstring); GM/(N+1) and the certificate are reported only.
-    ok : bool
-        ``0 < k < bound`` and C(s) SNI.
-    sni : bool
-    report : GainReport
-    gain_margin : float
-        GM of C(s)/s: the runtime guard stops at ``k lambda_max(H(t)) >= GM``.
-    seconds : float
-        Wall time of the analysis.
-    """
-
-    k: float
-    k_star: float
-    k_star_all_graphs: float
-    k_certified_switching: float
-    bound: float
-    ok: bool
-    sni: bool
-    report: GainReport
-    gain_margin: float = math.inf
-    seconds: float = 0.0
-
-
-@dataclass(frozen=True)
-class Summary:
-    """What ``summary.json`` holds (see the module docstring for the definitions).
-
-    Attributes
-    ----------
-    scenario : str
-        Scenario name.
-    arrived : bool
-        The leader reached the goal and every follower came within ``sim.arrival_radius``.
-    arrival_time : float or None
-        When that first happened (None: not within the run).
-    min_agent_distance, min_obstacle_clearance : float
-        Smallest follower-follower distance and follower-obstacle clearance over every step.
-    leader_min_clearance : float
-        Smallest leader-obstacle clearance.
-    collisions : int
-        Steps with a follower inside an obstacle, or closer than ``sim.collision_distance`` to
-        another follower or to the leader.
-    min_leader_distance : float
-        Smallest follower-leader distance over every step.
-    leader_collisions : int
-        Steps with a follower closer than ``sim.collision_distance`` to the leader (also
-        counted in ``collisions``).
-    excursions : int
-        Steps with a follower outside the workspace box.
-    max_excursion : float
-        Largest distance of a follower outside the box (0: never left it).
-    final_tracking_error : float
-        ``max_i |x_i - delta_i - x_0|`` at the end (``delta``: formation offsets, 0 without).
-    final_goal_distance : float
-        Largest follower distance to the goal at the end.
-    k : float
-        The consensus gain.
-    k_star, k_star_all_graphs, k_certified_switching : float or None
-        k* of the initial graph, GM/(N+1) (every graph) and the certified switching bound.
-    gain_ok : bool
-        ``k`` is inside the bound the run enforces.
-    n_followers, dim, steps : int
-        N, the dimension and the integration steps taken.
-    dt, duration : float
-        Step and simulated time (s).
-    integrator : str
-        ``"rk4"`` or ``"euler"``.
-    seed, planner_seed : int
-        The followers' spawn seed and the planner's seed.
-    path_length : float
-        Length of the leader's path.
-    optimal_length, gap : float or None
-        Exact optimum (2-D) and the relative gap to it.
-    waypoints : int
-        Waypoints of the leader's path.
-    wall_seconds, plan_seconds : float
-        Wall time of the whole run and of the planning.
-    record_every : int
-        The recording stride used (``simulate``'s ``record_every``, "auto" resolved).
-    setup_seconds, step_seconds : float
-        Wall time before the first step, and the mean wall time of one step.
-    worst_gain_ratio, worst_gain_time : float
-        Largest k lambda_max(H(t))/GM over the visited graphs and when (below 1: every visited
-        frozen graph stable).
-    analysis_seconds : float
-        Wall time of the gain analysis before the run.
-    reference : ReferenceSpec or None
-        The scenario's ``[reference]`` table, or None (then ``summary.json`` has no
-        ``reference`` key).
-    min_leader_distance : float
-        Closest follower-leader approach over every step.
-    excursions : int
-        Steps with a follower outside the workspace box.
-    max_excursion : float
-        Largest Euclidean distance of a follower outside the box (0 when none left it).
-
-    Examples
-    --------
-    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
-    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
-    ...                                               "planner.iterations": 1500})
-    >>> s = simulate(sc).summary
-    >>> s.steps, s.n_followers, s.arrived, s.collisions, s.to_dict()["arrival_time"]
-    (20, 4, False, 0, None)
-    """
-
-    scenario: str
-    arrived: bool
-    arrival_time: float | None
-    min_agent_distance: float
-    min_obstacle_clearance: float
-    leader_min_clearance: float
-    collisions: int
-    min_leader_distance: float
-    leader_collisions: int
-    excursions: int
-    max_excursion: float
-    final_tracking_error: float
-    final_goal_distance: float
-    k: float
-    k_star: float | None
-    k_star_all_graphs: float | None
-    k_certified_switching: float | None
-    gain_ok: bool
-    worst_gain_ratio: float
-    worst_gain_time: float
-    analysis_seconds: float
-    n_followers: int
-    dim: int
-    steps: int
-    dt: float
-    duration: float
-    integrator: str
-    seed: int
-    planner_seed: int
-    path_length: float
-    optimal_length: float | None
-    gap: float | None
-    gap_exact: bool | None
-    waypoints: int
-    wall_seconds: float
-    plan_seconds: float
-    setup_seconds: float
-    step_seconds: float
-    record_every: int = 1
-    reference: ReferenceSpec | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (infinities become ``None``; ``reference`` only when there is one)."""
-        out = asdict(self)
-        for key, value in out.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                out[key] = None
-        if out["reference"] is None:
-            del out["reference"]
-        return out
-
-
-@dataclass(frozen=True, eq=False)
-class SimulationResult:
-    """Time series of a run (recorded every ``record_every`` steps) and its summary.
-
-    Attributes
-    ----------
-    t : ndarray, shape (T,)
-    positions : ndarray, shape (T, N + 1, d)
-        Index 0 is the leader.
-    controller_states : ndarray, shape (T, N, d, nc)
-    targets : ndarray of int, shape (T,)
-        Index of the leader's current waypoint.
-    edges, leader_links, reachable : ndarray of int, shape (T,)
-        Follower-follower edges of the ρ-graph, followers within ρ of the leader, followers
-        with a path to the leader.
-    min_distance, min_clearance : ndarray, shape (T,)
-        Smallest follower-follower distance and follower-obstacle clearance.
-    waypoints : ndarray, shape (M, d)
-    summary : Summary
-    plan : PlanResult
-    gain : GainCheck
-    files : dict of str to Path
-        The ``.npy`` files behind the streamed arrays (``record_dir``; empty in memory).
-
-    Examples
-    --------
-    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
-    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
-    ...                                               "planner.iterations": 1500})
-    >>> res = simulate(sc, record_every=10)
-    >>> res.t.tolist(), res.positions.shape, res.edges.dtype.kind
-    ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], (6, 5, 2), 'i')
-    >>> sorted(res.arrays())[:3]
-    ['controller_states', 'edges', 'leader_links']
-    """
-
-    t: NDArray[np.float64]
-    positions: NDArray[np.float64]
-    controller_states: NDArray[np.float64]
-    targets: NDArray[np.intp]
-    edges: NDArray[np.intp]
-    leader_links: NDArray[np.intp]
-    reachable: NDArray[np.intp]
-    min_distance: NDArray[np.float64]
-    min_clearance: NDArray[np.float64]
-    waypoints: NDArray[np.float64]
-    summary: Summary
-    plan: PlanResult
-    gain: GainCheck
-    files: dict[str, Path] = field(default_factory=dict)
-
-    def arrays(self) -> dict[str, NDArray[Any]]:
-        """The arrays written to ``results.npz``."""
-        return {
-            "t": self.t,
-            "positions": self.positions,
-            "controller_states": self.controller_states,
-            "targets": self.targets,
-            "edges": self.edges,
-            "leader_links": self.leader_links,
-            "reachable": self.reachable,
-            "min_distance": self.min_distance,
-            "min_clearance": self.min_clearance,
-            "waypoints": self.waypoints,
-        }
 
 
 def make_params(scenario: Scenario) -> Params:
@@ -827,6 +585,7 @@ def _simulate(
         summary=summary,
         plan=plan,
         gain=gain,
+        scenario=scenario,
         files=recording.files,
     )
 

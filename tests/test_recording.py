@@ -3,8 +3,10 @@ interrupted run leaves nothing half-written."""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
+import math
 import os
 from types import SimpleNamespace
 
@@ -24,7 +26,7 @@ from leadfollow.sim.recording import (
     recorded_rows,
     row_bytes,
 )
-from leadfollow.sim.results import load_results
+from leadfollow.sim.results import SERIES, SimulationResult, Summary, load_results
 from leadfollow.sim.scenario import load_scenario, with_overrides
 from leadfollow.sim.simulate import resolve_record_every, simulate
 
@@ -225,3 +227,99 @@ def test_a_failed_background_write_surfaces_and_leaves_nothing(tmp_path, monkeyp
         rec.finish()
     rec.abort()
     assert list(tmp_path.iterdir()) == []
+
+
+# ---- one result type: load_results returns what simulate returned ------------------------------
+
+
+@pytest.fixture(scope="module")
+def written(paper, tmp_path_factory):
+    """A 0.5 s paper run in memory and the directory it was written to."""
+    from leadfollow.sim.commands.simulate import write_outputs
+
+    sc = with_overrides(paper, {"sim.duration": 0.5, "planner.iterations": 1500})
+    out = tmp_path_factory.mktemp("written")
+    res = simulate(sc, record_dir=out)
+    write_outputs(sc, res, out, figures=False)
+    return res, out
+
+
+def test_load_results_is_the_result_simulate_returned(written):
+    res, out = written
+    run = load_results(out)
+    assert type(run) is SimulationResult and isinstance(run.summary, Summary)
+    assert run.plan is None and run.gain is None and run.files == {}
+    assert isinstance(run.positions, np.memmap) and isinstance(run.controller_states, np.memmap)
+    assert set(run.arrays) == set(res.arrays) == {*SERIES, "optimal_path"}
+    for name, array in res.arrays.items():
+        np.testing.assert_array_equal(run.arrays[name], array, err_msg=name)
+        assert run.arrays[name].dtype == array.dtype, name
+    np.testing.assert_array_equal(run.optimal_path, res.plan.optimal_path)
+    assert run.summary.to_dict() == res.summary.to_dict()
+    assert run.summary.to_dict() == json.loads((out / "summary.json").read_text())
+    assert run.summary.reference == res.summary.reference
+    assert run.scenario.to_dict() == res.scenario.to_dict()
+
+
+def test_summary_round_trips_through_json(written):
+    """Every field survives to_dict -> JSON -> from_dict; infinities come back as inf."""
+    s = written[0].summary
+    back = Summary.from_dict(json.loads(json.dumps(s.to_dict())))
+    assert back.to_dict() == s.to_dict()
+    for f in dataclasses.fields(Summary):
+        a, b = getattr(s, f.name), getattr(back, f.name)
+        if isinstance(a, float) and not math.isfinite(a) and f.type == "float":
+            assert b == math.inf, f.name
+        elif not (isinstance(a, float) and math.isnan(a)):
+            assert type(a) is type(b) and a == b, f.name
+    no_obstacle = Summary.from_dict({**s.to_dict(), "min_obstacle_clearance": None})
+    assert no_obstacle.min_obstacle_clearance == math.inf
+
+
+BAD_SUMMARIES = [
+    (lambda d: d.pop("arrived"), "summary.json has no arrived"),
+    (lambda d: d.update(collisions="0"), "summary.json collisions: got '0'; expected int"),
+    (lambda d: d.update(collisions=True), "summary.json collisions: got True; expected int"),
+    (lambda d: d.update(k="1.5"), "summary.json k: got '1.5'; expected float"),
+    (lambda d: d.update(arrived=None), "summary.json arrived: got null; expected bool"),
+    (lambda d: d.update(reference=[1]), "summary.json reference: got [1]; expected a table"),
+    (lambda d: d.update(reference={"x": 1}), "unexpected keyword argument 'x'"),
+]
+
+
+@pytest.mark.parametrize(("mutate", "message"), BAD_SUMMARIES)
+def test_a_bad_summary_is_one_line(written, tmp_path, mutate, message):
+    import shutil
+
+    _, out = written
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    data = json.loads((bad / "summary.json").read_text())
+    mutate(data)
+    (bad / "summary.json").write_text(json.dumps(data))
+    with pytest.raises(ScenarioError) as info:
+        load_results(bad)
+    text = str(info.value)
+    assert "\n" not in text and text.startswith("results: got ") and message in text
+    assert "expected a complete run directory" in text
+
+
+def test_an_unknown_summary_key_is_ignored(written, tmp_path):
+    import shutil
+
+    _, out = written
+    newer = tmp_path / "newer"
+    shutil.copytree(out, newer)
+    data = json.loads((newer / "summary.json").read_text())
+    (newer / "summary.json").write_text(json.dumps({**data, "from_a_newer_version": 1}))
+    assert load_results(newer).summary.to_dict() == data
+
+
+def test_recording_is_internal():
+    import leadfollow.sim.recording as recording
+
+    import leadfollow
+
+    assert "Recording" not in recording.__all__ and not hasattr(recording, "Recording")
+    assert "RunData" not in leadfollow.__all__
+    assert leadfollow.SimulationResult is SimulationResult and leadfollow.Summary is Summary

@@ -18,14 +18,16 @@ import json
 import os
 import re
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from leadfollow.sim.cli import main
 from leadfollow.sim.commands.simulate import write_outputs
+from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.replay import replay_html, replay_payload, write_replay
-from leadfollow.sim.results import RunData, load_results
+from leadfollow.sim.results import SimulationResult, load_results
 from leadfollow.sim.scenario import scenario_from_dict, with_overrides
 from leadfollow.sim.simulate import simulate
 
@@ -44,7 +46,13 @@ def run_dir(tmp_path_factory, paper) -> Path:
     return out
 
 
-def _synthetic_3d(paper, frames: int = 7, followers: int = 3) -> RunData:
+@pytest.fixture(scope="module")
+def tiny(paper) -> SimulationResult:
+    """A 0.2 s paper run in memory (its summary is the template of the synthetic runs)."""
+    return simulate(with_overrides(paper, {"sim.duration": 0.2, "planner.iterations": 1500}))
+
+
+def _synthetic_3d(paper, tiny, frames: int = 7, followers: int = 3) -> SimulationResult:
     data = paper.to_dict()
     data["workspace"] = {
         "bounds": [[0, 0, 0], [20, 20, 20]],
@@ -57,7 +65,26 @@ def _synthetic_3d(paper, frames: int = 7, followers: int = 3) -> RunData:
     rng = np.random.default_rng(0)
     x = rng.uniform(0, 20, size=(frames, followers + 1, 3))
     t = np.linspace(0.0, 1.0, frames)
-    return RunData(Path("."), {"t": t, "positions": x, "waypoints": x[:, 0]}, {}, sc)
+    count, dist = np.zeros(frames, dtype=np.intp), np.ones(frames)
+    summary = replace(tiny.summary, dim=3, n_followers=followers, gap=None, gap_exact=False)
+    return replace(
+        tiny,
+        t=t,
+        positions=x,
+        controller_states=np.zeros((frames, followers, 3, 1)),
+        targets=count,
+        edges=count,
+        leader_links=count,
+        reachable=count,
+        min_distance=dist,
+        min_clearance=dist,
+        waypoints=x[:, 0],
+        summary=summary,
+        plan=None,
+        gain=None,
+        scenario=sc,
+        optimal_path=None,
+    )
 
 
 def _decoded_positions(payload) -> np.ndarray:
@@ -107,8 +134,67 @@ def test_paper_page_is_self_contained_and_small(run_dir):
     assert payload["summary"]["scenario"] == "paper"
 
 
-def test_3d_is_projected_onto_xy_and_keeps_z(paper):
-    run = _synthetic_3d(paper)
+def test_replay_of_the_run_in_memory_is_the_replay_of_its_folder(tiny, tmp_path):
+    """The same page from the result ``simulate`` returned and from its directory read back."""
+    write_outputs(tiny.scenario, tiny, tmp_path, figures=False)
+    mem = write_replay(tiny, tmp_path / "memory.html")
+    disk = write_replay(tmp_path)
+    assert disk.path == tmp_path / "replay.html" and mem.frames == disk.frames == len(tiny.t)
+    assert mem.path.read_text("utf-8") == disk.path.read_text("utf-8")
+    optimum = replay_payload(tiny)["scene"]["optimum"]
+    np.testing.assert_array_equal(optimum, np.round(tiny.plan.optimal_path, 4))
+
+
+def test_replay_in_memory_reads_nothing_and_recomputes_no_optimum(tiny, tmp_path, monkeypatch):
+    import leadfollow.planner.optimal as optimal
+    import leadfollow.sim.replay as replay_mod
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("called")
+
+    monkeypatch.setattr(replay_mod, "load_results", refuse)
+    monkeypatch.setattr(optimal, "shortest_path", refuse)
+    rep = write_replay(tiny, tmp_path / "r.html")
+    assert rep.frames == len(tiny.t) and rep.path.is_file()
+
+
+def test_replay_in_memory_needs_a_file(tiny):
+    with pytest.raises(ScenarioError, match=r"^out: got None; expected the replay's file \("):
+        write_replay(tiny)
+
+
+def test_simulate_view_uses_the_run_in_memory(tmp_path, monkeypatch, capsys):
+    """``simulate --view``: the optimum is the plan's (one shortest-path solve in all), and the
+    run is not read back from its directory."""
+    import leadfollow.planner.optimal as optimal
+    import leadfollow.sim.replay as replay_mod
+
+    calls = []
+    real = optimal.shortest_path
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("load_results called")
+
+    monkeypatch.setattr(optimal, "shortest_path", counted)
+    monkeypatch.setattr(replay_mod, "load_results", refuse)
+    argv = ["simulate", "paper", "--duration", "0.3", "--no-figures", "--view"]
+    assert main([*argv, "--out", str(tmp_path), "--json"]) == 0
+    capsys.readouterr()
+    assert len(calls) == 1  # the plan's optimum, reused by the page
+    payload = re.search(
+        r'<script id="replay-data" type="application/json">(.*?)</script>',
+        (tmp_path / "replay.html").read_text("utf-8"),
+        re.S,
+    )
+    assert json.loads(payload.group(1))["scene"]["optimum"] is not None
+
+
+def test_3d_is_projected_onto_xy_and_keeps_z(paper, tiny):
+    run = _synthetic_3d(paper, tiny)
     p = replay_payload(run)
     assert p["meta"]["dim"] == 3 and p["meta"]["projection"] == "x-y"
     assert p["scene"]["optimum"] is None
@@ -250,9 +336,9 @@ def test_replay_in_browser_matches_results(browser, run_dir, tmp_path):
 
     # the summary panel: the run's arrival beside the scenario's reference, the gain guard
     summary = page.inner_text("#summary")
-    ref = run.summary["reference"]
-    assert f"arrival ({ref['label']})\t{ref['arrival_time']:.2f} s" in summary
-    assert f"{run.summary['worst_gain_ratio']:.3f} (t = " in summary
+    ref = run.summary.reference
+    assert f"arrival ({ref.label})\t{ref.arrival_time:.2f} s" in summary
+    assert f"{run.summary.worst_gain_ratio:.3f} (t = " in summary
 
     # play / pause: time moves on
     page.click("#play")
@@ -272,9 +358,9 @@ def test_replay_in_browser_matches_results(browser, run_dir, tmp_path):
     assert log["requests"] == [url]
 
 
-def test_3d_page_loads_without_errors(browser, paper, tmp_path):
+def test_3d_page_loads_without_errors(browser, paper, tiny, tmp_path):
     html = tmp_path / "r3.html"
-    html.write_text(replay_html(_synthetic_3d(paper)), encoding="utf-8")
+    html.write_text(replay_html(_synthetic_3d(paper, tiny)), encoding="utf-8")
     page, url, log = _open(browser, html)
     page.evaluate("window.replay.seek(0.5)")
     assert len(page.evaluate("window.replay.frame().positions")[0]) == 3

@@ -29,10 +29,11 @@ from leadfollow.sim.outputs import (
     write_text,
 )
 from leadfollow.sim.recording import STREAMED
+from leadfollow.sim.results import SimulationResult, Summary
 from leadfollow.sim.scenario import Scenario, dumps_toml, with_overrides
-from leadfollow.sim.simulate import SimulationResult, simulate, tty_progress
+from leadfollow.sim.simulate import simulate, tty_progress
 
-__all__ = ["RUN_FILES", "register", "write_outputs"]
+__all__ = ["RUN_FILES", "register", "summary_lines", "write_outputs"]
 
 #: Every file a run may write into --out. A new run into the same folder removes the ones it
 #: does not write (a previous run's figures never sit next to this run's results) and any
@@ -115,7 +116,7 @@ def write_outputs(
 ) -> list[Path]:
     """Write every output of a run into ``out`` (each file atomically); return the paths."""
     written: list[Path] = []
-    arrays = result.arrays()
+    arrays = result.arrays
     for name in STREAMED:  # the per-agent series: one .npy each, streamed during the run or not
         target = out / f"{name}.npy"
         if name in result.files:
@@ -160,7 +161,8 @@ def write_outputs(
     return written
 
 
-def _run(args: argparse.Namespace) -> int:
+def _scenario(args: argparse.Namespace) -> Scenario:
+    """The scenario with the command line's overrides."""
     sc = load_from_args(args)
     overrides = {
         "followers.count": args.followers,
@@ -169,10 +171,11 @@ def _run(args: argparse.Namespace) -> int:
         "sim.dt": args.dt,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    if overrides:
-        sc = with_overrides(sc, overrides)
-    out = ensure_output_dir(args.out or Path("out") / safe_label(sc.name))
-    clean_stale_temporaries(out, RUN_FILES)
+    return with_overrides(sc, overrides) if overrides else sc
+
+
+def _simulate(sc: Scenario, args: argparse.Namespace, out: Path) -> SimulationResult:
+    """Run, streaming into ``out``; RuntimeWarnings become one ``warning:`` line each."""
     progress = None if args.json else tty_progress(f"simulate {sc.name}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
@@ -185,63 +188,75 @@ def _run(args: argparse.Namespace) -> int:
         )
     for w in caught:
         print(f"leadfollow simulate: warning: {w.message}", file=sys.stderr)
-    written = write_outputs(sc, result, out, figures=not args.no_figures, animate=args.animate)
-    if args.view:
-        from leadfollow.sim.replay import write_replay
+    return result
 
-        written.append(write_replay(out).path)
-    s = result.summary
-    if args.json:
-        print_json(s.to_dict())
-        return 0
+
+def _arrival_text(s: Summary) -> str:
     ref = s.reference
-    arrival = (
-        f"{s.arrival_time:.2f} s"
-        + (f" ({ref.label}: {ref.arrival_time:g} s)" if ref is not None else "")
-        if s.arrived
-        else f"not within {s.duration:g} s (farthest follower {s.final_goal_distance:.2f} "
-        "from the goal)"
+    if not s.arrived:
+        return (
+            f"not within {s.duration:g} s (farthest follower {s.final_goal_distance:.2f} "
+            "from the goal)"
+        )
+    return f"{s.arrival_time:.2f} s" + (
+        f" ({ref.label}: {ref.arrival_time:g} s)" if ref is not None else ""
     )
-    gap = (
-        ""
-        if s.gap is None
-        else f", gap {100 * s.gap:+.2f} % to the exact optimum {s.optimal_length:.2f}"
-        if s.gap_exact
-        else f", gap at most {100 * s.gap:+.2f} % (to the straight-line lower bound "
+
+
+def _gap_text(s: Summary) -> str:
+    if s.gap is None:
+        return ""
+    if s.gap_exact:
+        return f", gap {100 * s.gap:+.2f} % to the exact optimum {s.optimal_length:.2f}"
+    return (
+        f", gap at most {100 * s.gap:+.2f} % (to the straight-line lower bound "
         f"{s.optimal_length:.2f})"
     )
-    print(
-        f"scenario      {sc.name}: {s.n_followers} followers, {s.dim}-D, {s.integrator} "
-        f"dt = {s.dt:g} s, {s.steps} steps"
-        + (f", recorded one step in {s.record_every}" if s.record_every > 1 else "")
-    )
-    print(f"leader path   {s.waypoints} waypoints, length {s.path_length:.2f}{gap}")
+
+
+def summary_lines(sc: Scenario, s: Summary) -> list[str]:
+    """The text report of a run, one line per topic (what ``leadfollow simulate`` prints)."""
     ratio = (
         f"max k lambda_max(H(t))/GM = {s.worst_gain_ratio:.3g} at t = {s.worst_gain_time:.2f} s"
         + (" (>= 1: a visited graph was unstable frozen)" if s.worst_gain_ratio >= 1 else "")
     )
-    print(
+    slot = "x_i - delta_i - x_0" if sc.followers.has_formation else "x_i - x_0"
+    return [
+        f"scenario      {sc.name}: {s.n_followers} followers, {s.dim}-D, {s.integrator} "
+        f"dt = {s.dt:g} s, {s.steps} steps"
+        + (f", recorded one step in {s.record_every}" if s.record_every > 1 else ""),
+        f"leader path   {s.waypoints} waypoints, length {s.path_length:.2f}{_gap_text(s)}",
         f"gain          k = {s.k:g}: k* initial graph = {s.k_star:.4g}; for information: "
         f"GM/(N+1) = {s.k_star_all_graphs:.4g}, certified switching "
         f"{s.k_certified_switching:.4g}"
-        + ("" if s.gain_ok else "  (OUTSIDE: run allowed by --allow-unstable-gain)")
-    )
-    print(f"gain guard    {ratio}; analysis {s.analysis_seconds:.2f} s")
-    print(f"arrival       {arrival}")
-    print(
+        + ("" if s.gain_ok else "  (OUTSIDE: run allowed by --allow-unstable-gain)"),
+        f"gain guard    {ratio}; analysis {s.analysis_seconds:.2f} s",
+        f"arrival       {_arrival_text(s)}",
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
-        f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps"
-    )
-    print(
+        f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps",
         f"leader        min follower-leader distance {s.min_leader_distance:.3f}, "
-        f"{s.leader_collisions} follower-leader collision steps (in the count above)"
-    )
-    print(
+        f"{s.leader_collisions} follower-leader collision steps (in the count above)",
         f"workspace     {s.excursions} steps with a follower outside the box"
-        + (f" (at most {s.max_excursion:.3f} outside)" if s.excursions else "")
-    )
-    slot = "x_i - delta_i - x_0" if sc.followers.has_formation else "x_i - x_0"
-    print(f"tracking      final max |{slot}| = {s.final_tracking_error:.3f}")
-    print(f"wall time     {s.wall_seconds:.1f} s")
+        + (f" (at most {s.max_excursion:.3f} outside)" if s.excursions else ""),
+        f"tracking      final max |{slot}| = {s.final_tracking_error:.3f}",
+        f"wall time     {s.wall_seconds:.1f} s",
+    ]
+
+
+def _run(args: argparse.Namespace) -> int:
+    sc = _scenario(args)
+    out = ensure_output_dir(args.out or Path("out") / safe_label(sc.name))
+    clean_stale_temporaries(out, RUN_FILES)
+    result = _simulate(sc, args, out)
+    written = write_outputs(sc, result, out, figures=not args.no_figures, animate=args.animate)
+    if args.view:  # the run in memory: nothing is read back, the plan's optimum is reused
+        from leadfollow.sim.replay import write_replay
+
+        written.append(write_replay(result, out / "replay.html").path)
+    if args.json:
+        print_json(result.summary.to_dict())
+        return 0
+    for line in summary_lines(sc, result.summary):
+        print(line)
     print(f"wrote         {out}/: " + ", ".join(p.name for p in written))
     return 0

@@ -58,7 +58,8 @@ def snapshots_figure(
     """
     rows = _snapshot_rows(res, times, panels)
     s = res.summary
-    name = {"rrtstar": "RRT*"}.get(res.plan.planner, res.plan.planner)
+    planner = res.plan.planner if res.plan is not None else scenario.planner.algorithm
+    name = {"rrtstar": "RRT*"}.get(planner, planner)
     path_label = f"{name} path {s.path_length:.2f}"
     offsets = scenario.followers.offsets_array(scenario.dim)
     fig, axes = new_figure(ncols=len(rows), size=(3.6, 3.8))

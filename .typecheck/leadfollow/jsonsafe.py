@@ -1,0 +1,1 @@
+../../leadfollow/jsonsafe.py
