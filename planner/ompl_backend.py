@@ -355,7 +355,7 @@ class PlanResult:
         above the documented size caps of :mod:`leadfollow.planner.optimal`); None when it is
         set.
     optimal_path : ndarray, shape (K, d), or None
-        The optimum's polyline (:attr:`leadfollow.planner.optimal.OptimalPath.waypoints`: in
+        The optimum's polyline (``waypoints`` of :class:`leadfollow.planner.optimal.OptimalPath`: in
         3-D the straight line of the lower bound), kept so nothing downstream recomputes it;
         None where ``optimal_length`` is None.
 

@@ -12,6 +12,8 @@ built-in scenarios, run ``leadfollow simulate``, and fail to import ``planner``,
 from __future__ import annotations
 
 import os
+import re
+import runpy
 import shutil
 import subprocess
 import sys
@@ -60,6 +62,67 @@ def test_package_dir_maps_the_source_folders():
     }
 
 
+# --------------------------------------------------------------------------- release files
+
+VERSION_LINE = re.compile(r'^__version__ = "([^"]+)"$', re.M)
+
+
+def _written_version() -> str:
+    """The version as leadfollow/__init__.py writes it (the one place)."""
+    (version,) = VERSION_LINE.findall((ROOT / "leadfollow" / "__init__.py").read_text("utf-8"))
+    return version
+
+
+def test_the_version_is_written_once_and_read_by_the_wheel_and_the_docs():
+    from setuptools.config.pyprojecttoml import read_configuration
+
+    import leadfollow
+
+    version = _written_version()
+    assert re.fullmatch(r"\d+\.\d+\.\d+((a|b|rc|\.dev)\d+)?", version), version
+    assert leadfollow.__version__ == version
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert "version" not in project and project["dynamic"] == ["version"]
+    # what setuptools writes into the wheel's metadata
+    assert read_configuration(ROOT / "pyproject.toml")["project"]["version"] == version
+    conf = runpy.run_path(str(ROOT / "docs" / "conf.py"))
+    assert conf["version"] == conf["release"] == version
+    assert version not in (ROOT / "docs" / "conf.py").read_text("utf-8")  # read, not copied
+
+
+def test_citation_cff_parses_and_names_this_version():
+    import yaml
+
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text("utf-8"))
+    assert cff["cff-version"] == "1.2.0" and cff["type"] == "software"
+    assert str(cff["version"]) == _written_version()
+    assert cff["license"] == "BSD-3-Clause"
+    assert cff["message"] and cff["title"].startswith("leadfollow")
+    assert all(a.get("name") or a.get("family-names") for a in cff["authors"])
+    paper = cff["preferred-citation"]
+    readme = (ROOT / "README.md").read_text("utf-8")
+    assert paper["title"].replace("*", "\\*") in " ".join(readme.split())  # the seed paper
+    assert paper["type"] and paper["authors"]
+
+
+def test_licence_file_matches_the_metadata():
+    text = (ROOT / "LICENSE").read_text("utf-8")
+    assert text.startswith("BSD 3-Clause License\n")
+    assert "Copyright (c) 2026, leadfollow developers" in text
+    assert "Neither the name of the copyright holder" in text  # the third clause
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "BSD-3-Clause"
+
+
+def test_changelog_has_unreleased_and_the_current_version():
+    text = (ROOT / "CHANGELOG.md").read_text("utf-8")
+    sections = re.findall(r"^## \[([^\]]+)\](?: - (\d{4}-\d{2}-\d{2}))?$", text, re.M)
+    assert sections[0] == ("Unreleased", "")
+    released = {name: date for name, date in sections[1:]}
+    assert _written_version() in released and released[_written_version()]
+    assert "Keep a Changelog" in text
+
+
 # --------------------------------------------------------------------------- the built wheel
 
 
@@ -72,7 +135,7 @@ def wheel(tmp_path_factory) -> Path:
     # Build from a copy: setuptools' build/ directory would otherwise keep (and ship) modules
     # deleted from the source tree, and the worktree stays untouched.
     src = tmp_path_factory.mktemp("src")
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy2(ROOT / name, src / name)
     for top in SOURCE_PACKAGES:
         shutil.copytree(ROOT / top, src / top, ignore=shutil.ignore_patterns("__pycache__"))
@@ -134,6 +197,10 @@ def test_wheel_top_level_and_contents(wheel):
     shipped = {n for n in names if n.endswith(".py")}
     assert sorted(expected - shipped) == [], "modules missing from the wheel"
     assert sorted(shipped - expected) == [], "modules in the wheel that are not in the source"
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
+    (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
+    with zipfile.ZipFile(wheel) as zf:
+        assert f"Version: {_written_version()}\n" in zf.read(metadata).decode()
     tomls = sorted(p.name for p in (ROOT / "sim" / "scenarios").glob("*.toml"))
     assert tomls and all(f"leadfollow/sim/scenarios/{t}" in names for t in tomls)
     for package in _folder_packages():
@@ -160,7 +227,7 @@ def test_wheel_venv_imports_leadfollow_from_the_wheel(wheel_venv, tmp_path):
 
 
 def _project_version() -> str:
-    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    return _written_version()
 
 
 @pytest.mark.slow
