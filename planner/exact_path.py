@@ -85,6 +85,41 @@ def _sampled(opt_pts, centers, radii, step: float, max_acc: float) -> NDArray[np
     return np.vstack(out)
 
 
+def _check_exact(ws: Workspace, step: float) -> None:
+    if ws.dim != 2:
+        raise PlannerInputError(
+            "planner.algorithm",
+            EXACT_PLANNER,
+            "an OMPL planner in 3-D ('exact' is the 2-D tangent-graph optimum among disks)",
+        )
+    if not (math.isfinite(step) and step > 0):
+        raise PlannerInputError("planner.range", step, "a positive number")
+
+
+def _free_sampling(
+    ws: Workspace, start: NDArray[np.float64], goal: NDArray[np.float64], step: float
+) -> NDArray[np.float64]:
+    """The optimum around radii grown by ``eta`` (a hair), sampled at ``step`` with arcs
+    circumscribed (outside their circles), finer until the polyline is free."""
+    diag = float(np.linalg.norm(np.subtract(ws.upper, ws.lower)))
+    eta = min(_ETA_RTOL * diag, 0.25 * float(ws.clearance([start, goal]).min()))
+    grown = Workspace(ws.lower, ws.upper, centers=ws.centers, radii=ws.radii + eta)
+    try:
+        g_opt = shortest_path(grown, start, goal)
+    except PlanningError:
+        raise PlanningError(
+            "exact: the optimum passes a gap narrower than "
+            f"{2 * eta:.2g}; use an OMPL planner for this map"
+        ) from None
+    max_acc = 2 * math.sqrt(3 * ARC_RTOL)  # tan(x)/x - 1 ~ x^2/3 <= ARC_RTOL
+    for _ in range(6):
+        way = _sampled(g_opt.waypoints, grown.centers, grown.radii, step, max_acc)
+        if ws.path_free(way):
+            return way
+        max_acc /= 2  # a pushed-out vertex met a wall or a neighbour: sample finer
+    raise PlanningError("exact: no free sampling of the optimum was found")
+
+
 def plan_exact(problem: PlanningProblem, *, step: float, seed: int = 0) -> PlanResult:
     """The exact optimum of a 2-D disk workspace as a free polyline (module docstring).
 
@@ -111,14 +146,7 @@ def plan_exact(problem: PlanningProblem, *, step: float, seed: int = 0) -> PlanR
         The goal is not reachable.
     """
     ws = problem.workspace
-    if ws.dim != 2:
-        raise PlannerInputError(
-            "planner.algorithm",
-            EXACT_PLANNER,
-            "an OMPL planner in 3-D ('exact' is the 2-D tangent-graph optimum among disks)",
-        )
-    if not (math.isfinite(step) and step > 0):
-        raise PlannerInputError("planner.range", step, "a positive number")
+    _check_exact(ws, step)
     t0 = time.perf_counter()
     start = np.asarray(problem.start, dtype=float)
     goal = np.asarray(problem.goal, dtype=float)
@@ -126,24 +154,7 @@ def plan_exact(problem: PlanningProblem, *, step: float, seed: int = 0) -> PlanR
     if ws.n_obstacles == 0 or opt.length <= 0 or ws.segment_free(start, goal):
         way = resample(np.vstack([start, goal]), step)
     else:
-        diag = float(np.linalg.norm(np.subtract(ws.upper, ws.lower)))
-        eta = min(_ETA_RTOL * diag, 0.25 * float(ws.clearance([start, goal]).min()))
-        grown = Workspace(ws.lower, ws.upper, centers=ws.centers, radii=ws.radii + eta)
-        try:
-            g_opt = shortest_path(grown, start, goal)
-        except PlanningError:
-            raise PlanningError(
-                "exact: the optimum passes a gap narrower than "
-                f"{2 * eta:.2g}; use an OMPL planner for this map"
-            ) from None
-        max_acc = 2 * math.sqrt(3 * ARC_RTOL)  # tan(x)/x - 1 ~ x^2/3 <= ARC_RTOL
-        for _ in range(6):
-            way = _sampled(g_opt.waypoints, grown.centers, grown.radii, step, max_acc)
-            if ws.path_free(way):
-                break
-            max_acc /= 2  # a pushed-out vertex met a wall or a neighbour: sample finer
-        else:
-            raise PlanningError("exact: no free sampling of the optimum was found")
+        way = _free_sampling(ws, start, goal, step)
     seconds = time.perf_counter() - t0
     length = polyline_length(way)
     return PlanResult(

@@ -281,14 +281,29 @@ def segments_clear(
     )
     if grid is not None and float(tl.max()) > grid.pad:
         raise ValueError(f"grid pad {grid.pad} below the tolerance {float(tl.max())}")
+    _clear_in_chunks(out, pa, pb, c, r, tl, ex, grid)
+    return out
+
+
+def _clear_in_chunks(
+    out: NDArray[np.bool_],
+    pa: NDArray[np.float64],
+    pb: NDArray[np.float64],
+    c: NDArray[np.float64],
+    r: NDArray[np.float64],
+    tl: NDArray[np.float64],
+    ex: NDArray[np.intp],
+    grid: ObstacleGrid | None,
+) -> None:
+    """:func:`segments_clear` over chunks of segments, into ``out`` (brute force without a
+    grid: ``S * m`` memory per chunk; marching with one)."""
     step = max(1, _SEGMENT_CHUNK // (len(r) if grid is None else 1))
-    for lo in range(0, n, step):
+    for lo in range(0, len(pa), step):
         sl = slice(lo, lo + step)
         if grid is None:
             out[sl] = _clear_brute(pa[sl], pb[sl], c, r, tl[sl], ex[sl])
         else:
             out[sl] = _clear_marching(pa[sl], pb[sl], c, r, tl[sl], ex[sl], grid)
-    return out
 
 
 def _blocked_pairs(

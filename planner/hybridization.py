@@ -94,12 +94,28 @@ def hybridize(workspace: Workspace, paths: Sequence[ArrayLike], *, radius: float
     PlannerInputError
         No path, paths with different ends, a path that is not free, or a radius <= 0.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-    from scipy.spatial import cKDTree
-
     if not (isinstance(radius, int | float) and np.isfinite(radius) and radius > 0):
         raise PlannerInputError("hybridize.radius", radius, "a positive number")
+    pts = _checked_paths(workspace, paths)
+    lengths = tuple(_length(p) for p in pts)
+    best = int(np.argmin(lengths))
+    nodes, u, v, connections = _union_graph(workspace, pts, radius)
+    way = _shortest_walk(nodes, u, v)
+    length = _length(way)
+    if length > lengths[best]:  # only by rounding: keep the best input itself
+        way, length = pts[best].copy(), lengths[best]
+    return HybridPath(
+        waypoints=way,
+        length=length,
+        input_lengths=lengths,
+        best_input=best,
+        connections=connections,
+    )
+
+
+def _checked_paths(workspace: Workspace, paths: Sequence[ArrayLike]) -> list[NDArray[np.float64]]:
+    """The paths as ``(k_i, d)`` arrays: at least one, each of >= 2 points, free, with the
+    first one's start and goal."""
     pts = [np.asarray(p, dtype=float).reshape(-1, workspace.dim) for p in paths]
     if not pts or any(len(p) < 2 for p in pts):
         raise PlannerInputError("hybridize.paths", len(pts), "one or more paths of >= 2 points")
@@ -111,14 +127,22 @@ def hybridize(workspace: Workspace, paths: Sequence[ArrayLike], *, radius: float
             )
         if not workspace.path_free(p):
             raise PlannerInputError(f"hybridize.paths[{i}]", "a colliding path", "a free path")
-    lengths = tuple(_length(p) for p in pts)
-    best = int(np.argmin(lengths))
+    return pts
 
-    # Nodes: 0 the start, 1 the goal, then the interior vertices of each path.
+
+def _union_graph(
+    workspace: Workspace, pts: list[NDArray[np.float64]], radius: float
+) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.intp], int]:
+    """Nodes (0 the start, 1 the goal, then the interior vertices of each path) and the edges
+    ``u - v`` of the union graph: every path's own edges and the free connections between
+    vertices of different paths within ``radius``, one edge per node pair; with the number of
+    connections."""
+    from scipy.spatial import cKDTree
+
     interior = [p[1:-1] for p in pts]
     sizes = np.array([len(q) for q in interior])
     offset = 2 + np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    nodes = np.vstack([start[None, :], goal[None, :], *interior])
+    nodes = np.vstack([pts[0][0][None, :], pts[0][-1][None, :], *interior])
     owner = np.concatenate([[-1, -1], np.repeat(np.arange(len(pts)), sizes)])
     u_list, v_list = [], []
     for off, k in zip(offset.tolist(), sizes.tolist(), strict=True):
@@ -136,7 +160,16 @@ def hybridize(workspace: Workspace, paths: Sequence[ArrayLike], *, radius: float
     # One edge per node pair (a connection may repeat a path's own first or last edge, and a
     # sparse matrix would add the two weights).
     key = np.unique(np.sort(np.column_stack([u, v]), axis=1), axis=0)
-    u, v = key[:, 0], key[:, 1]
+    return nodes, key[:, 0], key[:, 1], len(cross)
+
+
+def _shortest_walk(
+    nodes: NDArray[np.float64], u: NDArray[np.intp], v: NDArray[np.intp]
+) -> NDArray[np.float64]:
+    """The shortest walk from node 0 to node 1 (Dijkstra), repeated states dropped."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
     w = np.linalg.norm(nodes[u] - nodes[v], axis=1)
     n = len(nodes)
     # Tiny positive weights keep zero-length edges (repeated states) in the sparse graph.
@@ -149,14 +182,4 @@ def hybridize(workspace: Workspace, paths: Sequence[ArrayLike], *, radius: float
     keep = np.ones(len(way), dtype=bool)
     keep[1:] = np.any(np.diff(way, axis=0) != 0, axis=1)  # shared states of two paths
     keep[-1] = True
-    way = way[keep]
-    length = _length(way)
-    if length > lengths[best]:  # only by rounding: keep the best input itself
-        way, length = pts[best].copy(), lengths[best]
-    return HybridPath(
-        waypoints=way,
-        length=length,
-        input_lengths=lengths,
-        best_input=best,
-        connections=len(cross),
-    )
+    return way[keep]

@@ -450,22 +450,41 @@ def _free_bitangents_compiled(
     return out_i[:n], out_j[:n], out_ti[:n], out_tj[:n]
 
 
-def _solve(
-    st: _Setting,
-    circles: NDArray[np.bool_],
-    pair_chunks: Iterable[NDArray[np.intp]],
-    bound: float = math.inf,
-) -> _Solution | None:
-    """Dijkstra on the tangent graph over the given circles and candidate pairs; None when
-    the goal is not reached in it. Bitangents that no path of length ``<= bound`` can use may
-    be left out.
+@dataclass
+class _Segments:
+    """The free segments of the tangent graph: ``a`` (start, goal or a circle) to ``b`` (a
+    circle). ``a_node`` is 0 (start) or 1 (goal) for a segment from an end point, -1 from a
+    circle; ``*_ci`` the circle of each end (-1: none), ``*_th`` the tangent point's angle."""
 
-    Nodes: 0 start, 1 goal, then one node per segment end on a circle. Every tangent point is
-    its own node; the arcs join angularly consecutive nodes of each circle (both ways round).
-    """
+    a_pt: NDArray[np.float64]
+    b_pt: NDArray[np.float64]
+    a_ci: NDArray[np.intp]
+    b_ci: NDArray[np.intp]
+    a_th: NDArray[np.float64]
+    b_th: NDArray[np.float64]
+    a_node: NDArray[np.intp]
+
+
+@dataclass
+class _Arcs:
+    """The admissible arcs between angularly consecutive nodes of a circle, sorted by ``key``
+    (one per node pair): end nodes, length, circle, start angle and signed sweep."""
+
+    u: NDArray[np.intp]
+    v: NDArray[np.intp]
+    w: NDArray[np.float64]
+    circle: NDArray[np.intp]
+    theta: NDArray[np.float64]
+    sweep: NDArray[np.float64]
+    key: NDArray[np.intp]
+
+
+def _segments(
+    st: _Setting, idx: NDArray[np.intp], pair_chunks: Iterable[NDArray[np.intp]], bound: float
+) -> _Segments:
+    """Every free segment: the tangents from the start and the goal to the circles ``idx``,
+    then the free bitangents of the candidate pairs."""
     centers, radii = st.centers, st.radii
-    idx = np.flatnonzero(circles)
-    # Segment ends: A is (start | goal | circle), B a circle; kept only when free.
     seg_a, seg_b, seg_ai, seg_bi, seg_ath, seg_bth, seg_kind = [], [], [], [], [], [], []
     for kind, x, tol_x in ((0, st.s, st.tol_s), (1, st.g, st.tol_g)):
         th, pts, ci = _point_tangents(x, centers[idx], radii[idx])
@@ -496,26 +515,27 @@ def _solve(
         seg_ath.append(th_i)
         seg_bth.append(th_j)
         seg_kind.append(np.full(len(bi), -1, dtype=np.intp))
-    a_pt, b_pt = np.concatenate(seg_a), np.concatenate(seg_b)
-    a_ci, b_ci = np.concatenate(seg_ai), np.concatenate(seg_bi)
-    a_th, b_th, a_node = np.concatenate(seg_ath), np.concatenate(seg_bth), np.concatenate(seg_kind)
+    return _Segments(
+        np.concatenate(seg_a),
+        np.concatenate(seg_b),
+        np.concatenate(seg_ai),
+        np.concatenate(seg_bi),
+        np.concatenate(seg_ath),
+        np.concatenate(seg_bth),
+        np.concatenate(seg_kind),
+    )
 
-    n_seg = len(a_pt)
-    on_a = a_node < 0
-    n_a = int(on_a.sum())
-    a_id = a_node.copy()
-    a_id[on_a] = 2 + np.arange(n_a)
-    b_id = 2 + n_a + np.arange(n_seg)
-    n_nodes = 2 + n_a + n_seg
-    node_pt = np.zeros((n_nodes, 2))
-    node_pt[0], node_pt[1] = st.s, st.g
-    node_pt[a_id[on_a]] = a_pt[on_a]
-    node_pt[b_id] = b_pt
-    circ_nodes = np.concatenate([a_id[on_a], b_id])
-    circ_of = np.concatenate([a_ci[on_a], b_ci])
-    circ_th = np.mod(np.concatenate([a_th[on_a], b_th]), _TWO_PI)
 
-    # Arcs between angularly consecutive nodes of each circle (the last one wraps round).
+def _arcs(
+    st: _Setting,
+    circ_of: NDArray[np.intp],
+    circ_nodes: NDArray[np.intp],
+    circ_th: NDArray[np.float64],
+    n_nodes: int,
+) -> _Arcs:
+    """Arcs between angularly consecutive nodes of each circle (the last one wraps round),
+    kept when inside the box and uncovered by other discs; of the two arcs between the two
+    nodes of a circle, the shorter."""
     order = np.lexsort((circ_th, circ_of))
     circ_of, circ_nodes, circ_th = circ_of[order], circ_nodes[order], circ_th[order]
     first = np.ones(len(circ_of), dtype=bool)
@@ -528,6 +548,7 @@ def _solve(
     sweep = np.where(last, sweep, np.mod(sweep, _TWO_PI))
     multi = nxt != np.arange(len(circ_of))  # circles with a single node have no arc
     ci = circ_of
+    centers, radii = st.centers, st.radii
     valid = multi & _arcs_valid(centers[ci], radii[ci], circ_th, sweep, st.lo, st.hi, st.tol)
     valid[valid] = _arcs_uncovered(ci[valid], circ_th[valid], sweep[valid], st.cov, len(radii))
     arc_u, arc_v = circ_nodes[valid], circ_nodes[nxt[valid]]
@@ -539,44 +560,83 @@ def _solve(
     uniq = np.ones(len(o), dtype=bool)
     uniq[1:] = key[o][1:] != key[o][:-1]
     o = o[uniq]
-    arc_u, arc_v, arc_w, arc_c, arc_th, arc_sw, key = (
-        x[o] for x in (arc_u, arc_v, arc_w, arc_c, arc_th, arc_sw, key)
-    )
+    return _Arcs(*(x[o] for x in (arc_u, arc_v, arc_w, arc_c, arc_th, arc_sw, key)))
 
-    seg_len = np.linalg.norm(b_pt - a_pt, axis=1)
-    rows = np.concatenate([a_id, arc_u])
-    cols = np.concatenate([b_id, arc_v])
-    graph = sparse.csr_matrix(
-        (np.concatenate([seg_len, arc_w]), (rows, cols)), shape=(n_nodes, n_nodes)
-    )
-    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
-    if not math.isfinite(dist[1]):
-        return None
 
-    # Polyline: walk back from the goal, expanding arcs.
-    node_circle = np.full(n_nodes, -1, dtype=np.intp)
-    node_circle[a_id[on_a]] = a_ci[on_a]
-    node_circle[b_id] = b_ci
+def _walk_back(
+    st: _Setting,
+    pred: NDArray[np.intp],
+    node_pt: NDArray[np.float64],
+    node_circle: NDArray[np.intp],
+    arcs: _Arcs,
+    n_nodes: int,
+) -> NDArray[np.float64]:
+    """The polyline of the shortest path: from the goal back along ``pred``, arcs sampled."""
     pieces: list[NDArray[np.float64]] = [node_pt[1][None, :]]
     v = 1
     while v != 0:
         u = int(pred[v])
         if node_circle[u] >= 0 and node_circle[u] == node_circle[v]:  # an arc
-            k = int(np.searchsorted(key, min(u, v) * n_nodes + max(u, v)))
-            circle, theta0, sw = int(arc_c[k]), float(arc_th[k]), float(arc_sw[k])
-            # Stored ccw from arc_u to arc_v; listed from u to v (the list of pieces is
+            k = int(np.searchsorted(arcs.key, min(u, v) * n_nodes + max(u, v)))
+            circle, theta0, sw = int(arcs.circle[k]), float(arcs.theta[k]), float(arcs.sweep[k])
+            # Stored ccw from arcs.u to arcs.v; listed from u to v (the list of pieces is
             # reversed at the end, the points inside a piece are not).
-            if arc_u[k] != u:
+            if arcs.u[k] != u:
                 theta0, sw = theta0 + sw, -sw
             if sw != 0:
-                pieces.append(_arc_points(centers[circle], float(radii[circle]), theta0, sw))
+                pieces.append(_arc_points(st.centers[circle], float(st.radii[circle]), theta0, sw))
         pieces.append(node_pt[u][None, :])
         v = u
     way = np.clip(np.vstack(pieces[::-1]), st.lo, st.hi)
     keep = np.ones(len(way), dtype=bool)
     keep[1:] = np.any(np.abs(np.diff(way, axis=0)) > 0, axis=1)
     keep[-1] = True
-    return _Solution(float(dist[1]), way[keep])
+    return way[keep]
+
+
+def _solve(
+    st: _Setting,
+    circles: NDArray[np.bool_],
+    pair_chunks: Iterable[NDArray[np.intp]],
+    bound: float = math.inf,
+) -> _Solution | None:
+    """Dijkstra on the tangent graph over the given circles and candidate pairs; None when
+    the goal is not reached in it. Bitangents that no path of length ``<= bound`` can use may
+    be left out.
+
+    Nodes: 0 start, 1 goal, then one node per segment end on a circle. Every tangent point is
+    its own node; the arcs join angularly consecutive nodes of each circle (both ways round).
+    """
+    seg = _segments(st, np.flatnonzero(circles), pair_chunks, bound)
+    n_seg = len(seg.a_pt)
+    on_a = seg.a_node < 0
+    n_a = int(on_a.sum())
+    a_id = seg.a_node.copy()
+    a_id[on_a] = 2 + np.arange(n_a)
+    b_id = 2 + n_a + np.arange(n_seg)
+    n_nodes = 2 + n_a + n_seg
+    node_pt = np.zeros((n_nodes, 2))
+    node_pt[0], node_pt[1] = st.s, st.g
+    node_pt[a_id[on_a]] = seg.a_pt[on_a]
+    node_pt[b_id] = seg.b_pt
+    circ_nodes = np.concatenate([a_id[on_a], b_id])
+    circ_of = np.concatenate([seg.a_ci[on_a], seg.b_ci])
+    circ_th = np.mod(np.concatenate([seg.a_th[on_a], seg.b_th]), _TWO_PI)
+    arcs = _arcs(st, circ_of, circ_nodes, circ_th, n_nodes)
+
+    seg_len = np.linalg.norm(seg.b_pt - seg.a_pt, axis=1)
+    rows = np.concatenate([a_id, arcs.u])
+    cols = np.concatenate([b_id, arcs.v])
+    graph = sparse.csr_matrix(
+        (np.concatenate([seg_len, arcs.w]), (rows, cols)), shape=(n_nodes, n_nodes)
+    )
+    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    if not math.isfinite(dist[1]):
+        return None
+    node_circle = np.full(n_nodes, -1, dtype=np.intp)
+    node_circle[a_id[on_a]] = seg.a_ci[on_a]
+    node_circle[b_id] = seg.b_ci
+    return _Solution(float(dist[1]), _walk_back(st, pred, node_pt, node_circle, arcs, n_nodes))
 
 
 def _chunks(pairs: NDArray[np.intp]) -> Iterator[NDArray[np.intp]]:
@@ -696,9 +756,43 @@ def shortest_path(
     g = _check_endpoint(workspace, goal, "leader.goal")
     if workspace.dim != 2 or workspace.n_obstacles == 0 or workspace.segment_free(s, g):
         return _straight(workspace, s, g)
+    return _exact_2d(workspace, s, g, max_obstacles, max_pairs)
 
-    max_obstacles = EXACT_MAX_OBSTACLES if max_obstacles is None else max_obstacles
+
+def _exact_2d(
+    workspace: Workspace,
+    s: NDArray[np.float64],
+    g: NDArray[np.float64],
+    max_obstacles: int | None,
+    max_pairs: int | None,
+) -> OptimalPath:
+    """The exact optimum among the discs: one pass over every pair for a few discs, else a
+    bound from nearby pairs (pass 1) and the pairs that bound admits (pass 2)."""
+    st = _setting(workspace, s, g, EXACT_MAX_OBSTACLES if max_obstacles is None else max_obstacles)
     max_pairs = EXACT_MAX_PAIRS if max_pairs is None else max_pairs
+    m = len(st.radii)
+    unreachable = PlanningError(
+        f"no collision-free path from {tuple(s.tolist())} to {tuple(g.tolist())}"
+    )
+    if m <= _ONE_PASS:
+        ii, jj = np.triu_indices(m, k=1)
+        sol = _solve(st, np.ones(m, dtype=bool), [np.column_stack([ii, jj])])
+    else:
+        sol, radius = _first_pass(st, max_pairs)
+    if sol is None:  # every pair was in the (last) pass: the goal is unreachable
+        raise unreachable
+    if m > _ONE_PASS:
+        sol = _second_pass(st, sol, radius, max_pairs)
+    return OptimalPath(sol.length, sol.waypoints, True)
+
+
+def _setting(
+    workspace: Workspace, s: NDArray[np.float64], g: NDArray[np.float64], max_obstacles: int
+) -> _Setting:
+    """The discs (contained ones dropped), tolerances and obstacle index of a 2-D problem.
+
+    Raises :class:`OptimumSkipped` above ``max_obstacles`` discs.
+    """
     lo, hi = np.asarray(workspace.lower), np.asarray(workspace.upper)
     diag = float(np.linalg.norm(hi - lo))
     tol = _GAP_RTOL * diag
@@ -712,7 +806,7 @@ def shortest_path(
     # A quarter of the default cell: padded by a cell, each step tests fewer obstacles
     # (measured about 1.5x faster than the default cell on the benchmark layouts).
     cell = 0.25 * ObstacleGrid.default_cell(radii, lo, hi)
-    st = _Setting(
+    return _Setting(
         s=s,
         g=g,
         centers=centers,
@@ -729,71 +823,66 @@ def shortest_path(
         cov=_covered_intervals(centers, radii, tol),
         compiled=m > _ONE_PASS,
     )
-    every = np.ones(m, dtype=bool)
-    unreachable = PlanningError(
-        f"no collision-free path from {tuple(s.tolist())} to {tuple(g.tolist())}"
-    )
-    if m <= _ONE_PASS:
-        ii, jj = np.triu_indices(m, k=1)
-        sol = _solve(st, every, [np.column_stack([ii, jj])])
-        if sol is None:
-            raise unreachable
-        return OptimalPath(sol.length, sol.waypoints, True)
 
-    # Pass 1: an upper bound from the pairs of nearby circles (a subgraph of the tangent
-    # graph: its optimum is a free path, so no shorter than the true one), widened until the
-    # goal is reached.
-    tree = cKDTree(centers)
-    k = min(_FIRST_PASS_NEIGHBOURS + 1, m)
-    radius = float(np.median(tree.query(centers, k=k)[0][:, -1])) + 2.0 * float(radii.max())
+
+def _too_many_pairs(n_pairs: int, max_pairs: int) -> OptimumSkipped:
+    return OptimumSkipped(
+        f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
+        f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
+    )
+
+
+def _widest(st: _Setting) -> float:
+    """A neighbourhood radius beyond which every pair of circles is a candidate."""
+    return float(np.linalg.norm(st.hi - st.lo)) + 2.0 * float(st.radii.max())
+
+
+def _first_pass(st: _Setting, max_pairs: int) -> tuple[_Solution | None, float]:
+    """Pass 1: an upper bound from the pairs of nearby circles (a subgraph of the tangent
+    graph: its optimum is a free path, so no shorter than the true one), widened until the
+    goal is reached; with the last neighbourhood radius. None: not reached with every pair."""
+    tree = cKDTree(st.centers)
+    k = min(_FIRST_PASS_NEIGHBOURS + 1, len(st.radii))
+    radius = float(np.median(tree.query(st.centers, k=k)[0][:, -1])) + 2.0 * float(st.radii.max())
+    every = np.ones(len(st.radii), dtype=bool)
     while True:
         near = tree.query_pairs(radius, output_type="ndarray").reshape(-1, 2).astype(np.intp)
         if len(near) > max_pairs:
-            raise OptimumSkipped(
-                f"exact optimum skipped: {len(near)} candidate circle pairs exceed "
-                f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
-            )
+            raise _too_many_pairs(len(near), max_pairs)
         sol = _solve(st, every, _chunks(near))
-        if sol is not None or radius > diag + 2.0 * float(radii.max()):
-            break
+        if sol is not None or radius > _widest(st):
+            return sol, radius
         radius *= 2.0
-    if sol is None:  # the last pass had every pair: the goal is unreachable
-        raise unreachable
 
-    # Pass 2: only circles and pairs a path no longer than the bound can use (see
-    # _bounded_pairs). Pruned edges cannot be on a shortest path, and dropping their tangent
-    # points only merges arcs (an arc is admissible iff its pieces are), so the optimum of
-    # this graph is the optimum of the whole tangent graph. While that graph is large,
-    # intermediate passes over wider (x3) neighbourhoods tighten the bound.
-    a = np.maximum(np.linalg.norm(centers - s, axis=1) - radii, 0.0)
-    b = np.maximum(np.linalg.norm(centers - g, axis=1) - radii, 0.0)
-    widest = diag + 2.0 * float(radii.max())
+
+def _second_pass(st: _Setting, sol: _Solution, radius: float, max_pairs: int) -> _Solution:
+    """Pass 2: only circles and pairs a path no longer than the bound can use (see
+    :func:`_bounded_pairs`). Pruned edges cannot be on a shortest path, and dropping their
+    tangent points only merges arcs (an arc is admissible iff its pieces are), so the optimum
+    of this graph is the optimum of the whole tangent graph. While that graph is large,
+    intermediate passes over wider (x3) neighbourhoods tighten the bound."""
+    a = np.maximum(np.linalg.norm(st.centers - st.s, axis=1) - st.radii, 0.0)
+    b = np.maximum(np.linalg.norm(st.centers - st.g, axis=1) - st.radii, 0.0)
+    widest = _widest(st)
     while True:
-        bound = sol.length + 10.0 * tol
+        bound = sol.length + 10.0 * st.tol
         circles = a + b <= bound
         cand = np.flatnonzero(circles)
         counts = _bounded_counts(st, cand, a, b, bound, math.inf)
         n_pairs = int(counts.sum())
         if int(_bounded_counts(st, cand, a, b, bound, radius).sum()) == n_pairs:
-            return OptimalPath(sol.length, sol.waypoints, True)  # all were in the last pass
+            return sol  # all were in the last pass
         wider = radius * 3.0
         mid = _bounded_counts(st, cand, a, b, bound, wider) if wider < widest else counts
         n_mid = int(mid.sum())
         if wider >= widest or (n_pairs <= max_pairs and n_pairs <= 4 * n_mid):
             if n_pairs > max_pairs:
-                raise OptimumSkipped(
-                    f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
-                    f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
-                )
+                raise _too_many_pairs(n_pairs, max_pairs)
             pairs = _bounded_pairs(st, cand, a, b, bound, math.inf, counts)
             final = _solve(st, circles, pairs, bound)
-            best = sol if final is None or sol.length <= final.length else final
-            return OptimalPath(best.length, best.waypoints, True)
+            return sol if final is None or sol.length <= final.length else final
         if n_mid > max_pairs:
-            raise OptimumSkipped(
-                f"exact optimum skipped: {n_pairs} candidate circle pairs exceed "
-                f"planner.optimal.EXACT_MAX_PAIRS = {max_pairs}"
-            )
+            raise _too_many_pairs(n_pairs, max_pairs)
         radius = wider
         tighter = _solve(st, circles, _bounded_pairs(st, cand, a, b, bound, radius, mid), bound)
         if tighter is not None and tighter.length < sol.length:

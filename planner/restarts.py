@@ -41,7 +41,7 @@ from dataclasses import replace
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
-from leadfollow.planner.hybridization import hybridize
+from leadfollow.planner.hybridization import HybridPath, hybridize
 from leadfollow.planner.ompl_backend import (
     PlannerConfig,
     PlanningProblem,
@@ -52,6 +52,7 @@ from leadfollow.planner.ompl_backend import (
     resample,
     simplify_path,
 )
+from numpy.typing import NDArray
 
 __all__ = ["MAX_RESTARTS", "connect_radius", "plan_restarts", "restart_seeds"]
 
@@ -123,30 +124,10 @@ def plan_restarts(problem: PlanningProblem, config: PlannerConfig, restarts: int
     _check_restarts(restarts)
     if restarts == 1:
         return plan(problem, config)
-    share = config.time_limit / restarts if config.time_limit else 0.0
-    runs: list[PlanResult] = []
-    first_error: PlanningError | None = None
-    failed: list[int] = []
-    for s in restart_seeds(config.seed, restarts):
-        try:
-            runs.append(plan(problem, replace(config, seed=s, time_limit=share)))
-        except PlanningError as exc:
-            first_error = first_error or exc
-            failed.append(s)
-    if not runs:
-        assert first_error is not None
-        raise first_error
+    runs, failed = _run_restarts(problem, config, restarts)
     ws = problem.workspace
     hybrid = hybridize(ws, [r.waypoints for r in runs], radius=connect_radius(config))
-    waypoints, simplified = hybrid.waypoints, False
-    if config.simplify:
-        cand = simplify_path(ws, waypoints, seed=config.seed, full=False)
-        if polyline_length(cand) < hybrid.length:
-            waypoints, simplified = cand, True
-        simplified = simplified or any(r.simplified for r in runs)
-    waypoints = resample(waypoints, config.range)
-    if not ws.path_free(waypoints):  # every step was checked exactly: unreachable
-        raise PlanningError("the hybridized path hits an obstacle")
+    waypoints, simplified = _simplified(problem, config, hybrid, runs)
     length = polyline_length(waypoints)
     opt = optimum(problem, length)
     trees = [r.tree for r in runs if len(r.tree)]
@@ -172,3 +153,47 @@ def plan_restarts(problem: PlanningProblem, config: PlannerConfig, restarts: int
         hybrid_length=hybrid.length,
         failed_seeds=tuple(failed),
     )
+
+
+def _simplified(
+    problem: PlanningProblem,
+    config: PlannerConfig,
+    hybrid: HybridPath,
+    runs: list[PlanResult],
+) -> tuple[NDArray[np.float64], bool]:
+    """The hybrid, simplified when ``config.simplify`` and shorter, resampled at
+    ``config.range``; and whether any simplification was kept (here or in a restart)."""
+    ws = problem.workspace
+    waypoints, simplified = hybrid.waypoints, False
+    if config.simplify:
+        cand = simplify_path(ws, waypoints, seed=config.seed, full=False)
+        if polyline_length(cand) < hybrid.length:
+            waypoints, simplified = cand, True
+        simplified = simplified or any(r.simplified for r in runs)
+    waypoints = resample(waypoints, config.range)
+    if not ws.path_free(waypoints):  # every step was checked exactly: unreachable
+        raise PlanningError("the hybridized path hits an obstacle")
+    return waypoints, simplified
+
+
+def _run_restarts(
+    problem: PlanningProblem, config: PlannerConfig, restarts: int
+) -> tuple[list[PlanResult], list[int]]:
+    """One plan per sub-seed (the time limit shared): the solved ones and the failed seeds.
+
+    Raises the first restart's :class:`PlanningError` when none found a path.
+    """
+    share = config.time_limit / restarts if config.time_limit else 0.0
+    runs: list[PlanResult] = []
+    first_error: PlanningError | None = None
+    failed: list[int] = []
+    for s in restart_seeds(config.seed, restarts):
+        try:
+            runs.append(plan(problem, replace(config, seed=s, time_limit=share)))
+        except PlanningError as exc:
+            first_error = first_error or exc
+            failed.append(s)
+    if not runs:
+        assert first_error is not None
+        raise first_error
+    return runs, failed
