@@ -589,23 +589,34 @@ def extreme_eigenvalues(
             float(eig[0]), float(eig[-1]), "dense", True, gersh, 0.0, eigenvalues=eig
         )
     v0 = np.random.default_rng(0).standard_normal(n)  # deterministic, not orthogonal to 1
-    try:
-        vals, vecs = eigsh(h, k=1, which="LA", tol=1e-10, v0=v0, maxiter=max(1000, 10 * n))
-        lam = float(vals[0])
-        v = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
-        resid = float(np.linalg.norm(h @ v - lam * v))
-        method, exact = "lanczos", True
-        lam = min(lam, gersh)
-    except (ArpackNoConvergence, ArpackError):
-        lam, resid, method, exact = gersh, math.inf, "gershgorin", False
-    lam_min = 0.0
-    if smallest and not singular and exact:
-        try:
-            vals = eigsh(h.tocsc(), k=1, sigma=0.0, which="LM", v0=v0, tol=1e-10)[0]
-            lam_min = max(0.0, float(vals[0]))
-        except (ArpackNoConvergence, ArpackError, RuntimeError):
-            lam_min = 0.0  # exactly singular (LU failed) or no convergence: 0 is a lower bound
+    lam, resid, method, exact = _largest_sparse(h, v0, gersh)
+    lam_min = _smallest_sparse(h, v0) if smallest and not singular and exact else 0.0
     return ExtremeEigenvalues(lam_min, lam, method, exact, gersh, resid)
+
+
+def _largest_sparse(
+    h: sparse.csr_array, v0: NDArray[np.float64], gersh: float
+) -> tuple[float, float, str, bool]:
+    """lambda_max by Lanczos (clipped to the Gershgorin bound), its residual, the method and
+    whether it is exact; the Gershgorin bound itself when Lanczos does not converge."""
+    try:
+        vals, vecs = eigsh(h, k=1, which="LA", tol=1e-10, v0=v0, maxiter=max(1000, 10 * len(v0)))
+    except (ArpackNoConvergence, ArpackError):
+        return gersh, math.inf, "gershgorin", False
+    lam = float(vals[0])
+    v = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+    resid = float(np.linalg.norm(h @ v - lam * v))
+    return min(lam, gersh), resid, "lanczos", True
+
+
+def _smallest_sparse(h: sparse.csr_array, v0: NDArray[np.float64]) -> float:
+    """lambda_min by shift-invert Lanczos at 0; 0 (a lower bound) when exactly singular (the
+    LU fails) or without convergence."""
+    try:
+        vals = eigsh(h.tocsc(), k=1, sigma=0.0, which="LM", v0=v0, tol=1e-10)[0]
+    except (ArpackNoConvergence, ArpackError, RuntimeError):
+        return 0.0
+    return max(0.0, float(vals[0]))
 
 
 def spectrum_bounds(

@@ -423,6 +423,13 @@ def resample(points: ArrayLike, step: float) -> NDArray[np.float64]:
 
 
 def _checker_classes(indexed: bool = False):  # built lazily: importing this does not import OMPL
+    validity, indexed_validity = _validity_checkers()
+    motion, indexed_motion = _motion_validators()
+    return (indexed_validity, indexed_motion) if indexed else (validity, motion)
+
+
+def _validity_checkers():
+    """The state validity checker over every obstacle, and over a grid index's."""
     from ompl import base as ob
 
     class ValidityChecker(ob.StateValidityChecker):
@@ -459,21 +466,6 @@ def _checker_classes(indexed: bool = False):  # built lazily: importing this doe
                 best = min(best, math.dist(p, c) - r)
             return best
 
-    class ExactMotionValidator(ob.MotionValidator):
-        """Segment-obstacle test: distance from each centre to the closest point of [a, b]."""
-
-        def __init__(self, si, workspace: Workspace) -> None:
-            super().__init__(si)
-            self._d = workspace.dim
-            self._obs = tuple(
-                (tuple(float(v) for v in c), float(r) * float(r))
-                for c, r in zip(workspace.centers, workspace.radii, strict=True)
-            )
-
-        def checkMotion(self, a, b) -> bool:
-            d = self._d
-            return not segment_meets([a[i] for i in range(d)], [b[i] for i in range(d)], self._obs)
-
     class IndexedValidityChecker(ValidityChecker):
         """Many obstacles: the same test over the obstacles listed in the state's grid cell
         only (:class:`~leadfollow.planner.geometry.ScalarIndex`, built once per workspace)."""
@@ -489,6 +481,28 @@ def _checker_classes(indexed: bool = False):  # built lazily: importing this doe
                     return False
             return not self._index.point_hit(p)
 
+    return ValidityChecker, IndexedValidityChecker
+
+
+def _motion_validators():
+    """The exact motion validator over every obstacle, and over a grid index's."""
+    from ompl import base as ob
+
+    class ExactMotionValidator(ob.MotionValidator):
+        """Segment-obstacle test: distance from each centre to the closest point of [a, b]."""
+
+        def __init__(self, si, workspace: Workspace) -> None:
+            super().__init__(si)
+            self._d = workspace.dim
+            self._obs = tuple(
+                (tuple(float(v) for v in c), float(r) * float(r))
+                for c, r in zip(workspace.centers, workspace.radii, strict=True)
+            )
+
+        def checkMotion(self, a, b) -> bool:
+            d = self._d
+            return not segment_meets([a[i] for i in range(d)], [b[i] for i in range(d)], self._obs)
+
     class IndexedMotionValidator(ExactMotionValidator):
         """Many obstacles: the same test over the obstacles listed in the cells the segment
         meets only."""
@@ -501,9 +515,7 @@ def _checker_classes(indexed: bool = False):  # built lazily: importing this doe
             d = self._d
             return not self._index.segment_hit([a[i] for i in range(d)], [b[i] for i in range(d)])
 
-    if indexed:
-        return IndexedValidityChecker, IndexedMotionValidator
-    return ValidityChecker, ExactMotionValidator
+    return ExactMotionValidator, IndexedMotionValidator
 
 
 def build_space_information(workspace: Workspace, *, exact: bool = True):

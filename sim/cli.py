@@ -191,20 +191,7 @@ def _main(argv: list[str], as_json: bool) -> int:
 
     input_errors = (ScenarioError, PlannerInputError, ConsensusInputError)
     run_errors = (PlanningError, SimulationError)
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except _UsageError as exc:
-        if as_json:
-            import json
-            import re
-
-            m = re.match(r"argument ([^:]+):", exc.message)
-            field = m.group(1).split("/")[-1] if m else None
-            obj = {"error": {"kind": "input", "field": field, "message": exc.message}}
-            print(json.dumps(obj))
-        print(f"{exc.prog}: error: {exc.message} (see {exc.prog} --help)", file=sys.stderr)
-        raise SystemExit(2) from None  # as argparse does
+    args = _parse(argv, as_json)
     command = args.command
     as_json = bool(getattr(args, "json", False))
     if args.verbose:
@@ -231,23 +218,47 @@ def _main(argv: list[str], as_json: bool) -> int:
         _report(command, "run", None, "out of memory (see docs: sizes are checked up front)", False)
         status = 1
     except OSError as exc:
-        import errno
-
-        if exc.errno == errno.EPIPE:
-            _silence_stdout()
-            return 0
-        on_stdout = exc.filename is None and exc.errno in (errno.ENOSPC, errno.EIO, errno.EBADF)
-        if on_stdout:
-            _silence_stdout()
-            exc = OSError(exc.errno, exc.strerror, "<stdout>")
-        _report(command, "run", exc, "", as_json and not on_stdout)
-        status = 1
+        status = _os_error(command, exc, as_json)
     finally:
         # Collect reference cycles that still hold OMPL objects before interpreter shutdown.
         import gc
 
         gc.collect()
     return status
+
+
+def _parse(argv: list[str], as_json: bool) -> argparse.Namespace:
+    """The parsed command line; a usage error is one line (and a JSON error object with
+    ``--json``), exit status 2 as argparse gives."""
+    try:
+        return build_parser().parse_args(argv)
+    except _UsageError as exc:
+        if as_json:
+            import json
+            import re
+
+            m = re.match(r"argument ([^:]+):", exc.message)
+            field = m.group(1).split("/")[-1] if m else None
+            obj = {"error": {"kind": "input", "field": field, "message": exc.message}}
+            print(json.dumps(obj))
+        print(f"{exc.prog}: error: {exc.message} (see {exc.prog} --help)", file=sys.stderr)
+        raise SystemExit(2) from None  # as argparse does
+
+
+def _os_error(command: str, exc: OSError, as_json: bool) -> int:
+    """The status of a failed read or write: 0 for a closed pipe (silently), else 1 with one
+    line; a full or broken stdout is named ``<stdout>`` and gets no JSON (it cannot)."""
+    import errno
+
+    if exc.errno == errno.EPIPE:
+        _silence_stdout()
+        return 0
+    on_stdout = exc.filename is None and exc.errno in (errno.ENOSPC, errno.EIO, errno.EBADF)
+    if on_stdout:
+        _silence_stdout()
+        exc = OSError(exc.errno, exc.strerror, "<stdout>")
+    _report(command, "run", exc, "", as_json and not on_stdout)
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -229,7 +229,7 @@ def replay_payload(
     ...                                               "planner.iterations": 1500})
     >>> p = replay_payload(simulate(sc))
     >>> p["meta"]["frames"], p["meta"]["stride"], p["meta"]["agents"], len(p["scene"]["optimum"])
-    (21, 1, 5, 36)
+    (21, 1, 5, 8)
     """
     n_t, n_agents, dim = run.positions.shape
     idx = _frame_indices(n_t, n_agents, dim, max_bytes)
@@ -284,11 +284,9 @@ def write_replay(
     Parameters
     ----------
     run : SimulationResult or path
-        A run in memory (what :func:`leadfollow.simulate` returned: nothing is read from disk
-        and its plan's optimum is used as it is), or a directory written by
-        ``leadfollow simulate`` (``positions.npy``, ``results.npz``, ``summary.json``,
-        ``scenario.toml``), read with :func:`leadfollow.load_results` (the positions
-        memory-mapped: only the embedded frames are read).
+        A run in memory (what :func:`leadfollow.simulate` returned: nothing is read from disk,
+        its plan's optimum is reused), or a directory written by ``leadfollow simulate``, read
+        with :func:`leadfollow.load_results` (memory-mapped: only the embedded frames are read).
     out : path, optional
         The HTML file; default ``replay.html`` in the run directory (required for a run in
         memory).
@@ -333,7 +331,12 @@ def write_replay(
     page = replay_html(run, max_bytes=max_bytes)
     with atomic_path(path) as tmp:
         tmp.write_text(page, encoding="utf-8")
-    n_t, n_agents, dim = run.positions.shape
+    return _written(path, run.positions.shape, max_bytes)
+
+
+def _written(path: Path, shape: tuple[int, ...], max_bytes: int) -> Replay:
+    """What a written page holds: its size and the frames (of a ``(T, N + 1, d)`` run)."""
+    n_t, n_agents, dim = shape
     idx = _frame_indices(n_t, n_agents, dim, max_bytes)
     return Replay(
         path=path,

@@ -103,13 +103,24 @@ def format_log(header: Mapping[str, Any], blocks: Sequence[Mapping[str, Any]]) -
     ['OMPL version 2.0.1', 'Experiment demo', '0 experiment properties']
     """
 
-    def multiline(text: str) -> str:
-        text = text if text.endswith("\n") else text + "\n"
-        return "".join(
-            line if not line.startswith("|>>>") else " " + line
-            for line in text.splitlines(keepends=True)
-        )
+    lines = _header_lines(header, len(blocks))
+    for block in blocks:
+        lines += _block_lines(block)
+    return "\n".join(lines) + "\n"
 
+
+def _multiline(text: str) -> str:
+    """A free-text section: newline-terminated, lines starting ``|>>>`` shifted off the
+    section end marker."""
+    text = text if text.endswith("\n") else text + "\n"
+    return "".join(
+        line if not line.startswith("|>>>") else " " + line
+        for line in text.splitlines(keepends=True)
+    )
+
+
+def _header_lines(header: Mapping[str, Any], n_blocks: int) -> list[str]:
+    """The experiment's lines: version, name, properties, host, set-up, CPU, limits, enum."""
     lines = [
         f"OMPL version {header['ompl_version']}",
         f"Experiment {header['experiment']}",
@@ -120,9 +131,9 @@ def format_log(header: Mapping[str, Any], blocks: Sequence[Mapping[str, Any]]) -
         f"Running on {header['host'] or 'UNKNOWN'}",
         f"Starting at {header['start']}",
         "<<<|",
-        multiline(header["setup"]) + "|>>>",
+        _multiline(header["setup"]) + "|>>>",
         "<<<|",
-        multiline(header["cpu"]) + "|>>>",
+        _multiline(header["cpu"]) + "|>>>",
         f"{header['seed']} is the random seed",
         f"{header['time_limit']:g} seconds per run",
         f"{header['max_memory']:g} MB per run",
@@ -130,37 +141,43 @@ def format_log(header: Mapping[str, Any], blocks: Sequence[Mapping[str, Any]]) -
         f"{header['total']:.6g} seconds spent to collect the data",
         "1 enum type",
         "status|" + "|".join(header["status_names"]),
-        f"{len(blocks)} planners",
+        f"{n_blocks} planners",
     ]
-    for block in blocks:
-        runs: Sequence[LoggedRun] = block["runs"]
-        lines.append(block["name"])
-        common = sorted(block["common"].items())
-        lines.append(f"{len(common)} common properties")
-        lines += [f"{k} = {clean(v)}" for k, v in common]
-        names = sorted({k for r in runs for k in r.properties})
-        lines.append(f"{len(names)} properties for each run")
-        lines += names
-        lines.append(f"{len(runs)} runs")
-        for r in runs:
-            lines.append("".join(f"{clean(r.properties.get(n, ''))}; " for n in names))
-        pnames = next((r.progress_names for r in runs if r.progress_names), ())
-        if pnames:
-            lines.append(f"{len(pnames)} progress properties for each run")
-            lines += list(pnames)
-            lines.append(f"{len(runs)} runs")
-            for r in runs:
-                idx = [
-                    list(r.progress_names).index(n) if n in r.progress_names else -1 for n in pnames
-                ]
-                lines.append(
-                    "".join(
-                        "".join(f"{clean(s[i]) if i >= 0 else ''}," for i in idx) + ";"
-                        for s in r.progress
-                    )
-                )
-        lines.append(".")
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def _block_lines(block: Mapping[str, Any]) -> list[str]:
+    """One planner configuration's lines: common properties, one row per run, progress."""
+    runs: Sequence[LoggedRun] = block["runs"]
+    lines = [block["name"]]
+    common = sorted(block["common"].items())
+    lines.append(f"{len(common)} common properties")
+    lines += [f"{k} = {clean(v)}" for k, v in common]
+    names = sorted({k for r in runs for k in r.properties})
+    lines.append(f"{len(names)} properties for each run")
+    lines += names
+    lines.append(f"{len(runs)} runs")
+    for r in runs:
+        lines.append("".join(f"{clean(r.properties.get(n, ''))}; " for n in names))
+    lines += _progress_lines(runs)
+    lines.append(".")
+    return lines
+
+
+def _progress_lines(runs: Sequence[LoggedRun]) -> list[str]:
+    """The progress properties sampled during each run (none when no run has any)."""
+    pnames = next((r.progress_names for r in runs if r.progress_names), ())
+    if not pnames:
+        return []
+    lines = [f"{len(pnames)} progress properties for each run", *pnames, f"{len(runs)} runs"]
+    for r in runs:
+        idx = [list(r.progress_names).index(n) if n in r.progress_names else -1 for n in pnames]
+        lines.append(
+            "".join(
+                "".join(f"{clean(s[i]) if i >= 0 else ''}," for i in idx) + ";" for s in r.progress
+            )
+        )
+    return lines
 
 
 def ompl_version() -> str:

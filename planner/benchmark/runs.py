@@ -100,35 +100,7 @@ def benchmark_run(
         t_bench = time.perf_counter()
         bench.benchmark(req)
         t_bench = time.perf_counter() - t_bench
-        exp = bench.getRecordedExperimentData()
-        pexp = exp.planners[0]
-        props = pexp.runs[0].to_dict()
-        names = tuple(sorted(pexp.progressPropertyNames))
-        samples = (
-            [tuple(s.get(n, "") for n in names) for s in pexp.runsProgressData[0]]
-            if len(pexp.runsProgressData)
-            else []
-        )
-        out: dict[str, Any] = {
-            "ompl_name": pexp.name,
-            "common": pexp.common.to_dict(),
-            "properties": props,
-            "progress_names": names if samples or len(pexp.runsProgressData) else (),
-            "progress": samples,
-            "length": events.length,
-            "iterations": events.iterations,
-            "seconds": float(props.get("time REAL", "nan")),
-            "tree_size": int(props.get("graph states INTEGER", "0") or 0),
-            "wall_parts": {"benchmark": t_bench, "events": events.seconds},
-        }
-        if context:
-            out["context"] = {
-                "host": exp.host,
-                "cpu": exp.cpuInfo,
-                "setup": exp.setupInfo,
-                "ompl_version": ompl_version(),
-                "status_names": status_names(),
-            }
+        out = _recorded(bench, events, t_bench, context)
         if events.error:
             raise PlanningError(events.error)
         return out
@@ -137,6 +109,40 @@ def benchmark_run(
         planner.clear()
         bench.clearPlanners()
         del keep
+
+
+def _recorded(bench: Any, events: RunEvents, t_bench: float, context: bool) -> dict[str, Any]:
+    """The run's record from the Benchmark's experiment data (and the machine's context)."""
+    exp = bench.getRecordedExperimentData()
+    pexp = exp.planners[0]
+    props = pexp.runs[0].to_dict()
+    names = tuple(sorted(pexp.progressPropertyNames))
+    samples = (
+        [tuple(s.get(n, "") for n in names) for s in pexp.runsProgressData[0]]
+        if len(pexp.runsProgressData)
+        else []
+    )
+    out: dict[str, Any] = {
+        "ompl_name": pexp.name,
+        "common": pexp.common.to_dict(),
+        "properties": props,
+        "progress_names": names if samples or len(pexp.runsProgressData) else (),
+        "progress": samples,
+        "length": events.length,
+        "iterations": events.iterations,
+        "seconds": float(props.get("time REAL", "nan")),
+        "tree_size": int(props.get("graph states INTEGER", "0") or 0),
+        "wall_parts": {"benchmark": t_bench, "events": events.seconds},
+    }
+    if context:
+        out["context"] = {
+            "host": exp.host,
+            "cpu": exp.cpuInfo,
+            "setup": exp.setupInfo,
+            "ompl_version": ompl_version(),
+            "status_names": status_names(),
+        }
+    return out
 
 
 def iteration_run(

@@ -12,10 +12,22 @@ after every run, so an interruption keeps valid files. It draws no figures: the 
 
 Examples
 --------
->>> res = run_benchmark("paper", planners=["rrtstar"], runs=2,
-...                     iterations=[500])  # doctest: +SKIP
->>> [r.seed for r in res.runs]  # doctest: +SKIP
-[6001, 6002]
+>>> import tempfile
+>>> from leadfollow.sim.figures.bench import save_bench_figures
+>>> out = tempfile.mkdtemp()
+>>> res = run_benchmark("paper", runs=1, iterations=[2000], out=out)
+>>> res.mode, res.planners, res.budgets, len(res.runs), round(res.optimal_length, 2)
+('iterations', ('rrtstar',), (2000,), 1, 72.02)
+>>> r = res.runs[0]  # r.replay: the leadfollow plan command that reruns it
+>>> r.seed, r.solved, round(r.gap, 3)
+(6001, True, 0.15)
+>>> sorted(res.files)
+['db', 'log', 'runs_csv', 'summary_csv']
+
+It draws no figures; ``leadfollow bench`` draws them from the result:
+
+>>> sorted(save_bench_figures(res, out))
+['boxplot', 'gap']
 """
 
 from __future__ import annotations
@@ -123,22 +135,8 @@ def run_benchmark(
 
     Examples
     --------
-    >>> import tempfile
-    >>> from leadfollow.sim.figures.bench import save_bench_figures
-    >>> out = tempfile.mkdtemp()
-    >>> res = run_benchmark("paper", runs=1, iterations=[2000], out=out)
-    >>> res.mode, res.planners, res.budgets, len(res.runs), round(res.optimal_length, 2)
-    ('iterations', ('rrtstar',), (2000,), 1, 72.02)
-    >>> r = res.runs[0]  # r.replay: the leadfollow plan command that reruns it
-    >>> r.seed, r.solved, round(r.gap, 3)
-    (6001, True, 0.15)
-    >>> sorted(res.files)
-    ['db', 'log', 'runs_csv', 'summary_csv']
+    The module's example runs one; bad input is refused before anything runs:
 
-    It draws no figures; ``leadfollow bench`` draws them from the result:
-
-    >>> sorted(save_bench_figures(res, out))
-    ['boxplot', 'gap']
     >>> run_benchmark("paper", time_limit=1.0, iterations=[300])
     Traceback (most recent call last):
     ...
@@ -146,9 +144,57 @@ def run_benchmark(
     """
     t_start = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    mode, budgets, limit, names = _modes(time_limit, iterations, planners)
+    _check_sizes(runs, seed, progress_interval, max_memory)
+    jobs = _jobs(sc, names, runs, limit, budgets, seed)
+    out_dir = ensure_output_dir(out) if out is not None else None
+    problem = planning_problem(sc)
+    state = _State(
+        sc=sc,
+        mode=mode,
+        planners=names,
+        runs_per_budget=runs,
+        time_limit=limit,
+        budgets=budgets,
+        seed=seed,
+        optimal=_optimal_length(problem),
+        out=out_dir,
+        expected=len(jobs),
+        started=datetime.now(),
+        t0=t_start,
+    )
+    options = WorkerOptions(
+        experiment=state.experiment_name,
+        progress_interval=float(progress_interval),
+        max_memory=float(max_memory),
+        log_level=log_level(),
+    )
+    interrupted, failure = _drive(state, problem, jobs, options, progress, on_run)
+    return _finish(state, interrupted, failure)
+
+
+def _finish(state: _State, interrupted: bool, failure: str | None) -> BenchmarkResult:
+    """The final files and the result; a worker failure raised (the files kept)."""
+    t_files = time.perf_counter()
+    files = state.finalise()
+    state.timings["files"] = time.perf_counter() - t_files
+    result = state.result(interrupted, files, time.perf_counter() - state.t0)
+    if failure is not None:
+        kept = f"; kept {len(result.runs)} completed runs in {state.out}" if state.out else ""
+        raise PlanningError(f"benchmark worker failed: {failure}{kept}")
+    return result
+
+
+def _modes(
+    time_limit: float | None,
+    iterations: Sequence[int] | str | None,
+    planners: Sequence[str] | str | None,
+) -> tuple[str, tuple[int, ...], float, tuple[str, ...]]:
+    """The mode (``"iterations"`` or ``"time"``), the iteration budgets, the time limit per run
+    (0 in iteration mode) and the planners (the mode's default when None)."""
     if time_limit is not None and iterations is not None:
         raise ScenarioError("time_limit", time_limit, "no time limit together with iterations")
-    budgets = parse_budgets(iterations) if iterations is not None else ()
+    budgets = tuple(parse_budgets(iterations)) if iterations is not None else ()
     mode = "iterations" if budgets else "time"
     if mode == "time":
         time_limit = DEFAULT_TIME_LIMIT if time_limit is None else time_limit
@@ -157,7 +203,11 @@ def run_benchmark(
         ):
             raise ScenarioError("time_limit", time_limit, "a positive number of seconds")
     default = DEFAULT_ITERATION_PLANNERS if budgets else DEFAULT_TIME_PLANNERS
-    names = parse_planners(default if planners is None else planners)
+    names = tuple(parse_planners(default if planners is None else planners))
+    return mode, budgets, float(time_limit or 0.0), names
+
+
+def _check_sizes(runs: int, seed: int, progress_interval: float, max_memory: float) -> None:
     if isinstance(runs, bool) or not isinstance(runs, int) or runs <= 0:
         raise ScenarioError("runs", runs, "a positive integer")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -166,35 +216,22 @@ def run_benchmark(
         raise ScenarioError("progress_interval", progress_interval, "a positive number")
     if not (math.isfinite(max_memory) and max_memory > 0):
         raise ScenarioError("max_memory", max_memory, "a positive number of MB")
-    jobs = _jobs(sc, names, runs, float(time_limit or 0.0), budgets, seed)
-    out_dir = ensure_output_dir(out) if out is not None else None
-    problem = planning_problem(sc)
-    optimal = _optimal_length(problem)
 
-    state = _State(
-        sc=sc,
-        mode=mode,
-        planners=names,
-        runs_per_budget=runs,
-        time_limit=float(time_limit or 0.0),
-        budgets=budgets,
-        seed=seed,
-        optimal=optimal,
-        out=out_dir,
-        expected=len(jobs),
-        started=datetime.now(),
-        t0=t_start,
-    )
+
+def _drive(
+    state: _State,
+    problem: PlanningProblem,
+    jobs: list[BenchmarkJob],
+    options: WorkerOptions,
+    progress: bool,
+    on_run: Callable[[RunRecord, int, int], None] | None,
+) -> tuple[bool, str | None]:
+    """Run the jobs in the worker process, recording each run as it completes (files
+    rewritten); returns whether Ctrl-C interrupted it, and the worker's failure if any."""
     bar = _progress_bar(progress, len(jobs))
     interrupted = False
     failure: str | None = None
     try:
-        options = WorkerOptions(
-            experiment=state.experiment_name,
-            progress_interval=float(progress_interval),
-            max_memory=float(max_memory),
-            log_level=log_level(),
-        )
         t_spawn = time.perf_counter()
         t_runs = t_spawn
         messages = contextlib.closing(run_worker(problem, jobs, options))
@@ -222,14 +259,7 @@ def run_benchmark(
     finally:
         if bar is not None:
             bar.close()
-    t_files = time.perf_counter()
-    files = state.finalise()
-    state.timings["files"] = time.perf_counter() - t_files
-    result = state.result(interrupted, files, time.perf_counter() - t_start)
-    if failure is not None:
-        kept = f"; kept {len(result.runs)} completed runs in {out_dir}" if out_dir else ""
-        raise PlanningError(f"benchmark worker failed: {failure}{kept}")
-    return result
+    return interrupted, failure
 
 
 def _jobs(

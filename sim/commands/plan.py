@@ -22,7 +22,7 @@ from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figur
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import Scenario
 
-__all__ = ["plan_summary", "register"]
+__all__ = ["plan_lines", "plan_summary", "register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -141,47 +141,65 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
         return 0
-    if result.gap is None:
-        gap = result.optimum_note or "no optimum"
-    elif result.optimal_exact:
-        gap = f"exact optimum {result.optimal_length:.3f}, gap {100 * result.gap:+.2f} %"
-    else:
-        gap = (
-            f"straight-line lower bound {result.optimal_length:.3f}, gap at most "
-            f"{100 * result.gap:+.2f} %"
-        )
-    if result.planner == EXACT_PLANNER:
-        print(
-            f"planner      exact (tangent-graph optimum, waypoints at range {sc.planner.range:g})"
-        )
-        print(f"budget       none (deterministic), time {result.seconds:.3f} s")
-    else:
-        info = planner_info(result.planner)
-        print(f"planner      {result.planner} ({info.description}), seed {result.seed}")
-        print(f"budget       {result.iterations} {info.budget}, solve time {result.seconds:.3f} s")
-    if result.restarts:
-        lengths = ", ".join(f"{r.length:.3f}" for r in result.restarts)
-        seeds = ", ".join(str(r.seed) for r in result.restarts)
-        failed = (
-            f"; {len(result.failed_seeds)} more found no path (seeds "
-            + ", ".join(map(str, result.failed_seeds))
-            + ")"
-            if result.failed_seeds
-            else ""
-        )
-        print(f"restarts     {len(result.restarts)} (seeds {seeds}){failed}")
-        print(f"             lengths {lengths}; hybrid {result.hybrid_length:.3f}")
-    print(f"length       {result.length:.3f}  ({gap})")
-    if result.simplified:
-        print(f"             {result.raw_length:.3f} before simplification")
-    size = "n/a" if result.n_vertices is None else result.n_vertices
-    margin = f" (planned around radii + {sc.planner.clearance:g})" if sc.planner.clearance else ""
-    clear = "inf" if summary["clearance"] is None else f"{summary['clearance']:.3g}"
-    print(
-        f"waypoints    {len(result.waypoints)}, tree size {size}, clearance {clear} to the "
-        f"obstacles{margin}"
-    )
+    for line in plan_lines(result, sc, summary):
+        print(line)
     for name in ("out", "plot"):
         if getattr(args, name):
             print(f"wrote        {getattr(args, name)}")
     return 0
+
+
+def _gap_text(result: PlanResult) -> str:
+    if result.gap is None:
+        return result.optimum_note or "no optimum"
+    if result.optimal_exact:
+        return f"exact optimum {result.optimal_length:.3f}, gap {100 * result.gap:+.2f} %"
+    return (
+        f"straight-line lower bound {result.optimal_length:.3f}, gap at most "
+        f"{100 * result.gap:+.2f} %"
+    )
+
+
+def _restart_lines(result: PlanResult) -> list[str]:
+    if not result.restarts:
+        return []
+    lengths = ", ".join(f"{r.length:.3f}" for r in result.restarts)
+    seeds = ", ".join(str(r.seed) for r in result.restarts)
+    failed = (
+        f"; {len(result.failed_seeds)} more found no path (seeds "
+        + ", ".join(map(str, result.failed_seeds))
+        + ")"
+        if result.failed_seeds
+        else ""
+    )
+    return [
+        f"restarts     {len(result.restarts)} (seeds {seeds}){failed}",
+        f"             lengths {lengths}; hybrid {result.hybrid_length:.3f}",
+    ]
+
+
+def plan_lines(result: PlanResult, sc: Scenario, summary: dict[str, Any]) -> list[str]:
+    """The text report of a plan (what ``leadfollow plan`` prints before the files)."""
+    if result.planner == EXACT_PLANNER:
+        lines = [
+            f"planner      exact (tangent-graph optimum, waypoints at range {sc.planner.range:g})",
+            f"budget       none (deterministic), time {result.seconds:.3f} s",
+        ]
+    else:
+        info = planner_info(result.planner)
+        lines = [
+            f"planner      {result.planner} ({info.description}), seed {result.seed}",
+            f"budget       {result.iterations} {info.budget}, solve time {result.seconds:.3f} s",
+        ]
+    lines += _restart_lines(result)
+    lines.append(f"length       {result.length:.3f}  ({_gap_text(result)})")
+    if result.simplified:
+        lines.append(f"             {result.raw_length:.3f} before simplification")
+    size = "n/a" if result.n_vertices is None else result.n_vertices
+    margin = f" (planned around radii + {sc.planner.clearance:g})" if sc.planner.clearance else ""
+    clear = "inf" if summary["clearance"] is None else f"{summary['clearance']:.3g}"
+    lines.append(
+        f"waypoints    {len(result.waypoints)}, tree size {size}, clearance {clear} to the "
+        f"obstacles{margin}"
+    )
+    return lines

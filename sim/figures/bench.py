@@ -24,11 +24,13 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.figures.common import new_figure
 from leadfollow.sim.outputs import save_figure
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 __all__ = ["best_cost_figure", "boxplot_figure", "gap_figure", "save_bench_figures"]
@@ -170,48 +172,7 @@ def gap_figure(result: BenchmarkResult) -> Figure | None:
         by_planner.setdefault(name, []).append((budget, recs))
     colors = _colors(by_planner)
     for name, entries in by_planner.items():
-        xs, med, lo, hi = [], [], [], []
-        for budget, recs in entries:
-            gaps = np.array([100 * r.gap for r in recs if r.gap is not None])
-            ax.scatter(
-                np.full(len(gaps), budget), gaps, s=10, color=colors[name], alpha=0.35, zorder=2
-            )
-            solved = sum(r.solved for r in recs)
-            if len(gaps):
-                q1, m, q3 = np.percentile(gaps, [25, 50, 75])
-                xs.append(budget)
-                med.append(m)
-                lo.append(m - q1)
-                hi.append(q3 - m)
-                ax.annotate(
-                    f"{solved}/{len(recs)}",
-                    (budget, q3),
-                    textcoords="offset points",
-                    xytext=(4, 4),
-                    fontsize=7,
-                    color=colors[name],
-                )
-            else:
-                ax.scatter([budget], [0.0], marker="x", color=colors[name], zorder=3)
-                ax.annotate(
-                    f"0/{len(recs)} solved",
-                    (budget, 0),
-                    textcoords="offset points",
-                    xytext=(4, 4),
-                    fontsize=7,
-                    color=colors[name],
-                )
-        if xs:
-            ax.errorbar(
-                xs,
-                med,
-                yerr=[lo, hi],
-                color=colors[name],
-                marker="o",
-                capsize=3,
-                label=f"{name}: median, interquartile range",
-                zorder=3,
-            )
+        _gap_series(ax, name, entries, colors[name])
     budgets = sorted({b for entries in by_planner.values() for b, _ in entries})
     pad = 0.1 * ((budgets[-1] - budgets[0]) or budgets[0])
     ax.set_xticks(budgets)
@@ -228,6 +189,38 @@ def gap_figure(result: BenchmarkResult) -> Figure | None:
         fontsize=9,
     )
     return fig
+
+
+def _gap_series(ax: Axes, name: str, entries: list, color: Any) -> None:
+    """One planner's gaps: every run (dots), the median and interquartile range per budget
+    (error bars, ``solved/runs`` beside), an ``x`` where no run of a budget found a path."""
+    xs, med, lo, hi = [], [], [], []
+    for budget, recs in entries:
+        gaps = np.array([100 * r.gap for r in recs if r.gap is not None])
+        ax.scatter(np.full(len(gaps), budget), gaps, s=10, color=color, alpha=0.35, zorder=2)
+        solved = sum(r.solved for r in recs)
+        if len(gaps):
+            q1, m, q3 = np.percentile(gaps, [25, 50, 75])
+            xs.append(budget)
+            med.append(m)
+            lo.append(m - q1)
+            hi.append(q3 - m)
+            note, at = f"{solved}/{len(recs)}", (budget, q3)
+        else:
+            ax.scatter([budget], [0.0], marker="x", color=color, zorder=3)
+            note, at = f"0/{len(recs)} solved", (budget, 0)
+        ax.annotate(note, at, textcoords="offset points", xytext=(4, 4), fontsize=7, color=color)
+    if xs:
+        ax.errorbar(
+            xs,
+            med,
+            yerr=[lo, hi],
+            color=color,
+            marker="o",
+            capsize=3,
+            label=f"{name}: median, interquartile range",
+            zorder=3,
+        )
 
 
 def save_bench_figures(

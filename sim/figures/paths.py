@@ -15,17 +15,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from leadfollow.planner.errors import PlanningError
 from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.planner.optimal import shortest_path
 from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
-from leadfollow.sim.planning import plan_scenario, planning_workspace
+from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import Scenario
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
+from numpy.typing import NDArray
 
 __all__ = ["PathsFigure", "draw_plan", "paths_figure"]
 
@@ -74,60 +73,73 @@ def paths_figure(
         for n in budgets
     )
     exact = plan_scenario(scenario, algorithm=EXACT_PLANNER) if scenario.dim == 2 else None
-    try:
-        opt = shortest_path(
-            planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
-        )
-        opt_pts, opt_len = (opt.waypoints, opt.length) if opt.exact else (None, None)
-    except (NotImplementedError, PlanningError):  # unreachable, or above the optimum's caps
-        opt_pts, opt_len = None, None
+    # the plans carry their optimum (None: unreachable, 3-D, or above the optimum's caps)
+    opt = next((r for r in (*results, exact) if r is not None and r.optimal_exact), None)
+    opt_pts = opt.optimal_path if opt is not None else None
+    opt_len = opt.optimal_length if opt is not None else None
     fig, axes = new_figure(ncols=len(budgets) + (exact is not None), size=(4.0, 4.2))
     axes = np.atleast_1d(axes)
-    letters = "abcdefghij"
     for i, (ax, res) in enumerate(zip(axes, results, strict=False)):
-        _draw(ax, scenario)
-        if len(res.tree):
-            ax.add_collection(
-                LineCollection(list(res.tree[:, :, :2]), colors="0.75", linewidths=0.4, zorder=2)
-            )
-        if opt_pts is not None:
-            ax.plot(*as_xy(opt_pts), "k--", lw=1.2, zorder=3, label=f"exact optimum {opt_len:.2f}")
-        ax.plot(
-            *as_xy(res.waypoints),
-            "-",
-            color="tab:red",
-            lw=2,
-            zorder=4,
-            label=f"{_label(res.planner)} {res.length:.2f}"
-            + (f" (+{100 * res.gap:.1f} %)" if res.gap is not None else ""),
-        )
-        _ends(ax, scenario)
-        runs = f", {len(res.restarts)} restarts" if res.restarts else ""
-        ax.set_title(f"({letters[i % len(letters)]}) {res.iterations} iterations{runs}")
-        ax.legend(loc="lower right", fontsize=7)
+        _budget_panel(ax, scenario, res, _LETTERS[i % len(_LETTERS)], opt_pts, opt_len)
     if exact is not None:
-        ax = axes[len(results)]
-        _draw(ax, scenario)
-        ax.plot(
-            *as_xy(exact.waypoints),
-            ".-",
-            color="tab:green",
-            lw=1.5,
-            ms=3,
-            zorder=4,
-            label=f"exact {exact.length:.2f} (+{100 * (exact.gap or 0.0):.3f} %)",
-        )
-        _ends(ax, scenario)
-        ax.set_title(
-            f"({letters[len(results) % len(letters)]}) exact: {len(exact.waypoints)} waypoints"
-        )
-        ax.legend(loc="lower right", fontsize=7)
+        _exact_panel(axes[len(results)], scenario, exact, _LETTERS[len(results) % len(_LETTERS)])
     fig.suptitle(
         f"Leader path, {scenario.name}: {results[0].planner}, "
         f"range {scenario.planner.range:g}, seed {results[0].seed}"
         + (", and the exact planner" if exact is not None else "")
     )
     return PathsFigure(figure=fig, results=results, optimal_length=opt_len, exact=exact)
+
+
+_LETTERS = "abcdefghij"
+
+
+def _budget_panel(
+    ax: Axes,
+    scenario: Scenario,
+    res: PlanResult,
+    letter: str,
+    opt_pts: NDArray[np.float64] | None,
+    opt_len: float | None,
+) -> None:
+    """One budget's panel: the tree, the exact optimum (dashed) and the planner's path."""
+    _draw(ax, scenario)
+    if len(res.tree):
+        ax.add_collection(
+            LineCollection(list(res.tree[:, :, :2]), colors="0.75", linewidths=0.4, zorder=2)
+        )
+    if opt_pts is not None:
+        ax.plot(*as_xy(opt_pts), "k--", lw=1.2, zorder=3, label=f"exact optimum {opt_len:.2f}")
+    ax.plot(
+        *as_xy(res.waypoints),
+        "-",
+        color="tab:red",
+        lw=2,
+        zorder=4,
+        label=f"{_label(res.planner)} {res.length:.2f}"
+        + (f" (+{100 * res.gap:.1f} %)" if res.gap is not None else ""),
+    )
+    _ends(ax, scenario)
+    runs = f", {len(res.restarts)} restarts" if res.restarts else ""
+    ax.set_title(f"({letter}) {res.iterations} iterations{runs}")
+    ax.legend(loc="lower right", fontsize=7)
+
+
+def _exact_panel(ax: Axes, scenario: Scenario, exact: PlanResult, letter: str) -> None:
+    """The last panel (2-D): the ``exact`` planner's waypoints."""
+    _draw(ax, scenario)
+    ax.plot(
+        *as_xy(exact.waypoints),
+        ".-",
+        color="tab:green",
+        lw=1.5,
+        ms=3,
+        zorder=4,
+        label=f"exact {exact.length:.2f} (+{100 * (exact.gap or 0.0):.3f} %)",
+    )
+    _ends(ax, scenario)
+    ax.set_title(f"({letter}) exact: {len(exact.waypoints)} waypoints")
+    ax.legend(loc="lower right", fontsize=7)
 
 
 def _label(planner: str) -> str:
@@ -150,11 +162,9 @@ def draw_plan(scenario: Scenario, result: PlanResult) -> Figure:
     _draw(ax, scenario)
     if len(result.tree):
         ax.add_collection(LineCollection(list(result.tree[:, :, :2]), colors="0.8", linewidths=0.4))
-    if scenario.dim == 2 and result.optimal_length is not None:  # None: see optimum_note
-        opt = shortest_path(
-            planning_workspace(scenario), scenario.leader.start, scenario.leader.goal
-        )
-        ax.plot(*as_xy(opt.waypoints), "k--", lw=1.2, label=f"exact optimum {opt.length:.2f}")
+    opt = result.optimal_path  # the plan's own optimum (None: see optimum_note)
+    if scenario.dim == 2 and opt is not None and result.optimal_length is not None:
+        ax.plot(*as_xy(opt), "k--", lw=1.2, label=f"exact optimum {result.optimal_length:.2f}")
     ax.plot(
         *as_xy(result.waypoints),
         "-",

@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 from leadfollow.sim.figures.common import as_xy, draw_workspace, new_figure
 from leadfollow.sim.outputs import atomic_path
+from leadfollow.sim.results import SimulationResult, Summary
 from leadfollow.sim.scenario import Scenario
-from leadfollow.sim.simulate import SimulationResult
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
@@ -64,39 +65,55 @@ def snapshots_figure(
     offsets = scenario.followers.offsets_array(scenario.dim)
     fig, axes = new_figure(ncols=len(rows), size=(3.6, 3.8))
     axes = np.atleast_1d(axes)
+    for ax, r in zip(axes, rows, strict=True):
+        _draw_snapshot(ax, scenario, res, r, offsets, path_label)
+    axes[0].legend(loc="upper left", fontsize=7)
+    fig.suptitle(_snapshots_title(scenario.name, s, res.positions.shape[1] - 1))
+    return fig
+
+
+def _draw_snapshot(
+    ax: Axes,
+    scenario: Scenario,
+    res: SimulationResult,
+    r: int,
+    offsets: np.ndarray | None,
+    path_label: str,
+) -> None:
+    """One panel of Fig. 2: the map, the path, the trails up to row ``r`` and the group."""
     n = res.positions.shape[1] - 1
     many = n > len(_COLORS)
-    for ax, r in zip(axes, rows, strict=True):
-        draw_workspace(ax, scenario.workspace)
-        ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6, label=path_label)
-        trail = res.positions[: r + 1]
-        if not many:
-            for i in range(1, n + 1):
-                ax.plot(*as_xy(trail[:, i]), "-", lw=0.6, color=_COLORS[(i - 1) % len(_COLORS)])
-        ax.plot(*as_xy(trail[:, 0]), "-", lw=0.8, color="k")
-        x = res.positions[r]
+    draw_workspace(ax, scenario.workspace)
+    ax.plot(*as_xy(res.waypoints), "-", color="tab:red", lw=1, alpha=0.6, label=path_label)
+    trail = res.positions[: r + 1]
+    if not many:
+        for i in range(1, n + 1):
+            ax.plot(*as_xy(trail[:, i]), "-", lw=0.6, color=_COLORS[(i - 1) % len(_COLORS)])
+    ax.plot(*as_xy(trail[:, 0]), "-", lw=0.8, color="k")
+    x = res.positions[r]
+    ax.scatter(
+        *as_xy(x[1:]),
+        s=8 if many else 18,
+        zorder=5,
+        c="tab:blue" if many else list(_COLORS[:n]),
+    )
+    if offsets is not None:
         ax.scatter(
-            *as_xy(x[1:]),
-            s=8 if many else 18,
-            zorder=5,
-            c="tab:blue" if many else list(_COLORS[:n]),
+            *as_xy(x[0] + offsets),
+            s=10 if many else 40,
+            facecolors="none",
+            edgecolors="0.55",
+            lw=0.6,
+            zorder=4,
+            label="slots",
         )
-        if offsets is not None:
-            ax.scatter(
-                *as_xy(x[0] + offsets),
-                s=10 if many else 40,
-                facecolors="none",
-                edgecolors="0.55",
-                lw=0.6,
-                zorder=4,
-                label="slots",
-            )
-        ax.plot(x[0, 0], x[0, 1], "*", color="k", ms=10, zorder=6, label="leader")
-        ax.add_patch(
-            Circle((x[0, 0], x[0, 1]), scenario.control.rho, fill=False, ls=":", color="0.3")
-        )
-        ax.set_title(f"t = {res.t[r]:.1f} s", fontsize=10)
-    axes[0].legend(loc="upper left", fontsize=7)
+    ax.plot(x[0, 0], x[0, 1], "*", color="k", ms=10, zorder=6, label="leader")
+    ax.add_patch(Circle((x[0, 0], x[0, 1]), scenario.control.rho, fill=False, ls=":", color="0.3"))
+    ax.set_title(f"t = {res.t[r]:.1f} s", fontsize=10)
+
+
+def _snapshots_title(name: str, s: Summary, n: int) -> str:
+    """Fig. 2's title: the arrival (beside the reference) and the leader path's gap."""
     arrival = f"arrived at {s.arrival_time:.1f} s" if s.arrived else "did not arrive"
     gap = (
         ""
@@ -107,8 +124,7 @@ def snapshots_figure(
     )
     if s.reference is not None:
         arrival += f" ({s.reference.label}: {s.reference.arrival_time:g} s)"
-    fig.suptitle(f"{scenario.name}: {n} followers, {arrival}{gap}")
-    return fig
+    return f"{name}: {n} followers, {arrival}{gap}"
 
 
 def tracking_error_figure(
@@ -127,33 +143,8 @@ def tracking_error_figure(
     near = np.linalg.norm(rel, axis=2)
     if offsets is not None:
         rel = rel - np.asarray(offsets)[None]
-    d = np.linalg.norm(rel, axis=2)
-    n = d.shape[1]
-    if n <= 12:
-        for i in range(n):
-            ax1.plot(
-                res.t, d[:, i], lw=1, label=f"follower {i + 1}", color=_COLORS[i % len(_COLORS)]
-            )
-        ax1.legend(fontsize=7)
-    else:
-        q = np.percentile(d, [10, 50, 90], axis=1)
-        ax1.fill_between(res.t, q[0], q[2], alpha=0.3, label="10-90 %")
-        ax1.plot(res.t, q[1], lw=1.2, label="median")
-        ax1.legend(fontsize=7)
-    ax1.set_xlabel("t (s)")
-    ax1.set_ylabel("|x_i - delta_i - x_0|" if offsets is not None else "|x_i - x_0|")
-    ax1.set_title("follower tracking error")
-    if n <= 12:
-        for i in range(n):
-            ax3.plot(res.t, near[:, i], lw=0.8, color=_COLORS[i % len(_COLORS)])
-    ax3.plot(res.t, near.min(axis=1), color="k", lw=1.2, label="closest follower")
-    if collision_distance is not None:
-        ax3.axhline(collision_distance, color="tab:red", lw=0.8, label="collision distance")
-    ax3.set_yscale("symlog", linthresh=0.1)
-    ax3.set_xlabel("t (s)")
-    ax3.set_ylabel("|x_i - x_0|")
-    ax3.set_title(f"follower-leader distance (min {res.summary.min_leader_distance:.3g})")
-    ax3.legend(fontsize=7)
+    _tracking_panel(ax1, res.t, np.linalg.norm(rel, axis=2), offsets is not None)
+    _leader_distance_panel(ax3, res, near, collision_distance)
     targets = res.waypoints[res.targets]
     ax2.plot(res.t, np.linalg.norm(res.positions[:, 0] - targets, axis=1), color="k", lw=1)
     goal = res.waypoints[-1]
@@ -172,6 +163,40 @@ def tracking_error_figure(
         for ax in (ax1, ax3, ax2):
             ax.axvline(res.summary.arrival_time, color="0.5", ls="--", lw=0.8)
     return fig
+
+
+def _tracking_panel(ax: Axes, t: np.ndarray, d: np.ndarray, formation: bool) -> None:
+    """Each follower's tracking error (few followers), or its 10/50/90 % quantiles."""
+    n = d.shape[1]
+    if n <= 12:
+        for i in range(n):
+            ax.plot(t, d[:, i], lw=1, label=f"follower {i + 1}", color=_COLORS[i % len(_COLORS)])
+        ax.legend(fontsize=7)
+    else:
+        q = np.percentile(d, [10, 50, 90], axis=1)
+        ax.fill_between(t, q[0], q[2], alpha=0.3, label="10-90 %")
+        ax.plot(t, q[1], lw=1.2, label="median")
+        ax.legend(fontsize=7)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|x_i - delta_i - x_0|" if formation else "|x_i - x_0|")
+    ax.set_title("follower tracking error")
+
+
+def _leader_distance_panel(
+    ax: Axes, res: SimulationResult, near: np.ndarray, collision_distance: float | None
+) -> None:
+    """The follower-leader distances (per follower when few), the closest, the collision line."""
+    if near.shape[1] <= 12:
+        for i in range(near.shape[1]):
+            ax.plot(res.t, near[:, i], lw=0.8, color=_COLORS[i % len(_COLORS)])
+    ax.plot(res.t, near.min(axis=1), color="k", lw=1.2, label="closest follower")
+    if collision_distance is not None:
+        ax.axhline(collision_distance, color="tab:red", lw=0.8, label="collision distance")
+    ax.set_yscale("symlog", linthresh=0.1)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|x_i - x_0|")
+    ax.set_title(f"follower-leader distance (min {res.summary.min_leader_distance:.3g})")
+    ax.legend(fontsize=7)
 
 
 def graph_figure(res: SimulationResult) -> Figure:
@@ -235,11 +260,20 @@ def save_animation(
     list of Path
         The files written (each atomically).
     """
-    import shutil
-    import subprocess
+    frames = _animation_images(scenario, res, fps, seconds_per_second, dpi)
+    out = Path(path)
+    written = [_write_gif(frames, out.with_suffix(".gif"), fps)]
+    mp4 = _write_mp4(frames, out.with_suffix(".mp4"), fps)
+    if mp4 is not None:
+        written.append(mp4)
+    return written
 
+
+def _animation_images(
+    scenario: Scenario, res: SimulationResult, fps: int, seconds_per_second: float, dpi: int
+) -> list[np.ndarray]:
+    """The frames as RGB arrays: the static background drawn once, the agents blitted."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from PIL import Image
 
     fig, ax = new_figure(size=(5.0, 5.0))
     canvas = FigureCanvasAgg(fig)
@@ -266,14 +300,17 @@ def save_animation(
             ax.draw_artist(artist)
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    frames = [frame(k) for k in animation_frames(len(res.t), res.t, fps, seconds_per_second)]
-    out = Path(path)
-    written = []
+    return [frame(k) for k in animation_frames(len(res.t), res.t, fps, seconds_per_second)]
+
+
+def _write_gif(frames: list[np.ndarray], gif: Path, fps: int) -> Path:
+    """The GIF: one 64-colour palette from the first frame, shared by all (atomically)."""
+    from PIL import Image
+
     first = Image.fromarray(frames[0]).quantize(colors=64, method=Image.Quantize.MEDIANCUT)
     images = [first] + [
         Image.fromarray(f).quantize(palette=first, dither=Image.Dither.NONE) for f in frames[1:]
     ]
-    gif = out.with_suffix(".gif")
     with atomic_path(gif) as tmp:
         images[0].save(
             tmp,
@@ -283,24 +320,21 @@ def save_animation(
             duration=round(1000 / fps),
             loop=0,
         )
-    written.append(gif)
+    return gif
+
+
+def _write_mp4(frames: list[np.ndarray], mp4: Path, fps: int) -> Path | None:
+    """The MP4, from raw RGB frames piped to ffmpeg (atomically); None without ffmpeg."""
+    import shutil
+    import subprocess
+
     ffmpeg = shutil.which("ffmpeg")
-    if ffmpeg is not None:
-        h, w = frames[0].shape[:2]
-        mp4 = out.with_suffix(".mp4")
-        with atomic_path(mp4) as tmp:
-            cmd = [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"]
-            cmd += [
-                "-s",
-                f"{w}x{h}",
-                "-r",
-                str(fps),
-                "-i",
-                "-",
-                "-vf",
-                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
-            ]
-            cmd += ["-pix_fmt", "yuv420p", "-f", "mp4", str(tmp)]
-            subprocess.run(cmd, input=b"".join(f.tobytes() for f in frames), check=True)
-        written.append(mp4)
-    return written
+    if ffmpeg is None:
+        return None
+    h, w = frames[0].shape[:2]
+    with atomic_path(mp4) as tmp:
+        cmd = [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"]
+        cmd += ["-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"]
+        cmd += ["-pix_fmt", "yuv420p", "-f", "mp4", str(tmp)]
+        subprocess.run(cmd, input=b"".join(f.tobytes() for f in frames), check=True)
+    return mp4
