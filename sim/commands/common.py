@@ -10,8 +10,9 @@ from collections.abc import Callable
 from typing import Any
 
 from leadfollow.sim.limits import MAX_ITERATIONS, MAX_TIME_LIMIT
-from leadfollow.sim.outputs import jsonable
 from leadfollow.sim.scenario import Scenario, load_scenario
+
+from leadfollow.jsonsafe import json_safe
 
 __all__ = [
     "add_scenario_argument",
@@ -84,5 +85,5 @@ time_limit_float = _typed(
 
 def print_json(data: Any) -> None:
     """Print one JSON object on stdout (NaN/inf as null)."""
-    json.dump(jsonable(data), sys.stdout, indent=2)
+    json.dump(json_safe(data), sys.stdout, indent=2)
     sys.stdout.write("\n")
