@@ -643,3 +643,43 @@ def test_any_pair_cap_gives_the_optimum_or_a_skip(monkeypatch):
         most = max(most, len(passes))
     assert outcomes == {"skipped", "exact"}
     assert most >= 3  # some cap went through an intermediate pass
+
+
+# ---- the plan keeps the optimum's path -------------------------------------------------------
+
+
+@pytest.mark.parametrize("algorithm", ["rrtstar", "exact"])
+def test_plan_keeps_the_optimum_it_measured_the_gap_against(paper, algorithm):
+    from leadfollow.sim.planning import plan_scenario, planning_workspace
+
+    res = plan_scenario(paper, algorithm=algorithm, iterations=1500)
+    opt = shortest_path(planning_workspace(paper), paper.leader.start, paper.leader.goal)
+    np.testing.assert_array_equal(res.optimal_path, opt.waypoints)
+    assert res.optimal_exact and res.optimal_length == opt.length
+    # the polyline has the optimum's length to the arc sampling, and runs start to goal
+    seg = np.linalg.norm(np.diff(res.optimal_path, axis=0), axis=1).sum()
+    assert seg == pytest.approx(res.optimal_length, rel=1e-3) and seg <= res.optimal_length
+    np.testing.assert_array_equal(
+        res.optimal_path[[0, -1]], [paper.leader.start, paper.leader.goal]
+    )
+
+
+def test_plan_in_3d_keeps_the_straight_line_bound():
+    from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem, plan
+
+    ws = Workspace((0, 0, 0), (10, 10, 10), centers=[(5, 5, 5)], radii=[2])
+    res = plan(PlanningProblem(ws, (1, 1, 1), (9, 9, 9)), PlannerConfig(iterations=300, seed=2))
+    assert res.optimal_exact is False
+    np.testing.assert_array_equal(res.optimal_path, [[1, 1, 1], [9, 9, 9]])
+    assert np.linalg.norm(res.optimal_path[1] - res.optimal_path[0]) == res.optimal_length
+
+
+def test_a_skipped_optimum_has_no_path(monkeypatch):
+    import leadfollow.planner.optimal as optimal
+    from leadfollow.planner.ompl_backend import PlannerConfig, PlanningProblem, plan
+
+    monkeypatch.setattr(optimal, "EXACT_MAX_OBSTACLES", 1)
+    ws = Workspace((0, 0), (10, 10), centers=[(5, 5), (2, 8)], radii=[2, 1])
+    res = plan(PlanningProblem(ws, (1, 1), (9, 9)), PlannerConfig(iterations=300, seed=2))
+    assert res.optimal_length is None and res.optimal_path is None
+    assert "EXACT_MAX_OBSTACLES" in res.optimum_note
