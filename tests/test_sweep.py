@@ -74,8 +74,8 @@ VALUES = [
     ("followers.count", "4,8,16", 4, (4, 8, 16)),
     ("followers.count", "4:16:4", 4, (4, 8, 12, 16)),
     ("followers.count", "4.0,8", 4, (4, 8)),
-    ("leadfollow.sim.integrator", "rk4,euler", "rk4", ("rk4", "euler")),
-    ("leadfollow.sim.integrator", '"rk4"', "rk4", ("rk4",)),
+    ("sim.integrator", "rk4,euler", "rk4", ("rk4", "euler")),
+    ("sim.integrator", '"rk4"', "rk4", ("rk4",)),
     ("planner.simplify", "true,false", False, (True, False)),
     (
         "followers.spawn_box",
