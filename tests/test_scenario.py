@@ -261,3 +261,147 @@ def test_every_key_is_documented():
             assert f"## [{section}]" in doc
         for key in keys:
             assert f"| `{key}` |" in doc, (section, key)
+
+
+# --------------------------------------------------------------------------- load-time bugs
+
+
+def _set(text: str, section: str, key: str, value: str) -> str:
+    """``text`` with ``section.key = value`` (raw TOML), replacing the key or adding it."""
+    lines = text.splitlines()
+    current, header = "", None
+    for i, line in enumerate(lines):
+        head = re.match(r"\s*\[([^\]]+)\]", line)
+        if head:
+            current = head.group(1).strip()
+            header = i if current == section else header
+        elif current == section and re.match(rf"\s*{re.escape(key)}\s*=", line):
+            end = i  # a multi-line array: up to the line that closes its brackets
+            depth = line.split("#")[0].count("[") - line.split("#")[0].count("]")
+            while depth > 0:
+                end += 1
+                depth += lines[end].split("#")[0].count("[") - lines[end].split("#")[0].count("]")
+            lines[i : end + 1] = [f"{key} = {value}"]
+            return "\n".join(lines) + "\n"
+    assert header is not None, section
+    lines.insert(header + 1, f"{key} = {value}")
+    return "\n".join(lines) + "\n"
+
+
+BIG = str(10**400)  # beyond the float range
+HUGE = "9" * 5000  # beyond Python's int-str limit (4300 digits): tomllib cannot read it
+OBSTACLES_1001 = "[" + ", ".join("{center = [20.0, 30.0], radius = 0.1}" for _ in range(1001)) + "]"
+
+LOAD_BUGS = [
+    # (section, key, raw TOML value, field, expected-text fragment); each failed on main with a
+    # traceback, a late refusal by another name, or no refusal at all
+    (
+        "control",
+        "controller",
+        "{ num = [1.0], den = [1e308, 1e308, 1e308] }",
+        "control.controller.den",
+        "magnitude in [1e-100, 1e+100]",
+    ),
+    ("followers", "spacing", "1e308", "followers.spacing", "(0, 1e+09]"),
+    ("control", "k", BIG, "control.k", "got '<an integer of 401 digits>'"),
+    ("sim", "dt", BIG, "sim.dt", "<an integer of 401 digits>"),
+    ("sim", "duration", BIG, "sim.duration", "<an integer of 401 digits>"),
+    ("leader", "start", f"[{BIG}, 0]", "leader.start", "<an integer of 401 digits>"),
+    (
+        "workspace",
+        "obstacles",
+        f"[{{center = [20, 20], radius = {BIG}}}]",
+        "workspace.obstacles[0].radius",
+        "<an integer of 401 digits>",
+    ),
+    ("control", "k", HUGE, "control.k", "more than 4300 digits"),
+    ("sim", "duration", HUGE, "sim.duration", "more than 4300 digits"),
+    (
+        "control",
+        "controller",
+        "{ num = [1.0], den = [" + ", ".join(["1.0"] * 100) + "] }",
+        "control.controller.den",
+        "at most 11 finite numbers (C(s) of order at most 10)",
+    ),
+    ("planner", "seed", str(2**64 - 1), "planner.seed", "[0, 18446744073709551614]"),
+    (
+        "control",
+        "controller",
+        "{ num = [0.0], den = [0.0025, 0.1, 1.0] }",
+        "control.controller.num",
+        "got [0.0]; expected at least one nonzero coefficient",
+    ),
+    (
+        "control",
+        "controller",
+        "{ num = [1.0, 1.0, 1.0], den = [1.0, 1.0] }",
+        "control.controller.num",
+        "a proper C(s)",
+    ),
+    ("sim", "integrator", '"rk5"', "sim.integrator", "got 'rk5'"),
+    ("workspace", "obstacles", OBSTACLES_1001, "workspace.obstacles", "at most 1000"),
+    ("control", "mu_b", "1e308", "control.mu_b", "[0, 1e+12]"),
+    ("control", "rho", "1e308", "control.rho", "(0, 1e+09]"),
+    ("leader", "gain", "1e308", "leader.gain", "(0, 1e+12]"),
+    ("planner", "rewire_factor", "1e308", "planner.rewire_factor", "(0, 100]"),
+    ("followers", "min_separation", "1e308", "followers.min_separation", "[0, 1e+09]"),
+]
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "field", "expected"),
+    LOAD_BUGS,
+    ids=[f"{b[0]}.{b[1]}={b[2][:30]}" for b in LOAD_BUGS],
+)
+def test_load_time_refusals(section, key, value, field, expected):
+    text = _set(builtin_text("paper"), section, key, value)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario_text(text)
+    msg = str(info.value)
+    assert msg.startswith(field + ":"), msg
+    assert expected in msg, msg
+    assert "\n" not in msg and len(msg) < 1000
+
+
+def test_huge_offsets_refused_with_the_offset_named(paper):
+    offsets = [[1e308, 0.0], [0.0, 3.0], [0.0, -3.0], [3.0, 0.0]]
+    with pytest.raises(ScenarioError, match=r"^followers\.offsets\[0\]: got \[1e\+308, 0\.0\]"):
+        with_overrides(paper, {"followers.offsets": offsets})
+
+
+def test_repulsion_gains_may_be_zero(paper):
+    """0 switches a repulsion off (decided in issue 17): valid, finite, >= 0."""
+    sc = with_overrides(paper, {"control.mu_b": 0.0, "control.mu_c": 0})
+    assert (sc.control.mu_b, sc.control.mu_c) == (0.0, 0.0)
+
+
+def test_dataclass_defaults_are_the_schema_defaults():
+    """One home for defaults: a field with a default on a spec reads the schema's."""
+    import dataclasses
+
+    from leadfollow.sim.scenario import SCHEMA, FollowersSpec, PlannerSpec, Scenario
+    from leadfollow.sim.scenario.model import ControlSpec
+
+    specs = {"planner": PlannerSpec, "followers": FollowersSpec, "control": ControlSpec}
+    checked = 0
+    for section, cls in specs.items():
+        for f in dataclasses.fields(cls):
+            if f.default is not dataclasses.MISSING:
+                assert f.default == SCHEMA[section][f.name][0], (section, f.name)
+                checked += 1
+    walls = next(f for f in dataclasses.fields(Scenario) if f.name == "walls")
+    assert walls.default == SCHEMA["workspace"]["walls"][0]
+    assert checked >= 6
+    # a file without the key and a spec built without it agree
+    data = _paper_dict()
+    del data["planner"]["restarts"]
+    loaded = scenario_from_dict(data).planner
+    built = PlannerSpec(**{k: v for k, v in vars(loaded).items() if k != "restarts"})
+    assert loaded.restarts == built.restarts == 8
+
+
+def test_echo_of_huge_integers_fits_on_one_line(paper):
+    with pytest.raises(ScenarioError, match=r"^leader\.goal: got \['<an integer of 401 digits>'"):
+        with_overrides(paper, {"leader.goal": [10**400, 1.0]})
+    with pytest.raises(ScenarioError, match=r"^followers\.seed: got '<an integer of 5001 dig"):
+        with_overrides(paper, {"followers.seed": -(10**5000)})

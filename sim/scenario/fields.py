@@ -48,8 +48,13 @@ __all__ = [
 ]
 
 
+#: Lists longer than this are echoed by their length.
+_MAX_ECHO_ITEMS = 20
+
+
 def echo(value: object) -> object:
-    """``value`` as it can be shown in a message: tuples as lists, huge integers by size.
+    """``value`` as it can be shown in a message: tuples as lists, huge integers and long
+    lists by size.
 
     Examples
     --------
@@ -57,6 +62,8 @@ def echo(value: object) -> object:
     [0.0, [1, 2]]
     >>> echo(-(10**5000))
     '<an integer of 5001 digits>'
+    >>> echo([0.0] * 100)
+    '<a list of 100 items>'
     """
     if isinstance(value, bool):
         return value
@@ -64,6 +71,8 @@ def echo(value: object) -> object:
         digits = int(value.bit_length() * math.log10(2)) + 1
         return f"<an integer of {digits} digits>"
     if isinstance(value, list | tuple):
+        if len(value) > _MAX_ECHO_ITEMS:
+            return f"<a list of {len(value)} items>"
         return [echo(v) for v in value]
     if isinstance(value, Mapping):
         return {k: echo(v) for k, v in value.items()}

@@ -140,7 +140,9 @@ def _planner(p: Mapping[str, Any], dim: int) -> PlannerSpec:
             "planner.iterations", p["iterations"], lo=0, hi=MAX_ITERATIONS, cap="MAX_ITERATIONS"
         ),
         time_limit=number("planner.time_limit", p["time_limit"], lo=0.0, hi=MAX_TIME_LIMIT),
-        seed=integer("planner.seed", p["seed"], lo=0, hi=SEED_MAX, cap="SEED_MAX (OMPL's seeds)"),
+        seed=integer(
+            "planner.seed", p["seed"], lo=0, hi=SEED_MAX, cap="SEED_MAX: OMPL's seeds are 64-bit"
+        ),
         goal_tolerance=length("planner.goal_tolerance", p["goal_tolerance"]),
         simplify=boolean("planner.simplify", p["simplify"]),
         clearance=length("planner.clearance", p["clearance"], positive=False),
@@ -429,7 +431,7 @@ def _long_integer(text: str, source: str) -> ScenarioError:
         if key and re.search(r"\d[\d_]{4000,}", line):
             field = section + key.group(1)
             break
-    return ScenarioError(field, "an integer of thousands of digits", "a finite number")
+    return ScenarioError(field, "<an integer of more than 4300 digits>", "a finite number")
 
 
 def load_scenario_text(text: str, source: str = "<text>") -> Scenario:
@@ -440,7 +442,7 @@ def load_scenario_text(text: str, source: str = "<text>") -> Scenario:
     >>> load_scenario_text("[sim]\\ndt = " + "9" * 5000)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    leadfollow.sim.errors.ScenarioError: sim.dt: got 'an integer of thousands of digits'; ...
+    leadfollow.sim.errors.ScenarioError: sim.dt: got '<an integer of more than 4300 digits>'; ...
     """
     try:
         data = tomllib.loads(text)
