@@ -27,7 +27,7 @@ from typing import Any, NoReturn
 import numpy as np
 from leadfollow.planner.geometry import Workspace
 from leadfollow.sim.errors import ScenarioError
-from leadfollow.sim.limits import MAX_COEFFICIENT, MAX_CONTROLLER_ORDER, MAX_LENGTH
+from leadfollow.sim.limits import MAX_COEFFICIENT, MAX_CONTROLLER_ORDER, MAX_GAIN, MAX_LENGTH
 from leadfollow.sim.scenario.schema import REQUIRED, SCHEMA
 
 __all__ = [
@@ -39,6 +39,7 @@ __all__ = [
     "coefficients",
     "echo",
     "fail",
+    "gain",
     "integer",
     "length",
     "number",
@@ -132,8 +133,32 @@ def number(
 
 
 def length(field: str, value: object, *, positive: bool = True) -> float:
-    """A distance: finite, ``> 0`` (or ``>= 0``) and at most :data:`MAX_LENGTH`."""
-    return number(field, value, lo=0.0, lo_open=positive, hi=MAX_LENGTH)
+    """A distance in ``[1 / MAX_LENGTH, MAX_LENGTH]`` (``positive=False``: in
+    ``[0, MAX_LENGTH]``); a subnormal range or gain would overflow the step-size estimates."""
+    return number(field, value, lo=1 / MAX_LENGTH if positive else 0.0, hi=MAX_LENGTH)
+
+
+def gain(field: str, value: object, *, zero: bool = False) -> float:
+    """A gain in ``[1 / MAX_GAIN, MAX_GAIN]``, or 0 when ``zero`` (that term switched off).
+
+    Examples
+    --------
+    >>> gain("control.mu_b", 0, zero=True)
+    0.0
+    >>> gain("control.mu_b", 5e-324, zero=True)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leadfollow.sim.errors.ScenarioError: control.mu_b: got 5e-324; expected 0 or a finite number ...
+    """
+    v = as_float(value)
+    if zero and v == 0:
+        return 0.0
+    try:
+        return number(field, value, lo=1 / MAX_GAIN, hi=MAX_GAIN)
+    except ScenarioError as exc:
+        if not zero:
+            raise
+        fail(field, value, "0 or " + exc.expected)
 
 
 def integer(field: str, value: object, *, lo: int, hi: int | None = None, cap: str = "") -> int:

@@ -38,7 +38,6 @@ from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.formations import FORMATIONS
 from leadfollow.sim.limits import (
     MAX_FOLLOWERS,
-    MAX_GAIN,
     MAX_ITERATIONS,
     MAX_OBSTACLES,
     MAX_REWIRE_FACTOR,
@@ -51,6 +50,7 @@ from leadfollow.sim.scenario.fields import (
     choice,
     coefficients,
     fail,
+    gain,
     integer,
     length,
     number,
@@ -117,7 +117,7 @@ def _leader(le: Mapping[str, Any], ws: Workspace) -> LeaderSpec:
     return LeaderSpec(
         start=start,
         goal=goal,
-        gain=number("leader.gain", le["gain"], lo=0.0, lo_open=True, hi=MAX_GAIN),
+        gain=gain("leader.gain", le["gain"]),
         waypoint_tolerance=length("leader.waypoint_tolerance", le["waypoint_tolerance"]),
     )
 
@@ -262,15 +262,15 @@ def _control(c: Mapping[str, Any]) -> ControlSpec:
             f"a degree at most that of den ({len(den) - 1}): a proper C(s)",
         )
     return ControlSpec(
-        k=number("control.k", c["k"], lo=0.0, lo_open=True, hi=MAX_GAIN),
+        k=gain("control.k", c["k"]),
         num=num,
         den=den,
         gamma=number("control.gamma", c["gamma"], lo=0.0, lo_open=True, hi=1.0, hi_open=True),
         rho=length("control.rho", c["rho"]),
         d_b=length("control.d_b", c["d_b"]),
         d_c=length("control.d_c", c["d_c"]),
-        mu_b=number("control.mu_b", c["mu_b"], lo=0.0, hi=MAX_GAIN),
-        mu_c=number("control.mu_c", c["mu_c"], lo=0.0, hi=MAX_GAIN),
+        mu_b=gain("control.mu_b", c["mu_b"], zero=True),
+        mu_c=gain("control.mu_c", c["mu_c"], zero=True),
         obstacle_distance=choice(
             "control.obstacle_distance", c["obstacle_distance"], ("surface", "center")
         ),
