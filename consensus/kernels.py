@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -75,6 +76,7 @@ from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
 from numpy.typing import NDArray
 
 __all__ = [
+    "RateConstants",
     "cell_pairs",
     "cell_pairs_t",
     "closed_loop_into",
@@ -321,6 +323,15 @@ def max_displacement(points: Array, reference: Array) -> float:
     return max_displacement_t(np.asarray(points).T, np.asarray(reference).T)
 
 
+@numba.njit(inline="always", cache=False)
+def _repulsion(delta, mu, inv_cutoff, dmin):
+    """``mu (1/delta - 1/cutoff) / delta`` with ``delta`` clamped below at ``dmin``: the one
+    compiled repulsion magnitude (eqs. 7-10; the caller tests the cut-off), the counterpart of
+    ``leadfollow.consensus.laws.repulsion_magnitude`` (same operations in the same order)."""
+    de = max(delta, dmin)
+    return (1.0 / de - inv_cutoff) / de * mu
+
+
 @_jit
 def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
     """Consensus differences and pair repulsion over the candidate pairs; returns the smallest
@@ -343,8 +354,7 @@ def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
             e[a, q] -= t
         if d2 <= db2 and d2 <= rho2 and d2 > 0.0:  # eqs. (7), (9), rare: a branch
             dist = math.sqrt(d2)
-            de = max(dist, dmin_b)
-            scale = (1.0 / de - inv_db) / de * mu_b / dist
+            scale = _repulsion(dist, mu_b, inv_db, dmin_b) / dist
             for a in range(d):
                 f = (xt[a, p] - xt[a, q]) * scale
                 ub[a, p] += f
@@ -352,113 +362,159 @@ def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
     return best2
 
 
-def _obstacle_add(pos, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, acc, dtag):
-    """Add the repulsion of every obstacle within reach of ``pos`` to ``acc`` (eqs. 8, 10)."""
-    d = len(dtag)
-    for k in range(centers.shape[0]):
+@numba.njit(inline="always", cache=False)
+def _obstacle_add(pos, c, acc):
+    """Add the repulsion of every obstacle of ``c`` within reach of ``pos`` to ``acc`` (eqs. 8,
+    10)."""
+    d = len(c.dim_tag)
+    for k in range(c.centers.shape[0]):
         s = 0.0
         for a in range(d):
-            t = pos[a] - centers[k, a]
+            t = pos[a] - c.centers[k, a]
             s += t * t
-        if not s <= reach2[k]:
+        if not s <= c.reach2[k]:
             continue
         dist = math.sqrt(s)
-        delta = dist - radii[k] if surface else dist
-        if delta > d_c:
+        delta = dist - c.radii[k] if c.surface else dist
+        if delta > c.d_c:
             continue
-        de = max(delta, dmin_c)
-        mag = (1.0 / de - inv_dc) / de * mu_c
+        mag = _repulsion(delta, c.mu_c, c.inv_dc, c.dmin_c)
         if dist > 0.0:
             scale = mag / dist
             for a in range(d):
-                acc[a] += (pos[a] - centers[k, a]) * scale
+                acc[a] += (pos[a] - c.centers[k, a]) * scale
         elif mag > 0.0:  # at the centre the normal is undefined: push along axis 0
             acc[0] += mag
 
 
-_obstacle_add = numba.njit(inline="always", cache=False)(_obstacle_add)  # inlined: not cached
+# The passes of the closed loop. Separate passes, each with loop-invariant branches only (LLVM
+# unswitches and vectorises them; one fused per-agent loop is 3x slower), inlined into
+# _closed_loop_kernel. ``d`` and ``nc`` are compile-time constants (tuple lengths): the small
+# loops unroll, which makes the agent passes about 10x faster than with run-time bounds.
 
 
-@_jit
-def _closed_loop_kernel(
-    xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
-    centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
-    target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
-    ot, leader_rep, walls, wlo, whi,
-):  # fmt: skip
-    d = len(dtag)  # compile-time constants (tuple lengths): the small loops unroll, which
-    nc = len(ctag)  # makes the agent pass about 10x faster than with run-time bounds
-    n = xt.shape[1]
-    for a in range(d):
-        for p in range(n):
-            e[a, p] = 0.0
-            out_xt[a, p] = 0.0
-    best2 = _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, out_xt, dtag)  # u_b
-    # separate passes, each with loop-invariant branches only (LLVM unswitches and vectorises
-    # them; one fused per-agent loop is 3x slower)
-    for p in range(n):  # leader links: e_i += a_i0 (x_i - x0)
+@numba.njit(inline="always", cache=False)
+def _leader_links(xt, x0, ot, c, e, out_xt):
+    """``e_i += a_i0 (x_i - delta_i - x0)``, and eq. (7) over ``j = 0`` with leader repulsion."""
+    d = len(c.dim_tag)
+    for p in range(xt.shape[1]):
         l2 = 0.0
         for a in range(d):
             t = xt[a, p] - x0[a]
             l2 += t * t
-        if l2 <= rho2:
+        if l2 <= c.rho2:
             for a in range(d):
                 e[a, p] += (xt[a, p] - ot[a, p]) - x0[a]
-        if leader_rep and l2 <= db2 and l2 <= rho2 and l2 > 0.0:  # eq. (7) over j = 0
+        if c.leader_repulsion and l2 <= c.db2 and l2 <= c.rho2 and l2 > 0.0:
             dist = math.sqrt(l2)
-            de = max(dist, dmin_b)
-            scale = (1.0 / de - inv_db) / de * mu_b / dist
+            scale = _repulsion(dist, c.mu_b, c.inv_db, c.dmin_b) / dist
             for a in range(d):
                 out_xt[a, p] += (xt[a, p] - x0[a]) * scale
-    if walls:  # the box faces as surfaces, eqs. (8), (10)
-        for a in range(d):
-            for p in range(n):
-                lo = xt[a, p] - wlo[a]
-                if lo <= d_c:
-                    de = max(lo, dmin_c)
-                    out_xt[a, p] += (1.0 / de - inv_dc) / de * mu_c
-                hi = whi[a] - xt[a, p]
-                if hi <= d_c:
-                    de = max(hi, dmin_c)
-                    out_xt[a, p] -= (1.0 / de - inv_dc) / de * mu_c
-    for a in range(d):
-        for p in range(n):  # -k y + u_b with y = C z + D e
+
+
+@numba.njit(inline="always", cache=False)
+def _wall_pass(xt, c, out_xt):
+    """The box faces as obstacle surfaces (eqs. 8, 10), each face on its own."""
+    for a in range(len(c.dim_tag)):
+        for p in range(xt.shape[1]):
+            lo = xt[a, p] - c.wall_lo[a]
+            if lo <= c.d_c:
+                out_xt[a, p] += _repulsion(lo, c.mu_c, c.inv_dc, c.dmin_c)
+            hi = c.wall_hi[a] - xt[a, p]
+            if hi <= c.d_c:
+                out_xt[a, p] -= _repulsion(hi, c.mu_c, c.inv_dc, c.dmin_c)
+
+
+@numba.njit(inline="always", cache=False)
+def _controller_pass(zt, c, e, out_xt, out_zt):
+    """Eq. (4): ``dx/dt = -k (C z + D e) + (what out_xt holds)``, ``dz/dt = A z + B e``."""
+    nc = len(c.order_tag)
+    for a in range(len(c.dim_tag)):
+        for p in range(zt.shape[2]):
             y = 0.0
             for r in range(nc):
-                if cv[r] != 0.0:
-                    y += cv[r] * zt[r, a, p]
-            if dd != 0.0:
-                y += dd * e[a, p]
-            v = y * -k
+                if c.c_vec[r] != 0.0:
+                    y += c.c_vec[r] * zt[r, a, p]
+            if c.d_gain != 0.0:
+                y += c.d_gain * e[a, p]
+            v = y * -c.k
             v += out_xt[a, p]
             out_xt[a, p] = v
         for r in range(nc):
-            for p in range(n):  # dz/dt = A z + B e
+            for p in range(zt.shape[2]):
                 s = 0.0
-                for c in range(nc):
-                    s += am[r, c] * zt[c, a, p]
-                if bv[r] != 0.0:
-                    s += bv[r] * e[a, p]
+                for q in range(nc):
+                    s += c.a_mat[r, q] * zt[q, a, p]
+                if c.b_vec[r] != 0.0:
+                    s += c.b_vec[r] * e[a, p]
                 out_zt[r, a, p] = s
-    pos = np.empty(d)
-    uc = np.empty(d)
-    if centers.shape[0]:
-        for p in range(n):  # + u_c, summed over the obstacles first
-            for a in range(d):
-                pos[a] = xt[a, p]
-                uc[a] = 0.0
-            _obstacle_add(pos, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, uc, dtag)
-            for a in range(d):
-                out_xt[a, p] += uc[a]
-    # leader (12): gamma (gain (target - x0) + u_c,0)
+
+
+@numba.njit(inline="always", cache=False)
+def _obstacle_pass(xt, c, out_xt, pos, uc):
+    """``+ u_c`` for every follower, summed over the obstacles first (eqs. 8, 10)."""
+    d = len(c.dim_tag)
+    for p in range(xt.shape[1]):
+        for a in range(d):
+            pos[a] = xt[a, p]
+            uc[a] = 0.0
+        _obstacle_add(pos, c, uc)
+        for a in range(d):
+            out_xt[a, p] += uc[a]
+
+
+@numba.njit(inline="always", cache=False)
+def _leader_rate(x0, target, c, out_x0, uc):
+    """Eq. (12): ``gamma (gain (target - x0) + u_c,0)``, plus the caller's ``leader_force``."""
+    d = len(c.dim_tag)
     for a in range(d):
         uc[a] = 0.0
-    _obstacle_add(x0, centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface, uc, dtag)
+    _obstacle_add(x0, c, uc)
     for a in range(d):
-        u = (target[a] - x0[a]) * leader_gain
+        u = (target[a] - x0[a]) * c.leader_gain
         u += uc[a]
-        u += uc0[a]
-        out_x0[a] = u * gamma
+        u += c.leader_force[a]
+        out_x0[a] = u * c.gamma
+
+
+@_jit
+def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e):
+    """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
+
+    ``consts`` is the :class:`RateConstants` of :func:`rate_constants` (built once per run);
+    ``e`` a ``(d, N)`` scratch array; ``offsets_t`` the ``(d, N)`` formation offsets,
+    axis-major (zeros: the paper's protocol). No validation: a hot path inside a compiled loop.
+    Returns the smallest squared distance over the candidate pairs (``inf`` without pairs),
+    which the step loop's metrics take instead of another pass.
+
+    Examples
+    --------
+    >>> from leadfollow.consensus.params import ProtocolParams
+    >>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+    >>> xt, dx, dz, d0 = np.array([[3.0, 0.0], [0.0, 3.0]]), np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
+    >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
+    ...                  np.array([1]), np.array([10.0, 0.0]), rate_constants(p, 2), dx, dz, d0,
+    ...                  np.empty((2, 2)))
+    18.0
+    >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
+    ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
+    """  # noqa: E501
+    c = consts
+    e[...] = 0.0
+    out_xt[...] = 0.0
+    best2 = _edge_pass(
+        xt, offsets_t, ci, cj, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt, c.dim_tag
+    )  # u_b
+    _leader_links(xt, x0, offsets_t, c, e, out_xt)
+    if c.walls:
+        _wall_pass(xt, c, out_xt)
+    _controller_pass(zt, c, e, out_xt, out_zt)
+    pos = np.empty(len(c.dim_tag))
+    uc = np.empty(len(c.dim_tag))
+    if c.centers.shape[0]:
+        _obstacle_pass(xt, c, out_xt, pos, uc)
+    _leader_rate(x0, target, c, out_x0, uc)
     return best2
 
 
@@ -518,19 +574,11 @@ def closed_loop_into(
     zt: Array,
     i: NDArray[np.intp],
     j: NDArray[np.intp],
-    realisation: tuple[Array, Array, Array, Array],
-    k: float,
-    rho: float,
-    mu_b: float,
-    d_b: float,
-    obstacles: tuple[Array, Array, float, float, str],
-    leader: tuple[Array, float, float, Array | None],
+    target: Array,
+    consts: RateConstants,
     out: tuple[Array, Array, Array],
     *,
-    min_distance: float | None = None,
     offsets: Array | None = None,
-    leader_repulsion: bool = False,
-    walls: Array | None = None,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -539,28 +587,19 @@ def closed_loop_into(
     ----------
     xt : ndarray, shape (d, N)
         Follower positions, axis-major, C-contiguous.
-    x0 : ndarray, shape (d,)
+    x0, target : ndarray, shape (d,)
+        The leader and its current waypoint.
     zt : ndarray, shape (nc, d, N)
         Controller states, C-contiguous.
     i, j : ndarray of intp
         Candidate edges (a superset of the edges within ``rho``; the rest are skipped).
-    realisation : (A, B, C, D)
-        ``C(s)`` with shapes ``(nc, nc)``, ``(nc, 1)``, ``(1, nc)``, ``(1, 1)``.
-    k, rho, mu_b, d_b : float
-    obstacles : (centers, radii, mu_c, d_c, measure)
-        Obstacles handled densely, per agent (``centers`` may be ``(0, *)``).
-    leader : (target, leader_gain, gamma, u_c0)
-        ``u_c0`` is an extra obstacle force on the leader (``None`` for none): the caller's
-        share when it handles some obstacles itself.
+    consts : RateConstants
+        The parameters, from :func:`rate_constants`.
     out : (dxt, dzt, dx0)
         C-contiguous outputs of shapes ``(d, N)``, ``(nc, d, N)``, ``(d,)``.
     offsets : ndarray, shape (d, N), optional
         Formation offsets, axis-major: the consensus error is taken on ``x - delta``
         (``leadfollow.consensus.protocol``, "Formations"); ``None`` is zeros (the paper).
-    leader_repulsion : bool
-        Add eq. (7) over ``j = 0`` (the leader pushes followers within ``min(d_b, rho)``).
-    walls : ndarray, shape (2, d), optional
-        ``[lower, upper]``: the box faces repel the followers within ``d_c`` with ``mu_c``.
 
     Notes
     -----
@@ -568,36 +607,8 @@ def closed_loop_into(
     ``dx0/dt = gamma (gain (target - x0) + u_c,0)`` with ``e`` the consensus error over the
     edges within ``rho`` plus the leader links ``|x_i - x0| <= rho``. One scratch ``(d, N)``
     array (``e``) is allocated.
-
-    Examples
-    --------
-    >>> xt = np.array([[3.0, 0.0], [0.0, 3.0]])  # followers (3, 0) and (0, 3)
-    >>> dx, dz, d0 = np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
-    >>> real = ([[-1.0]], [[1.0]], [[1.0]], [[0.0]])  # C(s) = 1 / (s + 1)
-    >>> none = (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface")
-    >>> closed_loop_into(xt, np.zeros(2), np.zeros((1, 2, 2)), np.array([0]), np.array([1]),
-    ...                  real, 1.0, 6.0, 80.0, 2.0, none, (np.array([10.0, 0.0]), 1.0, 0.2, None),
-    ...                  (dx, dz, d0))
-    >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
-    ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """
-    target, gain, gamma, uc0 = leader
     d, n = xt.shape
-    consts = rate_constants(
-        realisation,
-        k,
-        rho,
-        mu_b,
-        d_b,
-        obstacles,
-        gain,
-        gamma,
-        d,
-        min_distance=min_distance,
-        leader_repulsion=leader_repulsion,
-        walls=walls,
-        leader_force=uc0,
-    )
     dxt, dzt, dx0 = out
     closed_loop_rate(
         xt,
@@ -615,107 +626,112 @@ def closed_loop_into(
     )
 
 
-@_jit
-def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e):
-    """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
+class RateConstants(NamedTuple):
+    """The protocol's parameters as the compiled closed loop reads them, by name.
 
-    ``consts`` is the tuple of :func:`rate_constants` (built once per run); ``e`` a ``(d, N)``
-    scratch array; ``offsets_t`` the ``(d, N)`` formation offsets, axis-major (zeros: the
-    paper's protocol). Leader repulsion and walls come with ``consts``. No validation: a hot
-    path inside a compiled loop. Returns the smallest squared distance over the candidate
-    pairs (``inf`` without pairs), which the step loop's metrics take instead of another pass.
-
-    Examples
-    --------
-    >>> xt = np.array([[3.0, 0.0], [0.0, 3.0]])
-    >>> real = ([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
-    >>> c = rate_constants(real, 1.0, 6.0, 80.0, 2.0, (np.empty((0, 2)), np.empty(0), 80.0,
-    ...                    2.0, "surface"), 1.0, 0.2, 2)
-    >>> dx, dz, d0 = np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
-    >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
-    ...                  np.array([1]), np.array([10.0, 0.0]), c, dx, dz, d0, np.empty((2, 2)))
-    18.0
-    >>> d0.tolist(), dz[0].T.tolist()
-    ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
+    Built once per run by :func:`rate_constants` from a
+    :class:`~leadfollow.consensus.params.ProtocolParams` (numba takes a ``NamedTuple`` as a
+    typed record: a field is read as ``c.rho2`` in compiled code). ``dim_tag`` and
+    ``order_tag`` are ``(0,) * d`` and ``(0,) * nc``: their lengths specialise the compiled
+    code on the dimension and the controller order.
     """
-    (am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b, centers, radii, reach2, mu_c, inv_dc,
-     d_c, dmin_c, surface, leader_gain, gamma, uc0, leader_rep, walls, wlo, whi,
-     dtag, ctag) = consts  # fmt: skip
-    return _closed_loop_kernel(
-        xt, x0, zt, ci, cj, am, bv, cv, dd, k, rho2, db2, mu_b, inv_db, dmin_b,
-        centers, radii, reach2, mu_c, inv_dc, d_c, dmin_c, surface,
-        target, leader_gain, gamma, uc0, out_xt, out_zt, out_x0, e, dtag, ctag,
-        offsets_t, leader_rep, walls, wlo, whi,
-    )  # fmt: skip
+
+    a_mat: Array  #: A, (nc, nc)
+    b_vec: Array  #: B as a vector, (nc,)
+    c_vec: Array  #: C as a vector, (nc,)
+    d_gain: float  #: D
+    k: float
+    rho2: float  #: rho^2
+    db2: float  #: d_b^2
+    mu_b: float
+    inv_db: float  #: 1 / d_b
+    dmin_b: float  #: the clamp of agent distances (MIN_DISTANCE_FRACTION d_b)
+    centers: Array  #: obstacles handled per agent, (M, d)
+    radii: Array  #: (M,)
+    reach2: Array  #: squared centre distance within which an obstacle acts, (M,)
+    mu_c: float
+    inv_dc: float  #: 1 / d_c
+    d_c: float
+    dmin_c: float  #: the clamp of obstacle distances (MIN_DISTANCE_FRACTION d_c)
+    surface: bool  #: measure == "surface"
+    leader_gain: float
+    gamma: float
+    leader_force: Array  #: an extra obstacle force on the leader (the caller's share), (d,)
+    leader_repulsion: bool
+    walls: bool
+    wall_lo: Array  #: (d,), zeros without walls
+    wall_hi: Array  #: (d,)
+    dim_tag: tuple[int, ...]
+    order_tag: tuple[int, ...]
+
+
+def _realisation(p: Any) -> dict[str, Any]:
+    """``C(s)``'s fields of :class:`RateConstants`."""
+    nc = p.nc
+    return {
+        "a_mat": _contig(p.A.reshape(nc, nc)),
+        "b_vec": _contig(p.B[:, 0] if nc else np.empty(0)),
+        "c_vec": _contig(p.C[0] if nc else np.empty(0)),
+        "d_gain": float(p.D[0, 0]),
+        "order_tag": (0,) * nc,
+    }
+
+
+def _obstacle_fields(p: Any, dim: int, dense: bool) -> dict[str, Any]:
+    """The obstacles' and walls' fields of :class:`RateConstants`."""
+    c, r = _contig(p.centers), _contig(p.radii)
+    if len(r) == 0 or not dense:
+        c, r = np.empty((0, dim)), np.empty(0)
+    surface = p.measure == "surface"
+    reach = p.d_c + r if surface else np.full(len(r), float(p.d_c))
+    walls = None if p.walls is None else np.asarray(p.walls, dtype=float)
+    return {
+        "centers": c,
+        "radii": r,
+        "reach2": _contig(reach * reach),
+        "surface": bool(surface),
+        "walls": walls is not None,
+        "wall_lo": np.zeros(dim) if walls is None else _contig(walls[0]),
+        "wall_hi": np.zeros(dim) if walls is None else _contig(walls[1]),
+    }
 
 
 def rate_constants(
-    realisation: tuple[Array, Array, Array, Array],
-    k: float,
-    rho: float,
-    mu_b: float,
-    d_b: float,
-    obstacles: tuple[Array, Array, float, float, str],
-    leader_gain: float,
-    gamma: float,
-    dim: int,
-    *,
-    min_distance: float | None = None,
-    leader_repulsion: bool = False,
-    walls: Array | None = None,
-    leader_force: Array | None = None,
-) -> tuple:
-    """The constant arguments of :func:`closed_loop_rate`, packed once (what
-    :func:`closed_loop_into` passes too; every obstacle handled densely, per agent).
-    ``leader_force`` is the extra obstacle force ``u_c,0`` on the leader (``None``: zeros).
+    params: Any, dim: int, *, dense_obstacles: bool = True, leader_force: Array | None = None
+) -> RateConstants:
+    """The :class:`RateConstants` of ``params`` (a
+    :class:`~leadfollow.consensus.params.ProtocolParams`) for ``dim``-D agents.
 
-    The last two entries are the ``(0,) * d`` and ``(0,) * nc`` tuples whose lengths specialise
-    the compiled code on the dimension and the controller order.
+    ``dense_obstacles=False`` leaves the obstacles out (the caller adds their force itself:
+    many obstacles go through a KD-tree); ``leader_force`` is then the obstacle force on the
+    leader (``None``: zeros).
 
     Examples
     --------
-    >>> c = rate_constants(([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), 1.0, 6.0, 80.0, 2.0,
-    ...                    (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface"), 1.0, 0.2, 2)
-    >>> len(c), c[-2], c[-1]
-    (27, (0, 0), (0,))
+    >>> from leadfollow.consensus.params import ProtocolParams
+    >>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+    >>> c = rate_constants(p, 2)
+    >>> c.rho2, c.inv_db, c.dim_tag, c.order_tag
+    (36.0, 0.5, (0, 0), (0,))
     """
-    am, bm, cm, dm = (np.asarray(v, dtype=np.float64) for v in realisation)
-    centers, radii, mu_c, d_c, measure = obstacles
-    c = _contig(centers)
-    r = _contig(radii)
-    if len(r) == 0:
-        c = np.empty((0, dim))
-    surface = measure == "surface"
-    reach = d_c + r if surface else np.full(len(r), float(d_c))
-    dmin_b = MIN_DISTANCE_FRACTION * d_b if min_distance is None else float(min_distance)
-    dmin_c = MIN_DISTANCE_FRACTION * d_c if min_distance is None else float(min_distance)
-    nc = am.shape[0]
-    return (
-        _contig(am.reshape(nc, nc)),
-        _contig(bm.reshape(nc, -1)[:, 0] if nc else np.empty(0)),
-        _contig(cm.reshape(-1, nc)[0] if nc else np.empty(0)),
-        float(dm.reshape(-1)[0]),
-        float(k),
-        float(rho) * float(rho),
-        float(d_b) * float(d_b),
-        float(mu_b),
-        1.0 / float(d_b),
-        dmin_b,
-        c,
-        r,
-        _contig(reach * reach),
-        float(mu_c),
-        1.0 / float(d_c),
-        float(d_c),
-        dmin_c,
-        bool(surface),
-        float(leader_gain),
-        float(gamma),
-        np.zeros(dim) if leader_force is None else _contig(leader_force),
-        bool(leader_repulsion),
-        walls is not None,
-        np.zeros(dim) if walls is None else _contig(np.asarray(walls, dtype=float)[0]),
-        np.zeros(dim) if walls is None else _contig(np.asarray(walls, dtype=float)[1]),
-        (0,) * dim,
-        (0,) * nc,
+    d_b, d_c = float(params.d_b), float(params.d_c)
+    return RateConstants(
+        k=float(params.k),
+        rho2=float(params.rho) * float(params.rho),
+        db2=d_b * d_b,
+        mu_b=float(params.mu_b),
+        inv_db=1.0 / d_b,
+        dmin_b=MIN_DISTANCE_FRACTION * d_b,
+        mu_c=float(params.mu_c),
+        inv_dc=1.0 / d_c,
+        d_c=d_c,
+        dmin_c=MIN_DISTANCE_FRACTION * d_c,
+        leader_gain=float(params.leader_gain),
+        gamma=float(params.gamma),
+        leader_force=np.zeros(dim) if leader_force is None else _contig(leader_force),
+        leader_repulsion=bool(params.leader_repulsion),
+        dim_tag=(0,) * dim,
+        **_realisation(params),
+        **_obstacle_fields(params, dim, dense_obstacles),
     )

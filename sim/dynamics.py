@@ -25,8 +25,8 @@ strided columns) and what the compiled kernels read and write in place.
 Examples
 --------
 >>> import numpy as np
->>> p = Params.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0,
-...                                   mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+>>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
 >>> s = State.pack(np.zeros(2), np.array([[3.0, 0.0], [0.0, 3.0]]), nc=p.nc)
 >>> ds = rhs(0.0, s, p, target=np.array([10.0, 0.0]))
 >>> ds.x0.tolist()
@@ -37,19 +37,23 @@ Examples
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
+from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import Backend
-from leadfollow.consensus.protocol import ClosedLoopRate, ProtocolParams, closed_loop
+from leadfollow.consensus.params import ProtocolParams
+from leadfollow.consensus.protocol import ClosedLoopRate, closed_loop
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
-__all__ = ["Params", "State", "advance_waypoint", "rhs"]
+if TYPE_CHECKING:
+    from leadfollow.sim.scenario import Scenario
+
+__all__ = ["Params", "State", "advance_waypoint", "make_params", "rhs"]
 
 Array = NDArray[np.float64]
 
@@ -142,208 +146,51 @@ class State:
         return cls(flat, n, d, zf.shape[2])
 
 
-def _scalar(name: str, v: object, *, positive: bool = True, unit: bool = False) -> float:
-    try:
-        f = float(v)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ScenarioError(name, v, "a number") from None
-    if not np.isfinite(f) or (positive and f <= 0):
-        raise ScenarioError(name, v, "a positive finite number")
-    if unit and not f < 1:
-        raise ScenarioError(name, v, "a number in (0, 1)")
-    return f
+#: The protocol's parameters: one class, :class:`leadfollow.consensus.params.ProtocolParams`
+#: (this name is kept for the callers that spell it so).
+Params = ProtocolParams
 
 
-def _matrix(name: str, v: ArrayLike, shape: tuple[int, int]) -> Array:
-    m = np.ascontiguousarray(np.asarray(v, dtype=np.float64))
-    if m.shape != shape or not np.all(np.isfinite(m)):
-        raise ScenarioError(name, m.shape, f"a finite array of shape {shape}")
-    return m
+def make_params(scenario: Scenario) -> ProtocolParams:
+    """The protocol's parameters of a scenario, built once per run: ``C(s)`` realised by
+    python-control (:class:`~leadfollow.consensus.controller.Controller`), the gains, the
+    obstacles, the formation offsets, the leader's repulsion and the walls.
 
-
-@dataclass(frozen=True, eq=False)
-class Params:
-    """Everything :func:`rhs` needs; validated and converted to float64 at construction.
-
-    Attributes
-    ----------
-    A, B, C, D : ndarray
-        State-space realisation of ``C(s)``: ``(nc, nc)``, ``(nc, 1)``, ``(1, nc)``, ``(1, 1)``.
-    k : float
-        Consensus gain (the follower input is ``-k C(s) e``).
-    rho : float
-        Communication radius (follower-follower and follower-leader).
-    d_b, d_c : float
-        Repulsion cut-offs between agents and from obstacles.
-    mu_b, mu_c : float
-        Repulsion gains.
-    gamma : float
-        Leader speed factor in (0, 1), eq. (12).
-    leader_gain : float
-        Proportional gain of the leader towards its waypoint.
-    centers : ndarray, shape (M, d); radii : ndarray, shape (M,)
-        Obstacles (``M = 0`` allowed; then ``centers`` may be given as ``[]``).
-    measure : {"surface", "center"}
-        Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
-    offsets : ndarray, shape (N, d), optional
-        Formation offsets (``leadfollow.consensus.protocol``, "Formations"); None: the paper.
-    leader_repulsion : bool
-        Followers are repelled by the leader (eq. 7 over ``j = 0``).
-    walls : ndarray, shape (2, d), optional
-        Box ``[lower, upper]`` whose faces repel the followers (eqs. 8, 10); None: no walls.
-
-    :attr:`protocol` holds the same values as the ``ProtocolParams`` the control laws take.
+    The one object the NumPy laws (:func:`rhs`) and the compiled step loop
+    (``leadfollow.consensus.kernels.rate_constants`` of it) both read.
 
     Examples
     --------
-    >>> p = Params.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=1.0, rho=6.0, d_b=2.0,
-    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
-    >>> (p.nc, p.A.shape, p.dim)
-    (2, (2, 2), None)
-    >>> Params.from_transfer_function([1.0], [1.0, 1.0], k=-1.0, rho=6.0, d_b=2.0, d_c=2.0,
-    ...     mu_b=1.0, mu_c=1.0, gamma=0.2, leader_gain=1.0)
-    Traceback (most recent call last):
-    ...
-    leadfollow.sim.errors.ScenarioError: k: got -1.0; expected a positive finite number
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> p = make_params(load_scenario("paper"))
+    >>> p.nc, p.k, p.leader_repulsion
+    (2, 1.0, True)
     """
-
-    A: Array
-    B: Array
-    C: Array
-    D: Array
-    k: float
-    rho: float
-    d_b: float
-    d_c: float
-    mu_b: float
-    mu_c: float
-    gamma: float
-    leader_gain: float
-    centers: Array = field(default_factory=lambda: np.empty((0, 0)))
-    radii: Array = field(default_factory=lambda: np.empty(0))
-    measure: Literal["surface", "center"] = "surface"
-    offsets: Array | None = None
-    leader_repulsion: bool = False
-    walls: Array | None = None
-
-    def __post_init__(self) -> None:
-        a = np.asarray(self.A, dtype=np.float64)
-        nc = a.shape[0] if a.ndim == 2 else -1
-        set_ = object.__setattr__
-        set_(self, "A", _matrix("A", self.A, (nc, nc) if nc >= 0 else (0, 0)))
-        set_(self, "B", _matrix("B", self.B, (nc, 1)))
-        set_(self, "C", _matrix("C", self.C, (1, nc)))
-        set_(self, "D", _matrix("D", self.D, (1, 1)))
-        for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
-            set_(self, name, _scalar(name, getattr(self, name)))
-        set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
-        c = np.asarray(self.centers, dtype=np.float64)
-        r = np.asarray(self.radii, dtype=np.float64)
-        if c.size == 0:
-            c, r = np.empty((0, 0)), np.empty(0)
-        elif c.ndim != 2 or c.shape[1] not in (2, 3):
-            raise ScenarioError("centers", c.shape, "an (M, 2) or (M, 3) array")
-        if r.shape != (c.shape[0],) or np.any(r < 0) or not np.all(np.isfinite(r)):
-            raise ScenarioError("radii", r.tolist(), f"{c.shape[0]} finite non-negative radii")
-        if not np.all(np.isfinite(c)):
-            raise ScenarioError("centers", "non-finite values", "finite coordinates")
-        set_(self, "centers", np.ascontiguousarray(c))
-        set_(self, "radii", np.ascontiguousarray(r))
-        if self.measure not in ("surface", "center"):
-            raise ScenarioError("measure", self.measure, "'surface' or 'center'")
-
-    @property
-    def nc(self) -> int:
-        """Order of the controller realisation."""
-        return self.A.shape[0]
-
-    @property
-    def dim(self) -> int | None:
-        """Dimension fixed by the obstacles, or ``None`` without obstacles."""
-        return self.centers.shape[1] if len(self.centers) else None
-
-    @cached_property
-    def protocol(self) -> ProtocolParams:
-        """The same parameters as ``leadfollow.consensus.protocol.ProtocolParams`` (built once)."""
-        return ProtocolParams(
-            A=self.A,
-            B=self.B,
-            C=self.C,
-            D=self.D,
-            k=self.k,
-            rho=self.rho,
-            d_b=self.d_b,
-            d_c=self.d_c,
-            mu_b=self.mu_b,
-            mu_c=self.mu_c,
-            gamma=self.gamma,
-            leader_gain=self.leader_gain,
-            centers=self.centers,
-            radii=self.radii,
-            measure=self.measure,
-            offsets=self.offsets,
-            leader_repulsion=self.leader_repulsion,
-            walls=self.walls,
-        )
-
-    def rate_constants(self, dim: int) -> tuple:
-        """The constant arguments of the compiled closed loop for these parameters
-        (:func:`leadfollow.consensus.kernels.rate_constants`, leader repulsion and walls
-        included): what the compiled step loop and its kernel-only benchmark both pass to
-        :func:`leadfollow.consensus.kernels.closed_loop_rate`.
-
-        Examples
-        --------
-        >>> p = Params.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
-        ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
-        >>> c = p.rate_constants(2)
-        >>> len(c), c[-2]
-        (27, (0, 0))
-        """
-        from leadfollow.consensus.kernels import rate_constants  # numba: only when compiled
-
-        return rate_constants(
-            (self.A, self.B, self.C, self.D),
-            self.k,
-            self.rho,
-            self.mu_b,
-            self.d_b,
-            (self.centers, self.radii, self.mu_c, self.d_c, self.measure),
-            self.leader_gain,
-            self.gamma,
-            dim,
-            leader_repulsion=self.leader_repulsion,
-            walls=self.walls,
-        )
-
-    @classmethod
-    def from_transfer_function(cls, num: ArrayLike, den: ArrayLike, **kwargs: object) -> Params:
-        """Realise ``C(s) = num(s)/den(s)`` (coefficients, highest power first) and build.
-
-        Uses :func:`scipy.signal.tf2ss` (controllable canonical form). ``C(s)`` must be proper.
-        """
-        nu = np.atleast_1d(np.asarray(num, dtype=np.float64))
-        de = np.atleast_1d(np.asarray(den, dtype=np.float64))
-        de = np.trim_zeros(de, "f")
-        nu = np.trim_zeros(nu, "f")
-        if de.size == 0 or not np.all(np.isfinite(de)):
-            raise ScenarioError("den", den, "a nonzero finite polynomial")
-        if nu.size == 0 or not np.all(np.isfinite(nu)):
-            raise ScenarioError("num", num, "a nonzero finite polynomial")
-        if nu.size > de.size:
-            raise ScenarioError("num", num, "degree <= degree of den (a proper C(s))")
-        if de.size == 1:
-            a, b, c = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0))
-            d = np.array([[nu[0] / de[0]]])
-        else:
-            a, b, c, d = signal.tf2ss(nu, de)
-        return cls(A=a, B=b, C=c, D=d, **kwargs)  # type: ignore[arg-type]
+    c, ws = scenario.control, scenario.workspace
+    walls = np.array([ws.lower, ws.upper], dtype=float) if scenario.walls else None
+    return ProtocolParams.from_controller(
+        Controller(c.num, c.den),
+        k=c.k,
+        rho=c.rho,
+        d_b=c.d_b,
+        d_c=c.d_c,
+        mu_b=c.mu_b,
+        mu_c=c.mu_c,
+        gamma=c.gamma,
+        leader_gain=scenario.leader.gain,
+        centers=ws.centers,
+        radii=ws.radii,
+        measure=c.obstacle_distance,
+        offsets=scenario.followers.offsets_array(scenario.dim),
+        leader_repulsion=c.leader_repulsion,
+        walls=walls,
+    )
 
 
 def rhs(
     t: float,
     state: State,
-    params: Params,
+    params: ProtocolParams,
     target: ArrayLike,
     *,
     neighbors: CandidatePairs | None = None,
@@ -397,7 +244,7 @@ def rhs(
         state.x0,
         state.z,
         np.asarray(target, dtype=np.float64),
-        params.protocol,
+        params,
         neighbors=neighbors,
         backend=backend,
         out=ClosedLoopRate(leader_velocity=out.x0, velocity=out.x, controller_rate=out.z),
@@ -427,7 +274,12 @@ def advance_waypoint(x0: ArrayLike, waypoints: ArrayLike, index: int, tol: float
         raise ScenarioError("waypoints", w.shape, f"a non-empty (K, {p.shape[-1]}) array")
     if not 0 <= index < len(w):
         raise ScenarioError("index", index, f"an index in [0, {len(w)})")
-    tol = _scalar("tol", tol)
+    try:
+        tol = float(tol)
+    except (TypeError, ValueError):
+        raise ScenarioError("tol", tol, "a number") from None
+    if not (math.isfinite(tol) and tol > 0):
+        raise ScenarioError("tol", tol, "a positive finite number")
     while index < len(w) - 1 and float(np.linalg.norm(p - w[index])) <= tol:
         index += 1
     return index

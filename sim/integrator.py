@@ -35,6 +35,7 @@ from leadfollow.sim.errors import ScenarioError, SimulationError
 from numpy.typing import NDArray
 
 __all__ = [
+    "EXPLODE_LIMIT",
     "DtHint",
     "check_dt",
     "check_finite",
@@ -45,6 +46,10 @@ __all__ = [
 ]
 
 Y = TypeVar("Y", State, NDArray[np.float64])
+
+#: A state with a position coordinate beyond this (in absolute value) has exploded: the
+#: threshold of :func:`check_finite` and of the compiled loop's test (``leadfollow.sim.stepper``).
+EXPLODE_LIMIT = 1e6
 Method = Literal["euler", "rk4"]
 
 
@@ -111,7 +116,7 @@ def _positions(y: State | NDArray[np.float64]) -> NDArray[np.float64]:
 def check_finite(
     state: State | NDArray[np.float64],
     t: float,
-    limit: float = 1e6,
+    limit: float = EXPLODE_LIMIT,
     *,
     previous: State | NDArray[np.float64] | None = None,
     max_step: float | None = None,

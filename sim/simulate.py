@@ -97,27 +97,20 @@ from typing import Any
 
 import numpy as np
 from leadfollow.consensus.backend import compiled_kernels
-from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.gain import GainReport
-from leadfollow.consensus.graph import (
-    extreme_eigenvalues,
-    gershgorin_bound,
-    graph_change_bound,
-    grounded_from_pairs,
-)
+from leadfollow.consensus.graph import gershgorin_bound
 from leadfollow.consensus.neighbors import (
     CandidatePairs,
-    GraphStats,
     graph_stats,
-    leader_links,
-    radius_pairs,
     refresh_candidates,
 )
+from leadfollow.consensus.params import ProtocolParams
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.analysis import analyse_scenario, check_magnitudes
 from leadfollow.sim.budget import check_run, run_steps
-from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
+from leadfollow.sim.dynamics import State, advance_waypoint, make_params, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
+from leadfollow.sim.guard import EXACT_GUARD_N, GainGuard
 from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
 from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
@@ -138,9 +131,6 @@ __all__ = [
     "spawn_margins",
     "tty_progress",
 ]
-
-#: Up to this many followers the runtime gain guard computes lambda_max(H(t)) exactly each step.
-_EXACT_GUARD_N = 64
 
 #: Verlet skin of the neighbour list (reach rho + skin); rebuilt when agents moved skin/4.
 _SKIN = 1.0
@@ -384,34 +374,6 @@ class SimulationResult:
         }
 
 
-def make_params(scenario: Scenario) -> Params:
-    """The dynamics parameters, with C(s) realised by the consensus package (``control``)."""
-    c = scenario.control
-    ctrl = Controller(c.num, c.den)
-    return Params(
-        A=ctrl.A,
-        B=ctrl.B,
-        C=ctrl.C,
-        D=ctrl.D,
-        k=c.k,
-        rho=c.rho,
-        d_b=c.d_b,
-        d_c=c.d_c,
-        mu_b=c.mu_b,
-        mu_c=c.mu_c,
-        gamma=c.gamma,
-        leader_gain=scenario.leader.gain,
-        centers=scenario.workspace.centers,
-        radii=scenario.workspace.radii,
-        measure=c.obstacle_distance,  # type: ignore[arg-type]
-        offsets=scenario.followers.offsets_array(scenario.dim),
-        leader_repulsion=c.leader_repulsion,
-        walls=np.array([scenario.workspace.lower, scenario.workspace.upper], dtype=float)
-        if scenario.walls
-        else None,
-    )
-
-
 def _num(v: float | None) -> float:
     return math.nan if v is None else float(v)
 
@@ -484,90 +446,6 @@ def _refusal(gain: GainCheck, scenario: Scenario) -> tuple[str, str, object]:
         f"{scenario.followers.count} followers)",
         gain.k,
     )
-
-
-class _GainGuard:
-    """Checks ``k lambda_max(H(t)) < GM`` for each graph the run reaches (module docstring).
-
-    Cheap bounds first (Gershgorin, then the last exact graph plus Weyl's bound on the edge
-    changes); an exact lambda_max only when both reach GM / k. Above ``_EXACT_GUARD_N``
-    followers the first test is Gershgorin on the Verlet candidate graph (every pair within
-    ``rho + skin``, a superset of the rho-graph while the list is exact, with ``a_i0 <= 1``),
-    computed once per list rebuild: while it stays below GM / k a step costs nothing.
-    """
-
-    def __init__(self, n: int, k: float, gm: float, rho: float, allow: bool) -> None:
-        self.n, self.k, self.gm, self.rho, self.allow = n, k, gm, rho, allow
-        self.limit = gm / k if math.isfinite(gm) else math.inf  # lambda_max must stay below
-        self.ref: tuple[Any, Any, Any] | None = None
-        self.ref_lam = math.inf
-        self.worst, self.worst_t = 0.0, 0.0
-        self.exact_solves = 0
-        self.first_unstable: float | None = None
-        self._cand_id: int | None = None
-        self._cand_bound = math.inf
-
-    def _candidate_bound(self, cand: CandidatePairs) -> float:
-        if id(cand) != self._cand_id:
-            self._cand_id = id(cand)
-            self._cand_bound = gershgorin_bound(self.n, cand.i, cand.j, np.ones(self.n))
-        return self._cand_bound
-
-    def _record(self, ratio: float, t: float) -> None:
-        if ratio > self.worst:
-            self.worst, self.worst_t = ratio, t
-
-    def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand: Any) -> None:
-        if self.limit == math.inf:
-            return
-        verlet = isinstance(cand, CandidatePairs) and cand.exact_for(x, self.rho)
-        if self.n > _EXACT_GUARD_N and verlet:
-            lam = self._candidate_bound(cand)
-            if lam < self.limit:
-                self._record(self.k * lam / self.gm, t)
-                return
-        pairs = cand.pairs_within(x, self.rho) if verlet else None
-        if pairs is None:
-            pairs = radius_pairs(x, self.rho)
-        graph = (pairs.i, pairs.j, leader_links(x, x0, self.rho))
-        lam = gershgorin_bound(self.n, *graph)
-        if self.n <= _EXACT_GUARD_N:  # a tiny dense eigvalsh: report the exact ratio
-            lam = float(np.linalg.eigvalsh(grounded_from_pairs(self.n, *graph, dense=True))[-1])
-        if lam >= self.limit and self.ref is not None:
-            lam = min(lam, self.ref_lam + graph_change_bound(self.n, self.ref, graph))
-        if lam >= self.limit:
-            h = grounded_from_pairs(self.n, *graph)
-            lam = extreme_eigenvalues(h, smallest=False).lambda_max
-            self.ref, self.ref_lam = graph, lam
-            self.exact_solves += 1
-        ratio = self.k * lam / self.gm
-        self._record(ratio, t)
-        if ratio < 1:
-            return
-        why = (
-            f"t = {t:.4g} s: the graph the run reached has lambda_max(H) = {lam:.4g}, so its "
-            f"k* = GM/lambda_max = {self.gm / lam:.4g} <= k = {self.k:g}: that graph is "
-            "unstable when frozen"
-        )
-        if not self.allow:
-            raise SimulationError(
-                why + "; lower control.k or pass --allow-unstable-gain to record it and go on"
-            )
-        if self.first_unstable is None:
-            self.first_unstable = t
-            warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
-
-
-def _min_distance(x: NDArray[np.float64]) -> float:
-    if len(x) < 2:
-        return math.inf
-    dist, _ = cKDTree(x).query(x, k=2)
-    return float(dist[:, 1].min())
-
-
-def _clearance(x: NDArray[np.float64], scenario: Scenario) -> float:
-    ws = scenario.workspace
-    return float(ws.clearance(x).min()) if ws.n_obstacles else math.inf
 
 
 def spawn_margins(scenario: Scenario, x: NDArray[np.float64]) -> tuple[float | None, float | None]:
@@ -765,7 +643,7 @@ def _simulate(
     rec = Recorder(recorded_rows(steps, record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
     goal = np.asarray(scenario.leader.goal, dtype=float)
-    guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
+    guard = GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
     run = _compiled_loop if loop == "compiled" else _python_loop
     try:
         state, m, loop0 = run(
@@ -846,44 +724,96 @@ class _LoopMetrics:
     leader_collisions: int
 
 
+def _min_distance(x: NDArray[np.float64]) -> float:
+    if len(x) < 2:
+        return math.inf
+    dist, _ = cKDTree(x).query(x, k=2)
+    return float(dist[:, 1].min())
+
+
+def _clearance(x: NDArray[np.float64], scenario: Scenario) -> float:
+    ws = scenario.workspace
+    return float(ws.clearance(x).min()) if ws.n_obstacles else math.inf
+
+
+class _Tally:
+    """The reference loop's per-step figures and their running minima, maxima and counts (the
+    compiled loop's ``_count_collisions`` and ``_arrived`` of ``leadfollow.sim.stepper``)."""
+
+    def __init__(self, scenario: Scenario, offsets: NDArray[np.float64] | None) -> None:
+        self.sc, self.offsets = scenario, offsets
+        self.coll = scenario.sim.collision_distance
+        self.box = (np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper))
+        self.goal = np.asarray(scenario.leader.goal, dtype=float)
+        self.min_dist = self.clear = self.leader_clear = self.lead_dist = math.inf
+        self.exc = 0.0
+        self.collisions = self.leader_collisions = self.excursions = 0
+        self.arrival: float | None = None
+        self.step_dist, self.step_clear = math.inf, math.inf
+
+    def add(self, state: State) -> None:
+        """Measure ``state`` and fold it in."""
+        self.step_dist = md = _min_distance(state.x)
+        self.step_clear = cl = _clearance(state.x, self.sc)
+        lead = leader_distance(state.x, state.x0)
+        exc = box_excursion(state.x, *self.box)
+        self.min_dist, self.clear = min(self.min_dist, md), min(self.clear, cl)
+        self.leader_clear = min(self.leader_clear, _clearance(state.x0[None, :], self.sc))
+        self.lead_dist, self.exc = min(self.lead_dist, lead), max(self.exc, exc)
+        self.collisions += int(cl <= 0 or md < self.coll or lead < self.coll)
+        self.leader_collisions += int(lead < self.coll)
+        self.excursions += int(exc > 0)
+
+    def check_arrival(self, t: float, state: State, at_last: bool) -> None:
+        """Arrival: the leader at its last waypoint and every ``x_i - delta_i`` near the goal."""
+        if self.arrival is not None or not at_last:
+            return
+        tol, radius = self.sc.leader.waypoint_tolerance, self.sc.sim.arrival_radius
+        if np.linalg.norm(state.x0 - self.goal) <= tol:
+            if np.max(tracking_errors(state.x, self.goal, self.offsets)) <= radius:
+                self.arrival = t
+
+    def metrics(self) -> _LoopMetrics:
+        return _LoopMetrics(
+            self.min_dist,
+            self.clear,
+            self.leader_clear,
+            self.collisions,
+            self.arrival,
+            self.lead_dist,
+            self.excursions,
+            self.exc,
+            self.leader_collisions,
+        )
+
+
 def _python_loop(
     scenario: Scenario,
-    params: Params,
+    params: ProtocolParams,
     state: State,
     waypoints: NDArray[np.float64],
     steps: int,
     record_every: int,
     rec: Recorder,
-    guard: _GainGuard,
+    guard: GainGuard,
     progress: Callable[[int, int], None] | None,
 ) -> tuple[State, _LoopMetrics, float]:
     """The reference loop: one Python iteration per step (:func:`simulate` ``loop="python"``)."""
     dt = scenario.sim.dt
     step_fn = rk4_step if scenario.sim.integrator == "rk4" else euler_step
     tol = scenario.leader.waypoint_tolerance
-    goal = np.asarray(scenario.leader.goal, dtype=float)
     last = len(waypoints) - 1
     target = advance_waypoint(state.x0, waypoints, 0, tol)
     cand = refresh_candidates(None, state.x, params.rho, _SKIN)
+    tally = _Tally(scenario, params.offsets)
 
-    def stats_of(s: State) -> GraphStats:
-        return graph_stats(s.x, s.x0, params.rho)
+    def record(t: float, s: State) -> None:
+        stats = graph_stats(s.x, s.x0, params.rho)
+        rec.add(t, s, target, stats, tally.step_dist, tally.step_clear)
 
-    min_dist = _min_distance(state.x)
-    clear = _clearance(state.x, scenario)
-    global_min_dist, global_clear = min_dist, clear
-    leader_clear = _clearance(state.x0[None, :], scenario)
-    coll = scenario.sim.collision_distance
-    offsets = params.offsets
-    lower, upper = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
-    lead_dist = leader_distance(state.x, state.x0)
-    exc = box_excursion(state.x, lower, upper)
-    excursions = int(exc > 0)
-    leader_collisions = int(lead_dist < coll)
-    collisions = int(clear <= 0 or min_dist < coll or lead_dist < coll)
+    tally.add(state)
     guard.check(0.0, state.x, state.x0, cand)
-    rec.add(0.0, state, target, stats_of(state), min_dist, clear)
-    arrival: float | None = None
+    record(0.0, state)
     t = 0.0
     loop0 = time.perf_counter()
     for step in range(1, steps + 1):
@@ -901,55 +831,140 @@ def _python_loop(
         cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
         guard.check(t, state.x, state.x0, cand)
         target = advance_waypoint(state.x0, waypoints, target, tol)
-        min_dist = _min_distance(state.x)
-        clear = _clearance(state.x, scenario)
-        global_min_dist = min(global_min_dist, min_dist)
-        global_clear = min(global_clear, clear)
-        leader_clear = min(leader_clear, _clearance(state.x0[None, :], scenario))
-        step_lead = leader_distance(state.x, state.x0)
-        if clear <= 0 or min_dist < coll or step_lead < coll:
-            collisions += 1
-        leader_collisions += step_lead < coll
-        lead_dist = min(lead_dist, step_lead)
-        step_exc = box_excursion(state.x, lower, upper)
-        excursions += step_exc > 0
-        exc = max(exc, step_exc)
-        if (
-            arrival is None
-            and target == last
-            and np.linalg.norm(state.x0 - goal) <= tol
-            and np.max(tracking_errors(state.x, goal, offsets)) <= scenario.sim.arrival_radius
-        ):
-            arrival = t
+        tally.add(state)
+        tally.check_arrival(t, state, target == last)
         if step % record_every == 0:
-            rec.add(t, state, target, stats_of(state), min_dist, clear)
+            record(t, state)
         if progress is not None:
             progress(step, steps)
     if step % record_every:  # always keep the final state
-        rec.add(t, state, target, stats_of(state), min_dist, clear)
-    metrics = _LoopMetrics(
-        global_min_dist,
-        global_clear,
-        leader_clear,
-        collisions,
-        arrival,
-        lead_dist,
-        excursions,
-        exc,
-        int(leader_collisions),
+        record(t, state)
+    return state, tally.metrics(), loop0
+
+
+class _Candidates:
+    """The compiled loop's neighbour candidates: every pair up to ``ALL_PAIRS_N`` followers,
+    else a Verlet list of reach ``rho + skin`` rebuilt by the caller's request."""
+
+    def __init__(self, n: int, d: int, params: ProtocolParams, guard: GainGuard) -> None:
+        from leadfollow.sim import stepper as st
+
+        self.st, self.n, self.d, self.rho, self.guard = st, n, d, float(params.rho), guard
+        self.verlet = n > st.ALL_PAIRS_N
+        self.cand: CandidatePairs | None = None
+        self.skin = _SKIN  # doubled while a step moves agents too far for the list (rare)
+        self.stage_step = -1
+
+    def lists(self, x: NDArray[np.float64]) -> Any:
+        """The stepper's ``Lists`` for positions ``x`` (a fresh Verlet list, or every pair)."""
+        st, n, g = self.st, self.n, self.guard
+        if not self.verlet:
+            i, j = st.all_pairs(n)
+            bounds = st.GuardBounds(g.limit, g.k, g.gm, math.inf)
+            return st.Lists(i, j, np.zeros((self.d, n)), math.inf, float(self.skin), bounds)
+        self.cand = c = refresh_candidates(self.cand, x, self.rho, self.skin)
+        cb = gershgorin_bound(n, c.i, c.j, np.ones(n)) if n > EXACT_GUARD_N else 0.0
+        return st.Lists(
+            np.ascontiguousarray(c.i, dtype=np.intp),
+            np.ascontiguousarray(c.j, dtype=np.intp),
+            np.ascontiguousarray(c.reference.T),
+            float(c.reach),
+            float(self.skin),
+            st.GuardBounds(g.limit, g.k, g.gm, cb),
+        )
+
+    def rebuild(self, x: NDArray[np.float64], status: int, step: int) -> Any:
+        """New lists after a REBUILD (the usual skin) or a STAGE (a fresh list at the step's
+        start; twice at the same step: a wider one)."""
+        if status == self.st.Status.STAGE:
+            self.skin = 2.0 * self.skin if step == self.stage_step else _SKIN
+            self.stage_step, self.cand = step, None
+        else:
+            self.skin = _SKIN
+        return self.lists(x)
+
+
+def _setup(
+    scenario: Scenario,
+    params: ProtocolParams,
+    state: State,
+    waypoints: NDArray[np.float64],
+    steps: int,
+    record_every: int,
+    verlet: bool,
+) -> Any:
+    """The stepper's ``Setup``: the run's fixed arguments of the compiled loop."""
+    from leadfollow.consensus.kernels import rate_constants
+    from leadfollow.sim import stepper as st
+
+    n, d = state.n, state.dim
+    ws = scenario.workspace
+    geo = st.Geometry(
+        np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d),
+        np.ascontiguousarray(ws.radii, dtype=float),
+        np.asarray(ws.lower, dtype=float),
+        np.asarray(ws.upper, dtype=float),
+        verlet,
+        float(params.d_b),
     )
-    return state, metrics, loop0
+    return st.Setup(
+        n=n,
+        total=steps,
+        rk4=scenario.sim.integrator == "rk4",
+        dt=float(scenario.sim.dt),
+        offs=np.ascontiguousarray(params.offsets_t(n, d)),
+        consts=rate_constants(params, d),
+        geo=geo,
+        rho=float(params.rho),
+        waypoints=np.ascontiguousarray(waypoints, dtype=float),
+        tol=float(scenario.leader.waypoint_tolerance),
+        goal=np.asarray(scenario.leader.goal, dtype=float),
+        arrival_radius=float(scenario.sim.arrival_radius),
+        collision_dist=float(scenario.sim.collision_distance),
+        record_every=int(record_every),
+        deg=np.zeros(n, dtype=np.int64),
+        parent=np.zeros(n + 1, dtype=np.int64),
+    )
+
+
+def _hand_rows(chunk: Any, state: State, rec: Recorder) -> None:
+    """Hand the chunk's buffered rows to the recorder and empty the buffer."""
+    from leadfollow.sim.stepper import IACC
+
+    for r in range(int(chunk.iacc[IACC.ROWS])):
+        t_r, md, cl = chunk.rec_f[r]
+        tg, edges, links, reach_r = (int(v) for v in chunk.rec_i[r])
+        rec.add(float(t_r), state.like(chunk.rec_y[r]), tg, (edges, links, reach_r), md, cl)
+    chunk.iacc[IACC.ROWS] = 0
+
+
+def _chunk_metrics(chunk: Any, dt: float) -> _LoopMetrics:
+    """The compiled loop's accumulators as the Summary's per-step figures."""
+    from leadfollow.sim.stepper import ACC, IACC
+
+    acc, iacc = chunk.acc, chunk.iacc
+    return _LoopMetrics(
+        min_distance=float(acc[ACC.MIN_DISTANCE]),
+        clearance=float(acc[ACC.CLEARANCE]),
+        leader_clearance=float(acc[ACC.LEADER_CLEARANCE]),
+        collisions=int(iacc[IACC.COLLISIONS]),
+        arrival=float(iacc[IACC.ARRIVAL_STEP] * dt) if iacc[IACC.ARRIVED] else None,
+        min_leader_distance=float(acc[ACC.MIN_LEADER_DISTANCE]),
+        excursions=int(iacc[IACC.EXCURSIONS]),
+        max_excursion=float(acc[ACC.MAX_EXCURSION]),
+        leader_collisions=int(iacc[IACC.LEADER_COLLISIONS]),
+    )
 
 
 def _compiled_loop(
     scenario: Scenario,
-    params: Params,
+    params: ProtocolParams,
     state: State,
     waypoints: NDArray[np.float64],
     steps: int,
     record_every: int,
     rec: Recorder,
-    guard: _GainGuard,
+    guard: GainGuard,
     progress: Callable[[int, int], None] | None,
 ) -> tuple[State, _LoopMetrics, float]:
     """Many steps per call of :func:`leadfollow.sim.stepper.advance` (``loop="compiled"``).
@@ -960,137 +975,40 @@ def _compiled_loop(
     """
     from leadfollow.sim import stepper as st
 
-    n, d = state.n, state.dim
-    dt = scenario.sim.dt
-    ws = scenario.workspace
-    consts = params.rate_constants(d)
-    centers = np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d)
-    radii = np.ascontiguousarray(ws.radii, dtype=float)
-    verlet = n > st.ALL_PAIRS_N
-    geo = (
-        centers,
-        radii,
-        np.asarray(ws.lower, dtype=float),
-        np.asarray(ws.upper, dtype=float),
-        verlet,
-        st.EXACT_GUARD_N,
-        float(params.d_b),
-    )
-    cand: CandidatePairs | None = None
-    skin = _SKIN  # doubled while a step moves agents too far for the list (STAGE, rare)
-
-    def lists() -> dict[str, Any]:
-        nonlocal cand
-        if not verlet:
-            i, j = st.all_pairs(n)
-            return {"ci": i, "cj": j, "ref": np.zeros((d, n)), "reach": math.inf, "cb": math.inf}
-        cand = refresh_candidates(cand, state.x, params.rho, skin)
-        return {
-            "ci": np.ascontiguousarray(cand.i, dtype=np.intp),
-            "cj": np.ascontiguousarray(cand.j, dtype=np.intp),
-            "ref": np.ascontiguousarray(cand.reference.T),
-            "reach": float(cand.reach),
-            "cb": gershgorin_bound(n, cand.i, cand.j, np.ones(n)) if n > st.EXACT_GUARD_N else 0.0,
-        }
-
-    row_bytes = 8 * state.size
-    rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // row_bytes))
-    size = state.size
-    chunk = st.Chunk(
-        y=state.flat,
-        work=np.zeros((6, max(size, d * n))),
-        failed=np.zeros(size),
-        rec_y=np.zeros((rows, size)),
-        rec_f=np.zeros((rows, 3)),
-        rec_i=np.zeros((rows, 4), dtype=np.int64),
-        acc=np.array([math.inf] * 4 + [0.0, guard.worst, guard.worst_t, 0.0, 0.0, 0.0]),
-        iacc=np.array([0, 0, 0, 0, -1, 1, 0, 0, 0, 0, 0], dtype=np.int64),
-    )
-    fixed: dict[str, Any] = {
-        "n": n,
-        "total": steps,
-        "rk4": scenario.sim.integrator == "rk4",
-        "dt": float(dt),
-        "offs": np.ascontiguousarray(
-            np.zeros((d, n)) if params.offsets is None else np.asarray(params.offsets).T
-        ),
-        "consts": consts,
-        "geo": geo,
-        "rho": float(params.rho),
-        "waypoints": np.ascontiguousarray(waypoints, dtype=float),
-        "tol": float(scenario.leader.waypoint_tolerance),
-        "goal": np.asarray(scenario.leader.goal, dtype=float),
-        "arrival_radius": float(scenario.sim.arrival_radius),
-        "collision_dist": float(scenario.sim.collision_distance),
-        "record_every": int(record_every),
-        "deg": np.zeros(n, dtype=np.int64),
-        "parent": np.zeros(n + 1, dtype=np.int64),
-    }
-    nb = lists()
-    reported, stage_step = 0, -1
-    span = max(record_every, 1) * rows  # steps per call: one record buffer
+    n, d, dt, size = state.n, state.dim, scenario.sim.dt, state.size
+    cands = _Candidates(n, d, params, guard)
+    setup = _setup(scenario, params, state, waypoints, steps, record_every, cands.verlet)
+    rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // (8 * size)))
+    chunk = st.Chunk.new(size, n, d, rows, state.flat, guard.worst, guard.worst_t)
+    acc, iacc, ACC, IACC = chunk.acc, chunk.iacc, st.ACC, st.IACC
+    lists = cands.lists(state.x)
+    reported, span = 0, max(record_every, 1) * rows  # steps per call: one record buffer
     loop0 = math.nan  # after the first call: step 0's metrics (and loading the compiled code)
     while True:
-        start = int(chunk.iacc[0])
-        status = st.advance(
-            chunk,
-            end=0 if math.isnan(loop0) else min(steps, start + span),
-            ci=nb["ci"],
-            cj=nb["cj"],
-            ref=nb["ref"],
-            reach=nb["reach"],
-            guard=(guard.limit, guard.k, guard.gm, nb["cb"]),
-            skin=float(skin),
-            **fixed,
-        )
-        step = int(chunk.iacc[0])
-        guard.worst, guard.worst_t = float(chunk.acc[5]), float(chunk.acc[6])
-        for r in range(int(chunk.iacc[7])):  # hand the buffered rows to the recorder
-            row = state.like(chunk.rec_y[r])
-            t_r, md, cl = chunk.rec_f[r]
-            tg, edges, links, reach_r = (int(v) for v in chunk.rec_i[r])
-            rec.add(float(t_r), row, tg, (edges, links, reach_r), float(md), float(cl))
-        chunk.iacc[7] = 0
+        end = 0 if math.isnan(loop0) else min(steps, int(iacc[IACC.STEP]) + span)
+        status = st.advance(chunk, end=end, setup=setup, lists=lists)
+        step = int(iacc[IACC.STEP])
+        guard.worst, guard.worst_t = float(acc[ACC.WORST_RATIO]), float(acc[ACC.WORST_TIME])
+        _hand_rows(chunk, state, rec)
         if status == st.Status.ERROR:
-            t = float(chunk.acc[9])
+            t = float(acc[ACC.FAILED_TIME])
             check_finite(state.like(chunk.failed), t, previous=state, max_step=params.d_b, dt=dt)
             raise SimulationError(f"state failed the finite/jump test at t = {t:.6g}")
         if status == st.Status.GUARD:
-            guard.check(step * dt, state.x, state.x0, cand if verlet else None)
-            chunk.acc[5], chunk.acc[6] = guard.worst, guard.worst_t
+            guard.check(step * dt, state.x, state.x0, cands.cand if cands.verlet else None)
+            acc[ACC.WORST_RATIO], acc[ACC.WORST_TIME] = guard.worst, guard.worst_t
         if progress is not None:
             for s_ in range(max(reported, 1), step + 1):
                 progress(s_, steps)
             reported = step + 1
-        if status == st.Status.REBUILD:
-            skin = _SKIN
-            nb = lists()
-            chunk.iacc[10] = 0  # a rate computed with the old list is stale
-        elif status == st.Status.STAGE:  # a fresh list at the step's start; the step repeats
-            skin = 2.0 * skin if step == stage_step else _SKIN  # no progress: a wider list
-            stage_step, cand = step, None
-            nb = lists()
-            chunk.iacc[10] = 0
+        if status in (st.Status.REBUILD, st.Status.STAGE):
+            lists = cands.rebuild(state.x, status, step)
+            iacc[IACC.RATE_VALID] = 0  # a rate computed with the old list is stale
         elif status == st.Status.DONE and step >= steps:
             break
         if math.isnan(loop0) and status == st.Status.DONE:
             loop0 = time.perf_counter()
-    acc, iacc = chunk.acc, chunk.iacc
-    return (
-        state,
-        _LoopMetrics(
-            min_distance=float(acc[0]),
-            clearance=float(acc[1]),
-            leader_clearance=float(acc[2]),
-            collisions=int(iacc[2]),
-            arrival=float(iacc[4] * dt) if iacc[8] else None,
-            min_leader_distance=float(acc[3]),
-            excursions=int(iacc[3]),
-            max_excursion=float(acc[4]),
-            leader_collisions=int(iacc[9]),
-        ),
-        loop0,
-    )
+    return state, _chunk_metrics(chunk, dt), loop0
 
 
 def tty_progress(total_label: str = "simulate") -> Callable[[int, int], None] | None:

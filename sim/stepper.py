@@ -19,7 +19,8 @@ computes after a step:
   outside the workspace box (``excursions``) and the largest distance outside it
   (``max_excursion``);
 * the runtime gain guard's bound (``leadfollow.sim.simulate``'s module docstring): up to
-  ``EXACT_GUARD_N`` followers the exact ``lambda_max(H(t))`` (dense ``eigvalsh``); above, the
+  ``EXACT_GUARD_N`` (``leadfollow.sim.guard``) followers the exact ``lambda_max(H(t))``
+  (dense ``eigvalsh``); above, the
   Gershgorin bound of the candidate graph (given per list), then ``max_i 2 deg_i + a_i0`` of
   the current graph; when that reaches ``GM / k`` the chunk returns and the caller runs the
   Python guard (Weyl bound, exact sparse solve, stop or warn) on that state;
@@ -48,18 +49,27 @@ Examples
 
 from __future__ import annotations
 
+import enum
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
-from leadfollow.consensus.kernels import closed_loop_rate
+from leadfollow.consensus.kernels import RateConstants, closed_loop_rate
+from leadfollow.sim.guard import EXACT_GUARD_N
+from leadfollow.sim.integrator import EXPLODE_LIMIT
 from numpy.typing import NDArray
 
 __all__ = [
+    "ACC",
     "ALL_PAIRS_N",
     "EXACT_GUARD_N",
+    "IACC",
     "Chunk",
+    "Geometry",
+    "GuardBounds",
+    "Lists",
+    "Setup",
     "Status",
     "advance",
     "all_pairs",
@@ -69,14 +79,10 @@ __all__ = [
 #: Up to this many followers the neighbour candidates are every pair (no Verlet list).
 ALL_PAIRS_N = 64
 
-#: Up to this many followers the gain guard computes lambda_max(H(t)) exactly each step.
-EXACT_GUARD_N = 64
+Array = NDArray[np.float64]
 
 
-_DONE, _FULL, _REBUILD, _STAGE, _ERROR, _GUARD = 0, 1, 2, 3, 4, 5
-
-
-class Status:
+class Status(enum.IntEnum):
     """Why :func:`advance` returned (``Chunk.status``)."""
 
     DONE = 0  #: the requested steps are done
@@ -87,31 +93,164 @@ class Status:
     GUARD = 5  #: the guard's bound reached GM / k: run the exact guard on this state
 
 
-@dataclass(frozen=True, eq=False)
-class Chunk:
+# the same codes as plain ints for the compiled code (derived from Status, not restated)
+_DONE, _FULL, _REBUILD, _STAGE, _ERROR, _GUARD = (int(s) for s in Status)
+_GO_ON = -1  # a step helper's "no reason to return"
+
+
+class ACC(enum.IntEnum):
+    """Slots of ``Chunk.acc`` (float64): what the loop accumulates over the steps."""
+
+    MIN_DISTANCE = 0  #: the smallest follower-follower distance so far
+    CLEARANCE = 1  #: the smallest follower-obstacle clearance so far
+    LEADER_CLEARANCE = 2  #: the smallest leader-obstacle clearance so far
+    MIN_LEADER_DISTANCE = 3  #: the closest follower-leader approach so far
+    MAX_EXCURSION = 4  #: the largest distance of a follower outside the box so far
+    WORST_RATIO = 5  #: the worst gain ratio k lambda_max / GM so far
+    WORST_TIME = 6  #: its time
+    LAST_DISTANCE = 7  #: the last step's nearest pair
+    LAST_CLEARANCE = 8  #: the last step's clearance
+    FAILED_TIME = 9  #: the time of the state that failed the finite/jump test
+
+
+class IACC(enum.IntEnum):
+    """Slots of ``Chunk.iacc`` (int64): counters and the loop's own state."""
+
+    STEP = 0  #: the step of ``Chunk.y``
+    TARGET = 1  #: the leader's current waypoint
+    COLLISIONS = 2  #: collision steps
+    EXCURSIONS = 3  #: steps with a follower outside the box
+    ARRIVAL_STEP = 4  #: the arrival step (-1 before)
+    PENDING = 5  #: 1 while the metrics of ``Chunk.y`` are still to compute
+    STATUS = 6  #: the last :class:`Status`
+    ROWS = 7  #: recorded rows in the buffer
+    ARRIVED = 8  #: 1 once arrived
+    LEADER_COLLISIONS = 9  #: follower-leader collision steps
+    RATE_VALID = 10  #: 1 while ``work[0]`` holds the rate of ``y`` with the current list
+
+
+# the slots as plain ints for the compiled code (derived from ACC and IACC)
+(
+    _A_MIN_DISTANCE, _A_CLEARANCE, _A_LEADER_CLEARANCE, _A_MIN_LEADER_DISTANCE,
+    _A_MAX_EXCURSION, _A_WORST_RATIO, _A_WORST_TIME, _A_LAST_DISTANCE, _A_LAST_CLEARANCE,
+    _A_FAILED_TIME,
+) = (int(s) for s in ACC)  # fmt: skip
+(
+    _I_STEP, _I_TARGET, _I_COLLISIONS, _I_EXCURSIONS, _I_ARRIVAL_STEP, _I_PENDING, _I_STATUS,
+    _I_ROWS, _I_ARRIVED, _I_LEADER_COLLISIONS, _I_RATE_VALID,
+) = (int(s) for s in IACC)  # fmt: skip
+
+
+class Chunk(NamedTuple):
     """Mutable work arrays of one run of :func:`advance` (allocated once, reused per call).
 
-    ``acc`` (float): global min distance, global clearance, leader clearance, min leader
-    distance, max excursion, worst gain ratio, its time, last min distance, last clearance,
-    failed-step time. ``iacc`` (int): step, target, collisions, excursions, arrival step (-1),
-    pending metrics (0/1), status, recorded rows in the buffer, arrival (0/1), follower-leader
-    collisions, k1 valid (0/1: ``work[0]`` holds the rate of ``y`` with the current list; the
-    caller clears it when it changes the list).
+    ``acc`` and ``iacc`` are indexed by :class:`ACC` and :class:`IACC`; ``rec_y`` holds the
+    recorded states, ``rec_f`` their (time, nearest pair, clearance) and ``rec_i`` their
+    (target, edges, leader links, reachable followers).
     """
 
-    y: NDArray[np.float64]
-    work: NDArray[np.float64]
-    failed: NDArray[np.float64]
-    rec_y: NDArray[np.float64]
-    rec_f: NDArray[np.float64]
+    y: Array
+    work: Array
+    failed: Array
+    rec_y: Array
+    rec_f: Array
     rec_i: NDArray[np.int64]
-    acc: NDArray[np.float64]
+    acc: Array
     iacc: NDArray[np.int64]
+
+    @classmethod
+    def new(
+        cls, size: int, n: int, d: int, rows: int, y: Array, worst: float, worst_t: float
+    ) -> Chunk:
+        """The arrays for a packed state ``y`` of ``size`` entries, ``rows`` buffered rows and
+        the guard's worst ratio so far (at ``t = 0``: the check before the first step)."""
+        acc = np.zeros(len(ACC))
+        acc[[ACC.MIN_DISTANCE, ACC.CLEARANCE, ACC.LEADER_CLEARANCE]] = math.inf
+        acc[ACC.MIN_LEADER_DISTANCE] = math.inf
+        acc[ACC.WORST_RATIO], acc[ACC.WORST_TIME] = worst, worst_t
+        iacc = np.zeros(len(IACC), dtype=np.int64)
+        iacc[IACC.ARRIVAL_STEP], iacc[IACC.PENDING] = -1, 1
+        return cls(
+            y=y,
+            work=np.zeros((6, max(size, d * n))),
+            failed=np.zeros(size),
+            rec_y=np.zeros((rows, size)),
+            rec_f=np.zeros((rows, 3)),
+            rec_i=np.zeros((rows, 4), dtype=np.int64),
+            acc=acc,
+            iacc=iacc,
+        )
 
     @property
     def status(self) -> int:
         """The last :class:`Status`."""
-        return int(self.iacc[6])
+        return int(self.iacc[IACC.STATUS])
+
+
+class Geometry(NamedTuple):
+    """The run's fixed geometry for the metrics and the jump test."""
+
+    centers: Array  #: obstacle centres, (M, d)
+    radii: Array  #: (M,)
+    lower: Array  #: the workspace box, (d,)
+    upper: Array
+    verlet: bool  #: candidates from a Verlet list (else every pair)
+    max_step: float  #: the largest jump of an agent in one step (d_b)
+
+
+class GuardBounds(NamedTuple):
+    """The gain guard's figures for the fused bound (``leadfollow.sim.guard``)."""
+
+    limit: float  #: GM / k: lambda_max must stay below
+    k: float
+    gm: float  #: the gain margin GM
+    cand_bound: float  #: Gershgorin on the candidate graph (above EXACT_GUARD_N), else 0
+
+
+class Setup(NamedTuple):
+    """The run's fixed arguments of :func:`advance`."""
+
+    n: int
+    total: int  #: steps of the run
+    rk4: bool  #: RK4, else Euler
+    dt: float
+    offs: Array  #: formation offsets, axis-major (d, N)
+    consts: RateConstants
+    geo: Geometry
+    rho: float
+    waypoints: Array
+    tol: float  #: the leader's waypoint tolerance
+    goal: Array
+    arrival_radius: float
+    collision_dist: float
+    record_every: int
+    deg: NDArray[np.int64]  #: scratch: follower degrees, (N,)
+    parent: NDArray[np.int64]  #: scratch: the union-find, (N + 1,)
+
+
+class Lists(NamedTuple):
+    """The neighbour candidates of :func:`advance` (replaced at each list rebuild)."""
+
+    ci: NDArray[np.intp]
+    cj: NDArray[np.intp]
+    ref: Array  #: positions the list was built at, axis-major (d, N)
+    reach: float  #: the list's radius (rho + skin; inf for every pair)
+    skin: float
+    guard: GuardBounds
+
+
+class Figures(NamedTuple):
+    """The post-step figures of one state (:func:`_metrics`)."""
+
+    min_distance: float
+    clearance: float
+    leader_clearance: float
+    leader_distance: float
+    excursion: float
+    lam: float  #: the guard's bound on lambda_max (exact up to EXACT_GUARD_N followers)
+    edges: int
+    links: int
+    reachable: int
 
 
 def all_pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
@@ -127,14 +266,25 @@ def all_pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 
 
 _jit = numba.njit(cache=True, nogil=True)
+_inline = numba.njit(inline="always", cache=False)
 
 
-@numba.njit(inline="always", cache=False)
+@_inline
 def _views(y, d, n, nc):
     return y[:d], y[d : d + d * n].reshape((d, n)), y[d + d * n :].reshape((nc, d, n))
 
 
-@numba.njit(inline="always", cache=False)
+@_inline
+def _dist2(xt, p, q, d):
+    """``|x_p - x_q|^2`` of axis-major positions."""
+    s = 0.0
+    for a in range(d):
+        t = xt[a, p] - xt[a, q]
+        s += t * t
+    return s
+
+
+@_inline
 def _max_disp(xt, ref):
     d, n = xt.shape
     best = 0.0
@@ -148,7 +298,7 @@ def _max_disp(xt, ref):
     return math.sqrt(best)
 
 
-@numba.njit(inline="always", cache=False)
+@_inline
 def _find(parent, p):
     while parent[p] != p:
         parent[p] = parent[parent[p]]
@@ -156,71 +306,190 @@ def _find(parent, p):
     return p
 
 
-@_jit
-def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2):
-    """Post-step figures of state ``y``: (min dist, clearance, leader clearance, min leader
-    distance, max excursion, gain bound, edges, links, reachable, gershgorin). ``best2`` is the
-    smallest squared candidate distance (the rate at ``y`` computed it)."""
-    dtag, ctag = consts[-2], consts[-1]
-    d, nc = len(dtag), len(ctag)
-    rho2 = consts[5]
-    centers, radii, lo, hi, verlet, n_exact, _ = geo
-    x0, xt, _ = _views(y, d, n, nc)
-    # on demand, one pass over the candidates: the degrees (the guard's bound, the edge count)
-    # and the union-find of the recorded graph statistics (followers with a path to the
-    # leader); the nearest candidate pair came with best2 (exact within reach - 2 m)
-    edges = 0
-    if want_stats:
-        for p in range(n + 1):
-            parent[p] = p
-    if want_stats or want_guard:
-        for p in range(n):
-            deg[p] = 0
-        for m in range(ci.shape[0]):
-            p, q = ci[m], cj[m]
-            d2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - xt[a, q]
-                d2 += t * t
-            if d2 <= rho2:
-                deg[p] += 1
-                deg[q] += 1
-                edges += 1
-                if want_stats:
-                    rp, rq = _find(parent, p), _find(parent, q)
-                    if rp != rq:
-                        parent[max(rp, rq)] = min(rp, rq)
-    mind = math.sqrt(best2) if n >= 2 else math.inf
-    if verlet and n >= 2:
-        trust = reach - 2.0 * _max_disp(xt, ref)
-        if not mind <= trust:  # no candidate within reach: all pairs (exact)
-            best2 = math.inf
-            for p in range(n):
-                for q in range(p + 1, n):
-                    d2 = 0.0
-                    for a in range(d):
-                        t = xt[a, p] - xt[a, q]
-                        d2 += t * t
-                    if d2 < best2:
-                        best2 = d2
-            mind = math.sqrt(best2)
-    # per follower: clearance, leader link (and its union), leader distance, box excursion
-    clear = math.inf
-    lead2 = math.inf
-    exc2 = 0.0
-    links = 0
-    gersh = 0.0
+@_inline
+def _union(parent, p, q):
+    rp, rq = _find(parent, p), _find(parent, q)
+    if rp != rq:
+        parent[max(rp, rq)] = min(rp, rq)
+
+
+# -- pieces of a step: each defined once, used by every loop of this module -----------------
+
+
+@_inline
+def _advance_target(x0, waypoints, tgt, tol):
+    """The leader's next target: skip every waypoint within ``tol`` but the last (the compiled
+    ``leadfollow.sim.dynamics.advance_waypoint``)."""
+    last = waypoints.shape[0] - 1
+    while tgt < last:
+        s = 0.0
+        for a in range(x0.shape[0]):
+            v = x0[a] - waypoints[tgt, a]
+            s += v * v
+        if not math.sqrt(s) <= tol:
+            break
+        tgt += 1
+    return tgt
+
+
+@_inline
+def _arrived(y, n, d, offs, goal, tol, radius):
+    """Leader within ``tol`` of the goal and every ``x_i - delta_i`` within ``radius`` of it."""
+    s = 0.0
+    for a in range(d):
+        v = y[a] - goal[a]
+        s += v * v
+    if not math.sqrt(s) <= tol:
+        return False
+    far = 0.0
+    xt = y[d : d * (1 + n)].reshape((d, n))
     for p in range(n):
-        for k in range(centers.shape[0]):
-            s = 0.0
-            for a in range(d):
-                t = xt[a, p] - centers[k, a]
-                s += t * t
-            cr = clear + radii[k]  # only a centre closer than clear + r can beat the best
-            if cr > 0.0 and s <= cr * cr * (1.0 + 1e-12):  # (a margin for rounding)
-                c = math.sqrt(s) - radii[k]
-                if c < clear:
-                    clear = c
+        s = 0.0
+        for a in range(d):
+            v = xt[a, p] - offs[a, p] - goal[a]  # on x_i - delta_i
+            s += v * v
+        far = max(far, math.sqrt(s))
+    return far <= radius
+
+
+@_inline
+def _state_ok(ys, y, n, d, max_step):
+    """``leadfollow.sim.integrator.check_finite`` of the step ``y -> ys``: every entry finite,
+    every position within ``EXPLODE_LIMIT``, no agent jumped more than ``max_step``."""
+    for q in range(ys.shape[0]):
+        if not math.isfinite(ys[q]):
+            return False
+    for q in range(d * (1 + n)):
+        if not abs(ys[q]) <= EXPLODE_LIMIT:
+            return False
+    s = 0.0
+    for a in range(d):
+        v = ys[a] - y[a]
+        s += v * v
+    jump2 = s
+    for p in range(n):
+        s = 0.0
+        for a in range(d):
+            v = ys[d + a * n + p] - y[d + a * n + p]
+            s += v * v
+        jump2 = max(jump2, s)
+    return not math.sqrt(jump2) > max_step
+
+
+@_inline
+def _rk4_combine(y, k1, k2, k3, k4, dt, out):
+    """``y + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` into ``out``, in the operation order of
+    ``leadfollow.sim.integrator.rk4_step``."""
+    c6 = dt / 6.0
+    for q in range(y.shape[0]):
+        v = k2[q] + k3[q]
+        v *= 2.0
+        v += k1[q]
+        v += k4[q]
+        v *= c6
+        v += y[q]
+        out[q] = v
+
+
+@_inline
+def _axpy(a, x, y, out):
+    """``a x + y`` into ``out`` (an Euler step, an RK4 stage)."""
+    for q in range(y.shape[0]):
+        out[q] = x[q] * a + y[q]
+
+
+@_inline
+def _count_collisions(acc, iacc, f, collision_dist):
+    """Fold one state's :class:`Figures` into the run's minima, maxima and counts."""
+    acc[_A_MIN_DISTANCE] = min(acc[_A_MIN_DISTANCE], f.min_distance)
+    acc[_A_CLEARANCE] = min(acc[_A_CLEARANCE], f.clearance)
+    acc[_A_LEADER_CLEARANCE] = min(acc[_A_LEADER_CLEARANCE], f.leader_clearance)
+    acc[_A_MIN_LEADER_DISTANCE] = min(acc[_A_MIN_LEADER_DISTANCE], f.leader_distance)
+    acc[_A_MAX_EXCURSION] = max(acc[_A_MAX_EXCURSION], f.excursion)
+    acc[_A_LAST_DISTANCE], acc[_A_LAST_CLEARANCE] = f.min_distance, f.clearance
+    lead = f.leader_distance
+    if f.clearance <= 0 or f.min_distance < collision_dist or lead < collision_dist:
+        iacc[_I_COLLISIONS] += 1
+    if lead < collision_dist:
+        iacc[_I_LEADER_COLLISIONS] += 1
+    if f.excursion > 0:
+        iacc[_I_EXCURSIONS] += 1
+
+
+# -- the metrics of one state ---------------------------------------------------------------
+
+
+@_inline
+def _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats):
+    """Degrees over the edges within rho (and their unions); returns the edge count."""
+    d = xt.shape[0]
+    edges = 0
+    for p in range(deg.shape[0]):
+        deg[p] = 0
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        if _dist2(xt, p, q, d) <= rho2:
+            deg[p] += 1
+            deg[q] += 1
+            edges += 1
+            if want_stats:
+                _union(parent, p, q)
+    return edges
+
+
+@_inline
+def _nearest_all_pairs(xt):
+    """The smallest squared distance over every pair (exact, O(N^2))."""
+    d, n = xt.shape
+    best2 = math.inf
+    for p in range(n):
+        for q in range(p + 1, n):
+            d2 = _dist2(xt, p, q, d)
+            if d2 < best2:
+                best2 = d2
+    return best2
+
+
+@_inline
+def _clearance_of(xt, p, centers, radii, clear):
+    """``min(clear, surface distance of follower p to the obstacles)``."""
+    d = xt.shape[0]
+    for k in range(centers.shape[0]):
+        s = 0.0
+        for a in range(d):
+            t = xt[a, p] - centers[k, a]
+            s += t * t
+        cr = clear + radii[k]  # only a centre closer than clear + r can beat the best
+        if cr > 0.0 and s <= cr * cr * (1.0 + 1e-12):  # (a margin for rounding)
+            c = math.sqrt(s) - radii[k]
+            if c < clear:
+                clear = c
+    return clear
+
+
+@_inline
+def _leader_clearance(x0, centers, radii):
+    lclear = math.inf
+    for k in range(centers.shape[0]):
+        s = 0.0
+        for a in range(x0.shape[0]):
+            t = x0[a] - centers[k, a]
+            s += t * t
+        c = math.sqrt(s) - radii[k]
+        if c < lclear:
+            lclear = c
+    return lclear
+
+
+@_inline
+def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats):
+    """Per follower: clearance, leader link (and its union), leader distance, box excursion
+    and the Gershgorin bound ``max_i 2 deg_i + a_i0``."""
+    d, n = xt.shape
+    lo, hi = geo.lower, geo.upper
+    clear, lead2, exc2, links, gersh = math.inf, math.inf, 0.0, 0, 0.0
+    for p in range(n):
+        clear = _clearance_of(xt, p, geo.centers, geo.radii, clear)
         l2 = 0.0
         o2 = 0.0
         for a in range(d):
@@ -231,69 +500,79 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
                 o2 += (lo[a] - v) * (lo[a] - v)
             elif v > hi[a]:
                 o2 += (v - hi[a]) * (v - hi[a])
-        if l2 < lead2:
-            lead2 = l2
-        if o2 > exc2:
-            exc2 = o2
+        lead2 = min(lead2, l2)
+        exc2 = max(exc2, o2)
         pinned = l2 <= rho2
         links += pinned
         if want_stats and pinned:  # the leader (node n) joins the union-find by its links
-            rp, rq = _find(parent, p), _find(parent, n)
-            if rp != rq:
-                parent[max(rp, rq)] = min(rp, rq)
-        g = 2.0 * deg[p] + (1.0 if pinned else 0.0)
-        if g > gersh:
-            gersh = g
-    lclear = math.inf
-    for k in range(centers.shape[0]):
-        s = 0.0
+            _union(parent, p, n)
+        gersh = max(gersh, 2.0 * deg[p] + (1.0 if pinned else 0.0))
+    return clear, lead2, exc2, links, gersh
+
+
+@_inline
+def _dense_lambda_max(xt, x0, ci, cj, rho2, deg):
+    """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``)."""
+    d, n = xt.shape
+    h = np.zeros((n, n))
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        if _dist2(xt, p, q, d) <= rho2:
+            h[p, q] -= 1.0
+            h[q, p] -= 1.0
+    for p in range(n):
+        l2 = 0.0
         for a in range(d):
-            t = x0[a] - centers[k, a]
-            s += t * t
-        c = math.sqrt(s) - radii[k]
-        if c < lclear:
-            lclear = c
+            t = xt[a, p] - x0[a]
+            l2 += t * t
+        h[p, p] = deg[p] + (1.0 if l2 <= rho2 else 0.0)
+    return np.linalg.eigvalsh(h)[-1]
+
+
+@_jit
+def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2):
+    """The :class:`Figures` of state ``y``. ``best2`` is the smallest squared candidate
+    distance (the rate at ``y`` computed it; exact within ``reach - 2 m``)."""
+    d, nc = len(consts.dim_tag), len(consts.order_tag)
+    rho2 = consts.rho2
+    x0, xt, _ = _views(y, d, n, nc)
+    if want_stats:
+        for p in range(n + 1):
+            parent[p] = p
+    edges = 0
+    if want_stats or want_guard:  # one pass over the candidates, on demand
+        edges = _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats)
+    mind = math.sqrt(best2) if n >= 2 else math.inf
+    if geo.verlet and n >= 2 and not mind <= reach - 2.0 * _max_disp(xt, ref):
+        mind = math.sqrt(_nearest_all_pairs(xt))  # no candidate within reach: all pairs
+    clear, lead2, exc2, links, gersh = _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats)
     lam = gersh
-    if want_guard and n <= n_exact and n >= 1:  # dense grounded Laplacian, exact lambda_max
-        h = np.zeros((n, n))
-        for m in range(ci.shape[0]):
-            p, q = ci[m], cj[m]
-            d2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - xt[a, q]
-                d2 += t * t
-            if d2 <= rho2:
-                h[p, q] -= 1.0
-                h[q, p] -= 1.0
-        for p in range(n):
-            l2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - x0[a]
-                l2 += t * t
-            h[p, p] = deg[p] + (1.0 if l2 <= rho2 else 0.0)
-        lam = np.linalg.eigvalsh(h)[-1]
+    if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
+        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg)
     reachable = 0
     if want_stats:  # followers in the leader's set
         root = _find(parent, n)
         for p in range(n):
             reachable += _find(parent, p) == root
-    return (
+    return Figures(
         mind,
         clear,
-        lclear,
+        _leader_clearance(x0, geo.centers, geo.radii),
         math.sqrt(lead2) if n else math.inf,
         math.sqrt(exc2),
         lam,
         edges,
         links,
         reachable,
-        gersh,
     )
+
+
+# -- the rate and the step ------------------------------------------------------------------
 
 
 @_jit
 def _rate(y, out, n, offs, ci, cj, target, consts, e):
-    d, nc = len(consts[-2]), len(consts[-1])
+    d, nc = len(consts.dim_tag), len(consts.order_tag)
     x0, xt, zt = _views(y, d, n, nc)
     o0, oxt, ozt = _views(out, d, n, nc)
     return closed_loop_rate(xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e)
@@ -307,216 +586,156 @@ def _stage_ok(y, n, d, ref, rho, reach, verlet):
     return rho + 2.0 * _max_disp(xt, ref) <= reach
 
 
-@numba.njit(inline="always", cache=False)
+@_inline
 def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, reach, verlet):
     """Stages 2-4 of an RK4 step from ``y`` (its rate, k1, already in ``work[0]``) and the new
     state into ``out`` (``y`` itself is allowed); False, leaving ``out`` undefined, when a
     stage finds the candidate list not exact (:func:`_stage_ok`)."""
-    d = len(consts[-2])
-    size = y.shape[0]
+    d = len(consts.dim_tag)
     k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
     h = 0.5 * dt
-    for q in range(size):
-        ys[q] = k1[q] * h + y[q]
+    _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate(ys, k2, n, offs, ci, cj, target, consts, e)
-    for q in range(size):
-        ys[q] = k2[q] * h + y[q]
+    _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate(ys, k3, n, offs, ci, cj, target, consts, e)
-    for q in range(size):
-        ys[q] = k3[q] * dt + y[q]
+    _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate(ys, k4, n, offs, ci, cj, target, consts, e)
-    c6 = dt / 6.0
-    for q in range(size):
-        v = k2[q] + k3[q]
-        v *= 2.0
-        v += k1[q]
-        v += k4[q]
-        v *= c6
-        v += y[q]
-        out[q] = v
+    _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
 
-@_jit
-def _advance(
-    ch_y, work, failed, rec_y, rec_f, rec_i, acc, iacc, n, end, total, rk4, dt, offs, ci, cj,
-    consts, geo, ref, reach, rho, skin, waypoints, tol, goal, arrival_radius, collision_dist,
-    record_every, guard, deg, parent,
-):  # fmt: skip
-    """The chunk loop (see :func:`advance`)."""
-    d = len(consts[-2])
-    verlet = geo[4]
-    size = ch_y.shape[0]
-    n_pos = d * (1 + n)
-    k1, ys = work[0], work[4]  # the rate at ch_y, the new state (work[1:4]: _rk4_rest's)
-    e = work[5, : d * n].reshape((d, n))
-    limit, k_gain, gm, cand_bound = guard
-    last = waypoints.shape[0] - 1
-    step = iacc[0]
-    while True:
-        if iacc[7] == rec_y.shape[0]:
-            iacc[6] = _FULL
-            return
-        if iacc[5]:  # metrics of the state at `step` (the list is fresh for it)
-            t = step * dt
-            rec = step % record_every == 0 or step == total
-            use_guard = limit < math.inf
-            big = n > EXACT_GUARD_N
-            x0 = ch_y[:d]
-            tgt = iacc[1]
-            while tgt < last:  # waypoint advance
-                s = 0.0
-                for a in range(d):
-                    v = x0[a] - waypoints[tgt, a]
-                    s += v * v
-                if not math.sqrt(s) <= tol:
-                    break
-                tgt += 1
-            iacc[1] = tgt
-            # the next step's first stage, at this state: its pass over the candidates gives
-            # the nearest pair, so the metrics need no pass of their own for it
-            if not _stage_ok(ch_y, n, d, ref, rho, reach, verlet):
-                iacc[6] = _STAGE
-                return
-            best2 = _rate(ch_y, k1, n, offs, ci, cj, waypoints[tgt], consts, e)
-            iacc[10] = 1
-            m = _metrics(
-                ch_y, n, ci, cj, consts, geo, ref, reach, deg, parent, rec,
-                use_guard and not (big and cand_bound < limit), best2,
-            )  # fmt: skip
-            mind, clear, lclear, lead, exc, lam = m[0], m[1], m[2], m[3], m[4], m[5]
-            acc[0] = min(acc[0], mind)
-            acc[1] = min(acc[1], clear)
-            acc[2] = min(acc[2], lclear)
-            acc[3] = min(acc[3], lead)
-            acc[4] = max(acc[4], exc)
-            acc[7], acc[8] = mind, clear
-            if clear <= 0 or mind < collision_dist or lead < collision_dist:
-                iacc[2] += 1
-            if lead < collision_dist:
-                iacc[9] += 1
-            if exc > 0:
-                iacc[3] += 1
-            if step > 0 and iacc[8] == 0 and tgt == last:  # arrival
-                s = 0.0
-                for a in range(d):
-                    v = x0[a] - goal[a]
-                    s += v * v
-                if math.sqrt(s) <= tol:
-                    far = 0.0
-                    xt = ch_y[d:n_pos].reshape((d, n))
-                    for p in range(n):
-                        s = 0.0
-                        for a in range(d):
-                            v = xt[a, p] - offs[a, p] - goal[a]  # on x_i - delta_i
-                            s += v * v
-                        far = max(far, math.sqrt(s))
-                    if far <= arrival_radius:
-                        iacc[8] = 1
-                        iacc[4] = step
-            if rec:
-                r = iacc[7]
-                rec_y[r, :] = ch_y
-                rec_f[r, 0], rec_f[r, 1], rec_f[r, 2] = t, mind, clear
-                rec_i[r, 0], rec_i[r, 1], rec_i[r, 2], rec_i[r, 3] = tgt, m[6], m[7], m[8]
-                iacc[7] = r + 1
-            iacc[5] = 0
-            if use_guard:
-                if big and cand_bound < limit:
-                    lam = cand_bound
-                if lam >= limit:  # the caller's exact guard decides (and records)
-                    iacc[6] = _GUARD
-                    return
-                ratio = k_gain * lam / gm
-                if ratio > acc[5]:
-                    acc[5], acc[6] = ratio, t
-        if step >= end:
-            iacc[6] = _DONE
-            return
-        # one step from ch_y (k1 is its rate when the metrics just computed it)
-        target = waypoints[iacc[1]]
-        if not iacc[10]:
-            if not _stage_ok(ch_y, n, d, ref, rho, reach, verlet):
-                iacc[6] = _STAGE
-                return
-            _rate(ch_y, k1, n, offs, ci, cj, target, consts, e)
-            iacc[10] = 1
-        if rk4:
-            if not _rk4_rest(ch_y, ys, work, n, offs, ci, cj, target, consts, e, dt, ref, rho,
-                             reach, verlet):  # fmt: skip
-                iacc[6] = _STAGE
-                return
-        else:
-            for q in range(size):
-                ys[q] = k1[q] * dt + ch_y[q]
-        # check_finite: every entry finite, |positions| <= 1e6, no jump beyond d_b
-        bad = False
-        for q in range(size):
-            if not math.isfinite(ys[q]):
-                bad = True
-                break
-        if not bad:
-            for q in range(n_pos):
-                if not abs(ys[q]) <= 1e6:
-                    bad = True
-                    break
-        if not bad:
-            s = 0.0
-            for a in range(d):
-                v = ys[a] - ch_y[a]
-                s += v * v
-            jump2 = s
-            for p in range(n):
-                s = 0.0
-                for a in range(d):
-                    v = ys[d + a * n + p] - ch_y[d + a * n + p]
-                    s += v * v
-                jump2 = max(jump2, s)
-            bad = math.sqrt(jump2) > geo[6]  # max_step = d_b
-        if bad:
-            failed[:] = ys
-            acc[9] = (step + 1) * dt
-            iacc[6] = _ERROR
-            return
-        ch_y[:] = ys
-        step += 1
-        iacc[0] = step
-        iacc[5] = 1
-        iacc[10] = 0
-        if verlet and _max_disp(ch_y[d:n_pos].reshape((d, n)), ref) > skin / 4:
-            iacc[6] = _REBUILD
-            return
+@_inline
+def _record(c, t, f, tgt):
+    r = c.iacc[_I_ROWS]
+    c.rec_y[r, :] = c.y
+    c.rec_f[r, 0], c.rec_f[r, 1], c.rec_f[r, 2] = t, f.min_distance, f.clearance
+    c.rec_i[r, 0], c.rec_i[r, 1], c.rec_i[r, 2], c.rec_i[r, 3] = tgt, f.edges, f.links, f.reachable
+    c.iacc[_I_ROWS] = r + 1
 
 
-def advance(chunk: Chunk, *, end: int, **kw: object) -> int:
-    """Advance ``chunk`` until step ``end``, a full record buffer, a list rebuild, a failed
-    state or a guard check; returns the :class:`Status`.
+@_inline
+def _guard_step(c, f, t, g, big):
+    """The fused gain guard on one state: GUARD when its bound reaches GM / k."""
+    lam = f.lam
+    if big and g.cand_bound < g.limit:
+        lam = g.cand_bound
+    if lam >= g.limit:  # the caller's exact guard decides (and records)
+        return _GUARD
+    ratio = g.k * lam / g.gm
+    if ratio > c.acc[_A_WORST_RATIO]:
+        c.acc[_A_WORST_RATIO], c.acc[_A_WORST_TIME] = ratio, t
+    return _GO_ON
 
-    Keywords: the run's fixed arguments (``leadfollow.sim.simulate``'s compiled loop builds
-    them): ``n, total, rk4, dt, offs, ci, cj, consts, geo, ref, reach, rho, skin, waypoints, tol,
-    goal, arrival_radius, collision_dist, record_every, guard, deg, parent``.
-    """
-    c = chunk
-    _advance(
-        c.y, c.work, c.failed, c.rec_y, c.rec_f, c.rec_i, c.acc, c.iacc, kw["n"], end, kw["total"],
-        kw["rk4"], kw["dt"], kw["offs"], kw["ci"], kw["cj"], kw["consts"], kw["geo"],
-        kw["ref"], kw["reach"], kw["rho"], kw["skin"], kw["waypoints"], kw["tol"], kw["goal"],
-        kw["arrival_radius"], kw["collision_dist"], kw["record_every"], kw["guard"],
-        kw["deg"], kw["parent"],
+
+@_inline
+def _state_metrics(c, s, lists, k1, e):
+    """Everything measured on the state at the current step (the list is fresh for it)."""
+    d, n = len(s.consts.dim_tag), s.n
+    step = c.iacc[_I_STEP]
+    t = step * s.dt
+    rec = step % s.record_every == 0 or step == s.total
+    g = lists.guard
+    use_guard = g.limit < math.inf
+    big = n > EXACT_GUARD_N
+    tgt = _advance_target(c.y[:d], s.waypoints, c.iacc[_I_TARGET], s.tol)
+    c.iacc[_I_TARGET] = tgt
+    # the next step's first stage, at this state: its pass over the candidates gives the
+    # nearest pair, so the metrics need no pass of their own for it
+    if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, s.geo.verlet):
+        return _STAGE
+    best2 = _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e)
+    c.iacc[_I_RATE_VALID] = 1
+    want_guard = use_guard and not (big and g.cand_bound < g.limit)
+    f = _metrics(
+        c.y, n, lists.ci, lists.cj, s.consts, s.geo, lists.ref, lists.reach, s.deg, s.parent,
+        rec, want_guard, best2,
     )  # fmt: skip
-    return c.status
+    _count_collisions(c.acc, c.iacc, f, s.collision_dist)
+    last = s.waypoints.shape[0] - 1
+    if step > 0 and c.iacc[_I_ARRIVED] == 0 and tgt == last:
+        if _arrived(c.y, n, d, s.offs, s.goal, s.tol, s.arrival_radius):
+            c.iacc[_I_ARRIVED] = 1
+            c.iacc[_I_ARRIVAL_STEP] = step
+    if rec:
+        _record(c, t, f, tgt)
+    c.iacc[_I_PENDING] = 0
+    if use_guard:
+        return _guard_step(c, f, t, g, big)
+    return _GO_ON
+
+
+@_inline
+def _one_step(c, s, lists, k1, ys, e):
+    """One RK4 or Euler step from ``c.y`` (``k1`` is its rate when the metrics just computed
+    it), checked by :func:`_state_ok`; REBUILD when the list went stale."""
+    d, n = len(s.consts.dim_tag), s.n
+    target = s.waypoints[c.iacc[_I_TARGET]]
+    verlet = s.geo.verlet
+    if not c.iacc[_I_RATE_VALID]:
+        if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, verlet):
+            return _STAGE
+        _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e)
+        c.iacc[_I_RATE_VALID] = 1
+    if s.rk4:
+        if not _rk4_rest(c.y, ys, c.work, n, s.offs, lists.ci, lists.cj, target, s.consts, e,
+                         s.dt, lists.ref, s.rho, lists.reach, verlet):  # fmt: skip
+            return _STAGE
+    else:
+        _axpy(s.dt, k1, c.y, ys)
+    step = c.iacc[_I_STEP]
+    if not _state_ok(ys, c.y, n, d, s.geo.max_step):
+        c.failed[:] = ys
+        c.acc[_A_FAILED_TIME] = (step + 1) * s.dt
+        return _ERROR
+    c.y[:] = ys
+    c.iacc[_I_STEP] = step + 1
+    c.iacc[_I_PENDING] = 1
+    c.iacc[_I_RATE_VALID] = 0
+    if verlet and _max_disp(c.y[d : d * (1 + n)].reshape((d, n)), lists.ref) > lists.skin / 4:
+        return _REBUILD
+    return _GO_ON
+
+
+@_jit
+def _advance(c, end, s, lists):
+    """The chunk loop (see :func:`advance`); returns the :class:`Status`."""
+    d = len(s.consts.dim_tag)
+    k1, ys = c.work[0], c.work[4]  # the rate at c.y, the new state (work[1:4]: _rk4_rest's)
+    e = c.work[5, : d * s.n].reshape((d, s.n))
+    while True:
+        if c.iacc[_I_ROWS] == c.rec_y.shape[0]:
+            return _FULL
+        if c.iacc[_I_PENDING]:
+            status = _state_metrics(c, s, lists, k1, e)
+            if status != _GO_ON:
+                return status
+        if c.iacc[_I_STEP] >= end:
+            return _DONE
+        status = _one_step(c, s, lists, k1, ys, e)
+        if status != _GO_ON:
+            return status
+
+
+def advance(chunk: Chunk, *, end: int, setup: Setup, lists: Lists) -> int:
+    """Advance ``chunk`` until step ``end``, a full record buffer, a list rebuild, a failed
+    state or a guard check; returns the :class:`Status` (also in ``chunk.status``).
+
+    ``setup`` holds the run's fixed arguments, ``lists`` the current neighbour candidates
+    (``leadfollow.sim.simulate``'s compiled loop builds both).
+    """
+    chunk.iacc[IACC.STATUS] = _advance(chunk, end, setup, lists)
+    return chunk.status
 
 
 @_jit
 def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
-    size = y.shape[0]
-    d = len(consts[-2])
+    d = len(consts.dim_tag)
     k1 = work[0]
     e = work[5, : d * n].reshape((d, n))
     none = np.zeros((d, n))
@@ -525,17 +744,16 @@ def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
         if rk4:  # every candidate pair is exact here (no stage check): the step into y
             _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, dt, none, 0.0, 0.0, False)
         else:
-            for q in range(size):
-                y[q] = k1[q] * dt + y[q]
+            _axpy(dt, k1, y, y)
 
 
 def kernel_steps(
-    y: NDArray[np.float64],
+    y: Array,
     n: int,
     ci: NDArray[np.intp],
     cj: NDArray[np.intp],
-    target: NDArray[np.float64],
-    consts: tuple,
+    target: Array,
+    consts: RateConstants,
     dt: float,
     *,
     rk4: bool = True,
@@ -548,14 +766,15 @@ def kernel_steps(
     Examples
     --------
     >>> from leadfollow.consensus.kernels import rate_constants
-    >>> c = rate_constants(([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), 1.0, 6.0, 80.0, 2.0,
-    ...                    (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface"), 1.0, 0.2, 2)
-    >>> y = np.zeros(2 + 2 * 1 * 2)  # leader at 0, one follower at 0, no controller state
+    >>> from leadfollow.consensus.params import ProtocolParams
+    >>> p = ProtocolParams.from_transfer_function([1.0], [1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)  # C(s) = 1: nc = 0
+    >>> y = np.zeros(2 + 2 * 1)  # leader at 0, one follower at 0, no controller state
     >>> kernel_steps(y, 1, np.empty(0, np.intp), np.empty(0, np.intp), np.array([1.0, 0.0]),
-    ...              c, 0.1, rk4=False)
+    ...              rate_constants(p, 2), 0.1, rk4=False)
     >>> np.round(y[:2], 12).tolist()  # 0.1 * 0.2 * (1 - 0)
     [0.02, 0.0]
     """
-    d = len(consts[-2])
+    d = len(consts.dim_tag)
     work = np.zeros((6, max(y.shape[0], d * n)))
     _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work)

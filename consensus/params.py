@@ -1,0 +1,201 @@
+"""The protocol's parameters: one validated object for the NumPy laws and the compiled loop.
+
+:class:`ProtocolParams` holds the realisation of ``C(s)``, the gains, radii, obstacles, walls and
+formation offsets of the closed loop (eqs. 4, 7-12). It is built once per run
+(``leadfollow.sim.dynamics.make_params`` from a scenario) and passed as it is to the NumPy laws
+(``leadfollow.consensus.protocol``) and, packed into named fields by
+``leadfollow.consensus.kernels.rate_constants``, to the compiled kernels. ``C(s)`` is always
+python-control's realisation (:class:`~leadfollow.consensus.controller.Controller`).
+
+Examples
+--------
+>>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+...     d_c=2.0, mu_b=0.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)  # mu_b = 0: no u_b
+>>> p.nc, p.mu_b
+(1, 0.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.errors import ConsensusInputError
+from leadfollow.consensus.numerics import Measure
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["ProtocolParams"]
+
+Array = NDArray[np.float64]
+
+#: Gains that may be 0 (the term is then off); every other scalar must be positive.
+_MAY_BE_ZERO = ("mu_b", "mu_c")
+
+
+def _scalar(name: str, v: object, *, unit: bool = False, zero: bool = False) -> float:
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise ConsensusInputError(name, v, "a number") from None
+    if zero and not (np.isfinite(f) and f >= 0):
+        raise ConsensusInputError(name, v, "a finite number >= 0 (0 turns the term off)")
+    if not zero and not (np.isfinite(f) and f > 0):
+        raise ConsensusInputError(name, v, "a positive finite number")
+    if unit and not f < 1:
+        raise ConsensusInputError(name, v, "a number in (0, 1)")
+    return f
+
+
+def _matrix(name: str, v: ArrayLike, shape: tuple[int, int]) -> Array:
+    m = np.ascontiguousarray(np.asarray(v, dtype=np.float64))
+    if m.shape != shape or not np.all(np.isfinite(m)):
+        raise ConsensusInputError(name, m.shape, f"a finite array of shape {shape}")
+    return m
+
+
+@dataclass(frozen=True, eq=False)
+class ProtocolParams:
+    """Gains, radii, the realisation of ``C(s)`` and the obstacles of the protocol; validated.
+
+    Attributes
+    ----------
+    A, B, C, D : ndarray
+        State-space realisation of ``C(s)``: ``(nc, nc)``, ``(nc, 1)``, ``(1, nc)``, ``(1, 1)``
+        (``nc = 0``, a static gain ``C(s) = D``, is allowed).
+    k : float
+        Consensus gain (eq. 4; the follower input is ``-k C(s) e``).
+    rho : float
+        Communication radius (follower-follower and follower-leader).
+    d_b, d_c : float
+        Repulsion cut-offs between agents (eq. 9) and from obstacles (eq. 10).
+    mu_b, mu_c : float
+        Repulsion gains (eqs. 7, 8), finite and ``>= 0``; 0 turns that repulsion off.
+    gamma : float
+        Leader speed factor in (0, 1), eq. (12).
+    leader_gain : float
+        Proportional gain of the leader towards its waypoint (``u_a,0``).
+    centers : ndarray, shape (M, d); radii : ndarray, shape (M,)
+        Obstacles (``M = 0`` allowed; ``centers`` is then stored as shape ``(0, 0)``).
+    measure : {"surface", "center"}
+        Obstacle distance (see ``leadfollow.consensus.laws.obstacle_repulsion``).
+    offsets : ndarray, shape (N, d), optional
+        Formation offsets ``delta_i``: consensus acts on ``x_i - delta_i`` (module docstring,
+        "Formations"). ``None`` (or zeros) is the paper: every follower converges on the
+        leader. Checked against the positions at every call.
+    leader_repulsion : bool
+        Followers are repelled by the leader (eq. 7 with ``j = 0``,
+        :func:`leadfollow.consensus.laws.leader_repulsion`); the leader is still not repelled.
+        ``False`` (the default here) is the paper-literal law; scenarios turn it on.
+    walls : ndarray, shape (2, d), optional
+        ``[lower, upper]`` corners of a box whose faces repel the followers like obstacle
+        surfaces (eqs. 8, 10 with ``mu_c``, ``d_c``;
+        :func:`~leadfollow.consensus.laws.wall_repulsion`); ``None``: no walls. The leader is
+        not repelled by them.
+
+    Examples
+    --------
+    >>> p = ProtocolParams.from_controller(Controller([1.0], [0.01, 0.2, 1.0]), k=1.0, rho=6.0,
+    ...     d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+    >>> p.nc, p.dim
+    (2, None)
+    >>> ProtocolParams.from_controller(Controller([1.0], [1.0, 1.0]), k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=1.5, leader_gain=1.0)
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: gamma: got 1.5; expected a number in (0, 1)
+    """
+
+    A: Array
+    B: Array
+    C: Array
+    D: Array
+    k: float
+    rho: float
+    d_b: float
+    d_c: float
+    mu_b: float
+    mu_c: float
+    gamma: float
+    leader_gain: float
+    centers: Array = field(default_factory=lambda: np.empty((0, 0)))
+    radii: Array = field(default_factory=lambda: np.empty(0))
+    measure: Measure = "surface"
+    offsets: Array | None = None
+    leader_repulsion: bool = False
+    walls: Array | None = None
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.A, dtype=np.float64)
+        nc = a.shape[0] if a.ndim == 2 else -1
+        set_ = object.__setattr__
+        set_(self, "A", _matrix("A", self.A, (nc, nc) if nc >= 0 else (0, 0)))
+        set_(self, "B", _matrix("B", self.B, (nc, 1)))
+        set_(self, "C", _matrix("C", self.C, (1, nc)))
+        set_(self, "D", _matrix("D", self.D, (1, 1)))
+        for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
+            set_(self, name, _scalar(name, getattr(self, name), zero=name in _MAY_BE_ZERO))
+        set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
+        c = np.asarray(self.centers, dtype=np.float64)
+        r = np.asarray(self.radii, dtype=np.float64)
+        if c.size == 0:
+            c, r = np.empty((0, 0)), np.empty(0)
+        elif c.ndim != 2 or c.shape[1] not in (2, 3):
+            raise ConsensusInputError("centers", c.shape, "an (M, 2) or (M, 3) array")
+        if r.shape != (c.shape[0],) or np.any(r < 0) or not np.all(np.isfinite(r)):
+            raise ConsensusInputError(
+                "radii", r.tolist(), f"{c.shape[0]} finite non-negative radii"
+            )
+        if not np.all(np.isfinite(c)):
+            raise ConsensusInputError("centers", "non-finite values", "finite coordinates")
+        set_(self, "centers", np.ascontiguousarray(c))
+        set_(self, "radii", np.ascontiguousarray(r))
+        if self.measure not in ("surface", "center"):
+            raise ConsensusInputError("measure", self.measure, "'surface' or 'center'")
+        if self.offsets is not None:
+            o = np.ascontiguousarray(np.asarray(self.offsets, dtype=np.float64))
+            if o.ndim != 2 or o.shape[1] not in (2, 3) or not np.all(np.isfinite(o)):
+                raise ConsensusInputError("offsets", o.shape, "a finite (N, 2) or (N, 3) array")
+            set_(self, "offsets", o)
+        if not isinstance(self.leader_repulsion, bool | np.bool_):
+            raise ConsensusInputError("leader_repulsion", self.leader_repulsion, "True or False")
+        set_(self, "leader_repulsion", bool(self.leader_repulsion))
+        if self.walls is not None:
+            w = np.ascontiguousarray(np.asarray(self.walls, dtype=np.float64))
+            if w.ndim != 2 or w.shape[0] != 2 or w.shape[1] not in (2, 3):
+                raise ConsensusInputError("walls", w.shape, "a (2, d) array [lower, upper]")
+            if not (np.all(np.isfinite(w)) and np.all(w[0] < w[1])):
+                raise ConsensusInputError("walls", w.tolist(), "finite corners, lower < upper")
+            set_(self, "walls", w)
+
+    def offsets_t(self, n: int, d: int) -> Array:
+        """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""
+        if self.offsets is None:
+            return np.zeros((d, n))
+        if self.offsets.shape != (n, d):
+            raise ConsensusInputError(
+                "offsets", self.offsets.shape, f"one {d}-D offset per follower: shape ({n}, {d})"
+            )
+        return np.ascontiguousarray(self.offsets.T)
+
+    @property
+    def nc(self) -> int:
+        """Order of the controller realisation."""
+        return self.A.shape[0]
+
+    @property
+    def dim(self) -> int | None:
+        """Dimension fixed by the obstacles, or ``None`` without obstacles."""
+        return self.centers.shape[1] if len(self.centers) else None
+
+    @classmethod
+    def from_controller(cls, controller: Controller, **gains: Any) -> ProtocolParams:
+        """Take ``(A, B, C, D)`` from a :class:`~leadfollow.consensus.controller.Controller`."""
+        return cls(A=controller.A, B=controller.B, C=controller.C, D=controller.D, **gains)
+
+    @classmethod
+    def from_transfer_function(cls, num: ArrayLike, den: ArrayLike, **gains: Any) -> ProtocolParams:
+        """Realise ``C(s) = num(s)/den(s)`` (highest power first) as the runs do
+        (:meth:`Controller.from_coefficients`, python-control's ``tf2ss``) and build."""
+        return cls.from_controller(Controller.from_coefficients(num, den), **gains)

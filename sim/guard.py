@@ -1,0 +1,110 @@
+"""The runtime gain guard: ``k lambda_max(H(t)) < GM`` on every graph a run reaches.
+
+``leadfollow.sim.simulate``'s module docstring says what it guarantees; :class:`GainGuard` is the
+Python side of it (both step loops call it; the compiled loop only when its own fused bound
+reaches ``GM / k``), :data:`EXACT_GUARD_N` the number of followers up to which both loops
+compute ``lambda_max(H(t))`` exactly at every step.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+from leadfollow.consensus.graph import (
+    extreme_eigenvalues,
+    gershgorin_bound,
+    graph_change_bound,
+    grounded_from_pairs,
+)
+from leadfollow.consensus.neighbors import CandidatePairs, leader_links, radius_pairs
+from leadfollow.sim.errors import SimulationError
+from numpy.typing import NDArray
+
+__all__ = ["EXACT_GUARD_N", "GainGuard"]
+
+#: Up to this many followers the gain guard computes lambda_max(H(t)) exactly each step (both
+#: loops: :class:`GainGuard` and the compiled loop of ``leadfollow.sim.stepper``).
+EXACT_GUARD_N = 64
+
+
+class GainGuard:
+    """Checks ``k lambda_max(H(t)) < GM`` for each graph the run reaches (module docstring).
+
+    Cheap bounds first (Gershgorin, then the last exact graph plus Weyl's bound on the edge
+    changes); an exact lambda_max only when both reach GM / k. Above ``EXACT_GUARD_N``
+    followers the first test is Gershgorin on the Verlet candidate graph (every pair within
+    ``rho + skin``, a superset of the rho-graph while the list is exact, with ``a_i0 <= 1``),
+    computed once per list rebuild: while it stays below GM / k a step costs nothing.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = GainGuard(2, k=1.0, gm=10.0, rho=2.0, allow=False)
+    >>> g.check(0.0, np.array([[0.0, 0.0], [1.0, 0.0]]), np.zeros(2), None)
+    >>> round(g.worst, 6)  # H = [[2, -1], [-1, 1]]: lambda_max = (3 + sqrt 5) / 2
+    0.261803
+    """
+
+    def __init__(self, n: int, k: float, gm: float, rho: float, allow: bool) -> None:
+        self.n, self.k, self.gm, self.rho, self.allow = n, k, gm, rho, allow
+        self.limit = gm / k if math.isfinite(gm) else math.inf  # lambda_max must stay below
+        self.ref: tuple[Any, Any, Any] | None = None
+        self.ref_lam = math.inf
+        self.worst, self.worst_t = 0.0, 0.0
+        self.exact_solves = 0
+        self.first_unstable: float | None = None
+        self._cand_id: int | None = None
+        self._cand_bound = math.inf
+
+    def _candidate_bound(self, cand: CandidatePairs) -> float:
+        if id(cand) != self._cand_id:
+            self._cand_id = id(cand)
+            self._cand_bound = gershgorin_bound(self.n, cand.i, cand.j, np.ones(self.n))
+        return self._cand_bound
+
+    def _record(self, ratio: float, t: float) -> None:
+        if ratio > self.worst:
+            self.worst, self.worst_t = ratio, t
+
+    def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand: Any) -> None:
+        if self.limit == math.inf:
+            return
+        verlet = isinstance(cand, CandidatePairs) and cand.exact_for(x, self.rho)
+        if self.n > EXACT_GUARD_N and verlet:
+            lam = self._candidate_bound(cand)
+            if lam < self.limit:
+                self._record(self.k * lam / self.gm, t)
+                return
+        pairs = cand.pairs_within(x, self.rho) if verlet else None
+        if pairs is None:
+            pairs = radius_pairs(x, self.rho)
+        graph = (pairs.i, pairs.j, leader_links(x, x0, self.rho))
+        lam = gershgorin_bound(self.n, *graph)
+        if self.n <= EXACT_GUARD_N:  # a tiny dense eigvalsh: report the exact ratio
+            lam = float(np.linalg.eigvalsh(grounded_from_pairs(self.n, *graph, dense=True))[-1])
+        if lam >= self.limit and self.ref is not None:
+            lam = min(lam, self.ref_lam + graph_change_bound(self.n, self.ref, graph))
+        if lam >= self.limit:
+            h = grounded_from_pairs(self.n, *graph)
+            lam = extreme_eigenvalues(h, smallest=False).lambda_max
+            self.ref, self.ref_lam = graph, lam
+            self.exact_solves += 1
+        ratio = self.k * lam / self.gm
+        self._record(ratio, t)
+        if ratio < 1:
+            return
+        why = (
+            f"t = {t:.4g} s: the graph the run reached has lambda_max(H) = {lam:.4g}, so its "
+            f"k* = GM/lambda_max = {self.gm / lam:.4g} <= k = {self.k:g}: that graph is "
+            "unstable when frozen"
+        )
+        if not self.allow:
+            raise SimulationError(
+                why + "; lower control.k or pass --allow-unstable-gain to record it and go on"
+            )
+        if self.first_unstable is None:
+            self.first_unstable = t
+            warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
