@@ -46,12 +46,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from leadfollow.consensus.kernels import rate_constants
 from leadfollow.consensus.neighbors import refresh_candidates
-from leadfollow.sim.dynamics import State, rhs
+from leadfollow.sim.dynamics import State, make_params, rhs
 from leadfollow.sim.integrator import rk4_step
 from leadfollow.sim.results import load_results
 from leadfollow.sim.scenario import dumps_toml, load_scenario, with_overrides
-from leadfollow.sim.simulate import make_params
 from leadfollow.sim.stepper import ALL_PAIRS_N, all_pairs, kernel_steps
 
 LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
@@ -139,7 +139,7 @@ def kernel_step_seconds(out: Path, reps: int) -> tuple[float, float]:
         rk4_step(f, 0.0, state, sc.sim.dt)
         times.append(time.perf_counter() - t0)
     n, d = state.n, state.dim
-    consts = params.rate_constants(d)  # the run's own right-hand side (leader repulsion, walls)
+    consts = rate_constants(params, d)  # the run's own constants (leader repulsion, walls)
     i, j = all_pairs(n) if n <= ALL_PAIRS_N else (cand.i, cand.j)
     rk4 = sc.sim.integrator == "rk4"
     y = state.flat.copy()

@@ -64,7 +64,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from leadfollow.consensus.backend import kernels_for
 from leadfollow.consensus.neighbors import refresh_candidates
 from leadfollow.consensus.numerics import build_tree
-from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.consensus.params import ProtocolParams
+from leadfollow.sim.dynamics import State, rhs
 from leadfollow.sim.integrator import check_finite, max_stable_dt_hint, rk4_step
 
 __all__ = ["first_call_cost", "run", "scenario", "tune_malloc"]
@@ -85,7 +86,7 @@ def tune_malloc() -> bool:
     return bool(libc.mallopt(m_trim_threshold, big)) and bool(libc.mallopt(m_mmap_threshold, big))
 
 
-def scenario(n: int, seed: int = 0) -> tuple[State, Params, np.ndarray]:
+def scenario(n: int, seed: int = 0) -> tuple[State, ProtocolParams, np.ndarray]:
     """Spawn ``n`` followers at the paper's density; returns (state, params, leader target)."""
     rng = np.random.default_rng(seed)
     side = 8.0 * math.sqrt(n / 4.0)
@@ -101,7 +102,7 @@ def scenario(n: int, seed: int = 0) -> tuple[State, Params, np.ndarray]:
     free = pts[np.all(clear > D_C / 2, axis=1)]
     assert len(free) >= n, "not enough free lattice sites"
     pts = free[np.sort(rng.choice(len(free), n, replace=False))]
-    params = Params.from_transfer_function(
+    params = ProtocolParams.from_transfer_function(  # python-control's C(s), as the runs
         [1.0],
         [0.01, 0.2, 1.0],
         k=0.5,

@@ -43,6 +43,29 @@ Repulsion (eqs. 7 and 9 between agents, eqs. 8 and 10 from obstacles) has the fo
 ``1e-3 * cutoff``) the distance is clamped, so coincident agents or an agent inside an obstacle
 get a large *finite* push, never NaN (see :func:`obstacle_repulsion`).
 
+Obstacle distance (:func:`obstacle_repulsion`, ``measure``)
+    ``"surface"`` (default) measures the clearance ``delta = |x - w| - r`` to the obstacle's
+    boundary: ``u = mu_c (1/delta - 1/d_c) n / delta`` along the outward normal
+    ``n = (x - w)/|x - w|``, active iff ``delta <= d_c``; this is eq. (8) with the distance to
+    the centre replaced by the distance to the boundary (eq. 8's ``(x - w)/|x - w|^2`` is
+    ``n / |x - w|``, hence ``n / delta`` here, not ``n / delta^2``: only then do the two
+    measures agree for ``r = 0``). An agent *inside* an obstacle (``delta <= 0``) is a
+    collision the law failed to prevent: it is pushed outward with the large finite magnitude
+    at ``delta = min_distance`` (default ``1e-3 * d_c``) instead of a NaN or a sign flip, and
+    the integrator's ``check_finite`` reports the blow-up if it is one. At the exact centre the
+    normal is undefined and the first axis is used. With zero radii the two measures coincide.
+
+    ``"center"`` is the paper's literal reading, the distance from the centre:
+    ``u = mu_c (1/|x - w| - 1/d_c) (x - w)/|x - w|^2``, active iff ``|x - w| <= d_c``. It
+    ignores the radius, so an obstacle with ``r >= d_c`` repels only points inside it: an agent
+    outside never feels it and drives straight into it. It is meaningful only for ``r`` much
+    smaller than ``d_c`` (near-point obstacles).
+
+Gains ``mu_b`` and ``mu_c`` are finite and ``>= 0`` (0 turns that repulsion off); cut-offs are
+positive (``leadfollow.consensus.params.check_parameter``, the validator of
+``ProtocolParams`` too). The compiled kernels compute the magnitude with one helper of the same
+operations in the same order; :func:`repulsion_magnitude` is its reference.
+
 Examples
 --------
 >>> import numpy as np
@@ -69,6 +92,7 @@ from leadfollow.consensus.checks import (
 )
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, TREE_OBSTACLES, Measure
+from leadfollow.consensus.params import check_parameter
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
@@ -378,7 +402,7 @@ def pairwise_repulsion(
     xa = check_positions(x)
     n, d = xa.shape
     i, j = check_pairs(pairs, n)
-    mu_b = check_positive(mu_b, "mu_b")
+    mu_b = check_parameter("mu_b", mu_b, zero=True)
     d_b = check_positive(d_b, "d_b")
     diff = np.empty((d, len(i)))
     for a in range(d):
@@ -402,23 +426,8 @@ def obstacle_repulsion(
 ) -> Array:
     """Obstacle repulsion ``u_c`` of eq. (8), with ``c_ik`` of eq. (10), summed over obstacles.
 
-    ``measure="surface"`` (default) measures the clearance ``delta = |x - w| - r`` to the
-    obstacle's boundary: ``u = mu_c (1/delta - 1/d_c) n / delta`` along the outward normal
-    ``n = (x - w)/|x - w|``, active iff ``delta <= d_c``; this is eq. (8) with the distance to
-    the centre replaced by the distance to the boundary (eq. 8's ``(x - w)/|x - w|^2`` is
-    ``n / |x - w|``, hence ``n / delta`` here, not ``n / delta^2``: only then do the two
-    measures agree for ``r = 0``). An agent *inside* an obstacle
-    (``delta <= 0``) is a collision the law failed to prevent: it is pushed outward with the
-    large finite magnitude at ``delta = min_distance`` (default ``1e-3 * d_c``) instead of a NaN
-    or a sign flip, and the integrator's ``check_finite`` reports the blow-up if it is one. At
-    the exact centre the normal is undefined and the first axis is used. With zero radii the
-    two measures coincide.
-
-    ``measure="center"`` is the paper's literal reading, the distance from the centre:
-    ``u = mu_c (1/|x - w| - 1/d_c) (x - w)/|x - w|^2``, active iff ``|x - w| <= d_c``. It ignores
-    the radius, so an obstacle with ``r >= d_c`` repels only points inside it: an agent outside
-    never feels it and drives straight into it. It is meaningful only for ``r`` much smaller than
-    ``d_c`` (near-point obstacles).
+    The distance is the clearance to the boundary (``measure="surface"``) or to the centre
+    (``"center"``, the paper's literal reading): see the module docstring, "Obstacle distance".
 
     Parameters
     ----------
@@ -426,7 +435,7 @@ def obstacle_repulsion(
     centers : array_like, shape (M, d); radii : array_like, shape (M,)
         ``M = 0`` is allowed (returns zeros).
     mu_c, d_c : float
-        Gain and cut-off (positive).
+        Gain (``>= 0``) and cut-off (positive).
     measure : {"surface", "center"}
     method : {"auto", "dense", "tree"}
         ``dense`` computes all ``N M`` distances (per axis, ``(M, N)`` arrays) and keeps the few
@@ -451,7 +460,7 @@ def obstacle_repulsion(
     xa = check_positions(x)
     d = xa.shape[1]
     c, r = check_obstacles(centers, radii, d)
-    mu_c = check_positive(mu_c, "mu_c")
+    mu_c = check_parameter("mu_c", mu_c, zero=True)
     d_c = check_positive(d_c, "d_c")
     if measure not in ("surface", "center"):
         raise ConsensusInputError("measure", measure, "'surface' or 'center'")

@@ -26,7 +26,7 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.numerics import Measure
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ProtocolParams"]
+__all__ = ["ProtocolParams", "check_parameter"]
 
 Array = NDArray[np.float64]
 
@@ -34,7 +34,20 @@ Array = NDArray[np.float64]
 _MAY_BE_ZERO = ("mu_b", "mu_c")
 
 
-def _scalar(name: str, v: object, *, unit: bool = False, zero: bool = False) -> float:
+def check_parameter(name: str, v: object, *, zero: bool = False, unit: bool = False) -> float:
+    """``v`` as a float, validated as a protocol parameter named ``name``: positive and finite,
+    or with ``zero`` finite and ``>= 0`` (a repulsion gain: 0 turns the term off), or with
+    ``unit`` in (0, 1). The one validator of :class:`ProtocolParams` and of the NumPy laws.
+
+    Examples
+    --------
+    >>> check_parameter("mu_b", 0, zero=True)
+    0.0
+    >>> check_parameter("d_b", 0)
+    Traceback (most recent call last):
+    ...
+    leadfollow.consensus.errors.ConsensusInputError: d_b: got 0; expected a positive finite number
+    """
     try:
         f = float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError, OverflowError):
@@ -135,8 +148,8 @@ class ProtocolParams:
         set_(self, "C", _matrix("C", self.C, (1, nc)))
         set_(self, "D", _matrix("D", self.D, (1, 1)))
         for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
-            set_(self, name, _scalar(name, getattr(self, name), zero=name in _MAY_BE_ZERO))
-        set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
+            set_(self, name, check_parameter(name, getattr(self, name), zero=name in _MAY_BE_ZERO))
+        set_(self, "gamma", check_parameter("gamma", self.gamma, unit=True))
         c = np.asarray(self.centers, dtype=np.float64)
         r = np.asarray(self.radii, dtype=np.float64)
         if c.size == 0:

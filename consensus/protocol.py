@@ -58,6 +58,16 @@ to rounding (~1e-15 relative), and each is deterministic (bitwise equal for equa
 more than ``leadfollow.consensus.numerics.TREE_OBSTACLES`` obstacles the obstacle term stays on
 the NumPy KD-tree path on both backends.
 
+Cost of :func:`closed_loop`
+---------------------------
+NumPy cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the
+5 ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles; no
+Python loop over agents. With a fresh Verlet list the tree is skipped. Compiled cost per
+call at N = 10^4 with a fresh Verlet list: about 0.5 ms of CPU, allocating only the output
+and one ``(d, N)`` scratch array; without a fresh list a cell list (about 1.2 ms) replaces
+the tree. Non-finite positions give a NaN derivative on the compiled backend, where the
+NumPy backend raises the KD-tree's ``ValueError``.
+
 Examples
 --------
 >>> import numpy as np
@@ -495,16 +505,6 @@ def closed_loop(
     -------
     ClosedLoopRate
 
-    Notes
-    -----
-    NumPy cost per call: one KD-tree build and ``query_pairs(rho)`` (O(N log N); about 4 of the
-    5 ms at N = 10^4), then O(N + E + N M) array work for ``E`` edges and ``M`` obstacles; no
-    Python loop over agents. With a fresh Verlet list the tree is skipped. Compiled cost per
-    call at N = 10^4 with a fresh Verlet list: about 0.5 ms of CPU, allocating only the output
-    and one ``(d, N)`` scratch array; without a fresh list a cell list (about 1.2 ms) replaces
-    the tree. Non-finite positions give a NaN derivative on the compiled backend, where the
-    NumPy backend raises the KD-tree's ``ValueError``.
-
     Examples
     --------
     >>> p = ProtocolParams.from_controller(Controller([1.0], [1.0]), k=1.0, rho=6.0, d_b=2.0,
@@ -518,41 +518,79 @@ def closed_loop(
     xl, xt, zt = _arrays(x, x0, z, params)
     d, n = xt.shape
     tg = check_vector(target, d, "target")
-    if out is None:
-        dx0, dxt, dzt = _blocks(d, n, params.nc)
-        result = ClosedLoopRate(leader_velocity=dx0, velocity=dxt.T, controller_rate=dzt.T)
-    else:
-        shapes = (out.leader_velocity.shape, out.velocity.shape, out.controller_rate.shape)
-        if shapes != ((d,), (n, d), (n, d, params.nc)):
-            raise ConsensusInputError("out", shapes, f"shapes ({d},), ({n}, {d}), ({n}, {d}, nc)")
-        result = out
-        dx0, dxt, dzt = out.leader_velocity, out.velocity.T, out.controller_rate.T
-    x_now = xt.T
-    exact = neighbors is not None and neighbors.exact_for(x_now, params.rho)
+    result, blocks = _out_blocks(out, d, n, params.nc)
+    exact = neighbors is not None and neighbors.exact_for(xt.T, params.rho)
     kern = kernels_for(n, backend)
     if kern is not None:
-        if exact:
-            i, j = neighbors.i, neighbors.j  # type: ignore[union-attr]
-        elif not np.isfinite(xt).all():
-            for block in (dx0, dxt, dzt):  # a blown-up stage: the integrator reports it
-                block.fill(np.nan)
-            return result
-        else:
-            i, j = kern.cell_pairs_t(xt, params.rho)
-        contiguous = all(b.flags.c_contiguous for b in (dx0, dxt, dzt))
-        blocks = (dx0, dxt, dzt) if contiguous else _blocks(d, n, params.nc)
-        _numba_into(kern, xl, xt, zt, i, j, tg, params, blocks)
-        if not contiguous:
-            dx0[...], dxt[...], dzt[...] = blocks
-        return result
+        _closed_loop_numba(kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks)
+    else:
+        _closed_loop_numpy(xl, xt, zt, tg, params, neighbors if exact else None, blocks)
+    return result
+
+
+def _out_blocks(
+    out: ClosedLoopRate | None, d: int, n: int, nc: int
+) -> tuple[ClosedLoopRate, tuple[Array, Array, Array]]:
+    """The result and its axis-major blocks ``(dx0, dxt, dzt)``: ``out``'s, or fresh ones."""
+    if out is None:
+        dx0, dxt, dzt = _blocks(d, n, nc)
+        result = ClosedLoopRate(leader_velocity=dx0, velocity=dxt.T, controller_rate=dzt.T)
+        return result, (dx0, dxt, dzt)
+    shapes = (out.leader_velocity.shape, out.velocity.shape, out.controller_rate.shape)
+    if shapes != ((d,), (n, d), (n, d, nc)):
+        raise ConsensusInputError("out", shapes, f"shapes ({d},), ({n}, {d}), ({n}, {d}, nc)")
+    return out, (out.leader_velocity, out.velocity.T, out.controller_rate.T)
+
+
+def _closed_loop_numba(
+    kern: ModuleType,
+    xl: Array,
+    xt: Array,
+    zt: Array,
+    tg: Array,
+    params: ProtocolParams,
+    exact: CandidatePairs | None,
+    blocks: tuple[Array, Array, Array],
+) -> None:
+    """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
+    ``xt`` (else the cell list searches the graph)."""
+    d, n = xt.shape
+    dx0, dxt, dzt = blocks
+    if exact is not None:
+        i, j = exact.i, exact.j
+    elif not np.isfinite(xt).all():
+        for block in blocks:  # a blown-up stage: the integrator reports it
+            block.fill(np.nan)
+        return
+    else:
+        i, j = kern.cell_pairs_t(xt, params.rho)
+    contiguous = all(b.flags.c_contiguous for b in blocks)
+    work = blocks if contiguous else _blocks(d, n, params.nc)
+    _numba_into(kern, xl, xt, zt, i, j, tg, params, work)
+    if not contiguous:
+        dx0[...], dxt[...], dzt[...] = work
+
+
+def _closed_loop_numpy(
+    xl: Array,
+    xt: Array,
+    zt: Array,
+    tg: Array,
+    params: ProtocolParams,
+    exact: CandidatePairs | None,
+    blocks: tuple[Array, Array, Array],
+) -> None:
+    """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
+    d, n = xt.shape
+    dx0, dxt, dzt = blocks
     # the graph of the current positions: edges (i, j), i < j, within rho. With an exact
     # Verlet list the candidates are used as they are and the edges beyond rho are masked out
     # (their difference vector is zeroed), which is cheaper than compacting them.
     tree = None
-    if exact:
-        i, j = neighbors.i, neighbors.j  # type: ignore[union-attr]
+    if exact is not None:
+        i, j = exact.i, exact.j
     elif n >= 2:
-        tree = build_tree(x_now)
+        tree = build_tree(xt.T)
         ij = tree.query_pairs(params.rho, output_type="ndarray").T
         i, j = np.ascontiguousarray(ij[0]), np.ascontiguousarray(ij[1])
     else:
@@ -565,8 +603,7 @@ def closed_loop(
         both[:, n] = xl
         uc_all = obstacle_repulsion_sum(both.T, *_obstacles(params), method="dense")
         uc, uc0 = uc_all[:n], uc_all[n]
-    u, dz = _follower_numpy(xt, xl, zt, i, j, exact, params, tree, uc)
+    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc)
     dxt[...] = u.T
     dzt[...] = dz.T
     _leader_numpy(xl, tg, params, dx0, uc0)
-    return result

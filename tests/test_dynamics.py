@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import (
     consensus_error,
     controller_derivative,
@@ -14,8 +15,10 @@ from leadfollow.consensus.laws import (
     pairwise_repulsion,
 )
 from leadfollow.consensus.neighbors import candidate_pairs, leader_links, radius_pairs
+from leadfollow.consensus.params import ProtocolParams
 from leadfollow.consensus.protocol import leader_law
-from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
+from leadfollow.sim.dynamics import State, advance_waypoint, rhs
+from leadfollow.sim.dynamics import make_params as scenario_params
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step
 
@@ -28,10 +31,10 @@ def make_params(d=2, m=3, num=(1.0,), den=(0.01, 0.2, 1.0), seed=0, **kw):
     if m:
         opts.setdefault("centers", rng.uniform(0, 10, (m, d)))
         opts.setdefault("radii", rng.uniform(0.2, 1.0, m))
-    return Params.from_transfer_function(list(num), list(den), **opts)
+    return ProtocolParams.from_transfer_function(list(num), list(den), **opts)
 
 
-def reference_rhs(s: State, p: Params, target: np.ndarray) -> tuple[np.ndarray, ...]:
+def reference_rhs(s: State, p: ProtocolParams, target: np.ndarray) -> tuple[np.ndarray, ...]:
     """The closed loop composed from the public laws (the spec of ``rhs``)."""
     x, x0, z = s.x, s.x0, s.z
     pairs = radius_pairs(x, p.rho) if len(x) > 1 else ([], [])
@@ -42,7 +45,7 @@ def reference_rhs(s: State, p: Params, target: np.ndarray) -> tuple[np.ndarray, 
         ux = ux + pairwise_repulsion(x, pairs, p.mu_b, p.d_b)
     ux = ux + obstacle_repulsion(x, c, r, p.mu_c, p.d_c, p.measure)
     zd = controller_derivative(z, e, p.A, p.B)
-    u0 = leader_law(x0, target, p.protocol)
+    u0 = leader_law(x0, target, p)
     return u0, ux, zd
 
 
@@ -152,18 +155,24 @@ def _params(**kw):
 
 
 BAD = [
-    (_params(k=0.0), ScenarioError, "k: got 0.0; expected a positive finite number"),
-    (_params(rho=-1.0), ScenarioError, "rho: got -1.0"),
-    (_params(gamma=1.0), ScenarioError, "gamma: got 1.0; expected a number in (0, 1)"),
-    (_params(mu_b="x"), ScenarioError, "mu_b: got 'x'; expected a number"),
-    (_params(measure="edge"), ScenarioError, "measure: got 'edge'"),
-    (_params(centers=[[0, 0]], radii=[1, 2]), ScenarioError, "radii"),
-    (_params(centers=[[0, 0, 0, 0]], radii=[1]), ScenarioError, "centers"),
-    (_params(num=(1.0, 0.0, 0.0), den=(1.0, 1.0)), ScenarioError, "a proper C(s)"),
-    (_params(den=(0.0,)), ScenarioError, "den"),
+    (_params(k=0.0), ConsensusInputError, "k: got 0.0; expected a positive finite number"),
+    (_params(rho=-1.0), ConsensusInputError, "rho: got -1.0"),
+    (_params(gamma=1.0), ConsensusInputError, "gamma: got 1.0; expected a number in (0, 1)"),
+    (_params(mu_b="x"), ConsensusInputError, "mu_b: got 'x'; expected a number"),
+    (_params(mu_b=-1.0), ConsensusInputError, "mu_b: got -1.0; expected a finite number >= 0"),
+    (_params(mu_c=np.inf), ConsensusInputError, "mu_c: got inf; expected a finite number >= 0"),
+    (_params(d_b=0.0), ConsensusInputError, "d_b: got 0.0; expected a positive finite number"),
+    (_params(measure="edge"), ConsensusInputError, "measure: got 'edge'"),
+    (_params(centers=[[0, 0]], radii=[1, 2]), ConsensusInputError, "radii"),
+    (_params(centers=[[0, 0, 0, 0]], radii=[1]), ConsensusInputError, "centers"),
+    (_params(num=(1.0, 0.0, 0.0), den=(1.0, 1.0)), ConsensusInputError, "a proper transfer"),
+    (_params(den=(0.0,)), ConsensusInputError, "controller.den"),
+    (_params(offsets=[[0.0, np.nan]]), ConsensusInputError, "offsets: got (1, 2)"),
+    (_params(walls=[[0.0, 0.0], [0.0, 1.0]]), ConsensusInputError, "lower < upper"),
+    (_params(leader_repulsion="yes"), ConsensusInputError, "leader_repulsion: got 'yes'"),
     (
-        lambda: Params(np.eye(2), np.ones((3, 1)), np.ones((1, 2)), [[0.0]], **BASE),
-        ScenarioError,
+        lambda: ProtocolParams(np.eye(2), np.ones((3, 1)), np.ones((1, 2)), [[0.0]], **BASE),
+        ConsensusInputError,
         "B: got (3, 1)",
     ),
     (lambda: State.pack([0.0], [[0.0]], nc=1), ScenarioError, "x0: got (1,)"),
@@ -192,3 +201,39 @@ def test_bad_input(call, error, message):
     with pytest.raises(error) as info:
         call()
     assert message in str(info.value)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("d", [2, 3])
+def test_zero_repulsion_gains_switch_the_terms_off(backend, d):
+    """mu_b = mu_c = 0 is accepted (finite, >= 0) and removes u_b and u_c on both backends:
+    agents on top of each other and of an obstacle get the consensus term only."""
+    rng = np.random.default_rng(d)
+    p = make_params(d=d, m=2, mu_b=0.0, mu_c=0.0, leader_repulsion=True)
+    x = rng.uniform(0, 10, (8, d))
+    x[1] = x[0] + 1e-9  # inside the clamp of the agent repulsion
+    x[2] = p.centers[0]  # at an obstacle's centre
+    s = State.pack(x[3] + 1e-9, x, rng.normal(size=(8, d, p.nc)))
+    ds = rhs(0.0, s, p, rng.uniform(0, 10, d), backend=backend)
+    e = consensus_error(x, s.x0, radius_pairs(x, p.rho), leader_links(x, s.x0, p.rho))
+    np.testing.assert_allclose(ds.x, -p.k * controller_output(s.z, e, p.C, p.D), atol=1e-12)
+    assert np.all(np.isfinite(ds.flat))
+
+
+def test_make_params_is_the_one_parameter_object():
+    """The scenario's parameters are a ProtocolParams with python-control's realisation, and
+    the compiled loop's constants are read off that same object by name."""
+    from leadfollow.consensus.controller import Controller
+    from leadfollow.consensus.kernels import rate_constants
+    from leadfollow.sim.scenario import load_scenario
+
+    sc = load_scenario("paper")
+    p = scenario_params(sc)
+    assert type(p) is ProtocolParams
+    ctrl = Controller(sc.control.num, sc.control.den)
+    for name in "ABCD":
+        np.testing.assert_array_equal(getattr(p, name), getattr(ctrl, name))
+    c = rate_constants(p, sc.dim)
+    assert (c.k, c.rho2, c.mu_b, c.leader_repulsion) == (p.k, p.rho**2, p.mu_b, True)
+    np.testing.assert_array_equal(c.a_mat, p.A)
+    assert c.dim_tag == (0,) * sc.dim and c.order_tag == (0,) * p.nc

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.consensus.params import ProtocolParams
+from leadfollow.sim.dynamics import State, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.integrator import (
     check_dt,
@@ -47,7 +48,7 @@ def test_measured_order_on_smooth_ode(step, order, dt):
 @pytest.mark.parametrize(("step", "order", "dt"), [(rk4_step, 4, 0.025), (euler_step, 1, 0.01)])
 def test_measured_order_on_closed_loop_state(step, order, dt):
     # two followers 2.9 apart (they approach to 0.6 > d_b), both pinned: nothing switches
-    p = Params.from_transfer_function([1.0], [0.1, 1.0], k=0.5, **{**BASE, "d_b": 0.2})
+    p = ProtocolParams.from_transfer_function([1.0], [0.1, 1.0], k=0.5, **{**BASE, "d_b": 0.2})
     s0 = State.pack([0.0, 0.0], [[1.0, 0.5], [3.5, 2.0]], nc=p.nc)
 
     def f(t, y):
@@ -101,7 +102,7 @@ def test_stability_limits():
 
 def test_hint_is_sharp_for_a_linear_loop():
     """One pinned follower, no repulsion in play: the linearisation is exact."""
-    p = Params.from_transfer_function([1.0], [1.0, 1.0], k=40.0, **BASE)
+    p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=40.0, **BASE)
     hint = max_stable_dt_hint(p, 1, max_degree=0)
     assert hint.limiting == "consensus/controller"
     x0 = np.zeros(2)
@@ -120,7 +121,7 @@ def test_hint_is_sharp_for_a_linear_loop():
 
 
 def test_hint_components():
-    p = Params.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=0.5, **BASE)
+    p = ProtocolParams.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=0.5, **BASE)
     h = max_stable_dt_hint(p, 4)
     assert h.rate_pair == pytest.approx(2 * 80 * (2 / 1**3 - 1 / (2 * 1**2)))
     assert h.rate_obstacle == 0.0  # no obstacles
@@ -129,7 +130,7 @@ def test_hint_components():
     assert max_stable_dt_hint(p, 4, method="euler").dt < h.dt
     crowd = max_stable_dt_hint(p, 4, close_neighbours=3)
     assert crowd.rate_pair == pytest.approx(3 * h.rate_pair)
-    po = Params.from_transfer_function(
+    po = ProtocolParams.from_transfer_function(
         [1.0], [1.0, 1.0], k=0.1, centers=[[0.0, 0.0]], radii=[1.0], **{**BASE, "mu_b": 1.0}
     )
     ho = max_stable_dt_hint(po, 4)
@@ -137,7 +138,7 @@ def test_hint_components():
 
 
 def test_check_dt_accepts_and_rejects():
-    p = Params.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=0.5, **BASE)
+    p = ProtocolParams.from_transfer_function([1.0], [0.01, 0.2, 1.0], k=0.5, **BASE)
     assert check_dt(0.005, p, 4).dt > 0.005
     with pytest.raises(ScenarioError) as info:
         check_dt(0.05, p, 4, min_separation=1.0)
@@ -149,7 +150,7 @@ def test_check_dt_accepts_and_rejects():
 def test_the_guard_bounds_the_graphs_the_dt_check_covers():
     """``max_lambda`` caps the modes checked at ``min(N + 1, max_lambda)``: a run whose guard
     stops at ``k lambda >= GM`` needs the step of ``GM/k - 1`` followers, not of N."""
-    p = Params.from_transfer_function([1.0], [0.0004, 0.04, 1.0], k=1.2, **BASE)
+    p = ProtocolParams.from_transfer_function([1.0], [0.0004, 0.04, 1.0], k=1.2, **BASE)
     big = max_stable_dt_hint(p, 10_000)
     guarded = max_stable_dt_hint(p, 10_000, max_lambda=100 / 1.2)
     assert big.limiting == "consensus/controller" and big.dt < 0.01 < guarded.dt
@@ -171,7 +172,7 @@ BAD = [
 
 @pytest.mark.parametrize(("call", "error", "message"), BAD)
 def test_bad_input(call, error, message):
-    p = Params.from_transfer_function([1.0], [1.0, 1.0], k=1.0, **BASE)
+    p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, **BASE)
     with pytest.raises(error) as info:
         call(p)
     assert message in str(info.value)

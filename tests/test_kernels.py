@@ -19,7 +19,8 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import pair_repulsion_sum, pair_sum
 from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs, refresh_candidates
 from leadfollow.consensus.numerics import COMPILED_MIN_AGENTS, TREE_OBSTACLES
-from leadfollow.sim.dynamics import Params, State, rhs
+from leadfollow.consensus.params import ProtocolParams
+from leadfollow.sim.dynamics import State, rhs
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import rk4_step
 
@@ -177,11 +178,13 @@ def test_edge_sums_equal_the_numpy_laws(seed, d, n, db_over_rho):
     assert np.all(np.isfinite(ub))
 
 
-def make_params(d: int, m: int, den: tuple, measure: str, rng: np.random.Generator) -> Params:
+def make_params(
+    d: int, m: int, den: tuple, measure: str, rng: np.random.Generator
+) -> ProtocolParams:
     opts = dict(BASE, measure=measure)
     if m:
         opts.update(centers=rng.uniform(0, 10, (m, d)), radii=rng.uniform(0.2, 1.0, m))
-    return Params.from_transfer_function([1.0], list(den), **opts)
+    return ProtocolParams.from_transfer_function([1.0], list(den), **opts)
 
 
 @pytest.mark.slow

@@ -244,16 +244,15 @@ def test_inputs_are_not_modified_and_non_finite_positions_give_nan_on_numba():
     assert np.isnan(r.velocity).all() and np.isnan(r.leader_velocity).all()
 
 
-def test_sim_params_carry_the_same_protocol_params():
-    sp = Params.from_transfer_function(
-        [1.0], [0.01, 0.2, 1.0], **GAINS, centers=[[1.0, 2.0]], radii=[0.5], measure="center"
-    )
-    pp = sp.protocol
-    assert pp is sp.protocol  # built once
-    for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "gamma", "leader_gain", "measure"):
-        assert getattr(pp, name) == getattr(sp, name)
-    for name in ("A", "B", "C", "D", "centers", "radii"):
-        np.testing.assert_array_equal(getattr(pp, name), getattr(sp, name))
+def test_one_realisation_of_c():
+    """``from_transfer_function`` is python-control's realisation (the one the runs use), and
+    the sim package's ``Params`` is this class, not a copy."""
+    num, den = [1.0], [0.01, 0.2, 1.0]
+    a = ProtocolParams.from_transfer_function(num, den, **GAINS)
+    b = ProtocolParams.from_controller(Controller(num, den), **GAINS)
+    for name in "ABCD":
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert Params is ProtocolParams
 
 
 RNG = np.random.default_rng(0)
@@ -290,6 +289,15 @@ BAD = [
     (lambda: ProtocolParams(**OK, centers=[[0.0, 0.0]], radii=[-1.0]), "radii: got [-1.0]"),
     (lambda: ProtocolParams(**OK, centers=[[np.nan, 0.0]], radii=[1.0]), "finite coordinates"),
     (lambda: ProtocolParams(**OK, measure="edge"), "measure: got 'edge'"),
+    (
+        lambda: ProtocolParams(**{**OK, "mu_b": -1.0}),
+        "mu_b: got -1.0; expected a finite number >= 0",
+    ),
+    (
+        lambda: ProtocolParams(**{**OK, "mu_c": 1e400}),
+        "mu_c: got inf; expected a finite number >= 0",
+    ),
+    (lambda: ProtocolParams(**{**OK, "k": 10**400}), "k: got 1000"),
 ]
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from _scenarios import contracting
 from leadfollow.consensus.kernels import rate_constants
+from leadfollow.consensus.params import ProtocolParams
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.results import load_results
@@ -223,17 +224,11 @@ def test_summary_has_the_loop_figures():
 
 def test_kernel_steps_integrates_the_leader_law():
     """One follower far from everything: the leader moves as gamma * gain * (target - x0)."""
-    c = rate_constants(
-        ([[-1.0]], [[1.0]], [[1.0]], [[0.0]]),
-        1.0,
-        6.0,
-        80.0,
-        2.0,
-        (np.empty((0, 2)), np.empty(0), 80.0, 2.0, "surface"),
-        1.0,
-        0.5,
-        2,
-    )
+    p = ProtocolParams.from_transfer_function(
+        [1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.5,
+        leader_gain=1.0,
+    )  # fmt: skip
+    c = rate_constants(p, 2)
     y = np.zeros(2 + 2 * 2)
     y[2:4] = [100.0, 100.0]  # the follower, far away
     kernel_steps(y, 1, *all_pairs(1), np.array([1.0, 0.0]), c, 0.01, steps=100)
