@@ -24,14 +24,14 @@ strided columns) and what the compiled kernels read and write in place.
 
 Cost of :func:`rhs`
 -------------------
-See ``leadfollow.consensus.protocol`` for the closed loop's cost. On the NumPy backend each call allocates ~1 MB of temporaries at
-N = 10^4; glibc hands them back to the kernel and page-faults them in again, which costs
-~0.5 ms in this VM; setting ``MALLOC_TRIM_THRESHOLD_`` and ``MALLOC_MMAP_THRESHOLD_`` to
-~1e9 in the environment (or ``benchmarks/sim_scaling.py --tune-malloc``) avoids that. An RK4
-step on the compiled backend costs about 2.5-3 ms of CPU at N = 10^4, a third of the NumPy
-path's. Non-finite positions give a NaN derivative on the compiled backend (the
-integrator's ``check_finite`` then names the time), where the NumPy backend raises the
-KD-tree's ``ValueError``.
+See ``leadfollow.consensus.protocol`` for the closed loop's cost. On the NumPy backend each
+call allocates ~1 MB of temporaries at N = 10^4; glibc hands them back to the kernel and page-
+faults them in again, which costs ~0.5 ms in this VM; setting ``MALLOC_TRIM_THRESHOLD_`` and
+``MALLOC_MMAP_THRESHOLD_`` to ~1e9 in the environment (or ``benchmarks/sim_scaling.py --tune-
+malloc``) avoids that. An RK4 step on the compiled backend costs about 2.5-3 ms of CPU at N =
+10^4, a third of the NumPy path's. Non-finite positions give a NaN derivative on the compiled
+backend (the integrator's ``check_finite`` then names the time), where the NumPy backend raises
+the KD-tree's ``ValueError``.
 
 Examples
 --------
