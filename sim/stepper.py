@@ -317,13 +317,13 @@ def _union(parent, p, q):
 
 
 @_inline
-def _advance_target(x0, waypoints, tgt, tol):
+def _advance_target(x0, waypoints, tgt, tol, dtag):
     """The leader's next target: skip every waypoint within ``tol`` but the last (the compiled
     ``leadfollow.sim.dynamics.advance_waypoint``)."""
     last = waypoints.shape[0] - 1
     while tgt < last:
         s = 0.0
-        for a in range(x0.shape[0]):
+        for a in range(len(dtag)):
             v = x0[a] - waypoints[tgt, a]
             s += v * v
         if not math.sqrt(s) <= tol:
@@ -420,9 +420,9 @@ def _count_collisions(acc, iacc, f, collision_dist):
 
 
 @_inline
-def _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats):
+def _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats, dtag):
     """Degrees over the edges within rho (and their unions); returns the edge count."""
-    d = xt.shape[0]
+    d = len(dtag)
     edges = 0
     for p in range(deg.shape[0]):
         deg[p] = 0
@@ -438,9 +438,9 @@ def _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats):
 
 
 @_inline
-def _nearest_all_pairs(xt):
+def _nearest_all_pairs(xt, dtag):
     """The smallest squared distance over every pair (exact, O(N^2))."""
-    d, n = xt.shape
+    d, n = len(dtag), xt.shape[1]
     best2 = math.inf
     for p in range(n):
         for q in range(p + 1, n):
@@ -451,9 +451,9 @@ def _nearest_all_pairs(xt):
 
 
 @_inline
-def _clearance_of(xt, p, centers, radii, clear):
+def _clearance_of(xt, p, centers, radii, clear, dtag):
     """``min(clear, surface distance of follower p to the obstacles)``."""
-    d = xt.shape[0]
+    d = len(dtag)
     for k in range(centers.shape[0]):
         s = 0.0
         for a in range(d):
@@ -468,11 +468,11 @@ def _clearance_of(xt, p, centers, radii, clear):
 
 
 @_inline
-def _leader_clearance(x0, centers, radii):
+def _leader_clearance(x0, centers, radii, dtag):
     lclear = math.inf
     for k in range(centers.shape[0]):
         s = 0.0
-        for a in range(x0.shape[0]):
+        for a in range(len(dtag)):
             t = x0[a] - centers[k, a]
             s += t * t
         c = math.sqrt(s) - radii[k]
@@ -482,14 +482,14 @@ def _leader_clearance(x0, centers, radii):
 
 
 @_inline
-def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats):
+def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag):
     """Per follower: clearance, leader link (and its union), leader distance, box excursion
     and the Gershgorin bound ``max_i 2 deg_i + a_i0``."""
-    d, n = xt.shape
+    d, n = len(dtag), xt.shape[1]
     lo, hi = geo.lower, geo.upper
     clear, lead2, exc2, links, gersh = math.inf, math.inf, 0.0, 0, 0.0
     for p in range(n):
-        clear = _clearance_of(xt, p, geo.centers, geo.radii, clear)
+        clear = _clearance_of(xt, p, geo.centers, geo.radii, clear, dtag)
         l2 = 0.0
         o2 = 0.0
         for a in range(d):
@@ -511,9 +511,9 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats):
 
 
 @_inline
-def _dense_lambda_max(xt, x0, ci, cj, rho2, deg):
+def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag):
     """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``)."""
-    d, n = xt.shape
+    d, n = len(dtag), xt.shape[1]
     h = np.zeros((n, n))
     for m in range(ci.shape[0]):
         p, q = ci[m], cj[m]
@@ -533,7 +533,8 @@ def _dense_lambda_max(xt, x0, ci, cj, rho2, deg):
 def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2):
     """The :class:`Figures` of state ``y``. ``best2`` is the smallest squared candidate
     distance (the rate at ``y`` computed it; exact within ``reach - 2 m``)."""
-    d, nc = len(consts.dim_tag), len(consts.order_tag)
+    dtag = consts.dim_tag
+    d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
     x0, xt, _ = _views(y, d, n, nc)
     if want_stats:
@@ -541,14 +542,16 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
             parent[p] = p
     edges = 0
     if want_stats or want_guard:  # one pass over the candidates, on demand
-        edges = _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats)
+        edges = _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats, dtag)
     mind = math.sqrt(best2) if n >= 2 else math.inf
     if geo.verlet and n >= 2 and not mind <= reach - 2.0 * _max_disp(xt, ref):
-        mind = math.sqrt(_nearest_all_pairs(xt))  # no candidate within reach: all pairs
-    clear, lead2, exc2, links, gersh = _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats)
+        mind = math.sqrt(_nearest_all_pairs(xt, dtag))  # no candidate within reach: all pairs
+    clear, lead2, exc2, links, gersh = _follower_pass(
+        xt, x0, geo, rho2, deg, parent, want_stats, dtag
+    )
     lam = gersh
     if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
-        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg)
+        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag)
     reachable = 0
     if want_stats:  # followers in the leader's set
         root = _find(parent, n)
@@ -557,7 +560,7 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
     return Figures(
         mind,
         clear,
-        _leader_clearance(x0, geo.centers, geo.radii),
+        _leader_clearance(x0, geo.centers, geo.radii, dtag),
         math.sqrt(lead2) if n else math.inf,
         math.sqrt(exc2),
         lam,
@@ -643,7 +646,7 @@ def _state_metrics(c, s, lists, k1, e):
     g = lists.guard
     use_guard = g.limit < math.inf
     big = n > EXACT_GUARD_N
-    tgt = _advance_target(c.y[:d], s.waypoints, c.iacc[_I_TARGET], s.tol)
+    tgt = _advance_target(c.y[:d], s.waypoints, c.iacc[_I_TARGET], s.tol, s.consts.dim_tag)
     c.iacc[_I_TARGET] = tgt
     # the next step's first stage, at this state: its pass over the candidates gives the
     # nearest pair, so the metrics need no pass of their own for it

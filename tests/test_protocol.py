@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
@@ -321,12 +321,18 @@ def test_bad_input(call, message):
     lead=st.booleans(),
     walls=st.booleans(),
     offsets=st.booleans(),
+    mu=st.sampled_from([(5.0, 4.0), (0.0, 4.0), (5.0, 0.0), (0.0, 0.0)]),
 )
 def test_backends_agree_with_offsets_leader_repulsion_and_walls(
-    seed, d, n, m, ctrl, lead, walls, offsets
+    seed, d, n, m, ctrl, lead, walls, offsets, mu
 ):
+    """Every term of the follower law, compiled against the NumPy reference on random 2-D and
+    3-D inputs (the test a new term adds its switch to: see docs/CONTRIBUTING.md)."""
     rng = np.random.default_rng(seed)
+    event(f"mu_b, mu_c = {mu}")
     extra = dict(
+        mu_b=mu[0],
+        mu_c=mu[1],
         leader_repulsion=lead,
         walls=np.array([np.full(d, 1.0), np.full(d, 9.0)]) if walls else None,
         offsets=rng.normal(scale=2.0, size=(n, d)) if offsets else None,
