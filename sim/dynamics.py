@@ -175,7 +175,7 @@ def make_params(scenario: Scenario) -> ProtocolParams:
     >>> from leadfollow.sim.scenario import load_scenario
     >>> p = make_params(load_scenario("paper"))
     >>> p.nc, p.k, p.leader_repulsion
-    (2, 1.0, True)
+    (2, 1.5, True)
     """
     c, ws = scenario.control, scenario.workspace
     walls = np.array([ws.lower, ws.upper], dtype=float) if scenario.walls else None

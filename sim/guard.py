@@ -44,8 +44,8 @@ class GainGuard:
     >>> import numpy as np
     >>> g = GainGuard(2, k=1.0, gm=10.0, rho=2.0, allow=False)
     >>> g.check(0.0, np.array([[0.0, 0.0], [1.0, 0.0]]), np.zeros(2), None)
-    >>> round(g.worst, 6)  # H = [[2, -1], [-1, 1]]: lambda_max = (3 + sqrt 5) / 2
-    0.261803
+    >>> round(g.worst, 6)  # both pinned, one edge: H = [[2, -1], [-1, 2]], lambda_max = 3
+    0.3
     """
 
     def __init__(self, n: int, k: float, gm: float, rho: float, allow: bool) -> None:
