@@ -929,12 +929,14 @@ def _setup(
 
 def _hand_rows(chunk: Any, state: State, rec: Recorder) -> None:
     """Hand the chunk's buffered rows to the recorder and empty the buffer."""
-    from leadfollow.sim.stepper import IACC
+    from leadfollow.sim.stepper import IACC, REC_F, REC_I
 
     for r in range(int(chunk.iacc[IACC.ROWS])):
-        t_r, md, cl = chunk.rec_f[r]
-        tg, edges, links, reach_r = (int(v) for v in chunk.rec_i[r])
-        rec.add(float(t_r), state.like(chunk.rec_y[r]), tg, (edges, links, reach_r), md, cl)
+        f, i = chunk.rec_f[r], chunk.rec_i[r]
+        stats = (int(i[REC_I.EDGES]), int(i[REC_I.LINKS]), int(i[REC_I.REACHABLE]))
+        row = state.like(chunk.rec_y[r])
+        t, md, cl = float(f[REC_F.T]), float(f[REC_F.MIN_DISTANCE]), float(f[REC_F.CLEARANCE])
+        rec.add(t, row, int(i[REC_I.TARGET]), stats, md, cl)
     chunk.iacc[IACC.ROWS] = 0
 
 

@@ -65,6 +65,8 @@ __all__ = [
     "ALL_PAIRS_N",
     "EXACT_GUARD_N",
     "IACC",
+    "REC_F",
+    "REC_I",
     "Chunk",
     "Geometry",
     "GuardBounds",
@@ -141,12 +143,33 @@ class IACC(enum.IntEnum):
 ) = (int(s) for s in IACC)  # fmt: skip
 
 
+class REC_F(enum.IntEnum):
+    """Columns of ``Chunk.rec_f`` (float64), one row per recorded step."""
+
+    T = 0  #: the time
+    MIN_DISTANCE = 1  #: the nearest follower pair
+    CLEARANCE = 2  #: the smallest follower-obstacle clearance
+
+
+class REC_I(enum.IntEnum):
+    """Columns of ``Chunk.rec_i`` (int64), one row per recorded step."""
+
+    TARGET = 0  #: the leader's waypoint
+    EDGES = 1  #: edges of the rho-graph
+    LINKS = 2  #: leader links
+    REACHABLE = 3  #: followers with a path to the leader
+
+
+_F_T, _F_MIN_DISTANCE, _F_CLEARANCE = (int(s) for s in REC_F)
+_R_TARGET, _R_EDGES, _R_LINKS, _R_REACHABLE = (int(s) for s in REC_I)
+
+
 class Chunk(NamedTuple):
     """Mutable work arrays of one run of :func:`advance` (allocated once, reused per call).
 
     ``acc`` and ``iacc`` are indexed by :class:`ACC` and :class:`IACC`; ``rec_y`` holds the
-    recorded states, ``rec_f`` their (time, nearest pair, clearance) and ``rec_i`` their
-    (target, edges, leader links, reachable followers).
+    recorded states, ``rec_f`` and ``rec_i`` their figures (columns :class:`REC_F`,
+    :class:`REC_I`).
     """
 
     y: Array
@@ -175,8 +198,8 @@ class Chunk(NamedTuple):
             work=np.zeros((6, max(size, d * n))),
             failed=np.zeros(size),
             rec_y=np.zeros((rows, size)),
-            rec_f=np.zeros((rows, 3)),
-            rec_i=np.zeros((rows, 4), dtype=np.int64),
+            rec_f=np.zeros((rows, len(REC_F))),
+            rec_i=np.zeros((rows, len(REC_I)), dtype=np.int64),
             acc=acc,
             iacc=iacc,
         )
@@ -617,8 +640,13 @@ def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, re
 def _record(c, t, f, tgt):
     r = c.iacc[_I_ROWS]
     c.rec_y[r, :] = c.y
-    c.rec_f[r, 0], c.rec_f[r, 1], c.rec_f[r, 2] = t, f.min_distance, f.clearance
-    c.rec_i[r, 0], c.rec_i[r, 1], c.rec_i[r, 2], c.rec_i[r, 3] = tgt, f.edges, f.links, f.reachable
+    c.rec_f[r, _F_T] = t
+    c.rec_f[r, _F_MIN_DISTANCE] = f.min_distance
+    c.rec_f[r, _F_CLEARANCE] = f.clearance
+    c.rec_i[r, _R_TARGET] = tgt
+    c.rec_i[r, _R_EDGES] = f.edges
+    c.rec_i[r, _R_LINKS] = f.links
+    c.rec_i[r, _R_REACHABLE] = f.reachable
     c.iacc[_I_ROWS] = r + 1
 
 
