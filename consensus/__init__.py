@@ -44,7 +44,8 @@ Theorem 1     ``0 < k < k* = GM / lambda_max(H)``              ``gain.k_star`` (
                                                                ``graph.lambda_max``)
 ============  ===============================================  ====================================
 
-Other modules: ``controller`` (C(s) and its realisation), ``polynomials`` (exact rational
+Other modules: ``params`` (``ProtocolParams``, the one validated parameter object of the laws and
+the kernels), ``controller`` (C(s) and its realisation), ``polynomials`` (exact rational
 polynomial toolkit behind ``sni`` and ``gain``), ``graph`` (dense Laplacians), ``neighbors``
 (sparse radius graphs, Verlet lists), ``switching`` (arbitrary-switching certificate),
 ``numerics`` (shared constants, KD-tree options), ``backend`` (NumPy or compiled), ``checks``
