@@ -69,6 +69,7 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.graph import (
     DENSE_LIMIT,
+    ExtremeEigenvalues,
     adjacency_from_grounded,
     extreme_eigenvalues,
     grounded_laplacian,
@@ -332,15 +333,15 @@ class GainReport:
         common quadratic Lyapunov function (:func:`leadfollow.consensus.switching.certified_gain`);
         None when not computed; 0.0 when nothing could be certified (large N: lambda_lo -> 0).
     k, k_ok, k_ok_all_graphs : float, bool, bool
-        ``0 < k < k_star`` and ``0 < k < k_star_all_graphs``.
+        ``0 < k < k_star`` and ``0 < k < k_star_all_graphs`` (None when analysed without k).
     k_ok_switching : bool or None
         A common Lyapunov certificate exists at this k (None when not computed).
     unpinned : tuple of int
         Followers (1..N) with no path to the leader.
     n_followers : int
-    closed_loop_stable : bool
-        Every ``k lambda_m`` lies in a stabilising interval of the loop (exact in the
-        loop, floating point in the eigenvalues of H); equals ``k_ok`` unless the loop
+    closed_loop_stable : bool or None
+        (None without k.) Every ``k lambda_m`` lies in a stabilising interval of the loop
+        (exact in the loop, floating point in the eigenvalues of H); equals ``k_ok`` unless the loop
         is conditionally stable. For a large graph (only the extremes of the spectrum
         known) it asks that all of ``[k lambda_min, k lambda_max]`` lie in one stabilising
         interval, which is exact for a loop with one stable interval.
@@ -380,13 +381,13 @@ class GainReport:
     k_star: float
     k_star_all_graphs: float
     k_certified_switching: float | None
-    k: float
-    k_ok: bool
-    k_ok_all_graphs: bool
+    k: float | None
+    k_ok: bool | None
+    k_ok_all_graphs: bool | None
     k_ok_switching: bool | None
     unpinned: tuple[int, ...]
     n_followers: int
-    closed_loop_stable: bool
+    closed_loop_stable: bool | None
     reason: str
     lambda_min: float = math.nan
     lambda_method: str = "dense"
@@ -411,17 +412,103 @@ def _fmt_nodes(nodes: tuple[int, ...]) -> str:
     return ", ".join(str(i) for i in nodes)
 
 
+def _adjacency_of(graph: ArrayLike, grounded: bool) -> Any:
+    """The validated (N + 1, N + 1) adjacency (dense or sparse) of ``graph``."""
+    big = sparse.issparse(graph)
+    if grounded:
+        return adjacency_from_grounded(graph.toarray() if big else graph)  # type: ignore[union-attr]
+    if big:
+        return validate_sparse_adjacency(graph)
+    return validate_adjacency(graph)
+
+
+def _weight_range(A: Any, w_max: float | None, w_min: float | None) -> tuple[float, float]:
+    """``(w_min, w_max)`` of the graphs a run may switch among (default: those of ``A``)."""
+    positive: NDArray[np.float64] = np.asarray(A.data if sparse.issparse(A) else A[A > 0])
+    positive = positive[positive > 0]
+    wmax = w_max if w_max is not None else (float(positive.max()) if positive.size else 1.0)
+    if w_min is not None:
+        return w_min, wmax
+    return min(float(positive.min()) if positive.size else 1.0, wmax), wmax
+
+
+def _stable_at(
+    k: float, gm: GainMargin, spec: ExtremeEigenvalues, unpinned: tuple[int, ...]
+) -> bool:
+    """Every mode ``k lambda_m`` inside a stabilising interval of the loop."""
+    if unpinned:
+        return False
+    if spec.eigenvalues is not None:
+        prods = k * spec.eigenvalues
+        return all(any(lo < p < hi for lo, hi in gm.stable_intervals) for p in prods)
+    a, b = k * spec.lambda_min, k * spec.lambda_max
+    return any(lo < a and b < hi for lo, hi in gm.stable_intervals)
+
+
+def _reason(
+    gm: GainMargin,
+    sni_reason: str,
+    lam: float,
+    ks: float,
+    unpinned: tuple[int, ...],
+    k: float | None,
+    k_ok: bool | None,
+) -> str:
+    """The report's one-line summary: k*, and (with a k) whether k is inside (0, k*)."""
+    if unpinned:
+        who = "follower" if len(unpinned) == 1 else "followers"
+        verb = "has" if len(unpinned) == 1 else "have"
+        head = (
+            f"consensus impossible for every k: {who} {_fmt_nodes(unpinned)} {verb} no path "
+            "to the leader (H is singular)"
+        )
+    elif not gm.small_gain_stable:
+        head = f"k* = 0: the loop C(s)/s is not stable for small gains ({sni_reason})"
+    elif ks == math.inf:
+        head = "k* = inf: the loop C(s)/s never loses stability, every k > 0 works"
+    elif len(gm.stable_intervals) > 1:
+        head = (
+            f"stable for 0 < k < k* = GM / lambda_max = {gm.gm:.6g} / {lam:.6g} = {ks:.6g}; "
+            "the loop is conditionally stable, so some k > k* are stable again "
+            "(see closed_loop_stable)"
+        )
+    else:
+        head = f"stable iff 0 < k < k* = GM / lambda_max = {gm.gm:.6g} / {lam:.6g} = {ks:.6g}"
+    if k is None or unpinned or not gm.small_gain_stable:
+        return head
+    return f"{head}; k = {k:.6g} is {'inside' if k_ok else 'outside'} (0, k*)"
+
+
+@dataclass(frozen=True)
+class _Switching:
+    k_cert: float | None = None
+    k_ok: bool | None = None
+    search: tuple[float, ...] = ()
+    solves: int = 0
+
+
+def _switching(
+    c: Controller, k: float | None, n: int, gm: GainMargin, lam_lo: float, lam_hi: float
+) -> _Switching:
+    """The switching certificate: the largest certified k, and (with a k) its verdict."""
+    k_upper = gm.gm / lam_hi if gm.small_gain_stable else 0.0
+    cert = certified_gain(c, n, lam_lo=lam_lo, lam_hi=lam_hi, k_max=k_upper)
+    ok = None if k is None else certify(c, k, n, lam_lo=lam_lo, lam_hi=lam_hi).feasible
+    return _Switching(cert.k, ok, (cert.k_floor, cert.k_upper), cert.solves)
+
+
 def analyse(
     controller: Any,
     graph: ArrayLike,
-    k: float,
+    k: float | None,
     *,
     grounded: bool = False,
     switching: bool = True,
     w_max: float | None = None,
     w_min: float | None = None,
+    spectrum: ExtremeEigenvalues | None = None,
 ) -> GainReport:
-    """Gain bounds for one controller, graph and gain k.
+    """Gain bounds for one controller and graph, and the verdicts at a gain k.
 
     Parameters
     ----------
@@ -429,13 +516,18 @@ def analyse(
     graph : array_like
         The (N + 1, N + 1) adjacency matrix (node 0 = leader), or with ``grounded=True``
         the (N, N) grounded Laplacian H.
-    k : float
-        Positive gain.
+    k : float or None
+        Positive gain; None: the k-free bounds only (``k``, ``k_ok``, ``k_ok_all_graphs``,
+        ``k_ok_switching`` and ``closed_loop_stable`` are then None, and ``reason`` states
+        the bounds alone).
     switching : bool
         Also run the switching LMI (:mod:`leadfollow.consensus.switching`, ~0.1-1 s).
     w_max, w_min : float, optional
         Weight range of the graphs the run may switch among (default: the range of the
         given graph's positive weights, 1 for 0/1 graphs).
+    spectrum : ExtremeEigenvalues, optional
+        :func:`leadfollow.consensus.graph.extreme_eigenvalues` of H, when the caller has it
+        (it is computed otherwise).
 
     Returns
     -------
@@ -458,89 +550,28 @@ def analyse(
     (0.0, (2, 3))
     >>> print(r.reason)
     consensus impossible for every k: followers 2, 3 have no path to the leader (H is singular)
+    >>> analyse(([1], [1, 2, 1]), A, None, switching=False).k_ok is None
+    True
     """
     c = as_controller(controller)
-    kk = check_gain_value(k)
-    big = sparse.issparse(graph)
-    if grounded:
-        A = adjacency_from_grounded(graph.toarray() if big else graph)  # type: ignore[union-attr]
-    elif big:
-        A = validate_sparse_adjacency(graph)
-    else:
-        A = validate_adjacency(graph)
+    kk = None if k is None else check_gain_value(k)
+    A = _adjacency_of(graph, grounded)
     n = A.shape[0] - 1
     if n < 1:
         raise ConsensusInputError("graph", A.shape, "a leader and at least one follower")
     unpinned = tuple(i for group in unpinned_components(A) for i in group)
-    if n <= DENSE_LIMIT and not sparse.issparse(A):
-        h = grounded_laplacian(A)
-    else:
-        h = grounded_laplacian_sparse(A)
-    spec = extreme_eigenvalues(h, singular=bool(unpinned))
-    lam = spec.lambda_max
+    if spectrum is None:
+        dense = n <= DENSE_LIMIT and not sparse.issparse(A)
+        h = grounded_laplacian(A) if dense else grounded_laplacian_sparse(A)
+        spectrum = extreme_eigenvalues(h, singular=bool(unpinned))
+    lam = spectrum.lambda_max
     gm = gain_margin(c)
     sni = sni_test(c)
-
-    positive: NDArray[np.float64] = np.asarray(A.data if sparse.issparse(A) else A[A > 0])
-    positive = positive[positive > 0]
-    if w_max is not None:
-        wmax = w_max
-    else:
-        wmax = float(positive.max()) if positive.size else 1.0
-    if w_min is not None:
-        wmin = w_min
-    else:
-        wmin = min(float(positive.min()) if positive.size else 1.0, wmax)
-    lam_lo, lam_hi = spectrum_bounds(n, wmin, wmax)  # validates w_min, w_max
-
+    lam_lo, lam_hi = spectrum_bounds(n, *_weight_range(A, w_max, w_min))  # validates w_*
     ks = 0.0 if unpinned or gm.gm == 0.0 else gm.gm / lam
     ks_all = gm.gm / lam_hi
-    k_ok = 0 < kk < ks
-    k_ok_all = 0 < kk < ks_all
-
-    k_cert: float | None = None
-    k_ok_sw: bool | None = None
-    search: tuple[float, ...] = ()
-    solves = 0
-    if switching:
-        k_upper = ks_all if gm.small_gain_stable else 0.0
-        cert = certified_gain(c, n, lam_lo=lam_lo, lam_hi=lam_hi, k_max=k_upper)
-        k_cert, search, solves = cert.k, (cert.k_floor, cert.k_upper), cert.solves
-        k_ok_sw = certify(c, kk, n, lam_lo=lam_lo, lam_hi=lam_hi).feasible
-
-    if unpinned:
-        stable = False
-    elif spec.eigenvalues is not None:
-        prods = kk * spec.eigenvalues
-        stable = all(any(lo < p < hi for lo, hi in gm.stable_intervals) for p in prods)
-    else:
-        a, b = kk * spec.lambda_min, kk * lam
-        stable = any(lo < a and b < hi for lo, hi in gm.stable_intervals)
-
-    parts: list[str] = []
-    if unpinned:
-        who = "follower" if len(unpinned) == 1 else "followers"
-        verb = "has" if len(unpinned) == 1 else "have"
-        parts.append(
-            f"consensus impossible for every k: {who} {_fmt_nodes(unpinned)} {verb} no path "
-            "to the leader (H is singular)"
-        )
-    elif not gm.small_gain_stable:
-        parts.append(f"k* = 0: the loop C(s)/s is not stable for small gains ({sni.reason})")
-    elif ks == math.inf:
-        parts.append("k* = inf: the loop C(s)/s never loses stability, every k > 0 works")
-    elif len(gm.stable_intervals) > 1:
-        parts.append(
-            f"stable for 0 < k < k* = GM / lambda_max = {gm.gm:.6g} / {lam:.6g} = {ks:.6g}; "
-            "the loop is conditionally stable, so some k > k* are stable again "
-            "(see closed_loop_stable)"
-        )
-    else:
-        parts.append(
-            f"stable iff 0 < k < k* = GM / lambda_max = {gm.gm:.6g} / {lam:.6g} = {ks:.6g}"
-        )
-    if not unpinned and gm.small_gain_stable:
-        parts.append(f"k = {kk:.6g} is {'inside' if k_ok else 'outside'} (0, k*)")
+    k_ok = None if kk is None else 0 < kk < ks
+    sw = _switching(c, kk, n, gm, lam_lo, lam_hi) if switching else _Switching()
     return GainReport(
         sni=sni.is_sni,
         sni_reason=sni.reason,
@@ -549,19 +580,19 @@ def analyse(
         crossover_frequency=gm.crossover_frequency,
         k_star=ks,
         k_star_all_graphs=ks_all,
-        k_certified_switching=k_cert,
+        k_certified_switching=sw.k_cert,
         k=kk,
         k_ok=k_ok,
-        k_ok_all_graphs=k_ok_all,
-        k_ok_switching=k_ok_sw,
+        k_ok_all_graphs=None if kk is None else 0 < kk < ks_all,
+        k_ok_switching=sw.k_ok,
         unpinned=unpinned,
         n_followers=n,
-        closed_loop_stable=stable,
-        reason="; ".join(parts),
-        lambda_min=spec.lambda_min,
-        lambda_method=spec.method,
-        lambda_gershgorin=spec.gershgorin,
-        lambda_residual=spec.residual,
-        switching_search=search,
-        switching_solves=solves,
+        closed_loop_stable=None if kk is None else _stable_at(kk, gm, spectrum, unpinned),
+        reason=_reason(gm, sni.reason, lam, ks, unpinned, kk, k_ok),
+        lambda_min=spectrum.lambda_min,
+        lambda_method=spectrum.method,
+        lambda_gershgorin=spectrum.gershgorin,
+        lambda_residual=spectrum.residual,
+        switching_search=sw.search,
+        switching_solves=sw.solves,
     )

@@ -114,11 +114,13 @@ Array = NDArray[np.float64]
 Index = NDArray[np.intp]
 
 
-def _scalar(name: str, v: object, *, unit: bool = False) -> float:
+def _scalar(name: str, v: object, *, unit: bool = False, zero: bool = False) -> float:
     try:
         f = float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise ConsensusInputError(name, v, "a number") from None
+    if zero and f == 0:
+        return f
     if not (np.isfinite(f) and f > 0):
         raise ConsensusInputError(name, v, "a positive finite number")
     if unit and not f < 1:
@@ -212,8 +214,10 @@ class ProtocolParams:
         set_(self, "B", _matrix("B", self.B, (nc, 1)))
         set_(self, "C", _matrix("C", self.C, (1, nc)))
         set_(self, "D", _matrix("D", self.D, (1, 1)))
-        for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
+        for name in ("k", "rho", "d_b", "d_c", "leader_gain"):
             set_(self, name, _scalar(name, getattr(self, name)))
+        for name in ("mu_b", "mu_c"):  # 0 switches that repulsion off
+            set_(self, name, _scalar(name, getattr(self, name), zero=True))
         set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
         c = np.asarray(self.centers, dtype=np.float64)
         r = np.asarray(self.radii, dtype=np.float64)

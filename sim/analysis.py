@@ -31,16 +31,11 @@ Examples
 >>> d = analyse_edges([1], [1, 1], [(0, 1)], switching=False).to_dict()
 >>> d["k_star"], d["k"], d["k_ok"]
 (None, None, None)
->>> parse_edges("0-1, 1-2")
-((0, 1), (1, 2))
->>> parse_numbers("1,2,1", "controller.den")
-(1.0, 2.0, 1.0)
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -72,89 +67,11 @@ __all__ = [
     "analyse_scenario",
     "check_conditioning",
     "check_magnitudes",
-    "format_report",
-    "parse_edges",
-    "parse_numbers",
     "pole_loci",
     "reference_k",
     "scenario_graph",
     "stable_k_intervals",
 ]
-
-_EDGE = re.compile(r"^\s*(\d+)\s*-\s*(\d+)\s*$")
-_K_PART = re.compile(r"; k = \S+ is (?:inside|outside) \(0, k\*\)$")
-
-
-# ---------------------------------------------------------------------------------------
-# Parsing (strings from the command line)
-# ---------------------------------------------------------------------------------------
-def parse_numbers(text: str, field: str) -> tuple[float, ...]:
-    """Comma-separated numbers, e.g. coefficients ``"1,2,1"`` (spaces around items allowed).
-
-    Finiteness and the other checks are left to the consumer (:class:`Controller`,
-    :func:`leadfollow.consensus.graph.adjacency_from_edges`).
-
-    Raises
-    ------
-    ConsensusInputError
-        Empty text, an empty item (``"1,,2"``) or an item that is not a number.
-
-    Examples
-    --------
-    >>> parse_numbers(" 0.01, 0.2 ,1", "controller.den")
-    (0.01, 0.2, 1.0)
-    >>> parse_numbers("1,x", "controller.num")
-    Traceback (most recent call last):
-    ...
-    leadfollow.consensus.errors.ConsensusInputError: controller.num: got '1,x'; expected
-    comma-separated \
-numbers (highest power first for coefficients), e.g. 1,2,1
-    """
-    expected = "comma-separated numbers (highest power first for coefficients), e.g. 1,2,1"
-    items = [t.strip() for t in text.split(",")]
-    if not text.strip() or not all(items):
-        raise ConsensusInputError(field, text, expected)
-    out: list[float] = []
-    for item in items:
-        try:
-            out.append(float(item))
-        except ValueError:
-            raise ConsensusInputError(field, text, expected) from None
-    return tuple(out)
-
-
-def parse_edges(text: str) -> tuple[tuple[int, int], ...]:
-    """Edges ``"i-j,i-j,..."`` (node 0 = leader) as index pairs.
-
-    Raises
-    ------
-    ConsensusInputError
-        Field ``"edges"``: empty text or an item that is not ``i-j`` with non-negative
-        integers.
-
-    Examples
-    --------
-    >>> parse_edges("0-1,1-2,2-3")
-    ((0, 1), (1, 2), (2, 3))
-    >>> parse_edges("0-1,1")
-    Traceback (most recent call last):
-    ...
-    leadfollow.consensus.errors.ConsensusInputError: edges: got '1'; expected comma-separated pairs
-    i-j \
-of node indices (0 = leader, 1..N followers), e.g. 0-1,1-2
-    """
-    expected = (
-        "comma-separated pairs i-j of node indices (0 = leader, 1..N followers), e.g. 0-1,1-2"
-    )
-    if not text.strip():
-        raise ConsensusInputError("edges", text, expected)
-    out: list[tuple[int, int]] = []
-    for item in text.split(","):
-        m = _EDGE.match(item)
-        if m is None:
-            raise ConsensusInputError("edges", item.strip(), expected)
-        out.append((int(m.group(1)), int(m.group(2))))
-    return tuple(out)
 
 
 # ---------------------------------------------------------------------------------------
@@ -167,9 +84,7 @@ class GainAnalysis:
     Attributes
     ----------
     report : GainReport
-        When ``k`` is None it was computed at :func:`~leadfollow.sim.analysis.reference_k`'s
-        placeholder gain and only
-        its k-free fields mean anything.
+        Analysed without a gain when ``k`` is None (its k verdicts are then None).
     k : float or None
         The gain analysed (None: bounds only).
     controller : Controller
@@ -254,10 +169,6 @@ class GainAnalysis:
         (True, True, [[0, 1], [1, 2]], [1])
         """
         d = self.report.to_dict()
-        if self.k is None:
-            for key in ("k", "k_ok", "k_ok_all_graphs", "k_ok_switching", "closed_loop_stable"):
-                d[key] = None
-            d["reason"] = _K_PART.sub("", d["reason"])
         d.update(
             source=self.source,
             scenario=self.scenario,
@@ -396,28 +307,24 @@ def _build(
     rho: float | None = None,
     positions: NDArray[np.float64] | None = None,
 ) -> GainAnalysis:
-    if k is None:
-        probe = analyse(controller, A, 1.0, switching=False)
-        kk = reference_k(probe)
-    else:
-        kk = k
     if not sparse.issparse(A) and A.shape[0] - 1 > DENSE_LIMIT:
         A = sparse.csr_array(A)
-    report = analyse(controller, A, kk, switching=switching)
     big = sparse.issparse(A)
     eig: NDArray[np.float64]
     positive: NDArray[np.float64]
     pin: NDArray[np.float64]
     if big:
+        report = analyse(controller, A, k, switching=switching)
         S: Any = A
         eig = np.array([report.lambda_min, report.lambda_max])
         positive = np.asarray(S.data[S.data > 0])
         pin = np.asarray(S[[0], :].toarray()).ravel()[1:]
     else:
         D = np.asarray(A)
-        spectrum = extreme_eigenvalues(grounded_laplacian(D)).eigenvalues
-        assert spectrum is not None
-        eig = spectrum.copy()
+        spec = extreme_eigenvalues(grounded_laplacian(D))  # once: the report uses it too
+        report = analyse(controller, A, k, switching=switching, spectrum=spec)
+        assert spec.eigenvalues is not None
+        eig = spec.eigenvalues.copy()
         positive = D[D > 0]
         pin = D[0, 1:]
     eig[np.abs(eig) <= 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # rounding of a zero
@@ -570,7 +477,13 @@ some edge (node 2 is in none; give the number of followers to include isolated o
     check_conditioning(list(num), list(den), kk)  # type: ignore[arg-type]
     ctrl = Controller.from_coefficients(num, den)
     order = ctrl.A.shape[0]
-    pairs = parse_edges(edges) if isinstance(edges, str) else tuple(tuple(e) for e in edges)
+    pairs: tuple[tuple[int, ...], ...]
+    if isinstance(edges, str):
+        from leadfollow.sim.commands.gain_args import parse_edges
+
+        pairs = parse_edges(edges)
+    else:
+        pairs = tuple(tuple(e) for e in edges)
     if not pairs:
         raise ConsensusInputError("edges", edges, "at least one edge")
     if weights is not None:
@@ -670,239 +583,3 @@ def stable_k_intervals(analysis: GainAnalysis) -> tuple[tuple[float, float], ...
             (max(a, c), min(b, d)) for a, b in current for c, d in scaled if max(a, c) < min(b, d)
         ]
     return tuple(sorted(current))
-
-
-def _intervals_text(intervals: tuple[tuple[float, float], ...]) -> str:
-    if not intervals:
-        return "none"
-    return ", ".join(f"({_g(lo)}, {_g(hi)})" for lo, hi in intervals)
-
-
-# ---------------------------------------------------------------------------------------
-# Human-readable report
-# ---------------------------------------------------------------------------------------
-def _g(v: float | None) -> str:
-    if v is None:
-        return "-"
-    if v == math.inf:
-        return "inf"
-    return f"{v:.6g}"
-
-
-def _pct(k: float, bound: float, name: str) -> str:
-    if not (0 < bound < math.inf):
-        return ""
-    return f" (k/{name} = {100 * k / bound:.0f} %)"
-
-
-def _ids(nodes: Sequence[int], limit: int = 12) -> str:
-    if not nodes:
-        return "none"
-    text = ", ".join(str(i) for i in nodes[:limit])
-    return text + (f", ... ({len(nodes)} in all)" if len(nodes) > limit else "")
-
-
-def _edge_text(a: GainAnalysis, limit: int = 12) -> str:
-    if not a.edges:
-        return "no edges"
-    unit = all(w == 1.0 for w in a.weights)
-    items = [
-        f"{i}-{j}" if unit else f"{i}-{j}:{w:g}"
-        for (i, j), w in zip(a.edges, a.weights, strict=True)
-    ]
-    more = f", ... ({len(items)} in all)" if len(items) > limit else ""
-    return ", ".join(items[:limit]) + more
-
-
-def format_report(a: GainAnalysis) -> str:
-    """The ``leadfollow gain`` text: inputs, bounds, and one verdict line per bound.
-
-    Examples
-    --------
-    >>> a = analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False)
-    >>> print(format_report(a))  # doctest: +ELLIPSIS
-    analysis       edge list: leader 0, followers 1..4
-    ...
-    k* this graph  0.566237 = GM / lambda_max
-    ...
-      this graph   ok           k = 0.5 < k* = 0.566237 (k/k* = 88 %)
-      all graphs   EXCEEDED     k = 0.5 >= 0.4: some graph on 4 followers is unstable at this k
-    ...
-    """
-    r = a.report
-    n = r.n_followers
-    lines: list[str] = []
-
-    def row(label: str, text: str) -> None:
-        lines.append(f"{label:<14} {text}")
-
-    if a.source == "scenario":
-        row(
-            "analysis",
-            f"scenario {a.scenario}: C(s) and k from [control], initial disk graph "
-            f"(rho = {_g(a.rho)}), {n} followers",
-        )
-    else:
-        row("analysis", f"edge list: leader 0, followers 1..{n}")
-    row("controller", str(a.controller))
-    row("SNI", ("yes, " + r.sni_reason.removeprefix("SNI: ")) if r.sni else "NO: " + r.sni_reason)
-    row("graph", _edge_text(a))
-    row("", f"pinned (hear the leader): {_ids(a.pinned)}")
-    if a.source == "scenario" and not a.pinned and a.leader_nearest is not None:
-        row("", f"the leader's nearest follower is {_g(a.leader_nearest)} away > rho = {_g(a.rho)}")
-    if a.spectrum_complete:
-        eig = [f"{v:.6g}" for v in a.eigenvalues]
-        if len(eig) > 12:
-            eig = [*eig[:6], "...", *eig[-6:]]
-        row("", "eig H = " + ", ".join(eig))
-    else:
-        row(
-            "",
-            f"eig H in [{a.eigenvalues[0]:.6g}, {a.eigenvalues[-1]:.6g}] (extremes only: sparse, "
-            f"N > {DENSE_LIMIT})",
-        )
-    how = {
-        "dense": "exact, dense eigvalsh",
-        "lanczos": f"exact to {r.lambda_residual:.1g} (sparse Lanczos eigsh); Gershgorin bound "
-        f"{_g(r.lambda_gershgorin)}",
-        "gershgorin": "an upper BOUND (Gershgorin: max 2 deg_i + a_i0; Lanczos did not converge)",
-    }[r.lambda_method]
-    row(
-        "lambda_max", f"{r.lambda_max:.6g}  (largest eigenvalue of the grounded Laplacian H; {how})"
-    )
-    if r.gain_margin == math.inf:
-        row("loop C(s)/s", "GM = inf: the loop never loses stability")
-    elif r.gain_margin == 0:
-        row("loop C(s)/s", "GM = 0: not stable for small gains")
-    else:
-        row(
-            "loop C(s)/s",
-            f"GM = {_g(r.gain_margin)}, phase crossover at w = {_g(r.crossover_frequency)} rad/s "
-            "(exact: Sturm sequences and Routh tests in rationals)",
-        )
-    if r.unpinned:
-        row("k* this graph", "0: H is singular, consensus to the leader impossible for every k")
-    else:
-        kind = "a lower bound" if r.lambda_method == "gershgorin" else "exact"
-        row("k* this graph", f"{_g(r.k_star)} = GM / lambda_max ({kind})")
-    lo, hi = a.switching_interval
-    row(
-        "k all graphs",
-        f"{_g(r.k_star_all_graphs)} = GM / {_g(hi)} (lambda_max <= (N + 1) w_max; exact k* of the "
-        "complete graph, a lower bound for every other graph)",
-    )
-    if r.k_certified_switching is None:
-        row("k switching", "not computed")
-    elif r.k_certified_switching == 0 and r.switching_search:
-        k_floor, k_up = r.switching_search
-        row(
-            "k switching",
-            f"NOTHING certified at N = {n}: no common quadratic Lyapunov function for k in "
-            f"[{_g(k_floor)}, {_g(k_up)}); lambda_lo = {lo:.3g} (it shrinks like 1/N^2: for "
-            "large N the slowest mode leaves no margin)",
-        )
-    else:
-        row(
-            "k switching",
-            f"{_g(r.k_certified_switching)} certified (common quadratic Lyapunov function for "
-            f"every connected pinned graph, lambda in [{lo:.6g}, {hi:.6g}]; a sufficient bound, "
-            "to 1e-3 relative)",
-        )
-    row("summary", _K_PART.sub("", r.reason) if a.k is None else r.reason)
-
-    if a.k is None:
-        lines.append("no k given (pass --k): bounds only")
-        return "\n".join(lines)
-
-    k = a.k
-    intervals = stable_k_intervals(a) if not r.unpinned else ()
-    usual = len(intervals) == 1 and intervals[0][0] == 0 and intervals[0][1] == r.k_star
-    if not r.unpinned and not usual:
-        row(
-            "stable k",
-            f"{_intervals_text(intervals)} on this graph: the stable set is not (0, k*) "
-            "(conditionally stable loop); Theorem 1's bounds cover (0, k*) only",
-        )
-    lines.append(f"k = {_g(k)}")
-
-    def verdict(label: str, word: str, text: str) -> None:
-        lines.append(f"  {label:<12} {word:<12} {text}")
-
-    if r.unpinned:
-        who = _ids(r.unpinned)
-        verdict("this graph", "FAILS", f"followers {who} have no path to the leader at t = 0")
-    elif r.k_ok:
-        verdict("this graph", "ok", f"k = {_g(k)} < k* = {_g(r.k_star)}{_pct(k, r.k_star, 'k*')}")
-    elif r.closed_loop_stable:
-        verdict(
-            "this graph",
-            "BEYOND k*",
-            f"k = {_g(k)} >= k* = {_g(r.k_star)}, outside Theorem 1's bound, yet inside a "
-            f"stable interval {_intervals_text(intervals)} of this frozen graph",
-        )
-    else:
-        verdict("this graph", "EXCEEDED", f"k = {_g(k)} >= k* = {_g(r.k_star)}")
-    if r.k_ok_all_graphs:
-        verdict(
-            "all graphs",
-            "ok",
-            f"k = {_g(k)} < {_g(r.k_star_all_graphs)}{_pct(k, r.k_star_all_graphs, 'bound')}: "
-            "every frozen graph is stable",
-        )
-    elif usual or r.unpinned:
-        verdict(
-            "all graphs",
-            "EXCEEDED",
-            f"k = {_g(k)} >= {_g(r.k_star_all_graphs)}: some graph on {n} followers is "
-            "unstable at this k",
-        )
-    else:
-        verdict(
-            "all graphs",
-            "EXCEEDED",
-            f"k = {_g(k)} >= {_g(r.k_star_all_graphs)} = GM/(N+1): not covered by the bound "
-            "(the loop is conditionally stable, so this does not say some graph is unstable)",
-        )
-    if r.k_ok_switching is None:
-        verdict("switching", "-", "not computed")
-    elif r.k_ok_switching:
-        kc = r.k_certified_switching or math.inf
-        verdict(
-            "switching",
-            "ok",
-            f"k = {_g(k)} certified, largest certified k = {_g(kc)}{_pct(k, kc, 'k_c')}: stable "
-            "under arbitrary switching among connected pinned graphs",
-        )
-    else:
-        verdict(
-            "switching",
-            "UNCERTIFIED",
-            f"no common Lyapunov function at k = {_g(k)} (largest certified "
-            f"{_g(r.k_certified_switching)}); sufficient test only, switching may diverge",
-        )
-    if r.unpinned:
-        verdict("closed loop", "marginal", "a pole stays at s = 0 for every k (H singular)")
-    else:
-        stable = "stable" if r.closed_loop_stable else "UNSTABLE"
-        modes = "" if a.spectrum_complete else " (modes at lambda_min and lambda_max)"
-        where = "" if r.k_ok or not r.closed_loop_stable else " (frozen graph only)"
-        verdict(
-            "closed loop",
-            stable,
-            f"max Re(pole) = {a.max_real_pole:.4g} on this graph at k = {_g(k)}{where}{modes}",
-        )
-    checks = [("this graph", r.k_ok), ("all graphs", r.k_ok_all_graphs)]
-    if r.k_ok_switching is not None:
-        checks.append(("switching", r.k_ok_switching))
-    good = [name for name, ok in checks if ok]
-    bad = [name for name, ok in checks if not ok]
-    unchecked = "" if r.k_ok_switching is not None else " (switching not checked)"
-    if not bad:
-        lines.append(f"verdict        k = {_g(k)} is within every bound{unchecked}")
-    else:
-        lines.append(
-            f"verdict        k = {_g(k)} is outside the bounds of: {', '.join(bad)}"
-            + (f"; within: {', '.join(good)}" if good else "")
-            + unchecked
-        )
-    return "\n".join(lines)

@@ -39,9 +39,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import Backend
 from leadfollow.consensus.protocol import ClosedLoopRate, ProtocolParams, closed_loop
@@ -49,7 +50,10 @@ from leadfollow.sim.errors import ScenarioError
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
-__all__ = ["Params", "State", "advance_waypoint", "rhs"]
+if TYPE_CHECKING:
+    from leadfollow.sim.scenario import Scenario
+
+__all__ = ["Params", "State", "advance_waypoint", "make_params", "rhs"]
 
 Array = NDArray[np.float64]
 
@@ -234,8 +238,12 @@ class Params:
         set_(self, "B", _matrix("B", self.B, (nc, 1)))
         set_(self, "C", _matrix("C", self.C, (1, nc)))
         set_(self, "D", _matrix("D", self.D, (1, 1)))
-        for name in ("k", "rho", "d_b", "d_c", "mu_b", "mu_c", "leader_gain"):
+        for name in ("k", "rho", "d_b", "d_c", "leader_gain"):
             set_(self, name, _scalar(name, getattr(self, name)))
+        for name in ("mu_b", "mu_c"):  # 0 switches that repulsion off
+            set_(self, name, _scalar(name, getattr(self, name), positive=False))
+            if getattr(self, name) < 0:
+                raise ScenarioError(name, getattr(self, name), "a non-negative finite number")
         set_(self, "gamma", _scalar("gamma", self.gamma, unit=True))
         c = np.asarray(self.centers, dtype=np.float64)
         r = np.asarray(self.radii, dtype=np.float64)
@@ -431,3 +439,31 @@ def advance_waypoint(x0: ArrayLike, waypoints: ArrayLike, index: int, tol: float
     while index < len(w) - 1 and float(np.linalg.norm(p - w[index])) <= tol:
         index += 1
     return index
+
+
+def make_params(scenario: Scenario) -> Params:
+    """The dynamics parameters, with C(s) realised by the consensus package (``control``)."""
+    c = scenario.control
+    ctrl = Controller(c.num, c.den)
+    return Params(
+        A=ctrl.A,
+        B=ctrl.B,
+        C=ctrl.C,
+        D=ctrl.D,
+        k=c.k,
+        rho=c.rho,
+        d_b=c.d_b,
+        d_c=c.d_c,
+        mu_b=c.mu_b,
+        mu_c=c.mu_c,
+        gamma=c.gamma,
+        leader_gain=scenario.leader.gain,
+        centers=scenario.workspace.centers,
+        radii=scenario.workspace.radii,
+        measure=c.obstacle_distance,  # type: ignore[arg-type]
+        offsets=scenario.followers.offsets_array(scenario.dim),
+        leader_repulsion=c.leader_repulsion,
+        walls=np.array([scenario.workspace.lower, scenario.workspace.upper], dtype=float)
+        if scenario.walls
+        else None,
+    )

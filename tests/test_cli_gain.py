@@ -9,8 +9,9 @@ import json
 import math
 
 import pytest
-from leadfollow.sim.analysis import analyse_edges, analyse_scenario, format_report
+from leadfollow.sim.analysis import analyse_edges, analyse_scenario
 from leadfollow.sim.cli import main
+from leadfollow.sim.commands.gain_report import format_report
 from leadfollow.sim.scenario import load_scenario
 
 PATH = ["--edges", "0-1,1-2,2-3,3-4"]  # leader-1-2-3-4, pinned at one end

@@ -29,8 +29,9 @@ from leadfollow.consensus.graph import (
     unpinned_components,
 )
 from leadfollow.consensus.switching import certified_gain, max_certified_k
-from leadfollow.sim.analysis import analyse_scenario, format_report
+from leadfollow.sim.analysis import analyse_scenario
 from leadfollow.sim.cli import main
+from leadfollow.sim.commands.gain_report import format_report
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.formations import formation_offsets
 from leadfollow.sim.scenario import (

@@ -3,8 +3,8 @@
 Scenario mode analyses the scenario's C(s) and k on its initial rho-disk graph and for
 switching; ad-hoc mode takes C(s) and an edge list (node 0 the leader, 1..N the followers).
 The work is :mod:`leadfollow.sim.analysis` (imported on use: it pulls in ``control``, ~1.5 s, which
-the
-other commands should not pay for); this module parses the arguments and prints.
+the other commands should not pay for); this module parses the arguments
+(:mod:`leadfollow.sim.commands.gain_args`) and prints (:mod:`leadfollow.sim.commands.gain_report`).
 :func:`register_figure` adds the same arguments to ``leadfollow figure gain``.
 """
 
@@ -73,7 +73,8 @@ def add_gain_arguments(p: argparse.ArgumentParser) -> None:
 
 def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
     """The :class:`GainAnalysis` the arguments ask for (one-line errors, exit 2)."""
-    from leadfollow.sim.analysis import analyse_edges, analyse_scenario, parse_edges, parse_numbers
+    from leadfollow.sim.analysis import analyse_edges, analyse_scenario
+    from leadfollow.sim.commands.gain_args import parse_edges, parse_numbers
 
     given = [name for name in _AD_HOC if getattr(args, name) is not None]
     if args.scenario is not None:
@@ -124,7 +125,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from leadfollow.sim.analysis import format_report
+    from leadfollow.sim.commands.gain_report import format_report
 
     analysis = analysis_from_args(args)
     if args.json:
