@@ -354,13 +354,15 @@ def _build(
     )
 
 
-def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], Any]:
+def scenario_graph(
+    scenario: Scenario, positions: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], Any]:
     """The initial graph: ``(positions, adjacency)`` of the rho-disk graph at t = 0.
 
     ``positions`` stacks the leader's start (row 0) and the followers' start positions
-    (:func:`leadfollow.sim.scenario.initial_positions`), shape (N + 1, d). The adjacency is
-    dense up to ``DENSE_LIMIT`` followers, else a ``scipy.sparse`` array built from KD-tree
-    neighbour pairs (O(N log N)).
+    (:func:`leadfollow.sim.scenario.initial_positions`, or ``positions`` when given), shape
+    (N + 1, d). The adjacency is dense up to ``DENSE_LIMIT`` followers, else a
+    ``scipy.sparse`` array built from KD-tree neighbour pairs (O(N log N)).
 
     Examples
     --------
@@ -369,7 +371,7 @@ def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], Any]:
     >>> x.shape, A.shape
     ((5, 2), (5, 5))
     """
-    followers = initial_positions(scenario)
+    followers = initial_positions(scenario) if positions is None else np.asarray(positions)
     leader = np.asarray(scenario.leader.start, dtype=float)
     pts = np.vstack([leader[None, :], followers])
     rho = scenario.control.rho
@@ -380,7 +382,11 @@ def scenario_graph(scenario: Scenario) -> tuple[NDArray[np.float64], Any]:
 
 
 def analyse_scenario(
-    scenario: Scenario, k: float | None = None, *, switching: bool = True
+    scenario: Scenario,
+    k: float | None = None,
+    *,
+    switching: bool = True,
+    positions: NDArray[np.float64] | None = None,
 ) -> GainAnalysis:
     """The scenario's C(s) and k (or ``k``) on its initial disk graph, and for switching.
 
@@ -391,6 +397,9 @@ def analyse_scenario(
         Override the scenario's ``control.k``.
     switching : bool
         Run the switching certificate (an SDP bisection, ~0.1 s).
+    positions : ndarray, shape (N, d), optional
+        The followers' spawn, already drawn and with the scenario's magnitudes already
+        checked (:func:`leadfollow.sim.admission.admit`: each is done once there).
 
     Examples
     --------
@@ -402,12 +411,14 @@ def analyse_scenario(
     from leadfollow.sim.budget import check_gain_size
 
     c = scenario.control
-    check_conditioning(c.num, c.den, prefix="control.controller.")
-    kk = _check_optional_k(c.k if k is None else k)
-    check_conditioning(c.num, c.den, kk, k_field="control.k" if k is None else "k")
+    kk: float | None = c.k if k is None else k
+    if positions is None:
+        check_conditioning(c.num, c.den, prefix="control.controller.")
+        kk = _check_optional_k(kk)
+        check_conditioning(c.num, c.den, kk, k_field="control.k" if k is None else "k")
     ctrl = Controller.from_coefficients(c.num, c.den)
     check_gain_size(scenario.followers.count, ctrl.A.shape[0], "followers.count")
-    pts, A = scenario_graph(scenario)
+    pts, A = scenario_graph(scenario, positions)
     return _build(
         ctrl,
         A,

@@ -28,4 +28,12 @@ class ScenarioError(ValueError):
 
 
 class SimulationError(RuntimeError):
-    """The simulation ran but its state became non-finite or exploded."""
+    """The simulation ran but its state became non-finite or exploded.
+
+    ``what`` is the failure alone, without the advice the message may add (default: the
+    message).
+    """
+
+    def __init__(self, message: str, *, what: str | None = None) -> None:
+        self.what = message if what is None else what
+        super().__init__(message)

@@ -38,6 +38,7 @@ __all__ = [
     "DtHint",
     "check_dt",
     "check_finite",
+    "dt_refusal",
     "euler_step",
     "max_stable_dt_hint",
     "rk4_step",
@@ -141,15 +142,13 @@ def check_finite(
     flat = state.flat if isinstance(state, State) else np.asarray(state, dtype=np.float64)
     if not np.all(np.isfinite(flat)):
         bad = int(np.count_nonzero(~np.isfinite(flat)))
-        raise SimulationError(
-            f"state is not finite at t = {t:.6g} ({bad} non-finite entries); {hint}"
-        )
+        what = f"state is not finite at t = {t:.6g} ({bad} non-finite entries)"
+        raise SimulationError(f"{what}; {hint}", what=what)
     pos = _positions(state)
     top = float(np.max(np.abs(pos))) if pos.size else 0.0
     if top > limit:
-        raise SimulationError(
-            f"state exploded at t = {t:.6g} (max |x| = {top:.3g} > {limit:.3g}); {hint}"
-        )
+        what = f"state exploded at t = {t:.6g} (max |x| = {top:.3g} > {limit:.3g})"
+        raise SimulationError(f"{what}; {hint}", what=what)
     if previous is not None and max_step is not None:
         old = _positions(previous)
         if old.shape != pos.shape:
@@ -162,9 +161,8 @@ def check_finite(
         else:  # a plain vector: each entry is its own coordinate
             jump = float(np.abs(pos - old).max(initial=0.0))
         if jump > max_step:
-            raise SimulationError(
-                f"an agent jumped {jump:.3g} > {max_step:.3g} in one step at t = {t:.6g}; {hint}"
-            )
+            what = f"an agent jumped {jump:.3g} > {max_step:.3g} in one step at t = {t:.6g}"
+            raise SimulationError(f"{what}; {hint}", what=what)
 
 
 def _max_norm(cols: NDArray[np.float64]) -> float:
@@ -260,7 +258,8 @@ def max_stable_dt_hint(
     * pair repulsion at separation ``s = min_separation`` (default ``d_b / 2``): the relative
       coordinate of two agents has the radial rate ``-2 mu_b |g'(s)|``, ``g(s) = (1/s - 1/d_b)/s``,
       times ``close_neighbours`` for an agent squeezed by several neighbours at once;
-    * obstacle repulsion at clearance ``min_clearance`` (default ``d_c / 2``): ``-mu_c |g'|``;
+    * obstacle repulsion at clearance ``min_clearance`` (default ``d_c / 2``): ``-mu_c |g'|``,
+      from the obstacles' surfaces and, with walls (``params.walls``), the box faces;
     * consensus + controller: the eigenvalues of the per-mode closed loop
       ``[[-k lam D, -k C], [lam B, A]]`` for ``lam`` on a grid of ``[0, lam_max]``, with
       ``lam_max = min(N + 1, 2 max_degree + 1, max_lambda)`` (``N + 1`` bounds every graph on
@@ -270,9 +269,9 @@ def max_stable_dt_hint(
       unless the guard is off);
     * the leader: ``-gamma leader_gain``.
 
-    (Pair repulsion is skipped for fewer than two followers and obstacle repulsion without
-    obstacles.) The ``lam`` grid has 17 points plus ``lam_max``; eigenvalues with
-    ``Re >= 0`` (the consensus mode at ``lam = 0``) set no limit.
+    (Pair repulsion is skipped for fewer than two followers or ``mu_b = 0``, obstacle repulsion
+    without obstacles and walls or with ``mu_c = 0``.) The ``lam`` grid has 17 points plus
+    ``lam_max``; eigenvalues with ``Re >= 0`` (the consensus mode at ``lam = 0``) set no limit.
 
     Honest caveats: this is a linearisation at assumed worst-case distances, not a bound. The
     real minimum separation depends on the run (initial spawn, gains); closer encounters are
@@ -296,6 +295,44 @@ def max_stable_dt_hint(
         raise ScenarioError("n_followers", n_followers, "a non-negative integer")
     if method not in ("euler", "rk4"):
         raise ScenarioError("method", method, "'euler' or 'rk4'")
+    rate_b, rate_c = _repulsion_rates(
+        params, n_followers, min_separation, min_clearance, close_neighbours
+    )
+    rate_l = params.gamma * params.leader_gain
+    lam_max = float(n_followers + 1)
+    if max_degree is not None:
+        lam_max = min(lam_max, 2.0 * max_degree + 1.0)
+    if max_lambda is not None:
+        if not max_lambda > 0:
+            raise ScenarioError("max_lambda", max_lambda, "a positive number")
+        lam_max = min(lam_max, float(max_lambda))
+    cons_dt, cons_rate = _consensus_limit(params, lam_max, method)
+    limits = {
+        "pair repulsion": stability_limit(-rate_b, method) if rate_b > 0 else np.inf,
+        "obstacle repulsion": stability_limit(-rate_c, method) if rate_c > 0 else np.inf,
+        "leader": stability_limit(-rate_l, method),
+        "consensus/controller": cons_dt,
+    }
+    limiting = min(limits, key=limits.__getitem__)
+    return DtHint(
+        dt=float(limits[limiting]),
+        method=method,
+        limiting=limiting,
+        rate_pair=rate_b,
+        rate_obstacle=rate_c,
+        rate_consensus=cons_rate,
+        rate_leader=rate_l,
+    )
+
+
+def _repulsion_rates(
+    params: Params,
+    n_followers: int,
+    min_separation: float | None,
+    min_clearance: float | None,
+    close_neighbours: int,
+) -> tuple[float, float]:
+    """The linearised pair and obstacle (or wall) repulsion rates at the closest approach."""
     s = params.d_b / 2 if min_separation is None else float(min_separation)
     c = params.d_c / 2 if min_clearance is None else float(min_clearance)
     if not s > 0:
@@ -305,22 +342,14 @@ def max_stable_dt_hint(
     rate_b = 2.0 * params.mu_b * max(_g_prime(s, params.d_b), 0.0) * max(close_neighbours, 1)
     if n_followers < 2:
         rate_b = 0.0  # no pair to repel
-    rate_c = params.mu_c * max(_g_prime(c, params.d_c), 0.0) if len(params.centers) else 0.0
-    rate_l = params.gamma * params.leader_gain
+    surfaces = len(params.centers) > 0 or params.walls is not None
+    rate_c = params.mu_c * max(_g_prime(c, params.d_c), 0.0) if surfaces else 0.0
+    return rate_b, rate_c
 
-    lam_max = float(n_followers + 1)
-    if max_degree is not None:
-        lam_max = min(lam_max, 2.0 * max_degree + 1.0)
-    if max_lambda is not None:
-        if not max_lambda > 0:
-            raise ScenarioError("max_lambda", max_lambda, "a positive number")
-        lam_max = min(lam_max, float(max_lambda))
+
+def _consensus_limit(params: Params, lam_max: float, method: Method) -> tuple[float, float]:
+    """``(dt, |rate|)`` of the stiffest per-mode closed-loop eigenvalue, lambda in [0, lam_max]."""
     nc = params.nc
-    limits = {
-        "pair repulsion": stability_limit(-rate_b, method) if rate_b > 0 else np.inf,
-        "obstacle repulsion": stability_limit(-rate_c, method) if rate_c > 0 else np.inf,
-        "leader": stability_limit(-rate_l, method),
-    }
     lams = np.unique(np.r_[np.linspace(0.0, lam_max, 17), lam_max])
     m = np.zeros((len(lams), nc + 1, nc + 1))
     m[:, 0, 0] = -params.k * lams * params.D[0, 0]
@@ -330,18 +359,38 @@ def max_stable_dt_hint(
     evs = np.asarray(np.linalg.eigvals(m).ravel(), dtype=np.complex128)
     hs = _stability_limits(evs, method)
     best = int(np.argmin(hs))
-    cons_dt, cons_rate = float(hs[best]), float(abs(evs[best]))
-    limits["consensus/controller"] = cons_dt
-    limiting = min(limits, key=limits.__getitem__)
-    return DtHint(
-        dt=float(limits[limiting]),
-        method=method,
-        limiting=limiting,
-        rate_pair=rate_b,
-        rate_obstacle=rate_c,
-        rate_consensus=float(cons_rate),
-        rate_leader=rate_l,
-    )
+    return float(hs[best]), float(abs(evs[best]))
+
+
+def dt_refusal(
+    dt: float,
+    hint: DtHint,
+    min_separation: float | None = None,
+    min_clearance: float | None = None,
+) -> str | None:
+    """What a ``dt`` above ``hint.dt`` is refused with (the ``expected`` text), or None.
+
+    Examples
+    --------
+    >>> h = DtHint(0.01, "rk4", "leader", 0.0, 0.0, 0.0, 3.0)
+    >>> dt_refusal(0.005, h) is None, dt_refusal(0.1, h)
+    (True, 'at most 0.01 for rk4 (leader has rate 3/s)')
+    """
+    if not dt > hint.dt:
+        return None
+    rate = {
+        "pair repulsion": hint.rate_pair,
+        "obstacle repulsion": hint.rate_obstacle,
+        "consensus/controller": hint.rate_consensus,
+        "leader": hint.rate_leader,
+    }[hint.limiting]
+    where = {
+        "pair repulsion": " at separation "
+        + ("d_b/2" if min_separation is None else f"{min_separation:g}"),
+        "obstacle repulsion": " at clearance "
+        + ("d_c/2" if min_clearance is None else f"{min_clearance:g}"),
+    }.get(hint.limiting, "")
+    return f"at most {hint.dt:.3g} for {hint.method} ({hint.limiting}{where} has rate {rate:.3g}/s)"
 
 
 def check_dt(dt: float, params: Params, n_followers: int, **kwargs: object) -> DtHint:
@@ -361,25 +410,12 @@ def check_dt(dt: float, params: Params, n_followers: int, **kwargs: object) -> D
     if not (np.isfinite(dt) and dt > 0):
         raise ScenarioError("dt", dt, "a positive finite number")
     hint = max_stable_dt_hint(params, n_followers, **kwargs)  # type: ignore[arg-type]
-    if dt > hint.dt:
-        rate = {
-            "pair repulsion": hint.rate_pair,
-            "obstacle repulsion": hint.rate_obstacle,
-            "consensus/controller": hint.rate_consensus,
-            "leader": hint.rate_leader,
-        }[hint.limiting]
-        where = {
-            "pair repulsion": " at separation "
-            + (
-                "d_b/2" if kwargs.get("min_separation") is None else f"{kwargs['min_separation']:g}"
-            ),
-            "obstacle repulsion": " at clearance "
-            + ("d_c/2" if kwargs.get("min_clearance") is None else f"{kwargs['min_clearance']:g}"),
-        }.get(hint.limiting, "")
-        raise ScenarioError(
-            "dt",
-            dt,
-            f"at most {hint.dt:.3g} for {hint.method} "
-            f"({hint.limiting}{where} has rate {rate:.3g}/s)",
-        )
+    why = dt_refusal(
+        dt,
+        hint,
+        kwargs.get("min_separation"),  # type: ignore[arg-type]
+        kwargs.get("min_clearance"),  # type: ignore[arg-type]
+    )
+    if why is not None:
+        raise ScenarioError("dt", dt, why)
     return hint

@@ -85,7 +85,6 @@ Examples
 from __future__ import annotations
 
 import math
-import numbers
 import os
 import sys
 import time
@@ -97,8 +96,6 @@ from typing import Any
 
 import numpy as np
 from leadfollow.consensus.backend import compiled_kernels
-from leadfollow.consensus.controller import Controller
-from leadfollow.consensus.gain import GainReport
 from leadfollow.consensus.graph import (
     extreme_eigenvalues,
     gershgorin_bound,
@@ -114,15 +111,23 @@ from leadfollow.consensus.neighbors import (
     refresh_candidates,
 )
 from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.sim.analysis import analyse_scenario, check_magnitudes
-from leadfollow.sim.budget import check_run, run_steps
-from leadfollow.sim.dynamics import Params, State, advance_waypoint, rhs
+from leadfollow.sim.admission import (
+    Admission,
+    GainCheck,
+    admit,
+    check_gain,
+    guarded_lambda,
+    resolve_record_every,
+    spawn_margins,
+    unstable_gain_failure,
+)
+from leadfollow.sim.dynamics import Params, State, advance_waypoint, make_params, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
-from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
+from leadfollow.sim.integrator import check_finite, euler_step, rk4_step
 from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
-from leadfollow.sim.recording import Recorder, auto_record_every, recorded_rows
-from leadfollow.sim.scenario import ReferenceSpec, Scenario, check_spawn_room, initial_positions
+from leadfollow.sim.recording import Recorder, recorded_rows
+from leadfollow.sim.scenario import ReferenceSpec, Scenario
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -144,42 +149,6 @@ _EXACT_GUARD_N = 64
 
 #: Verlet skin of the neighbour list (reach rho + skin); rebuilt when agents moved skin/4.
 _SKIN = 1.0
-
-
-@dataclass(frozen=True)
-class GainCheck:
-    """The gain analysis the run was admitted with.
-
-    Attributes
-    ----------
-    k, k_star, k_star_all_graphs, k_certified_switching : float
-        The scenario's gain, k* on the initial graph, GM/(N+1) (every graph on N followers) and
-        the largest k certified for arbitrary switching (NaN when not computed, 0 when nothing
-        could be certified).
-    bound : float
-        The bound enforced before the run: ``k_star`` of the initial graph (0 when some
-        follower has no path to the leader at t = 0). The graphs the run visits are checked
-        as it goes (module docstring); GM/(N+1) and the certificate are reported only.
-    ok : bool
-        ``0 < k < bound`` and C(s) SNI.
-    sni : bool
-    report : GainReport
-    gain_margin : float
-        GM of C(s)/s: the runtime guard stops at ``k lambda_max(H(t)) >= GM``.
-    seconds : float
-        Wall time of the analysis.
-    """
-
-    k: float
-    k_star: float
-    k_star_all_graphs: float
-    k_certified_switching: float
-    bound: float
-    ok: bool
-    sni: bool
-    report: GainReport
-    gain_margin: float = math.inf
-    seconds: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -384,108 +353,6 @@ class SimulationResult:
         }
 
 
-def make_params(scenario: Scenario) -> Params:
-    """The dynamics parameters, with C(s) realised by the consensus package (``control``)."""
-    c = scenario.control
-    ctrl = Controller(c.num, c.den)
-    return Params(
-        A=ctrl.A,
-        B=ctrl.B,
-        C=ctrl.C,
-        D=ctrl.D,
-        k=c.k,
-        rho=c.rho,
-        d_b=c.d_b,
-        d_c=c.d_c,
-        mu_b=c.mu_b,
-        mu_c=c.mu_c,
-        gamma=c.gamma,
-        leader_gain=scenario.leader.gain,
-        centers=scenario.workspace.centers,
-        radii=scenario.workspace.radii,
-        measure=c.obstacle_distance,  # type: ignore[arg-type]
-        offsets=scenario.followers.offsets_array(scenario.dim),
-        leader_repulsion=c.leader_repulsion,
-        walls=np.array([scenario.workspace.lower, scenario.workspace.upper], dtype=float)
-        if scenario.walls
-        else None,
-    )
-
-
-def _num(v: float | None) -> float:
-    return math.nan if v is None else float(v)
-
-
-def check_gain(scenario: Scenario, *, switching: bool = True) -> GainCheck:
-    """Analyse the scenario's C(s) and k; the bound enforced is k* of the initial graph.
-
-    GM/(N+1) (the k* of the densest graph on N followers: below it every frozen graph is
-    stable) and the switching certificate are reported alongside; the graphs the run actually
-    visits are checked during the run (module docstring). Sparse for many followers
-    (:func:`leadfollow.sim.analysis.analyse_scenario`).
-    """
-    t0 = time.perf_counter()
-    analysis = analyse_scenario(scenario, switching=switching)
-    rep = analysis.report
-    k = scenario.control.k
-    bound = _num(rep.k_star)
-    ok = bool(rep.sni and 0 < k < bound)
-    return GainCheck(
-        k=k,
-        k_star=bound,
-        k_star_all_graphs=_num(rep.k_star_all_graphs),
-        k_certified_switching=_num(rep.k_certified_switching),
-        bound=bound,
-        ok=ok,
-        sni=bool(rep.sni),
-        report=rep,
-        gain_margin=float(rep.gain_margin),
-        seconds=time.perf_counter() - t0,
-    )
-
-
-def guarded_lambda(gain: GainCheck, allow_unstable_gain: bool = False) -> float | None:
-    """The largest ``lambda_max(H(t))`` a run can reach with the runtime gain guard on: ``GM / k``
-    (the guard stops the run on a graph at or beyond it), or None when nothing bounds it (the
-    guard off, a non-SNI or unbounded gain margin). The dt check takes it
-    (:func:`leadfollow.sim.integrator.max_stable_dt_hint`'s ``max_lambda``).
-
-    Examples
-    --------
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> round(guarded_lambda(check_gain(load_scenario("paper"), switching=False)), 3)
-    26.667
-    """
-    gm = gain.gain_margin
-    if allow_unstable_gain or not (gain.sni and gain.k > 0 and math.isfinite(gm) and gm > 0):
-        return None
-    return gm / gain.k
-
-
-def _refusal(gain: GainCheck, scenario: Scenario) -> tuple[str, str, object]:
-    """``(field, why, value)`` of a refused gain check, one line."""
-    rep = gain.report
-    if not gain.sni:
-        return "control.controller", f"C(s) is not SNI ({rep.sni_reason})", gain.k
-    if rep.unpinned:
-        who = ", ".join(str(i) for i in rep.unpinned[:8])
-        more = f", ... ({len(rep.unpinned)} in all)" if len(rep.unpinned) > 8 else ""
-        return (
-            "followers",
-            f"followers {who}{more} have no path to the leader in the initial graph "
-            f"(rho = {scenario.control.rho:g}), so k* = 0 and consensus to the leader is "
-            "impossible for every k: spawn them closer to the leader or to each other",
-            scenario.followers.count,
-        )
-    return (
-        "control.k",
-        f"k = {gain.k:g} is not below k* = {gain.k_star:.4g} = GM/lambda_max(H) of the initial "
-        f"graph (GM/(N+1) = {gain.k_star_all_graphs:.4g} for every graph on "
-        f"{scenario.followers.count} followers)",
-        gain.k,
-    )
-
-
 class _GainGuard:
     """Checks ``k lambda_max(H(t)) < GM`` for each graph the run reaches (module docstring).
 
@@ -555,7 +422,7 @@ class _GainGuard:
             )
         if self.first_unstable is None:
             self.first_unstable = t
-            warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
+            warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=2)
 
 
 def _min_distance(x: NDArray[np.float64]) -> float:
@@ -568,60 +435,6 @@ def _min_distance(x: NDArray[np.float64]) -> float:
 def _clearance(x: NDArray[np.float64], scenario: Scenario) -> float:
     ws = scenario.workspace
     return float(ws.clearance(x).min()) if ws.n_obstacles else math.inf
-
-
-def spawn_margins(scenario: Scenario, x: NDArray[np.float64]) -> tuple[float | None, float | None]:
-    """The separation and clearance the time-step check assumes for start positions ``x``.
-
-    The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
-    (d_c / 2 from a surface), or closer if the followers start closer than that (None: the
-    default).
-    """
-    c = scenario.control
-    sep = min(c.d_b / 2, _min_distance(x))
-    clear = min(c.d_c / 2, _clearance(x, scenario))
-    return (sep if sep > 0 else None), (clear if clear > 0 else None)
-
-
-def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
-    """The integrator's failure, blamed on the gain when k is outside the bound (not the dt)."""
-    head = message.split(";")[0]
-    why = (
-        "C(s) is not SNI"
-        if not gain.sni
-        else f"k = {gain.k:g} is outside 0 < k < k* = {gain.bound:.4g} of the initial graph"
-    )
-    return f"{head}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
-
-
-def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
-    """The recording stride of a run: an integer >= 1 as given, or for ``"auto"`` the one of
-    :func:`leadfollow.sim.recording.auto_record_every` (every step while the per-agent series
-    stay within ``AUTO_RECORD_BYTES`` = 256 MiB, else the smallest stride that keeps them
-    there). Anything else is a ``ScenarioError`` (one line) naming
-    ``record_every``.
-
-    Examples
-    --------
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> resolve_record_every("auto", load_scenario("paper")), resolve_record_every(
-    ...     "auto", load_scenario("swarm")), resolve_record_every(3, load_scenario("swarm"))
-    (1, 8, 3)
-    """
-    if isinstance(record_every, str) and record_every == "auto":
-        steps = run_steps(scenario.sim.dt, scenario.sim.duration)
-        if not math.isfinite(steps):
-            return 1  # the step cap refuses it (check_run)
-        nc = max(len(scenario.control.den) - 1, 0)
-        n, d = scenario.followers.count, scenario.dim
-        return auto_record_every(int(steps), n, d, nc)
-    if (
-        isinstance(record_every, bool)
-        or not isinstance(record_every, numbers.Integral)
-        or int(record_every) < 1
-    ):
-        raise ScenarioError("record_every", record_every, "an integer >= 1 or 'auto'")
-    return int(record_every)
 
 
 def simulate(
@@ -710,76 +523,69 @@ def _simulate(
     loop: str,
     _recorders: list[Recorder],
 ) -> SimulationResult:
-    record_every = resolve_record_every(record_every, scenario)
     if loop not in ("auto", "compiled", "python"):
         raise ScenarioError("loop", loop, "'auto', 'compiled' or 'python'")
     if loop == "auto":
         loop = "python" if compiled_kernels() is None else "compiled"
     wall0 = time.perf_counter()
-    check_spawn_room(scenario)  # an impossible spawn is the first thing to say
-    check_run(scenario, record_every, stream_dir=record_dir)  # sizes first: nothing below
-    # allocates beyond this
-    check_magnitudes(scenario)
-    gain = check_gain(scenario)
-    if not gain.ok:
-        field, why, value = _refusal(gain, scenario)
-        if not allow_unstable_gain:
-            raise ScenarioError(
-                field, value, f"a stable gain: {why}; pass --allow-unstable-gain to run anyway"
-            )
-        warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=2)
-    params = make_params(scenario)
-    n, d = scenario.followers.count, scenario.dim
-    dt, duration = scenario.sim.dt, scenario.sim.duration
-    x = initial_positions(scenario)
-    sep, clear = spawn_margins(scenario, x)
-    if params.leader_repulsion:  # the leader repels within d_b too
-        lead = leader_distance(x, np.asarray(scenario.leader.start, dtype=float))
-        sep = lead if sep is None else min(sep, lead)
-    if scenario.walls:
-        ws = scenario.workspace
-        wall = float(np.min(np.minimum(x - ws.lower, ws.upper - x)))
-        clear = wall if clear is None else min(clear, wall)
-    try:
-        check_dt(
-            dt,
-            params,
-            n,
-            method=scenario.sim.integrator,
-            min_separation=sep,
-            min_clearance=clear,
-            max_lambda=guarded_lambda(gain, allow_unstable_gain),
-        )
-    except ScenarioError as exc:
-        unguarded = " (the guard is off: every graph on N followers is covered)"
-        more = unguarded if allow_unstable_gain and "consensus" in exc.expected else ""
-        raise ScenarioError("sim.dt", dt, exc.expected + more) from None
+    adm = admit(
+        scenario,
+        allow_unstable_gain=allow_unstable_gain,
+        record_every=record_every,
+        record_dir=record_dir,
+    )
+    if adm.waived is not None:
+        why = adm.waived.why
+        warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=3)
     if plan is None:
         plan = plan_scenario(scenario)
-    waypoints = plan.waypoints
-    state = State.pack(np.asarray(scenario.leader.start, dtype=float), x, nc=params.nc)
-
-    steps = round(duration / dt)
-    if abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
-        steps = math.ceil(duration / dt)
-    rec = Recorder(recorded_rows(steps, record_every), n, d, params.nc, directory=record_dir)
+    params, gain, steps = adm.params, adm.gain, adm.steps
+    n, d = scenario.followers.count, scenario.dim
+    start = np.asarray(scenario.leader.start, dtype=float)
+    state = State.pack(start, adm.positions, nc=params.nc)
+    rec = Recorder(recorded_rows(steps, adm.record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
-    goal = np.asarray(scenario.leader.goal, dtype=float)
     guard = _GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
     run = _compiled_loop if loop == "compiled" else _python_loop
     try:
         state, m, loop0 = run(
-            scenario, params, state, waypoints, steps, record_every, rec, guard, progress
+            scenario, params, state, plan.waypoints, steps, adm.record_every, rec, guard, progress
         )
     except SimulationError as exc:
         if gain.ok:
             raise
-        raise SimulationError(_unstable_gain_failure(str(exc), gain)) from None
+        raise SimulationError(unstable_gain_failure(exc.what, gain)) from None
+    recording = rec.finish()
+    summary = _summary(adm, plan, state, m, guard, (wall0, loop0))
+    return SimulationResult(
+        **recording.arrays,
+        waypoints=np.asarray(plan.waypoints, dtype=float),
+        summary=summary,
+        plan=plan,
+        gain=gain,
+        files=recording.files,
+    )
+
+
+def _summary(
+    adm: Admission,
+    plan: PlanResult,
+    state: State,
+    m: _LoopMetrics,
+    guard: _GainGuard,
+    clock: tuple[float, float],
+) -> Summary:
+    """The run's :class:`Summary` from its admission, plan, final state and loop metrics."""
+    scenario, gain, params, steps = adm.scenario, adm.gain, adm.params, adm.steps
+    n, d, dt = scenario.followers.count, scenario.dim, scenario.sim.dt
+    wall0, loop0 = clock
+    goal = np.asarray(scenario.leader.goal, dtype=float)
+    tracking = tracking_errors(state.x, state.x0, params.offsets)
     global_min_dist, global_clear, leader_clear = m.min_distance, m.clearance, m.leader_clearance
     collisions, arrival = m.collisions, m.arrival
-    recording = rec.finish()
-    tracking = tracking_errors(state.x, state.x0, params.offsets)
-    summary = Summary(
+    waypoints = plan.waypoints
+    record_every = adm.record_every
+    return Summary(
         scenario=scenario.name,
         arrived=arrival is not None,
         arrival_time=arrival,
@@ -820,14 +626,6 @@ def _simulate(
         step_seconds=(time.perf_counter() - loop0) / steps,
         record_every=record_every,
         reference=scenario.reference,
-    )
-    return SimulationResult(
-        **recording.arrays,
-        waypoints=np.asarray(waypoints, dtype=float),
-        summary=summary,
-        plan=plan,
-        gain=gain,
-        files=recording.files,
     )
 
 

@@ -25,12 +25,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from leadfollow.sim.analysis import check_magnitudes
-from leadfollow.sim.budget import check_run, check_sweep_size
+from leadfollow.sim.admission import NO_RECORDING, LeaderCheck, admit
+from leadfollow.sim.budget import check_sweep_size
 from leadfollow.sim.errors import ScenarioError
-from leadfollow.sim.integrator import check_dt
-from leadfollow.sim.planning import planning_problem
-from leadfollow.sim.scenario import Scenario, check_spawn_room, with_overrides
+from leadfollow.sim.scenario import Scenario, with_overrides
 from leadfollow.sim.sweep.tasks import METRIC_COLUMNS
 from leadfollow.sim.sweep.values import Axis, parse_set
 
@@ -168,31 +166,37 @@ def _plan_key(scenario: Scenario) -> str:
     return json.dumps(data, sort_keys=True)
 
 
-def _validate(scenario: Scenario, where: str) -> None:
-    """What simulate() would reject before running: sizes, magnitudes, the time step and the
-    planning problem."""
-    from leadfollow.sim.simulate import make_params
-
+def _admit(scenario: Scenario, where: str, leaders: dict[str, LeaderCheck]) -> None:
+    """What :func:`leadfollow.sim.simulate.simulate` would refuse for this run, as a sweep runs
+    it (:func:`leadfollow.sim.admission.admit` with ``allow_unstable_gain``, nothing
+    recorded), named at ``where``. ``leaders`` caches the leader stage per planning input."""
+    key = _plan_key(scenario)
     try:
-        check_spawn_room(scenario)
-        check_run(scenario, record_every=10**9)  # the stride run_task uses
-        check_magnitudes(scenario)
-    except ValueError as exc:
-        field, value, expected = exc.field, exc.value, exc.expected  # type: ignore[attr-defined]
-        raise ScenarioError(field, value, f"{expected} (at {where})") from None
-    try:
-        check_dt(
-            scenario.sim.dt,
-            make_params(scenario),
-            scenario.followers.count,
-            method=scenario.sim.integrator,
+        adm = admit(
+            scenario,
+            allow_unstable_gain=True,
+            record_every=NO_RECORDING,
+            switching=False,
+            leader=leaders.get(key),
         )
     except ScenarioError as exc:
-        raise ScenarioError("sim.dt", scenario.sim.dt, f"{exc.expected} (at {where})") from None
-    try:
-        planning_problem(scenario)
-    except ScenarioError as exc:
         raise ScenarioError(exc.field, exc.value, f"{exc.expected} (at {where})") from None
+    leaders[key] = adm.leader
+
+
+def _runs_of(
+    sc: Scenario, over: dict[str, Any], seeds: tuple[int, ...], seeded: bool, plan: str
+) -> list[tuple[int, dict[str, Any], Scenario]]:
+    """``(seed, overrides, scenario)`` of each run of one combination."""
+    out = []
+    for seed in seeds:
+        run_over = dict(over)
+        if seeded:
+            run_over["followers.seed"] = seed
+            if plan == "per-seed":
+                run_over["planner.seed"] = seed
+        out.append((seed, run_over, with_overrides(sc, run_over) if seeded else sc))
+    return out
 
 
 def build_sweep(
@@ -255,7 +259,7 @@ def build_sweep(
 
     runs: list[RunSpec] = []
     plan_keys: dict[str, dict[str, Any]] = {}
-    index = 0
+    leaders: dict[str, LeaderCheck] = {}
     for combo in itertools.product(*(a.values for a in axes)):
         over = dict(zip(keys, combo, strict=True))
         where = ", ".join(f"{k}={v!r}" for k, v in over.items()) or "the base scenario"
@@ -263,26 +267,12 @@ def build_sweep(
             sc = with_overrides(base, over)
         except ScenarioError as exc:
             raise ScenarioError(exc.field, exc.value, f"{exc.expected} (at {where})") from None
-        _validate(sc, where)
-        per_seed_key: dict[int, str] = {}
-        for seed in seed_list:
-            run_over = dict(over)
-            if seeded:
-                run_over["followers.seed"] = seed
-                if plan == "per-seed":
-                    run_over["planner.seed"] = seed
-            if seed not in per_seed_key:
-                pk_scenario = (
-                    with_overrides(sc, {"planner.seed": seed})
-                    if seeded and plan == "per-seed"
-                    else sc
-                )
-                per_seed_key[seed] = _plan_key(pk_scenario)
-            pk = per_seed_key[seed]
+        for seed, run_over, run_sc in _runs_of(sc, over, seed_list, seeded, plan):
+            _admit(run_sc, f"{where}, seed {seed}" if seeded else where, leaders)
+            pk = _plan_key(run_sc if seeded and plan == "per-seed" else sc)
             plan_keys.setdefault(pk, run_over)
             run_id = json.dumps([[k, v] for k, v in over.items()] + [["seed", seed]])
-            runs.append(RunSpec(index, run_id, tuple(combo), seed, pk))
-            index += 1
+            runs.append(RunSpec(len(runs), run_id, tuple(combo), seed, pk))
     return Sweep(
         base=base,
         axes=axes,
