@@ -1,0 +1,268 @@
+"""One admission path: ``scenario check``, ``simulate`` and a one-run ``sweep`` accept and refuse
+the same scenarios with the same exit status, field and message (:mod:`leadfollow.sim.admission`).
+
+Each row of :data:`CASES` is ``(name, changes to the paper scenario, field, text the message
+must contain, waivable)``. The three commands run in process on the same file. A waivable
+refusal (the gain: ``--allow-unstable-gain`` lets it through) is refused by ``check`` and
+``simulate`` alike, and admitted by the sweep, whose runs allow unstable gains (documented in
+:mod:`leadfollow.sim.sweep`), with the same refusal recorded as waived.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from leadfollow.consensus.gain import analyse
+from leadfollow.consensus.graph import adjacency_from_edges
+from leadfollow.sim import budget
+from leadfollow.sim.admission import admit, spawn_margins
+from leadfollow.sim.cli import main
+from leadfollow.sim.dynamics import make_params
+from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.integrator import max_stable_dt_hint
+from leadfollow.sim.scenario import dumps_toml, load_scenario, scenario_from_dict
+
+#: The paper scenario, short: every accepted row runs 0.3 s.
+FAST = {"sim__duration": 0.3, "planner__iterations": 1000}
+
+SEALED = [  # two overlapping discs cut the start's corner off the rest of the box
+    {"center": [14.0, 0.0], "radius": 11.0},
+    {"center": [0.0, 14.0], "radius": 11.0},
+]
+PAPER_OBSTACLES = load_scenario("paper").to_dict()["workspace"]["obstacles"]
+NEAR_SPAWN = {"center": [5.0, 8.0], "radius": 1.8}  # 0.2 from the listed follower (5, 6)
+
+
+def _listed(*first: list[float]) -> dict:
+    """Listed follower positions: ``first`` then the rest of four, well apart."""
+    rest = [[3.0, 3.0], [5.0, 5.0], [7.0, 7.0]][: 4 - len(first)]
+    return {"followers__spawn_box": None, "followers__positions": [*first, *rest]}
+
+
+def _with(changes: dict) -> dict:
+    data = load_scenario("paper").to_dict()
+    for key, value in {**FAST, **changes}.items():
+        *path, last = key.split("__")
+        table = data
+        for part in path:
+            table = table.setdefault(part, {})
+        if value is None:
+            table.pop(last, None)
+        else:
+            table[last] = value
+    return data
+
+
+CASES = [
+    # the gain (waivable)
+    ("k_above_k_star", {"control__k": 20.0}, "control.k", "is not below k* = 8", True),
+    (
+        "unpinned",
+        _listed([40.0, 40.0], [42.0, 42.0]),
+        "followers",
+        "followers 1, 2 have no path to the leader",
+        True,
+    ),
+    (
+        "not_sni",
+        {"control__controller": {"num": [1.0], "den": [1.0, 0.0, 1.0]}},
+        "control.controller",
+        "got [[1.0], [1.0, 0.0, 1.0]]; expected a stable gain: C(s) is not SNI",
+        True,
+    ),
+    # the leader
+    (
+        "sealed_start",
+        {"workspace__obstacles": SEALED, "planner__clearance": 0.0},
+        "leader.goal",
+        "obstacles seal the start or the goal off",
+        False,
+    ),
+    ("start_is_goal", {"leader__goal": [0.0, 0.0]}, "leader.goal", "", False),
+    ("clearance_huge", {"planner__clearance": 100.0}, "leader.start", "clearance = 100", False),
+    # magnitudes
+    ("mu_b_huge", {"control__mu_b": 1e308}, "control.mu_b", "a repulsion gain at most", False),
+    ("mu_c_huge", {"control__mu_c": 1e300}, "control.mu_c", "a repulsion gain at most", False),
+    ("k_huge", {"control__k": 1e308}, "control.k", "k * max(1, |num| / |den[0]|)", False),
+    (
+        "den_tiny",
+        {"control__controller": {"num": [1e308], "den": [1e-308, 1.0, 1.0]}},
+        "control.controller.den",
+        "ill-conditioned",
+        False,
+    ),
+    (
+        "improper",
+        {"control__controller": {"num": [1.0, 1.0, 1.0], "den": [1.0, 1.0]}},
+        "controller.num",
+        "a proper transfer function",
+        False,
+    ),
+    # sizes
+    ("dt_tiny", {"sim__dt": 1e-12}, "sim.dt", "MAX_STEPS", False),
+    ("duration_huge", {"sim__duration": 1e9}, "sim.duration", "MAX_STEPS", False),
+    # the time step
+    ("dt_large", {"sim__dt": 0.2}, "sim.dt", "at most", False),
+    ("dt_euler", {"sim__integrator": "euler", "sim__dt": 0.05}, "sim.dt", "for euler", False),
+    (
+        "close_to_leader",  # only the leader-repulsion margin refuses it
+        _listed([0.3, 0.0]),
+        "sim.dt",
+        "pair repulsion at separation 0.3",
+        False,
+    ),
+    (
+        "close_to_obstacle",
+        {"workspace__obstacles": [*PAPER_OBSTACLES, NEAR_SPAWN], **_listed([5.0, 6.0])},
+        "sim.dt",
+        "obstacle repulsion at clearance 0.2",
+        False,
+    ),
+    (
+        "close_to_wall",  # only the wall margin refuses it
+        {"workspace__walls": True, **_listed([0.2, 5.0])},
+        "sim.dt",
+        "obstacle repulsion at clearance 0.2",
+        False,
+    ),
+    (
+        "stiff_walls_no_obstacles",
+        {"workspace__walls": True, "workspace__obstacles": [], "control__mu_c": 1e6},
+        "sim.dt",
+        "obstacle repulsion at clearance 1 has rate 1.5e+06/s",
+        False,
+    ),
+    ("too_many_followers", {"followers__count": 10**9}, "followers.count", "", False),
+    # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off
+    ("mu_b_zero", {"control__mu_b": 0.0}, None, "", False),
+    ("mu_c_zero", {"control__mu_c": 0.0}, None, "", False),
+]
+
+ARGV = {
+    "check": ["scenario", "check", "{f}"],
+    "simulate": ["simulate", "{f}", "--out", "{tmp}/sim", "--no-figures"],
+    "sweep": ["sweep", "{f}", "--out", "{tmp}/sweep", "--no-figure", "--workers", "1"],
+}
+#: The sweep names the run it refuses (here its only one).
+WHERE = " (at the base scenario)"
+
+
+def _run(command: str, f: Path, capsys) -> tuple[int, str]:
+    argv = [a.replace("{f}", str(f)).replace("{tmp}", str(f.parent)) for a in ARGV[command]]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            code = main(argv)
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    err = capsys.readouterr().err.strip()
+    message = err.split(": error: ", 1)[1] if ": error: " in err else err
+    return code, message.removesuffix(WHERE)
+
+
+def test_enough_cases():
+    assert len(CASES) >= 20
+    assert len({c[0] for c in CASES}) == len(CASES)
+
+
+@pytest.mark.parametrize(("name", "changes", "field", "needle", "waivable"), CASES)
+def test_check_simulate_and_sweep_agree(name, changes, field, needle, waivable, tmp_path, capsys):
+    f = tmp_path / f"{name}.toml"
+    f.write_text(dumps_toml(_with(changes)))
+    check = _run("check", f, capsys)
+    simulate = _run("simulate", f, capsys)
+    assert check == simulate, (check, simulate)
+    code, message = check
+    if field is None:
+        assert code == 0, message
+    else:
+        assert code == 2 and message.startswith(f"{field}: got "), message
+        assert needle in message and "\n" not in message
+    sweep = _run("sweep", f, capsys)
+    if not waivable:
+        assert sweep == check, (sweep, check)
+        return
+    assert sweep[0] == 0, sweep
+    adm = admit(scenario_from_dict(_with(changes)), allow_unstable_gain=True, switching=False)
+    assert adm.waived is not None and adm.waived.field == field
+    assert str(adm.waived.error()) == message
+
+
+def test_memory_refusal_is_the_same_everywhere(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(budget, "available_memory", lambda: 1000)
+    f = tmp_path / "small.toml"
+    f.write_text(dumps_toml(_with({})))
+    results = {cmd: _run(cmd, f, capsys) for cmd in ARGV}
+    assert len(set(results.values())) == 1, results
+    code, message = results["check"]
+    assert code == 2 and message.startswith("followers.count: got 4; expected a size that fits")
+
+
+# --------------------------------------------------------------------------- the pieces
+
+
+def test_walls_stiffen_the_hint_without_obstacles():
+    sc = scenario_from_dict(_with({"workspace__obstacles": [], "control__mu_c": 1e4}))
+    walled = scenario_from_dict(
+        _with({"workspace__obstacles": [], "control__mu_c": 1e4, "workspace__walls": True})
+    )
+    open_box = max_stable_dt_hint(make_params(sc), 4)
+    boxed = max_stable_dt_hint(make_params(walled), 4)
+    assert open_box.rate_obstacle == 0 and boxed.rate_obstacle > 0
+    assert boxed.dt < open_box.dt and boxed.limiting == "obstacle repulsion"
+
+
+@pytest.mark.parametrize("name", ["mu_b", "mu_c"])
+def test_zero_repulsion_sets_no_limit(name):
+    sc = scenario_from_dict(_with({f"control__{name}": 0.0}))
+    hint = max_stable_dt_hint(make_params(sc), 4)
+    rate = hint.rate_pair if name == "mu_b" else hint.rate_obstacle
+    assert rate == 0 and math.isfinite(hint.dt) and hint.dt > 0
+    assert admit(sc, switching=False).dt_hint.dt == hint.dt
+
+
+def _margins(changes: dict):
+    sc = scenario_from_dict(_with(changes))
+    return spawn_margins(sc, np.array(sc.followers.positions, dtype=float))
+
+
+def test_margins_include_the_leader_and_the_walls():
+    assert _margins(_listed([0.3, 0.0])).separation == pytest.approx(0.3)  # the leader at 0
+    off = _margins({"control__leader_repulsion": False, **_listed([0.3, 0.0])})
+    assert off.separation == pytest.approx(1.0)  # d_b / 2: the leader does not repel
+    walled = _margins({"workspace__walls": True, **_listed([0.2, 5.0])})
+    assert walled.clearance == pytest.approx(0.2) and walled.separation == pytest.approx(1.0)
+    assert _margins(_listed([0.2, 5.0])).clearance == pytest.approx(1.0)  # d_c / 2
+
+
+def test_admission_computes_the_spawn_once(monkeypatch):
+    import leadfollow.sim.admission as admission
+    import leadfollow.sim.analysis as analysis
+
+    calls = []
+    real = admission.initial_positions
+    monkeypatch.setattr(admission, "initial_positions", lambda sc: calls.append(1) or real(sc))
+    monkeypatch.setattr(analysis, "initial_positions", lambda sc: pytest.fail("second spawn"))
+    adm = admit(load_scenario("paper"), switching=False)
+    assert calls == [1] and adm.gain.ok
+
+
+def test_analyse_without_k_has_no_k_verdicts():
+    A = adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])
+    free = analyse(([1], [1, 2, 1]), A, None, switching=False)
+    at = analyse(([1], [1, 2, 1]), A, 0.5, switching=False)
+    assert free.k is None and free.k_ok is None and free.closed_loop_stable is None
+    assert free.k_ok_all_graphs is None and free.k_ok_switching is None
+    assert free.k_star == at.k_star and at.reason.startswith(free.reason + "; k = 0.5")
+    assert "k = " not in free.reason
+
+
+def test_refusal_without_allow_names_the_field():
+    sc = scenario_from_dict(_with({"control__k": 20.0}))
+    with pytest.raises(ScenarioError) as info:
+        admit(sc, switching=False)
+    assert info.value.field == "control.k"
