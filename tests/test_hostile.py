@@ -121,7 +121,7 @@ FILE_EXPECTATIONS: dict[str, tuple[str, tuple[str, ...], int]] = {
     "k_1e308": ("control.k", (*SIM, "gain"), 2),
     "den_tiny": ("control.controller.den", (*SIM, "gain"), 2),
     "start_goal": ("leader.goal", ALL, 2),
-    "goal_enclosed": ("leader.goal", ("check",), 2),
+    "goal_enclosed": ("leader.goal", SIM, 2),
     "positions_equal": ("followers.positions[1]", ALL, 2),
     "position_on_leader": ("followers.positions[0]", ALL, 2),
     "iterations_huge": ("planner.iterations", ALL, 2),
