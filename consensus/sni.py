@@ -242,6 +242,41 @@ def _nice_point(a: Fraction, b: Fraction | None) -> Fraction:
     return (a + b) / 2 if b is not None else Fraction(math.floor(a) + 1)
 
 
+@dataclass(frozen=True)
+class _ImagSign:
+    """The sign of ``Im C(jw)`` (of ``q(w^2)``) over ``w > 0``."""
+
+    negative: bool  # Im C(jw) < 0 for every w > 0
+    touch: tuple[float, ...]  # the w > 0 where q vanishes
+    witness: float | None  # a w with Im C(jw) > 0
+    failure: str  # why not strictly negative ("" when it is)
+
+
+def _imag_sign(q: Poly) -> _ImagSign:
+    """Exact: Sturm roots of q, and the sign of q at a rational in each gap between them."""
+    if not q:
+        return _ImagSign(False, (), None, "Im C(jw) = 0 for every w (q is identically zero)")
+    roots = positive_roots(q)
+    touch = tuple(math.sqrt(float(midpoint(iv))) for iv in roots)
+    ends: list[Fraction] = [Fraction(0)]
+    for a, b in roots:
+        ends += [a, b]
+    gaps: list[tuple[Fraction, Fraction | None]] = [
+        (ends[2 * i], ends[2 * i + 1]) for i in range(len(roots))
+    ]
+    gaps.append((ends[-1], None))
+    for left, right in gaps:
+        pt = _nice_point(left, right)
+        if sign_at(q, pt) > 0:
+            witness = math.sqrt(float(pt))
+            return _ImagSign(False, touch, witness, f"Im C(jw) > 0 at w = {_fmt_w(witness)}")
+    if roots:
+        ws = ", ".join(_fmt_w(w) for w in touch)
+        why = f"Im C(jw) touches zero at w = {ws} (negative imaginary, not strictly)"
+        return _ImagSign(False, touch, None, why)
+    return _ImagSign(True, (), None, "")
+
+
 def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIResult:
     """Exact SNI verdict (with the C(0) > 0 condition of Theorem 1); no frequency sweep.
 
@@ -291,34 +326,10 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
         failures.append(f"C(0) = {dc:.6g} <= 0")
 
     _, q, _ = frequency_polys(num, dpoly)
-    touch: tuple[float, ...] = ()
-    witness: float | None = None
-    if not q:
-        imag_negative = False
-        failures.append("Im C(jw) = 0 for every w (q is identically zero)")
-    else:
-        roots = positive_roots(q)
-        touch = tuple(math.sqrt(float(midpoint(iv))) for iv in roots)
-        # Sign of q on each gap between consecutive positive roots (exact, at rationals).
-        ends: list[Fraction] = [Fraction(0)]
-        for a, b in roots:
-            ends += [a, b]
-        gaps = [(ends[2 * i], ends[2 * i + 1]) for i in range(len(roots))]
-        gaps.append((ends[-1], None))  # type: ignore[arg-type]
-        positive_at: Fraction | None = None
-        for a, b in gaps:
-            pt = _nice_point(a, b)
-            if sign_at(q, pt) > 0:
-                positive_at = pt
-                break
-        imag_negative = not roots and positive_at is None
-        if positive_at is not None:
-            witness = math.sqrt(float(positive_at))
-            failures.append(f"Im C(jw) > 0 at w = {_fmt_w(witness)}")
-        elif roots:
-            ws = ", ".join(_fmt_w(w) for w in touch)
-            failures.append(f"Im C(jw) touches zero at w = {ws} (negative imaginary, not strictly)")
-
+    im = _imag_sign(q)
+    if im.failure:
+        failures.append(im.failure)
+    imag_negative = im.negative
     strict = proper and st.hurwitz and imag_negative
     is_sni = strict and dc > 0
     if is_sni:
@@ -331,10 +342,10 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
         hurwitz=st.hurwitz,
         proper=proper,
         dc_gain=dc,
-        touch_frequencies=touch,
+        touch_frequencies=im.touch,
         marginal=st.marginal,
         imag_negative=imag_negative,
         strictly_negative_imaginary=strict,
-        positive_imag_frequency=witness,
+        positive_imag_frequency=im.witness,
         q=to_high_float(q),
     )

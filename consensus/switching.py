@@ -291,47 +291,24 @@ def certified_gain(
     """
     if not (isinstance(tol, numbers.Real) and 0 < tol < 1):
         raise ConsensusInputError("tol", tol, "a relative tolerance in (0, 1)")
-    c = as_controller(controller)
-    _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
-    lmi = _lmi(c, lo_lam, hi_lam)
-    solves = 0
-
-    def ok(kk: float) -> bool:
-        nonlocal solves
-        solves += 1
-        return lmi.solve(kk).feasible
-
-    best = 0.0
     if k_max is not None and (
         isinstance(k_max, bool) or not isinstance(k_max, numbers.Real) or not k_max >= 0
     ):
         raise ConsensusInputError("k_max", k_max, "a non-negative upper gain or inf")
+    c = as_controller(controller)
+    _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
+    lmi = _Solves(_lmi(c, lo_lam, hi_lam))
     if k_max is not None and k_max == 0:
         reason = "k_max = 0 (the loop is not stable for small gains): nothing to certify"
         return CertifiedGain(0.0, False, 0.0, 0.0, 0, reason)
-    if k_max is None or k_max == math.inf:
-        hi = 1.0  # the upper end by doubling from 1 while certified (else halve below 1)
-        if ok(hi):
-            while True:
-                best, hi = hi, 2 * hi
-                if hi >= k_cap:
-                    reason = f"certified up to the cap k = {best:g}"
-                    return CertifiedGain(best, True, best, k_cap, solves, reason)
-                if solves >= max_solves or not ok(hi):
-                    break
-    else:
-        hi = float(k_max)
-    upper = hi
-    floor = tol * upper
-    lo = best
-    while hi - lo > tol * hi and solves < max_solves:
-        if lo == 0 and hi < floor:
-            break  # nothing certified in [floor, upper): stop rather than halve to underflow
-        mid = (lo + hi) / 2
-        if ok(mid):
-            lo = best = mid
-        else:
-            hi = mid
+    best, hi = 0.0, float(k_max) if k_max is not None else math.inf
+    if hi == math.inf:
+        best, hi = _upper_end(lmi, k_cap, max_solves)
+        if best > 0 and hi >= k_cap:
+            reason = f"certified up to the cap k = {best:g}"
+            return CertifiedGain(best, True, best, k_cap, lmi.solves, reason)
+    upper, floor = hi, tol * hi
+    best = _bisect(lmi, best, hi, tol, floor, max_solves)
     if best > 0:
         reason = f"certified k = {best:.6g} (bisection to {tol:g} relative, below {upper:.6g})"
     else:
@@ -339,7 +316,45 @@ def certified_gain(
             f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {int(n_followers)} "
             f"(lambda in [{lo_lam:.3g}, {hi_lam:.3g}]; lambda_lo shrinks like 1/N^2)"
         )
-    return CertifiedGain(best, best > 0, floor, upper, solves, reason)
+    return CertifiedGain(best, best > 0, floor, upper, lmi.solves, reason)
+
+
+class _Solves:
+    """The switching LMI, counting its SDP solves."""
+
+    def __init__(self, lmi: Any) -> None:
+        self.lmi, self.solves = lmi, 0
+
+    def ok(self, k: float) -> bool:
+        self.solves += 1
+        return bool(self.lmi.solve(k).feasible)
+
+
+def _upper_end(lmi: _Solves, k_cap: float, max_solves: int) -> tuple[float, float]:
+    """``(best, hi)`` for an unbounded search: doubling from 1 while certified (stopping at
+    ``k_cap``), else ``(0, 1)`` (the bisection then halves below 1)."""
+    best, hi = 0.0, 1.0
+    if lmi.ok(hi):
+        while True:
+            best, hi = hi, 2 * hi
+            if hi >= k_cap or lmi.solves >= max_solves or not lmi.ok(hi):
+                break
+    return best, hi
+
+
+def _bisect(lmi: _Solves, lo: float, hi: float, tol: float, floor: float, max_solves: int) -> float:
+    """The largest certified k found in ``[lo, hi)`` to ``tol`` relative (0: none above
+    ``floor``)."""
+    best = lo
+    while hi - lo > tol * hi and lmi.solves < max_solves:
+        if lo == 0 and hi < floor:
+            break  # nothing certified in [floor, upper): stop rather than halve to underflow
+        mid = (lo + hi) / 2
+        if lmi.ok(mid):
+            lo = best = mid
+        else:
+            hi = mid
+    return best
 
 
 def max_certified_k(
