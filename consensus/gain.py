@@ -517,17 +517,14 @@ def analyse(
         The (N + 1, N + 1) adjacency matrix (node 0 = leader), or with ``grounded=True``
         the (N, N) grounded Laplacian H.
     k : float or None
-        Positive gain; None: the k-free bounds only (``k``, ``k_ok``, ``k_ok_all_graphs``,
-        ``k_ok_switching`` and ``closed_loop_stable`` are then None, and ``reason`` states
-        the bounds alone).
+        Positive gain; None: the k-free bounds only (the k verdicts are then None).
     switching : bool
         Also run the switching LMI (:mod:`leadfollow.consensus.switching`, ~0.1-1 s).
     w_max, w_min : float, optional
         Weight range of the graphs the run may switch among (default: the range of the
         given graph's positive weights, 1 for 0/1 graphs).
     spectrum : ExtremeEigenvalues, optional
-        :func:`leadfollow.consensus.graph.extreme_eigenvalues` of H, when the caller has it
-        (it is computed otherwise).
+        :func:`leadfollow.consensus.graph.extreme_eigenvalues` of H, if the caller has it.
 
     Returns
     -------
@@ -556,9 +553,21 @@ def analyse(
     c = as_controller(controller)
     kk = None if k is None else check_gain_value(k)
     A = _adjacency_of(graph, grounded)
-    n = A.shape[0] - 1
-    if n < 1:
+    if A.shape[0] < 2:
         raise ConsensusInputError("graph", A.shape, "a leader and at least one follower")
+    return _report(c, kk, A, switching, _weight_range(A, w_max, w_min), spectrum)
+
+
+def _report(
+    c: Controller,
+    kk: float | None,
+    A: Any,
+    switching: bool,
+    weights: tuple[float, float],
+    spectrum: ExtremeEigenvalues | None,
+) -> GainReport:
+    """:func:`analyse` on validated inputs."""
+    n = A.shape[0] - 1
     unpinned = tuple(i for group in unpinned_components(A) for i in group)
     if spectrum is None:
         dense = n <= DENSE_LIMIT and not sparse.issparse(A)
@@ -567,7 +576,7 @@ def analyse(
     lam = spectrum.lambda_max
     gm = gain_margin(c)
     sni = sni_test(c)
-    lam_lo, lam_hi = spectrum_bounds(n, *_weight_range(A, w_max, w_min))  # validates w_*
+    lam_lo, lam_hi = spectrum_bounds(n, *weights)  # validates w_min, w_max
     ks = 0.0 if unpinned or gm.gm == 0.0 else gm.gm / lam
     ks_all = gm.gm / lam_hi
     k_ok = None if kk is None else 0 < kk < ks

@@ -295,8 +295,7 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
     Raises
     ------
     ConsensusInputError
-        Empty, non-numeric or non-finite coefficients, a zero leading denominator
-        coefficient, a zero numerator.
+        Empty, non-numeric or non-finite coefficients, ``den[0] = 0``, a zero numerator.
 
     Examples
     --------
@@ -304,38 +303,27 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
     True
     >>> sni_test([1, 1], [0.1, 1]).reason
     'Im C(jw) > 0 at w = 1'
-    >>> sni_test([-1], [1, 1]).reason
-    'C(0) = -1 <= 0; Im C(jw) > 0 at w = 1'
     >>> sni_test([1, 0, 0], [1, 1]).reason
     'improper: deg n = 2 > deg d = 1; C(0) = 0 <= 0; Im C(jw) > 0 at w = 1'
     """
     num_f, den_f = _coefficients(controller_or_num, den)
     num, dpoly = from_high(num_f), from_high(den_f)
-    failures: list[str] = []
-
     proper = len(num) <= len(dpoly)
-    if not proper:
-        failures.append(f"improper: deg n = {len(num) - 1} > deg d = {len(dpoly) - 1}")
-
-    st = _stability(dpoly)
-    if not st.hurwitz:
-        failures.append(st.reason)
-
-    dc = _dc_gain(num, dpoly)
-    if not dc > 0:
-        failures.append(f"C(0) = {dc:.6g} <= 0")
-
-    _, q, _ = frequency_polys(num, dpoly)
+    st, dc = _stability(dpoly), _dc_gain(num, dpoly)
+    q = frequency_polys(num, dpoly)[1]
     im = _imag_sign(q)
-    if im.failure:
-        failures.append(im.failure)
-    imag_negative = im.negative
-    strict = proper and st.hurwitz and imag_negative
+    failures = [
+        "" if proper else f"improper: deg n = {len(num) - 1} > deg d = {len(dpoly) - 1}",
+        "" if st.hurwitz else st.reason,
+        "" if dc > 0 else f"C(0) = {dc:.6g} <= 0",
+        im.failure,
+    ]
+    strict = proper and st.hurwitz and im.negative
     is_sni = strict and dc > 0
     if is_sni:
         reason = f"SNI: proper, Hurwitz, C(0) = {dc:.6g} > 0, Im C(jw) < 0 for all w > 0"
     else:
-        reason = "; ".join(failures)
+        reason = "; ".join(f for f in failures if f)
     return SNIResult(
         is_sni=is_sni,
         reason=reason,
@@ -344,7 +332,7 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
         dc_gain=dc,
         touch_frequencies=im.touch,
         marginal=st.marginal,
-        imag_negative=imag_negative,
+        imag_negative=im.negative,
         strictly_negative_imaginary=strict,
         positive_imag_frequency=im.witness,
         q=to_high_float(q),

@@ -267,14 +267,11 @@ def certified_gain(
     lam_lo, lam_hi : float, optional
         The eigenvalue interval (default :func:`leadfollow.consensus.graph.spectrum_bounds`).
     k_max : float, optional
-        Upper end of the search, normally ``GM / lambda_hi`` (beyond it some graph is unstable
-        on its own, so no certificate exists; ``inf`` for GM = inf, 0 when the loop is not
-        stable for small gains). Without it: doubling from 1 while certified (up to
-        ``k_cap``), else halving from 1.
-    k_cap : float
-        Largest k tried when the upper end is infinite.
-    max_solves : int
-        Hard cap on the SDP solves (never reached with the default tolerances).
+        Upper end of the search, normally ``GM / lambda_hi`` (beyond it no certificate
+        exists; ``inf`` for GM = inf, 0 when the loop is not stable for small gains). Without
+        it (or ``inf``): doubling from 1 while certified, up to ``k_cap``, else halving.
+    k_cap, max_solves : float, int
+        Largest k tried on an infinite upper end; hard cap on the SDP solves.
 
     Returns
     -------
@@ -291,9 +288,7 @@ def certified_gain(
     """
     if not (isinstance(tol, numbers.Real) and 0 < tol < 1):
         raise ConsensusInputError("tol", tol, "a relative tolerance in (0, 1)")
-    if k_max is not None and (
-        isinstance(k_max, bool) or not isinstance(k_max, numbers.Real) or not k_max >= 0
-    ):
+    if k_max is not None and (isinstance(k_max, bool) or not _nonneg(k_max)):
         raise ConsensusInputError("k_max", k_max, "a non-negative upper gain or inf")
     c = as_controller(controller)
     _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
@@ -307,16 +302,28 @@ def certified_gain(
         if best > 0 and hi >= k_cap:
             reason = f"certified up to the cap k = {best:g}"
             return CertifiedGain(best, True, best, k_cap, lmi.solves, reason)
-    upper, floor = hi, tol * hi
-    best = _bisect(lmi, best, hi, tol, floor, max_solves)
+    best = _bisect(lmi, best, hi, tol, tol * hi, max_solves)
+    return _certified(best, tol, hi, lmi.solves, (int(n_followers), lo_lam, hi_lam))
+
+
+def _certified(
+    best: float, tol: float, upper: float, solves: int, where: tuple[int, float, float]
+) -> CertifiedGain:
+    """The bisection's result over ``[tol * upper, upper)`` (``where``: N and the interval)."""
+    floor = tol * upper
     if best > 0:
         reason = f"certified k = {best:.6g} (bisection to {tol:g} relative, below {upper:.6g})"
     else:
+        n, lo_lam, hi_lam = where
         reason = (
-            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {int(n_followers)} "
+            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {n} "
             f"(lambda in [{lo_lam:.3g}, {hi_lam:.3g}]; lambda_lo shrinks like 1/N^2)"
         )
-    return CertifiedGain(best, best > 0, floor, upper, lmi.solves, reason)
+    return CertifiedGain(best, best > 0, floor, upper, solves, reason)
+
+
+def _nonneg(v: object) -> bool:
+    return isinstance(v, numbers.Real) and float(v) >= 0
 
 
 class _Solves:
