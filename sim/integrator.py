@@ -224,7 +224,18 @@ def _stability_limits(lams: NDArray[np.complex128], method: Method) -> NDArray[n
 
 @dataclass(frozen=True)
 class DtHint:
-    """A-priori step bound and the linearised rates it came from (all in 1/s)."""
+    """A-priori step bound and the linearised rates it came from (all in 1/s).
+
+    Honest caveats: this is a linearisation at assumed worst-case distances, not a bound. The
+    real minimum separation depends on the run (initial spawn, gains); closer encounters are
+    stiffer (the pair rate grows like ``1/s^3``), so a run can still blow up below the hint —
+    :func:`check_finite` catches that. Conversely the hint is conservative when agents never
+    get that close. Accuracy (not just stability) may need a smaller step. Checked on two
+    followers pinned to a static leader, started at their equilibrium separation ``s*`` and
+    perturbed, with ``min_separation=s*``: RK4 and Euler were stable at 0.95x the hint and
+    unstable at 1.25x for k = 1, 5, 20; at k = 20 already at 1.05x, because the consensus
+    stiffness adds to the repulsion's and the hint takes the minimum, not the sum.
+    """
 
     dt: float
     method: str
@@ -255,33 +266,16 @@ def max_stable_dt_hint(
 
     The estimate is the minimum of :func:`stability_limit` over four eigenvalue families:
 
-    * pair repulsion at separation ``s = min_separation`` (default ``d_b / 2``): the relative
-      coordinate of two agents has the radial rate ``-2 mu_b |g'(s)|``, ``g(s) = (1/s - 1/d_b)/s``,
-      times ``close_neighbours`` for an agent squeezed by several neighbours at once;
+    * pair repulsion at separation ``s = min_separation`` (default ``d_b / 2``): the radial
+      rate ``-2 mu_b |g'(s)|``, ``g(s) = (1/s - 1/d_b)/s``, times ``close_neighbours``;
     * obstacle repulsion at clearance ``min_clearance`` (default ``d_c / 2``): ``-mu_c |g'|``,
       from the obstacles' surfaces and, with walls (``params.walls``), the box faces;
     * consensus + controller: the eigenvalues of the per-mode closed loop
-      ``[[-k lam D, -k C], [lam B, A]]`` for ``lam`` on a grid of ``[0, lam_max]``, with
-      ``lam_max = min(N + 1, 2 max_degree + 1, max_lambda)`` (``N + 1`` bounds every graph on
-      ``N`` followers, ``2 max_degree + 1`` is Gershgorin on ``H = L + D0``, and ``max_lambda``
-      is what the run lets through: :func:`leadfollow.sim.simulate.simulate`'s runtime gain
-      guard stops a run on a graph with ``k lambda_max(H) >= GM``, so it passes ``GM / k``
-      unless the guard is off);
+      ``[[-k lam D, -k C], [lam B, A]]`` for ``lam`` in ``[0, min(N + 1, 2 max_degree + 1,
+      max_lambda)]`` (every graph on N followers; Gershgorin on ``H = L + D0``; what the run's
+      gain guard lets through, ``GM / k``, unless the guard is off);
     * the leader: ``-gamma leader_gain``.
-
-    (Pair repulsion is skipped for fewer than two followers or ``mu_b = 0``, obstacle repulsion
-    without obstacles and walls or with ``mu_c = 0``.) The ``lam`` grid has 17 points plus
-    ``lam_max``; eigenvalues with ``Re >= 0`` (the consensus mode at ``lam = 0``) set no limit.
-
-    Honest caveats: this is a linearisation at assumed worst-case distances, not a bound. The
-    real minimum separation depends on the run (initial spawn, gains); closer encounters are
-    stiffer (the pair rate grows like ``1/s^3``), so a run can still blow up below the hint —
-    :func:`check_finite` catches that. Conversely the hint is conservative when agents never
-    get that close. Accuracy (not just stability) may need a smaller step. Checked on two
-    followers pinned to a static leader, started at their equilibrium separation ``s*`` and
-    perturbed, with ``min_separation=s*``: RK4 and Euler were stable at 0.95x the hint and
-    unstable at 1.25x for k = 1, 5, 20; at k = 20 already at 1.05x, because the consensus
-    stiffness adds to the repulsion's and the hint takes the minimum, not the sum.
+    The ``lam`` grid: 17 points and its end; ``Re >= 0`` sets no limit. Promises: :class:`DtHint`.
 
     Examples
     --------
@@ -299,14 +293,8 @@ def max_stable_dt_hint(
         params, n_followers, min_separation, min_clearance, close_neighbours
     )
     rate_l = params.gamma * params.leader_gain
-    lam_max = float(n_followers + 1)
-    if max_degree is not None:
-        lam_max = min(lam_max, 2.0 * max_degree + 1.0)
-    if max_lambda is not None:
-        if not max_lambda > 0:
-            raise ScenarioError("max_lambda", max_lambda, "a positive number")
-        lam_max = min(lam_max, float(max_lambda))
-    cons_dt, cons_rate = _consensus_limit(params, lam_max, method)
+    lam_cap = _lambda_cap(n_followers, max_degree, max_lambda)
+    cons_dt, cons_rate = _consensus_limit(params, lam_cap, method)
     limits = {
         "pair repulsion": stability_limit(-rate_b, method) if rate_b > 0 else np.inf,
         "obstacle repulsion": stability_limit(-rate_c, method) if rate_c > 0 else np.inf,
@@ -332,7 +320,11 @@ def _repulsion_rates(
     min_clearance: float | None,
     close_neighbours: int,
 ) -> tuple[float, float]:
-    """The linearised pair and obstacle (or wall) repulsion rates at the closest approach."""
+    """The linearised pair and obstacle (or wall) repulsion rates at the closest approach.
+
+    Pair repulsion is 0 for fewer than two followers or ``mu_b = 0``, obstacle repulsion
+    without obstacles and walls or with ``mu_c = 0``.
+    """
     s = params.d_b / 2 if min_separation is None else float(min_separation)
     c = params.d_c / 2 if min_clearance is None else float(min_clearance)
     if not s > 0:
@@ -345,6 +337,18 @@ def _repulsion_rates(
     surfaces = len(params.centers) > 0 or params.walls is not None
     rate_c = params.mu_c * max(_g_prime(c, params.d_c), 0.0) if surfaces else 0.0
     return rate_b, rate_c
+
+
+def _lambda_cap(n_followers: int, max_degree: int | None, max_lambda: float | None) -> float:
+    """The largest lambda_max(H) the consensus modes are checked up to."""
+    lam_max = float(n_followers + 1)
+    if max_degree is not None:
+        lam_max = min(lam_max, 2.0 * max_degree + 1.0)
+    if max_lambda is not None:
+        if not max_lambda > 0:
+            raise ScenarioError("max_lambda", max_lambda, "a positive number")
+        lam_max = min(lam_max, float(max_lambda))
+    return lam_max
 
 
 def _consensus_limit(params: Params, lam_max: float, method: Method) -> tuple[float, float]:

@@ -455,28 +455,17 @@ def simulate(
     plan : PlanResult, optional
         A leader path already planned for this scenario (sweeps share one); planned otherwise.
     allow_unstable_gain : bool
-        Run even when k is at or above k* of the initial graph, and go on through visited
-        graphs that are unstable when frozen (a warning is issued, ``worst_gain_ratio >= 1``
-        records it): how a user demonstrates instability.
+        Run even when k is at or above k* of the initial graph, and through visited graphs
+        unstable when frozen (a warning; ``worst_gain_ratio >= 1``): to show instability.
     record_every : int or "auto"
-        Record every n-th step (the summary metrics use every step); ``"auto"`` (default):
-        every step while the positions and controller states stay within 256 MiB, else the
-        smallest stride that keeps them there
-        (:func:`leadfollow.sim.simulate.resolve_record_every`;
-        ``summary.record_every`` is the stride used).
+        Record every n-th step (metrics use every step); ``"auto"``: every step within 256 MiB,
+        else the smallest stride that fits (:func:`resolve_record_every`).
     record_dir : path, optional
-        Stream the recorded positions and controller states to ``.npy`` files in this
-        directory (:mod:`leadfollow.sim.recording`) instead of keeping them in memory; the
-        result's arrays are then read-only memory maps and ``SimulationResult.files``
-        names the files. ``leadfollow simulate`` streams into its ``--out``.
+        Stream the recording to ``.npy`` files here (the result maps them read-only).
     progress : callable, optional
-        Called as ``progress(step, total)`` after each step (on the compiled loop, for the
-        steps of a chunk when it returns).
+        ``progress(step, total)`` after each step (compiled loop: after each chunk).
     loop : {"auto", "compiled", "python"}
-        ``compiled``: many steps per call of ``leadfollow.sim.stepper.advance`` (numba),
-        metrics fused in; ``python``: one Python iteration per step (the reference the
-        compiled loop is tested against); ``auto``: compiled when numba is installed. Both
-        give the same run up to rounding (see ``leadfollow.sim.stepper``).
+        The step loop (module docstring); ``auto``: compiled when numba is installed.
 
     Returns
     -------
@@ -485,14 +474,12 @@ def simulate(
     Raises
     ------
     ScenarioError
-        k at or above k* of the initial graph, or followers unpinned at t = 0 (without
-        ``allow_unstable_gain``), C(s) not SNI, or a time step too large for the repulsion
-        gains.
+        Whatever :func:`leadfollow.sim.admission.admit` refuses (the gain without
+        ``allow_unstable_gain``, a time step too large for the repulsion, sizes, ...).
     leadfollow.planner.errors.PlanningError
         No leader path.
     SimulationError
-        The state became non-finite or exploded, or (without ``allow_unstable_gain``) the run
-        reached a graph with ``k lambda_max(H(t)) >= GM``.
+        Non-finite or exploded state, or (guard on) a graph with ``k lambda_max(H(t)) >= GM``.
     """
     recorders: list[Recorder] = []
     try:
