@@ -499,10 +499,9 @@ def admit(
     record_dir : path, optional
         Where the run streams its recording.
     switching : bool
-        Compute the switching certificate (reported, never enforced).
+        Compute the switching certificate (reported only).
     leader : LeaderCheck, optional
-        The leader stage of an admission with the same planning input (a sweep's runs share
-        it).
+        The leader stage of an admission with the same planning input (a sweep shares it).
 
     Raises
     ------
@@ -515,13 +514,12 @@ def admit(
     lead = leader if leader is not None else _check_leader(scenario)
     t0 = time.perf_counter()
     x = initial_positions(scenario)
-    spawn_seconds = time.perf_counter() - t0
+    t_spawn = time.perf_counter()
     gain = check_gain(scenario, switching=switching, positions=x)
     refusal = gain_refusal(gain, scenario)
     if refusal is not None and not allow_unstable_gain:
         raise refusal.error()
-    params = make_params(scenario)
-    margins = spawn_margins(scenario, x)
+    params, margins = make_params(scenario), spawn_margins(scenario, x)
     hint = _check_dt(scenario, params, margins, gain, allow_unstable_gain)
     return Admission(
         scenario=scenario,
@@ -530,7 +528,7 @@ def admit(
         estimate=est,
         leader=lead,
         positions=x,
-        spawn_seconds=spawn_seconds,
+        spawn_seconds=t_spawn - t0,
         gain=gain,
         waived=refusal,
         params=params,

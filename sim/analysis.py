@@ -462,13 +462,11 @@ def analyse_edges(
     Returns
     -------
     GainAnalysis
-        The report (:class:`leadfollow.GainReport`) and the graph it was computed on.
 
     Raises
     ------
     ConsensusInputError
-        Bad coefficients (empty, non-numeric, zero leading denominator coefficient,
-        improper C), malformed edges, edges naming missing nodes, negative weights, k <= 0.
+        Bad coefficients or edges, edges naming missing nodes, negative weights, k <= 0.
 
     Examples
     --------
@@ -482,12 +480,21 @@ def analyse_edges(
     in \
 some edge (node 2 is in none; give the number of followers to include isolated ones)
     """
-    from leadfollow.sim.budget import check_gain_size
-
     kk = _check_optional_k(k)
     check_conditioning(list(num), list(den), kk)  # type: ignore[arg-type]
     ctrl = Controller.from_coefficients(num, den)
-    order = ctrl.A.shape[0]
+    pairs = _edge_pairs(edges)
+    if weights is not None:
+        big = [w for w in weights if isinstance(w, int | float) and abs(w) > MAX_MAGNITUDE]
+        if big:
+            raise ConsensusInputError("weights", big[0], f"a weight at most {MAX_MAGNITUDE:g}")
+    n_nodes = _node_count(edges, pairs, n_followers, ctrl.A.shape[0])
+    A = adjacency_from_edges(n_nodes, pairs, weights)
+    return _build(ctrl, A, kk, switching=switching, source="edges")
+
+
+def _edge_pairs(edges: str | Sequence[Sequence[int]]) -> tuple[tuple[int, ...], ...]:
+    """The edges as index pairs (``"0-1,1-2"`` parsed), at least one."""
     pairs: tuple[tuple[int, ...], ...]
     if isinstance(edges, str):
         from leadfollow.sim.commands.gain_args import parse_edges
@@ -497,35 +504,40 @@ some edge (node 2 is in none; give the number of followers to include isolated o
         pairs = tuple(tuple(e) for e in edges)
     if not pairs:
         raise ConsensusInputError("edges", edges, "at least one edge")
-    if weights is not None:
-        big = [w for w in weights if isinstance(w, int | float) and abs(w) > MAX_MAGNITUDE]
-        if big:
-            raise ConsensusInputError("weights", big[0], f"a weight at most {MAX_MAGNITUDE:g}")
-    if n_followers is None:
-        flat = [v for e in pairs for v in e if isinstance(v, int)]
-        top = max(flat, default=0)
-        if top < 1:
-            raise ConsensusInputError("edges", edges, "at least one follower (nodes 1..N)")
-        check_gain_size(top, order, "edges", dense=True)
-        named = set(flat)
-        missing = [v for v in range(top + 1) if v not in named]
-        if missing:
-            who = ", ".join(str(v) for v in missing[:5])
-            who += f", ... ({len(missing)} nodes)" if len(missing) > 5 else ""
-            raise ConsensusInputError(
-                "edges",
-                edges if isinstance(edges, str) else [list(e) for e in pairs],
-                f"every node 0..{top} in some edge (node {who} is in none; give the number of "
-                "followers to include isolated ones)",
-            )
-        n_nodes = top + 1
-    else:
+    return pairs
+
+
+def _node_count(
+    edges: str | Sequence[Sequence[int]],
+    pairs: tuple[tuple[int, ...], ...],
+    n_followers: int | None,
+    order: int,
+) -> int:
+    """N + 1: from ``n_followers``, else the largest node of the edges (every node in one)."""
+    from leadfollow.sim.budget import check_gain_size
+
+    if n_followers is not None:
         if isinstance(n_followers, bool) or not isinstance(n_followers, int) or n_followers < 1:
             raise ConsensusInputError("followers", n_followers, "an integer >= 1")
         check_gain_size(n_followers, order, "followers", dense=True)
-        n_nodes = n_followers + 1
-    A = adjacency_from_edges(n_nodes, pairs, weights)
-    return _build(ctrl, A, kk, switching=switching, source="edges")
+        return n_followers + 1
+    flat = [v for e in pairs for v in e if isinstance(v, int)]
+    top = max(flat, default=0)
+    if top < 1:
+        raise ConsensusInputError("edges", edges, "at least one follower (nodes 1..N)")
+    check_gain_size(top, order, "edges", dense=True)
+    named = set(flat)
+    missing = [v for v in range(top + 1) if v not in named]
+    if missing:
+        who = ", ".join(str(v) for v in missing[:5])
+        who += f", ... ({len(missing)} nodes)" if len(missing) > 5 else ""
+        raise ConsensusInputError(
+            "edges",
+            edges if isinstance(edges, str) else [list(e) for e in pairs],
+            f"every node 0..{top} in some edge (node {who} is in none; give the number of "
+            "followers to include isolated ones)",
+        )
+    return top + 1
 
 
 def pole_loci(

@@ -199,6 +199,53 @@ def _runs_of(
     return out
 
 
+def _axes(
+    base: Scenario, sets: Sequence[str | Axis], seeds: int | None, plan: str
+) -> tuple[Axis, ...]:
+    """The parsed axes, with the plan mode, the seeds and the sweep's size checked."""
+    if plan not in ("shared", "per-seed"):
+        raise ScenarioError("--plan", plan, "'shared' or 'per-seed'")
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
+        raise ScenarioError("--seeds", seeds, "an integer >= 1")
+    axes = tuple(a if isinstance(a, Axis) else parse_set(a, base) for a in sets)
+    keys = [a.key for a in axes]
+    for k in keys:
+        if keys.count(k) > 1:
+            raise ScenarioError("--set", k, "each key at most once")
+    if plan == "per-seed" and "planner.seed" in keys:
+        raise ScenarioError("--set", "planner.seed", "no planner.seed axis with --plan per-seed")
+    check_sweep_size(math.prod(len(a.values) for a in axes), seeds or 1)
+    return axes
+
+
+def _grid(
+    base: Scenario,
+    axes: tuple[Axis, ...],
+    seed_list: tuple[int, ...],
+    seeded: bool,
+    plan: str,
+) -> tuple[list[RunSpec], dict[str, dict[str, Any]]]:
+    """Every run of the grid, each admitted, and one run's overrides per plan key."""
+    keys = [a.key for a in axes]
+    runs: list[RunSpec] = []
+    plan_keys: dict[str, dict[str, Any]] = {}
+    leaders: dict[str, LeaderCheck] = {}
+    for combo in itertools.product(*(a.values for a in axes)):
+        over = dict(zip(keys, combo, strict=True))
+        where = ", ".join(f"{k}={v!r}" for k, v in over.items()) or "the base scenario"
+        try:
+            sc = with_overrides(base, over)
+        except ScenarioError as exc:
+            raise ScenarioError(exc.field, exc.value, f"{exc.expected} (at {where})") from None
+        for seed, run_over, run_sc in _runs_of(sc, over, seed_list, seeded, plan):
+            _admit(run_sc, f"{where}, seed {seed}" if seeded else where, leaders)
+            pk = _plan_key(run_sc if seeded and plan == "per-seed" else sc)
+            plan_keys.setdefault(pk, run_over)
+            run_id = json.dumps([[k, v] for k, v in over.items()] + [["seed", seed]])
+            runs.append(RunSpec(len(runs), run_id, tuple(combo), seed, pk))
+    return runs, plan_keys
+
+
 def build_sweep(
     base: Scenario,
     sets: Sequence[str | Axis] = (),
@@ -242,37 +289,10 @@ def build_sweep(
     ...
     leadfollow.sim.errors.ScenarioError: control.q: got 1; expected a known key of [control] ...
     """
-    if plan not in ("shared", "per-seed"):
-        raise ScenarioError("--plan", plan, "'shared' or 'per-seed'")
-    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
-        raise ScenarioError("--seeds", seeds, "an integer >= 1")
-    axes = tuple(a if isinstance(a, Axis) else parse_set(a, base) for a in sets)
-    keys = [a.key for a in axes]
-    for k in keys:
-        if keys.count(k) > 1:
-            raise ScenarioError("--set", k, "each key at most once")
-    if plan == "per-seed" and "planner.seed" in keys:
-        raise ScenarioError("--set", "planner.seed", "no planner.seed axis with --plan per-seed")
-    check_sweep_size(math.prod(len(a.values) for a in axes), seeds or 1)
+    axes = _axes(base, sets, seeds, plan)
     seeded = seeds is not None
     seed_list = tuple(range(seeds)) if seeds is not None else (base.followers.seed,)
-
-    runs: list[RunSpec] = []
-    plan_keys: dict[str, dict[str, Any]] = {}
-    leaders: dict[str, LeaderCheck] = {}
-    for combo in itertools.product(*(a.values for a in axes)):
-        over = dict(zip(keys, combo, strict=True))
-        where = ", ".join(f"{k}={v!r}" for k, v in over.items()) or "the base scenario"
-        try:
-            sc = with_overrides(base, over)
-        except ScenarioError as exc:
-            raise ScenarioError(exc.field, exc.value, f"{exc.expected} (at {where})") from None
-        for seed, run_over, run_sc in _runs_of(sc, over, seed_list, seeded, plan):
-            _admit(run_sc, f"{where}, seed {seed}" if seeded else where, leaders)
-            pk = _plan_key(run_sc if seeded and plan == "per-seed" else sc)
-            plan_keys.setdefault(pk, run_over)
-            run_id = json.dumps([[k, v] for k, v in over.items()] + [["seed", seed]])
-            runs.append(RunSpec(len(runs), run_id, tuple(combo), seed, pk))
+    runs, plan_keys = _grid(base, axes, seed_list, seeded, plan)
     return Sweep(
         base=base,
         axes=axes,
