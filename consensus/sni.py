@@ -242,6 +242,41 @@ def _nice_point(a: Fraction, b: Fraction | None) -> Fraction:
     return (a + b) / 2 if b is not None else Fraction(math.floor(a) + 1)
 
 
+@dataclass(frozen=True)
+class _ImagSign:
+    """The sign of ``Im C(jw)`` (of ``q(w^2)``) over ``w > 0``."""
+
+    negative: bool  # Im C(jw) < 0 for every w > 0
+    touch: tuple[float, ...]  # the w > 0 where q vanishes
+    witness: float | None  # a w with Im C(jw) > 0
+    failure: str  # why not strictly negative ("" when it is)
+
+
+def _imag_sign(q: Poly) -> _ImagSign:
+    """Exact: Sturm roots of q, and the sign of q at a rational in each gap between them."""
+    if not q:
+        return _ImagSign(False, (), None, "Im C(jw) = 0 for every w (q is identically zero)")
+    roots = positive_roots(q)
+    touch = tuple(math.sqrt(float(midpoint(iv))) for iv in roots)
+    ends: list[Fraction] = [Fraction(0)]
+    for a, b in roots:
+        ends += [a, b]
+    gaps: list[tuple[Fraction, Fraction | None]] = [
+        (ends[2 * i], ends[2 * i + 1]) for i in range(len(roots))
+    ]
+    gaps.append((ends[-1], None))
+    for left, right in gaps:
+        pt = _nice_point(left, right)
+        if sign_at(q, pt) > 0:
+            witness = math.sqrt(float(pt))
+            return _ImagSign(False, touch, witness, f"Im C(jw) > 0 at w = {_fmt_w(witness)}")
+    if roots:
+        ws = ", ".join(_fmt_w(w) for w in touch)
+        why = f"Im C(jw) touches zero at w = {ws} (negative imaginary, not strictly)"
+        return _ImagSign(False, touch, None, why)
+    return _ImagSign(True, (), None, "")
+
+
 def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIResult:
     """Exact SNI verdict (with the C(0) > 0 condition of Theorem 1); no frequency sweep.
 
@@ -260,8 +295,7 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
     Raises
     ------
     ConsensusInputError
-        Empty, non-numeric or non-finite coefficients, a zero leading denominator
-        coefficient, a zero numerator.
+        Empty, non-numeric or non-finite coefficients, ``den[0] = 0``, a zero numerator.
 
     Examples
     --------
@@ -269,72 +303,37 @@ def sni_test(controller_or_num: Any, den: Sequence[float] | None = None) -> SNIR
     True
     >>> sni_test([1, 1], [0.1, 1]).reason
     'Im C(jw) > 0 at w = 1'
-    >>> sni_test([-1], [1, 1]).reason
-    'C(0) = -1 <= 0; Im C(jw) > 0 at w = 1'
     >>> sni_test([1, 0, 0], [1, 1]).reason
     'improper: deg n = 2 > deg d = 1; C(0) = 0 <= 0; Im C(jw) > 0 at w = 1'
     """
     num_f, den_f = _coefficients(controller_or_num, den)
     num, dpoly = from_high(num_f), from_high(den_f)
-    failures: list[str] = []
-
     proper = len(num) <= len(dpoly)
-    if not proper:
-        failures.append(f"improper: deg n = {len(num) - 1} > deg d = {len(dpoly) - 1}")
-
-    st = _stability(dpoly)
-    if not st.hurwitz:
-        failures.append(st.reason)
-
-    dc = _dc_gain(num, dpoly)
-    if not dc > 0:
-        failures.append(f"C(0) = {dc:.6g} <= 0")
-
-    _, q, _ = frequency_polys(num, dpoly)
-    touch: tuple[float, ...] = ()
-    witness: float | None = None
-    if not q:
-        imag_negative = False
-        failures.append("Im C(jw) = 0 for every w (q is identically zero)")
-    else:
-        roots = positive_roots(q)
-        touch = tuple(math.sqrt(float(midpoint(iv))) for iv in roots)
-        # Sign of q on each gap between consecutive positive roots (exact, at rationals).
-        ends: list[Fraction] = [Fraction(0)]
-        for a, b in roots:
-            ends += [a, b]
-        gaps = [(ends[2 * i], ends[2 * i + 1]) for i in range(len(roots))]
-        gaps.append((ends[-1], None))  # type: ignore[arg-type]
-        positive_at: Fraction | None = None
-        for a, b in gaps:
-            pt = _nice_point(a, b)
-            if sign_at(q, pt) > 0:
-                positive_at = pt
-                break
-        imag_negative = not roots and positive_at is None
-        if positive_at is not None:
-            witness = math.sqrt(float(positive_at))
-            failures.append(f"Im C(jw) > 0 at w = {_fmt_w(witness)}")
-        elif roots:
-            ws = ", ".join(_fmt_w(w) for w in touch)
-            failures.append(f"Im C(jw) touches zero at w = {ws} (negative imaginary, not strictly)")
-
-    strict = proper and st.hurwitz and imag_negative
+    st, dc = _stability(dpoly), _dc_gain(num, dpoly)
+    q = frequency_polys(num, dpoly)[1]
+    im = _imag_sign(q)
+    failures = [
+        "" if proper else f"improper: deg n = {len(num) - 1} > deg d = {len(dpoly) - 1}",
+        "" if st.hurwitz else st.reason,
+        "" if dc > 0 else f"C(0) = {dc:.6g} <= 0",
+        im.failure,
+    ]
+    strict = proper and st.hurwitz and im.negative
     is_sni = strict and dc > 0
     if is_sni:
         reason = f"SNI: proper, Hurwitz, C(0) = {dc:.6g} > 0, Im C(jw) < 0 for all w > 0"
     else:
-        reason = "; ".join(failures)
+        reason = "; ".join(f for f in failures if f)
     return SNIResult(
         is_sni=is_sni,
         reason=reason,
         hurwitz=st.hurwitz,
         proper=proper,
         dc_gain=dc,
-        touch_frequencies=touch,
+        touch_frequencies=im.touch,
         marginal=st.marginal,
-        imag_negative=imag_negative,
+        imag_negative=im.negative,
         strictly_negative_imaginary=strict,
-        positive_imag_frequency=witness,
+        positive_imag_frequency=im.witness,
         q=to_high_float(q),
     )

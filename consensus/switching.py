@@ -267,14 +267,11 @@ def certified_gain(
     lam_lo, lam_hi : float, optional
         The eigenvalue interval (default :func:`leadfollow.consensus.graph.spectrum_bounds`).
     k_max : float, optional
-        Upper end of the search, normally ``GM / lambda_hi`` (beyond it some graph is unstable
-        on its own, so no certificate exists; ``inf`` for GM = inf, 0 when the loop is not
-        stable for small gains). Without it: doubling from 1 while certified (up to
-        ``k_cap``), else halving from 1.
-    k_cap : float
-        Largest k tried when the upper end is infinite.
-    max_solves : int
-        Hard cap on the SDP solves (never reached with the default tolerances).
+        Upper end of the search, normally ``GM / lambda_hi`` (beyond it no certificate
+        exists; ``inf`` for GM = inf, 0 when the loop is not stable for small gains). Without
+        it (or ``inf``): doubling from 1 while certified, up to ``k_cap``, else halving.
+    k_cap, max_solves : float, int
+        Largest k tried on an infinite upper end; hard cap on the SDP solves.
 
     Returns
     -------
@@ -291,55 +288,80 @@ def certified_gain(
     """
     if not (isinstance(tol, numbers.Real) and 0 < tol < 1):
         raise ConsensusInputError("tol", tol, "a relative tolerance in (0, 1)")
+    if k_max is not None and (isinstance(k_max, bool) or not _nonneg(k_max)):
+        raise ConsensusInputError("k_max", k_max, "a non-negative upper gain or inf")
     c = as_controller(controller)
     _, lo_lam, hi_lam = _bounds(n_followers, lam_lo, lam_hi)
-    lmi = _lmi(c, lo_lam, hi_lam)
-    solves = 0
-
-    def ok(kk: float) -> bool:
-        nonlocal solves
-        solves += 1
-        return lmi.solve(kk).feasible
-
-    best = 0.0
-    if k_max is not None and (
-        isinstance(k_max, bool) or not isinstance(k_max, numbers.Real) or not k_max >= 0
-    ):
-        raise ConsensusInputError("k_max", k_max, "a non-negative upper gain or inf")
+    lmi = _Solves(_lmi(c, lo_lam, hi_lam))
     if k_max is not None and k_max == 0:
         reason = "k_max = 0 (the loop is not stable for small gains): nothing to certify"
         return CertifiedGain(0.0, False, 0.0, 0.0, 0, reason)
-    if k_max is None or k_max == math.inf:
-        hi = 1.0  # the upper end by doubling from 1 while certified (else halve below 1)
-        if ok(hi):
-            while True:
-                best, hi = hi, 2 * hi
-                if hi >= k_cap:
-                    reason = f"certified up to the cap k = {best:g}"
-                    return CertifiedGain(best, True, best, k_cap, solves, reason)
-                if solves >= max_solves or not ok(hi):
-                    break
-    else:
-        hi = float(k_max)
-    upper = hi
+    best, hi = 0.0, float(k_max) if k_max is not None else math.inf
+    if hi == math.inf:
+        best, hi = _upper_end(lmi, k_cap, max_solves)
+        if best > 0 and hi >= k_cap:
+            reason = f"certified up to the cap k = {best:g}"
+            return CertifiedGain(best, True, best, k_cap, lmi.solves, reason)
+    best = _bisect(lmi, best, hi, tol, tol * hi, max_solves)
+    return _certified(best, tol, hi, lmi.solves, (int(n_followers), lo_lam, hi_lam))
+
+
+def _certified(
+    best: float, tol: float, upper: float, solves: int, where: tuple[int, float, float]
+) -> CertifiedGain:
+    """The bisection's result over ``[tol * upper, upper)`` (``where``: N and the interval)."""
     floor = tol * upper
-    lo = best
-    while hi - lo > tol * hi and solves < max_solves:
-        if lo == 0 and hi < floor:
-            break  # nothing certified in [floor, upper): stop rather than halve to underflow
-        mid = (lo + hi) / 2
-        if ok(mid):
-            lo = best = mid
-        else:
-            hi = mid
     if best > 0:
         reason = f"certified k = {best:.6g} (bisection to {tol:g} relative, below {upper:.6g})"
     else:
+        n, lo_lam, hi_lam = where
         reason = (
-            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {int(n_followers)} "
+            f"nothing certified for k in [{floor:.3g}, {upper:.3g}) at N = {n} "
             f"(lambda in [{lo_lam:.3g}, {hi_lam:.3g}]; lambda_lo shrinks like 1/N^2)"
         )
     return CertifiedGain(best, best > 0, floor, upper, solves, reason)
+
+
+def _nonneg(v: object) -> bool:
+    return isinstance(v, numbers.Real) and float(v) >= 0
+
+
+class _Solves:
+    """The switching LMI, counting its SDP solves."""
+
+    def __init__(self, lmi: Any) -> None:
+        self.lmi, self.solves = lmi, 0
+
+    def ok(self, k: float) -> bool:
+        self.solves += 1
+        return bool(self.lmi.solve(k).feasible)
+
+
+def _upper_end(lmi: _Solves, k_cap: float, max_solves: int) -> tuple[float, float]:
+    """``(best, hi)`` for an unbounded search: doubling from 1 while certified (stopping at
+    ``k_cap``), else ``(0, 1)`` (the bisection then halves below 1)."""
+    best, hi = 0.0, 1.0
+    if lmi.ok(hi):
+        while True:
+            best, hi = hi, 2 * hi
+            if hi >= k_cap or lmi.solves >= max_solves or not lmi.ok(hi):
+                break
+    return best, hi
+
+
+def _bisect(lmi: _Solves, lo: float, hi: float, tol: float, floor: float, max_solves: int) -> float:
+    """The largest certified k found in ``[lo, hi)`` to ``tol`` relative (0: none above
+    ``floor``)."""
+    best = lo
+    while hi - lo > tol * hi and lmi.solves < max_solves:
+        if lo == 0 and hi < floor:
+            break  # nothing certified in [floor, upper): stop rather than halve to underflow
+        mid = (lo + hi) / 2
+        if lmi.ok(mid):
+            lo = best = mid
+        else:
+            hi = mid
+    return best
 
 
 def max_certified_k(

@@ -85,7 +85,6 @@ Examples
 from __future__ import annotations
 
 import math
-import numbers
 import os
 import sys
 import time
@@ -106,17 +105,24 @@ from leadfollow.consensus.neighbors import (
 )
 from leadfollow.consensus.params import ProtocolParams
 from leadfollow.planner.ompl_backend import PlanResult
-from leadfollow.sim.analysis import analyse_scenario, check_magnitudes
-from leadfollow.sim.budget import check_run, run_steps
+from leadfollow.sim.admission import (
+    Admission,
+    admit,
+    check_gain,
+    guarded_lambda,
+    resolve_record_every,
+    spawn_margins,
+    unstable_gain_failure,
+)
 from leadfollow.sim.dynamics import State, advance_waypoint, make_params, rhs
 from leadfollow.sim.errors import ScenarioError, SimulationError
 from leadfollow.sim.guard import EXACT_GUARD_N, GainGuard
-from leadfollow.sim.integrator import check_dt, check_finite, euler_step, rk4_step
+from leadfollow.sim.integrator import check_finite, euler_step, rk4_step
 from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
 from leadfollow.sim.planning import plan_scenario
-from leadfollow.sim.recording import Recorder, auto_record_every, recorded_rows
-from leadfollow.sim.results import GainCheck, SimulationResult, Summary
-from leadfollow.sim.scenario import Scenario, check_spawn_room, initial_positions
+from leadfollow.sim.recording import Recorder, recorded_rows
+from leadfollow.sim.results import SimulationResult, Summary
+from leadfollow.sim.scenario import Scenario
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -132,134 +138,6 @@ __all__ = [
 
 #: Verlet skin of the neighbour list (reach rho + skin); rebuilt when agents moved skin/4.
 _SKIN = 1.0
-
-
-def _num(v: float | None) -> float:
-    return math.nan if v is None else float(v)
-
-
-def check_gain(scenario: Scenario, *, switching: bool = True) -> GainCheck:
-    """Analyse the scenario's C(s) and k; the bound enforced is k* of the initial graph.
-
-    GM/(N+1) (the k* of the densest graph on N followers: below it every frozen graph is
-    stable) and the switching certificate are reported alongside; the graphs the run actually
-    visits are checked during the run (module docstring). Sparse for many followers
-    (:func:`leadfollow.sim.analysis.analyse_scenario`).
-    """
-    t0 = time.perf_counter()
-    analysis = analyse_scenario(scenario, switching=switching)
-    rep = analysis.report
-    k = scenario.control.k
-    bound = _num(rep.k_star)
-    ok = bool(rep.sni and 0 < k < bound)
-    return GainCheck(
-        k=k,
-        k_star=bound,
-        k_star_all_graphs=_num(rep.k_star_all_graphs),
-        k_certified_switching=_num(rep.k_certified_switching),
-        bound=bound,
-        ok=ok,
-        sni=bool(rep.sni),
-        report=rep,
-        gain_margin=float(rep.gain_margin),
-        seconds=time.perf_counter() - t0,
-    )
-
-
-def guarded_lambda(gain: GainCheck, allow_unstable_gain: bool = False) -> float | None:
-    """The largest ``lambda_max(H(t))`` a run can reach with the runtime gain guard on: ``GM / k``
-    (the guard stops the run on a graph at or beyond it), or None when nothing bounds it (the
-    guard off, a non-SNI or unbounded gain margin). The dt check takes it
-    (:func:`leadfollow.sim.integrator.max_stable_dt_hint`'s ``max_lambda``).
-
-    Examples
-    --------
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> round(guarded_lambda(check_gain(load_scenario("paper"), switching=False)), 3)
-    26.667
-    """
-    gm = gain.gain_margin
-    if allow_unstable_gain or not (gain.sni and gain.k > 0 and math.isfinite(gm) and gm > 0):
-        return None
-    return gm / gain.k
-
-
-def _refusal(gain: GainCheck, scenario: Scenario) -> tuple[str, str, object]:
-    """``(field, why, value)`` of a refused gain check, one line."""
-    rep = gain.report
-    if not gain.sni:
-        return "control.controller", f"C(s) is not SNI ({rep.sni_reason})", gain.k
-    if rep.unpinned:
-        who = ", ".join(str(i) for i in rep.unpinned[:8])
-        more = f", ... ({len(rep.unpinned)} in all)" if len(rep.unpinned) > 8 else ""
-        return (
-            "followers",
-            f"followers {who}{more} have no path to the leader in the initial graph "
-            f"(rho = {scenario.control.rho:g}), so k* = 0 and consensus to the leader is "
-            "impossible for every k: spawn them closer to the leader or to each other",
-            scenario.followers.count,
-        )
-    return (
-        "control.k",
-        f"k = {gain.k:g} is not below k* = {gain.k_star:.4g} = GM/lambda_max(H) of the initial "
-        f"graph (GM/(N+1) = {gain.k_star_all_graphs:.4g} for every graph on "
-        f"{scenario.followers.count} followers)",
-        gain.k,
-    )
-
-
-def spawn_margins(scenario: Scenario, x: NDArray[np.float64]) -> tuple[float | None, float | None]:
-    """The separation and clearance the time-step check assumes for start positions ``x``.
-
-    The repulsion is stiffest at the closest approach: the step must be stable at d_b / 2
-    (d_c / 2 from a surface), or closer if the followers start closer than that (None: the
-    default).
-    """
-    c = scenario.control
-    sep = min(c.d_b / 2, _min_distance(x))
-    clear = min(c.d_c / 2, _clearance(x, scenario))
-    return (sep if sep > 0 else None), (clear if clear > 0 else None)
-
-
-def _unstable_gain_failure(message: str, gain: GainCheck) -> str:
-    """The integrator's failure, blamed on the gain when k is outside the bound (not the dt)."""
-    head = message.split(";")[0]
-    why = (
-        "C(s) is not SNI"
-        if not gain.sni
-        else f"k = {gain.k:g} is outside 0 < k < k* = {gain.bound:.4g} of the initial graph"
-    )
-    return f"{head}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
-
-
-def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
-    """The recording stride of a run: an integer >= 1 as given, or for ``"auto"`` the one of
-    :func:`leadfollow.sim.recording.auto_record_every` (every step while the per-agent series
-    stay within ``AUTO_RECORD_BYTES`` = 256 MiB, else the smallest stride that keeps them
-    there). Anything else is a ``ScenarioError`` (one line) naming
-    ``record_every``.
-
-    Examples
-    --------
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> resolve_record_every("auto", load_scenario("paper")), resolve_record_every(
-    ...     "auto", load_scenario("swarm")), resolve_record_every(3, load_scenario("swarm"))
-    (1, 8, 3)
-    """
-    if isinstance(record_every, str) and record_every == "auto":
-        steps = run_steps(scenario.sim.dt, scenario.sim.duration)
-        if not math.isfinite(steps):
-            return 1  # the step cap refuses it (check_run)
-        nc = max(len(scenario.control.den) - 1, 0)
-        n, d = scenario.followers.count, scenario.dim
-        return auto_record_every(int(steps), n, d, nc)
-    if (
-        isinstance(record_every, bool)
-        or not isinstance(record_every, numbers.Integral)
-        or int(record_every) < 1
-    ):
-        raise ScenarioError("record_every", record_every, "an integer >= 1 or 'auto'")
-    return int(record_every)
 
 
 def simulate(
@@ -280,28 +158,17 @@ def simulate(
     plan : PlanResult, optional
         A leader path already planned for this scenario (sweeps share one); planned otherwise.
     allow_unstable_gain : bool
-        Run even when k is at or above k* of the initial graph, and go on through visited
-        graphs that are unstable when frozen (a warning is issued, ``worst_gain_ratio >= 1``
-        records it): how a user demonstrates instability.
+        Run even when k is at or above k* of the initial graph, and through visited graphs
+        unstable when frozen (a warning; ``worst_gain_ratio >= 1``): to show instability.
     record_every : int or "auto"
-        Record every n-th step (the summary metrics use every step); ``"auto"`` (default):
-        every step while the positions and controller states stay within 256 MiB, else the
-        smallest stride that keeps them there
-        (:func:`leadfollow.sim.simulate.resolve_record_every`;
-        ``summary.record_every`` is the stride used).
+        Record every n-th step (metrics use every step); ``"auto"``: every step within 256 MiB,
+        else the smallest stride that fits (:func:`resolve_record_every`).
     record_dir : path, optional
-        Stream the recorded positions and controller states to ``.npy`` files in this
-        directory (:mod:`leadfollow.sim.recording`) instead of keeping them in memory; the
-        result's arrays are then read-only memory maps and ``SimulationResult.files``
-        names the files. ``leadfollow simulate`` streams into its ``--out``.
+        Stream the recording to ``.npy`` files here (the result maps them read-only).
     progress : callable, optional
-        Called as ``progress(step, total)`` after each step (on the compiled loop, for the
-        steps of a chunk when it returns).
+        ``progress(step, total)`` after each step (compiled loop: after each chunk).
     loop : {"auto", "compiled", "python"}
-        ``compiled``: many steps per call of ``leadfollow.sim.stepper.advance`` (numba),
-        metrics fused in; ``python``: one Python iteration per step (the reference the
-        compiled loop is tested against); ``auto``: compiled when numba is installed. Both
-        give the same run up to rounding (see ``leadfollow.sim.stepper``).
+        The step loop (module docstring); ``auto``: compiled when numba is installed.
 
     Returns
     -------
@@ -310,14 +177,12 @@ def simulate(
     Raises
     ------
     ScenarioError
-        k at or above k* of the initial graph, or followers unpinned at t = 0 (without
-        ``allow_unstable_gain``), C(s) not SNI, or a time step too large for the repulsion
-        gains.
+        Whatever :func:`leadfollow.sim.admission.admit` refuses (the gain without
+        ``allow_unstable_gain``, a time step too large for the repulsion, sizes, ...).
     leadfollow.planner.errors.PlanningError
         No leader path.
     SimulationError
-        The state became non-finite or exploded, or (without ``allow_unstable_gain``) the run
-        reached a graph with ``k lambda_max(H(t)) >= GM``.
+        Non-finite or exploded state, or (guard on) a graph with ``k lambda_max(H(t)) >= GM``.
     """
     recorders: list[Recorder] = []
     try:
@@ -348,76 +213,70 @@ def _simulate(
     loop: str,
     _recorders: list[Recorder],
 ) -> SimulationResult:
-    record_every = resolve_record_every(record_every, scenario)
     if loop not in ("auto", "compiled", "python"):
         raise ScenarioError("loop", loop, "'auto', 'compiled' or 'python'")
     if loop == "auto":
         loop = "python" if compiled_kernels() is None else "compiled"
     wall0 = time.perf_counter()
-    check_spawn_room(scenario)  # an impossible spawn is the first thing to say
-    check_run(scenario, record_every, stream_dir=record_dir)  # sizes first: nothing below
-    # allocates beyond this
-    check_magnitudes(scenario)
-    gain = check_gain(scenario)
-    if not gain.ok:
-        field, why, value = _refusal(gain, scenario)
-        if not allow_unstable_gain:
-            raise ScenarioError(
-                field, value, f"a stable gain: {why}; pass --allow-unstable-gain to run anyway"
-            )
-        warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=2)
-    params = make_params(scenario)
-    n, d = scenario.followers.count, scenario.dim
-    dt, duration = scenario.sim.dt, scenario.sim.duration
-    x = initial_positions(scenario)
-    sep, clear = spawn_margins(scenario, x)
-    if params.leader_repulsion:  # the leader repels within d_b too
-        lead = leader_distance(x, np.asarray(scenario.leader.start, dtype=float))
-        sep = lead if sep is None else min(sep, lead)
-    if scenario.walls:
-        ws = scenario.workspace
-        wall = float(np.min(np.minimum(x - ws.lower, ws.upper - x)))
-        clear = wall if clear is None else min(clear, wall)
-    try:
-        check_dt(
-            dt,
-            params,
-            n,
-            method=scenario.sim.integrator,
-            min_separation=sep,
-            min_clearance=clear,
-            max_lambda=guarded_lambda(gain, allow_unstable_gain),
-        )
-    except ScenarioError as exc:
-        unguarded = " (the guard is off: every graph on N followers is covered)"
-        more = unguarded if allow_unstable_gain and "consensus" in exc.expected else ""
-        raise ScenarioError("sim.dt", dt, exc.expected + more) from None
+    adm = admit(
+        scenario,
+        allow_unstable_gain=allow_unstable_gain,
+        record_every=record_every,
+        record_dir=record_dir,
+    )
+    if adm.waived is not None:
+        why = adm.waived.why
+        warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=3)
     if plan is None:
         plan = plan_scenario(scenario)
-    waypoints = plan.waypoints
-    state = State.pack(np.asarray(scenario.leader.start, dtype=float), x, nc=params.nc)
-
-    steps = round(duration / dt)
-    if abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
-        steps = math.ceil(duration / dt)
-    rec = Recorder(recorded_rows(steps, record_every), n, d, params.nc, directory=record_dir)
+    params, gain, steps = adm.params, adm.gain, adm.steps
+    n, d = scenario.followers.count, scenario.dim
+    start = np.asarray(scenario.leader.start, dtype=float)
+    state = State.pack(start, adm.positions, nc=params.nc)
+    rec = Recorder(recorded_rows(steps, adm.record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
-    goal = np.asarray(scenario.leader.goal, dtype=float)
     guard = GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
     run = _compiled_loop if loop == "compiled" else _python_loop
     try:
         state, m, loop0 = run(
-            scenario, params, state, waypoints, steps, record_every, rec, guard, progress
+            scenario, params, state, plan.waypoints, steps, adm.record_every, rec, guard, progress
         )
     except SimulationError as exc:
         if gain.ok:
             raise
-        raise SimulationError(_unstable_gain_failure(str(exc), gain)) from None
+        raise SimulationError(unstable_gain_failure(exc.what, gain)) from None
+    recording = rec.finish()
+    summary = _summary(adm, plan, state, m, guard, (wall0, loop0))
+    return SimulationResult(
+        **recording.arrays,
+        waypoints=np.asarray(plan.waypoints, dtype=float),
+        summary=summary,
+        plan=plan,
+        gain=gain,
+        scenario=scenario,
+        files=recording.files,
+    )
+
+
+def _summary(
+    adm: Admission,
+    plan: PlanResult,
+    state: State,
+    m: _LoopMetrics,
+    guard: GainGuard,
+    clock: tuple[float, float],
+) -> Summary:
+    """The run's :class:`Summary` from its admission, plan, final state and loop metrics."""
+    scenario, gain, params, steps = adm.scenario, adm.gain, adm.params, adm.steps
+    n, d, dt = scenario.followers.count, scenario.dim, scenario.sim.dt
+    wall0, loop0 = clock
+    goal = np.asarray(scenario.leader.goal, dtype=float)
+    tracking = tracking_errors(state.x, state.x0, params.offsets)
     global_min_dist, global_clear, leader_clear = m.min_distance, m.clearance, m.leader_clearance
     collisions, arrival = m.collisions, m.arrival
-    recording = rec.finish()
-    tracking = tracking_errors(state.x, state.x0, params.offsets)
-    summary = Summary(
+    waypoints = plan.waypoints
+    record_every = adm.record_every
+    return Summary(
         scenario=scenario.name,
         arrived=arrival is not None,
         arrival_time=arrival,
@@ -458,15 +317,6 @@ def _simulate(
         step_seconds=(time.perf_counter() - loop0) / steps,
         record_every=record_every,
         reference=scenario.reference,
-    )
-    return SimulationResult(
-        **recording.arrays,
-        waypoints=np.asarray(waypoints, dtype=float),
-        summary=summary,
-        plan=plan,
-        gain=gain,
-        scenario=scenario,
-        files=recording.files,
     )
 
 
