@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
@@ -22,6 +23,10 @@ from leadfollow.sim.commands.common import (
     print_json,
 )
 from leadfollow.sim.outputs import ensure_output_dir, safe_label, save_figure
+
+if TYPE_CHECKING:
+    from leadfollow.sim.sweep.driver import SweepReport
+    from leadfollow.sim.sweep.grid import Sweep
 
 __all__ = ["register"]
 
@@ -86,9 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from leadfollow.sim.sweep.driver import run_sweep
+    from leadfollow.sim.sweep.driver import LOG, route_dask_logs, run_sweep
     from leadfollow.sim.sweep.grid import build_sweep
-    from leadfollow.sim.sweep.journal import read_journal, table_rows
 
     base = load_from_args(args)
     sweep = build_sweep(base, args.sets, seeds=args.seeds, plan=args.plan)
@@ -96,17 +100,10 @@ def _run(args: argparse.Namespace) -> int:
     ensure_output_dir(out, "--out")  # before any word on stdout
     say = None if args.json else print
     if say:
-        axes = (
-            ", ".join(
-                f"{a.key}: {len(a.values)} values"
-                if len(a.values) > 1
-                else f"{a.key} = {a.values[0]!r}"
-                for a in sweep.axes
-            )
-            or "no keys"
-        )
-        seeds = f"{len(sweep.seeds)} seeds" if sweep.seeded else f"seed {sweep.seeds[0]}"
-        say(f"sweep {base.name}: {axes}; {seeds}; {sweep.n_runs} runs")
+        say(_describe(base.name, sweep))
+    if args.scheduler is not None:
+        # for the whole process: a closing Dask client may still log after run_sweep returns
+        route_dask_logs(out / LOG)
     report = run_sweep(
         sweep,
         out,
@@ -116,18 +113,7 @@ def _run(args: argparse.Namespace) -> int:
         progress=sys.stderr.isatty() and not args.json,
         log=say,
     )
-    figure = None
-    if not args.no_figure and report.rows:
-        from leadfollow.sim.figures.sweep import sweep_figure
-
-        order = {r.run_id: r.index for r in sweep.runs}
-        rows = table_rows(read_journal(report.out), sweep.keys, order)
-        figure = report.out / "sweep.png"
-        save_figure(
-            sweep_figure(rows, sweep.keys, title=f"{base.name}: {report.rows} runs"),
-            figure,
-            dpi=110,
-        )
+    figure = None if args.no_figure or not report.rows else _draw(report, sweep, base.name)
     if args.json:
         data = report.to_dict()
         data.update(
@@ -139,7 +125,41 @@ def _run(args: argparse.Namespace) -> int:
             figure=str(figure) if figure else None,
         )
         print_json(data)
-        return 0
+    else:
+        _print_summary(report, figure)
+    return 0
+
+
+def _describe(name: str, sweep: Sweep) -> str:
+    """The first line: the axes, the seeds, the number of runs."""
+    axes = (
+        ", ".join(
+            f"{a.key}: {len(a.values)} values"
+            if len(a.values) > 1
+            else f"{a.key} = {a.values[0]!r}"
+            for a in sweep.axes
+        )
+        or "no keys"
+    )
+    seeds = f"{len(sweep.seeds)} seeds" if sweep.seeded else f"seed {sweep.seeds[0]}"
+    return f"sweep {name}: {axes}; {seeds}; {sweep.n_runs} runs"
+
+
+def _draw(report: SweepReport, sweep: Sweep, name: str) -> Path:
+    """``DIR/sweep.png`` from the journal."""
+    from leadfollow.sim.figures.sweep import sweep_figure
+    from leadfollow.sim.sweep.journal import read_journal, table_rows
+
+    order = {r.run_id: r.index for r in sweep.runs}
+    rows = table_rows(read_journal(report.out), sweep.keys, order)
+    figure = report.out / "sweep.png"
+    save_figure(
+        sweep_figure(rows, sweep.keys, title=f"{name}: {report.rows} runs"), figure, dpi=110
+    )
+    return figure
+
+
+def _print_summary(report: SweepReport, figure: Path | None) -> None:
     if report.ran:
         print(
             f"done: {report.ran} runs in {report.run_seconds:.1f} s "
@@ -152,4 +172,3 @@ def _run(args: argparse.Namespace) -> int:
     print(f"wrote {report.table} ({report.rows} rows, {fmt})")
     if figure:
         print(f"wrote {figure}")
-    return 0

@@ -29,7 +29,9 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import time
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import CancelledError
 from typing import Any
 
 from leadfollow.planner.benchmark.lifetime import die_with
@@ -40,6 +42,7 @@ __all__ = [
     "DASK_HINT",
     "DaskBackend",
     "LocalBackend",
+    "SchedulerLost",
     "default_workers",
     "drive",
     "have_dask",
@@ -144,52 +147,56 @@ class LocalBackend:
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
 
 
+class SchedulerLost(Exception):
+    """The connection to the Dask scheduler is gone (a cancelled future, a closed client, a
+    scheduler that stopped answering): not a run result. ``why`` says what was seen."""
+
+    def __init__(self, why: str) -> None:
+        super().__init__(why)
+        self.why = why
+
+
+def _heartbeat() -> float:
+    """Seconds between a Dask client's heartbeats (``distributed.client.heartbeat``, 5 s)."""
+    try:
+        import dask.config
+        from dask.utils import parse_timedelta
+
+        return float(parse_timedelta(dask.config.get("distributed.client.heartbeat")) or 5.0)
+    except Exception:  # pragma: no cover - an odd config
+        return 5.0
+
+
 class DaskBackend:
-    """A Dask distributed client: a running scheduler, or a LocalCluster started here."""
+    """A Dask distributed client: a running scheduler, or a LocalCluster started here.
+
+    A lost scheduler is never a run result: :meth:`drive` and :meth:`outcome` raise
+    :class:`SchedulerLost` for a cancelled future, a closed client or a scheduler that does not
+    answer a ping within two heartbeats; the driver then aborts without journaling the runs in
+    flight. Nothing is submitted once the client is not running.
+    """
 
     def __init__(self, address: str, workers: int, timeout: float) -> None:
         try:
-            import logging
-
-            from distributed import Client, LocalCluster
+            from distributed import Client
         except ImportError:
             raise ScenarioError("--scheduler", address, DASK_HINT) from None
         self.cluster = None
+        self.timeout = timeout
+        #: Seconds between pings of the scheduler while no result comes in.
+        self.heartbeat = _heartbeat()
+        #: Wait this long for any result before checking the connection.
+        self.tick = min(1.0, self.heartbeat)
+        #: A scheduler that does not answer a ping within this is lost.
+        self.ping_timeout = max(2 * self.heartbeat, timeout)
         if address == "local":
-            self.cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                # the scheduler's HTTP server (metrics, health) on a free port, not 8787: with
-                # 8787 taken (another cluster) distributed warns and leaks a socket
-                scheduler_kwargs={"dashboard_address": ":0"},
-                silence_logs=logging.ERROR,
-            )
+            self.cluster = _local_cluster(workers)
             self.client = Client(self.cluster, timeout=timeout)
+            self.address = str(self.cluster.scheduler_address)
             self.name = f"Dask LocalCluster, {workers} worker process{'es' * (workers != 1)}"
         else:
-            try:
-                self.client = Client(address, timeout=timeout)
-            except Exception as exc:
-                first = (str(exc).strip().splitlines() or [""])[0][:200]
-                why = (
-                    f"not reached within {timeout:g} s"
-                    if isinstance(exc, OSError | TimeoutError)
-                    else "what answers there does not speak Dask's protocol"
-                )
-                raise ScenarioError(
-                    "--scheduler",
-                    address,
-                    f"a reachable Dask scheduler ({why}: {type(exc).__name__}: {first})",
-                ) from None
-            try:
-                self.client.wait_for_workers(1, timeout=timeout)
-            except Exception:
-                self.client.close()
-                raise ScenarioError(
-                    "--scheduler", address, f"a scheduler with workers (none within {timeout:g} s)"
-                ) from None
+            self.client = _connect(Client, address, timeout)
+            self.address = address
             self.name = f"Dask scheduler {address}"
         threads = sum(self.client.nthreads().values())
         self.workers = len(self.client.nthreads())
@@ -198,10 +205,42 @@ class DaskBackend:
             self.name += f" ({self.workers} workers, {threads} threads)"
 
     def warm(self) -> None:
-        self.client.run(warm)
+        try:
+            self.client.run(warm)
+        except Exception as exc:
+            self.check_alive(ping=True)
+            raise SchedulerLost(f"warm-up: {type(exc).__name__}: {exc}") from exc
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self.client.submit(fn, *args, pure=False)
+
+    def check_alive(self, ping: bool = False) -> None:
+        """Raise :class:`SchedulerLost` unless the client runs and its stream to the
+        scheduler is open (with ``ping``: and the scheduler answers within
+        :attr:`ping_timeout`)."""
+        client = self.client
+        if client.status != "running":
+            raise SchedulerLost(f"client {client.status}")
+        comm = getattr(client, "scheduler_comm", None)
+        if comm is None or comm.comm is None or comm.comm.closed():
+            raise SchedulerLost("stream to the scheduler closed")
+        if ping:
+            try:
+                rpc: Any = client.scheduler
+                client.sync(rpc.identity, n_workers=0, callback_timeout=self.ping_timeout)
+            except Exception as exc:
+                raise SchedulerLost(f"ping: {type(exc).__name__}: {exc}") from None
+
+    def _wait_some(self, pending: dict[Any, Any]) -> set[Any]:
+        from distributed import wait
+
+        try:
+            done, _ = wait(list(pending), timeout=self.tick, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return set()
+        except Exception as exc:  # the client's loop gone: a closed client
+            raise SchedulerLost(f"wait: {type(exc).__name__}: {exc}") from None
+        return set(done)
 
     def drive(
         self,
@@ -209,47 +248,110 @@ class DaskBackend:
         on_done: Callable[[Any, bool, Any], None],
         window: int,
     ) -> None:
-        """Like :func:`drive`, with ``distributed.as_completed`` (one event per result)."""
-        from distributed import as_completed
-
+        """Like :func:`drive`, with a bounded wait: every :attr:`tick` seconds without a
+        result the connection is checked, every heartbeat the scheduler is pinged."""
         it = iter(items)
-        tags: dict[Any, Any] = {}
-        done = as_completed()
+        pending: dict[Any, Any] = {}
+        exhausted = False
+        last = time.monotonic()
+        while True:
+            while not exhausted and len(pending) < window:
+                self.check_alive()  # submit nothing to a closing client
+                item = next(it, None)
+                if item is None:
+                    exhausted = True
+                    break
+                tag, (fn, *args) = item
+                pending[self.submit(fn, *args)] = tag
+            if not pending:
+                return
+            done = self._wait_some(pending)
+            if not done:
+                ping = time.monotonic() - last >= self.heartbeat
+                self.check_alive(ping=ping)
+                last = time.monotonic() if ping else last
+                continue
+            last = time.monotonic()
+            for fut in done:
+                ok, value = self.outcome(fut)
+                on_done(pending.pop(fut), ok, value)
 
-        def submit_next() -> bool:
-            try:
-                tag, (fn, *args) = next(it)
-            except StopIteration:
-                return False
-            fut = self.client.submit(fn, *args, pure=False)
-            tags[fut.key] = tag
-            done.add(fut)
-            return True
+    def outcome(self, future: Any) -> tuple[bool, Any]:
+        """``(True, result)``, or ``(False, exception)`` for a task that raised; raises
+        :class:`SchedulerLost` for a cancelled or lost future, :class:`SimulationError` for a
+        task whose workers kept dying (``KilledWorker``)."""
+        from distributed.scheduler import KilledWorker
 
-        for _ in range(window):
-            if not submit_next():
-                break
-        for fut in done:
-            ok, value = self.outcome(fut)
-            on_done(tags.pop(fut.key), ok, value)
-            submit_next()
-
-    @staticmethod
-    def outcome(future: Any) -> tuple[bool, Any]:
-        if future.status == "finished":
-            return True, future.result()
+        status = future.status
         try:
-            exc = future.exception()
-        except Exception as err:  # cancelled
-            exc = err
+            if status == "finished":
+                return True, future.result(timeout=self.ping_timeout)
+            if status == "error":
+                exc = future.exception(timeout=self.ping_timeout)
+            else:
+                raise SchedulerLost(f"a future {status}")
+        except SchedulerLost:
+            raise
+        except Exception as err:  # cancelled meanwhile, or the result not fetched
+            raise SchedulerLost(f"result: {type(err).__name__}: {err}") from None
+        if isinstance(exc, KilledWorker):
+            raise SimulationError(
+                f"Dask workers kept dying on one run ({exc}); rerun the same command to resume"
+            )
+        if isinstance(exc, CancelledError | OSError):
+            raise SchedulerLost(f"result: {type(exc).__name__}: {exc}")
         return False, exc
 
     def close(self, cancel: bool = False) -> None:
+        """Close the client (and the LocalCluster), each bounded by the connect timeout."""
         with contextlib.suppress(Exception):
-            self.client.close()
+            self.client.close(timeout=self.timeout)
         if self.cluster is not None:
             with contextlib.suppress(Exception):
-                self.cluster.close()
+                self.cluster.close(timeout=max(self.timeout, 5.0))
+
+
+def _local_cluster(workers: int) -> Any:
+    import logging
+
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        # the scheduler's HTTP server (metrics, health) on a free port, not 8787: with
+        # 8787 taken (another cluster) distributed warns and leaks a socket
+        scheduler_kwargs={"dashboard_address": ":0"},
+        silence_logs=logging.ERROR,
+    )
+
+
+def _connect(client_cls: Any, address: str, timeout: float) -> Any:
+    """A client of the scheduler at ``address`` with at least one worker, or a ScenarioError."""
+    try:
+        client = client_cls(address, timeout=timeout)
+    except Exception as exc:
+        first = (str(exc).strip().splitlines() or [""])[0][:200]
+        why = (
+            f"not reached within {timeout:g} s"
+            if isinstance(exc, OSError | TimeoutError)
+            else "what answers there does not speak Dask's protocol"
+        )
+        raise ScenarioError(
+            "--scheduler",
+            address,
+            f"a reachable Dask scheduler ({why}: {type(exc).__name__}: {first})",
+        ) from None
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except Exception:
+        client.close()
+        raise ScenarioError(
+            "--scheduler", address, f"a scheduler with workers (none within {timeout:g} s)"
+        ) from None
+    return client
 
 
 def make_backend(scheduler: str | None, workers: int, timeout: float) -> Any:

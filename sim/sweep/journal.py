@@ -1,11 +1,20 @@
 """A sweep's journal ``DIR/runs.jsonl``: one JSON line per finished run, appended with flush and
 fsync, so a killed sweep loses at most the runs in flight; and the table rows built from it.
 
+Old journals
+    Versions before this one journaled the runs in flight when the Dask scheduler went away,
+    as failed rows whose ``error`` is ``"None"`` (a cancelled future has no exception) or the
+    connection error itself. Those are not run results (:func:`is_lost`): :func:`read_journal`
+    ignores them, so a resume reruns those runs, and :func:`repair_journal` drops them from the
+    file.
+
 Examples
 --------
 >>> import tempfile
 >>> read_journal(tempfile.mkdtemp())
 []
+>>> is_lost("None"), is_lost("CancelledError: lost"), is_lost("SimulationError: an agent jumped")
+(True, True, False)
 """
 
 from __future__ import annotations
@@ -18,27 +27,88 @@ from typing import Any
 
 from leadfollow.sim.sweep.tasks import METRIC_COLUMNS
 
-__all__ = ["JOURNAL", "append_record", "read_journal", "repair_journal", "table_rows"]
+__all__ = [
+    "JOURNAL",
+    "LOST_ERRORS",
+    "append_record",
+    "is_lost",
+    "read_journal",
+    "repair_journal",
+    "table_rows",
+]
 
 #: The journal's file name.
 JOURNAL = "runs.jsonl"
 
 
-def repair_journal(path: Path) -> None:
-    """Drop a partial last line (a write cut by a kill) so appends start on a fresh line."""
+#: Exception types that mark a lost connection to a Dask cluster, not a run's own failure
+#: (an ``error`` cell starts with one of them, then ``":"`` or nothing).
+LOST_ERRORS = (
+    "CancelledError",
+    "FutureCancelledError",
+    "FuturesCancelledError",
+    "CommClosedError",
+    "StreamClosedError",
+    "ClosedClientError",
+    "KilledWorker",
+    "ConnectionResetError",
+    "ConnectionRefusedError",
+    "ConnectionAbortedError",
+    "BrokenPipeError",
+)
+
+
+def is_lost(error: object) -> bool:
+    """Whether a journaled ``error`` cell marks a lost connection (or is ``"None"``, as
+    journaled for cancelled futures before): such a row is not a run result."""
+    if not isinstance(error, str):
+        return False
+    head = error.split(":", 1)[0].strip()
+    return error.strip() == "None" or head in LOST_ERRORS
+
+
+def repair_journal(path: Path) -> int:
+    """Drop a partial last line (a write cut by a kill) so appends start on a fresh line, and
+    the rows of runs cut off by a lost connection (:func:`is_lost`), so they run again.
+
+    Returns
+    -------
+    int
+        How many such rows were dropped (the file is rewritten atomically when any are).
+    """
     if not path.exists():
-        return
+        return 0
     data = path.read_bytes()
     if data and not data.endswith(b"\n"):
+        data = data[: data.rfind(b"\n") + 1]
         with open(path, "r+b") as fh:
-            fh.truncate(data.rfind(b"\n") + 1)
+            fh.truncate(len(data))
             fh.flush()
             os.fsync(fh.fileno())
+    keep, dropped = [], 0
+    for line in data.decode("utf-8").splitlines(keepends=True):
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            keep.append(line)
+            continue
+        if isinstance(rec, dict) and is_lost(rec.get("error")):
+            dropped += 1
+        else:
+            keep.append(line)
+    if dropped:
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write("".join(keep))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    return dropped
 
 
 def read_journal(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The recorded runs of ``out/runs.jsonl`` (first record of each run; a partial last line
-    is ignored)."""
+    and the rows of runs cut off by a lost connection, :func:`is_lost`, are ignored)."""
     path = Path(out) / JOURNAL
     if not path.exists():
         return []
@@ -48,7 +118,7 @@ def read_journal(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if rec.get("run_id") in seen:
+        if rec.get("run_id") in seen or is_lost(rec.get("error")):
             continue
         seen.add(rec.get("run_id"))
         rows.append(rec)
