@@ -129,6 +129,10 @@ class Cluster:
             os.killpg(self.proc.pid, signal.SIGKILL)
         with _suppress():
             self.proc.wait(BOUND)
+        for pipe in (self.proc.stdin, self.proc.stdout):
+            if pipe is not None:
+                with _suppress():
+                    pipe.close()
 
     def __enter__(self) -> Cluster:
         return self
