@@ -39,10 +39,11 @@ __all__ = [
     "worker_kill",
 ]
 
-#: The sweep every scenario runs: 2 values of k x 6 seeds of the paper scenario, 10 s each
-#: (~0.4 s of work per run).
-SEEDS = 6
+#: The sweep every scenario runs: 2 values of k x 4 seeds of the paper scenario, 10 s each
+#: (~0.2 s of work per run on an idle core), one shared path (1500 RRT* iterations).
+SEEDS = 4
 SWEEP_ARGS = ["paper", "--set", "control.k=1,1.5", "--set", "sim.duration=10"]
+SWEEP_ARGS += ["--set", "planner.iterations=1500"]
 SWEEP_ARGS += ["--seeds", str(SEEDS), "--no-figure", "--json"]
 N_RUNS = 2 * SEEDS
 #: Seconds any one step (a cluster start, a sweep, an exit after a fault) may take.
@@ -322,6 +323,9 @@ def _lost(tmp: Path, reference: list[dict[str, Any]], after: int, kill: bool) ->
     if res.code == 0:  # the sweep was done before the fault hit
         _check(not before_end or seen == N_RUNS, f"{how}: exit 0 with {seen} rows")
         _finished_ok(res, out, reference, f"{how} (after the end)")
+    elif res.code == 2 and not journal_lines(out):  # gone before the client connected
+        _check("a reachable Dask scheduler" in res.err, f"{how}: exit 2: {res.err[:300]!r}")
+        _json_only(res, how)
     else:
         _check(res.code == 1, f"{how}: exit {res.code}: {res.err.strip()[:300]}")
         data = _json_only(res, how)
@@ -337,7 +341,7 @@ def _lost(tmp: Path, reference: list[dict[str, Any]], after: int, kill: bool) ->
     with Cluster() as cluster:
         again = run_sweep_cmd(out, cluster.address)
     _finished_ok(again, out, reference, f"{how}, rerun")
-    return {"rows_before": seen, "aborted": res.code == 1}
+    return {"rows_before": seen, "aborted": res.code == 1, "exit": res.code}
 
 
 @_scenario

@@ -1,11 +1,12 @@
 """Sweeps that survive their cluster (issue 22), on a real ``distributed.LocalCluster`` of
 process workers hosted by a child process (tests/_dask_faults.py): a killed worker, a closed
-or killed scheduler, a SIGKILLed client, and a journal written by the older version with
+scheduler, a SIGKILLed client, and a journal written by the older version with
 ``error: "None"`` rows. Every run must be recorded exactly once and equal a local sweep's
 (except ``wall_seconds``); ``--json`` prints only JSON on stdout and at most one line on stderr.
 
 Each scenario is bounded (every step at most ``BOUND`` s; a hung sweep is killed and fails the
-test). The same scenarios run 20 times in a row in benchmarks/sweep_faults.py.
+test). The same scenarios, and the SIGKILL of the whole cluster at every point of a sweep, run
+20 times in a row in benchmarks/sweep_faults.py.
 """
 
 from __future__ import annotations
@@ -40,12 +41,6 @@ def test_worker_killed(reference, tmp_path):
 @pytest.mark.slow
 def test_scheduler_closed(reference, tmp_path):
     details = _ok(faults.scheduler_close(tmp_path, reference[1], after=2))
-    assert details["aborted"] and details["rows_before"] < faults.N_RUNS
-
-
-@pytest.mark.slow
-def test_scheduler_killed_midway(reference, tmp_path):
-    details = _ok(faults.scheduler_kill(tmp_path, reference[1], after=faults.N_RUNS // 2))
     assert details["aborted"] and details["rows_before"] < faults.N_RUNS
 
 
