@@ -9,6 +9,12 @@ run ``--duration`` simulated seconds (RK4, dt = 0.01) on one shared leader path
   (after the pool is up, every worker has imported the stack and the path is planned);
 * ``runs/s total`` — runs finished / the whole call (pool or cluster start-up included).
 
+``overhead/run`` is the time per run that no worker spent simulating: (workers x ``run s`` -
+the runs' own wall times summed) / runs, in milliseconds (dispatch, pickling, result transfer,
+journaling, idle workers at the tail). The last lines compare the Dask LocalCluster (2 process
+workers) with the local pool of 2 on the same grid: wall time of the whole call and per-run
+overhead, best round of each.
+
 ``busy`` is the workers' occupancy (the runs' own wall times summed, over workers x ``run s``:
 1.00 means no worker ever waited for the driver) and ``s/run`` the median wall time of one
 run inside its worker: when two workers are busy throughout yet each run takes longer than
@@ -104,6 +110,7 @@ def run(
                 "runs_per_second": rep.runs_per_second,
                 "runs_per_second_total": rep.ran / rep.seconds,
                 "busy": sum(in_worker) / (workers * rep.run_seconds),
+                "overhead_ms": 1e3 * (workers * rep.run_seconds - sum(in_worker)) / rep.ran,
                 "median_run": statistics.median(in_worker),
                 "load_before": load0,
                 "load_after": load1,
@@ -129,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{'config':<9} {'runs':>5} {'runs/s':>7} {'run s':>7} {'startup s':>9} "
-        f"{'total s':>8} {'runs/s total':>12} {'busy':>5} {'s/run':>6} {'load before/after':>18}"
+        f"{'total s':>8} {'runs/s total':>12} {'busy':>5} {'s/run':>6} {'ovh/run ms':>10} "
+        f"{'load before/after':>18}"
     )
     trials: dict[str, list[dict]] = {}
     machine: list[float] = []
@@ -142,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{r['config']:<9} {r['runs']:>5} {r['runs_per_second']:>7.2f} "
                 f"{r['run_seconds']:>7.1f} {r['startup_seconds']:>9.1f} {r['seconds']:>8.1f} "
                 f"{r['runs_per_second_total']:>12.2f} {r['busy']:>5.2f} {r['median_run']:>6.3f} "
+                f"{r['overhead_ms']:>10.1f} "
                 f"{r['load_before']:>8.2f} / {r['load_after']:<7.2f}",
                 flush=True,
             )
@@ -160,6 +169,15 @@ def main(argv: list[str] | None = None) -> int:
             f"machine itself gave two processes {min(machine):.2f}x-{max(machine):.2f}x "
             "meanwhile (2.00x when idle)"
         )
+    if "local x2" in best and "dask x2" in best:
+        for c in ("local x2", "dask x2"):
+            walls = [r["seconds"] for r in trials[c]]
+            ovh = [r["overhead_ms"] for r in trials[c]]
+            print(
+                f"{c:<9} wall {min(walls):.1f} s (worst {max(walls):.1f} s, start-up "
+                f"{best[c]['startup_seconds']:.1f} s), per-run overhead {min(ovh):.1f} ms "
+                f"(worst {max(ovh):.1f} ms)"
+            )
     return 0
 
 

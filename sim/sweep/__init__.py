@@ -23,7 +23,12 @@ Gains
     ``k_over_k_star = k / k_star_all_graphs``.
 Failures
     A run that raises (no path, an unstable integration, a spawn box too small for the seed)
-    is a row whose ``error`` column is ``"ExceptionType: message"``; the sweep goes on.
+    is a row whose ``error`` column is ``"ExceptionType: message"``; the sweep goes on. A lost
+    connection is not a run result: a dead local worker or a Dask scheduler that went away
+    (a cancelled future, a closed client, no answer within two heartbeats) stops the sweep
+    with one line and exit 1, journaling nothing of the runs in flight; rerunning resumes.
+    Resume drops the rows older versions journaled for such runs (``error`` ``"None"`` or a
+    connection error, :func:`~leadfollow.sim.sweep.journal.is_lost`) and reruns them.
     Bad input is reported before any run starts: an unknown key, an unparsable value, a
     combination the scenario validation rejects (every combination is validated, including
     the time-step check and the planning problem), an unreachable scheduler.
@@ -38,7 +43,8 @@ Execution
     rather than the ~2 s import). ``scheduler="tcp://host:port"`` submits the same tasks to a
     running Dask scheduler (its workers need this package installed; planning is serialised inside a
     worker process by a lock, since OMPL's seed generator is process-wide), ``"local"``
-    starts a ``dask.distributed.LocalCluster`` of single-threaded worker processes.
+    starts a ``dask.distributed.LocalCluster`` of single-threaded worker processes. Dask's
+    loggers write to ``DIR/sweep.log``, not stderr.
 Output
     ``DIR/runs.jsonl`` is the journal: one JSON line per finished run, appended by the driver
     with flush and fsync, so a killed sweep loses at most the runs in flight. Rerunning the

@@ -16,7 +16,11 @@ Workers die with the sweep
 Dask
     ``scheduler="tcp://host:port"`` submits the same tasks to a running scheduler (its workers
     need this package installed); ``"local"`` starts a ``LocalCluster`` of single-threaded
-    worker processes.
+    worker processes. Waits are bounded: without a result for a second the connection is
+    checked, and every heartbeat (``distributed.client.heartbeat``, 5 s) the scheduler is
+    pinged; a cancelled future, a closed client or no answer within two heartbeats raises
+    :class:`SchedulerLost` (not a run result), and nothing more is submitted to a client that
+    is not running.
 
 Examples
 --------

@@ -109,51 +109,55 @@ def parse_values(key: str, text: str, current: Any = None) -> tuple[Any, ...]:
     spec = f"{key}={text}"
     if not text.strip():
         raise _bad_set(spec, "a value, start:stop:count or a comma-separated list")
-    kind = (
-        "bool"
-        if isinstance(current, bool)
-        else "int"
-        if isinstance(current, int)
-        else "float"
-        if isinstance(current, float)
-        else None
-    )
     is_range = ":" in text and not text.lstrip().startswith(("[", "{", '"', "'"))
-    if is_range:
-        parts = text.split(":")
-        expected = "start:stop:count with finite numbers start, stop and an integer count >= 1"
-        if len(parts) != 3:
-            raise _bad_set(spec, expected)
-        try:
-            start, stop = float(parts[0]), float(parts[1])
-            count = int(parts[2])
-        except ValueError:
-            raise _bad_set(spec, expected) from None
-        if not (math.isfinite(start) and math.isfinite(stop)) or count < 1:
-            raise _bad_set(spec, expected)
-        if count > MAX_SWEEP_RUNS:
-            raise _bad_set(spec, f"a count of at most {MAX_SWEEP_RUNS} (MAX_SWEEP_RUNS)")
-        raw: list[Any] = [_round(v) for v in np.linspace(start, stop, count)]
-    else:
-        raw = [_toml_item(item) for item in _split_items(text)]
-        if any(isinstance(v, str) and v == "" for v in raw):
-            raise _bad_set(spec, "a comma-separated list without empty items")
-    values: list[Any] = []
-    for v in raw:
-        if kind == "int" and not isinstance(v, bool) and isinstance(v, int | float):
-            if not float(v).is_integer():
-                raise _bad_set(spec, f"integers ({key} is an integer key; got {v!r})")
-            v = int(v)
-        elif kind == "float" and not isinstance(v, bool) and isinstance(v, int):
-            v = float(v)
-        values.append(v)
+    raw = _range_values(spec, text) if is_range else _list_values(spec, text)
+    values = tuple(_coerce(spec, key, v, current) for v in raw)
     seen = set()
     for v in values:
         token = json.dumps(v, sort_keys=True)
         if token in seen:
             raise _bad_set(spec, f"distinct values ({v!r} is repeated)")
         seen.add(token)
-    return tuple(values)
+    return values
+
+
+def _range_values(spec: str, text: str) -> list[float]:
+    """``start:stop:count`` -> ``count`` evenly spaced values, rounded to 12 digits."""
+    parts = text.split(":")
+    expected = "start:stop:count with finite numbers start, stop and an integer count >= 1"
+    if len(parts) != 3:
+        raise _bad_set(spec, expected)
+    try:
+        start, stop = float(parts[0]), float(parts[1])
+        count = int(parts[2])
+    except ValueError:
+        raise _bad_set(spec, expected) from None
+    if not (math.isfinite(start) and math.isfinite(stop)) or count < 1:
+        raise _bad_set(spec, expected)
+    if count > MAX_SWEEP_RUNS:
+        raise _bad_set(spec, f"a count of at most {MAX_SWEEP_RUNS} (MAX_SWEEP_RUNS)")
+    return [_round(v) for v in np.linspace(start, stop, count)]
+
+
+def _list_values(spec: str, text: str) -> list[Any]:
+    """``a,b,c`` -> the TOML value of each item (a bare word is a string)."""
+    raw = [_toml_item(item) for item in _split_items(text)]
+    if any(isinstance(v, str) and v == "" for v in raw):
+        raise _bad_set(spec, "a comma-separated list without empty items")
+    return raw
+
+
+def _coerce(spec: str, key: str, v: Any, current: Any) -> Any:
+    """An integer key takes integral numbers (as ints); a float key turns ints into floats."""
+    if isinstance(v, bool) or isinstance(current, bool):
+        return v
+    if isinstance(current, int) and isinstance(v, int | float):
+        if not float(v).is_integer():
+            raise _bad_set(spec, f"integers ({key} is an integer key; got {v!r})")
+        return int(v)
+    if isinstance(current, float) and isinstance(v, int):
+        return float(v)
+    return v
 
 
 def parse_set(spec: str, base: Scenario) -> Axis:
