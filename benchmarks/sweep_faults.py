@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import collections
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -56,6 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=20, help="rounds of every scenario")
     ap.add_argument("--only", nargs="+", choices=sorted(SCENARIOS), help="these scenarios")
     args = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # end the clusters too
+    try:
+        return _loop(args)
+    finally:
+        faults.cleanup()
+
+
+def _loop(args: argparse.Namespace) -> int:
     names = args.only or list(SCENARIOS)
     counts: dict[str, collections.Counter[str]] = {n: collections.Counter() for n in names}
     seconds: dict[str, list[float]] = {n: [] for n in names}

@@ -31,6 +31,7 @@ __all__ = [
     "SWEEP_ARGS",
     "Cluster",
     "Outcome",
+    "cleanup",
     "client_kill",
     "local_rows",
     "none_journal",
@@ -75,6 +76,17 @@ asyncio.run(main(int(sys.argv[1])))
 """
 
 
+#: Process groups (sessions) started here: :func:`cleanup` ends those still alive.
+_STARTED: list[int] = []
+
+
+def cleanup() -> None:
+    """SIGKILL every session this module started (after a test, or an interrupted loop)."""
+    while _STARTED:
+        with _suppress():
+            os.killpg(_STARTED.pop(), signal.SIGKILL)
+
+
 def _env() -> dict[str, str]:
     return dict(os.environ, MPLBACKEND="Agg", PYTHONWARNINGS="ignore")
 
@@ -106,6 +118,7 @@ class Cluster:
             env=_env(),
             start_new_session=True,
         )
+        _STARTED.append(self.proc.pid)
         self.address = _readline(self.proc, BOUND)
         if not self.address.startswith("tcp://"):
             self.kill()
@@ -181,7 +194,7 @@ def start_sweep(out: Path, address: str | None) -> subprocess.Popen:
     """``leadfollow sweep`` on ``address`` (None: the local pool, 2 workers) into ``out``."""
     where = ["--scheduler", address] if address else ["--workers", "2"]
     argv = [sys.executable, "-m", "leadfollow.sim.cli", "sweep", *SWEEP_ARGS]
-    return subprocess.Popen(
+    proc = subprocess.Popen(
         [*argv, "--out", str(out), *where],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -189,6 +202,8 @@ def start_sweep(out: Path, address: str | None) -> subprocess.Popen:
         env=_env(),
         start_new_session=True,
     )
+    _STARTED.append(proc.pid)
+    return proc
 
 
 def finish(proc: subprocess.Popen, bound: float = BOUND) -> Result:

@@ -28,6 +28,12 @@ def reference(tmp_path_factory):
     return out, faults.local_rows(out)
 
 
+@pytest.fixture(autouse=True)
+def _no_leftovers():
+    yield
+    faults.cleanup()
+
+
 def _ok(outcome):
     assert outcome.ok, outcome.what
     return outcome.details

@@ -277,26 +277,29 @@ class DaskBackend:
                 continue
             last = time.monotonic()
             for fut in done:
-                ok, value = self.outcome(fut)
-                on_done(pending.pop(fut), ok, value)
+                got = self.outcome(fut)
+                if got is not None:  # else recomputed: still pending
+                    on_done(pending.pop(fut), *got)
 
-    def outcome(self, future: Any) -> tuple[bool, Any]:
-        """``(True, result)``, or ``(False, exception)`` for a task that raised; raises
+    def outcome(self, future: Any) -> tuple[bool, Any] | None:
+        """``(True, result)``, or ``(False, exception)`` for a task that raised; None for a
+        result not fetched within :attr:`ping_timeout` from a live scheduler (a worker holding
+        it died: Dask recomputes it, the future stays pending). Raises
         :class:`SchedulerLost` for a cancelled or lost future, :class:`SimulationError` for a
         task whose workers kept dying (``KilledWorker``)."""
         from distributed.scheduler import KilledWorker
 
         status = future.status
+        if status not in ("finished", "error"):
+            raise SchedulerLost(f"a future {status}")
         try:
             if status == "finished":
                 return True, future.result(timeout=self.ping_timeout)
-            if status == "error":
-                exc = future.exception(timeout=self.ping_timeout)
-            else:
-                raise SchedulerLost(f"a future {status}")
-        except SchedulerLost:
-            raise
-        except Exception as err:  # cancelled meanwhile, or the result not fetched
+            exc = future.exception(timeout=self.ping_timeout)
+        except TimeoutError:
+            self.check_alive(ping=True)
+            return None
+        except Exception as err:  # cancelled meanwhile: the connection is gone
             raise SchedulerLost(f"result: {type(err).__name__}: {err}") from None
         if isinstance(exc, KilledWorker):
             raise SimulationError(
