@@ -11,7 +11,7 @@ control.k=1,1.5 --seeds 4 --set sim.duration=10 --json`` (8 runs) and injects on
   the error object (kind ``"run"``) on stdout, no fake rows, and a rerun on a new cluster that
   completes every run exactly once, equal to a local sweep;
 * ``scheduler_kill``  — SIGKILL the whole cluster (scheduler, nannies, workers) after ``r``
-  rows, ``r`` cycling through 0 .. 8 over the rounds (every point of the sweep, including
+  rows, ``r`` going through 0 .. 8 over the rounds (:data:`KILL_POINTS`) (every point of the sweep, including
   before the client connected and after the last row); expect as for ``scheduler_close``;
 * ``client_kill``     — SIGKILL the sweep client after 2 rows; expect no surviving process of
   its session, and a rerun that completes every run exactly once, equal to a local sweep.
@@ -48,8 +48,13 @@ import _dask_faults as faults  # noqa: E402
 SCENARIOS = dict(faults.FAULTS)
 
 
+#: Where ``scheduler_kill`` strikes in round i (rows journaled first): every point 0 .. 8,
+#: spread so that a few rounds already cover the start, the middle and the end.
+KILL_POINTS = (0, 4, 8, 2, 6, 1, 3, 5, 7)
+
+
 def _after(name: str, round_no: int) -> int:
-    return round_no % (faults.N_RUNS + 1) if name == "scheduler_kill" else 2
+    return KILL_POINTS[round_no % len(KILL_POINTS)] if name == "scheduler_kill" else 2
 
 
 def main(argv: list[str] | None = None) -> int:
