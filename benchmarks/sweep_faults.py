@@ -11,8 +11,9 @@ control.k=1,1.5 --seeds 4 --set sim.duration=10 --json`` (8 runs) and injects on
   the error object (kind ``"run"``) on stdout, no fake rows, and a rerun on a new cluster that
   completes every run exactly once, equal to a local sweep;
 * ``scheduler_kill``  — SIGKILL the whole cluster (scheduler, nannies, workers) after ``r``
-  rows, ``r`` going through 0 .. 8 over the rounds (:data:`KILL_POINTS`) (every point of the sweep, including
-  before the client connected and after the last row); expect as for ``scheduler_close``;
+  rows, ``r`` going through 0 .. 8 over the rounds (:data:`KILL_POINTS`: every point of the
+  sweep, including before the client connected and after the last row); expect as for
+  ``scheduler_close``;
 * ``client_kill``     — SIGKILL the sweep client after 2 rows; expect no surviving process of
   its session, and a rerun that completes every run exactly once, equal to a local sweep.
 
