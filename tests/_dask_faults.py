@@ -47,8 +47,9 @@ SWEEP_ARGS = ["paper", "--set", "control.k=1,1.5", "--set", "sim.duration=10"]
 SWEEP_ARGS += ["--set", "planner.iterations=1500"]
 SWEEP_ARGS += ["--seeds", str(SEEDS), "--no-figure", "--json"]
 N_RUNS = 2 * SEEDS
-#: Seconds any one step (a cluster start, a sweep, an exit after a fault) may take.
-BOUND = 60.0
+#: Seconds any one step (a cluster start, a sweep, an exit after a fault) may take: far
+#: beyond the ~10-40 s a step takes on a loaded 2-core machine, so only a hang reaches it.
+BOUND = 180.0
 
 _HOST = r"""
 import asyncio, json, logging, sys
@@ -287,8 +288,16 @@ def _json_only(res: Result, what: str) -> dict[str, Any]:
     return data
 
 
+def _hung(out: Path) -> str:
+    """What a hung sweep had done: its rows and the last line of its Dask log."""
+    log = out / "sweep.log"
+    lines = log.read_text("utf-8", "replace").splitlines() if log.exists() else []
+    last = next((ln for ln in reversed(lines) if ln.strip()), "")
+    return f"hung (killed after {BOUND:g} s; {len(journal_lines(out))} rows; log: {last[:160]!r})"
+
+
 def _finished_ok(res: Result, out: Path, reference: list[dict[str, Any]], what: str) -> None:
-    _check(res.code is not None, f"{what}: hung (killed after {BOUND:g} s)")
+    _check(res.code is not None, f"{what}: {_hung(out)}")
     _check(res.code == 0, f"{what}: exit {res.code}: {res.err.strip()[:300]}")
     data = _json_only(res, what)
     _check("error" not in data and data.get("rows") == N_RUNS, f"{what}: {res.out[:200]!r}")
@@ -334,7 +343,7 @@ def _lost(tmp: Path, reference: list[dict[str, Any]], after: int, kill: bool) ->
             cluster.close_scheduler()
         res = finish(proc)
     seen = len(journal_lines(out))
-    _check(res.code is not None, f"{how}: hung (killed after {BOUND:g} s)")
+    _check(res.code is not None, f"{how}: {_hung(out)}")
     if res.code == 0:  # the sweep was done before the fault hit
         _check(not before_end or seen == N_RUNS, f"{how}: exit 0 with {seen} rows")
         _finished_ok(res, out, reference, f"{how} (after the end)")
