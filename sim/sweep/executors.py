@@ -209,11 +209,17 @@ class DaskBackend:
             self.name += f" ({self.workers} workers, {threads} threads)"
 
     def warm(self) -> None:
+        """Import the stack in every worker (a lost scheduler: :class:`SchedulerLost`; a
+        worker that cannot import it: :class:`SimulationError`)."""
         try:
             self.client.run(warm)
         except Exception as exc:
             self.check_alive(ping=True)
-            raise SchedulerLost(f"warm-up: {type(exc).__name__}: {exc}") from exc
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise SimulationError(
+                f"the Dask workers at {self.address} could not import the simulation stack "
+                f"({type(exc).__name__}: {first}); they need this package installed"
+            ) from None
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self.client.submit(fn, *args, pure=False)
