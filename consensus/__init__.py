@@ -45,7 +45,9 @@ Theorem 1     ``0 < k < k* = GM / lambda_max(H)``              ``gain.k_star`` (
 ============  ===============================================  ====================================
 
 Other modules: ``controller`` (C(s) and its realisation), ``polynomials`` (exact rational
-polynomial toolkit behind ``sni`` and ``gain``), ``graph`` (dense Laplacians), ``neighbors``
+polynomial toolkit behind ``sni``, ``gain`` and ``delay``), ``delay`` (delay margins: tau* of
+each mode from the crossover polynomial, a guaranteed bound from a bound on lambda_max, the
+"neighbors" model), ``graph`` (dense Laplacians), ``neighbors``
 (sparse radius graphs, Verlet lists), ``switching`` (arbitrary-switching certificate),
 ``numerics`` (shared constants, KD-tree options), ``backend`` (NumPy or compiled), ``checks``
 (argument validation), ``errors``.
