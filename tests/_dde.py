@@ -50,6 +50,14 @@ __all__ = ["DDERun", "consensus_rhs", "growth_rate", "is_unstable", "simulate_dd
 Rhs = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
 
+def _max_abs(v: NDArray[np.float64]) -> float:
+    return float(np.abs(v).max())
+
+
+def _max_abs_states(v: NDArray[np.float64]) -> float:
+    return float(np.abs(v[:, 1:]).max())
+
+
 @dataclass(frozen=True)
 class DDERun:
     """Samples of a run: times, the state norm ``max |z|`` and the final state."""
@@ -68,8 +76,12 @@ def simulate_dde(
     *,
     interp: str = "hermite",
     record_every: int = 1,
+    observe: Callable[[NDArray[np.float64]], float] | None = None,
 ) -> DDERun:
-    """Integrate ``z' = rhs(z(t), z(t - tau))`` from the constant history ``z0`` to ``t_end``."""
+    """Integrate ``z' = rhs(z(t), z(t - tau))`` from the constant history ``z0`` to ``t_end``.
+
+    ``observe(z)`` is the recorded norm (default ``max |z|``) every ``record_every`` steps.
+    """
     if interp not in ("hermite", "linear"):
         raise ValueError(f"interp: got {interp!r}; expected 'hermite' or 'linear'")
     if tau != 0 and tau < dt * (1 - 1e-12):
@@ -101,8 +113,9 @@ def simulate_dde(
         h11 = th * th * (th - 1)
         return h00 * a + h10 * dt * fa + h01 * b + h11 * dt * fb
 
+    obs = observe if observe is not None else _max_abs
     ts = [0.0]
-    norms = [float(np.abs(z).max())]
+    norms = [obs(z)]
     for n in range(steps):
         t = n * dt
         hz[n % slots] = z
@@ -121,7 +134,7 @@ def simulate_dde(
         z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         if (n + 1) % record_every == 0:
             ts.append((n + 1) * dt)
-            norms.append(float(np.abs(z).max()))
+            norms.append(obs(z))
     return DDERun(np.array(ts), np.array(norms), z)
 
 
@@ -187,7 +200,12 @@ def is_unstable(
     dt_max: float = 0.005,
     seed: int = 0,
 ) -> tuple[bool, float]:
-    """``(unstable, growth rate)``: the envelope of ``max |z|`` grows over the second half.
+    """``(unstable, growth rate)``: the envelope of the controller states grows.
+
+    The observed norm is ``max |xi|`` over the controller states (a filtered consensus input,
+    so a velocity-like quantity): a slowly decaying mode of a small eigenvalue lambda of H
+    enters it with a weight ``k lambda``, so it does not mask the near-critical fast modes as
+    it would in the positions. A static C(s) (no controller state) observes the positions.
 
     The step is ``tau / steps_per_tau`` (tau a multiple of it), at most ``dt_max`` (RK4's
     stability region must hold the controller's fast poles).
@@ -198,8 +216,8 @@ def is_unstable(
     z0[:, 0] = rng.uniform(-1.0, 1.0, n)
     dt = tau / max(steps_per_tau, math.ceil(tau / dt_max))
     rec = max(1, round(t_end / dt / 2000))
-    run = simulate_dde(
-        consensus_rhs(controller, k, adjacency, model), z0, tau, dt, t_end, record_every=rec
-    )
+    rhs = consensus_rhs(controller, k, adjacency, model)
+    observe = _max_abs_states if controller.order > 0 else _max_abs
+    run = simulate_dde(rhs, z0, tau, dt, t_end, record_every=rec, observe=observe)
     rate = growth_rate(run)
     return rate > 0, rate

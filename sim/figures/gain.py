@@ -1,6 +1,7 @@
-"""The gain-analysis figure: Nyquist plot of the per-agent loop and closed-loop poles against k.
+"""The gain-analysis figure: Nyquist plot of the per-agent loop, closed-loop poles against k, and
+the delay margin against k.
 
-Three panels for one :class:`leadfollow.sim.analysis.GainAnalysis`:
+Four panels for one :class:`leadfollow.sim.analysis.GainAnalysis`:
 
 (a) the Nyquist curve of ``G(jw) = C(jw)/(jw)`` (solid w > 0, dashed w < 0) with the points
     ``-1/(k lambda_m)`` for the nonzero eigenvalues of the grounded Laplacian H and the phase
@@ -10,7 +11,12 @@ Three panels for one :class:`leadfollow.sim.analysis.GainAnalysis`:
     the eigenvalues of the dense closed-loop matrix; the two extreme modes for a large graph)
     for k on a grid up to ~1.5 k*, coloured by k, with the poles at k* and at k marked;
 (c) the largest real part of those poles against k, with k*, the all-graphs bound, the
-    certified switching k and k marked.
+    certified switching k and k marked;
+(d) the delay margin tau* of the "all" delay model (every position in the consensus term
+    delayed by tau) against k, :func:`leadfollow.consensus.delay.delay_margin` over the
+    eigenvalues of H (a guaranteed lower bound from lambda_max alone,
+    :func:`leadfollow.consensus.delay.delay_margin_bound`, when only the extremes are known),
+    with the static-gain value ``pi / (2 k lambda_max)`` for comparison; tau* falls to 0 at k*.
 
 Without a k the points of (a) use :func:`leadfollow.sim.analysis.reference_k`.
 
@@ -18,7 +24,7 @@ Examples
 --------
 >>> from leadfollow.sim.analysis import analyse_edges
 >>> fig = gain_figure(analyse_edges([1], [1, 2, 1], "0-1,1-2,2-3,3-4", k=0.5, switching=False))
->>> len(fig.axes) >= 3
+>>> len(fig.axes) >= 4
 True
 """
 
@@ -27,13 +33,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from leadfollow.consensus.delay import delay_margin, delay_margin_bound
 from leadfollow.sim.analysis import GainAnalysis, pole_loci, reference_k
 from leadfollow.sim.figures.common import new_figure
 from matplotlib.axes import Axes
 from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
 
-__all__ = ["draw_nyquist", "draw_pole_loci", "draw_stability_vs_k", "gain_figure"]
+__all__ = [
+    "delay_margin_curve",
+    "draw_delay_margin",
+    "draw_nyquist",
+    "draw_pole_loci",
+    "draw_stability_vs_k",
+    "gain_figure",
+]
 
 
 def _frequencies(analysis: GainAnalysis, n: int = 4000) -> np.ndarray:
@@ -175,8 +189,80 @@ def draw_stability_vs_k(
     ax.legend(loc="best", fontsize=7)
 
 
-def gain_figure(analysis: GainAnalysis, *, k_max: float | None = None, n_k: int = 200) -> Figure:
-    """The three panels for one analysis (see the module docstring).
+def delay_margin_curve(analysis: GainAnalysis, n: int = 40) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(ks, taus, exact)``: tau* of the "all" model on a log grid of k up to 0.98 k*.
+
+    Exact over the spectrum when it is complete (``exact`` True), else the guaranteed bound
+    from lambda_max. Up to 4 k (or 4, without k) when k* is infinite.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.analysis import analyse_edges
+    >>> a = analyse_edges([1], [0.0025, 0.1, 1], "0-1,1-2,2-3,3-4", k=1.5, switching=False)
+    >>> ks, taus, exact = delay_margin_curve(a, n=5)
+    >>> exact, bool(np.all(np.diff(taus) < 0))
+    (True, True)
+    """
+    r = analysis.report
+    k_used, _ = _k_used(analysis)
+    top = 0.98 * r.k_star if 0 < r.k_star < math.inf else 4.0 * k_used
+    ks = np.geomspace(top * 1e-2, top, n)
+    lams = analysis.eigenvalues[analysis.eigenvalues > 0]
+    exact = analysis.spectrum_complete
+    if exact:
+        taus = [delay_margin(analysis.controller, float(k), lams).tau for k in ks]
+    else:
+        taus = [
+            delay_margin_bound(analysis.controller, float(k), r.lambda_max).tau_bound for k in ks
+        ]
+    return ks, np.array(taus), exact
+
+
+def draw_delay_margin(ax: Axes, analysis: GainAnalysis, n: int = 40) -> None:
+    """Panel (d): tau* against k (log-log), k* and k marked; a note when undefined."""
+    r = analysis.report
+    ax.set_title("(d) delay margin tau* ('all' model: every position delayed)", fontsize=9)
+    ax.set_xlabel("k")
+    ax.set_ylabel("tau* (s)")
+    why = None
+    if r.unpinned:
+        why = "H singular: no delay margin (a pole stays at 0)"
+    elif not r.sni:
+        why = "C(s) not SNI: no delay margin computed"
+    elif not r.gain_margin > 0:
+        why = "the loop is not stable for small k"
+    if why is not None:
+        ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", va="center", fontsize=8)
+        return
+    ks, taus, exact = delay_margin_curve(analysis, n)
+    label = "tau*(k), exact over the spectrum" if exact else "tau*(k) >= bound from lambda_max"
+    ax.loglog(ks, taus, "-", color="tab:purple", lw=1.5, label=label)
+    ax.loglog(
+        ks,
+        math.pi / (2 * ks * r.lambda_max),
+        "--",
+        color="0.5",
+        lw=1.0,
+        label="pi / (2 k lambda_max) (C = 1)",
+    )
+    if 0 < r.k_star < math.inf:
+        ax.axvline(r.k_star, color="tab:red", lw=1.2, label=f"k* = {r.k_star:.4g} (tau* = 0)")
+    if analysis.k is not None and analysis.k < ks[-1]:
+        lams = analysis.eigenvalues[analysis.eigenvalues > 0]
+        if exact:
+            t_k = delay_margin(analysis.controller, analysis.k, lams).tau
+        else:
+            t_k = delay_margin_bound(analysis.controller, analysis.k, r.lambda_max).tau_bound
+        ax.plot(
+            [analysis.k], [t_k], "o", color="k", label=f"k = {analysis.k:g}: tau* = {t_k:.4g} s"
+        )
+    ax.legend(loc="lower left", fontsize=7)
+
+
+def gain_figure(
+    analysis: GainAnalysis, *, k_max: float | None = None, n_k: int = 200, n_delay: int = 40
+) -> Figure:
+    """The four panels for one analysis (see the module docstring).
 
     Parameters
     ----------
@@ -185,13 +271,16 @@ def gain_figure(analysis: GainAnalysis, *, k_max: float | None = None, n_k: int 
         Right end of the k grid (default :func:`leadfollow.sim.analysis.pole_loci`'s, ~1.5 k*).
     n_k : int
         Grid size.
+    n_delay : int
+        Grid size of the delay-margin panel (d).
     """
-    fig, axes = new_figure(ncols=3, size=(4.6, 4.4))
+    fig, axes = new_figure(ncols=4, size=(4.6, 4.4))
     ks, poles = pole_loci(analysis, k_max=k_max, n=n_k)
     draw_nyquist(axes[0], analysis)
     sc = draw_pole_loci(axes[1], analysis, ks, poles)
     fig.colorbar(sc, ax=axes[1], label="k", shrink=0.8)
     draw_stability_vs_k(axes[2], analysis, ks, poles)
+    draw_delay_margin(axes[3], analysis, n_delay)
     r = analysis.report
     where = f"scenario {analysis.scenario}" if analysis.scenario else "edge list"
     fig.suptitle(
