@@ -104,6 +104,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -121,13 +122,11 @@ from leadfollow.consensus.graph import (
 from leadfollow.consensus.polynomials import (
     Poly,
     derivative,
-    evaluate,
     frequency_polys,
     from_high,
     jw_parts,
     midpoint,
     poly_add,
-    poly_mul,
     poly_scale,
     poly_sub,
     positive_roots,
@@ -237,12 +236,16 @@ class Crossover:
     destabilising : bool
         Roots cross into ``Re s > 0`` as tau increases through ``delay`` (``dF/dx > 0``,
         ``F = |p|^2 - |q|^2``); False also for a tangency (``dF/dx = 0``).
+    slope : int
+        Sign of ``dF/dx`` at the crossover (+1: ``|q/p|`` falls through 1 as w grows, the end
+        of a band where ``|q/p| >= 1``; -1: the start of one; 0: a tangency).
     """
 
     frequency: float
     phase: float
     delay: float
     destabilising: bool
+    slope: int
 
 
 def _mag2(p: Poly) -> Poly:
@@ -274,7 +277,7 @@ def _quasi_crossovers(p: Poly, q: Poly) -> tuple[Crossover, ...]:
         # root at jw iff e^{-jw tau} = -p/q, i.e. w tau = arg(q/p) + pi (mod 2 pi)
         delay = ((phase + math.pi) % _TWO_PI) / w
         slope = sign_at(dF, iv[0]) if iv[0] == iv[1] else sign_at(dF, x)
-        out.append(Crossover(w, phase, delay, slope > 0))
+        out.append(Crossover(w, phase, delay, slope > 0, slope))
     return tuple(sorted(out, key=lambda c: c.frequency))
 
 
@@ -420,35 +423,38 @@ def _lipschitz(
     return terms.sum(axis=1) * (1.0 + 1e-9)
 
 
-def _omega_components(c: Controller, gain: Fraction) -> list[tuple[float, float]]:
-    """The closed bands (in w) of ``Omega = {w : K^2 |n|^2 >= w^2 |d|^2}``."""
-    num, den = from_high(c.num), from_high(c.den)
-    P = poly_sub(
-        poly_scale(_mag2(num), gain * gain), poly_mul([Fraction(0), Fraction(1)], _mag2(den))
-    )
-    roots = [midpoint(iv) for iv in positive_roots(P)]
-    ends = [Fraction(0), *roots]
+def _omega_components(crossovers: tuple[Crossover, ...]) -> list[tuple[float, float]]:
+    """The closed bands (in w) of ``Omega = {w : K |C(jw)| >= w}`` from the crossovers at K.
+
+    ``|L| -> inf`` as ``w -> 0`` (C(0) > 0) and ``-> 0`` as ``w -> inf``, so Omega starts at
+    0; it ends at each crossover with slope +1 and starts again at each with slope -1 (a
+    tangency, slope 0, leaves it unchanged).
+    """
     bands: list[tuple[float, float]] = []
-    for i, a in enumerate(ends):
-        b = ends[i + 1] if i + 1 < len(ends) else None
-        test = (a + b) / 2 if b is not None else a + 1
-        if evaluate(P, test) > 0:
-            if b is None:  # pragma: no cover - deg(x |d|^2) > deg |n|^2: P < 0 at infinity
-                raise ConsensusInputError("controller", str(c), "a proper C(s)")
-            bands.append((math.sqrt(float(a)), math.sqrt(float(b))))
+    start: float | None = 0.0
+    for cr in crossovers:
+        if cr.slope > 0 and start is not None:
+            bands.append((start, cr.frequency))
+            start = None
+        elif cr.slope < 0 and start is None:
+            start = cr.frequency
     return bands
 
 
 def _inf_h(
-    c: Controller, gain: float, rtol: float, max_iter: int = 80, max_cells: int = 20_000
+    c: Controller,
+    crossovers: tuple[Crossover, ...],
+    rtol: float,
+    max_iter: int = 80,
+    max_cells: int = 20_000,
 ) -> tuple[float, float]:
-    """``(lower, upper)`` bounds of ``inf over Omega(gain) of h`` by branch and bound."""
+    """``(lower, upper)`` bounds of ``inf over Omega of h`` by branch and bound."""
     roots = _roots_for_lipschitz(c)
     w0s: list[float] = []
     w1s: list[float] = []
-    for a, b in _omega_components(c, Fraction(gain)):
+    for a, b in _omega_components(crossovers):
         lo = a if a > 0 else b * 1e-6
-        grid = np.geomspace(lo, b, 65)
+        grid = np.geomspace(lo, b, 33)
         if a == 0:
             w0s.append(0.0)
             w1s.append(float(grid[0]))
@@ -489,13 +495,16 @@ def _inf_h(
     return min(lower_done, float(np.min(lb)), upper), upper
 
 
-def _bound(c: Controller, k: float, lam: float, rtol: float) -> DelayBound:
+def _bound(
+    c: Controller, k: float, lam: float, rtol: float, at: ModeDelayMargin | None = None
+) -> DelayBound:
     gain = k * lam
-    at = _mode(c, gain)
+    if at is None:
+        at = _mode(c, gain)
     gm = gain_margin(c)
     if not (gm.small_gain_stable and gain < gm.gm):
         return DelayBound(k, lam, gain, 0.0, 0.0, at.tau, at.tau == 0.0, rtol)
-    lower, upper = _inf_h(c, gain, rtol)
+    lower, upper = _inf_h(c, at.crossovers, rtol)
     upper = min(upper, at.tau)
     return DelayBound(k, lam, gain, lower, upper, at.tau, lower >= at.tau * (1 - rtol), rtol)
 
@@ -654,6 +663,12 @@ def graph_independent_margin(controller: Any, fraction: float) -> DelayBound:
     return _bound(c, 1.0, a * gm, 1e-6)
 
 
+@lru_cache(maxsize=256)
+def _half_k_star_margin(c: Controller) -> float:
+    gm = gain_margin(c).gm
+    return _bound(c, 1.0, 0.5 * gm, 1e-6).tau_bound if gm < math.inf else math.inf
+
+
 def delay_margin(controller: Any, k: float, H_or_eigenvalues: Any) -> DelayMargin:
     """``tau*(graph)`` for the "all" model: min over the eigenvalues of H of the mode margins.
 
@@ -688,14 +703,14 @@ def delay_margin(controller: Any, k: float, H_or_eigenvalues: Any) -> DelayMargi
             "H", lams.tolist(), "a nonzero grounded Laplacian (lambda_max > 0)"
         )
     k_star = gm / lam_max
-    half = _bound(c, 1.0, 0.5 * gm, 1e-6).tau_bound if gm < math.inf else math.inf
+    half = _half_k_star_margin(c)
     if float(lams.min()) <= 1e-12 * lam_max:
         mode0 = ModeDelayMargin(0.0, 0.0, None, (), False, "H is singular: a pole stays at s = 0")
         return DelayMargin(
             0.0, 0.0, None, lam_max, kk, 0.0, 0.0, half, False, True, (mode0,), method
         )
-    top = _bound(c, kk, lam_max, 1e-6)
     at = _mode(c, kk * lam_max)
+    top = _bound(c, kk, lam_max, 1e-6, at)
     if top.monotone or method == "extremes":
         tau = at.tau if top.monotone else top.tau_bound
         return DelayMargin(
