@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 from _dde import consensus_rhs, is_unstable, simulate_dde
+from _strategies import connected_pinned
 from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus.controller import Controller
@@ -329,3 +330,40 @@ def test_unpinned_graph_has_no_margin() -> None:
     assert r.tau == 0.0 and r.k_star == 0.0
     c = neighbors_delay_independent(PAPER, 1.0, A)
     assert not c.certified and "singular" in c.reason
+
+
+@settings(max_examples=15, deadline=None)
+@given(A=connected_pinned(5), c=sni_controllers(), frac=st.sampled_from([0.2, 0.6, 0.9]))
+def test_bound_from_a_lambda_max_bound_is_below_the_graph_margin(A, c, frac) -> None:
+    H = grounded_laplacian(A)
+    lam_max = float(np.linalg.eigvalsh(H).max())
+    gm = gain_margin(c).gm
+    k = frac * (gm if gm < math.inf else 50.0) / lam_max
+    exact = delay_margin(c, k, H)
+    for inflate in (1.0, 1.3):
+        b = delay_margin_bound(c, k, inflate * lam_max)
+        event(f"monotone: {b.monotone}")
+        assert b.tau_bound <= exact.tau * (1 + 1e-12)
+    at = delay_margin_bound(c, k, lam_max)
+    if at.monotone:  # then the bound is the graph's margin, up to rtol
+        assert at.tau_bound >= exact.tau * (1 - 2e-6)
+
+
+def test_large_sparse_graph_uses_the_extremes() -> None:
+    from scipy import sparse
+
+    n = 20 * 20
+    idx = np.arange(n).reshape(20, 20) + 1
+    edges = list(zip(idx[:-1].ravel(), idx[1:].ravel(), strict=True))
+    edges += list(zip(idx[:, :-1].ravel(), idx[:, 1:].ravel(), strict=True))
+    edges += [(0, int(b)) for b in idx[0]]
+    i, j = np.array(edges).T
+    A = sparse.coo_array((np.ones(len(edges)), (i, j)), shape=(n + 1, n + 1))
+    A = sparse.csr_array(A + A.T)
+    from leadfollow.consensus.graph import grounded_laplacian_sparse
+
+    H = grounded_laplacian_sparse(A)
+    r = delay_margin(PAPER, 1.5, H)
+    dense = delay_margin(PAPER, 1.5, np.linalg.eigvalsh(H.toarray()))
+    assert r.method == "extremes" and dense.method == "given"
+    assert r.monotone and r.tau == pytest.approx(dense.tau, rel=1e-8)
