@@ -147,6 +147,7 @@ from leadfollow.consensus.graph import (
 from leadfollow.consensus.laws import consensus_error
 from leadfollow.consensus.neighbors import adjacency, leader_reachable
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import spsolve
 
@@ -612,9 +613,9 @@ def leader_kernels() -> LeaderKernels | None:
 
     def jit(fn: Callable[..., Any]) -> Callable[..., Any]:
         try:
-            return numba.njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
+            return numba.njit(cache=True, nogil=True)(fn)
         except RuntimeError:  # pragma: no cover - no writable cache directory
-            return numba.njit(nogil=True)(fn)  # type: ignore[no-any-return]
+            return numba.njit(nogil=True)(fn)
 
     return LeaderKernels(
         jit(_observer_rate_kernel), jit(_relay_round_kernel), jit(_relay_estimate_kernel)
@@ -905,7 +906,7 @@ def direct_lag(
             "a graph in which every follower has a path to the leader",
         )
     h = grounded_from_pairs(n, i, j, mask)
-    x = np.atleast_1d(spsolve(h.tocsc(), np.ones(n)))
+    x = np.atleast_1d(spsolve(sparse.csc_array(h), np.ones(n)))
     far = int(np.argmax(x))
     scale = float(speed) / (kk * c0) if math.isfinite(c0) else 0.0
     return LagPrediction(
