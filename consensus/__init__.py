@@ -48,7 +48,8 @@ Other modules: ``controller`` (C(s) and its realisation), ``polynomials`` (exact
 polynomial toolkit behind ``sni`` and ``gain``), ``graph`` (dense Laplacians), ``neighbors``
 (sparse radius graphs, Verlet lists), ``switching`` (arbitrary-switching certificate),
 ``numerics`` (shared constants, KD-tree options), ``backend`` (NumPy or compiled), ``checks``
-(argument validation), ``errors``.
+(argument validation), ``errors``, ``leader_info`` (a moving leader beyond ``rho``: the
+leader-velocity observer, the multi-hop relay and the lag and gain analysis of each mode).
 """
 
 __all__: list[str] = []
