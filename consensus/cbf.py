@@ -1,0 +1,909 @@
+"""Decentralised control-barrier-function (CBF) safety filter: one small exact QP per follower.
+
+Follower ``i`` replaces its nominal velocity ``u_nom`` by the closest velocity that satisfies
+its barrier constraints (issue 19), every constraint written ``a^T u >= b``:
+
+==========================  =======================================  ==============================
+towards                     barrier ``h``                            constraint on ``u_i``
+==========================  =======================================  ==============================
+follower ``j``,             ``|x_i - x_j|^2 - D_s^2``                ``2 (x_i - x_j)^T u_i >=
+``|x_i - x_j| <= radius``                                            -(alpha / 2) h`` (half)
+leader ``x_0`` (does not    ``|x_i - x_0|^2 - D_s^2``                ``2 (x_i - x_0)^T u_i >=
+cooperate), same radius                                              -alpha h + 2 (x_i - x_0)^T u_0
+                                                                     + 2 |x_i - x_0| V_0`` (full)
+obstacle ``(w_k, r_k)``,    ``|x_i - w_k|^2 - (r_k + D_s / 2)^2``    ``2 (x_i - w_k)^T u_i >=
+surface within ``radius``                                            -alpha h`` (full)
+wall ``lo_a`` / ``hi_a``    ``x_a - lo_a - D_s / 2`` /               ``u_a >= -alpha h`` /
+(when on), within radius    ``hi_a - D_s / 2 - x_a``                 ``-u_a >= -alpha h`` (full)
+speed limit ``U``           (actuation, not a barrier)               ``u_a >= -U``, ``-u_a >= -U``
+==========================  =======================================  ==============================
+
+Every agent is a disc of radius ``D_s / 2``: two agents (the leader included) keep their
+centres ``D_s`` apart, an agent keeps ``D_s / 2`` from an obstacle's surface and from a wall.
+Half responsibility between followers: the two constraints of a pair add up to
+``dh/dt = 2 (x_i - x_j)^T (u_i - u_j) >= -alpha h``. The leader does not cooperate, so the
+follower takes it all: ``dh/dt = 2 (x_i - x_0)^T (u_i - u_0) >= -alpha h`` gives the term
+``2 (x_i - x_0)^T u_0`` when the leader's velocity ``u_0`` is known (pass it); when only a
+bound ``|u_0| <= V_0`` is known, pass ``leader_velocity = 0`` and ``leader_speed = V_0``: the
+robust term ``2 |x_i - x_0| V_0`` bounds ``-2 (x_i - x_0)^T u_0`` from above, so the condition
+holds for every leader velocity within the bound. Both may be given (a known velocity with an
+uncertainty ``V_0``). Without either, the leader is treated as standing still.
+
+Solver
+------
+Each QP ``min |u - u_nom|^2 s.t. a_k^T u >= b_k`` is a Euclidean projection onto a polyhedron
+of R^d, d = 2 or 3. :func:`qp_project` solves it exactly with the dual active-set method of
+Goldfarb and Idnani (Math. Prog. 27, 1983) specialised to the identity Hessian: start at
+``u_nom`` (the unconstrained optimum), add the most violated constraint, step along the
+projection of its normal onto the null space of the active normals, drop an active constraint
+whose multiplier reaches zero. Rows are normalised first (``a / |a|``, ``b / |a|``, so that a
+residual is a velocity), at most ``d`` constraints are ever active, every direction comes from
+a ``q x q`` Gram system (``q <= d + 1``) solved by Gaussian elimination, and the final point is
+recomputed from the active set (``u = u_nom + A_S^T lambda``, ``A_S A_S^T lambda = b_S -
+A_S u_nom``), so the result is exact to rounding: about 1e-15 relative, 1e-12 against cvxpy
+(CLARABEL at tight tolerances) in ``tests/test_cbf.py``. Work: each iteration is
+``O(m d + d^3)``; the dual objective increases strictly, so no active set repeats; the loop is
+also capped at ``10 m + 20`` iterations (status 2 if ever reached; never observed).
+
+Infeasibility
+-------------
+When the constraints conflict (detected by the dual method: a violated constraint whose normal
+is a non-positive combination of the active ones, Farkas), the filter solves instead the
+*least-violation* relaxation: one shared violation ``t >= 0`` (a velocity, on the normalised
+rows) for every barrier row, the speed-limit rows kept hard,
+
+    min |u - u_nom|^2 + W t^2   s.t.   a_k^T u / |a_k| + t >= b_k / |a_k|   (barrier rows),
+                                       a_k^T u >= b_k                        (speed rows),
+
+``W = slack_weight`` (default 1e6): as ``W`` grows, ``t`` tends to the least achievable maximum
+violation ``min_u max_k (b_k - a_k^T u) / |a_k|``, and ``u`` to the closest velocity achieving
+it. With ``tau = sqrt(W) t`` this is again a projection, of ``(u_nom, 0)`` in R^(d+1), solved by
+the same method (exact to about 1e-10: the lifted Gram matrices have condition number about
+``W``). The agent's status is 1 (relaxed) and its violation ``t`` is returned: a
+caller counts the infeasible steps, never silently. A row with ``a = 0`` (two agents at the same
+point) cannot be met by any ``u`` if ``b > 0``: it is left out and the agent flagged status 1.
+
+Guarantees
+----------
+For the single integrator ``dx_i/dt = u_i`` in continuous time, with every follower's QP
+feasible, exact neighbour lists and ``radius > D_s`` (a pair enters the lists while ``h > 0``),
+``dh/dt >= -alpha h`` on every barrier, so ``{h >= 0}`` is forward invariant: no two agents
+closer than ``D_s``, none closer than ``D_s / 2`` to an obstacle's surface or a wall
+(Ames et al., 2017; Wang, Ames & Egerstedt, T-RO 2017).
+
+Sampled in time, with step ``dt``, ``alpha dt <= 1`` and ``|u| <= U`` (Euclidean) for every
+agent at every stage:
+
+* filter evaluated once per step and held (forward Euler / zero-order hold): *exact*. Each
+  ``h`` above is convex along a straight line (``|d + s v|^2`` has second derivative
+  ``2 |v|^2 >= 0``; the wall barriers are linear), so ``h(t + dt) >= h + dt dh/dt >= (1 -
+  alpha dt) h >= 0``. For the leader this needs ``u_0`` to be its displacement over the step
+  divided by ``dt``; with its velocity at the step's start instead, the error is at most
+  ``|x_i - x_0| A_0 dt^2`` for a leader acceleration bounded by ``A_0``.
+* filter evaluated at each stage of classic RK4 (stage times ``c = 0, 1/2, 1/2, 1``, weights
+  ``1/6, 1/3, 1/3, 1/6``): with ``V`` a bound on the relative speed of the pair (``2 U``
+  between followers, ``U + V_0`` to the leader, ``U`` to an obstacle) and ``D`` the barrier's
+  distance (``D_s``, or ``r_k + D_s / 2``), one step from ``h >= 0`` gives
+
+      h(t + dt) >= -C dt^2,   C = V^2 + alpha V D + alpha V^2 dt / 3,
+
+  and over any number of steps ``h >= -C dt / alpha`` (by induction: ``h+ >= (1 - alpha dt)
+  h - C dt^2`` whenever ``h <= 0``), so the distance stays above ``sqrt(D^2 - C dt / alpha)``.
+  Derivation: with ``Delta_s`` the separation at stage ``s``, ``|Delta_s - Delta| <= c_s dt V``;
+  the stage constraint ``2 Delta_s^T dv_s >= -alpha h_s`` then gives ``2 Delta^T dv_s >=
+  -alpha h_s - 2 c_s dt V^2`` and ``h_s <= h + 2 c_s dt V |Delta| + c_s^2 dt^2 V^2``; sum with
+  the RK4 weights (``sum b c = 1/2``, ``sum b c^2 = 1/3``) and drop ``dt^2 |dv|^2 >= 0``.
+  :func:`separation_bound` evaluates both numbers. The neighbour lists must hold every pair
+  closer than ``D_s + dt V`` at the step's start (``radius >= D_s + dt V`` suffices).
+
+What it does not guarantee: anything on a step where some QP was relaxed (status 1) — the
+violation ``t`` is returned and the step must be counted; anything for a unicycle's body unless
+``D_s`` and the obstacle radii are inflated by the look-ahead distance ``d`` (the filter acts
+on the look-ahead point, the body is within ``d`` of it); convergence to the leader (the
+filter may stop a follower, e.g. behind an obstacle or in a deadlock of symmetric agents).
+
+Compiled entry points
+---------------------
+:func:`qp_project` (one agent), :func:`neighbour_csr` and :func:`filter_kernel` (all agents,
+axis-major ``(d, N)`` arrays, callable from other compiled code) are ``numba`` functions;
+:func:`solve_qp` and :func:`cbf_filter` are their validated NumPy wrappers, returning result
+dataclasses. Loops run in a fixed order, single-threaded, no ``fastmath``: equal inputs give
+bitwise-equal outputs.
+
+Examples
+--------
+>>> import numpy as np
+>>> r = solve_qp([1.0, 0.0], [[-1.0, 0.0]], [-0.5])  # u_x <= 0.5
+>>> r.u.tolist(), r.active.tolist(), r.status
+([0.5, 0.0], [0], 0)
+>>> p = CBFParams(safety_distance=1.0, alpha=1.0, radius=3.0)
+>>> x = np.array([[0.0, 0.0], [1.5, 0.0]])
+>>> out = cbf_filter(x, np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0]), np.array([1]), p)
+>>> out.u.round(4).tolist(), out.active.tolist(), int(out.infeasible.sum())
+([[0.2083, 0.0], [-0.2083, 0.0]], [1, 1], 0)
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ConsensusInputError
+
+__all__ = [
+    "STATUS_FAILED",
+    "STATUS_OK",
+    "STATUS_RELAXED",
+    "CBFParams",
+    "FilterResult",
+    "QPResult",
+    "SeparationBound",
+    "cbf_filter",
+    "filter_kernel",
+    "neighbour_csr",
+    "qp_project",
+    "separation_bound",
+    "solve_qp",
+]
+
+Array = NDArray[np.float64]
+
+#: Agent status: the QP was feasible and solved exactly.
+STATUS_OK = 0
+#: The constraints conflicted: the least-violation relaxation was solved (count this step).
+STATUS_RELAXED = 1
+#: The iteration cap was reached (never observed; the returned ``u`` is the last iterate).
+STATUS_FAILED = 2
+
+_DEP = 1e-20  # |z|^2 below this (unit normals): the entering normal is dependent on the active
+_RPOS = 1e-14  # dual step component counted positive above this
+
+
+def _cache_probe() -> None:  # can numba cache beside this file?
+    pass
+
+
+try:
+    numba.njit(cache=True)(_cache_probe)
+    _CACHE = True
+except RuntimeError:
+    _CACHE = False
+    warnings.warn(
+        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
+        "leadfollow.consensus.cbf are compiled in every process",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+
+
+def _jit(fn):
+    return numba.njit(cache=_CACHE, nogil=True)(fn)
+
+
+# ----------------------------------------------------------------------------- dense kernel
+
+
+@_jit
+def _gauss(G, q):
+    """Solve the ``q x q`` system stored augmented in ``G[:q, :q+1]`` in place (partial
+    pivoting); the solution ends in ``G[:q, q]``. False if singular."""
+    for k in range(q):
+        piv = k
+        best = abs(G[k, k])
+        for i in range(k + 1, q):
+            if abs(G[i, k]) > best:
+                best = abs(G[i, k])
+                piv = i
+        if best == 0.0:
+            return False
+        if piv != k:
+            for jj in range(k, q + 1):
+                tmp = G[k, jj]
+                G[k, jj] = G[piv, jj]
+                G[piv, jj] = tmp
+        for i in range(k + 1, q):
+            f = G[i, k] / G[k, k]
+            for jj in range(k, q + 1):
+                G[i, jj] -= f * G[k, jj]
+    for k in range(q - 1, -1, -1):
+        s = G[k, q]
+        for jj in range(k + 1, q):
+            s -= G[k, jj] * G[jj, q]
+        G[k, q] = s / G[k, k]
+    return True
+
+
+@_jit
+def _directions(N, act, q, p, nd, G, r, z):
+    """Dual step ``r = (N_A N_A^T)^-1 N_A n_p`` and primal step ``z = n_p - N_A^T r``."""
+    for i in range(q):
+        ai = act[i]
+        for j in range(q):
+            aj = act[j]
+            s = 0.0
+            for a in range(nd):
+                s += N[ai, a] * N[aj, a]
+            G[i, j] = s
+        s = 0.0
+        for a in range(nd):
+            s += N[ai, a] * N[p, a]
+        G[i, q] = s
+    if q > 0:
+        _gauss(G, q)
+    for i in range(q):
+        r[i] = G[i, q]
+    zz = 0.0
+    for a in range(nd):
+        s = N[p, a]
+        for i in range(q):
+            s -= r[i] * N[act[i], a]
+        z[a] = s
+        zz += s * s
+    return zz
+
+
+@_jit
+def _polish(y0, N, c, act, q, nd, y, lam, G):
+    """Recompute ``y`` and the multipliers from the active set alone (removes the drift of
+    the iterations)."""
+    for i in range(q):
+        ai = act[i]
+        for j in range(q):
+            aj = act[j]
+            s = 0.0
+            for a in range(nd):
+                s += N[ai, a] * N[aj, a]
+            G[i, j] = s
+        s = c[ai]
+        for a in range(nd):
+            s -= N[ai, a] * y0[a]
+        G[i, q] = s
+    if q > 0 and not _gauss(G, q):
+        return
+    for a in range(nd):
+        s = y0[a]
+        for i in range(q):
+            s += G[i, q] * N[act[i], a]
+        y[a] = s
+    for i in range(q):
+        lam[i] = G[i, q]
+
+
+@_jit
+def _dual_active_set(y0, N, c, m, nd, y, act, lam, G, r, z, tol, max_iter):
+    """Goldfarb–Idnani for ``min |y - y0|^2 s.t. N_k . y >= c_k`` (unit rows ``N_k``).
+
+    Returns ``(q, status)``: ``q`` active rows in ``act[:q]`` with multipliers ``lam[:q]``,
+    ``status`` 0 optimal, 1 infeasible, 2 iteration cap."""
+    for a in range(nd):
+        y[a] = y0[a]
+    q = 0
+    it = 0
+    while True:
+        p = -1
+        worst = -tol
+        for k in range(m):
+            s = -c[k]
+            for a in range(nd):
+                s += N[k, a] * y[a]
+            if s < worst:
+                isact = False
+                for i in range(q):
+                    if act[i] == k:
+                        isact = True
+                if not isact:
+                    worst = s
+                    p = k
+        if p < 0:
+            _polish(y0, N, c, act, q, nd, y, lam, G)
+            return q, 0
+        lam_p = 0.0
+        while True:
+            it += 1
+            if it > max_iter:
+                return q, 2
+            zz = _directions(N, act, q, p, nd, G, r, z)
+            s_p = -c[p]
+            for a in range(nd):
+                s_p += N[p, a] * y[a]
+            t2 = -s_p / zz if zz > _DEP else math.inf
+            t1 = math.inf
+            drop = -1
+            for i in range(q):
+                if r[i] > _RPOS:
+                    v = lam[i] / r[i]
+                    if v < t1:
+                        t1 = v
+                        drop = i
+            if t1 == math.inf and t2 == math.inf:
+                return q, 1
+            t = t2 if t2 <= t1 else t1
+            if t2 != math.inf:
+                for a in range(nd):
+                    y[a] += t * z[a]
+            for i in range(q):
+                lam[i] -= t * r[i]
+            lam_p += t
+            if t2 <= t1:
+                act[q] = p
+                lam[q] = lam_p
+                q += 1
+                break
+            for i in range(drop, q - 1):
+                act[i] = act[i + 1]
+                lam[i] = lam[i + 1]
+            q -= 1
+
+
+@_jit
+def _agent_qp(u_nom, A, b, hard, m, d, w, u_out, act_out, S):
+    """One agent's safety QP on rows ``A[:m, :d] u >= b[:m]`` (``hard[k]``: never relaxed).
+
+    ``S`` is the scratch tuple of :func:`_scratch`. Returns ``(q, status, violation)`` with the
+    active original rows in ``act_out[:q]``."""
+    N, c, idx, N2, c2, y0, y, act, lam, G, r, z = S
+    scale = 1.0
+    for a in range(d):
+        scale = max(scale, abs(u_nom[a]))
+    forced = False
+    mm = 0
+    for k in range(m):
+        nrm = 0.0
+        for a in range(d):
+            nrm += A[k, a] * A[k, a]
+        nrm = math.sqrt(nrm)
+        if nrm == 0.0:
+            if b[k] > 0.0 and not hard[k]:
+                forced = True
+            continue
+        for a in range(d):
+            N[mm, a] = A[k, a] / nrm
+        c[mm] = b[k] / nrm
+        scale = max(scale, abs(c[mm]))
+        idx[mm] = k
+        mm += 1
+    tol = 1e-13 * scale
+    max_iter = 10 * mm + 20
+    for a in range(d):
+        y0[a] = u_nom[a]
+    q, status = _dual_active_set(y0, N, c, mm, d, y, act, lam, G, r, z, tol, max_iter)
+    violation = 0.0
+    if status == 1:
+        # least-violation relaxation in R^(d+1): rows [n, 1/sqrt(W)] / sqrt(1 + 1/W) (soft),
+        # [n, 0] (hard), and tau >= 0
+        sw = 1.0 / math.sqrt(w)
+        nn = math.sqrt(1.0 + 1.0 / w)
+        for k in range(mm):
+            if hard[idx[k]]:
+                for a in range(d):
+                    N2[k, a] = N[k, a]
+                N2[k, d] = 0.0
+                c2[k] = c[k]
+            else:
+                for a in range(d):
+                    N2[k, a] = N[k, a] / nn
+                N2[k, d] = sw / nn
+                c2[k] = c[k] / nn
+        for a in range(d):
+            N2[mm, a] = 0.0
+        N2[mm, d] = 1.0
+        c2[mm] = 0.0
+        y0[d] = 0.0
+        q, st2 = _dual_active_set(y0, N2, c2, mm + 1, d + 1, y, act, lam, G, r, z, tol,
+                                  10 * (mm + 1) + 20)  # fmt: skip
+        violation = y[d] * sw
+        status = 1 if st2 == 0 else 2
+        qq = 0
+        for i in range(q):
+            if act[i] < mm:
+                act[qq] = act[i]
+                qq += 1
+        q = qq
+    for a in range(d):
+        u_out[a] = y[a]
+    for i in range(q):
+        act_out[i] = idx[act[i]]
+    if forced and status == 0:
+        status = 1
+    return q, status, violation
+
+
+@_jit
+def _scratch(mmax, d):
+    nd = d + 1
+    return (
+        np.empty((mmax + 1, nd)),
+        np.empty(mmax + 1),
+        np.empty(mmax + 1, dtype=np.int64),
+        np.empty((mmax + 1, nd)),
+        np.empty(mmax + 1),
+        np.empty(nd),
+        np.empty(nd),
+        np.empty(nd + 1, dtype=np.int64),
+        np.empty(nd + 1),
+        np.empty((nd + 1, nd + 2)),
+        np.empty(nd + 1),
+        np.empty(nd),
+    )
+
+
+@_jit
+def qp_project(u_nom, A, b, hard, slack_weight, u_out, active_out):
+    """Exact solution of one agent's QP ``min |u - u_nom|^2 s.t. A u >= b`` (compiled).
+
+    ``A`` is ``(m, d)``, ``d`` 2 or 3, ``b`` ``(m,)``, ``hard`` ``(m,)`` booleans (rows kept
+    hard by the relaxation: the speed limit). Writes ``u_out`` (``d``) and the active rows in
+    ``active_out[:q]`` (length ``>= d``). Returns ``(q, status, violation)``: status 0
+    (:data:`STATUS_OK`), 1 (:data:`STATUS_RELAXED`: least-violation relaxation with shared
+    violation ``violation``) or 2 (:data:`STATUS_FAILED`). No validation (see
+    :func:`solve_qp`).
+
+    Examples
+    --------
+    >>> u, act = np.empty(2), np.empty(2, dtype=np.int64)
+    >>> qp_project(np.array([1.0, 1.0]), np.array([[-1.0, 0.0], [0.0, -1.0]]),
+    ...            np.array([0.0, 0.0]), np.zeros(2, dtype=np.bool_), 1e6, u, act)
+    (2, 0, 0.0)
+    >>> u.tolist()
+    [0.0, 0.0]
+    """
+    m, d = A.shape
+    S = _scratch(m, d)
+    return _agent_qp(u_nom, A, b, hard, m, d, slack_weight, u_out, active_out, S)
+
+
+# ----------------------------------------------------------------------------- all agents
+
+
+@_jit
+def neighbour_csr(ci, cj, n):
+    """Both directions of the unordered pairs ``(ci, cj)`` as a CSR list (compiled):
+    ``indptr`` (``n + 1``) and ``indices``; agent ``i``'s neighbours are
+    ``indices[indptr[i]:indptr[i + 1]]``, in the order of the pairs. ``O(n + pairs)``.
+
+    Examples
+    --------
+    >>> ptr, idx = neighbour_csr(np.array([0, 0]), np.array([1, 2]), 3)
+    >>> ptr.tolist(), idx.tolist()
+    ([0, 2, 3, 4], [1, 2, 0, 0])
+    """
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for e in range(len(ci)):
+        indptr[ci[e] + 1] += 1
+        indptr[cj[e] + 1] += 1
+    for i in range(n):
+        indptr[i + 1] += indptr[i]
+    fill = indptr[:n].copy()
+    indices = np.empty(indptr[n], dtype=np.int64)
+    for e in range(len(ci)):
+        i = ci[e]
+        j = cj[e]
+        indices[fill[i]] = j
+        fill[i] += 1
+        indices[fill[j]] = i
+        fill[j] += 1
+    return indptr, indices
+
+
+@_jit
+def filter_kernel(
+    xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
+    active, violation,
+):  # fmt: skip
+    """The safety filter over all agents, axis-major (compiled, callable from compiled code).
+
+    ``xt``, ``ut_nom`` and ``out_ut`` are ``(d, N)``; ``indptr``/``indices`` the CSR list of
+    :func:`neighbour_csr` (candidates: pairs farther than the radius are skipped, so a Verlet
+    list with a skin serves as is); ``x0``, ``u0`` the leader's position and velocity ``(d,)``
+    (``x0`` of length 0: no leader); ``centers`` ``(K, d)``, ``radii`` ``(K,)``; ``wlo``,
+    ``whi`` the wall box ``(d,)`` (length 0: no walls); ``params`` the array of
+    :meth:`CBFParams.pack`. Writes ``out_ut`` (may be ``ut_nom`` itself), ``status`` (int8),
+    ``active`` (int64, active constraint count) and ``violation`` (the relaxation's shared
+    violation, 0 when feasible) per agent. Returns the number of agents with status != 0.
+    """
+    d, n = xt.shape
+    ds, alpha, radius, vmax, w, v0 = params[0], params[1], params[2], params[3], params[4], \
+        params[5]  # fmt: skip
+    ds2 = ds * ds
+    rad2 = radius * radius
+    half = 0.5 * ds
+    has_leader = len(x0) == d
+    has_walls = len(wlo) == d
+    has_speed = vmax < math.inf
+    K = len(radii)
+    maxdeg = 0
+    for i in range(n):
+        maxdeg = max(maxdeg, indptr[i + 1] - indptr[i])
+    mmax = maxdeg + 1 + K + 4 * d
+    A = np.empty((mmax, d))
+    b = np.empty(mmax)
+    hard = np.zeros(mmax, dtype=np.bool_)
+    S = _scratch(mmax, d)
+    un = np.empty(d)
+    uo = np.empty(d)
+    act = np.empty(d + 1, dtype=np.int64)
+    bad = 0
+    for i in range(n):
+        m = 0
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            r2 = 0.0
+            for a in range(d):
+                dx = xt[a, i] - xt[a, j]
+                A[m, a] = 2.0 * dx
+                r2 += dx * dx
+            if r2 <= rad2:
+                b[m] = -0.5 * alpha * (r2 - ds2)
+                hard[m] = False
+                m += 1
+        if has_leader:
+            r2 = 0.0
+            dot = 0.0
+            for a in range(d):
+                dx = xt[a, i] - x0[a]
+                A[m, a] = 2.0 * dx
+                r2 += dx * dx
+                dot += 2.0 * dx * u0[a]
+            if r2 <= rad2:
+                b[m] = -alpha * (r2 - ds2) + dot + 2.0 * math.sqrt(r2) * v0
+                hard[m] = False
+                m += 1
+        for k in range(K):
+            r2 = 0.0
+            for a in range(d):
+                dx = xt[a, i] - centers[k, a]
+                A[m, a] = 2.0 * dx
+                r2 += dx * dx
+            if math.sqrt(r2) - radii[k] <= radius:
+                rr = radii[k] + half
+                b[m] = -alpha * (r2 - rr * rr)
+                hard[m] = False
+                m += 1
+        if has_walls:
+            for ax in range(d):
+                h = xt[ax, i] - wlo[ax] - half
+                if h <= radius:
+                    for a in range(d):
+                        A[m, a] = 0.0
+                    A[m, ax] = 1.0
+                    b[m] = -alpha * h
+                    hard[m] = False
+                    m += 1
+                h = whi[ax] - half - xt[ax, i]
+                if h <= radius:
+                    for a in range(d):
+                        A[m, a] = 0.0
+                    A[m, ax] = -1.0
+                    b[m] = -alpha * h
+                    hard[m] = False
+                    m += 1
+        if has_speed:
+            for ax in range(d):
+                for sgn in (1.0, -1.0):
+                    for a in range(d):
+                        A[m, a] = 0.0
+                    A[m, ax] = sgn
+                    b[m] = -vmax
+                    hard[m] = True
+                    m += 1
+        for a in range(d):
+            un[a] = ut_nom[a, i]
+        q, st, viol = _agent_qp(un, A, b, hard, m, d, w, uo, act, S)
+        for a in range(d):
+            out_ut[a, i] = uo[a]
+        status[i] = st
+        active[i] = q
+        violation[i] = viol
+        if st != 0:
+            bad += 1
+    return bad
+
+
+# ----------------------------------------------------------------------------- NumPy API
+
+
+@dataclass(frozen=True)
+class CBFParams:
+    """Settings of the safety filter (issue 19's ``control.*`` keys).
+
+    Parameters
+    ----------
+    safety_distance : float
+        ``D_s > 0``, the centre distance every pair of agents keeps (``control.safety_distance``).
+    alpha : float
+        ``alpha > 0``, the class-K gain of ``dh/dt >= -alpha h`` (``control.cbf_alpha``).
+    radius : float
+        Sensing radius ``> D_s`` (``control.cbf_radius``, default rho in a scenario).
+    max_speed : float
+        Speed limit per axis, ``|u|_inf <= max_speed`` (``inf``: none).
+    slack_weight : float
+        ``W`` of the least-violation relaxation (large: close to the min-max violation).
+    leader_speed : float
+        Bound ``V_0 >= 0`` on the leader's speed not covered by the velocity passed (robust term).
+
+    Examples
+    --------
+    >>> CBFParams(1.0, 2.0, 3.0).pack().tolist()
+    [1.0, 2.0, 3.0, inf, 1000000.0, 0.0]
+    >>> try:
+    ...     CBFParams(1.0, 2.0, 0.5)
+    ... except ValueError as e:
+    ...     print(e)
+    radius: got 0.5; expected a number > safety_distance = 1.0
+    """
+
+    safety_distance: float
+    alpha: float
+    radius: float
+    max_speed: float = math.inf
+    slack_weight: float = 1e6
+    leader_speed: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("safety_distance", "alpha", "radius", "max_speed", "slack_weight"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise ConsensusInputError(name, v, "a positive number")
+            if name != "max_speed" and not math.isfinite(v):
+                raise ConsensusInputError(name, v, "a finite positive number")
+        v0 = self.leader_speed
+        if isinstance(v0, bool) or not isinstance(v0, int | float) or not 0 <= v0 < math.inf:
+            raise ConsensusInputError("leader_speed", v0, "a finite number >= 0")
+        if not self.radius > self.safety_distance:
+            raise ConsensusInputError(
+                "radius", self.radius, f"a number > safety_distance = {self.safety_distance}"
+            )
+
+    def pack(self) -> Array:
+        """The ``params`` array of :func:`filter_kernel`."""
+        return np.array(
+            [
+                self.safety_distance,
+                self.alpha,
+                self.radius,
+                self.max_speed,
+                self.slack_weight,
+                self.leader_speed,
+            ],
+            dtype=np.float64,
+        )
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """One agent's QP (:func:`solve_qp`): the velocity, the active rows (indices into the rows
+    passed, in the order they entered), the status (:data:`STATUS_OK`,
+    :data:`STATUS_RELAXED`, :data:`STATUS_FAILED`) and the relaxation's shared violation."""
+
+    u: Array
+    active: NDArray[np.int64]
+    status: int
+    violation: float
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """The filter over all agents (:func:`cbf_filter`).
+
+    ``u`` ``(N, d)`` filtered velocities; ``status`` ``(N,)`` int8; ``infeasible`` ``(N,)``
+    bool, ``status != 0`` (count the step when any); ``active`` ``(N,)`` active constraint
+    counts; ``violation`` ``(N,)`` shared violation of the relaxation (0 where feasible)."""
+
+    u: Array
+    status: NDArray[np.int8]
+    infeasible: NDArray[np.bool_]
+    active: NDArray[np.int64]
+    violation: Array
+
+
+def _floats(field: str, value: ArrayLike, shape: tuple[int | None, ...]) -> Array:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConsensusInputError(field, value, "an array of numbers") from None
+    ok = a.ndim == len(shape) and all(
+        s is None or s == t for s, t in zip(shape, a.shape, strict=True)
+    )
+    want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+    if not ok:
+        raise ConsensusInputError(field, f"shape {a.shape}", f"an array of shape {want}")
+    if not np.isfinite(a).all():
+        raise ConsensusInputError(field, "non-finite entries", "finite numbers")
+    return a
+
+
+def solve_qp(
+    u_nom: ArrayLike,
+    A: ArrayLike,
+    b: ArrayLike,
+    hard: ArrayLike | None = None,
+    slack_weight: float = 1e6,
+) -> QPResult:
+    """One agent's QP ``min |u - u_nom|^2 s.t. A u >= b``, exactly (see the module notes).
+
+    Parameters
+    ----------
+    u_nom : array_like, shape (d,)
+        Nominal velocity, ``d`` 2 or 3.
+    A, b : array_like, shapes (m, d) and (m,)
+        Constraint rows ``A[k] . u >= b[k]``.
+    hard : array_like of bool, shape (m,), optional
+        Rows the infeasibility relaxation keeps hard (default none).
+    slack_weight : float
+        ``W`` of the relaxation.
+
+    Returns
+    -------
+    QPResult
+
+    Examples
+    --------
+    >>> r = solve_qp([0.0, 0.0], [[1.0, 0.0], [-1.0, 0.0]], [1.0, 1.0])  # x >= 1, x <= -1
+    >>> r.status, round(r.violation, 6), r.u.round(6).tolist()
+    (1, 1.0, [0.0, 0.0])
+    """
+    u = _floats("u_nom", u_nom, (None,))
+    d = len(u)
+    if d not in (2, 3):
+        raise ConsensusInputError("u_nom", f"length {d}", "a 2-D or 3-D velocity")
+    Am = _floats("A", np.reshape(A, (-1, d)) if np.size(A) == 0 else A, (None, d))
+    bv = _floats("b", b, (len(Am),))
+    hv = np.zeros(len(Am), dtype=np.bool_) if hard is None else np.asarray(hard, dtype=np.bool_)
+    if hv.shape != (len(Am),):
+        raise ConsensusInputError("hard", f"shape {hv.shape}", f"shape ({len(Am)},)")
+    w = float(slack_weight)
+    if not (math.isfinite(w) and w > 0):
+        raise ConsensusInputError("slack_weight", slack_weight, "a finite positive number")
+    out = np.empty(d)
+    act = np.empty(d + 1, dtype=np.int64)
+    q, status, viol = qp_project(u, np.ascontiguousarray(Am), bv, hv, w, out, act)
+    return QPResult(out, act[:q].copy(), int(status), float(viol))
+
+
+def cbf_filter(
+    positions: ArrayLike,
+    nominal: ArrayLike,
+    pairs_i: ArrayLike,
+    pairs_j: ArrayLike,
+    params: CBFParams,
+    *,
+    leader_position: ArrayLike | None = None,
+    leader_velocity: ArrayLike | None = None,
+    obstacle_centers: ArrayLike | None = None,
+    obstacle_radii: ArrayLike | None = None,
+    walls: tuple[ArrayLike, ArrayLike] | None = None,
+) -> FilterResult:
+    """Filter every follower's nominal velocity (validated wrapper of :func:`filter_kernel`).
+
+    Parameters
+    ----------
+    positions, nominal : array_like, shape (N, d)
+        Followers' positions and nominal velocities, ``d`` 2 or 3.
+    pairs_i, pairs_j : array_like of int
+        Candidate unordered pairs (each once; pairs beyond ``params.radius`` are skipped).
+    params : CBFParams
+    leader_position, leader_velocity : array_like, shape (d,), optional
+        The leader (none when ``leader_position`` is None; velocity zero when omitted).
+    obstacle_centers, obstacle_radii : array_like, shapes (K, d) and (K,), optional
+    walls : (lo, hi), optional
+        The workspace box, when its walls are on.
+
+    Returns
+    -------
+    FilterResult
+
+    Examples
+    --------
+    >>> p = CBFParams(safety_distance=1.0, alpha=1.0, radius=3.0, max_speed=0.5)
+    >>> r = cbf_filter([[0.0, 0.0]], [[2.0, 0.0]], [], [], p, leader_position=[2.0, 0.0])
+    >>> r.u.tolist(), r.active.tolist()
+    ([[0.5, 0.0]], [1])
+    """
+    x = _floats("positions", positions, (None, None))
+    n, d = x.shape
+    if d not in (2, 3):
+        raise ConsensusInputError("positions", f"shape {x.shape}", "2-D or 3-D positions (N, d)")
+    u = _floats("nominal", nominal, (n, d))
+    ci = np.asarray(pairs_i, dtype=np.int64).reshape(-1)
+    cj = np.asarray(pairs_j, dtype=np.int64).reshape(-1)
+    if ci.shape != cj.shape:
+        raise ConsensusInputError("pairs_j", f"length {len(cj)}", f"length {len(ci)}")
+    if len(ci) and (min(ci.min(), cj.min()) < 0 or max(ci.max(), cj.max()) >= n):
+        raise ConsensusInputError("pairs", "an index out of range", f"indices in [0, {n})")
+    if not isinstance(params, CBFParams):
+        raise ConsensusInputError("params", type(params).__name__, "a CBFParams")
+    if leader_position is None:
+        x0 = np.empty(0)
+        u0 = np.empty(0)
+    else:
+        x0 = _floats("leader_position", leader_position, (d,))
+        u0 = (
+            np.zeros(d)
+            if leader_velocity is None
+            else _floats("leader_velocity", leader_velocity, (d,))
+        )
+    if obstacle_centers is None:
+        centers = np.empty((0, d))
+        radii = np.empty(0)
+    else:
+        centers = _floats("obstacle_centers", obstacle_centers, (None, d))
+        radii = _floats(
+            "obstacle_radii", np.empty(0) if obstacle_radii is None else obstacle_radii,
+            (len(centers),),
+        )  # fmt: skip
+    if walls is None:
+        wlo = whi = np.empty(0)
+    else:
+        wlo = _floats("walls", walls[0], (d,))
+        whi = _floats("walls", walls[1], (d,))
+        if not (whi - wlo > params.safety_distance).all():
+            raise ConsensusInputError("walls", (wlo.tolist(), whi.tolist()),
+                                      "a box wider than safety_distance on every axis")  # fmt: skip
+    indptr, indices = neighbour_csr(ci, cj, n)
+    out = np.empty((d, n))
+    status = np.empty(n, dtype=np.int8)
+    active = np.empty(n, dtype=np.int64)
+    violation = np.empty(n)
+    filter_kernel(
+        np.ascontiguousarray(x.T), np.ascontiguousarray(u.T), indptr, indices, x0, u0,
+        np.ascontiguousarray(centers), radii, wlo, whi, params.pack(), out, status, active,
+        violation,
+    )  # fmt: skip
+    return FilterResult(out.T, status, status != 0, active, violation)
+
+
+@dataclass(frozen=True)
+class SeparationBound:
+    """How far a barrier ``h`` can fall below 0 with a fixed-step integrator
+    (:func:`separation_bound`): after one step from ``h >= 0`` (``one_step``), over a whole
+    run (``run``), and the distance that ``run`` allows (``min_distance``)."""
+
+    one_step: float
+    run: float
+    min_distance: float
+
+
+def separation_bound(
+    distance: float,
+    alpha: float,
+    dt: float,
+    relative_speed: float,
+    method: Literal["euler", "rk4"] = "rk4",
+) -> SeparationBound:
+    """The integration error bound of the module notes for a barrier
+    ``h = |Delta|^2 - distance^2``.
+
+    ``relative_speed`` bounds the pair's relative speed at every stage (``2 U`` between
+    followers, ``U + V_0`` to the leader, ``U`` to an obstacle, ``distance`` then
+    ``r_k + D_s / 2``). ``"euler"``: the filter held over the step, exact (0). ``"rk4"``: the
+    filter at each RK4 stage, ``C = V^2 + alpha V D + alpha V^2 dt / 3``, one step ``-C dt^2``,
+    run ``-C dt / alpha``. Requires ``alpha dt <= 1``.
+
+    Examples
+    --------
+    >>> b = separation_bound(1.0, 2.0, 0.01, 2.0)
+    >>> round(b.one_step, 8), round(b.run, 6), round(b.min_distance, 6)
+    (-0.00080267, -0.040133, 0.979728)
+    """
+    vals = {"distance": distance, "alpha": alpha, "dt": dt}
+    for name, v in vals.items():
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ConsensusInputError(name, v, "a finite positive number")
+    if not (isinstance(relative_speed, int | float) and 0 <= relative_speed < math.inf):
+        raise ConsensusInputError("relative_speed", relative_speed, "a finite number >= 0")
+    if alpha * dt > 1:
+        raise ConsensusInputError("dt", dt, f"alpha * dt <= 1 (alpha = {alpha})")
+    if method == "euler":
+        return SeparationBound(0.0, 0.0, float(distance))
+    if method != "rk4":
+        raise ConsensusInputError("method", method, "'euler' or 'rk4'")
+    v = float(relative_speed)
+    c = v * v + alpha * v * distance + alpha * v * v * dt / 3.0
+    run = -c * dt / alpha
+    return SeparationBound(-c * dt * dt, run, math.sqrt(max(distance * distance + run, 0.0)))
