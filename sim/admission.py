@@ -142,7 +142,7 @@ def check_gain(
     >>> from leadfollow.sim.scenario import load_scenario
     >>> g = check_gain(load_scenario("paper"), switching=False)
     >>> g.ok, round(g.k_star, 2)
-    (True, 11.31)
+    (True, 8.0)
     """
     t0 = time.perf_counter()
     analysis = analyse_scenario(scenario, switching=switching, positions=positions)

@@ -399,7 +399,7 @@ def analyse_scenario(
         Run the switching certificate (an SDP bisection, ~0.1 s).
     positions : ndarray, shape (N, d), optional
         The followers' spawn, already drawn and with the scenario's magnitudes already
-        checked (:func:`leadfollow.sim.admission.admit`: each is done once there).
+        checked (``leadfollow.sim.admission.admit``: each is done once there).
 
     Examples
     --------

@@ -459,7 +459,7 @@ def simulate(
         unstable when frozen (a warning; ``worst_gain_ratio >= 1``): to show instability.
     record_every : int or "auto"
         Record every n-th step (metrics use every step); ``"auto"``: every step within 256 MiB,
-        else the smallest stride that fits (:func:`resolve_record_every`).
+        else the smallest stride that fits (:func:`leadfollow.sim.simulate.resolve_record_every`).
     record_dir : path, optional
         Stream the recording to ``.npy`` files here (the result maps them read-only).
     progress : callable, optional
@@ -474,7 +474,7 @@ def simulate(
     Raises
     ------
     ScenarioError
-        Whatever :func:`leadfollow.sim.admission.admit` refuses (the gain without
+        Whatever ``leadfollow.sim.admission.admit`` refuses (the gain without
         ``allow_unstable_gain``, a time step too large for the repulsion, sizes, ...).
     leadfollow.planner.errors.PlanningError
         No leader path.
