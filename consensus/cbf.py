@@ -104,8 +104,9 @@ filter may stop a follower, e.g. behind an obstacle or in a deadlock of symmetri
 
 Compiled entry points
 ---------------------
-:func:`qp_project` (one agent), :func:`neighbour_csr` and :func:`filter_kernel` (all agents,
-axis-major ``(d, N)`` arrays, callable from other compiled code) are ``numba`` functions;
+:func:`qp_project` (one agent), :func:`qp_project_many` (a batch), :func:`neighbour_csr`
+and :func:`filter_kernel` (all agents, axis-major ``(d, N)`` arrays, callable from other
+compiled code) are ``numba`` functions;
 :func:`solve_qp` and :func:`cbf_filter` are their validated NumPy wrappers, returning result
 dataclasses. Loops run in a fixed order, single-threaded, no ``fastmath``: equal inputs give
 bitwise-equal outputs.
@@ -148,6 +149,7 @@ __all__ = [
     "filter_kernel",
     "neighbour_csr",
     "qp_project",
+    "qp_project_many",
     "separation_bound",
     "solve_qp",
 ]
@@ -186,10 +188,14 @@ def _jit(fn):
     return numba.njit(cache=_CACHE, nogil=True)(fn)
 
 
+def _inline(fn):  # helpers inlined into their callers: no per-call array passing (~10x faster)
+    return numba.njit(inline="always", cache=False, nogil=True)(fn)
+
+
 # ----------------------------------------------------------------------------- dense kernel
 
 
-@_jit
+@_inline
 def _gauss(G, q):
     """Solve the ``q x q`` system stored augmented in ``G[:q, :q+1]`` in place (partial
     pivoting); the solution ends in ``G[:q, q]``. False if singular."""
@@ -219,7 +225,7 @@ def _gauss(G, q):
     return True
 
 
-@_jit
+@_inline
 def _directions(N, act, q, p, nd, G, r, z):
     """Dual step ``r = (N_A N_A^T)^-1 N_A n_p`` and primal step ``z = n_p - N_A^T r``."""
     for i in range(q):
@@ -248,7 +254,7 @@ def _directions(N, act, q, p, nd, G, r, z):
     return zz
 
 
-@_jit
+@_inline
 def _polish(y0, N, c, act, q, nd, y, lam, G):
     """Recompute ``y`` and the multipliers from the active set alone (removes the drift of
     the iterations)."""
@@ -275,7 +281,7 @@ def _polish(y0, N, c, act, q, nd, y, lam, G):
         lam[i] = G[i, q]
 
 
-@_jit
+@_inline
 def _dual_active_set(y0, N, c, m, nd, y, act, lam, G, r, z, tol, max_iter):
     """Goldfarb–Idnani for ``min |y - y0|^2 s.t. N_k . y >= c_k`` (unit rows ``N_k``).
 
@@ -341,12 +347,33 @@ def _dual_active_set(y0, N, c, m, nd, y, act, lam, G, r, z, tol, max_iter):
             q -= 1
 
 
-@_jit
+@_inline
+def _feasible(u_nom, A, b, m, d):
+    """Does ``u_nom`` meet every row exactly as given (no tolerance)?"""
+    for k in range(m):
+        s = -b[k]
+        for a in range(d):
+            s += A[k, a] * u_nom[a]
+        if not s >= 0.0:
+            return False
+    return True
+
+
+@_inline
 def _agent_qp(u_nom, A, b, hard, m, d, w, u_out, act_out, S):
     """One agent's safety QP on rows ``A[:m, :d] u >= b[:m]`` (``hard[k]``: never relaxed).
 
     ``S`` is the scratch tuple of :func:`_scratch`. Returns ``(q, status, violation)`` with the
     active original rows in ``act_out[:q]``."""
+    if _feasible(u_nom, A, b, m, d):  # fast path: u_nom meets every row as given
+        for a in range(d):
+            u_out[a] = u_nom[a]
+        return 0, 0, 0.0
+    return _agent_qp_full(u_nom, A, b, hard, m, d, w, u_out, act_out, S)
+
+
+@_jit
+def _agent_qp_full(u_nom, A, b, hard, m, d, w, u_out, act_out, S):
     N, c, idx, N2, c2, y0, y, act, lam, G, r, z = S
     scale = 1.0
     for a in range(d):
@@ -456,6 +483,37 @@ def qp_project(u_nom, A, b, hard, slack_weight, u_out, active_out):
     m, d = A.shape
     S = _scratch(m, d)
     return _agent_qp(u_nom, A, b, hard, m, d, slack_weight, u_out, active_out, S)
+
+
+@_jit
+def qp_project_many(u_nom, A, b, hard, slack_weight, u_out, status):
+    """:func:`qp_project` for ``B`` independent instances of ``m`` rows each (compiled, one
+    scratch for all): ``u_nom`` ``(B, d)``, ``A`` ``(B, m, d)``, ``b`` and ``hard`` ``(B, m)``;
+    writes ``u_out`` ``(B, d)`` and ``status`` ``(B,)``, returns the total active count.
+    What ``benchmarks/cbf_qp.py`` times per solve.
+
+    Examples
+    --------
+    >>> u, st = np.empty((1, 2)), np.empty(1, dtype=np.int8)
+    >>> qp_project_many(np.array([[1.0, 0.0]]), np.array([[[-1.0, 0.0]]]), np.array([[-0.5]]),
+    ...                 np.zeros((1, 1), dtype=np.bool_), 1e6, u, st)
+    1
+    >>> u.tolist(), st.tolist()
+    ([[0.5, 0.0]], [0])
+    """
+    B, m, d = A.shape
+    S = _scratch(m, d)
+    act = np.empty(d + 1, dtype=np.int64)
+    total = 0
+    for k in range(B):
+        if _feasible(u_nom[k], A[k], b[k], m, d):  # fast path, outside the call
+            u_out[k, :] = u_nom[k]
+            status[k] = 0
+            continue
+        q, st, _ = _agent_qp(u_nom[k], A[k], b[k], hard[k], m, d, slack_weight, u_out[k], act, S)
+        status[k] = st
+        total += q
+    return total
 
 
 # ----------------------------------------------------------------------------- all agents
@@ -594,6 +652,13 @@ def filter_kernel(
                     m += 1
         for a in range(d):
             un[a] = ut_nom[a, i]
+        if _feasible(un, A, b, m, d):  # fast path, outside the call
+            for a in range(d):
+                out_ut[a, i] = un[a]
+            status[i] = 0
+            active[i] = 0
+            violation[i] = 0.0
+            continue
         q, st, viol = _agent_qp(un, A, b, hard, m, d, w, uo, act, S)
         for a in range(d):
             out_ut[a, i] = uo[a]
