@@ -49,6 +49,10 @@ polynomial toolkit behind ``sni`` and ``gain``), ``graph`` (dense Laplacians), `
 (sparse radius graphs, Verlet lists), ``switching`` (arbitrary-switching certificate),
 ``numerics`` (shared constants, KD-tree options), ``backend`` (NumPy or compiled), ``checks``
 (argument validation), ``errors``.
+
+Issue 19's building blocks (not yet wired into the step): ``cbf`` (the decentralised CBF
+safety filter, one exact QP per follower, compiled) and ``unicycle`` (the look-ahead map of
+differential-drive followers).
 """
 
 __all__: list[str] = []
