@@ -53,6 +53,9 @@ each mode from the crossover polynomial, a guaranteed bound from a bound on lamb
 ``numerics`` (shared constants, KD-tree options), ``backend`` (NumPy or compiled), ``checks``
 (argument validation), ``errors``, ``leader_info`` (a moving leader beyond ``rho``: the
 leader-velocity observer, the multi-hop relay and the lag and gain analysis of each mode).
+``cbf`` (the decentralised CBF safety filter, one exact QP per follower, compiled) and
+``unicycle`` (the look-ahead map of differential-drive followers): building blocks of
+issue 19, not yet wired into the step.
 """
 
 __all__: list[str] = []
