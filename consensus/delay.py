@@ -602,7 +602,7 @@ class DelayMargin:
         (T(k lambda_max)) when only the extremes of the spectrum are known and the margin is
         not monotone (``exact`` False).
     lambda_binding : float or None
-        The eigenvalue whose mode loses stability first.
+        The eigenvalue whose mode loses stability first (None when tau is only a bound).
     frequency : float or None
         Its crossover frequency (rad/s).
     lambda_max : float
@@ -715,8 +715,8 @@ def delay_margin(controller: Any, k: float, H_or_eigenvalues: Any) -> DelayMargi
         tau = at.tau if top.monotone else top.tau_bound
         return DelayMargin(
             tau,
-            lam_max,
-            at.frequency,
+            lam_max if top.monotone else None,
+            at.frequency if top.monotone else None,
             lam_max,
             kk,
             k_star,
