@@ -549,6 +549,71 @@ def neighbour_csr(ci, cj, n):
     return indptr, indices
 
 
+@_inline
+def _row(A, b, hard, m, d, xi, c, rhs_scale, h_shift):
+    """Row ``m``: ``2 (x_i - c)^T u >= -rhs_scale (|x_i - c|^2 - h_shift)``; returns the
+    squared distance."""
+    r2 = 0.0
+    for a in range(d):
+        dx = xi[a] - c[a]
+        A[m, a] = 2.0 * dx
+        r2 += dx * dx
+    b[m] = -rhs_scale * (r2 - h_shift)
+    hard[m] = False
+    return r2
+
+
+@_inline
+def _axis_row(A, b, hard, m, d, ax, sgn, rhs, is_hard):
+    """Row ``m``: ``sgn u[ax] >= rhs``."""
+    for a in range(d):
+        A[m, a] = 0.0
+    A[m, ax] = sgn
+    b[m] = rhs
+    hard[m] = is_hard
+
+
+@_inline
+def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, prm, A, b, hard):
+    """The constraint rows of agent ``i`` (pairs, leader, obstacles, walls, speed); their count."""
+    d = xt.shape[0]
+    ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
+    ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
+    m = 0
+    for e in range(indptr[i], indptr[i + 1]):  # half responsibility towards each follower
+        if _row(A, b, hard, m, d, xi, xt[:, indices[e]], 0.5 * alpha, ds2) <= rad2:
+            m += 1
+    if len(x0) == d:  # full responsibility towards the leader, which does not cooperate
+        r2 = _row(A, b, hard, m, d, xi, x0, alpha, ds2)
+        if r2 <= rad2:
+            dot = 0.0
+            for a in range(d):
+                dot += A[m, a] * u0[a]
+            b[m] = b[m] + dot + 2.0 * math.sqrt(r2) * v0
+            m += 1
+    for k in range(len(radii)):
+        rr = radii[k] + half
+        r2 = _row(A, b, hard, m, d, xi, centers[k], alpha, rr * rr)
+        if math.sqrt(r2) - radii[k] <= radius:
+            m += 1
+    if len(wlo) == d:
+        for ax in range(d):
+            h = xi[ax] - wlo[ax] - half
+            if h <= radius:
+                _axis_row(A, b, hard, m, d, ax, 1.0, -alpha * h, False)
+                m += 1
+            h = whi[ax] - half - xi[ax]
+            if h <= radius:
+                _axis_row(A, b, hard, m, d, ax, -1.0, -alpha * h, False)
+                m += 1
+    if vmax < math.inf:
+        for ax in range(d):
+            _axis_row(A, b, hard, m, d, ax, 1.0, -vmax, True)
+            _axis_row(A, b, hard, m + 1, d, ax, -1.0, -vmax, True)
+            m += 2
+    return m
+
+
 @_jit
 def filter_kernel(
     xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
@@ -566,100 +631,28 @@ def filter_kernel(
     violation, 0 when feasible) per agent. Returns the number of agents with status != 0.
     """
     d, n = xt.shape
-    ds, alpha, radius, vmax, w, v0 = params[0], params[1], params[2], params[3], params[4], \
-        params[5]  # fmt: skip
-    ds2 = ds * ds
-    rad2 = radius * radius
-    half = 0.5 * ds
-    has_leader = len(x0) == d
-    has_walls = len(wlo) == d
-    has_speed = vmax < math.inf
-    K = len(radii)
+    w = params[4]
     maxdeg = 0
     for i in range(n):
         maxdeg = max(maxdeg, indptr[i + 1] - indptr[i])
-    mmax = maxdeg + 1 + K + 4 * d
-    A = np.empty((mmax, d))
-    b = np.empty(mmax)
+    mmax = maxdeg + 1 + len(radii) + 4 * d
+    A, b = np.empty((mmax, d)), np.empty(mmax)
     hard = np.zeros(mmax, dtype=np.bool_)
     S = _scratch(mmax, d)
-    un = np.empty(d)
-    uo = np.empty(d)
+    xi, un, uo = np.empty(d), np.empty(d), np.empty(d)
     act = np.empty(d + 1, dtype=np.int64)
     bad = 0
     for i in range(n):
-        m = 0
-        for e in range(indptr[i], indptr[i + 1]):
-            j = indices[e]
-            r2 = 0.0
-            for a in range(d):
-                dx = xt[a, i] - xt[a, j]
-                A[m, a] = 2.0 * dx
-                r2 += dx * dx
-            if r2 <= rad2:
-                b[m] = -0.5 * alpha * (r2 - ds2)
-                hard[m] = False
-                m += 1
-        if has_leader:
-            r2 = 0.0
-            dot = 0.0
-            for a in range(d):
-                dx = xt[a, i] - x0[a]
-                A[m, a] = 2.0 * dx
-                r2 += dx * dx
-                dot += 2.0 * dx * u0[a]
-            if r2 <= rad2:
-                b[m] = -alpha * (r2 - ds2) + dot + 2.0 * math.sqrt(r2) * v0
-                hard[m] = False
-                m += 1
-        for k in range(K):
-            r2 = 0.0
-            for a in range(d):
-                dx = xt[a, i] - centers[k, a]
-                A[m, a] = 2.0 * dx
-                r2 += dx * dx
-            if math.sqrt(r2) - radii[k] <= radius:
-                rr = radii[k] + half
-                b[m] = -alpha * (r2 - rr * rr)
-                hard[m] = False
-                m += 1
-        if has_walls:
-            for ax in range(d):
-                h = xt[ax, i] - wlo[ax] - half
-                if h <= radius:
-                    for a in range(d):
-                        A[m, a] = 0.0
-                    A[m, ax] = 1.0
-                    b[m] = -alpha * h
-                    hard[m] = False
-                    m += 1
-                h = whi[ax] - half - xt[ax, i]
-                if h <= radius:
-                    for a in range(d):
-                        A[m, a] = 0.0
-                    A[m, ax] = -1.0
-                    b[m] = -alpha * h
-                    hard[m] = False
-                    m += 1
-        if has_speed:
-            for ax in range(d):
-                for sgn in (1.0, -1.0):
-                    for a in range(d):
-                        A[m, a] = 0.0
-                    A[m, ax] = sgn
-                    b[m] = -vmax
-                    hard[m] = True
-                    m += 1
         for a in range(d):
+            xi[a] = xt[a, i]
             un[a] = ut_nom[a, i]
+        m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, params,
+                        A, b, hard)  # fmt: skip
         if _feasible(un, A, b, m, d):  # fast path, outside the call
-            for a in range(d):
-                out_ut[a, i] = un[a]
-            status[i] = 0
-            active[i] = 0
-            violation[i] = 0.0
-            continue
-        q, st, viol = _agent_qp(un, A, b, hard, m, d, w, uo, act, S)
+            q, st, viol = 0, 0, 0.0
+            uo[:] = un
+        else:
+            q, st, viol = _agent_qp(un, A, b, hard, m, d, w, uo, act, S)
         for a in range(d):
             out_ut[a, i] = uo[a]
         status[i] = st
