@@ -167,7 +167,6 @@ def mutations(draw: st.DrawFn) -> tuple[str, str, Path_, Any, dict[str, Any]]:
         else:
             value = None
     _set(data, path, value, delete=op == "delete")
-    event(op)
     return name, op, path, value, data
 
 
@@ -177,6 +176,40 @@ def _at(data: dict[str, Any], path: Path_) -> Any:
         node = node[key]
     return node
 
+
+def _case(name: str, op: str, changes: dict[Path_, Any]) -> tuple[str, str, Path_, Any, dict]:
+    """An explicit example: ``changes`` applied to a base scenario (the first one reported)."""
+    import copy
+
+    data = copy.deepcopy(BASES[name])
+    for path, value in changes.items():
+        _set(data, path, value)
+    path, value = next(iter(changes.items()))
+    return name, op, path, value, data
+
+
+#: Mutations found by hand or by earlier fuzzing (issue 17), run as their own cases.
+SEAL_START = [{"center": [10.0, 0.0], "radius": 9.5}, {"center": [0.0, 10.0], "radius": 9.5}]
+KNOWN = [
+    _case("paper", "number", {("control", "mu_b"): 0}),  # valid: 0 switches it off
+    _case("paper", "number", {("control", "rho"): 1e-6}),  # no follower hears the leader
+    _case("maze", "number", {("control", "controller", "den", 0): 1e9}),
+    _case(  # two disks seal the start's corner off the goal
+        "paper",
+        "type",
+        {
+            ("workspace", "obstacles"): SEAL_START,
+            ("followers", "spawn_box"): [[0.0, 0.0], [3.0, 3.0]],
+            ("planner", "clearance"): 0.0,
+        },
+    ),
+    _case("paper", "type", {("control", "controller"): {"num": [1.0], "den": [1e308] * 3}}),
+    _case("paper", "number", {("followers", "spacing"): 1e308}),
+    _case("paper", "number", {("control", "k"): 10**400}),
+    _case("paper", "number", {("sim", "dt"): 10**5000}),
+    _case("paper", "long", {("control", "controller", "den"): [1.0] * 100}),
+    _case("paper", "number", {("planner", "seed"): 2**64 - 1}),
+]
 
 # --------------------------------------------------------------------------- running the CLI
 
@@ -240,6 +273,20 @@ def _unlimited_digits():
 )
 @given(mutations())
 def test_check_and_simulate_agree_on_mutated_scenarios(mutation):
+    event(mutation[1])
+    event("refused" if _agree(mutation) == 2 else "admitted")
+
+
+@pytest.mark.parametrize(
+    "mutation", KNOWN, ids=[f"{m[0]}:{'.'.join(map(str, m[2]))}={echo(m[3])!r:.30}" for m in KNOWN]
+)
+def test_check_and_simulate_agree_on_known_mutations(mutation):
+    _agree(mutation)
+
+
+def _agree(mutation: tuple[str, str, Path_, Any, dict[str, Any]]) -> int:
+    """Run ``scenario check`` and ``simulate`` on the mutated file (module docstring); the
+    exit status of ``check``."""
     name, op, path, value, data = mutation
     where = ".".join(map(str, path)) or "<top>"
     with tempfile.TemporaryDirectory() as tmp:
@@ -254,7 +301,6 @@ def test_check_and_simulate_agree_on_mutated_scenarios(mutation):
         assert code in (0, 1, 2), (label, cmd, code, lines)
         assert len(lines) <= 1, (label, cmd, lines)
         assert code == 0 or len(lines) == 1, (label, cmd, "no message", lines)
-    event("refused" if check == 2 else "admitted")
     if check == 2 or sim == 2:
         assert check == sim == 2 and _field(check_err) == _field(sim_err), (
             label,
@@ -263,3 +309,4 @@ def test_check_and_simulate_agree_on_mutated_scenarios(mutation):
         )
     else:
         assert check == 0 and sim in (0, 1), (label, check_err, sim_err)
+    return check
