@@ -367,7 +367,7 @@ def _sections(data: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, dict[s
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
-    """Validate a parsed TOML document and build a :class:`Scenario`.
+    """Validate a parsed TOML document and build a :class:`~leadfollow.Scenario`.
 
     Parameters
     ----------
