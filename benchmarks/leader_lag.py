@@ -29,7 +29,15 @@ Usage::
         [--dt 0.01] [--gamma-v 5] [--controller swarm|paper] [--k K] [--modes direct,observer,relay]
 
 ``--controller swarm`` (default) is the scenario's ``C(s) = 1/(0.02 s + 1)^2`` (GM = 100);
-``paper`` is the paper's ``1/(0.05 s + 1)^2`` (GM = 40).
+``paper`` is the paper's ``1/(0.05 s + 1)^2`` (GM = 40): on this graph its ``k*`` is 1.223
+(direct, observer) and 1.188 (relay, ``lambda_max(H_relay)`` = 33.67), so the swarm's
+``k = 1.2`` is beyond the relay's bound with it (pass ``--k``, e.g. 1.0).
+
+Measured here (defaults: 1000 followers, 28 pinned, speed 0.5, 300 s, dt 0.01, gamma_v 5, on a
+loaded shared 2-core machine): direct slot lag 18.083 against 18.088 predicted (-0.03 %),
+centroid 17.577 against 17.582; observer 0.0015 (0.008 % of direct; peak 2.77 during the
+start); relay 3e-13 (the leader reaches all 1000 followers in 7 hops, 0.06 s); wall 281 s,
+567 s and 444 s.
 """
 
 from __future__ import annotations
