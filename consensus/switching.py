@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 import numbers
 import threading
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -160,7 +161,9 @@ class _LMI:
         status, solver = "not solved", ""
         for name in ("CLARABEL", "SCS"):
             try:
-                self.problem.solve(solver=name)
+                with warnings.catch_warnings():  # an inaccurate solve is verified below
+                    warnings.filterwarnings("ignore", "Solution may be inaccurate", UserWarning)
+                    self.problem.solve(solver=name)
             except cp.error.SolverError:
                 continue
             status, solver = self.problem.status, name

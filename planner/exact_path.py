@@ -43,12 +43,39 @@ from leadfollow.planner.ompl_backend import PlanningProblem, PlanResult, polylin
 from leadfollow.planner.optimal import optimality_gap, shortest_path
 from numpy.typing import NDArray
 
-__all__ = ["ARC_RTOL", "EXACT_PLANNER", "plan_exact"]
+__all__ = ["ARC_RTOL", "EXACT_PLANNER", "MAX_WAYPOINTS", "check_waypoint_count", "plan_exact"]
 
 #: The planner name of ``planner.algorithm``.
 EXACT_PLANNER = "exact"
 #: Largest relative excess of a circumscribed arc polyline over its arc.
 ARC_RTOL = 1e-4
+#: Most waypoints the exact path may be sampled into (``length / planner.range``): 16 MB of
+#: waypoints in 2-D; a smaller range would fill memory (a range of 1e-6 along a 1 000-long path
+#: is 10^9 waypoints).
+MAX_WAYPOINTS = 1_000_000
+
+
+def check_waypoint_count(length: float, step: float) -> None:
+    """Refuse a ``step`` that samples a path of ``length`` into more than :data:`MAX_WAYPOINTS`.
+
+    Examples
+    --------
+    >>> check_waypoint_count(72.0, 1.0)
+    >>> try:
+    ...     check_waypoint_count(1000.0, 1e-6)
+    ... except ValueError as exc:
+    ...     print(exc.field, exc.value)
+    planner.range 1e-06
+    """
+    if math.isfinite(length) and length / step > MAX_WAYPOINTS:
+        raise PlannerInputError(
+            "planner.range",
+            step,
+            f"a step of at least {length / MAX_WAYPOINTS:.3g} (the exact path of length "
+            f"{length:.4g} sampled into at most {MAX_WAYPOINTS} waypoints)",
+        )
+
+
 #: Growth of the radii, relative to the box diagonal.
 _ETA_RTOL = 1e-6
 
@@ -150,7 +177,8 @@ def plan_exact(problem: PlanningProblem, *, step: float, seed: int = 0) -> PlanR
     t0 = time.perf_counter()
     start = np.asarray(problem.start, dtype=float)
     goal = np.asarray(problem.goal, dtype=float)
-    opt = shortest_path(ws, start, goal)
+    opt = problem.shortest or shortest_path(ws, start, goal)
+    check_waypoint_count(opt.length, step)
     if ws.n_obstacles == 0 or opt.length <= 0 or ws.segment_free(start, goal):
         way = resample(np.vstack([start, goal]), step)
     else:

@@ -183,6 +183,10 @@ def reseed(seed: int) -> None:
 class PlanningProblem:
     """Where to plan: a workspace, a start and a goal.
 
+    ``shortest`` is the exact shortest path of this problem when a caller has already solved it
+    (:func:`leadfollow.planner.optimal.shortest_path`, e.g. the admission's reachability test):
+    :func:`optimum` and the ``exact`` planner then reuse it instead of solving it again.
+
     Raises
     ------
     PlannerInputError
@@ -192,6 +196,7 @@ class PlanningProblem:
     workspace: Workspace
     start: tuple[float, ...]
     goal: tuple[float, ...]
+    shortest: Any = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("start", "goal"):
@@ -1052,7 +1057,7 @@ def optimum(problem: PlanningProblem, length: float) -> Optimum:
     from leadfollow.planner.optimal import OptimumSkipped, optimality_gap, shortest_path
 
     try:
-        opt = shortest_path(problem.workspace, problem.start, problem.goal)
+        opt = problem.shortest or shortest_path(problem.workspace, problem.start, problem.goal)
     except OptimumSkipped as exc:
         return Optimum(None, None, None, str(exc))
     except (NotImplementedError, PlanningError) as exc:

@@ -37,6 +37,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 import os
@@ -45,7 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from leadfollow.consensus.params import ProtocolParams
-from leadfollow.planner.errors import PlanningError
+from leadfollow.planner.errors import PlannerInputError, PlanningError
+from leadfollow.planner.exact_path import EXACT_PLANNER, check_waypoint_count
 from leadfollow.planner.ompl_backend import PlanningProblem
 from leadfollow.sim.analysis import MAX_MAGNITUDE, analyse_scenario, check_magnitudes
 from leadfollow.sim.budget import RunEstimate, check_run, run_steps
@@ -296,8 +298,13 @@ def _check_leader(scenario: Scenario) -> LeaderCheck:
             f"a goal reachable from leader.start{margin} ({exc}: obstacles seal the start "
             "or the goal off)",
         ) from None
+    if scenario.planner.algorithm == EXACT_PLANNER:
+        try:
+            check_waypoint_count(opt.length, scenario.planner.range)
+        except PlannerInputError as exc:
+            raise ScenarioError(exc.field, exc.value, exc.expected) from None
     return LeaderCheck(
-        problem,
+        dataclasses.replace(problem, shortest=opt),
         float(opt.length),
         f"goal reachable, exact shortest path {opt.length:.2f}{margin}",
     )

@@ -86,7 +86,9 @@ def planner_config(scenario: Scenario, **overrides: Any) -> PlannerConfig:
     return PlannerConfig(**values)
 
 
-def plan_scenario(scenario: Scenario, **overrides: Any) -> PlanResult:
+def plan_scenario(
+    scenario: Scenario, *, problem: PlanningProblem | None = None, **overrides: Any
+) -> PlanResult:
     """Plan the leader's path for ``scenario``.
 
     ``planner.algorithm = "exact"`` gives the tangent-graph optimum
@@ -94,7 +96,9 @@ def plan_scenario(scenario: Scenario, **overrides: Any) -> PlanResult:
     other algorithm runs ``planner.restarts`` seeded OMPL runs, hybridized
     (:func:`leadfollow.planner.restarts.plan_restarts`; one restart is exactly
     :func:`leadfollow.planner.ompl_backend.plan`). ``overrides`` are
-    :class:`PlannerConfig` fields, plus ``restarts``; ``None`` values are ignored.
+    :class:`PlannerConfig` fields, plus ``restarts``; ``None`` values are ignored. ``problem``:
+    the scenario's planning problem when the caller has it already (the admission's, with its
+    exact shortest path; :func:`planning_problem` otherwise).
 
     Examples
     --------
@@ -106,7 +110,8 @@ def plan_scenario(scenario: Scenario, **overrides: Any) -> PlanResult:
     given = {k: v for k, v in overrides.items() if v is not None}
     restarts = given.pop("restarts", scenario.planner.restarts)
     algorithm = given.get("algorithm", scenario.planner.algorithm)
-    problem = planning_problem(scenario)
+    if problem is None:
+        problem = planning_problem(scenario)
     if algorithm == EXACT_PLANNER:
         if problem.workspace.dim != 2:
             raise ScenarioError(

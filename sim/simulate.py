@@ -228,7 +228,7 @@ def _simulate(
         why = adm.waived.why
         warnings.warn(f"running with an unstable gain: {why}", RuntimeWarning, stacklevel=3)
     if plan is None:
-        plan = plan_scenario(scenario)
+        plan = plan_scenario(scenario, problem=adm.leader.problem)
     params, gain, steps = adm.params, adm.gain, adm.steps
     n, d = scenario.followers.count, scenario.dim
     start = np.asarray(scenario.leader.start, dtype=float)

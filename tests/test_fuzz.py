@@ -26,6 +26,7 @@ import contextlib
 import io
 import math
 import re
+import resource
 import signal
 import sys
 import tempfile
@@ -47,6 +48,10 @@ EXAMPLES = 60
 #: Wall-clock bound of one command on these small scenarios (a hang guard, not a timing).
 TIME_BOUND = 120
 DURATION = "0.05"
+#: Address-space bound of the commands (``ulimit -v``, which the memory budget reads): a mutation
+#: that admits a run as large as the machine's free memory (e.g. ``followers.count`` near its cap)
+#: is refused by the budget instead of filling the test machine.
+MEMORY_BOUND = 12 * 2**30
 
 # --------------------------------------------------------------------------- the base scenarios
 
@@ -227,6 +232,8 @@ def _run(argv: list[str]) -> tuple[int, list[str]]:
     err, out = io.StringIO(), io.StringIO()
     previous = signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(TIME_BOUND)
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    resource.setrlimit(resource.RLIMIT_AS, (min(MEMORY_BOUND, hard), hard))
     try:
         with (
             warnings.catch_warnings(record=True) as caught,
@@ -241,6 +248,7 @@ def _run(argv: list[str]) -> tuple[int, list[str]]:
     except _Hang:
         pytest.fail(f"{argv[:2]} still running after {TIME_BOUND} s")
     finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
     lines = err.getvalue().strip().splitlines()
