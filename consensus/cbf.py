@@ -127,12 +127,12 @@ Examples
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 from typing import Literal
 
-import numba
 import numpy as np
+from leadfollow.consensus.jit import inline as _inline
+from leadfollow.consensus.jit import jit as _jit
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConsensusInputError
@@ -165,31 +165,6 @@ STATUS_FAILED = 2
 
 _DEP = 1e-20  # |z|^2 below this (unit normals): the entering normal is dependent on the active
 _RPOS = 1e-14  # dual step component counted positive above this
-
-
-def _cache_probe() -> None:  # can numba cache beside this file?
-    pass
-
-
-try:
-    numba.njit(cache=True)(_cache_probe)
-    _CACHE = True
-except RuntimeError:
-    _CACHE = False
-    warnings.warn(
-        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
-        "leadfollow.consensus.cbf are compiled in every process",
-        RuntimeWarning,
-        stacklevel=2,
-    )
-
-
-def _jit(fn):
-    return numba.njit(cache=_CACHE, nogil=True)(fn)
-
-
-def _inline(fn):  # helpers inlined into their callers: no per-call array passing (~10x faster)
-    return numba.njit(inline="always", cache=False, nogil=True)(fn)
 
 
 # ----------------------------------------------------------------------------- dense kernel
@@ -226,8 +201,8 @@ def _gauss(G, q):
 
 
 @_inline
-def _directions(N, act, q, p, nd, G, r, z):
-    """Dual step ``r = (N_A N_A^T)^-1 N_A n_p`` and primal step ``z = n_p - N_A^T r``."""
+def _gram(N, act, q, nd, G):
+    """``G[:q, :q] = N_A N_A^T``, the Gram matrix of the active normals."""
     for i in range(q):
         ai = act[i]
         for j in range(q):
@@ -236,9 +211,16 @@ def _directions(N, act, q, p, nd, G, r, z):
             for a in range(nd):
                 s += N[ai, a] * N[aj, a]
             G[i, j] = s
+
+
+@_inline
+def _directions(N, act, q, p, nd, G, r, z):
+    """Dual step ``r = (N_A N_A^T)^-1 N_A n_p`` and primal step ``z = n_p - N_A^T r``."""
+    _gram(N, act, q, nd, G)
+    for i in range(q):
         s = 0.0
         for a in range(nd):
-            s += N[ai, a] * N[p, a]
+            s += N[act[i], a] * N[p, a]
         G[i, q] = s
     if q > 0:
         _gauss(G, q)
@@ -258,14 +240,9 @@ def _directions(N, act, q, p, nd, G, r, z):
 def _polish(y0, N, c, act, q, nd, y, lam, G):
     """Recompute ``y`` and the multipliers from the active set alone (removes the drift of
     the iterations)."""
+    _gram(N, act, q, nd, G)
     for i in range(q):
         ai = act[i]
-        for j in range(q):
-            aj = act[j]
-            s = 0.0
-            for a in range(nd):
-                s += N[ai, a] * N[aj, a]
-            G[i, j] = s
         s = c[ai]
         for a in range(nd):
             s -= N[ai, a] * y0[a]

@@ -812,6 +812,20 @@ def _split(
     return af, af.sum(axis=1), A[1:, 0]
 
 
+def _neighbors_inputs(
+    controller: Any, k: float, adjacency: ArrayLike
+) -> tuple[Controller, float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The checked controller and gain, and the graph split into (follower adjacency,
+    follower degrees, leader links) of the "neighbors" model's tests."""
+    c = _sni_controller(controller)
+    kk = check_gain_value(k)
+    A = validate_adjacency(adjacency)
+    if A.shape[0] < 2:
+        raise ConsensusInputError("adjacency", A.shape, "a leader and at least one follower")
+    af, deg, pin = _split(A)
+    return c, kk, af, deg, pin
+
+
 def neighbors_modal_margin(controller: Any, k: float, adjacency: ArrayLike) -> NeighborsModalMargin:
     """Exact "neighbors"-model margin for a regular graph whose followers are all pinned alike.
 
@@ -829,12 +843,7 @@ def neighbors_modal_margin(controller: Any, k: float, adjacency: ArrayLike) -> N
     >>> round(r.tau, 6), r.mu_binding, r.taus[1]
     (0.009356, -2.0, inf)
     """
-    c = _sni_controller(controller)
-    kk = check_gain_value(k)
-    A = validate_adjacency(adjacency)
-    if A.shape[0] < 2:
-        raise ConsensusInputError("adjacency", A.shape, "a leader and at least one follower")
-    af, deg, pin = _split(A)
+    c, kk, af, deg, pin = _neighbors_inputs(controller, k, adjacency)
     if np.ptp(deg) > 1e-12 * max(1.0, float(deg.max())) or np.ptp(pin) > 1e-12 or pin[0] <= 0:
         raise ConsensusInputError(
             "adjacency",
@@ -920,12 +929,7 @@ def neighbors_delay_independent(
     >>> neighbors_delay_independent(([1.0], [0.0025, 0.1, 1.0]), 15.0, A).certified
     False
     """
-    c = _sni_controller(controller)
-    kk = check_gain_value(k)
-    A = validate_adjacency(adjacency)
-    if A.shape[0] < 2:
-        raise ConsensusInputError("adjacency", A.shape, "a leader and at least one follower")
-    af, deg, pin = _split(A)
+    c, kk, af, deg, pin = _neighbors_inputs(controller, k, adjacency)
     delta = deg + pin
     if np.any(delta <= 0):
         who = int(np.argmax(delta <= 0)) + 1

@@ -67,11 +67,11 @@ Examples
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
 from numpy.typing import NDArray
 
@@ -93,28 +93,6 @@ _CELLS_PER_POINT = 32
 _MIN_CELLS = 4096
 
 Array = NDArray[np.float64]
-
-
-def _cache_probe() -> None:  # a function of this file: can numba cache beside it?
-    pass
-
-
-try:  # numba raises at decoration when it finds no writable cache directory at all
-    numba.njit(cache=True)(_cache_probe)
-    _CACHE = True
-except RuntimeError:
-    _CACHE = False
-    warnings.warn(
-        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
-        "leadfollow.consensus.kernels are compiled in every process",
-        RuntimeWarning,
-        stacklevel=2,
-    )
-
-
-def _jit(fn):
-    """``njit(cache=True)`` (uncached when caching is impossible), single-threaded."""
-    return numba.njit(cache=_CACHE, nogil=True)(fn)
 
 
 # The grid is always indexed as 3-D, (g0, g1, g2) with g2 the fastest (2-D points use g1, g2

@@ -40,11 +40,10 @@ Examples
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+from leadfollow.consensus.jit import jit
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConsensusInputError
@@ -58,23 +57,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-
-
-def _cache_probe() -> None:  # can numba cache beside this file?
-    pass
-
-
-try:
-    numba.njit(cache=True)(_cache_probe)
-    _CACHE = True
-except RuntimeError:
-    _CACHE = False
-    warnings.warn(
-        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernel of "
-        "leadfollow.consensus.unicycle is compiled in every process",
-        RuntimeWarning,
-        stacklevel=2,
-    )
 
 
 @dataclass(frozen=True)
@@ -199,7 +181,7 @@ def unicycle_rate(
     return UnicycleRate(vel, w, v, w, scale, scale < 1.0)
 
 
-@numba.njit(cache=_CACHE, nogil=True)
+@jit
 def unicycle_rate_kernel(theta, ut, lookahead, max_speed, max_turn_rate, out_xt, out_theta,
                          scale):  # fmt: skip
     """:func:`unicycle_rate` on axis-major arrays (compiled): ``ut`` and ``out_xt`` ``(2, N)``,

@@ -77,7 +77,10 @@ def test_no_import_cycle_in_consensus():
     for node in sorted(graph):
         if node not in state:
             visit(node, [])
-    assert graph["leadfollow.consensus.kernels"] <= {"leadfollow.consensus.numerics"}
+    assert graph["leadfollow.consensus.kernels"] <= {
+        "leadfollow.consensus.jit",
+        "leadfollow.consensus.numerics",
+    }
 
 
 def test_equation_table_covers_eqs_4_to_12_and_theorem_1_with_real_functions():

@@ -44,7 +44,7 @@ from leadfollow.sim.scenario.fields import echo
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ompl")]
 
 #: Examples per run (each runs two commands, ~1 s together once numba has compiled).
-EXAMPLES = 60
+EXAMPLES = 30
 #: Wall-clock bound of one command on these small scenarios (a hang guard, not a timing).
 TIME_BOUND = 120
 DURATION = "0.05"

@@ -1,0 +1,54 @@
+"""The numba decorators of the consensus package's compiled kernels, defined once.
+
+numba caches a compiled function beside its source file (``__pycache__``) when it can write
+there, or in ``NUMBA_CACHE_DIR``. Every kernel module of this package (``kernels``, ``cbf``,
+``unicycle``) sits in the same folder, so one probe decides for all of them: :data:`CACHE` is
+True when caching works, and otherwise a ``RuntimeWarning`` says the kernels are compiled in
+every process.
+
+Examples
+--------
+>>> from leadfollow.consensus.jit import jit
+>>> @jit
+... def twice(x):
+...     return 2.0 * x
+>>> twice(1.5)
+3.0
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numba
+
+__all__ = ["CACHE", "inline", "jit"]
+
+
+def _cache_probe() -> None:  # a function of this folder: can numba cache beside it?
+    pass
+
+
+try:  # numba raises at decoration when it finds no writable cache directory at all
+    numba.njit(cache=True)(_cache_probe)
+    CACHE = True
+except RuntimeError:
+    CACHE = False
+    warnings.warn(
+        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
+        "leadfollow.consensus are compiled in every process",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+
+
+def jit(fn: Callable[..., Any]) -> Any:
+    """``njit(cache=True)`` (uncached when caching is impossible), single-threaded, no GIL."""
+    return numba.njit(cache=CACHE, nogil=True)(fn)
+
+
+def inline(fn: Callable[..., Any]) -> Any:
+    """A helper inlined into its compiled callers (no per-call array passing; not cached)."""
+    return numba.njit(inline="always", cache=False, nogil=True)(fn)
