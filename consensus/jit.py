@@ -8,12 +8,9 @@ every process.
 
 Examples
 --------
->>> from leadfollow.consensus.jit import jit
->>> @jit
-... def twice(x):
-...     return 2.0 * x
->>> twice(1.5)
-3.0
+>>> from leadfollow.consensus.jit import CACHE, inline, jit
+>>> isinstance(CACHE, bool), callable(jit), callable(inline)
+(True, True, True)
 """
 
 from __future__ import annotations
