@@ -28,7 +28,7 @@ browser:
 
 # The full suite (what CI runs): lint, types, packaging, notebooks and slow tests included.
 test: $(STAMP) browser
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=30
 
 # The edit loop: everything but the notebooks and the tests marked slow (> ~5 s each).
 test-fast: $(STAMP)
