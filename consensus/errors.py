@@ -11,14 +11,10 @@ Examples
 
 from __future__ import annotations
 
+from leadfollow.errors import InputError
+
 __all__ = ["ConsensusInputError"]
 
 
-class ConsensusInputError(ValueError):
+class ConsensusInputError(InputError):
     """Bad consensus input: names the field, the value and what was expected."""
-
-    def __init__(self, field: str, value: object, expected: str) -> None:
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field}: got {value!r}; expected {expected}")

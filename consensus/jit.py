@@ -15,11 +15,12 @@ Examples
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numba
+
+from leadfollow.numba_cache import cache_works
 
 __all__ = ["CACHE", "inline", "jit"]
 
@@ -28,17 +29,7 @@ def _cache_probe() -> None:  # a function of this folder: can numba cache beside
     pass
 
 
-try:  # numba raises at decoration when it finds no writable cache directory at all
-    numba.njit(cache=True)(_cache_probe)
-    CACHE = True
-except RuntimeError:
-    CACHE = False
-    warnings.warn(
-        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
-        "leadfollow.consensus are compiled in every process",
-        RuntimeWarning,
-        stacklevel=2,
-    )
+CACHE = cache_works(_cache_probe, "leadfollow.consensus")
 
 
 def jit(fn: Callable[..., Any]) -> Any:

@@ -13,17 +13,13 @@ Examples
 
 from __future__ import annotations
 
+from leadfollow.errors import InputError
+
 __all__ = ["PlannerInputError", "PlanningError"]
 
 
-class PlannerInputError(ValueError):
+class PlannerInputError(InputError):
     """Bad planner input: names the field, the value and what was expected."""
-
-    def __init__(self, field: str, value: object, expected: str) -> None:
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field}: got {value!r}; expected {expected}")
 
 
 class PlanningError(RuntimeError):

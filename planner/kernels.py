@@ -32,11 +32,12 @@ Examples
 from __future__ import annotations
 
 import math
-import warnings
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from leadfollow.numba_cache import cache_works
 
 __all__ = ["bounded_pair_counts", "bounded_pairs", "free_bitangents", "march_clear"]
 
@@ -45,17 +46,7 @@ def _cache_probe() -> None:  # a function of this file: can numba cache beside i
     pass
 
 
-try:  # numba raises at decoration when it finds no writable cache directory at all
-    numba.njit(cache=True)(_cache_probe)
-    _CACHE = True
-except RuntimeError:
-    _CACHE = False
-    warnings.warn(
-        "numba finds no writable cache directory (set NUMBA_CACHE_DIR): the kernels of "
-        "leadfollow.planner.kernels are compiled in every process",
-        RuntimeWarning,
-        stacklevel=2,
-    )
+_CACHE = cache_works(_cache_probe, "leadfollow.planner.kernels")
 
 
 @numba.njit(cache=_CACHE, nogil=True)

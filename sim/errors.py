@@ -14,17 +14,13 @@ True
 
 from __future__ import annotations
 
+from leadfollow.errors import InputError
+
 __all__ = ["ScenarioError", "SimulationError"]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """Bad scenario input: names the field, the value and what was expected."""
-
-    def __init__(self, field: str, value: object, expected: str) -> None:
-        self.field = field
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{field}: got {value!r}; expected {expected}")
 
 
 class SimulationError(RuntimeError):

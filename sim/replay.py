@@ -223,11 +223,10 @@ def replay_payload(
 
     Examples
     --------
-    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
-    >>> from leadfollow.sim.simulate import simulate
-    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
-    ...                                               "planner.iterations": 1500})
-    >>> p = replay_payload(simulate(sc))
+    >>> import leadfollow as lf
+    >>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                                    "planner.iterations": 1500})
+    >>> p = replay_payload(lf.simulate(sc))
     >>> p["meta"]["frames"], p["meta"]["stride"], p["meta"]["agents"], len(p["scene"]["optimum"])
     (21, 1, 5, 8)
     """

@@ -165,11 +165,10 @@ class Summary:
 
     Examples
     --------
-    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
-    >>> from leadfollow.sim.simulate import simulate
-    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
-    ...                                               "planner.iterations": 1500})
-    >>> s = simulate(sc).summary
+    >>> import leadfollow as lf
+    >>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.2,
+    ...                                                    "planner.iterations": 1500})
+    >>> s = lf.simulate(sc).summary
     >>> s.steps, s.n_followers, s.arrived, s.collisions, s.to_dict()["arrival_time"]
     (20, 4, False, 0, None)
     """
@@ -240,11 +239,10 @@ class Summary:
 
         Examples
         --------
-        >>> from leadfollow.sim.scenario import load_scenario, with_overrides
-        >>> from leadfollow.sim.simulate import simulate
-        >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.2,
-        ...                                               "planner.iterations": 1500})
-        >>> d = simulate(sc).summary.to_dict()
+        >>> import leadfollow as lf
+        >>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.2,
+        ...                                                    "planner.iterations": 1500})
+        >>> d = lf.simulate(sc).summary.to_dict()
         >>> s = Summary.from_dict({**d, "min_obstacle_clearance": None})
         >>> s.min_obstacle_clearance, s.arrival_time, s.reference.label
         (inf, None, 'paper')
@@ -308,11 +306,10 @@ class SimulationResult:
 
     Examples
     --------
-    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
-    >>> from leadfollow.sim.simulate import simulate
-    >>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
-    ...                                               "planner.iterations": 1500})
-    >>> res = simulate(sc, record_every=10)
+    >>> import leadfollow as lf
+    >>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.5,
+    ...                                                    "planner.iterations": 1500})
+    >>> res = lf.simulate(sc, record_every=10)
     >>> res.t.tolist(), res.positions.shape, res.edges.dtype.kind
     ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], (6, 5, 2), 'i')
     >>> sorted(res.arrays)[:3], res.optimal_path.shape[1], res.scenario.name

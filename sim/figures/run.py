@@ -3,11 +3,10 @@ the switching graph over time, and an animation.
 
 Examples
 --------
->>> from leadfollow.sim.scenario import load_scenario, with_overrides
->>> from leadfollow.sim.simulate import simulate
->>> sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5,
-...                                               "planner.iterations": 1500})
->>> res = simulate(sc)
+>>> import leadfollow as lf
+>>> sc = lf.with_overrides(lf.load_scenario("paper"), {"sim.duration": 0.5,
+...                                                    "planner.iterations": 1500})
+>>> res = lf.simulate(sc)
 >>> fig = snapshots_figure(sc, res)
 >>> len(fig.axes)
 4
