@@ -105,6 +105,16 @@ def _positive(field: str, value: float, allow_inf: bool) -> float:
     return float(value)
 
 
+def _lookahead_offset(
+    field: str, points: ArrayLike, headings: ArrayLike, lookahead: float
+) -> tuple[Array, Array]:
+    """The checked ``points`` and the offsets ``d [cos(theta), sin(theta)]``, both ``(N, 2)``."""
+    p = _planar(field, points)
+    th = _headings(headings, len(p))
+    d = _positive("lookahead", lookahead, False)
+    return p, d * np.stack([np.cos(th), np.sin(th)], axis=1)
+
+
 def lookahead_point(positions: ArrayLike, headings: ArrayLike, lookahead: float) -> Array:
     """``p = x + d [cos(theta), sin(theta)]`` for every agent, ``(N, 2)``.
 
@@ -113,10 +123,8 @@ def lookahead_point(positions: ArrayLike, headings: ArrayLike, lookahead: float)
     >>> lookahead_point([[1.0, 1.0]], [np.pi / 2], 0.5).round(12).tolist()
     [[1.0, 1.5]]
     """
-    x = _planar("positions", positions)
-    th = _headings(headings, len(x))
-    d = _positive("lookahead", lookahead, False)
-    return x + d * np.stack([np.cos(th), np.sin(th)], axis=1)
+    x, offset = _lookahead_offset("positions", positions, headings, lookahead)
+    return x + offset
 
 
 def body_position(points: ArrayLike, headings: ArrayLike, lookahead: float) -> Array:
@@ -124,13 +132,14 @@ def body_position(points: ArrayLike, headings: ArrayLike, lookahead: float) -> A
 
     Examples
     --------
-    >>> body_position([[1.0, 1.5]], [np.pi / 2], 0.5).round(12).tolist()
+    It undoes :func:`lookahead_point`:
+
+    >>> p = lookahead_point([[1.0, 1.0]], [np.pi / 2], 0.5)
+    >>> body_position(p, [np.pi / 2], 0.5).round(12).tolist()
     [[1.0, 1.0]]
     """
-    p = _planar("points", points)
-    th = _headings(headings, len(p))
-    d = _positive("lookahead", lookahead, False)
-    return p - d * np.stack([np.cos(th), np.sin(th)], axis=1)
+    p, offset = _lookahead_offset("points", points, headings, lookahead)
+    return p - offset
 
 
 def unicycle_rate(

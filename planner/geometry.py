@@ -44,6 +44,7 @@ __all__ = [
     "ObstacleGrid",
     "ScalarIndex",
     "Workspace",
+    "point_meets",
     "point_segment_distance",
     "segment_meets",
     "segments_clear",
@@ -281,51 +282,58 @@ def segments_clear(
     )
     if grid is not None and float(tl.max()) > grid.pad:
         raise ValueError(f"grid pad {grid.pad} below the tolerance {float(tl.max())}")
-    _clear_in_chunks(out, pa, pb, c, r, tl, ex, grid)
+    _clear_in_chunks(out, _Segments(pa, pb - pa, tl, ex), c, r, grid)
     return out
+
+
+@dataclass(frozen=True)
+class _Segments:
+    """A batch of segments ``pa[s] -> pa[s] + d[s]``, each with its clearance ``tl[s]`` and
+    the obstacles ``ex[s]`` it ignores (``-1``: none); ``segs[lo:hi]`` is a chunk."""
+
+    pa: NDArray[np.float64]
+    d: NDArray[np.float64]
+    tl: NDArray[np.float64]
+    ex: NDArray[np.intp]
+
+    def __getitem__(self, sl: slice) -> _Segments:
+        return _Segments(self.pa[sl], self.d[sl], self.tl[sl], self.ex[sl])
 
 
 def _clear_in_chunks(
     out: NDArray[np.bool_],
-    pa: NDArray[np.float64],
-    pb: NDArray[np.float64],
+    segs: _Segments,
     c: NDArray[np.float64],
     r: NDArray[np.float64],
-    tl: NDArray[np.float64],
-    ex: NDArray[np.intp],
     grid: ObstacleGrid | None,
 ) -> None:
     """:func:`segments_clear` over chunks of segments, into ``out`` (brute force without a
     grid: ``S * m`` memory per chunk; marching with one)."""
     step = max(1, _SEGMENT_CHUNK // (len(r) if grid is None else 1))
-    for lo in range(0, len(pa), step):
+    for lo in range(0, len(out), step):
         sl = slice(lo, lo + step)
         if grid is None:
-            out[sl] = _clear_brute(pa[sl], pb[sl], c, r, tl[sl], ex[sl])
+            out[sl] = _clear_brute(segs[sl], c, r)
         else:
-            out[sl] = _clear_marching(pa[sl], pb[sl], c, r, tl[sl], ex[sl], grid)
+            out[sl] = _clear_marching(segs[sl], c, r, grid)
 
 
 def _blocked_pairs(
-    pa: NDArray[np.float64],
-    d: NDArray[np.float64],
-    ll: NDArray[np.float64],
+    segs: _Segments,
     c: NDArray[np.float64],
     r: NDArray[np.float64],
-    tl: NDArray[np.float64],
-    ex: NDArray[np.intp],
     seg: NDArray[np.intp],
     obs: NDArray[np.intp],
 ) -> NDArray[np.bool_]:
     """For (segment, obstacle) pairs: the obstacle (not excluded) comes within tol."""
-    rel = c[obs] - pa[seg]
-    dd = d[seg]
-    lls = ll[seg]
+    rel = c[obs] - segs.pa[seg]
+    dd = segs.d[seg]
+    lls = np.sum(segs.d * segs.d, axis=1)[seg]
     t = np.divide(np.sum(rel * dd, axis=1), lls, out=np.zeros(len(seg)), where=lls > 0)
     t = np.clip(t, 0.0, 1.0)
     dist = np.linalg.norm(rel - t[:, None] * dd, axis=1)
-    hit = ~(dist > r[obs] + tl[seg])
-    for col in ex.T:
+    hit = ~(dist > r[obs] + segs.tl[seg])
+    for col in segs.ex.T:
         hit &= col[seg] != obs
     return hit
 
@@ -369,41 +377,54 @@ def segment_meets(
     return False
 
 
+def point_meets(p: Sequence[float], obstacles: Iterable[tuple[Any, ...]]) -> bool:
+    """Whether the point ``p`` lies in or on an obstacle: its squared distance to the centre is
+    at most the squared radius.
+
+    The scalar point test beside :func:`segment_meets` (the same obstacle tuples: centre first,
+    squared radius last): the OMPL validity checker and :meth:`ScalarIndex.point_hit` both use
+    it.
+
+    Examples
+    --------
+    >>> point_meets([3.0, 0.0], [((2.0, 0.0), 1.0)])  # on the circle: meets
+    True
+    >>> point_meets([3.5, 0.0], [((2.0, 0.0), 1.0)])
+    False
+    """
+    for o in obstacles:
+        c, r2 = o[0], o[-1]
+        s = 0.0
+        for v, cv in zip(p, c, strict=True):
+            s += (v - cv) * (v - cv)
+        if s <= r2:
+            return True
+    return False
+
+
 def _clear_brute(
-    pa: NDArray[np.float64],
-    pb: NDArray[np.float64],
-    c: NDArray[np.float64],
-    r: NDArray[np.float64],
-    tl: NDArray[np.float64],
-    ex: NDArray[np.intp],
+    segs: _Segments, c: NDArray[np.float64], r: NDArray[np.float64]
 ) -> NDArray[np.bool_]:
-    s, m = len(pa), len(r)
+    s, m = len(segs.pa), len(r)
     seg = np.repeat(np.arange(s), m)
     obs = np.tile(np.arange(m), s)
-    d = pb - pa
-    hit = _blocked_pairs(pa, d, np.sum(d * d, axis=1), c, r, tl, ex, seg, obs)
+    hit = _blocked_pairs(segs, c, r, seg, obs)
     return np.asarray(~hit.reshape(s, m).any(axis=1))
 
 
 def _clear_marching(
-    pa: NDArray[np.float64],
-    pb: NDArray[np.float64],
-    c: NDArray[np.float64],
-    r: NDArray[np.float64],
-    tl: NDArray[np.float64],
-    ex: NDArray[np.intp],
-    grid: ObstacleGrid,
+    segs: _Segments, c: NDArray[np.float64], r: NDArray[np.float64], grid: ObstacleGrid
 ) -> NDArray[np.bool_]:
     from leadfollow.planner.kernels import march_clear  # numba: imported only when needed
 
     h = grid.cell
-    reach = 0 if grid.pad >= h + float(tl.max()) else 1
-    out = np.ones(len(pa), dtype=bool)
+    reach = 0 if grid.pad >= h + float(segs.tl.max()) else 1
+    out = np.ones(len(segs.pa), dtype=bool)
     march_clear(
-        np.ascontiguousarray(pa),
-        np.ascontiguousarray(pb - pa),
-        np.ascontiguousarray(tl),
-        np.ascontiguousarray(ex, dtype=np.intp),
+        np.ascontiguousarray(segs.pa),
+        np.ascontiguousarray(segs.d),
+        np.ascontiguousarray(segs.tl),
+        np.ascontiguousarray(segs.ex, dtype=np.intp),
         c,
         r,
         grid.origin,
@@ -464,13 +485,7 @@ class ScalarIndex:
         flat = 0
         for k in range(self._dim):
             flat += self._axis(p[k], k) * self._strides[k]
-        for c, r, _ in self._cells[flat]:
-            s = 0.0
-            for v, cv in zip(p, c, strict=True):
-                s += (v - cv) * (v - cv)
-            if s <= r * r:
-                return True
-        return False
+        return point_meets(p, self._cells[flat])
 
     def segment_hit(self, pa: list[float], pb: list[float]) -> bool:
         """Whether the closed segment ``[pa, pb]`` meets an obstacle."""

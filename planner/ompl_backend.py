@@ -68,7 +68,7 @@ from typing import Any
 
 import numpy as np
 from leadfollow.planner.errors import PlannerInputError, PlanningError
-from leadfollow.planner.geometry import Workspace, segment_meets
+from leadfollow.planner.geometry import Workspace, point_meets, segment_meets
 from leadfollow.planner.registry import planner_info
 from leadfollow.planner.shortcut import shortcut
 from numpy.typing import ArrayLike, NDArray
@@ -447,27 +447,24 @@ def _validity_checkers():
             self._lo = workspace.lower
             self._hi = workspace.upper
             self._obs = tuple(
-                (tuple(float(v) for v in c), float(r))
+                (tuple(float(v) for v in c), float(r), float(r) * float(r))
                 for c, r in zip(workspace.centers, workspace.radii, strict=True)
             )
 
-        def isValid(self, state) -> bool:
-            p = [state[i] for i in range(self._d)]
+        def _in_box(self, p: list[float]) -> bool:
             for v, lo, hi in zip(p, self._lo, self._hi, strict=True):
                 if v < lo or v > hi:
                     return False
-            for c, r in self._obs:
-                s = 0.0
-                for v, cv in zip(p, c, strict=True):
-                    s += (v - cv) * (v - cv)
-                if s <= r * r:
-                    return False
             return True
+
+        def isValid(self, state) -> bool:
+            p = [state[i] for i in range(self._d)]
+            return self._in_box(p) and not point_meets(p, self._obs)
 
         def clearance(self, state) -> float:
             p = [state[i] for i in range(self._d)]
             best = math.inf
-            for c, r in self._obs:
+            for c, r, _ in self._obs:
                 best = min(best, math.dist(p, c) - r)
             return best
 
@@ -481,10 +478,7 @@ def _validity_checkers():
 
         def isValid(self, state) -> bool:
             p = [state[i] for i in range(self._d)]
-            for v, lo, hi in zip(p, self._lo, self._hi, strict=True):
-                if v < lo or v > hi:
-                    return False
-            return not self._index.point_hit(p)
+            return self._in_box(p) and not self._index.point_hit(p)
 
     return ValidityChecker, IndexedValidityChecker
 
