@@ -15,8 +15,8 @@ Examples
 >>> import numpy as np
 >>> pts = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0]])
 >>> i, j = radius_pairs(pts, 1.5)
->>> list(zip(i.tolist(), j.tolist()))
-[(0, 1)]
+>>> i.tolist(), j.tolist()
+([0], [1])
 >>> leader_links(pts, np.array([5.0, 1.0]), 1.0).tolist()
 [False, False, True]
 >>> s = graph_stats(pts, np.array([0.0, 1.0]), 1.5, 1.2)

@@ -644,47 +644,40 @@ def _chunks(pairs: NDArray[np.intp]) -> Iterator[NDArray[np.intp]]:
         yield pairs[lo : lo + _PAIR_CHUNK]
 
 
-def _bounded_pairs(
-    st: _Setting,
-    cand: NDArray[np.intp],
-    a: NDArray[np.float64],
-    b: NDArray[np.float64],
-    bound: float,
-    reach: float,
-    counts: NDArray[np.intp],
-) -> Iterator[NDArray[np.intp]]:
-    """Chunks of the pairs ``i < j`` of candidate circles within ``reach`` that a path no
-    longer than ``bound`` can use (``counts`` from :func:`_bounded_counts`, same arguments).
+@dataclass(frozen=True)
+class _Candidates:
+    """The circles a path no longer than ``bound`` can use (indices ``idx``) and the pair
+    kernels' inputs about them, indexed once per bound: ``discs`` is ``(centers, radii, a, b)``,
+    with ``a``, ``b`` the distances of the discs from the start and the goal."""
 
-    A path through the bitangent ``u -> v`` (``u`` on circle ``i``, ``v`` on ``j``) is at
-    least ``a_i + gap_ij + b_j`` long, with ``a`` and ``b`` the distances of the discs from
-    the start and the goal and ``gap_ij`` the distance between the discs.
-    """
-    from leadfollow.planner.kernels import bounded_pairs
+    idx: NDArray[np.intp]
+    discs: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+    bound: float
 
-    c, r, ac, bc = st.centers[cand], st.radii[cand], a[cand], b[cand]
-    ends = np.cumsum(counts)
-    row0 = 0
-    while row0 < len(cand):
-        base = ends[row0 - 1] if row0 else 0
-        row1 = max(row0 + 1, int(np.searchsorted(ends, base + _PAIR_CHUNK, side="right")))
-        out = np.empty((int(ends[row1 - 1] - base), 2), dtype=np.intp)
-        n = bounded_pairs(c, r, ac, bc, bound, reach, row0, row1, out)
-        yield cand[out[:n]]
-        row0 = row1
+    def counts(self, reach: float) -> NDArray[np.intp]:
+        """Per candidate ``i``: how many pairs ``i < j`` within ``reach`` :meth:`pairs` yields."""
+        from leadfollow.planner.kernels import bounded_pair_counts
 
+        return bounded_pair_counts(*self.discs, self.bound, reach)
 
-def _bounded_counts(
-    st: _Setting,
-    cand: NDArray[np.intp],
-    a: NDArray[np.float64],
-    b: NDArray[np.float64],
-    bound: float,
-    reach: float,
-) -> NDArray[np.intp]:
-    from leadfollow.planner.kernels import bounded_pair_counts
+    def pairs(self, reach: float, counts: NDArray[np.intp]) -> Iterator[NDArray[np.intp]]:
+        """Chunks of the pairs ``i < j`` of candidate circles within ``reach`` that a path no
+        longer than ``bound`` can use (``counts`` from :meth:`counts` at the same ``reach``).
 
-    return bounded_pair_counts(st.centers[cand], st.radii[cand], a[cand], b[cand], bound, reach)
+        A path through the bitangent ``u -> v`` (``u`` on circle ``i``, ``v`` on ``j``) is at
+        least ``a_i + gap_ij + b_j`` long, with ``gap_ij`` the distance between the discs.
+        """
+        from leadfollow.planner.kernels import bounded_pairs
+
+        ends = np.cumsum(counts)
+        row0 = 0
+        while row0 < len(self.idx):
+            base = ends[row0 - 1] if row0 else 0
+            row1 = max(row0 + 1, int(np.searchsorted(ends, base + _PAIR_CHUNK, side="right")))
+            out = np.empty((int(ends[row1 - 1] - base), 2), dtype=np.intp)
+            n = bounded_pairs(*self.discs, self.bound, reach, row0, row1, out)
+            yield self.idx[out[:n]]
+            row0 = row1
 
 
 def _arc_points(
@@ -857,7 +850,7 @@ def _first_pass(st: _Setting, max_pairs: int) -> tuple[_Solution | None, float]:
 
 def _second_pass(st: _Setting, sol: _Solution, radius: float, max_pairs: int) -> _Solution:
     """Pass 2: only circles and pairs a path no longer than the bound can use (see
-    :func:`_bounded_pairs`). Pruned edges cannot be on a shortest path, and dropping their
+    :meth:`_Candidates.pairs`). Pruned edges cannot be on a shortest path, and dropping their
     tangent points only merges arcs (an arc is admissible iff its pieces are), so the optimum
     of this graph is the optimum of the whole tangent graph. While that graph is large,
     intermediate passes over wider (x3) neighbourhoods tighten the bound."""
@@ -867,24 +860,24 @@ def _second_pass(st: _Setting, sol: _Solution, radius: float, max_pairs: int) ->
     while True:
         bound = sol.length + 10.0 * st.tol
         circles = a + b <= bound
-        cand = np.flatnonzero(circles)
-        counts = _bounded_counts(st, cand, a, b, bound, math.inf)
+        i = np.flatnonzero(circles)
+        cand = _Candidates(i, (st.centers[i], st.radii[i], a[i], b[i]), bound)
+        counts = cand.counts(math.inf)
         n_pairs = int(counts.sum())
-        if int(_bounded_counts(st, cand, a, b, bound, radius).sum()) == n_pairs:
+        if int(cand.counts(radius).sum()) == n_pairs:
             return sol  # all were in the last pass
         wider = radius * 3.0
-        mid = _bounded_counts(st, cand, a, b, bound, wider) if wider < widest else counts
+        mid = cand.counts(wider) if wider < widest else counts
         n_mid = int(mid.sum())
         if wider >= widest or (n_pairs <= max_pairs and n_pairs <= 4 * n_mid):
             if n_pairs > max_pairs:
                 raise _too_many_pairs(n_pairs, max_pairs)
-            pairs = _bounded_pairs(st, cand, a, b, bound, math.inf, counts)
-            final = _solve(st, circles, pairs, bound)
+            final = _solve(st, circles, cand.pairs(math.inf, counts), bound)
             return sol if final is None or sol.length <= final.length else final
         if n_mid > max_pairs:
             raise _too_many_pairs(n_pairs, max_pairs)
         radius = wider
-        tighter = _solve(st, circles, _bounded_pairs(st, cand, a, b, bound, radius, mid), bound)
+        tighter = _solve(st, circles, cand.pairs(radius, mid), bound)
         if tighter is not None and tighter.length < sol.length:
             sol = tighter
 

@@ -7,6 +7,9 @@ Examples
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers()
 >>> register(sub)
+>>> args = sub.choices["bench"].parse_args(["paper", "--runs", "3"])
+>>> args.runs, args.iterations, args.json
+(3, None, False)
 """
 
 from __future__ import annotations

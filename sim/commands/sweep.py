@@ -6,6 +6,9 @@ Examples
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers()
 >>> register(sub)
+>>> args = sub.choices["sweep"].parse_args(["paper", "--set", "control.k=0.1,0.2", "--seeds", "4"])
+>>> args.sets, args.seeds
+(['control.k=0.1,0.2'], 4)
 """
 
 from __future__ import annotations
