@@ -318,26 +318,6 @@ def _clear_in_chunks(
             out[sl] = _clear_marching(segs[sl], c, r, grid)
 
 
-def _blocked_pairs(
-    segs: _Segments,
-    c: NDArray[np.float64],
-    r: NDArray[np.float64],
-    seg: NDArray[np.intp],
-    obs: NDArray[np.intp],
-) -> NDArray[np.bool_]:
-    """For (segment, obstacle) pairs: the obstacle (not excluded) comes within tol."""
-    rel = c[obs] - segs.pa[seg]
-    dd = segs.d[seg]
-    lls = np.sum(segs.d * segs.d, axis=1)[seg]
-    t = np.divide(np.sum(rel * dd, axis=1), lls, out=np.zeros(len(seg)), where=lls > 0)
-    t = np.clip(t, 0.0, 1.0)
-    dist = np.linalg.norm(rel - t[:, None] * dd, axis=1)
-    hit = ~(dist > r[obs] + segs.tl[seg])
-    for col in segs.ex.T:
-        hit &= col[seg] != obs
-    return hit
-
-
 def segment_meets(
     pa: Sequence[float], pb: Sequence[float], obstacles: Iterable[tuple[Any, ...]]
 ) -> bool:
@@ -405,10 +385,20 @@ def point_meets(p: Sequence[float], obstacles: Iterable[tuple[Any, ...]]) -> boo
 def _clear_brute(
     segs: _Segments, c: NDArray[np.float64], r: NDArray[np.float64]
 ) -> NDArray[np.bool_]:
+    """Every (segment, obstacle) pair at once: blocked when the obstacle (not excluded) comes
+    within the segment's tol."""
     s, m = len(segs.pa), len(r)
     seg = np.repeat(np.arange(s), m)
     obs = np.tile(np.arange(m), s)
-    hit = _blocked_pairs(segs, c, r, seg, obs)
+    rel = c[obs] - segs.pa[seg]
+    dd = segs.d[seg]
+    lls = np.sum(segs.d * segs.d, axis=1)[seg]
+    t = np.divide(np.sum(rel * dd, axis=1), lls, out=np.zeros(len(seg)), where=lls > 0)
+    t = np.clip(t, 0.0, 1.0)
+    dist = np.linalg.norm(rel - t[:, None] * dd, axis=1)
+    hit = ~(dist > r[obs] + segs.tl[seg])
+    for col in segs.ex.T:
+        hit &= col[seg] != obs
     return np.asarray(~hit.reshape(s, m).any(axis=1))
 
 

@@ -31,6 +31,7 @@ from leadfollow.sim.bench.inputs import (
 )
 from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     load_from_args,
     nonneg_int,
@@ -134,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="output directory (default: out/bench/<scenario name>, made a safe file name)",
     )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p)
     p.set_defaults(func=_run)
 
 

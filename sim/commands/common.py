@@ -15,6 +15,7 @@ from leadfollow.sim.scenario import Scenario, load_scenario
 from leadfollow.jsonsafe import json_safe
 
 __all__ = [
+    "add_json_argument",
     "add_scenario_argument",
     "iterations_int",
     "load_from_args",
@@ -81,6 +82,11 @@ time_limit_float = _typed(
     float,
     lambda v: math.isfinite(v) and 0 <= v <= MAX_TIME_LIMIT,
 )
+
+
+def add_json_argument(parser: argparse.ArgumentParser, help: str = "print one JSON object") -> None:
+    """``--json``: print the result as one JSON object (:func:`print_json`) instead of text."""
+    parser.add_argument("--json", action="store_true", help=help)
 
 
 def print_json(data: Any) -> None:

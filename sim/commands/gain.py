@@ -14,6 +14,7 @@ import argparse
 from typing import TYPE_CHECKING
 
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     load_from_args,
     positive_float,
@@ -120,7 +121,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "k and initial disk graph) or --num/--den/--edges.",
     )
     add_gain_arguments(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p)
     p.set_defaults(func=_run)
 
 

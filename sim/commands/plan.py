@@ -10,6 +10,7 @@ from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.planner.registry import planner_info, planner_names
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     iterations_int,
     load_from_args,
@@ -61,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="shortcut and smooth with OMPL's PathSimplifier",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p)
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON to FILE.json")
     p.add_argument(
         "--plot",

@@ -9,6 +9,7 @@ import warnings
 from pathlib import Path
 
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     load_from_args,
     nonneg_int,
@@ -96,7 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="write only the data (.npy, results.npz, summary.json, scenario.toml)",
     )
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_json_argument(p, help="print the summary as one JSON object")
     p.add_argument(
         "--allow-unstable-gain",
         action="store_true",

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     load_from_args,
     positive_float,
@@ -89,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seconds to reach the scheduler and find a worker on it (default 3)",
     )
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/sweep.png")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p)
     p.set_defaults(func=_run)
 
 
