@@ -1,0 +1,1 @@
+../../leadfollow/errors.py

@@ -1,0 +1,1 @@
+../../leadfollow/numba_cache.py
