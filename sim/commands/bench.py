@@ -7,6 +7,9 @@ Examples
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers()
 >>> register(sub)
+>>> args = sub.choices["bench"].parse_args(["paper", "--runs", "3"])
+>>> args.runs, args.iterations, args.json
+(3, None, False)
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from leadfollow.sim.bench.inputs import (
 )
 from leadfollow.sim.bench.records import BenchmarkResult
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     load_from_args,
     nonneg_int,
@@ -131,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="output directory (default: out/bench/<scenario name>, made a safe file name)",
     )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p)
     p.set_defaults(func=_run)
 
 

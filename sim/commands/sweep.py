@@ -6,6 +6,9 @@ Examples
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers()
 >>> register(sub)
+>>> args = sub.choices["sweep"].parse_args(["paper", "--set", "control.k=0.1,0.2", "--seeds", "4"])
+>>> args.sets, args.seeds
+(['control.k=0.1,0.2'], 4)
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from leadfollow.sim.commands.common import (
+    add_json_argument,
     add_scenario_argument,
     load_from_args,
     positive_float,
@@ -86,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seconds to reach the scheduler and find a worker on it (default 3)",
     )
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/sweep.png")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p)
     p.set_defaults(func=_run)
 
 
