@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from _scenarios import contracting
 from _strategies import connected_pinned
-from hypothesis import given, settings
+from hypothesis import event, example, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus import graph as graph_mod
 from leadfollow.consensus import switching as switching_mod
@@ -63,6 +63,7 @@ def _same_multiset(a: np.ndarray, b: np.ndarray) -> float:
 # -- sparse spectrum against dense --------------------------------------------------------
 @settings(max_examples=60, deadline=None)
 @given(A=connected_pinned(max_followers=25), drop=st.integers(0, 3))
+@example(A=np.array([[0, 1, 1, 1], [1, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], float), drop=3)
 def test_sparse_lambda_max_agrees_with_dense(A, drop):
     A = A.copy()
     n = A.shape[0] - 1
@@ -80,11 +81,16 @@ def test_sparse_lambda_max_agrees_with_dense(A, drop):
     assert g == pytest.approx(np.abs(H).sum(axis=1).max()) and g >= eig[-1] - 1e-9
     singular = bool(unpinned_components(A))
     e = extreme_eigenvalues(Hs, dense_limit=1, singular=singular)  # force the sparse solvers
-    if n > 2:
-        assert e.method == "lanczos"
     assert e.lambda_max == pytest.approx(eig[-1], rel=1e-8, abs=1e-9)
     assert e.lambda_min == pytest.approx(max(eig[0], 0.0), rel=1e-6, abs=1e-8)
-    assert e.gershgorin == pytest.approx(g) and e.residual < 1e-6 * max(1.0, g)
+    assert e.gershgorin == pytest.approx(g)
+    if g == 0.0:  # H = 0 (no edge, nobody pinned): Lanczos has nothing to find, the bound 0 is it
+        event("H = 0")
+        assert e.lambda_max == 0.0
+    else:
+        if n > 2:
+            assert e.method == "lanczos"
+        assert e.residual < 1e-6 * max(1.0, g)
     assert lambda_max(Hs) == pytest.approx(eig[-1], rel=1e-10)
 
 
