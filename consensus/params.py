@@ -26,7 +26,11 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.numerics import Measure
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ProtocolParams", "check_parameter"]
+__all__ = ["LEADER_INFO", "ProtocolParams", "check_parameter"]
+
+#: What the followers know of the leader (``ProtocolParams.leader_info``): ``"direct"`` (the
+#: paper), ``"observer"`` (a leader-velocity observer) or ``"relay"`` (a multi-hop relay).
+LEADER_INFO = ("direct", "observer", "relay")
 
 Array = NDArray[np.float64]
 
@@ -106,6 +110,14 @@ class ProtocolParams:
         surfaces (eqs. 8, 10 with ``mu_c``, ``d_c``;
         :func:`~leadfollow.consensus.laws.wall_repulsion`); ``None``: no walls. The leader is
         not repelled by them.
+    leader_info : {"direct", "observer", "relay"}
+        What the followers know of the leader (``LEADER_INFO``; derivations in
+        ``leadfollow.consensus.protocol``, "Leader information"). ``"direct"`` (the default)
+        is the paper's law; ``"observer"`` adds the estimate ``v_hat`` (a state block) as a
+        feed-forward; ``"relay"`` pins every follower holding a relayed packet to its
+        estimate ``x0_hat`` and adds the relayed ``u_0``.
+    observer_gain : float
+        ``gamma_v`` of the observer (positive; read only with ``leader_info = "observer"``).
 
     Examples
     --------
@@ -138,6 +150,8 @@ class ProtocolParams:
     offsets: Array | None = None
     leader_repulsion: bool = False
     walls: Array | None = None
+    leader_info: str = "direct"
+    observer_gain: float = 1.0
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -181,6 +195,11 @@ class ProtocolParams:
             if not (np.all(np.isfinite(w)) and np.all(w[0] < w[1])):
                 raise ConsensusInputError("walls", w.tolist(), "finite corners, lower < upper")
             set_(self, "walls", w)
+        if self.leader_info not in LEADER_INFO:
+            raise ConsensusInputError(
+                "leader_info", self.leader_info, "one of " + ", ".join(map(repr, LEADER_INFO))
+            )
+        set_(self, "observer_gain", check_parameter("observer_gain", self.observer_gain))
 
     def offsets_t(self, n: int, d: int) -> Array:
         """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""
@@ -191,6 +210,12 @@ class ProtocolParams:
                 "offsets", self.offsets.shape, f"one {d}-D offset per follower: shape ({n}, {d})"
             )
         return np.ascontiguousarray(self.offsets.T)
+
+    @property
+    def nl(self) -> int:
+        """Leader-information state blocks per follower and axis: 0 (direct), 1 (observer's
+        ``v_hat``, relay's ``x0_hat``)."""
+        return 0 if self.leader_info == "direct" else 1
 
     @property
     def nc(self) -> int:

@@ -19,6 +19,7 @@ __all__ = [
     "MAX_ITERATIONS",
     "MAX_LENGTH",
     "MAX_OBSTACLES",
+    "MAX_RELAY_PERIOD",
     "MAX_REWIRE_FACTOR",
     "MAX_STEPS",
     "MAX_SWEEP_RUNS",
@@ -52,3 +53,5 @@ MAX_LENGTH = 1e9
 MAX_GAIN = 1e12
 #: Largest ``planner.rewire_factor`` (OMPL's k-nearest count and rewiring radius scale with it).
 MAX_REWIRE_FACTOR = 100.0
+#: Largest ``control.relay_period`` (steps between two relay rounds).
+MAX_RELAY_PERIOD = 1_000_000

@@ -163,6 +163,35 @@ CASES = [
         False,
     ),
     ("too_many_followers", {"followers__count": 10**9}, "followers.count", "", False),
+    # the leader information (issue 18)
+    (
+        "leader_info_unknown",
+        {"control__leader_info": "gps"},
+        "control.leader_info",
+        "expected one of 'direct', 'observer', 'relay'",
+        False,
+    ),
+    (
+        "observer_gain_negative",
+        {"control__leader_info": "observer", "control__observer_gain": -1.0},
+        "control.observer_gain",
+        "expected a finite number in [1e-12, 1e+12]",
+        False,
+    ),
+    (
+        "relay_period_zero",
+        {"control__leader_info": "relay", "control__relay_period": 0},
+        "control.relay_period",
+        "expected an integer >= 1",
+        False,
+    ),
+    (
+        "relay_period_huge",
+        {"control__leader_info": "relay", "control__relay_period": 10**7},
+        "control.relay_period",
+        "the documented cap MAX_RELAY_PERIOD",
+        False,
+    ),
     # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off
     ("mu_b_zero", {"control__mu_b": 0.0}, None, "", False),
     ("mu_c_zero", {"control__mu_c": 0.0}, None, "", False),

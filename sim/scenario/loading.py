@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.params import LEADER_INFO
 from leadfollow.planner.errors import PlannerInputError
 from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
@@ -40,6 +41,7 @@ from leadfollow.sim.limits import (
     MAX_FOLLOWERS,
     MAX_ITERATIONS,
     MAX_OBSTACLES,
+    MAX_RELAY_PERIOD,
     MAX_REWIRE_FACTOR,
     MAX_TIME_LIMIT,
 )
@@ -275,6 +277,15 @@ def _control(c: Mapping[str, Any]) -> ControlSpec:
             "control.obstacle_distance", c["obstacle_distance"], ("surface", "center")
         ),
         leader_repulsion=boolean("control.leader_repulsion", c["leader_repulsion"]),
+        leader_info=choice("control.leader_info", c["leader_info"], LEADER_INFO),
+        observer_gain=gain("control.observer_gain", c["observer_gain"]),
+        relay_period=integer(
+            "control.relay_period",
+            c["relay_period"],
+            lo=1,
+            hi=MAX_RELAY_PERIOD,
+            cap="MAX_RELAY_PERIOD",
+        ),
     )
 
 

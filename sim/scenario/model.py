@@ -118,6 +118,9 @@ class ControlSpec:
     mu_c: float
     obstacle_distance: str
     leader_repulsion: bool = default("control", "leader_repulsion")
+    leader_info: str = default("control", "leader_info")
+    observer_gain: float = default("control", "observer_gain")
+    relay_period: int = default("control", "relay_period")
 
 
 @dataclass(frozen=True)
@@ -235,6 +238,9 @@ class Scenario:
                 "mu_c": c.mu_c,
                 "obstacle_distance": c.obstacle_distance,
                 "leader_repulsion": c.leader_repulsion,
+                "leader_info": c.leader_info,
+                "observer_gain": c.observer_gain,
+                "relay_period": c.relay_period,
             },
             "sim": dict(vars(self.sim)),
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})

@@ -121,6 +121,20 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             True,
             "followers are repelled by the leader (eq. 7 over j = 0); false: the paper-literal law",
         ),
+        "leader_info": (
+            "direct",
+            "what the followers know of the leader: 'direct' (the paper: only those within rho "
+            "hear it), 'observer' (a distributed leader-velocity observer with feed-forward) or "
+            "'relay' (the leader's time-stamped state relayed hop by hop)",
+        ),
+        "observer_gain": (
+            5.0,
+            "gain gamma_v of the leader-velocity observer (leader_info = 'observer')",
+        ),
+        "relay_period": (
+            1,
+            "steps between two relay rounds (leader_info = 'relay'); 1: every step",
+        ),
     },
     "sim": {
         "dt": (0.01, "fixed integration step (s)"),
