@@ -73,6 +73,7 @@ import numba
 import numpy as np
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
+from leadfollow.consensus.params import LEADER_INFO
 from numpy.typing import NDArray
 
 __all__ = [
@@ -82,6 +83,7 @@ __all__ = [
     "closed_loop_into",
     "closed_loop_rate",
     "edge_sums",
+    "leader_velocity",
     "max_displacement",
     "max_displacement_t",
     "rate_constants",
@@ -93,6 +95,9 @@ _CELLS_PER_POINT = 32
 _MIN_CELLS = 4096
 
 Array = NDArray[np.float64]
+
+#: ``RateConstants.leader_info`` codes: indices into ``LEADER_INFO`` (direct, observer, relay).
+_OBSERVER, _RELAY = LEADER_INFO.index("observer"), LEADER_INFO.index("relay")
 
 
 # The grid is always indexed as 3-D, (g0, g1, g2) with g2 the fastest (2-D points use g1, g2
@@ -455,8 +460,83 @@ def _leader_rate(x0, target, c, out_x0, uc):
         out_x0[a] = u * c.gamma
 
 
+@numba.njit(inline="always", cache=False)
+def _relay_links(xt, x0, ot, c, lt, rpin, e, out_xt):
+    """Relay mode's leader term: ``e_i += pinned_i (x_i - delta_i - x0_hat_i)`` (``lt[0]`` holds
+    ``x0_hat``), and eq. (7) over ``j = 0`` on the real leader as in :func:`_leader_links`."""
+    d = len(c.dim_tag)
+    for p in range(xt.shape[1]):
+        if rpin[p] != 0.0:
+            for a in range(d):
+                e[a, p] += (xt[a, p] - ot[a, p]) - lt[0, a, p]
+        if c.leader_repulsion:
+            l2 = 0.0
+            for a in range(d):
+                t = xt[a, p] - x0[a]
+                l2 += t * t
+            if l2 <= c.db2 and l2 <= c.rho2 and l2 > 0.0:
+                dist = math.sqrt(l2)
+                scale = _repulsion(dist, c.mu_b, c.inv_db, c.dmin_b) / dist
+                for a in range(d):
+                    out_xt[a, p] += (xt[a, p] - x0[a]) * scale
+
+
+@numba.njit(inline="always", cache=False)
+def _observer_pass(xt, x0, ci, cj, c, lt, u0, out_xt, out_lt):
+    """Observer mode: ``dx_i/dt += v_i`` (the feed-forward) and the estimate's rate
+    ``dv_i/dt = -gamma_v [sum_j a_ij (v_i - v_j) + a_i0 (v_i - u_0)]`` (``lt[0]`` holds ``v``,
+    ``u0`` the leader's velocity of this stage; ``leadfollow.consensus.leader_info``)."""
+    d, n = len(c.dim_tag), xt.shape[1]
+    for a in range(d):
+        for p in range(n):
+            out_lt[0, a, p] = 0.0
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        d2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - xt[a, q]
+            d2 += t * t
+        if d2 <= c.rho2:
+            for a in range(d):
+                t = lt[0, a, p] - lt[0, a, q]
+                out_lt[0, a, p] += t
+                out_lt[0, a, q] -= t
+    for p in range(n):
+        l2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - x0[a]
+            l2 += t * t
+        if l2 <= c.rho2:
+            for a in range(d):
+                out_lt[0, a, p] += lt[0, a, p] - u0[a]
+    for a in range(d):
+        for p in range(n):
+            out_lt[0, a, p] = 0.0 - c.gamma_v * out_lt[0, a, p]
+            out_xt[a, p] += lt[0, a, p]
+
+
+@numba.njit(inline="always", cache=False)
+def _relay_feedforward(c, ru0t, out_xt, out_lt):
+    """Relay mode: ``dx_i/dt += u0_i`` (the relayed leader velocity, zero where not pinned) and
+    ``d x0_hat_i / dt = u0_i`` (the age compensation, integrated with the state)."""
+    for a in range(len(c.dim_tag)):
+        for p in range(out_xt.shape[1]):
+            out_xt[a, p] += ru0t[a, p]
+            out_lt[0, a, p] = ru0t[a, p]
+
+
 @_jit
-def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e):
+def leader_velocity(x0, target, consts, out_x0, uc):
+    """Eq. (12), the leader's velocity alone, into ``out_x0`` (``uc``: a ``(d,)`` scratch), for
+    compiled callers (the relay's rounds)."""
+    _leader_rate(x0, target, consts, out_x0, uc)
+
+
+@_jit
+def closed_loop_rate(
+    xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e, lt, out_lt, ru0t,
+    rpin,
+):  # fmt: skip
     """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
 
     ``consts`` is the :class:`RateConstants` of :func:`rate_constants` (built once per run);
@@ -464,6 +544,11 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     axis-major (zeros: the paper's protocol). No validation: a hot path inside a compiled loop.
     Returns the smallest squared distance over the candidate pairs (``inf`` without pairs),
     which the step loop's metrics take instead of another pass.
+
+    ``lt`` / ``out_lt`` are the leader-information state block and its rate, ``(nl, d, N)``
+    (``nl = 0`` for ``consts.leader_info == 0``, direct; the observer's ``v_hat`` or the
+    relay's ``x0_hat`` otherwise); ``ru0t`` ``(d, N)`` and ``rpin`` ``(N,)`` (1.0: pinned) are
+    the relay's packets between rounds, read only in relay mode (else any arrays).
 
     Examples
     --------
@@ -473,7 +558,8 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     >>> xt, dx, dz, d0 = np.array([[3.0, 0.0], [0.0, 3.0]]), np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2)
     >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
     ...                  np.array([1]), np.array([10.0, 0.0]), rate_constants(p, 2), dx, dz, d0,
-    ...                  np.empty((2, 2)))
+    ...                  np.empty((2, 2)), np.empty((0, 2, 2)), np.empty((0, 2, 2)),
+    ...                  np.empty((2, 0)), np.empty(0))
     18.0
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
@@ -484,7 +570,10 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     best2 = _edge_pass(
         xt, offsets_t, ci, cj, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt, c.dim_tag
     )  # u_b
-    _leader_links(xt, x0, offsets_t, c, e, out_xt)
+    if c.leader_info == _RELAY:
+        _relay_links(xt, x0, offsets_t, c, lt, rpin, e, out_xt)
+    else:
+        _leader_links(xt, x0, offsets_t, c, e, out_xt)
     if c.walls:
         _wall_pass(xt, c, out_xt)
     _controller_pass(zt, c, e, out_xt, out_zt)
@@ -493,6 +582,10 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
     if c.centers.shape[0]:
         _obstacle_pass(xt, c, out_xt, pos, uc)
     _leader_rate(x0, target, c, out_x0, uc)
+    if c.leader_info == _OBSERVER:
+        _observer_pass(xt, x0, ci, cj, c, lt, out_x0, out_xt, out_lt)
+    elif c.leader_info == _RELAY:
+        _relay_feedforward(c, ru0t, out_xt, out_lt)
     return best2
 
 
@@ -557,6 +650,8 @@ def closed_loop_into(
     out: tuple[Array, Array, Array],
     *,
     offsets: Array | None = None,
+    leader_state: tuple[Array, Array] | None = None,
+    relay: tuple[Array, Array] | None = None,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -578,6 +673,10 @@ def closed_loop_into(
     offsets : ndarray, shape (d, N), optional
         Formation offsets, axis-major: the consensus error is taken on ``x - delta``
         (``leadfollow.consensus.protocol``, "Formations"); ``None`` is zeros (the paper).
+    leader_state : (lt, out_lt), optional
+        The leader-information block ``(1, d, N)`` and its rate (observer and relay modes).
+    relay : (ru0t, rpin), optional
+        The relay's packets: velocities ``(d, N)`` and the pinned flags ``(N,)`` (1.0/0.0).
 
     Notes
     -----
@@ -588,6 +687,8 @@ def closed_loop_into(
     """
     d, n = xt.shape
     dxt, dzt, dx0 = out
+    lt, olt = leader_state if leader_state is not None else (np.empty((0, d, n)),) * 2
+    ru0t, rpin = relay if relay is not None else (np.empty((d, 0)), np.empty(0))
     closed_loop_rate(
         xt,
         _contig(x0),
@@ -601,6 +702,10 @@ def closed_loop_into(
         dzt,
         dx0,
         np.empty((d, n)),
+        _contig(lt),
+        olt,
+        _contig(ru0t),
+        _contig(rpin),
     )
 
 
@@ -639,6 +744,8 @@ class RateConstants(NamedTuple):
     walls: bool
     wall_lo: Array  #: (d,), zeros without walls
     wall_hi: Array  #: (d,)
+    leader_info: int  #: 0 direct, 1 observer, 2 relay (``ProtocolParams.leader_info``)
+    gamma_v: float  #: the observer's gain
     dim_tag: tuple[int, ...]
     order_tag: tuple[int, ...]
 
@@ -709,6 +816,8 @@ def rate_constants(
         gamma=float(params.gamma),
         leader_force=np.zeros(dim) if leader_force is None else _contig(leader_force),
         leader_repulsion=bool(params.leader_repulsion),
+        leader_info=LEADER_INFO.index(getattr(params, "leader_info", "direct")),
+        gamma_v=float(getattr(params, "observer_gain", 1.0)),
         dim_tag=(0,) * dim,
         **_realisation(params),
         **_obstacle_fields(params, dim, dense_obstacles),

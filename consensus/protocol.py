@@ -103,6 +103,7 @@ from leadfollow.consensus.laws import (
     pair_sum,
     wall_repulsion,
 )
+from leadfollow.consensus.leader_info import observer_rate
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import TREE_OBSTACLES, Backend, build_tree
 from leadfollow.consensus.params import ProtocolParams
@@ -114,6 +115,7 @@ __all__ = [
     "ConsensusInput",
     "FollowerRate",
     "ProtocolParams",
+    "RelayInput",
     "closed_loop",
     "consensus_input",
     "follower_law",
@@ -167,6 +169,9 @@ class ClosedLoopRate:
         Follower velocities.
     controller_rate : ndarray, shape (N, d, nc)
         Derivative of the followers' controller states.
+    leader_state_rate : ndarray, shape (N, d), optional
+        Derivative of the leader-information state (``leader_info`` "observer": ``dv_hat/dt``;
+        "relay": ``d x0_hat / dt``, the relayed ``u_0``); None in the direct mode.
 
     Built by :func:`closed_loop`; pass one as ``out=`` to have the arrays filled in place (the
     compiled backend writes straight into them when ``velocity.T`` and ``controller_rate.T``
@@ -176,6 +181,26 @@ class ClosedLoopRate:
     leader_velocity: Array
     velocity: Array
     controller_rate: Array
+    leader_state_rate: Array | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class RelayInput:
+    """The relay's packets between two rounds, as the follower law reads them.
+
+    Attributes
+    ----------
+    u0 : ndarray, shape (N, d)
+        The relayed leader velocity (the feed-forward; zeros where not pinned).
+    pinned : ndarray of bool, shape (N,)
+        Followers holding a packet: the diagonal of ``H_relay = L + diag(pinned)``.
+
+    The age-compensated estimate ``x0_hat`` is the leader-information state block (module
+    docstring, "Leader information").
+    """
+
+    u0: Array
+    pinned: NDArray[np.bool_]
 
 
 # -- shared pieces: _arrays validates, the others trust their (validated) arguments ------------
@@ -225,16 +250,23 @@ def _consensus_numpy(
     diff: Array,
     p: ProtocolParams,
     dist2: Array | None = None,
+    pins: tuple[Array, NDArray[np.bool_]] | None = None,
 ) -> tuple[Array, Array, Array]:
     """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``.
 
     ``diff`` is masked (zero beyond ``rho``) or every edge is within ``rho``; with a formation,
-    ``dist2`` (the real squared edge lengths) masks the offset differences the same way."""
+    ``dist2`` (the real squared edge lengths) masks the offset differences the same way.
+    ``pins = (x0_hat axis-major (d, N), pinned (N,))``: the relay's leader term, each pinned
+    follower on its own estimate (else ``a_i0`` and ``x_0``)."""
     n = xt.shape[1]
     z = zt.T
     e = pair_sum(i, j, diff.T, n)  # sum_j a_ij (x_i - x_j), an (N, d) view
-    lead = xt - x0[:, None]
-    pinned = np.einsum("an,an->n", lead, lead) <= p.rho * p.rho  # a_i0 on the real positions
+    if pins is None:
+        lead = xt - x0[:, None]
+        pinned = np.einsum("an,an->n", lead, lead) <= p.rho * p.rho  # a_i0 on the real x
+    else:
+        lead = xt - pins[0]
+        pinned = pins[1]
     if p.offsets is not None:  # consensus on x_i - delta_i: subtract H(t) delta
         ot = p.offsets_t(n, xt.shape[0])
         od = np.empty_like(diff)
@@ -265,13 +297,18 @@ def _follower_numpy(
     p: ProtocolParams,
     tree: cKDTree | None,
     uc: Array | None = None,
+    info: _Info | None = None,
 ) -> tuple[Array, Array]:
     """Eq. (11) on the NumPy backend: ``(u, dz/dt)``. ``uc`` is the obstacle term when the
     caller computed it (for the leader too, in one pass); ``tree`` (on the positions) is reused
-    for many obstacles."""
+    for many obstacles. ``info``: the leader information (observer, relay), whose rate is
+    written into ``info.rate`` (the leader's velocity ``info.u0`` must be there already)."""
     n = xt.shape[1]
     diff, dist2 = _edge_vectors(xt, i, j, p.rho * p.rho, masked)
-    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p, dist2 if masked else None)
+    pins = None
+    if info is not None and info.relay is not None:
+        pins = (np.ascontiguousarray(info.state.T), info.relay.pinned)
+    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p, dist2 if masked else None, pins)
     u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
     if p.leader_repulsion:  # eq. (7) over j = 0
         u += leader_repulsion(xt.T, x0, p.mu_b, p.d_b, p.rho)
@@ -284,7 +321,29 @@ def _follower_numpy(
         u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="dense")
     elif m:
         u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="tree", tree=tree)
+    if info is not None and info.relay is not None:  # the relayed u_0 and d x0_hat/dt
+        u += info.relay.u0
+        info.rate[...] = info.relay.u0
+    elif info is not None:  # the observer: the feed-forward v_hat and dv_hat/dt
+        u += info.state
+        keep = dist2 <= p.rho * p.rho
+        lead = xt - x0[:, None]
+        a_i0 = np.einsum("an,an->n", lead, lead) <= p.rho * p.rho
+        info.rate[...] = observer_rate(
+            info.state, info.u0, (i[keep], j[keep]), a_i0, p.observer_gain
+        )
     return u, dz
+
+
+@dataclass(frozen=True, eq=False)
+class _Info:
+    """The leader information of one call: ``state`` (N, d) (``v_hat`` or ``x0_hat``), the
+    leader's velocity ``u0``, the relay's packets, and ``rate`` (N, d) to fill."""
+
+    state: Array
+    u0: Array
+    relay: RelayInput | None
+    rate: Array
 
 
 def _leader_numpy(
@@ -310,8 +369,11 @@ def _numba_into(
     target: Array,
     p: ProtocolParams,
     out: tuple[Array, Array, Array],
+    info: _Info | None = None,
 ) -> None:
-    """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks)."""
+    """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
+    ``info.rate`` gets the leader-information rate (``info.u0`` is not read: the kernel
+    computes the leader's velocity itself)."""
     dense = len(p.centers) <= TREE_OBSTACLES
     uc0 = None
     if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
@@ -319,7 +381,20 @@ def _numba_into(
     consts = kern.rate_constants(p, len(x0), dense_obstacles=dense, leader_force=uc0)
     dx0, dxt, dzt = out
     offsets = None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1])
-    kern.closed_loop_into(xt, x0, zt, i, j, target, consts, (dxt, dzt, dx0), offsets=offsets)
+    lstate = relay = None
+    rate_t = None
+    if info is not None:
+        rate_t = np.empty((1, *xt.shape))
+        lstate = (np.ascontiguousarray(info.state.T)[None], rate_t)
+        if info.relay is not None:
+            pin = info.relay.pinned.astype(np.float64)
+            relay = (np.ascontiguousarray(info.relay.u0.T), pin)
+    kern.closed_loop_into(
+        xt, x0, zt, i, j, target, consts, (dxt, dzt, dx0), offsets=offsets,
+        leader_state=lstate, relay=relay,
+    )  # fmt: skip
+    if info is not None and rate_t is not None:
+        info.rate[...] = rate_t[0].T
     if not dense:
         dxt += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="tree").T
 
@@ -476,6 +551,8 @@ def closed_loop(
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
     out: ClosedLoopRate | None = None,
+    leader_state: ArrayLike | None = None,
+    relay: RelayInput | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -499,7 +576,13 @@ def closed_loop(
     backend : {"auto", "numpy", "numba"}
         See the module docstring.
     out : ClosedLoopRate, optional
-        Arrays to fill (shapes ``(d,)``, ``(N, d)``, ``(N, d, nc)``); returned.
+        Arrays to fill (shapes ``(d,)``, ``(N, d)``, ``(N, d, nc)``, and ``(N, d)`` for
+        ``leader_state_rate`` outside the direct mode); returned.
+    leader_state : array_like, shape (N, d), optional
+        Required outside ``params.leader_info = "direct"``: the observer's ``v_hat`` or the
+        relay's ``x0_hat`` (module docstring, "Leader information").
+    relay : RelayInput, optional
+        Required with ``leader_info = "relay"``: the packets held between rounds.
 
     Returns
     -------
@@ -519,13 +602,51 @@ def closed_loop(
     d, n = xt.shape
     tg = check_vector(target, d, "target")
     result, blocks = _out_blocks(out, d, n, params.nc)
+    info = _leader_info(params, leader_state, relay, result, n, d)
+    if info is not None and result.leader_state_rate is None:
+        result = ClosedLoopRate(*blocks[:1], result.velocity, result.controller_rate, info.rate)
     exact = neighbors is not None and neighbors.exact_for(xt.T, params.rho)
     kern = kernels_for(n, backend)
     if kern is not None:
-        _closed_loop_numba(kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks)
+        _closed_loop_numba(kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks, info)
     else:
-        _closed_loop_numpy(xl, xt, zt, tg, params, neighbors if exact else None, blocks)
+        _closed_loop_numpy(xl, xt, zt, tg, params, neighbors if exact else None, blocks, info)
     return result
+
+
+def _leader_info(
+    p: ProtocolParams,
+    state: ArrayLike | None,
+    relay: RelayInput | None,
+    out: ClosedLoopRate,
+    n: int,
+    d: int,
+) -> _Info | None:
+    """The checked leader information of a call (None in the direct mode)."""
+    if p.leader_info == "direct":
+        if state is not None or relay is not None:
+            raise ConsensusInputError(
+                "leader_state", "given", "None with leader_info 'direct' (no such state)"
+            )
+        return None
+    w = np.asarray(state, dtype=np.float64) if state is not None else None
+    if w is None or w.shape != (n, d):
+        got = None if w is None else w.shape
+        raise ConsensusInputError("leader_state", got, f"shape ({n}, {d}) for {p.leader_info!r}")
+    if p.leader_info == "relay":
+        if not isinstance(relay, RelayInput):
+            raise ConsensusInputError("relay", relay, "a RelayInput for leader_info 'relay'")
+        if relay.u0.shape != (n, d) or relay.pinned.shape != (n,):
+            got = (relay.u0.shape, relay.pinned.shape)
+            raise ConsensusInputError("relay", got, f"shapes ({n}, {d}) and ({n},)")
+    elif relay is not None:
+        raise ConsensusInputError("relay", "given", "None outside leader_info 'relay'")
+    rate = out.leader_state_rate
+    if rate is None:
+        rate = np.empty((n, d))
+    elif rate.shape != (n, d):
+        raise ConsensusInputError("out.leader_state_rate", rate.shape, f"shape ({n}, {d})")
+    return _Info(w, out.leader_velocity, relay, rate)
 
 
 def _out_blocks(
@@ -551,6 +672,7 @@ def _closed_loop_numba(
     params: ProtocolParams,
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
+    info: _Info | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -561,12 +683,14 @@ def _closed_loop_numba(
     elif not np.isfinite(xt).all():
         for block in blocks:  # a blown-up stage: the integrator reports it
             block.fill(np.nan)
+        if info is not None:
+            info.rate.fill(np.nan)
         return
     else:
         i, j = kern.cell_pairs_t(xt, params.rho)
     contiguous = all(b.flags.c_contiguous for b in blocks)
     work = blocks if contiguous else _blocks(d, n, params.nc)
-    _numba_into(kern, xl, xt, zt, i, j, tg, params, work)
+    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, info)
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
 
@@ -579,6 +703,7 @@ def _closed_loop_numpy(
     params: ProtocolParams,
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
+    info: _Info | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape
@@ -603,7 +728,9 @@ def _closed_loop_numpy(
         both[:, n] = xl
         uc_all = obstacle_repulsion_sum(both.T, *_obstacles(params), method="dense")
         uc, uc0 = uc_all[:n], uc_all[n]
-    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc)
+    _leader_numpy(xl, tg, params, dx0, uc0)  # first: the observer reads u_0 = dx0
+    if info is not None:
+        info = _Info(info.state, dx0, info.relay, info.rate)
+    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, info)
     dxt[...] = u.T
     dzt[...] = dz.T
-    _leader_numpy(xl, tg, params, dx0, uc0)

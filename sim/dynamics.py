@@ -13,7 +13,12 @@ One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in 
   all y, ...), exposed as ``State.x`` of shape ``(N, d)`` (a transposed view);
 * the controller states stored as an ``(nc, d, N)`` block, exposed as ``State.z`` of shape
   ``(N, d, nc)``: ``z[i, a]`` is the state of follower ``i``'s realisation of ``C(s)`` on
-  axis ``a`` (see ``leadfollow.consensus.laws``).
+  axis ``a`` (see ``leadfollow.consensus.laws``);
+* the leader-information block, ``(nl, d, N)``, exposed as ``State.w`` of shape
+  ``(N, d, nl)``: ``nl = 0`` in the direct mode (the paper: no block), ``nl = 1`` with
+  ``control.leader_info = "observer"`` (the estimates ``v_hat``) or ``"relay"`` (the
+  age-compensated leader estimates ``x0_hat``; the rest of the relay's packets, discrete
+  state, are kept by the step loop: :class:`leadfollow.consensus.protocol.RelayInput`).
 
 The views share memory with ``flat`` (no copies): the integrator does its arithmetic on
 ``flat`` (one vector operation per stage) and :func:`rhs` has the protocol read and write the
@@ -57,7 +62,7 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import Backend
 from leadfollow.consensus.params import ProtocolParams
-from leadfollow.consensus.protocol import ClosedLoopRate, closed_loop
+from leadfollow.consensus.protocol import ClosedLoopRate, RelayInput, closed_loop
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import ArrayLike, NDArray
 
@@ -71,11 +76,12 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True, eq=False)
 class State:
-    """Packed state: ``flat`` plus views ``x0`` (d,), ``x`` (N, d), ``z`` (N, d, nc).
+    """Packed state: ``flat`` plus views ``x0`` (d,), ``x`` (N, d), ``z`` (N, d, nc) and ``w``
+    (N, d, nl), the leader-information block (``nl = 0``: none).
 
     Build with :meth:`pack` (copies the blocks in) or :meth:`from_flat` (wraps a vector, no
     copy). The views share memory with ``flat``; ``xt`` (d, N) and ``zt`` (nc, d, N) are the
-    C-contiguous blocks behind ``x`` and ``z``.
+    C-contiguous blocks behind ``x`` and ``z`` (``wt`` (nl, d, N) behind ``w``).
 
     Examples
     --------
@@ -91,42 +97,49 @@ class State:
     n: int
     dim: int
     nc: int
+    nl: int = 0
     x0: Array = field(init=False, repr=False)
     x: Array = field(init=False, repr=False)
     z: Array = field(init=False, repr=False)
+    w: Array = field(init=False, repr=False)
     xt: Array = field(init=False, repr=False)
     zt: Array = field(init=False, repr=False)
+    wt: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        n, d, nc = self.n, self.dim, self.nc
+        n, d, nc, nl = self.n, self.dim, self.nc, self.nl
         f = self.flat
         if not isinstance(f, np.ndarray) or f.ndim != 1 or f.dtype != np.float64:
             raise ScenarioError("state.flat", getattr(f, "shape", f), "a 1-D float64 array")
         if not f.flags.c_contiguous:
             raise ScenarioError("state.flat", "a strided array", "a contiguous array")
         if f.size != self.size:
-            raise ScenarioError("state.flat", f.size, f"length d + N d (1 + nc) = {self.size}")
-        xt = f[d : d + n * d].reshape(d, n)
-        zt = f[d + n * d :].reshape(nc, d, n)
+            raise ScenarioError("state.flat", f.size, f"length d + N d (1 + nc + nl) = {self.size}")
+        z0 = d + n * d
+        xt = f[d:z0].reshape(d, n)
+        zt = f[z0 : z0 + nc * d * n].reshape(nc, d, n)
+        wt = f[z0 + nc * d * n :].reshape(nl, d, n)
         object.__setattr__(self, "x0", f[:d])
         object.__setattr__(self, "xt", xt)
         object.__setattr__(self, "zt", zt)
         object.__setattr__(self, "x", xt.T)
         object.__setattr__(self, "z", zt.T)
+        object.__setattr__(self, "wt", wt)
+        object.__setattr__(self, "w", wt.T)
 
     @property
     def size(self) -> int:
         """Length of ``flat``."""
-        return self.dim + self.n * self.dim * (1 + self.nc)
+        return self.dim + self.n * self.dim * (1 + self.nc + self.nl)
 
     @classmethod
-    def from_flat(cls, flat: Array, n: int, dim: int, nc: int) -> State:
+    def from_flat(cls, flat: Array, n: int, dim: int, nc: int, nl: int = 0) -> State:
         """Wrap an existing contiguous float64 vector (no copy)."""
-        return cls(flat, n, dim, nc)
+        return cls(flat, n, dim, nc, nl)
 
     def like(self, flat: Array) -> State:
         """A state with this one's shape around another vector (no copy)."""
-        return State(flat, self.n, self.dim, self.nc)
+        return State(flat, self.n, self.dim, self.nc, self.nl)
 
     def copy(self) -> State:
         """A deep copy."""
@@ -134,9 +147,16 @@ class State:
 
     @classmethod
     def pack(
-        cls, x0: ArrayLike, x: ArrayLike, z: ArrayLike | None = None, *, nc: int | None = None
+        cls,
+        x0: ArrayLike,
+        x: ArrayLike,
+        z: ArrayLike | None = None,
+        *,
+        nc: int | None = None,
+        nl: int = 0,
     ) -> State:
-        """Copy ``x0`` (d,), ``x`` (N, d) and ``z`` (N, d, nc) (default zeros) into a new state."""
+        """Copy ``x0`` (d,), ``x`` (N, d) and ``z`` (N, d, nc) (default zeros) into a new state
+        with ``nl`` leader-information blocks (zeros)."""
         xl = np.asarray(x0, dtype=np.float64)
         xf = np.asarray(x, dtype=np.float64)
         if xl.ndim != 1 or xl.shape[0] not in (2, 3):
@@ -153,8 +173,10 @@ class State:
             zf = np.asarray(z, dtype=np.float64)
             if zf.ndim != 3 or zf.shape[:2] != (n, d) or (nc is not None and zf.shape[2] != nc):
                 raise ScenarioError("z", zf.shape, f"shape ({n}, {d}, nc)")
-        flat = np.concatenate([xl, xf.T.ravel(), zf.T.ravel()])
-        return cls(flat, n, d, zf.shape[2])
+        if nl not in (0, 1):
+            raise ScenarioError("nl", nl, "0 or 1 leader-information blocks")
+        flat = np.concatenate([xl, xf.T.ravel(), zf.T.ravel(), np.zeros(nl * n * d)])
+        return cls(flat, n, d, zf.shape[2], nl)
 
 
 #: The protocol's parameters: one class, :class:`leadfollow.consensus.params.ProtocolParams`
@@ -208,6 +230,7 @@ def rhs(
     *,
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
+    relay: RelayInput | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -226,6 +249,8 @@ def rhs(
         ``numpy``: vectorised NumPy laws. ``numba``: the fused compiled kernel. ``auto``:
         ``numba`` from ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` followers on when
         numba is installed. Both agree to rounding (~1e-15 relative) and each is deterministic.
+    relay : RelayInput, optional
+        The relay's packets between rounds (``leader_info = "relay"``; required then).
 
     Returns
     -------
@@ -238,9 +263,11 @@ def rhs(
         raise ScenarioError("centers", params.centers.shape, f"{d}-D obstacles for a {d}-D state")
     if nc != params.nc:
         raise ScenarioError("state.nc", nc, f"the controller order {params.nc}")
+    if state.nl != params.nl:
+        raise ScenarioError("state.nl", state.nl, f"{params.nl} for {params.leader_info!r}")
     if backend not in ("auto", "numpy", "numba"):
         raise ScenarioError("backend", backend, "'auto', 'numpy' or 'numba'")
-    out = State(np.empty(state.size), n, d, nc)
+    out = State(np.empty(state.size), n, d, nc, state.nl)
     closed_loop(
         state.x,
         state.x0,
@@ -249,7 +276,14 @@ def rhs(
         params,
         neighbors=neighbors,
         backend=backend,
-        out=ClosedLoopRate(leader_velocity=out.x0, velocity=out.x, controller_rate=out.z),
+        out=ClosedLoopRate(
+            leader_velocity=out.x0,
+            velocity=out.x,
+            controller_rate=out.z,
+            leader_state_rate=out.w[:, :, 0] if state.nl else None,
+        ),
+        leader_state=state.w[:, :, 0] if state.nl else None,
+        relay=relay,
     )
     return out
 

@@ -98,12 +98,16 @@ from leadfollow.consensus.backend import compiled_kernels
 from leadfollow.consensus.graph import (
     gershgorin_bound,
 )
+from leadfollow.consensus.leader_info import RelayState, relay_round
 from leadfollow.consensus.neighbors import (
     CandidatePairs,
     graph_stats,
+    leader_links,
+    radius_pairs,
     refresh_candidates,
 )
 from leadfollow.consensus.params import ProtocolParams
+from leadfollow.consensus.protocol import RelayInput, leader_law
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.admission import (
     Admission,
@@ -232,7 +236,7 @@ def _simulate(
     params, gain, steps = adm.params, adm.gain, adm.steps
     n, d = scenario.followers.count, scenario.dim
     start = np.asarray(scenario.leader.start, dtype=float)
-    state = State.pack(start, adm.positions, nc=params.nc)
+    state = State.pack(start, adm.positions, nc=params.nc, nl=params.nl)
     rec = Recorder(recorded_rows(steps, adm.record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
     guard = GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
@@ -398,6 +402,34 @@ class _Tally:
         )
 
 
+class _Relay:
+    """The reference loop's relay packets (``control.leader_info = "relay"``): a round every
+    ``control.relay_period`` steps, on the state at the step's start (``leadfollow.sim.stepper``
+    does the same in compiled code). The estimates ``x0_hat`` are the state's ``w`` block."""
+
+    def __init__(self, scenario: Scenario, params: ProtocolParams, n: int, d: int) -> None:
+        self.params, self.period = params, int(scenario.control.relay_period)
+        self.u0, self.stamp = np.zeros((n, d)), np.full(n, -np.inf)
+
+    def round(self, step: int, t: float, state: State, target: NDArray[np.float64]) -> None:
+        """A round at ``step`` (every ``period``-th): the freshest packet over one hop."""
+        if step % self.period:
+            return
+        p = self.params
+        pairs = radius_pairs(state.x, p.rho)
+        mask = leader_links(state.x, state.x0, p.rho)
+        u0 = leader_law(state.x0, target, p, backend="numpy")
+        held = RelayState(state.w[:, :, 0].copy(), self.u0, self.stamp)
+        new = relay_round(held, state.x0, u0, t, (pairs.i, pairs.j), mask)
+        state.w[:, :, 0] = new.x0
+        self.u0, self.stamp = new.u0, new.stamp
+
+    def input(self) -> RelayInput:
+        """The packets as the follower law reads them."""
+        pinned = np.isfinite(self.stamp)
+        return RelayInput(np.where(pinned[:, None], self.u0, 0.0), pinned)
+
+
 def _python_loop(
     scenario: Scenario,
     params: ProtocolParams,
@@ -417,6 +449,9 @@ def _python_loop(
     target = advance_waypoint(state.x0, waypoints, 0, tol)
     cand = refresh_candidates(None, state.x, params.rho, _SKIN)
     tally = _Tally(scenario, params.offsets)
+    relay = _Relay(scenario, params, state.n, state.dim) if params.leader_info == "relay" else None
+    if relay is not None:
+        relay.round(0, 0.0, state, waypoints[target])
 
     def record(t: float, s: State) -> None:
         stats = graph_stats(s.x, s.x0, params.rho)
@@ -430,18 +465,26 @@ def _python_loop(
     for step in range(1, steps + 1):
         wp = waypoints[target]
 
+        r_in = relay.input() if relay is not None else None
+
         def f(
-            tt: float, s: State, _wp: NDArray[np.float64] = wp, _nb: CandidatePairs = cand
+            tt: float,
+            s: State,
+            _wp: NDArray[np.float64] = wp,
+            _nb: CandidatePairs = cand,
+            _r: RelayInput | None = r_in,
         ) -> State:
-            return rhs(tt, s, params, _wp, neighbors=_nb)
+            return rhs(tt, s, params, _wp, neighbors=_nb, relay=_r)
 
         new = step_fn(f, t, state, dt)
         t = step * dt
         check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
         state = new
         cand = refresh_candidates(cand, state.x, params.rho, _SKIN)
-        guard.check(t, state.x, state.x0, cand)
         target = advance_waypoint(state.x0, waypoints, target, tol)
+        if relay is not None:  # the next step's round, on this state (the guard sees it)
+            relay.round(step, t, state, waypoints[target])
+        guard.check(t, state.x, state.x0, cand)
         tally.add(state)
         tally.check_arrival(t, state, target == last)
         if step % record_every == 0:
@@ -535,6 +578,9 @@ def _setup(
         record_every=int(record_every),
         deg=np.zeros(n, dtype=np.int64),
         parent=np.zeros(n + 1, dtype=np.int64),
+        li=st.LeaderInfo.new(
+            n, d, scenario.control.relay_period if params.leader_info == "relay" else 0
+        ),
     )
 
 

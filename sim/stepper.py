@@ -55,7 +55,8 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
-from leadfollow.consensus.kernels import RateConstants, closed_loop_rate
+from leadfollow.consensus.kernels import RateConstants, closed_loop_rate, leader_velocity
+from leadfollow.consensus.leader_info import leader_kernels
 from leadfollow.sim.guard import EXACT_GUARD_N
 from leadfollow.sim.integrator import EXPLODE_LIMIT
 from numpy.typing import NDArray
@@ -70,6 +71,7 @@ __all__ = [
     "Chunk",
     "Geometry",
     "GuardBounds",
+    "LeaderInfo",
     "Lists",
     "Setup",
     "Status",
@@ -249,6 +251,7 @@ class Setup(NamedTuple):
     record_every: int
     deg: NDArray[np.int64]  #: scratch: follower degrees, (N,)
     parent: NDArray[np.int64]  #: scratch: the union-find, (N + 1,)
+    li: LeaderInfo  #: the relay's packets (mutated by the rounds)
 
 
 class Lists(NamedTuple):
@@ -260,6 +263,39 @@ class Lists(NamedTuple):
     reach: float  #: the list's radius (rho + skin; inf for every pair)
     skin: float
     guard: GuardBounds
+
+
+class LeaderInfo(NamedTuple):
+    """The relay's packets between rounds (``control.leader_info = "relay"``), mutated in place
+    by the rounds; zero-size arrays and ``period = 0`` in the other modes. The age-compensated
+    estimate ``x0_hat`` is the state's leader-information block (integrated with
+    ``d x0_hat / dt = u0``), so a round only resets it."""
+
+    period: int  #: steps between two rounds (0: no relay)
+    stamp: Array  #: the packets' leader times, (N,); -inf: nothing heard
+    ru0t: Array  #: the relayed leader velocities, axis-major (d, N); zeros where not pinned
+    rpin: Array  #: 1.0 where a packet is held (pinned), (N,)
+    nstamp: Array  #: scratch of a round (double buffer), (N,)
+    nx0t: Array  #: (d, N)
+    nu0t: Array  #: (d, N)
+    u0: Array  #: scratch: the leader's velocity at a round, (d,)
+    uc: Array  #: scratch, (d,)
+
+    @classmethod
+    def new(cls, n: int, d: int, period: int) -> LeaderInfo:
+        """Empty packets for ``n`` followers (``period = 0``: not a relay run, no arrays)."""
+        m = n if period > 0 else 0
+        return cls(
+            period=int(period),
+            stamp=np.full(m, -np.inf),
+            ru0t=np.zeros((d, m)),
+            rpin=np.zeros(m),
+            nstamp=np.zeros(m),
+            nx0t=np.zeros((d, m)),
+            nu0t=np.zeros((d, m)),
+            u0=np.zeros(d),
+            uc=np.zeros(d),
+        )
 
 
 class Figures(NamedTuple):
@@ -291,10 +327,24 @@ def all_pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 _jit = numba.njit(cache=True, nogil=True)
 _inline = numba.njit(inline="always", cache=False)
 
+_LEADER_KERNELS = leader_kernels()  # numba is imported above: never None here
+assert _LEADER_KERNELS is not None
+_relay_round_into = _LEADER_KERNELS.relay_round_into
+
 
 @_inline
-def _views(y, d, n, nc):
-    return y[:d], y[d : d + d * n].reshape((d, n)), y[d + d * n :].reshape((nc, d, n))
+def _views(y, d, n, nc, li_code):
+    """``x0, xt, zt`` and the leader-information block ``lt`` ``(nl, d, N)`` of a packed state
+    (``nl = 0`` in direct mode, ``li_code = 0``)."""
+    nl = 0 if li_code == 0 else 1
+    z0 = d + d * n
+    z1 = z0 + nc * d * n
+    return (
+        y[:d],
+        y[d:z0].reshape((d, n)),
+        y[z0:z1].reshape((nc, d, n)),
+        y[z1 : z1 + nl * d * n].reshape((nl, d, n)),
+    )
 
 
 @_inline
@@ -559,7 +609,7 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
     dtag = consts.dim_tag
     d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
-    x0, xt, _ = _views(y, d, n, nc)
+    x0, xt, _, _ = _views(y, d, n, nc, consts.leader_info)
     if want_stats:
         for p in range(n + 1):
             parent[p] = p
@@ -597,11 +647,32 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
 
 
 @_jit
-def _rate(y, out, n, offs, ci, cj, target, consts, e):
+def _rate(y, out, n, offs, ci, cj, target, consts, e, li):
     d, nc = len(consts.dim_tag), len(consts.order_tag)
-    x0, xt, zt = _views(y, d, n, nc)
-    o0, oxt, ozt = _views(out, d, n, nc)
-    return closed_loop_rate(xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e)
+    x0, xt, zt, lt = _views(y, d, n, nc, consts.leader_info)
+    o0, oxt, ozt, olt = _views(out, d, n, nc, consts.leader_info)
+    return closed_loop_rate(
+        xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e, lt, olt, li.ru0t, li.rpin
+    )
+
+
+@_inline
+def _relay_round(y, n, ci, cj, target, consts, t, li):
+    """One relay round at time ``t`` on state ``y`` (``leadfollow.consensus.leader_info``'s
+    ``relay_round``): the packets in ``li`` and the estimate block of ``y`` are replaced."""
+    d, nc = len(consts.dim_tag), len(consts.order_tag)
+    x0, xt, _, lt = _views(y, d, n, nc, consts.leader_info)
+    leader_velocity(x0, target, consts, li.u0, li.uc)
+    _relay_round_into(
+        li.stamp, lt[0], li.ru0t, xt, x0, li.u0, t, ci, cj, consts.rho2, li.nstamp, li.nx0t,
+        li.nu0t,
+    )  # fmt: skip
+    for p in range(n):
+        li.stamp[p] = li.nstamp[p]
+        li.rpin[p] = 1.0 if li.stamp[p] > -math.inf else 0.0
+        for a in range(d):
+            lt[0, a, p] = li.nx0t[a, p]
+            li.ru0t[a, p] = li.nu0t[a, p]
 
 
 @_jit
@@ -613,7 +684,7 @@ def _stage_ok(y, n, d, ref, rho, reach, verlet):
 
 
 @_inline
-def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, reach, verlet):
+def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, li, dt, ref, rho, reach, verlet):
     """Stages 2-4 of an RK4 step from ``y`` (its rate, k1, already in ``work[0]``) and the new
     state into ``out`` (``y`` itself is allowed); False, leaving ``out`` undefined, when a
     stage finds the candidate list not exact (:func:`_stage_ok`)."""
@@ -623,15 +694,15 @@ def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, re
     _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k2, n, offs, ci, cj, target, consts, e)
+    _rate(ys, k2, n, offs, ci, cj, target, consts, e, li)
     _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k3, n, offs, ci, cj, target, consts, e)
+    _rate(ys, k3, n, offs, ci, cj, target, consts, e, li)
     _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k4, n, offs, ci, cj, target, consts, e)
+    _rate(ys, k4, n, offs, ci, cj, target, consts, e, li)
     _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
@@ -680,7 +751,10 @@ def _state_metrics(c, s, lists, k1, e):
     # nearest pair, so the metrics need no pass of their own for it
     if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, s.geo.verlet):
         return _STAGE
-    best2 = _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e)
+    li = s.li
+    if li.period > 0 and step % li.period == 0:  # a relay round, before this step's rate
+        _relay_round(c.y, n, lists.ci, lists.cj, s.waypoints[tgt], s.consts, t, li)
+    best2 = _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e, li)
     c.iacc[_I_RATE_VALID] = 1
     want_guard = use_guard and not (big and g.cand_bound < g.limit)
     f = _metrics(
@@ -711,11 +785,11 @@ def _one_step(c, s, lists, k1, ys, e):
     if not c.iacc[_I_RATE_VALID]:
         if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, verlet):
             return _STAGE
-        _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e)
+        _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e, s.li)
         c.iacc[_I_RATE_VALID] = 1
     if s.rk4:
         if not _rk4_rest(c.y, ys, c.work, n, s.offs, lists.ci, lists.cj, target, s.consts, e,
-                         s.dt, lists.ref, s.rho, lists.reach, verlet):  # fmt: skip
+                         s.li, s.dt, lists.ref, s.rho, lists.reach, verlet):  # fmt: skip
             return _STAGE
     else:
         _axpy(s.dt, k1, c.y, ys)
@@ -765,15 +839,15 @@ def advance(chunk: Chunk, *, end: int, setup: Setup, lists: Lists) -> int:
 
 
 @_jit
-def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
+def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work, li):
     d = len(consts.dim_tag)
     k1 = work[0]
     e = work[5, : d * n].reshape((d, n))
     none = np.zeros((d, n))
     for _ in range(steps):
-        _rate(y, k1, n, offs, ci, cj, target, consts, e)
+        _rate(y, k1, n, offs, ci, cj, target, consts, e, li)
         if rk4:  # every candidate pair is exact here (no stage check): the step into y
-            _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, dt, none, 0.0, 0.0, False)
+            _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, li, dt, none, 0.0, 0.0, False)
         else:
             _axpy(dt, k1, y, y)
 
@@ -808,4 +882,6 @@ def kernel_steps(
     """
     d = len(consts.dim_tag)
     work = np.zeros((6, max(y.shape[0], d * n)))
-    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work)
+    relay = consts.leader_info == 2  # no rounds here: a relay run's packets stay empty
+    li = LeaderInfo.new(n, d, 1 if relay else 0)
+    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work, li)

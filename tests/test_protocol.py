@@ -12,9 +12,11 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import obstacle_repulsion, pairwise_repulsion
 from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs
 from leadfollow.consensus.numerics import TREE_OBSTACLES
+from leadfollow.consensus.params import LEADER_INFO
 from leadfollow.consensus.protocol import (
     ClosedLoopRate,
     ProtocolParams,
+    RelayInput,
     closed_loop,
     consensus_input,
     follower_law,
@@ -322,15 +324,19 @@ def test_bad_input(call, message):
     walls=st.booleans(),
     offsets=st.booleans(),
     mu=st.sampled_from([(5.0, 4.0), (0.0, 4.0), (5.0, 0.0), (0.0, 0.0)]),
+    info=st.sampled_from(LEADER_INFO),
 )
 def test_backends_agree_with_offsets_leader_repulsion_and_walls(
-    seed, d, n, m, ctrl, lead, walls, offsets, mu
+    seed, d, n, m, ctrl, lead, walls, offsets, mu, info
 ):
     """Every term of the follower law, compiled against the NumPy reference on random 2-D and
     3-D inputs (the test a new term adds its switch to: see docs/CONTRIBUTING.md)."""
     rng = np.random.default_rng(seed)
     event(f"mu_b, mu_c = {mu}")
+    event(f"leader_info = {info}")
     extra = dict(
+        leader_info=info,
+        observer_gain=float(rng.uniform(0.5, 5.0)),
         mu_b=mu[0],
         mu_c=mu[1],
         leader_repulsion=lead,
@@ -342,16 +348,25 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
     x[0] = x0 + rng.normal(scale=0.5, size=d)  # inside the leader's repulsion
     if walls:
         x[-1, 0] = 9.7  # outside the box: the clamped push back
-    ref = closed_loop(x, x0, z, target, p, backend="numpy")
+    li: dict = {}
+    if info != "direct":  # the observer's v_hat or the relay's x0_hat, and its packets
+        li["leader_state"] = x0 + rng.normal(scale=3.0, size=(n, d))
+    if info == "relay":
+        pinned = rng.random(n) < 0.6
+        li["relay"] = RelayInput(rng.normal(size=(n, d)) * pinned[:, None], pinned)
+    ref = closed_loop(x, x0, z, target, p, backend="numpy", **li)
     cand = candidate_pairs(x, p.rho, 0.5) if n > 1 else None
     for nb in (None, cand):
-        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba")
+        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba", **li)
         close(got.leader_velocity, ref.leader_velocity)
         close(got.velocity, ref.velocity)
         close(got.controller_rate, ref.controller_rate)
-    pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
-    close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
-    close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
+        if info != "direct":
+            close(got.leader_state_rate, ref.leader_state_rate)
+    if info == "direct":  # follower_law is the direct mode's (no leader-information state)
+        pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
+        close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
+        close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

@@ -1,0 +1,81 @@
+"""The leader-information modes wired into the closed loop and the step loops (issue 18):
+``control.leader_info = "observer"`` and ``"relay"`` through :func:`closed_loop`, both step
+loops and the analysis (the laws alone: tests/test_leader_info.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from leadfollow.consensus import leader_info as LI
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.neighbors import leader_links, radius_pairs
+from leadfollow.consensus.params import ProtocolParams
+from leadfollow.consensus.protocol import closed_loop
+
+GAINS = dict(k=1.0, rho=5.0, d_b=0.5, d_c=0.5, mu_b=0.0, mu_c=0.0, gamma=0.5, leader_gain=1.0)
+
+
+def _params(mode: str, gamma_v: float = 2.0) -> ProtocolParams:
+    return ProtocolParams.from_controller(
+        Controller([1.0], [0.01, 0.2, 1.0]), leader_info=mode, observer_gain=gamma_v, **GAINS
+    )
+
+
+def _observer_step(x, x0, z, target, p, w, dt):
+    """One RK4 step of the observer block alone through ``closed_loop`` (positions frozen:
+    a fixed graph, a constant leader velocity)."""
+
+    def f(v):
+        return closed_loop(x, x0, z, target, p, backend="numpy", leader_state=v).leader_state_rate
+
+    k1 = f(w)
+    k2 = f(w + 0.5 * dt * k1)
+    k3 = f(w + 0.5 * dt * k2)
+    k4 = f(w + dt * k3)
+    return w + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_observer_in_the_loop_converges_at_gamma_v_lambda_min(d):
+    """A chain of 6 followers 4 apart (rho = 5), the first near the leader: the estimate error
+    of the wired observer decays at gamma_v lambda_min(H) (observer_analysis, exact)."""
+    n, gamma_v = 6, 2.0
+    p = _params("observer", gamma_v)
+    x = np.zeros((n, d))
+    x[:, 0] = 4.0 * np.arange(1, n + 1)
+    x0, target = np.zeros(d), np.full(d, 3.0)
+    z = np.zeros((n, d, p.nc))
+    u0 = closed_loop(x, x0, z, target, p, leader_state=np.zeros((n, d))).leader_velocity
+    pairs = radius_pairs(x, p.rho)
+    rep = LI.observer_analysis(n, (pairs.i, pairs.j), leader_links(x, x0, p.rho), gamma_v)
+    assert rep.rate_exact and rep.n_unreachable == 0
+    w = np.random.default_rng(d).normal(size=(n, d))
+    dt, norms = 0.05, []
+    for s in range(601):
+        if s in (300, 600):
+            norms.append(np.linalg.norm(w - u0))
+        w = _observer_step(x, x0, z, target, p, w, dt)
+    measured = np.log(norms[0] / norms[1]) / (300 * dt)
+    assert measured == pytest.approx(rep.rate, rel=0.01)
+    assert norms[1] < norms[0]
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_observer_error_in_the_loop_never_grows_under_random_switching(d):
+    """A new random graph at every step (some unpinned): ||v_hat - u0|| never grows (the common
+    Lyapunov function), and shrinks over the run."""
+    rng = np.random.default_rng(20 + d)
+    n, gamma_v, dt = 20, 1.0, 0.05  # dt gamma_v lambda_max <= 0.05 (2 * 19 + 1) < 2.785
+    p = _params("observer", gamma_v)
+    x0, target = np.zeros(d), np.full(d, 4.0)
+    z = np.zeros((n, d, p.nc))
+    w = rng.normal(size=(n, d))
+    u0 = closed_loop(rng.uniform(-8, 8, (n, d)), x0, z, target, p, leader_state=w)
+    e0 = prev = np.linalg.norm(w - u0.leader_velocity)
+    for _ in range(150):
+        x = rng.uniform(-8, 8, (n, d))
+        w = _observer_step(x, x0, z, target, p, w, dt)
+        now = np.linalg.norm(w - u0.leader_velocity)
+        assert now <= prev * (1 + 1e-12)
+        prev = now
+    assert prev < 0.5 * e0
