@@ -39,6 +39,45 @@ modes ``s d(s) + k lambda_m n(s) = 0`` for every eigenvalue ``lambda_m`` of ``H`
 ``x_i = x_0`` to ``x_i = x_0 + delta_i``. (That the graph is the one of the real positions is
 what it always was: ``H(t)`` switches with them.)
 
+Leader information
+------------------
+``ProtocolParams.leader_info`` (``control.leader_info``) says what the followers know of the
+leader; every mode keeps communication local (``rho``-disk neighbours only).
+
+* ``"direct"`` (the paper): only the followers within ``rho`` hear ``x_0``. With the leader
+  at constant velocity ``u_0`` and ``eps_i = x_i - delta_i - x_0``,
+  ``d eps/dt = -k C(s) (H kron I) eps - 1 kron u_0``; in steady state ``C(s)`` passes its DC
+  gain, so ``eps_ss = -(H^-1 1) kron u_0 / (k C(0))``: follower ``i`` trails by
+  ``|u_0| (H^-1 1)_i / (k C(0))`` (exact for the linear loop on a fixed graph;
+  ``leadfollow.consensus.leader_info.direct_lag``). ``max H^-1 1`` grows like
+  ``N / n_pinned``: a large group cannot follow a fast leader.
+* ``"observer"``: every follower carries ``v_hat_i`` (a state block after ``z``),
+  ``dv_hat_i/dt = -gamma_v [sum_j a_ij (v_hat_i - v_hat_j) + a_i0 (v_hat_i - u_0)]`` (the
+  leader sends its velocity with its position), and ``u_i = v_hat_i + u_a + u_b + u_c``. For
+  constant ``u_0`` the error ``e = v_hat - 1 kron u_0`` obeys ``de/dt = -gamma_v (H(t) kron I)
+  e`` (``L 1 = 0``), so ``V = |e|^2`` has ``dV/dt <= -2 gamma_v lambda_min(H(t)) V <= 0``: a
+  common Lyapunov function under arbitrary switching, decreasing while the graph is pinned;
+  on a fixed graph the rate is ``gamma_v lambda_min(H)`` (exact: the slowest eigenvector).
+  The position loop is ``d eps/dt = e(t) - k C(s) (H kron I) eps``: the paper's loop (same
+  ``H``, SNI test and ``k* = GM / lambda_max(H)``) driven by an exogenous, decaying input, so
+  ``eps -> 0``: no steady lag. The observer is stiff at ``gamma_v lambda_max(H)``; explicit RK4
+  needs ``dt gamma_v lambda_max <= 2.785`` (the dt check).
+* ``"relay"``: at each communication step every follower keeps the freshest time-stamped
+  packet ``(x_0, u_0, stamp)`` it hears, from the leader or from a ``rho``-neighbour's
+  previous round, and is pinned to ``x0_hat_i = x_0 + u_0 (t - stamp)`` (a state block after
+  ``z`` integrated as ``d x0_hat / dt = u_0``, reset at each round) with ``u_0`` as
+  feed-forward. A follower ``h`` hops away holds a packet ``(h - 1)`` periods old (fixed graph):
+  pinned within ``h x period``. Every follower with a path is pinned: ``H_relay = L +
+  diag(pinned)``, and since the packets are copies of leader samples (never of follower
+  states) the estimate error is an exogenous input: ``d eps/dt = (u_0(stamp) - u_0(t)) -
+  k C(s) [(H_relay kron I) eps - (D_p kron I)(x0_hat - x_0)]``, zero for constant ``u_0``
+  (no steady lag), and Theorem 1 applies with ``H_relay``: ``k*_relay = GM /
+  lambda_max(H_relay)``, exact when ``lambda_max`` is (dense or Lanczos) and a lower bound
+  with the Gershgorin fallback. By Weyl ``lambda_max(H) <= lambda_max(H_relay) <=
+  lambda_max(H) + 1`` (a bound).
+
+Full derivations, and the analysis functions, are in ``leadfollow.consensus.leader_info``.
+
 Functions (pure, over ``(n_agents, dim)`` arrays, 2-D and 3-D alike; results are frozen
 dataclasses of arrays):
 

@@ -22,7 +22,16 @@ refuse the same inputs with the same field and message. The stages, in order:
 6. the dynamics parameters (:func:`leadfollow.sim.dynamics.make_params`);
 7. the time step against the stiffest repulsion at the spawn (pair, leader when
    ``control.leader_repulsion``, obstacles and walls) and the consensus modes the run can reach
-   (:func:`leadfollow.sim.integrator.max_stable_dt_hint`), refused as ``sim.dt``.
+   (:func:`leadfollow.sim.integrator.max_stable_dt_hint`), refused as ``sim.dt``; with
+   ``control.leader_info = "observer"`` also the observer's stiffest mode,
+   ``dt gamma_v lambda_max <= RK4_REAL_LIMIT`` (2 for Euler) with ``lambda_max`` at most
+   ``GM / k`` with the guard on (what it lets through) and ``N + 1`` (every graph).
+
+With ``control.leader_info`` other than ``"direct"``, stage 5 also analyses the mode on the
+initial graph (:class:`LeaderInfoCheck`: what the mode guarantees, printed by ``scenario
+check``, ``gain`` and ``simulate``); a relay's ``H_relay = L + diag(pinned)`` has its own
+``k*_relay = GM / lambda_max(H_relay)``, and ``k`` at or above it is refused as ``control.k``
+(waivable like the other gain refusals).
 
 Errors are :class:`leadfollow.sim.errors.ScenarioError` (field, value, expected); nothing here
 reads an error's text.
@@ -45,6 +54,15 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.leader_info import (
+    RK4_REAL_LIMIT,
+    ObserverReport,
+    RelayReport,
+    observer_analysis,
+    relay_analysis,
+)
+from leadfollow.consensus.neighbors import leader_links, radius_pairs
 from leadfollow.consensus.params import ProtocolParams
 from leadfollow.planner.errors import PlannerInputError, PlanningError
 from leadfollow.planner.exact_path import EXACT_PLANNER, check_waypoint_count
@@ -68,9 +86,11 @@ __all__ = [
     "GainCheck",
     "GainRefusal",
     "LeaderCheck",
+    "LeaderInfoCheck",
     "SpawnMargins",
     "admit",
     "check_gain",
+    "check_leader_info",
     "gain_refusal",
     "guarded_lambda",
     "resolve_record_every",
@@ -212,6 +232,96 @@ def unstable_gain_failure(what: str, gain: GainCheck) -> str:
         else f"k = {gain.k:g} is outside 0 < k < k* = {gain.bound:.4g} of the initial graph"
     )
     return f"{what}: {why}, so the closed loop may diverge; lower control.k (not sim.dt)"
+
+
+@dataclass(frozen=True)
+class LeaderInfoCheck:
+    """What ``control.leader_info`` guarantees on the initial graph (``leadfollow.consensus.
+    leader_info``'s docstring has the derivations).
+
+    Attributes
+    ----------
+    mode : {"direct", "observer", "relay"}
+    observer : ObserverReport or None
+        The observer's rates (``"observer"``).
+    relay : RelayReport or None
+        ``H_relay`` and its k* (``"relay"``).
+    text : str
+        One line: the guarantee, saying which figure is exact and which a bound ("" for
+        ``"direct"``, whose k* is the gain line's).
+    """
+
+    mode: str
+    observer: ObserverReport | None
+    relay: RelayReport | None
+    text: str
+
+    @property
+    def k_star(self) -> float:
+        """The k* the mode enforces beyond the direct one (``inf`` but for the relay)."""
+        return self.relay.k_star if self.relay is not None else math.inf
+
+
+def check_leader_info(scenario: Scenario, positions: NDArray[np.float64]) -> LeaderInfoCheck:
+    """The leader-information mode's analysis on the graph of ``positions`` (the spawn).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides, initial_positions
+    >>> sc = with_overrides(load_scenario("paper"), {"control.leader_info": "relay"})
+    >>> r = check_leader_info(sc, initial_positions(sc))
+    >>> r.relay.n_pinned, round(r.k_star, 3)
+    (4, 8.0)
+    """
+    c = scenario.control
+    if c.leader_info == "direct":
+        return LeaderInfoCheck("direct", None, None, "")
+    n = scenario.followers.count
+    pairs = radius_pairs(positions, c.rho)
+    mask = leader_links(positions, np.asarray(scenario.leader.start, dtype=float), c.rho)
+    if c.leader_info == "observer":
+        o = observer_analysis(n, (pairs.i, pairs.j), mask, c.observer_gain)
+        how = "exact" if o.rate_exact else "a lower bound"
+        stiff = "exact" if o.stiffness_exact else "an upper bound"
+        text = (
+            f"observer: |v_hat - u_0| decays at gamma_v lambda_min(H) = {o.rate:.4g}/s on the "
+            f"initial graph ({how}; {o.n_unreachable} followers unreachable), at least "
+            f"{o.rate_switching_bound:.3g}/s on every connected pinned graph of {n} (a bound) "
+            f"and never grows under switching; stiffest mode gamma_v lambda_max = "
+            f"{o.stiffness:.4g}/s ({stiff}); H, k* and the SNI test unchanged"
+        )
+        return LeaderInfoCheck("observer", o, None, text)
+    period = c.relay_period * scenario.sim.dt
+    r = relay_analysis(
+        Controller.from_coefficients(c.num, c.den),
+        n,
+        (pairs.i, pairs.j),
+        mask,
+        relay_period=period,
+    )
+    kind = "exact" if r.k_star_exact else "a lower bound (Gershgorin lambda_max)"
+    text = (
+        f"relay: {r.n_pinned} of {n} followers pinned ({r.n_direct} directly), the farthest "
+        f"{r.max_hops} hops away, pinned {r.max_delay:.3g} s after the first round (exact on "
+        f"the initial graph; bound hops x period = {r.arrival_bound:.3g} s); "
+        f"k*_relay = GM/lambda_max(L + D_pinned) = {r.gain_margin:.4g}/{r.lambda_max:.4g} = "
+        f"{r.k_star:.4g} ({kind}); the relayed estimate is an exogenous input"
+    )
+    return LeaderInfoCheck("relay", None, r, text)
+
+
+def _relay_refusal(gain: GainCheck, info: LeaderInfoCheck) -> GainRefusal | None:
+    """``k`` at or above the relay's ``k*_relay`` (None when below, or not a relay)."""
+    if info.relay is None or gain.k < info.k_star:
+        return None
+    r = info.relay
+    return GainRefusal(
+        "control.k",
+        gain.k,
+        f"k = {gain.k:g} is not below the relay's k*_relay = {r.k_star:.4g} = "
+        f"GM/lambda_max(L + D_pinned) of the initial graph (lambda_max = {r.lambda_max:.4g}, "
+        f"{r.n_pinned} pinned)",
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -391,6 +501,8 @@ class Admission:
     dt_hint : DtHint
         The step bound with every margin; ``scenario.sim.dt`` is within it.
     allow_unstable_gain : bool
+    leader_info : LeaderInfoCheck or None
+        What ``control.leader_info`` guarantees on the initial graph.
     """
 
     scenario: Scenario
@@ -406,6 +518,7 @@ class Admission:
     margins: SpawnMargins
     dt_hint: DtHint
     allow_unstable_gain: bool
+    leader_info: LeaderInfoCheck | None = None
 
 
 def _check_sizes(
@@ -444,6 +557,22 @@ def _check_dt(
         if allow_unstable_gain and hint.limiting == "consensus/controller":
             why += " (the guard is off: every graph on N followers is covered)"
         raise ScenarioError("sim.dt", sc.dt, why)
+    if params.leader_info == "observer":
+        lam = guarded_lambda(gain, allow_unstable_gain)
+        what = "GM/k, what the gain guard lets through"
+        if lam is None or lam >= scenario.followers.count + 1.0:
+            lam, what = scenario.followers.count + 1.0, "N + 1, every graph on N followers"
+        stiff = params.observer_gain * lam
+        limit = RK4_REAL_LIMIT if sc.integrator == "rk4" else 2.0
+        if sc.dt * stiff > limit:
+            raise ScenarioError(
+                "sim.dt",
+                sc.dt,
+                f"a step at most {limit / stiff:.3g} s: the observer's stiffest mode "
+                f"gamma_v lambda_max = {params.observer_gain:g} x {lam:.4g} ({what}) = "
+                f"{stiff:.4g}/s needs dt gamma_v lambda_max <= {limit:.4g} ({sc.integrator}); "
+                "or lower control.observer_gain",
+            )
     return hint
 
 
@@ -488,6 +617,11 @@ def admit(
     t_spawn = time.perf_counter()
     gain = check_gain(scenario, switching=switching, positions=x)
     refusal = gain_refusal(gain, scenario)
+    info = check_leader_info(scenario, x) if gain.sni else None
+    if info is not None and info.relay is not None:
+        refusal = refusal or _relay_refusal(gain, info)
+        bound = min(gain.bound, info.k_star)
+        gain = dataclasses.replace(gain, bound=bound, ok=gain.ok and gain.k < bound)
     if refusal is not None and not allow_unstable_gain:
         raise refusal.error()
     params, margins = make_params(scenario), spawn_margins(scenario, x)
@@ -506,4 +640,5 @@ def admit(
         margins=margins,
         dt_hint=hint,
         allow_unstable_gain=allow_unstable_gain,
+        leader_info=info,
     )

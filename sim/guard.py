@@ -38,6 +38,8 @@ class GainGuard:
     followers the first test is Gershgorin on the Verlet candidate graph (every pair within
     ``rho + skin``, a superset of the rho-graph while the list is exact, with ``a_i0 <= 1``),
     computed once per list rebuild: while it stays below GM / k a step costs nothing.
+    With the relay (``control.leader_info = "relay"``) the graph checked is
+    ``H_relay = L + diag(pinned)`` (every diagonal entry is still at most 1).
 
     Examples
     --------
@@ -69,7 +71,16 @@ class GainGuard:
         if ratio > self.worst:
             self.worst, self.worst_t = ratio, t
 
-    def check(self, t: float, x: NDArray[np.float64], x0: NDArray[np.float64], cand: Any) -> None:
+    def check(
+        self,
+        t: float,
+        x: NDArray[np.float64],
+        x0: NDArray[np.float64],
+        cand: Any,
+        pinned: NDArray[np.bool_] | None = None,
+    ) -> None:
+        """Check the graph of ``x`` (``pinned``: the relay's pinned followers, the diagonal of
+        ``H_relay = L + diag(pinned)``; default the leader links ``a_i0`` of ``x0``)."""
         if self.limit == math.inf:
             return
         verlet = isinstance(cand, CandidatePairs) and cand.exact_for(x, self.rho)
@@ -81,7 +92,8 @@ class GainGuard:
         pairs = cand.pairs_within(x, self.rho) if verlet else None
         if pairs is None:
             pairs = radius_pairs(x, self.rho)
-        graph = (pairs.i, pairs.j, leader_links(x, x0, self.rho))
+        diag = leader_links(x, x0, self.rho) if pinned is None else pinned
+        graph = (pairs.i, pairs.j, diag)
         lam = gershgorin_bound(self.n, *graph)
         if self.n <= EXACT_GUARD_N:  # a tiny dense eigvalsh: report the exact ratio
             lam = float(np.linalg.eigvalsh(grounded_from_pairs(self.n, *graph, dense=True))[-1])

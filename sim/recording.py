@@ -34,6 +34,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -170,8 +171,9 @@ class _Recording:
     ----------
     arrays : dict of str to ndarray
         ``t``, ``positions``, ``controller_states``, ``targets``, ``edges``, ``leader_links``,
-        ``reachable``, ``min_distance``, ``min_clearance`` (streamed ones are read-only memory
-        maps).
+        ``reachable``, ``min_distance``, ``min_clearance``, ``leader_lag`` and the mode's
+        (``estimate_error``; ``relay_age``, ``relay_pinned``) (streamed ones are read-only
+        memory maps).
     files : dict of str to Path
         The temporary ``.npy`` file of each streamed array (empty when recorded in memory).
     """
@@ -193,6 +195,11 @@ class Recorder:
         Stream the per-agent series to hidden ``.npy`` files here; in memory when None.
     chunk_rows : int, optional
         Rows buffered before a write (default: about 32 MB of buffer, at least 1 row).
+    leader_info : {"direct", "observer", "relay"}
+        Which leader-information series to keep besides ``leader_lag`` (the group's lag
+        ``|mean(x_i - delta_i) - x_0|``): ``estimate_error`` (observer, ``max_i |v_hat_i -
+        u_0|``), ``relay_age`` and ``relay_pinned`` (relay: the oldest held packet's age and
+        the pinned followers).
     """
 
     def __init__(
@@ -204,6 +211,7 @@ class Recorder:
         *,
         directory: str | os.PathLike[str] | None = None,
         chunk_rows: int | None = None,
+        leader_info: str = "direct",
     ) -> None:
         self.rows = rows
         self.count = 0
@@ -216,7 +224,13 @@ class Recorder:
             "reachable": np.empty(rows, dtype=np.intp),
             "min_distance": np.empty(rows),
             "min_clearance": np.empty(rows),
+            "leader_lag": np.empty(rows),
         }
+        if leader_info == "observer":
+            self.scalars["estimate_error"] = np.empty(rows)
+        if leader_info == "relay":
+            self.scalars["relay_age"] = np.empty(rows)
+            self.scalars["relay_pinned"] = np.empty(rows, dtype=np.intp)
         self.streams: dict[str, NpyStream] = {}
         if directory is None:
             self.chunk = rows
@@ -242,14 +256,22 @@ class Recorder:
         self._pending: Future[None] | None = None
 
     def add(
-        self, t: float, state: Any, target: int, stats: Any, min_dist: float, clear: float
+        self,
+        t: float,
+        state: Any,
+        target: int,
+        stats: Any,
+        min_dist: float,
+        clear: float,
+        lead: tuple[float, float, float, int] = (math.nan, math.nan, math.nan, 0),
     ) -> None:
         """Record one row.
 
         ``state`` has the leader ``x0 (d,)``, the followers ``x (N, d)`` and the controller
         states ``z`` (``(N, d, nc)``, as :class:`leadfollow.sim.dynamics.State`); ``stats`` is
         ``(n_edges, n_leader_links, n_reachable)`` or has those attributes
-        (:func:`leadfollow.consensus.neighbors.graph_stats`).
+        (:func:`leadfollow.consensus.neighbors.graph_stats`); ``lead`` is ``(leader_lag,
+        estimate_error, relay_age, relay_pinned)`` (those the recorder keeps are stored).
         """
         r = self.count
         if r >= self.rows:
@@ -262,6 +284,11 @@ class Recorder:
         s["t"][r], s["targets"][r], s["edges"][r] = t, target, edges
         s["leader_links"][r], s["reachable"][r] = links, reach
         s["min_distance"][r], s["min_clearance"][r] = min_dist, clear
+        s["leader_lag"][r] = lead[0]
+        if "estimate_error" in s:
+            s["estimate_error"][r] = lead[1]
+        if "relay_age" in s:
+            s["relay_age"][r], s["relay_pinned"][r] = lead[2], lead[3]
         b = self._in_buffer
         pos = self.buffers["positions"]
         pos[b, 0] = state.x0

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from leadfollow.jsonsafe import json_safe
 
-__all__ = ["SERIES", "GainCheck", "SimulationResult", "Summary", "load_results"]
+__all__ = ["LEADER_SERIES", "SERIES", "GainCheck", "SimulationResult", "Summary", "load_results"]
 
 
 @dataclass(frozen=True)
@@ -156,6 +156,19 @@ class Summary:
     reference : ReferenceSpec or None
         The scenario's ``[reference]`` table, or None (then ``summary.json`` has no
         ``reference`` key).
+    leader_info, leader_info_guarantee : str
+        ``control.leader_info`` and what it guarantees on the initial graph (one line; ""
+        for "direct").
+    max_leader_lag, final_leader_lag : float or None
+        The group's lag ``|mean(x_i - delta_i) - x_0|`` (the formation's centre behind the
+        leader): its largest value over the recorded steps and its value at the end.
+    max_estimate_error, final_estimate_error : float or None
+        The observer's ``max_i |v_hat_i - u_0|`` over the recorded steps and at the end
+        (None outside the observer mode).
+    max_relay_age : float or None
+        The relay's oldest held packet over the recorded steps (None outside the relay).
+    final_relay_pinned : int or None
+        Followers holding a relayed packet at the end (None outside the relay).
     min_leader_distance : float
         Closest follower-leader approach over every step.
     excursions : int
@@ -214,6 +227,14 @@ class Summary:
     step_seconds: float
     record_every: int = 1
     reference: ReferenceSpec | None = None
+    leader_info: str = "direct"
+    leader_info_guarantee: str = ""
+    max_leader_lag: float | None = None
+    final_leader_lag: float | None = None
+    max_estimate_error: float | None = None
+    final_estimate_error: float | None = None
+    max_relay_age: float | None = None
+    final_relay_pinned: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities and NaN become ``None``; ``reference`` only when there is one).
@@ -290,6 +311,11 @@ class SimulationResult:
         with a path to the leader.
     min_distance, min_clearance : ndarray, shape (T,)
         Smallest follower-follower distance and follower-obstacle clearance.
+    leader_lag : ndarray, shape (T,), or None
+        ``|mean(x_i - delta_i) - x_0|`` (None when read back from an older run).
+    estimate_error, relay_age, relay_pinned : ndarray, shape (T,), or None
+        The observer's ``max_i |v_hat_i - u_0|``; the relay's oldest held packet and its
+        pinned followers (None outside those modes).
     waypoints : ndarray, shape (M, d)
     summary : Summary
     plan : PlanResult or None
@@ -316,7 +342,7 @@ class SimulationResult:
     >>> res.t.tolist(), res.positions.shape, res.edges.dtype.kind
     ([0.0, 0.1, 0.2, 0.3, 0.4, 0.5], (6, 5, 2), 'i')
     >>> sorted(res.arrays)[:3], res.optimal_path.shape[1], res.scenario.name
-    (['controller_states', 'edges', 'leader_links'], 2, 'paper')
+    (['controller_states', 'edges', 'leader_lag'], 2, 'paper')
     """
 
     t: NDArray[np.float64]
@@ -335,6 +361,10 @@ class SimulationResult:
     scenario: Scenario
     files: dict[str, Path] = field(default_factory=dict)
     optimal_path: NDArray[np.float64] | None = None
+    leader_lag: NDArray[np.float64] | None = None
+    estimate_error: NDArray[np.float64] | None = None
+    relay_age: NDArray[np.float64] | None = None
+    relay_pinned: NDArray[np.intp] | None = None
 
     def __post_init__(self) -> None:
         if self.optimal_path is None and self.plan is not None:
@@ -346,8 +376,9 @@ class SimulationResult:
         ``controller_states.npy``) and those of ``results.npz`` (``optimal_path`` when there
         is one)."""
         out = {name: getattr(self, name) for name in SERIES}
-        if self.optimal_path is not None:
-            out["optimal_path"] = self.optimal_path
+        for name in ("optimal_path", *LEADER_SERIES):
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
         return out
 
 
@@ -364,6 +395,10 @@ SERIES = (
     "min_clearance",
     "waypoints",
 )
+
+
+#: The leader-information series a run may have (:attr:`SimulationResult.arrays` when present).
+LEADER_SERIES = ("leader_lag", "estimate_error", "relay_age", "relay_pinned")
 
 
 def _summary_value(name: str, hint: Any, value: Any) -> Any:
@@ -439,4 +474,8 @@ def load_results(path: str | os.PathLike[str]) -> SimulationResult:
         gain=None,
         scenario=scenario,
         optimal_path=arrays.get("optimal_path"),
+        leader_lag=arrays.get("leader_lag"),
+        estimate_error=arrays.get("estimate_error"),
+        relay_age=arrays.get("relay_age"),
+        relay_pinned=arrays.get("relay_pinned"),
     )

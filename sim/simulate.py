@@ -237,7 +237,14 @@ def _simulate(
     n, d = scenario.followers.count, scenario.dim
     start = np.asarray(scenario.leader.start, dtype=float)
     state = State.pack(start, adm.positions, nc=params.nc, nl=params.nl)
-    rec = Recorder(recorded_rows(steps, adm.record_every), n, d, params.nc, directory=record_dir)
+    rec = Recorder(
+        recorded_rows(steps, adm.record_every),
+        n,
+        d,
+        params.nc,
+        directory=record_dir,
+        leader_info=params.leader_info,
+    )
     _recorders.append(rec)
     guard = GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
     run = _compiled_loop if loop == "compiled" else _python_loop
@@ -250,7 +257,7 @@ def _simulate(
             raise
         raise SimulationError(unstable_gain_failure(exc.what, gain)) from None
     recording = rec.finish()
-    summary = _summary(adm, plan, state, m, guard, (wall0, loop0))
+    summary = _summary(adm, plan, state, m, guard, (wall0, loop0), recording.arrays)
     return SimulationResult(
         **recording.arrays,
         waypoints=np.asarray(plan.waypoints, dtype=float),
@@ -269,8 +276,10 @@ def _summary(
     m: _LoopMetrics,
     guard: GainGuard,
     clock: tuple[float, float],
+    series: dict[str, Any],
 ) -> Summary:
-    """The run's :class:`Summary` from its admission, plan, final state and loop metrics."""
+    """The run's :class:`Summary` from its admission, plan, final state, loop metrics and
+    recorded series (the leader-information figures)."""
     scenario, gain, params, steps = adm.scenario, adm.gain, adm.params, adm.steps
     n, d, dt = scenario.followers.count, scenario.dim, scenario.sim.dt
     wall0, loop0 = clock
@@ -321,7 +330,55 @@ def _summary(
         step_seconds=(time.perf_counter() - loop0) / steps,
         record_every=record_every,
         reference=scenario.reference,
+        **_leader_summary(adm, series),
     )
+
+
+def _leader_summary(adm: Admission, series: dict[str, Any]) -> dict[str, Any]:
+    """The Summary's leader-information fields from the recorded series."""
+
+    def peak(name: str) -> float | None:
+        a = np.asarray(series[name], dtype=float)
+        return float(np.nanmax(a)) if np.isfinite(a).any() else None
+
+    def last(name: str) -> float | None:
+        v = float(series[name][-1])
+        return v if math.isfinite(v) else None
+
+    info = adm.leader_info
+    out: dict[str, Any] = {
+        "leader_info": adm.params.leader_info,
+        "leader_info_guarantee": info.text if info is not None else "",
+        "max_leader_lag": peak("leader_lag"),
+        "final_leader_lag": last("leader_lag"),
+    }
+    if "estimate_error" in series:
+        out["max_estimate_error"] = peak("estimate_error")
+        out["final_estimate_error"] = last("estimate_error")
+    if "relay_age" in series:
+        out["max_relay_age"] = peak("relay_age")
+        out["final_relay_pinned"] = int(series["relay_pinned"][-1])
+    return out
+
+
+class _LeadFigures:
+    """The leader-information figures of a recorded row (both loops): the group's lag
+    ``|mean(x_i - delta_i) - x_0|`` and the observer's ``max_i |v_hat_i - u_0|``."""
+
+    def __init__(self, params: ProtocolParams, waypoints: NDArray[np.float64]) -> None:
+        self.params, self.waypoints = params, waypoints
+
+    def of(
+        self, s: State, target: int, age: float = math.nan, pinned: int = 0
+    ) -> tuple[float, float, float, int]:
+        p = self.params
+        slots = s.x if p.offsets is None else s.x - p.offsets
+        lag = float(np.linalg.norm(slots.mean(axis=0) - s.x0)) if s.n else math.nan
+        err = math.nan
+        if p.leader_info == "observer" and s.n:
+            u0 = leader_law(s.x0, self.waypoints[target], p, backend="numpy")
+            err = float(np.sqrt(np.max(np.sum((s.w[:, :, 0] - u0) ** 2, axis=1))))
+        return lag, err, age, pinned
 
 
 @dataclass(frozen=True)
@@ -424,6 +481,12 @@ class _Relay:
         state.w[:, :, 0] = new.x0
         self.u0, self.stamp = new.u0, new.stamp
 
+    def figures(self, t: float) -> tuple[float, int]:
+        """The oldest held packet's age at ``t`` (NaN: none held) and the pinned count."""
+        pinned = np.isfinite(self.stamp)
+        n = int(np.count_nonzero(pinned))
+        return (float(np.max(t - self.stamp[pinned])) if n else math.nan), n
+
     def input(self) -> RelayInput:
         """The packets as the follower law reads them."""
         pinned = np.isfinite(self.stamp)
@@ -453,12 +516,19 @@ def _python_loop(
     if relay is not None:
         relay.round(0, 0.0, state, waypoints[target])
 
+    def pins() -> NDArray[np.bool_] | None:
+        return None if relay is None else relay.input().pinned
+
+    lead = _LeadFigures(params, waypoints)
+
     def record(t: float, s: State) -> None:
         stats = graph_stats(s.x, s.x0, params.rho)
-        rec.add(t, s, target, stats, tally.step_dist, tally.step_clear)
+        age, pinned = relay.figures(t) if relay is not None else (math.nan, 0)
+        figures = lead.of(s, target, age, pinned)
+        rec.add(t, s, target, stats, tally.step_dist, tally.step_clear, figures)
 
     tally.add(state)
-    guard.check(0.0, state.x, state.x0, cand)
+    guard.check(0.0, state.x, state.x0, cand, pins())
     record(0.0, state)
     t = 0.0
     loop0 = time.perf_counter()
@@ -484,7 +554,7 @@ def _python_loop(
         target = advance_waypoint(state.x0, waypoints, target, tol)
         if relay is not None:  # the next step's round, on this state (the guard sees it)
             relay.round(step, t, state, waypoints[target])
-        guard.check(t, state.x, state.x0, cand)
+        guard.check(t, state.x, state.x0, cand, pins())
         tally.add(state)
         tally.check_arrival(t, state, target == last)
         if step % record_every == 0:
@@ -584,7 +654,7 @@ def _setup(
     )
 
 
-def _hand_rows(chunk: Any, state: State, rec: Recorder) -> None:
+def _hand_rows(chunk: Any, state: State, rec: Recorder, lead: _LeadFigures) -> None:
     """Hand the chunk's buffered rows to the recorder and empty the buffer."""
     from leadfollow.sim.stepper import IACC, REC_F, REC_I
 
@@ -593,7 +663,9 @@ def _hand_rows(chunk: Any, state: State, rec: Recorder) -> None:
         stats = (int(i[REC_I.EDGES]), int(i[REC_I.LINKS]), int(i[REC_I.REACHABLE]))
         row = state.like(chunk.rec_y[r])
         t, md, cl = float(f[REC_F.T]), float(f[REC_F.MIN_DISTANCE]), float(f[REC_F.CLEARANCE])
-        rec.add(t, row, int(i[REC_I.TARGET]), stats, md, cl)
+        tgt = int(i[REC_I.TARGET])
+        figures = lead.of(row, tgt, float(f[REC_F.RELAY_AGE]), int(i[REC_I.PINNED]))
+        rec.add(t, row, tgt, stats, md, cl, figures)
     chunk.iacc[IACC.ROWS] = 0
 
 
@@ -641,6 +713,7 @@ def _compiled_loop(
     chunk = st.Chunk.new(size, n, d, rows, state.flat, guard.worst, guard.worst_t)
     acc, iacc, ACC, IACC = chunk.acc, chunk.iacc, st.ACC, st.IACC
     lists = cands.lists(state.x)
+    lead = _LeadFigures(params, waypoints)
     reported, span = 0, max(record_every, 1) * rows  # steps per call: one record buffer
     loop0 = math.nan  # after the first call: step 0's metrics (and loading the compiled code)
     while True:
@@ -648,13 +721,14 @@ def _compiled_loop(
         status = st.advance(chunk, end=end, setup=setup, lists=lists)
         step = int(iacc[IACC.STEP])
         guard.worst, guard.worst_t = float(acc[ACC.WORST_RATIO]), float(acc[ACC.WORST_TIME])
-        _hand_rows(chunk, state, rec)
+        _hand_rows(chunk, state, rec, lead)
         if status == st.Status.ERROR:
             t = float(acc[ACC.FAILED_TIME])
             check_finite(state.like(chunk.failed), t, previous=state, max_step=params.d_b, dt=dt)
             raise SimulationError(f"state failed the finite/jump test at t = {t:.6g}")
         if status == st.Status.GUARD:
-            guard.check(step * dt, state.x, state.x0, cands.cand if cands.verlet else None)
+            pinned = setup.li.rpin > 0 if setup.li.period > 0 else None
+            guard.check(step * dt, state.x, state.x0, cands.cand if cands.verlet else None, pinned)
             acc[ACC.WORST_RATIO], acc[ACC.WORST_TIME] = guard.worst, guard.worst_t
         if progress is not None:
             for s_ in range(max(reported, 1), step + 1):

@@ -151,6 +151,7 @@ class REC_F(enum.IntEnum):
     T = 0  #: the time
     MIN_DISTANCE = 1  #: the nearest follower pair
     CLEARANCE = 2  #: the smallest follower-obstacle clearance
+    RELAY_AGE = 3  #: the relay's oldest held packet, ``max (t - stamp)`` over pinned (NaN: none)
 
 
 class REC_I(enum.IntEnum):
@@ -160,10 +161,11 @@ class REC_I(enum.IntEnum):
     EDGES = 1  #: edges of the rho-graph
     LINKS = 2  #: leader links
     REACHABLE = 3  #: followers with a path to the leader
+    PINNED = 4  #: the relay's pinned followers (0 outside the relay mode)
 
 
-_F_T, _F_MIN_DISTANCE, _F_CLEARANCE = (int(s) for s in REC_F)
-_R_TARGET, _R_EDGES, _R_LINKS, _R_REACHABLE = (int(s) for s in REC_I)
+_F_T, _F_MIN_DISTANCE, _F_CLEARANCE, _F_RELAY_AGE = (int(s) for s in REC_F)
+_R_TARGET, _R_EDGES, _R_LINKS, _R_REACHABLE, _R_PINNED = (int(s) for s in REC_I)
 
 
 class Chunk(NamedTuple):
@@ -555,9 +557,10 @@ def _leader_clearance(x0, centers, radii, dtag):
 
 
 @_inline
-def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag):
+def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
     """Per follower: clearance, leader link (and its union), leader distance, box excursion
-    and the Gershgorin bound ``max_i 2 deg_i + a_i0``."""
+    and the Gershgorin bound ``max_i 2 deg_i + a_i0`` (the relay's: ``+ pinned_i``, from
+    ``rpin`` when it has one entry per follower)."""
     d, n = len(dtag), xt.shape[1]
     lo, hi = geo.lower, geo.upper
     clear, lead2, exc2, links, gersh = math.inf, math.inf, 0.0, 0, 0.0
@@ -579,13 +582,15 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag):
         links += pinned
         if want_stats and pinned:  # the leader (node n) joins the union-find by its links
             _union(parent, p, n)
-        gersh = max(gersh, 2.0 * deg[p] + (1.0 if pinned else 0.0))
+        diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
+        gersh = max(gersh, 2.0 * deg[p] + diag)
     return clear, lead2, exc2, links, gersh
 
 
 @_inline
-def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag):
-    """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``)."""
+def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin):
+    """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``; the
+    relay's ``L + diag(pinned)`` when ``rpin`` has one entry per follower)."""
     d, n = len(dtag), xt.shape[1]
     h = np.zeros((n, n))
     for m in range(ci.shape[0]):
@@ -598,12 +603,14 @@ def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag):
         for a in range(d):
             t = xt[a, p] - x0[a]
             l2 += t * t
-        h[p, p] = deg[p] + (1.0 if l2 <= rho2 else 0.0)
+        h[p, p] = deg[p] + (rpin[p] if rpin.shape[0] == n else (1.0 if l2 <= rho2 else 0.0))
     return np.linalg.eigvalsh(h)[-1]
 
 
 @_jit
-def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2):
+def _metrics(
+    y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2, rpin
+):  # fmt: skip
     """The :class:`Figures` of state ``y``. ``best2`` is the smallest squared candidate
     distance (the rate at ``y`` computed it; exact within ``reach - 2 m``)."""
     dtag = consts.dim_tag
@@ -620,11 +627,11 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
     if geo.verlet and n >= 2 and not mind <= reach - 2.0 * _max_disp(xt, ref):
         mind = math.sqrt(_nearest_all_pairs(xt, dtag))  # no candidate within reach: all pairs
     clear, lead2, exc2, links, gersh = _follower_pass(
-        xt, x0, geo, rho2, deg, parent, want_stats, dtag
+        xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin
     )
     lam = gersh
     if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
-        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag)
+        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin)
     reachable = 0
     if want_stats:  # followers in the leader's set
         root = _find(parent, n)
@@ -708,8 +715,24 @@ def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, li, dt, ref, rho
 
 
 @_inline
-def _record(c, t, f, tgt):
+def _relay_figures(li, t):
+    """The relay's oldest held packet's age (NaN when none is held) and the pinned count."""
+    age, pinned = math.nan, 0
+    for p in range(li.stamp.shape[0]):
+        if li.rpin[p] != 0.0:
+            pinned += 1
+            a = t - li.stamp[p]
+            if not a <= age:  # (NaN at first)
+                age = a
+    return age, pinned
+
+
+@_inline
+def _record(c, t, f, tgt, li):
     r = c.iacc[_I_ROWS]
+    age, pinned = _relay_figures(li, t)
+    c.rec_f[r, _F_RELAY_AGE] = age
+    c.rec_i[r, _R_PINNED] = pinned
     c.rec_y[r, :] = c.y
     c.rec_f[r, _F_T] = t
     c.rec_f[r, _F_MIN_DISTANCE] = f.min_distance
@@ -759,7 +782,7 @@ def _state_metrics(c, s, lists, k1, e):
     want_guard = use_guard and not (big and g.cand_bound < g.limit)
     f = _metrics(
         c.y, n, lists.ci, lists.cj, s.consts, s.geo, lists.ref, lists.reach, s.deg, s.parent,
-        rec, want_guard, best2,
+        rec, want_guard, best2, li.rpin,
     )  # fmt: skip
     _count_collisions(c.acc, c.iacc, f, s.collision_dist)
     last = s.waypoints.shape[0] - 1
@@ -768,7 +791,7 @@ def _state_metrics(c, s, lists, k1, e):
             c.iacc[_I_ARRIVED] = 1
             c.iacc[_I_ARRIVAL_STEP] = step
     if rec:
-        _record(c, t, f, tgt)
+        _record(c, t, f, tgt, li)
     c.iacc[_I_PENDING] = 0
     if use_guard:
         return _guard_step(c, f, t, g, big)

@@ -192,6 +192,27 @@ CASES = [
         "the documented cap MAX_RELAY_PERIOD",
         False,
     ),
+    (
+        "relay_k_above_k_star_relay",  # below the direct k* (11.3), not the relay's
+        {
+            **_listed([1.0, 4.0], [1.0, 9.0], [1.0, 14.0], [1.0, 19.0]),
+            "control__leader_info": "relay",
+            "control__k": 10.0,
+        },
+        "control.k",
+        "is not below the relay's k*_relay = 9.062 = GM/lambda_max(L + D_pinned)",
+        True,
+    ),
+    (
+        "observer_too_stiff",
+        {"control__leader_info": "observer", "control__observer_gain": 100.0},
+        "sim.dt",
+        "the observer's stiffest mode gamma_v lambda_max = 100 x 5 (N + 1",
+        False,
+    ),
+    # accepted: the observer and the relay on the paper
+    ("observer_ok", {"control__leader_info": "observer"}, None, "", False),
+    ("relay_ok", {"control__leader_info": "relay", "control__relay_period": 3}, None, "", False),
     # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off
     ("mu_b_zero", {"control__mu_b": 0.0}, None, "", False),
     ("mu_c_zero", {"control__mu_c": 0.0}, None, "", False),

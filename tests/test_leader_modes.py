@@ -79,3 +79,65 @@ def test_observer_error_in_the_loop_never_grows_under_random_switching(d):
         assert now <= prev * (1 + 1e-12)
         prev = now
     assert prev < 0.5 * e0
+
+
+CHAIN = [[1.0, 4.0], [1.0, 9.0], [1.0, 14.0], [1.0, 19.0]]  # 5 apart, rho = 6: hops 1, 2, 3, 4
+
+
+def _chain(mode: str, **extra):
+    from leadfollow.sim.scenario import load_scenario, with_overrides
+
+    return with_overrides(
+        load_scenario("paper"),
+        {
+            "followers.spawn_box": None,
+            "followers.positions": CHAIN,
+            "sim.duration": 0.1,
+            "planner.iterations": 1000,
+            "control.leader_info": mode,
+            **extra,
+        },
+    )
+
+
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_relay_reaches_every_connected_follower_within_hops_times_period(loop):
+    """A chain of 4 followers (hops 1-4 on the initial graph), one relay round every 3 steps:
+    after the round at step 3 r the followers within r + 1 hops are pinned, so the farthest is
+    pinned at step (4 - 1) 3 <= hops x period; the oldest packet held is (hops - 1) periods plus
+    the steps since the last round."""
+    from leadfollow.sim.simulate import simulate
+
+    period = 3
+    res = simulate(_chain("relay", **{"control.relay_period": period}), record_every=1, loop=loop)
+    x = np.asarray(res.positions[0, 1:])
+    pairs = radius_pairs(x, 6.0)
+    hops = LI.leader_hops(4, (pairs.i, pairs.j), leader_links(x, res.positions[0, 0], 6.0))
+    assert hops.tolist() == [1, 2, 3, 4]
+    steps = np.arange(len(res.t))
+    expected = [int(np.count_nonzero(hops <= s // period + 1)) for s in steps]
+    assert res.relay_pinned.tolist() == expected
+    first_all = int(np.argmax(res.relay_pinned == 4))
+    assert first_all == (hops.max() - 1) * period <= hops.max() * period
+    dt = res.summary.dt
+    age = [(min(s // period + 1, 4) - 1) * period * dt + (s % period) * dt for s in steps]
+    np.testing.assert_allclose(res.relay_age, age, atol=1e-12)
+    assert res.summary.final_relay_pinned == 4
+
+
+@pytest.mark.parametrize("mode", ["observer", "relay"])
+def test_compiled_loop_equals_the_reference_loop(mode):
+    """Both step loops on the chain, with the mode's state and rounds: positions, controller
+    states and the mode's series agree to rounding (the compiled kernel against the NumPy laws
+    below COMPILED_MIN_AGENTS followers)."""
+    from leadfollow.sim.simulate import simulate
+
+    sc = _chain(mode, **{"control.relay_period": 2})
+    a = simulate(sc, record_every=1, loop="python")
+    b = simulate(sc, record_every=1, loop="compiled")
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.controller_states, a.controller_states, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(b.leader_lag, a.leader_lag, rtol=0, atol=1e-12)
+    series = "estimate_error" if mode == "observer" else "relay_age"
+    np.testing.assert_allclose(getattr(b, series), getattr(a, series), rtol=0, atol=1e-12)
+    assert a.summary.leader_info == mode and a.summary.leader_info_guarantee.startswith(mode)

@@ -25,6 +25,7 @@ from leadfollow.sim.outputs import FIGURE_FORMATS, check_output_file, save_figur
 
 if TYPE_CHECKING:
     from leadfollow.sim.analysis import GainAnalysis
+    from leadfollow.sim.scenario import Scenario
 
 __all__ = ["add_gain_arguments", "analysis_from_args", "register", "register_figure"]
 
@@ -71,6 +72,15 @@ def add_gain_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _scenario(args: argparse.Namespace) -> Scenario:
+    sc = load_from_args(args)
+    if args.followers is not None:
+        from leadfollow.sim.scenario import with_overrides
+
+        sc = with_overrides(sc, {"followers.count": args.followers})
+    return sc
+
+
 def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
     """The :class:`GainAnalysis` the arguments ask for (one-line errors, exit 2)."""
     from leadfollow.sim.analysis import analyse_edges, analyse_scenario
@@ -84,12 +94,7 @@ def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
                 args.scenario,
                 f"either SCENARIO or --num/--den/--edges, not both (got --{given[0]} too)",
             )
-        sc = load_from_args(args)
-        if args.followers is not None:
-            from leadfollow.sim.scenario import with_overrides
-
-            sc = with_overrides(sc, {"followers.count": args.followers})
-        return analyse_scenario(sc, k=args.k, switching=args.switching)
+        return analyse_scenario(_scenario(args), k=args.k, switching=args.switching)
     missing = [f"--{name}" for name in ("num", "den", "edges") if getattr(args, name) is None]
     if missing:
         raise ScenarioError(
@@ -128,10 +133,18 @@ def _run(args: argparse.Namespace) -> int:
     from leadfollow.sim.commands.gain_report import format_report
 
     analysis = analysis_from_args(args)
+    info = ""
+    if args.scenario is not None and analysis.positions is not None:
+        import numpy as np
+        from leadfollow.sim.admission import check_leader_info
+
+        sc = _scenario(args)
+        if sc.control.leader_info != "direct":  # what the mode guarantees (H_relay's k*, ...)
+            info = check_leader_info(sc, np.asarray(analysis.positions)[1:]).text
     if args.json:
-        print_json(analysis.to_dict())
+        print_json({**analysis.to_dict(), **({"leader_info": info} if info else {})})
     else:
-        print(format_report(analysis))
+        print(format_report(analysis) + (f"\n{'leader info':<14} {info}" if info else ""))
     return 0
 
 

@@ -75,6 +75,7 @@ def _check(args: argparse.Namespace) -> int:
         ),
         ("followers", _followers_line(adm)),
         ("gain", _gain_line(adm)),
+        *([("info", adm.leader_info.text)] if adm.leader_info and adm.leader_info.text else []),
         (
             "dt",
             f"ok: dt = {sc.sim.dt:g} s <= {adm.dt_hint.dt:.3g} ({sc.sim.integrator}, limited "
@@ -118,6 +119,7 @@ def _gain_line(adm: Admission) -> str:
     c, gain = adm.scenario.control, adm.gain
     return (
         f"ok: k = {c.k:g}, C(s) = {list(c.num)} / {list(c.den)} SNI, below k* = {gain.bound:.4g} "
-        f"of the initial graph (GM/(N+1) = {gain.k_star_all_graphs:.4g}), certified switching "
+        + ("(the relay's) " if c.leader_info == "relay" else "")
+        + f"of the initial graph (GM/(N+1) = {gain.k_star_all_graphs:.4g}), certified switching "
         f"{gain.k_certified_switching:.4g}; rho = {c.rho:g}, gamma = {c.gamma:g}"
     )

@@ -230,6 +230,12 @@ def summary_lines(sc: Scenario, s: Summary) -> list[str]:
         f"GM/(N+1) = {s.k_star_all_graphs:.4g}, certified switching "
         f"{s.k_certified_switching:.4g}"
         + ("" if s.gain_ok else "  (OUTSIDE: run allowed by --allow-unstable-gain)"),
+        *([f"leader info   {s.leader_info_guarantee}"] if s.leader_info_guarantee else []),
+        *(
+            [f"leader lag    max {s.max_leader_lag:.4g}, final {s.final_leader_lag:.4g}"]
+            if s.max_leader_lag is not None and s.final_leader_lag is not None
+            else []
+        ),
         f"gain guard    {ratio}; analysis {s.analysis_seconds:.2f} s",
         f"arrival       {_arrival_text(s)}",
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "

@@ -132,13 +132,21 @@ def tracking_error_figure(
     offsets: np.ndarray | None = None,
     collision_distance: float | None = None,
 ) -> Figure:
-    """Fig. 3: tracking error, follower-leader distance, and the leader's distance to its target.
+    """Fig. 3: tracking error, follower-leader distance, the leader's distance to its target,
+    and the group's lag behind the leader.
 
     The tracking error is ``|x_i - delta_i - x_0|`` (``offsets`` ``delta``, shape ``(N, d)``;
-    None: the paper's ``|x_i - x_0|``). The middle panel is the closest follower-leader
-    distance (per follower when there are few), with ``collision_distance`` as a red line.
+    None: the paper's ``|x_i - x_0|``). The second panel is the closest follower-leader
+    distance (per follower when there are few), with ``collision_distance`` as a red line. The
+    last panel (runs that recorded it) is the lag ``|mean(x_i - delta_i) - x_0|`` with the
+    mode's own figure on a second axis: the observer's ``max_i |v_hat_i - u_0|`` or the relay's
+    oldest packet.
     """
-    fig, (ax1, ax3, ax2) = new_figure(ncols=3, size=(4.6, 3.6))
+    lag = res.leader_lag is not None
+    fig, axes = new_figure(ncols=4 if lag else 3, size=(4.6, 3.6))
+    ax1, ax3, ax2 = axes[:3]
+    if lag:
+        _lag_panel(axes[3], res)
     rel = res.positions[:, 1:] - res.positions[:, :1]
     near = np.linalg.norm(rel, axis=2)
     if offsets is not None:
@@ -160,9 +168,27 @@ def tracking_error_figure(
     ax2.set_title("leader to current waypoint (black)")
     ax2.legend(fontsize=7)
     if res.summary.arrived:
-        for ax in (ax1, ax3, ax2):
+        for ax in axes:
             ax.axvline(res.summary.arrival_time, color="0.5", ls="--", lw=0.8)
     return fig
+
+
+def _lag_panel(ax: Axes, res: SimulationResult) -> None:
+    """The group's lag behind the leader, and the leader-information mode's own figure."""
+    ax.plot(res.t, np.asarray(res.leader_lag), color="k", lw=1.2, label="lag")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|mean(x_i - delta_i) - x_0|")
+    ax.set_title(f"group lag ({res.summary.leader_info})")
+    other, label = None, ""
+    if res.estimate_error is not None:
+        other, label = res.estimate_error, "max |v_hat_i - u_0|"
+    elif res.relay_age is not None:
+        other, label = res.relay_age, "oldest relayed packet (s)"
+    if other is not None:
+        tw = ax.twinx()
+        tw.plot(res.t, np.asarray(other), color="tab:blue", lw=0.9, label=label)
+        tw.set_ylabel(label, color="tab:blue")
+    ax.legend(fontsize=7, loc="upper right")
 
 
 def _tracking_panel(ax: Axes, t: np.ndarray, d: np.ndarray, formation: bool) -> None:
