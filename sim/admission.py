@@ -339,7 +339,7 @@ def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
     >>> from leadfollow.sim.scenario import load_scenario
     >>> resolve_record_every("auto", load_scenario("paper")), resolve_record_every(
     ...     "auto", load_scenario("swarm")), resolve_record_every(3, load_scenario("swarm"))
-    (1, 8, 3)
+    (1, 3, 3)
     """
     if isinstance(record_every, str) and record_every == "auto":
         steps = run_steps(scenario.sim.dt, scenario.sim.duration)

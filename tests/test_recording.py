@@ -142,10 +142,12 @@ def test_auto_stride_of_the_builtins():
     """The paper run keeps every step; the swarms are thinned to ~256 MiB; the stride is in
     the summary."""
     assert resolve_record_every("auto", load_scenario("paper")) == 1
-    swarm = load_scenario("swarm")  # 42 000 steps of 1 000 followers: 2 GB every step
+    swarm = load_scenario("swarm")  # 15 000 steps of 1 000 followers: 720 MB every step
     k = resolve_record_every("auto", swarm)
     n, d = swarm.followers.count, swarm.dim
-    assert k == 8 and recorded_rows(42_000, k) * row_bytes(n, d, 2) <= AUTO_RECORD_BYTES
+    steps = round(swarm.sim.duration / swarm.sim.dt)
+    assert k == 3 and recorded_rows(steps, k) * row_bytes(n, d, 2) <= AUTO_RECORD_BYTES
+    assert recorded_rows(steps, k - 1) * row_bytes(n, d, 2) > AUTO_RECORD_BYTES
     sc = with_overrides(load_scenario("paper"), {"sim.duration": 0.5, "planner.iterations": 1500})
     assert simulate(sc).summary.record_every == 1
     assert resolve_record_every(np.int64(3), sc) == 3  # any integer type
@@ -250,7 +252,7 @@ def test_load_results_is_the_result_simulate_returned(written):
     assert type(run) is SimulationResult and isinstance(run.summary, Summary)
     assert run.plan is None and run.gain is None and run.files == {}
     assert isinstance(run.positions, np.memmap) and isinstance(run.controller_states, np.memmap)
-    assert set(run.arrays) == set(res.arrays) == {*SERIES, "optimal_path"}
+    assert set(run.arrays) == set(res.arrays) == {*SERIES, "optimal_path", "leader_lag"}
     for name, array in res.arrays.items():
         np.testing.assert_array_equal(run.arrays[name], array, err_msg=name)
         assert run.arrays[name].dtype == array.dtype, name

@@ -128,7 +128,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             "'relay' (the leader's time-stamped state relayed hop by hop)",
         ),
         "observer_gain": (
-            5.0,
+            2.0,
             "gain gamma_v of the leader-velocity observer (leader_info = 'observer')",
         ),
         "relay_period": (
