@@ -36,6 +36,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -122,7 +123,8 @@ def kernel_step_seconds(out: Path, reps: int) -> tuple[float, float]:
     compiled loop's right-hand side, and RK4 over :func:`leadfollow.sim.dynamics.rhs`."""
     run = load_results(out)
     sc = run.scenario
-    params = make_params(sc)
+    # the paper's law (a relay run's packets are not recorded): the kernel cost of direct mode
+    params = dataclasses.replace(make_params(sc), leader_info="direct")
     pos = np.asarray(run.positions[-1])
     z = np.asarray(run.arrays["controller_states"][-1])
     state = State.pack(pos[0], pos[1:], z)

@@ -8,9 +8,10 @@ on a built-in scenario with ``control.leader_info`` set to ``direct``, ``observe
   path sampled every ``--range`` units, at a low speed (``--straight-gain``, default 0.3, about
   0.1 units/s) so that the direct mode's trail stays within ``rho``. The direct mode's steady
   slot lag ``max_i |x_i - delta_i - x_0|`` (mean over the last ``--window`` seconds) is
-  checked against ``v max(H^-1 1) / (k C(0))`` of the initial graph
+  checked against ``v max(H^-1 1) / (k C(0))`` of the run's own graph at the window's end
   (:func:`leadfollow.consensus.leader_info.direct_lag`, ``v`` the leader's mean speed over the
-  window): within 5 %; the observer's and the relay's steady lags at most 1 % of the direct's;
+  window; the leader's repulsion off: the linear loop the formula describes): within 5 %;
+  the observer's and the relay's steady lags at most 1 % of the direct's;
 * ``swarm``: the ``swarm`` scenario (1 000 followers, obstacles);
 * ``swarm10k``: the ``swarm10k`` scenario (10 000 followers; about 10-15 min of wall time per
   mode here: pass ``--cases swarm10k --modes relay`` for one).
@@ -41,7 +42,6 @@ import numpy as np
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.leader_info import direct_lag
 from leadfollow.consensus.neighbors import leader_links, radius_pairs
-from leadfollow.sim.admission import admit
 from leadfollow.sim.scenario import load_scenario, with_overrides
 from leadfollow.sim.simulate import simulate
 
@@ -106,6 +106,7 @@ def run_case(case: str, mode: str, args: argparse.Namespace):
                 "planner.range": args.range,
                 "leader.gain": args.straight_gain,
                 "sim.duration": args.duration_straight,
+                "control.leader_repulsion": False,  # the linear loop the formula is about
             }
         )
         name = "swarm"
@@ -129,10 +130,10 @@ def straight_checks(sc, res, args) -> dict[str, float]:
     slot = np.linalg.norm(pos[keep, 1:] - offs[None] - pos[keep, :1], axis=2).max(axis=1)
     x0 = pos[keep, 0]
     speed = float(np.linalg.norm(x0[-1] - x0[0]) / (t[keep][-1] - t[keep][0]))
-    adm = admit(sc, switching=False)
-    x = adm.positions
+    # the run's own graph at the end of the window (the leader's links move with it)
+    x = pos[keep][-1, 1:]
     pairs = radius_pairs(x, sc.control.rho)
-    mask = leader_links(x, np.asarray(sc.leader.start, dtype=float), sc.control.rho)
+    mask = leader_links(x, pos[keep][-1, 0], sc.control.rho)
     c = sc.control
     pred = direct_lag(
         Controller.from_coefficients(c.num, c.den), c.k, speed, len(x), (pairs.i, pairs.j), mask

@@ -18,7 +18,7 @@ One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in 
   ``(N, d, nl)``: ``nl = 0`` in the direct mode (the paper: no block), ``nl = 1`` with
   ``control.leader_info = "observer"`` (the estimates ``v_hat``) or ``"relay"`` (the
   age-compensated leader estimates ``x0_hat``; the rest of the relay's packets, discrete
-  state, are kept by the step loop: :class:`leadfollow.consensus.protocol.RelayInput`).
+  state, are kept by the step loop: ``leadfollow.consensus.protocol.RelayInput``).
 
 The views share memory with ``flat`` (no copies): the integrator does its arithmetic on
 ``flat`` (one vector operation per stage) and :func:`rhs` has the protocol read and write the
