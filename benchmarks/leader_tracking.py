@@ -29,7 +29,16 @@ Usage::
     python benchmarks/leader_tracking.py [--cases straight,swarm,swarm10k]
         [--modes direct,observer,relay] [--duration-straight 300] [--window 60]
 
-Measured here: see the docstring's end (filled from a run of this script).
+Measured here (``--cases straight``, 1 000 followers, 300 s, leader at 0.0958 units/s, window
+the last 60 s, a loaded shared 2-core machine): direct slot lag 4.0794 against
+``v max(H^-1 1) / (k C(0))`` = 4.0883 on the run's graph (-0.22 %), centroid 3.8773 against
+3.8857; relay 0.00022 (0.0054 % of the direct's); wall 224 s and 278 s. An earlier run with the
+leader's repulsion on (and the initial graph): direct 3.466, observer 0.0066 (0.19 % of the
+direct's; its median over the whole run, 0.111, still holds the start, while the estimate
+converges at gamma_v lambda_min(H) = 0.043/s), relay 0.00022; wall 487, 324 and 134 s.
+``swarm`` with the relay at leader.gain = 3 (``leadfollow simulate swarm``): arrival 81.52 s,
+0 collisions, group lag at most 0.155. The ``swarm``/``swarm10k`` rows of this script were not
+run for the direct and observer modes here (CPU budget).
 """
 
 from __future__ import annotations
