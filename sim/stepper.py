@@ -55,7 +55,8 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
-from leadfollow.consensus.kernels import RateConstants, closed_loop_rate
+from leadfollow.consensus.kernels import RateConstants, closed_loop_rate, leader_velocity
+from leadfollow.consensus.leader_info import leader_kernels
 from leadfollow.sim.guard import EXACT_GUARD_N
 from leadfollow.sim.integrator import EXPLODE_LIMIT
 from numpy.typing import NDArray
@@ -70,6 +71,7 @@ __all__ = [
     "Chunk",
     "Geometry",
     "GuardBounds",
+    "LeaderInfo",
     "Lists",
     "Setup",
     "Status",
@@ -149,6 +151,7 @@ class REC_F(enum.IntEnum):
     T = 0  #: the time
     MIN_DISTANCE = 1  #: the nearest follower pair
     CLEARANCE = 2  #: the smallest follower-obstacle clearance
+    RELAY_AGE = 3  #: the relay's oldest held packet, ``max (t - stamp)`` over pinned (NaN: none)
 
 
 class REC_I(enum.IntEnum):
@@ -158,10 +161,11 @@ class REC_I(enum.IntEnum):
     EDGES = 1  #: edges of the rho-graph
     LINKS = 2  #: leader links
     REACHABLE = 3  #: followers with a path to the leader
+    PINNED = 4  #: the relay's pinned followers (0 outside the relay mode)
 
 
-_F_T, _F_MIN_DISTANCE, _F_CLEARANCE = (int(s) for s in REC_F)
-_R_TARGET, _R_EDGES, _R_LINKS, _R_REACHABLE = (int(s) for s in REC_I)
+_F_T, _F_MIN_DISTANCE, _F_CLEARANCE, _F_RELAY_AGE = (int(s) for s in REC_F)
+_R_TARGET, _R_EDGES, _R_LINKS, _R_REACHABLE, _R_PINNED = (int(s) for s in REC_I)
 
 
 class Chunk(NamedTuple):
@@ -249,6 +253,7 @@ class Setup(NamedTuple):
     record_every: int
     deg: NDArray[np.int64]  #: scratch: follower degrees, (N,)
     parent: NDArray[np.int64]  #: scratch: the union-find, (N + 1,)
+    li: LeaderInfo  #: the relay's packets (mutated by the rounds)
 
 
 class Lists(NamedTuple):
@@ -260,6 +265,39 @@ class Lists(NamedTuple):
     reach: float  #: the list's radius (rho + skin; inf for every pair)
     skin: float
     guard: GuardBounds
+
+
+class LeaderInfo(NamedTuple):
+    """The relay's packets between rounds (``control.leader_info = "relay"``), mutated in place
+    by the rounds; zero-size arrays and ``period = 0`` in the other modes. The age-compensated
+    estimate ``x0_hat`` is the state's leader-information block (integrated with
+    ``d x0_hat / dt = u0``), so a round only resets it."""
+
+    period: int  #: steps between two rounds (0: no relay)
+    stamp: Array  #: the packets' leader times, (N,); -inf: nothing heard
+    ru0t: Array  #: the relayed leader velocities, axis-major (d, N); zeros where not pinned
+    rpin: Array  #: 1.0 where a packet is held (pinned), (N,)
+    nstamp: Array  #: scratch of a round (double buffer), (N,)
+    nx0t: Array  #: (d, N)
+    nu0t: Array  #: (d, N)
+    u0: Array  #: scratch: the leader's velocity at a round, (d,)
+    uc: Array  #: scratch, (d,)
+
+    @classmethod
+    def new(cls, n: int, d: int, period: int) -> LeaderInfo:
+        """Empty packets for ``n`` followers (``period = 0``: not a relay run, no arrays)."""
+        m = n if period > 0 else 0
+        return cls(
+            period=int(period),
+            stamp=np.full(m, -np.inf),
+            ru0t=np.zeros((d, m)),
+            rpin=np.zeros(m),
+            nstamp=np.zeros(m),
+            nx0t=np.zeros((d, m)),
+            nu0t=np.zeros((d, m)),
+            u0=np.zeros(d),
+            uc=np.zeros(d),
+        )
 
 
 class Figures(NamedTuple):
@@ -291,10 +329,24 @@ def all_pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 _jit = numba.njit(cache=True, nogil=True)
 _inline = numba.njit(inline="always", cache=False)
 
+_LEADER_KERNELS = leader_kernels()  # numba is imported above: never None here
+assert _LEADER_KERNELS is not None
+_relay_round_into = _LEADER_KERNELS.relay_round_into
+
 
 @_inline
-def _views(y, d, n, nc):
-    return y[:d], y[d : d + d * n].reshape((d, n)), y[d + d * n :].reshape((nc, d, n))
+def _views(y, d, n, nc, li_code):
+    """``x0, xt, zt`` and the leader-information block ``lt`` ``(nl, d, N)`` of a packed state
+    (``nl = 0`` in direct mode, ``li_code = 0``)."""
+    nl = 0 if li_code == 0 else 1
+    z0 = d + d * n
+    z1 = z0 + nc * d * n
+    return (
+        y[:d],
+        y[d:z0].reshape((d, n)),
+        y[z0:z1].reshape((nc, d, n)),
+        y[z1 : z1 + nl * d * n].reshape((nl, d, n)),
+    )
 
 
 @_inline
@@ -505,9 +557,10 @@ def _leader_clearance(x0, centers, radii, dtag):
 
 
 @_inline
-def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag):
+def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
     """Per follower: clearance, leader link (and its union), leader distance, box excursion
-    and the Gershgorin bound ``max_i 2 deg_i + a_i0``."""
+    and the Gershgorin bound ``max_i 2 deg_i + a_i0`` (the relay's: ``+ pinned_i``, from
+    ``rpin`` when it has one entry per follower)."""
     d, n = len(dtag), xt.shape[1]
     lo, hi = geo.lower, geo.upper
     clear, lead2, exc2, links, gersh = math.inf, math.inf, 0.0, 0, 0.0
@@ -529,13 +582,15 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag):
         links += pinned
         if want_stats and pinned:  # the leader (node n) joins the union-find by its links
             _union(parent, p, n)
-        gersh = max(gersh, 2.0 * deg[p] + (1.0 if pinned else 0.0))
+        diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
+        gersh = max(gersh, 2.0 * deg[p] + diag)
     return clear, lead2, exc2, links, gersh
 
 
 @_inline
-def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag):
-    """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``)."""
+def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin):
+    """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``; the
+    relay's ``L + diag(pinned)`` when ``rpin`` has one entry per follower)."""
     d, n = len(dtag), xt.shape[1]
     h = np.zeros((n, n))
     for m in range(ci.shape[0]):
@@ -548,18 +603,20 @@ def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag):
         for a in range(d):
             t = xt[a, p] - x0[a]
             l2 += t * t
-        h[p, p] = deg[p] + (1.0 if l2 <= rho2 else 0.0)
+        h[p, p] = deg[p] + (rpin[p] if rpin.shape[0] == n else (1.0 if l2 <= rho2 else 0.0))
     return np.linalg.eigvalsh(h)[-1]
 
 
 @_jit
-def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2):
+def _metrics(
+    y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2, rpin
+):  # fmt: skip
     """The :class:`Figures` of state ``y``. ``best2`` is the smallest squared candidate
     distance (the rate at ``y`` computed it; exact within ``reach - 2 m``)."""
     dtag = consts.dim_tag
     d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
-    x0, xt, _ = _views(y, d, n, nc)
+    x0, xt, _, _ = _views(y, d, n, nc, consts.leader_info)
     if want_stats:
         for p in range(n + 1):
             parent[p] = p
@@ -570,11 +627,11 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
     if geo.verlet and n >= 2 and not mind <= reach - 2.0 * _max_disp(xt, ref):
         mind = math.sqrt(_nearest_all_pairs(xt, dtag))  # no candidate within reach: all pairs
     clear, lead2, exc2, links, gersh = _follower_pass(
-        xt, x0, geo, rho2, deg, parent, want_stats, dtag
+        xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin
     )
     lam = gersh
     if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
-        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag)
+        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin)
     reachable = 0
     if want_stats:  # followers in the leader's set
         root = _find(parent, n)
@@ -597,11 +654,32 @@ def _metrics(y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, wan
 
 
 @_jit
-def _rate(y, out, n, offs, ci, cj, target, consts, e):
+def _rate(y, out, n, offs, ci, cj, target, consts, e, li):
     d, nc = len(consts.dim_tag), len(consts.order_tag)
-    x0, xt, zt = _views(y, d, n, nc)
-    o0, oxt, ozt = _views(out, d, n, nc)
-    return closed_loop_rate(xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e)
+    x0, xt, zt, lt = _views(y, d, n, nc, consts.leader_info)
+    o0, oxt, ozt, olt = _views(out, d, n, nc, consts.leader_info)
+    return closed_loop_rate(
+        xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e, lt, olt, li.ru0t, li.rpin
+    )
+
+
+@_inline
+def _relay_round(y, n, ci, cj, target, consts, t, li):
+    """One relay round at time ``t`` on state ``y`` (``leadfollow.consensus.leader_info``'s
+    ``relay_round``): the packets in ``li`` and the estimate block of ``y`` are replaced."""
+    d, nc = len(consts.dim_tag), len(consts.order_tag)
+    x0, xt, _, lt = _views(y, d, n, nc, consts.leader_info)
+    leader_velocity(x0, target, consts, li.u0, li.uc)
+    _relay_round_into(
+        li.stamp, lt[0], li.ru0t, xt, x0, li.u0, t, ci, cj, consts.rho2, li.nstamp, li.nx0t,
+        li.nu0t,
+    )  # fmt: skip
+    for p in range(n):
+        li.stamp[p] = li.nstamp[p]
+        li.rpin[p] = 1.0 if li.stamp[p] > -math.inf else 0.0
+        for a in range(d):
+            lt[0, a, p] = li.nx0t[a, p]
+            li.ru0t[a, p] = li.nu0t[a, p]
 
 
 @_jit
@@ -613,7 +691,7 @@ def _stage_ok(y, n, d, ref, rho, reach, verlet):
 
 
 @_inline
-def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, reach, verlet):
+def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, li, dt, ref, rho, reach, verlet):
     """Stages 2-4 of an RK4 step from ``y`` (its rate, k1, already in ``work[0]``) and the new
     state into ``out`` (``y`` itself is allowed); False, leaving ``out`` undefined, when a
     stage finds the candidate list not exact (:func:`_stage_ok`)."""
@@ -623,22 +701,38 @@ def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, re
     _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k2, n, offs, ci, cj, target, consts, e)
+    _rate(ys, k2, n, offs, ci, cj, target, consts, e, li)
     _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k3, n, offs, ci, cj, target, consts, e)
+    _rate(ys, k3, n, offs, ci, cj, target, consts, e, li)
     _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k4, n, offs, ci, cj, target, consts, e)
+    _rate(ys, k4, n, offs, ci, cj, target, consts, e, li)
     _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
 
 @_inline
-def _record(c, t, f, tgt):
+def _relay_figures(li, t):
+    """The relay's oldest held packet's age (NaN when none is held) and the pinned count."""
+    age, pinned = math.nan, 0
+    for p in range(li.stamp.shape[0]):
+        if li.rpin[p] != 0.0:
+            pinned += 1
+            a = t - li.stamp[p]
+            if not a <= age:  # (NaN at first)
+                age = a
+    return age, pinned
+
+
+@_inline
+def _record(c, t, f, tgt, li):
     r = c.iacc[_I_ROWS]
+    age, pinned = _relay_figures(li, t)
+    c.rec_f[r, _F_RELAY_AGE] = age
+    c.rec_i[r, _R_PINNED] = pinned
     c.rec_y[r, :] = c.y
     c.rec_f[r, _F_T] = t
     c.rec_f[r, _F_MIN_DISTANCE] = f.min_distance
@@ -680,12 +774,15 @@ def _state_metrics(c, s, lists, k1, e):
     # nearest pair, so the metrics need no pass of their own for it
     if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, s.geo.verlet):
         return _STAGE
-    best2 = _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e)
+    li = s.li
+    if li.period > 0 and step % li.period == 0:  # a relay round, before this step's rate
+        _relay_round(c.y, n, lists.ci, lists.cj, s.waypoints[tgt], s.consts, t, li)
+    best2 = _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e, li)
     c.iacc[_I_RATE_VALID] = 1
     want_guard = use_guard and not (big and g.cand_bound < g.limit)
     f = _metrics(
         c.y, n, lists.ci, lists.cj, s.consts, s.geo, lists.ref, lists.reach, s.deg, s.parent,
-        rec, want_guard, best2,
+        rec, want_guard, best2, li.rpin,
     )  # fmt: skip
     _count_collisions(c.acc, c.iacc, f, s.collision_dist)
     last = s.waypoints.shape[0] - 1
@@ -694,7 +791,7 @@ def _state_metrics(c, s, lists, k1, e):
             c.iacc[_I_ARRIVED] = 1
             c.iacc[_I_ARRIVAL_STEP] = step
     if rec:
-        _record(c, t, f, tgt)
+        _record(c, t, f, tgt, li)
     c.iacc[_I_PENDING] = 0
     if use_guard:
         return _guard_step(c, f, t, g, big)
@@ -711,11 +808,11 @@ def _one_step(c, s, lists, k1, ys, e):
     if not c.iacc[_I_RATE_VALID]:
         if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, verlet):
             return _STAGE
-        _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e)
+        _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e, s.li)
         c.iacc[_I_RATE_VALID] = 1
     if s.rk4:
         if not _rk4_rest(c.y, ys, c.work, n, s.offs, lists.ci, lists.cj, target, s.consts, e,
-                         s.dt, lists.ref, s.rho, lists.reach, verlet):  # fmt: skip
+                         s.li, s.dt, lists.ref, s.rho, lists.reach, verlet):  # fmt: skip
             return _STAGE
     else:
         _axpy(s.dt, k1, c.y, ys)
@@ -765,15 +862,15 @@ def advance(chunk: Chunk, *, end: int, setup: Setup, lists: Lists) -> int:
 
 
 @_jit
-def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
+def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work, li):
     d = len(consts.dim_tag)
     k1 = work[0]
     e = work[5, : d * n].reshape((d, n))
     none = np.zeros((d, n))
     for _ in range(steps):
-        _rate(y, k1, n, offs, ci, cj, target, consts, e)
+        _rate(y, k1, n, offs, ci, cj, target, consts, e, li)
         if rk4:  # every candidate pair is exact here (no stage check): the step into y
-            _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, dt, none, 0.0, 0.0, False)
+            _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, li, dt, none, 0.0, 0.0, False)
         else:
             _axpy(dt, k1, y, y)
 
@@ -808,4 +905,6 @@ def kernel_steps(
     """
     d = len(consts.dim_tag)
     work = np.zeros((6, max(y.shape[0], d * n)))
-    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work)
+    relay = consts.leader_info == 2  # no rounds here: a relay run's packets stay empty
+    li = LeaderInfo.new(n, d, 1 if relay else 0)
+    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work, li)
