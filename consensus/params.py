@@ -106,6 +106,15 @@ class ProtocolParams:
         surfaces (eqs. 8, 10 with ``mu_c``, ``d_c``;
         :func:`~leadfollow.consensus.laws.wall_repulsion`); ``None``: no walls. The leader is
         not repelled by them.
+    delay : float
+        Communication delay ``tau >= 0`` (s) of the consensus term (0, the default: none). The
+        graph and the repulsion use the current positions; the delayed positions are the
+        caller's (a history: ``leadfollow.sim.history``), given to
+        :func:`leadfollow.consensus.protocol.closed_loop` as ``delayed``.
+    delay_model : {"all", "neighbors"}
+        ``"all"``: every position of the consensus error from ``t - tau`` (the follower's own
+        and the leader's too); ``"neighbors"``: the follower's own current, its neighbours' and
+        the leader's from ``t - tau`` (:func:`leadfollow.consensus.laws.delayed_consensus_error`).
 
     Examples
     --------
@@ -138,6 +147,8 @@ class ProtocolParams:
     offsets: Array | None = None
     leader_repulsion: bool = False
     walls: Array | None = None
+    delay: float = 0.0
+    delay_model: str = "all"
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -181,6 +192,9 @@ class ProtocolParams:
             if not (np.all(np.isfinite(w)) and np.all(w[0] < w[1])):
                 raise ConsensusInputError("walls", w.tolist(), "finite corners, lower < upper")
             set_(self, "walls", w)
+        set_(self, "delay", check_parameter("delay", self.delay, zero=True))
+        if self.delay_model not in ("all", "neighbors"):
+            raise ConsensusInputError("delay_model", self.delay_model, "'all' or 'neighbors'")
 
     def offsets_t(self, n: int, d: int) -> Array:
         """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""

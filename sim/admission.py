@@ -19,6 +19,9 @@ refuse the same inputs with the same field and message. The stages, in order:
    (``control.controller``), some follower unable to hear the leader (``followers``) or k not
    below k* (``control.k``) are refused unless ``allow_unstable_gain`` (a sweep, or
    ``--allow-unstable-gain``: then they are reported in :attr:`Admission.waived`);
+   With ``control.delay > 0`` and the ``"all"`` model, a delay at or above ``tau*`` of the
+   initial graph (:func:`leadfollow.sim.delay_check.delay_report`) is refused the same way,
+   as ``control.delay`` (waivable);
 6. the dynamics parameters (:func:`leadfollow.sim.dynamics.make_params`);
 7. the time step against the stiffest repulsion at the spawn (pair, leader when
    ``control.leader_repulsion``, obstacles and walls) and the consensus modes the run can reach
@@ -51,6 +54,7 @@ from leadfollow.planner.exact_path import EXACT_PLANNER, check_waypoint_count
 from leadfollow.planner.ompl_backend import PlanningProblem
 from leadfollow.sim.analysis import MAX_MAGNITUDE, analyse_scenario, check_magnitudes
 from leadfollow.sim.budget import RunEstimate, check_run, run_steps
+from leadfollow.sim.delay_check import DelayReport, delay_report
 from leadfollow.sim.dynamics import make_params
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import DtHint, dt_refusal, max_stable_dt_hint
@@ -71,9 +75,11 @@ __all__ = [
     "SpawnMargins",
     "admit",
     "check_gain",
+    "delay_refusal",
     "gain_refusal",
     "guarded_lambda",
     "resolve_record_every",
+    "scenario_delay",
     "spawn_margins",
     "unstable_gain_failure",
 ]
@@ -391,6 +397,9 @@ class Admission:
     dt_hint : DtHint
         The step bound with every margin; ``scenario.sim.dt`` is within it.
     allow_unstable_gain : bool
+    delay : DelayReport or None
+        The delay analysis on the initial graph (``control.delay > 0`` and C(s) SNI; None
+        otherwise).
     """
 
     scenario: Scenario
@@ -406,6 +415,7 @@ class Admission:
     margins: SpawnMargins
     dt_hint: DtHint
     allow_unstable_gain: bool
+    delay: DelayReport | None = None
 
 
 def _check_sizes(
@@ -490,6 +500,11 @@ def admit(
     refusal = gain_refusal(gain, scenario)
     if refusal is not None and not allow_unstable_gain:
         raise refusal.error()
+    delay = scenario_delay(scenario, x) if scenario.control.delay > 0 and gain.sni else None
+    if refusal is None and delay is not None:
+        refusal = delay_refusal(delay)
+        if refusal is not None and not allow_unstable_gain:
+            raise refusal.error()
     params, margins = make_params(scenario), spawn_margins(scenario, x)
     hint = _check_dt(scenario, params, margins, gain, allow_unstable_gain)
     return Admission(
@@ -506,4 +521,42 @@ def admit(
         margins=margins,
         dt_hint=hint,
         allow_unstable_gain=allow_unstable_gain,
+        delay=delay,
+    )
+
+
+def scenario_delay(
+    scenario: Scenario, positions: NDArray[np.float64] | None = None
+) -> DelayReport | None:
+    """The scenario's :class:`~leadfollow.sim.delay_check.DelayReport` on its initial graph
+    (``positions``: the followers' spawn, drawn if not given)."""
+    from leadfollow.consensus.controller import Controller
+    from leadfollow.sim.analysis import scenario_graph
+
+    c = scenario.control
+    _, A = scenario_graph(scenario, positions)
+    ctrl = Controller.from_coefficients(c.num, c.den)
+    return delay_report(ctrl, c.k, A, c.delay, c.delay_model)
+
+
+def delay_refusal(delay: DelayReport) -> GainRefusal | None:
+    """A delay at or above the initial graph's tau* ("all" model; None when below, or for the
+    "neighbors" model, whose figure is a bound that certifies nothing when it fails).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"control.delay": 0.3})
+    >>> delay_refusal(scenario_delay(sc)).field
+    'control.delay'
+    """
+    if delay.ok or delay.model != "all":
+        return None
+    kind = "" if delay.exact else " (a guaranteed lower bound)"
+    return GainRefusal(
+        "control.delay",
+        delay.delay,
+        f"tau = {delay.delay:g} s is not below the delay margin tau* = {delay.tau_star:.4g} s"
+        f"{kind} of the initial graph at k = {delay.k:g} (this delay is stable for "
+        f"k < {delay.k_max:.4g})",
     )

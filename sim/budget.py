@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING
 
 from leadfollow.consensus.graph import DENSE_LIMIT
 from leadfollow.sim.errors import ScenarioError
+from leadfollow.sim.history import history_bytes
 from leadfollow.sim.limits import (
     MAX_FOLLOWERS,
     MAX_ITERATIONS,
@@ -228,6 +229,9 @@ class RunEstimate:
         Integrator stages, neighbour candidates, per-step temporaries.
     gain_bytes : float
         The gain analysis of the initial graph (:func:`gain_bytes`).
+    history_bytes : float
+        The delay's history buffer (``control.delay > 0``,
+        :func:`leadfollow.sim.history.history_bytes`), part of the working state.
     """
 
     steps: float
@@ -238,11 +242,13 @@ class RunEstimate:
     record_bytes: float
     working_bytes: float
     gain_bytes: float
+    history_bytes: float = 0.0
 
     @property
     def total_bytes(self) -> float:
-        """Peak estimate: recorded series, working state and the gain analysis."""
-        return self.record_bytes + max(self.working_bytes, self.gain_bytes)
+        """Peak estimate: recorded series, working state (with the delay's history) and the
+        gain analysis."""
+        return self.record_bytes + max(self.working_bytes + self.history_bytes, self.gain_bytes)
 
     @property
     def row_bytes(self) -> int:
@@ -260,6 +266,7 @@ def estimate_run(
     duration: float,
     record_every: int = 1,
     record_rows: float | None = None,
+    delay: float = 0.0,
 ) -> RunEstimate:
     """Bytes a run will need, computed from its sizes (nothing is allocated).
 
@@ -272,6 +279,8 @@ def estimate_run(
         Recording stride (``--record-every``).
     record_rows : float, optional
         Rows held in memory at once instead (a streaming writer's buffer).
+    delay : float
+        ``control.delay``: its history buffer is counted (``history_bytes``).
 
     Examples
     --------
@@ -296,6 +305,7 @@ def estimate_run(
         record_bytes=2.0 * rows * row,
         working_bytes=float(working),
         gain_bytes=float(gain_bytes(n, nc)),
+        history_bytes=history_bytes(delay, dt, steps, n, d),
     )
 
 
@@ -367,9 +377,11 @@ def check_run(
         dt=sim.dt,
         duration=sim.duration,
         record_every=record_every,
+        delay=scenario.control.delay,
     )
     have = available_memory()
-    fixed = max(est.working_bytes, est.gain_bytes)
+    _check_history(est, scenario, have)
+    fixed = max(est.working_bytes + est.history_bytes, est.gain_bytes)
     need, buffers = fixed, ""
     if stream_dir is not None:  # the recording's write buffers and its scalars are in memory
         need += min(STREAM_BUFFER_BYTES, est.record_bytes) + _F8 * 8 * est.record_rows
@@ -395,6 +407,23 @@ def check_run(
             f"{format_bytes(have)} available (try --record-every {stride:.0f})",
         )
     return est
+
+
+def _check_history(est: RunEstimate, scenario: Scenario, have: float) -> None:
+    """Refuse a delay whose history buffer is what does not fit (named ``control.delay``)."""
+    if not est.history_bytes:
+        return
+    rest = max(est.working_bytes, est.gain_bytes)
+    if rest <= have < est.working_bytes + est.history_bytes:
+        tau, dt = scenario.control.delay, scenario.sim.dt
+        raise ScenarioError(
+            "control.delay",
+            tau,
+            f"a delay whose history fits in memory: tau / dt = {tau / dt:.4g} steps of the "
+            f"positions and velocities of {est.n_followers} followers and the leader need "
+            f"{format_bytes(est.history_bytes)}, {format_bytes(max(have - rest, 0.0))} "
+            "available (a shorter control.delay or a larger sim.dt)",
+        )
 
 
 def _check_disk(est: RunEstimate, n: int, record_every: int, where: Path) -> RunEstimate:

@@ -195,6 +195,8 @@ def make_params(scenario: Scenario) -> ProtocolParams:
         offsets=scenario.followers.offsets_array(scenario.dim),
         leader_repulsion=c.leader_repulsion,
         walls=walls,
+        delay=c.delay,
+        delay_model=c.delay_model,
     )
 
 

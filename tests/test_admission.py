@@ -163,6 +163,23 @@ CASES = [
         False,
     ),
     ("too_many_followers", {"followers__count": 10**9}, "followers.count", "", False),
+    # the delay (issue 20): on load, and the margin of the initial graph (waivable)
+    ("delay_below_dt", {"control__delay": 0.005}, "control.delay", "at least sim.dt = 0.01", False),
+    ("delay_negative", {"control__delay": -0.1}, "control.delay", "a finite number in [0", False),
+    (
+        "delay_model_unknown",
+        {"control__delay_model": "leader"},
+        "control.delay_model",
+        "one of 'all', 'neighbors'",
+        False,
+    ),
+    (
+        "delay_above_tau_star",
+        {"control__delay": 0.3},
+        "control.delay",
+        "is not below the delay margin tau* = 0.1367 s of the initial graph",
+        True,
+    ),
     # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off
     ("mu_b_zero", {"control__mu_b": 0.0}, None, "", False),
     ("mu_c_zero", {"control__mu_c": 0.0}, None, "", False),
@@ -226,6 +243,22 @@ def test_memory_refusal_is_the_same_everywhere(tmp_path, capsys, monkeypatch):
     assert len(set(results.values())) == 1, results
     code, message = results["check"]
     assert code == 2 and message.startswith("followers.count: got 4; expected a size that fits")
+
+
+def test_delay_history_refusal_is_one_line_naming_the_delay(monkeypatch):
+    """The history buffer is counted: a tau / dt whose buffer does not fit is refused as
+    control.delay (and the same scenario without the delay fits)."""
+    sc = scenario_from_dict(_with({"control__delay": 50.0, "sim__duration": 60.0}))
+    est = budget.estimate_run(n_followers=4, dim=2, order=2, dt=0.01, duration=60.0, delay=50.0)
+    assert est.history_bytes == 8.0 * 2 * (5000 + 3) * 5 * 2
+    room = max(est.working_bytes, est.gain_bytes) + est.history_bytes / 2
+    monkeypatch.setattr(budget, "available_memory", lambda: int(room))
+    with pytest.raises(ScenarioError) as err:
+        budget.check_run(sc, 10**9)
+    text = str(err.value)
+    assert text.startswith("control.delay: got 50.0; expected a delay whose history fits")
+    assert "tau / dt = 5000 steps" in text and "\n" not in text
+    budget.check_run(scenario_from_dict(_with({})), 10**9)  # no delay: fits
 
 
 # --------------------------------------------------------------------------- the pieces

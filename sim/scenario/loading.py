@@ -275,6 +275,8 @@ def _control(c: Mapping[str, Any]) -> ControlSpec:
             "control.obstacle_distance", c["obstacle_distance"], ("surface", "center")
         ),
         leader_repulsion=boolean("control.leader_repulsion", c["leader_repulsion"]),
+        delay=number("control.delay", c["delay"], lo=0.0),
+        delay_model=choice("control.delay_model", c["delay_model"], ("all", "neighbors")),
     )
 
 
@@ -306,6 +308,18 @@ def _reference(data: Mapping[str, Any]) -> ReferenceSpec | None:
         label=r["label"],
         source=r["source"],
     )
+
+
+def _check_delay(control: ControlSpec, sim: SimSpec) -> None:
+    """A delay is 0 or at least one step: the history is interpolated between stored steps,
+    so every delayed time of an RK4 stage must lie in the past (no extrapolation)."""
+    if 0 < control.delay < sim.dt:
+        fail(
+            "control.delay",
+            control.delay,
+            f"0 or a delay of at least sim.dt = {sim.dt:g} s (the history buffer interpolates "
+            "between stored steps)",
+        )
 
 
 def _check_positions(followers: FollowersSpec, leader: tuple[float, ...], collision: float) -> None:
@@ -403,6 +417,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     control = _control(s["control"])
     sim = _sim(s["sim"])
     _check_positions(followers, leader.start, sim.collision_distance)
+    _check_delay(control, sim)
     return Scenario(
         name=top["name"],
         description=top["description"],

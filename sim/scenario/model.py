@@ -118,6 +118,8 @@ class ControlSpec:
     mu_c: float
     obstacle_distance: str
     leader_repulsion: bool = default("control", "leader_repulsion")
+    delay: float = default("control", "delay")
+    delay_model: str = default("control", "delay_model")
 
 
 @dataclass(frozen=True)
@@ -235,6 +237,17 @@ class Scenario:
                 "mu_c": c.mu_c,
                 "obstacle_distance": c.obstacle_distance,
                 "leader_repulsion": c.leader_repulsion,
-            },
+            }
+            | _delay_keys(c),
             "sim": dict(vars(self.sim)),
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
+
+
+def _delay_keys(c: ControlSpec) -> dict[str, Any]:
+    """``control.delay`` and ``control.delay_model`` when not the defaults (no delay): a
+    scenario without a delay writes (and hashes) exactly as before the keys existed."""
+    if c.delay == default("control", "delay") and c.delay_model == default(
+        "control", "delay_model"
+    ):
+        return {}
+    return {"delay": c.delay, "delay_model": c.delay_model}

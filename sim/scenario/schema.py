@@ -121,6 +121,17 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             True,
             "followers are repelled by the leader (eq. 7 over j = 0); false: the paper-literal law",
         ),
+        "delay": (
+            0.0,
+            "communication delay tau >= 0 (s) of the consensus term (0: none; else at least "
+            "sim.dt); repulsion always uses the current positions",
+        ),
+        "delay_model": (
+            "all",
+            "'all' (every position in the consensus term from t - tau, the follower's own and "
+            "the leader's too) or 'neighbors' (own position current, neighbours' and the "
+            "leader's from t - tau)",
+        ),
     },
     "sim": {
         "dt": (0.01, "fixed integration step (s)"),
