@@ -71,6 +71,7 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
 from numpy.typing import NDArray
@@ -455,6 +456,39 @@ def _leader_rate(x0, target, c, out_x0, uc):
         out_x0[a] = u * c.gamma
 
 
+@numba.njit(inline="always", cache=False)
+def _delayed_error_pass(xt, x0, ot, ci, cj, c, e):
+    """The consensus error of the delayed links, into ``e`` (reset): the graph of the current
+    positions, the positions from ``c.xd``/``c.x0d`` (t - tau); the follower's own position is
+    delayed too (``c.delay_model == 1``, "all") or current (2, "neighbors"). The reference is
+    ``leadfollow.consensus.laws.delayed_consensus_error``."""
+    d = len(c.dim_tag)
+    xd, x0d = c.xd, c.x0d
+    every = c.delay_model == 1
+    e[...] = 0.0
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        d2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - xt[a, q]
+            d2 += t * t
+        if d2 <= c.rho2:
+            for a in range(d):
+                sp = xd[a, p] if every else xt[a, p]
+                sq = xd[a, q] if every else xt[a, q]
+                e[a, p] += (sp - ot[a, p]) - (xd[a, q] - ot[a, q])
+                e[a, q] += (sq - ot[a, q]) - (xd[a, p] - ot[a, p])
+    for p in range(xt.shape[1]):
+        l2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - x0[a]
+            l2 += t * t
+        if l2 <= c.rho2:
+            for a in range(d):
+                sp = xd[a, p] if every else xt[a, p]
+                e[a, p] += (sp - ot[a, p]) - x0d[a]
+
+
 @_jit
 def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e):
     """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
@@ -485,6 +519,8 @@ def closed_loop_rate(xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_
         xt, offsets_t, ci, cj, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt, c.dim_tag
     )  # u_b
     _leader_links(xt, x0, offsets_t, c, e, out_xt)
+    if c.delay_model:  # delayed links: e from t - tau (the repulsion above stays current)
+        _delayed_error_pass(xt, x0, offsets_t, ci, cj, c, e)
     if c.walls:
         _wall_pass(xt, c, out_xt)
     _controller_pass(zt, c, e, out_xt, out_zt)
@@ -641,6 +677,9 @@ class RateConstants(NamedTuple):
     wall_hi: Array  #: (d,)
     dim_tag: tuple[int, ...]
     order_tag: tuple[int, ...]
+    delay_model: int = 0  #: 0 no delay, 1 "all", 2 "neighbors" (``params.delay > 0``)
+    xd: Array = np.zeros((0, 0))  #: followers at t - tau, (d, N): the caller fills it
+    x0d: Array = np.zeros(0)  #: the leader at t - tau, (d,)
 
 
 def _realisation(p: Any) -> dict[str, Any]:
@@ -675,14 +714,22 @@ def _obstacle_fields(p: Any, dim: int, dense: bool) -> dict[str, Any]:
 
 
 def rate_constants(
-    params: Any, dim: int, *, dense_obstacles: bool = True, leader_force: Array | None = None
+    params: Any,
+    dim: int,
+    *,
+    dense_obstacles: bool = True,
+    leader_force: Array | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> RateConstants:
     """The :class:`RateConstants` of ``params`` (a
     :class:`~leadfollow.consensus.params.ProtocolParams`) for ``dim``-D agents.
 
     ``dense_obstacles=False`` leaves the obstacles out (the caller adds their force itself:
     many obstacles go through a KD-tree); ``leader_force`` is then the obstacle force on the
-    leader (``None``: zeros).
+    leader (``None``: zeros). ``delayed = (x0d (d,), xdt (d, N))``: the arrays the compiled
+    loop reads the positions at ``t - params.delay`` from (required when
+    ``params.delay > 0``; the caller fills them before each rate, or keeps them as views of
+    its history's output: ``leadfollow.sim.history.HistoryBuffers``).
 
     Examples
     --------
@@ -712,4 +759,22 @@ def rate_constants(
         dim_tag=(0,) * dim,
         **_realisation(params),
         **_obstacle_fields(params, dim, dense_obstacles),
+        **_delay_fields(params, dim, delayed),
     )
+
+
+def _delay_fields(params: Any, dim: int, delayed: tuple[Array, Array] | None) -> dict[str, Any]:
+    """The delay's fields of :class:`RateConstants` (none without a delay)."""
+    delay = float(getattr(params, "delay", 0.0))
+    if delay == 0.0:
+        return {"delay_model": 0, "xd": np.zeros((dim, 0)), "x0d": np.zeros(dim)}
+    if delayed is None:
+        raise ConsensusInputError("delayed", None, f"positions at t - tau (delay = {delay:g})")
+    x0d, xdt = delayed
+    if x0d.shape != (dim,) or xdt.ndim != 2 or xdt.shape[0] != dim:
+        raise ConsensusInputError("delayed", (x0d.shape, xdt.shape), f"({dim},), ({dim}, N)")
+    return {
+        "delay_model": 1 if params.delay_model == "all" else 2,
+        "xd": xdt,
+        "x0d": x0d,
+    }

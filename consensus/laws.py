@@ -100,6 +100,7 @@ __all__ = [
     "consensus_error",
     "controller_derivative",
     "controller_output",
+    "delayed_consensus_error",
     "leader_repulsion",
     "obstacle_repulsion",
     "obstacle_repulsion_sum",
@@ -193,6 +194,72 @@ def consensus_error(
     e = pair_sum(i, j, diff.T, n)
     e[mask] += xa[mask] - xl
     return e
+
+
+def delayed_consensus_error(
+    x: Array,
+    x0: Array,
+    x_delayed: Array,
+    x0_delayed: Array,
+    pairs: tuple[NDArray[np.intp], NDArray[np.intp]],
+    rho: float,
+    model: str,
+    offsets: Array | None = None,
+) -> Array:
+    """The consensus error of a delayed link, on the graph of the current positions.
+
+    ``e_i = sum_j a_ij ((s_i - delta_i) - (xd_j - delta_j)) + a_i0 ((s_i - delta_i) - xd_0)``
+    with ``a_ij``, ``a_i0`` from the *current* positions ``x``, ``x0`` (who is in range now)
+    and ``xd = x(t - tau)``; ``s = xd`` for ``model="all"`` (every position delayed, the
+    classical ``e = H x(t - tau)``) and ``s = x`` for ``"neighbors"`` (the follower knows its
+    own position now: ``e = Delta x(t) - A_f x(t - tau) - a_0 x_0(t - tau)``). No validation
+    (the closed loop's reference, called with checked arrays).
+
+    Parameters
+    ----------
+    x, x_delayed : ndarray, shape (N, d)
+        Follower positions now and at ``t - tau``.
+    x0, x0_delayed : ndarray, shape (d,)
+        The leader now and at ``t - tau``.
+    pairs : (i, j)
+        Candidate edges; those longer than ``rho`` now are left out.
+    rho : float
+    model : {"all", "neighbors"}
+    offsets : ndarray, shape (N, d), optional
+        Formation offsets ``delta``.
+
+    Returns
+    -------
+    ndarray, shape (N, d)
+
+    Examples
+    --------
+    >>> x = np.array([[1.0, 0.0], [2.0, 0.0]])  # 1 - 2, follower 1 pinned
+    >>> xd = np.array([[0.5, 0.0], [3.0, 0.0]])  # where they were tau ago
+    >>> pairs = (np.array([0]), np.array([1]))
+    >>> e = delayed_consensus_error(x, np.zeros(2), xd, np.zeros(2), pairs, 1.5, "all")
+    >>> e[:, 0].tolist()  # (0.5 - 3) + (0.5 - 0), (3 - 0.5)
+    [-2.0, 2.5]
+    >>> e = delayed_consensus_error(x, np.zeros(2), xd, np.zeros(2), pairs, 1.5, "neighbors")
+    >>> e[:, 0].tolist()  # (1 - 3) + (1 - 0), (2 - 0.5)
+    [-1.0, 1.5]
+    """
+    i, j = pairs
+    n, d = x.shape
+    own = x_delayed if model == "all" else x
+    o = np.zeros((n, d)) if offsets is None else offsets
+    src = own - o  # s_i - delta_i
+    far = x_delayed - o  # xd_j - delta_j
+    near = np.einsum("md,md->m", x[i] - x[j], x[i] - x[j]) <= rho * rho
+    ii, jj = i[near], j[near]
+    e = np.empty((d, n))
+    for a in range(d):
+        e[a] = np.bincount(ii, weights=src[ii, a] - far[jj, a], minlength=n)
+        e[a] += np.bincount(jj, weights=src[jj, a] - far[ii, a], minlength=n)
+    lead = x - x0
+    pinned = np.einsum("nd,nd->n", lead, lead) <= rho * rho
+    e += ((src - x0_delayed) * pinned[:, None]).T
+    return e.T
 
 
 def repulsion_magnitude(

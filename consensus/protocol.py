@@ -97,6 +97,7 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import (
     controller_derivative,
     controller_output,
+    delayed_consensus_error,
     leader_repulsion,
     obstacle_repulsion_sum,
     pair_repulsion_sum,
@@ -225,11 +226,14 @@ def _consensus_numpy(
     diff: Array,
     p: ProtocolParams,
     dist2: Array | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array]:
     """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``.
 
     ``diff`` is masked (zero beyond ``rho``) or every edge is within ``rho``; with a formation,
-    ``dist2`` (the real squared edge lengths) masks the offset differences the same way."""
+    ``dist2`` (the real squared edge lengths) masks the offset differences the same way.
+    ``delayed = (x0(t - tau), x(t - tau) (N, d))``: the error of the delayed links instead
+    (:func:`~leadfollow.consensus.laws.delayed_consensus_error`)."""
     n = xt.shape[1]
     z = zt.T
     e = pair_sum(i, j, diff.T, n)  # sum_j a_ij (x_i - x_j), an (N, d) view
@@ -246,6 +250,10 @@ def _consensus_numpy(
         lead -= ot
     lead *= pinned
     e.T[...] += lead  # + a_i0 (x_i - delta_i - x0)
+    if delayed is not None:  # the delayed links: the same graph, positions from t - tau
+        e = delayed_consensus_error(
+            xt.T, x0, delayed[1], delayed[0], (i, j), p.rho, p.delay_model, p.offsets
+        )
     ua = controller_output(z, e, p.C, p.D)
     ua *= -p.k
     return ua, controller_derivative(z, e, p.A, p.B), e
@@ -265,13 +273,16 @@ def _follower_numpy(
     p: ProtocolParams,
     tree: cKDTree | None,
     uc: Array | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array]:
     """Eq. (11) on the NumPy backend: ``(u, dz/dt)``. ``uc`` is the obstacle term when the
     caller computed it (for the leader too, in one pass); ``tree`` (on the positions) is reused
     for many obstacles."""
     n = xt.shape[1]
     diff, dist2 = _edge_vectors(xt, i, j, p.rho * p.rho, masked)
-    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p, dist2 if masked else None)
+    u, dz, _ = _consensus_numpy(
+        xt, x0, zt, i, j, diff, p, dist2 if masked else None, delayed=delayed
+    )
     u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
     if p.leader_repulsion:  # eq. (7) over j = 0
         u += leader_repulsion(xt.T, x0, p.mu_b, p.d_b, p.rho)
@@ -310,13 +321,17 @@ def _numba_into(
     target: Array,
     p: ProtocolParams,
     out: tuple[Array, Array, Array],
+    delayed: tuple[Array, Array] | None = None,
 ) -> None:
-    """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks)."""
+    """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
+    ``delayed = (x0d (d,), xdt (d, N))`` with ``p.delay > 0``."""
     dense = len(p.centers) <= TREE_OBSTACLES
     uc0 = None
     if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
         uc0 = obstacle_repulsion_sum(x0[None, :], *_obstacles(p), method="dense")[0]
-    consts = kern.rate_constants(p, len(x0), dense_obstacles=dense, leader_force=uc0)
+    consts = kern.rate_constants(
+        p, len(x0), dense_obstacles=dense, leader_force=uc0, delayed=delayed
+    )
     dx0, dxt, dzt = out
     offsets = None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1])
     kern.closed_loop_into(xt, x0, zt, i, j, target, consts, (dxt, dzt, dx0), offsets=offsets)
@@ -367,6 +382,7 @@ def consensus_input(
     >>> r.error.tolist(), (r.u_a + 0.0).tolist()  # 8 apart: no edge; one follower sees x0
     ([[1.0, 0.0], [0.0, 0.0]], [[-1.0, 0.0], [0.0, 0.0]])
     """
+    _refuse_delay(params)
     xl, xt, zt = _arrays(x, x0, z, params)
     i, j = check_pairs(pairs, xt.shape[1])
     diff, dist2 = _edge_vectors(xt, i, j, params.rho * params.rho, True)
@@ -408,6 +424,7 @@ def follower_law(
     [-3.0, 3.0]
     """
     backend = check_backend(backend)
+    _refuse_delay(params)
     xl, xt, zt = _arrays(x, x0, z, params)
     n = xt.shape[1]
     i, j = check_pairs(pairs, n)
@@ -462,7 +479,8 @@ def leader_law(
         return _leader_numpy(xl, tg, params, np.empty(d))
     dx0, dxt, dzt = _blocks(d, 0, params.nc)
     empty = np.empty(0, dtype=np.intp)
-    _numba_into(kern, xl, dxt, dzt, empty, empty, tg, params, (dx0, dxt, dzt))
+    late = (xl, dxt) if params.delay else None  # no followers: nothing is delayed
+    _numba_into(kern, xl, dxt, dzt, empty, empty, tg, params, (dx0, dxt, dzt), delayed=late)
     return dx0
 
 
@@ -476,6 +494,7 @@ def closed_loop(
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
     out: ClosedLoopRate | None = None,
+    delayed: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -500,6 +519,11 @@ def closed_loop(
         See the module docstring.
     out : ClosedLoopRate, optional
         Arrays to fill (shapes ``(d,)``, ``(N, d)``, ``(N, d, nc)``); returned.
+    delayed : (x0_delayed, x_delayed), optional
+        The leader ``(d,)`` and the followers ``(N, d)`` at ``t - params.delay``: required
+        when ``params.delay > 0`` (the consensus error of the delayed links,
+        :func:`~leadfollow.consensus.laws.delayed_consensus_error`; the graph and the
+        repulsion stay on the current positions), refused otherwise.
 
     Returns
     -------
@@ -521,11 +545,43 @@ def closed_loop(
     result, blocks = _out_blocks(out, d, n, params.nc)
     exact = neighbors is not None and neighbors.exact_for(xt.T, params.rho)
     kern = kernels_for(n, backend)
+    late = _delayed_inputs(delayed, params, n, d)
     if kern is not None:
-        _closed_loop_numba(kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks)
+        _closed_loop_numba(
+            kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks, delayed=late
+        )
     else:
-        _closed_loop_numpy(xl, xt, zt, tg, params, neighbors if exact else None, blocks)
+        _closed_loop_numpy(
+            xl, xt, zt, tg, params, neighbors if exact else None, blocks, delayed=late
+        )
     return result
+
+
+def _delayed_inputs(
+    delayed: tuple[ArrayLike, ArrayLike] | None, p: ProtocolParams, n: int, d: int
+) -> tuple[Array, Array] | None:
+    """``(x0d (d,), xd (N, d))`` checked: given iff ``p.delay > 0``."""
+    if p.delay == 0:
+        if delayed is not None:
+            raise ConsensusInputError("delayed", "positions", "None when params.delay = 0")
+        return None
+    if delayed is None:
+        raise ConsensusInputError(
+            "delayed", None, f"the positions at t - tau (params.delay = {p.delay:g})"
+        )
+    x0d = check_vector(delayed[0], d, "delayed[0]")
+    xd = np.asarray(delayed[1], dtype=np.float64)
+    if xd.shape != (n, d) or not np.all(np.isfinite(xd)):
+        raise ConsensusInputError("delayed[1]", xd.shape, f"finite positions of shape ({n}, {d})")
+    return x0d, xd
+
+
+def _refuse_delay(p: ProtocolParams) -> None:
+    """The single laws have no history: a delayed protocol goes through :func:`closed_loop`."""
+    if p.delay != 0:
+        raise ConsensusInputError(
+            "params.delay", p.delay, "0 here (a delayed law needs closed_loop(..., delayed=...))"
+        )
 
 
 def _out_blocks(
@@ -551,6 +607,7 @@ def _closed_loop_numba(
     params: ProtocolParams,
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
+    delayed: tuple[Array, Array] | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -566,7 +623,8 @@ def _closed_loop_numba(
         i, j = kern.cell_pairs_t(xt, params.rho)
     contiguous = all(b.flags.c_contiguous for b in blocks)
     work = blocks if contiguous else _blocks(d, n, params.nc)
-    _numba_into(kern, xl, xt, zt, i, j, tg, params, work)
+    late = None if delayed is None else (delayed[0], np.ascontiguousarray(delayed[1].T))
+    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, delayed=late)
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
 
@@ -579,6 +637,7 @@ def _closed_loop_numpy(
     params: ProtocolParams,
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
+    delayed: tuple[Array, Array] | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape
@@ -603,7 +662,7 @@ def _closed_loop_numpy(
         both[:, n] = xl
         uc_all = obstacle_repulsion_sum(both.T, *_obstacles(params), method="dense")
         uc, uc0 = uc_all[:n], uc_all[n]
-    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc)
+    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, delayed)
     dxt[...] = u.T
     dzt[...] = dz.T
     _leader_numpy(xl, tg, params, dx0, uc0)

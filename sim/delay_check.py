@@ -32,7 +32,7 @@ Examples
 >>> A = adjacency_from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)])
 >>> r = delay_report(Controller([1.0], [0.0025, 0.1, 1.0]), 1.5, A, 0.1, "all")
 >>> round(r.tau_star, 5), r.exact, r.ok, round(r.k_max, 4)
-(0.21692, True, True, 2.9178)
+(0.21692, True, True, 2.6494)
 """
 
 from __future__ import annotations

@@ -208,6 +208,7 @@ def rhs(
     *,
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
+    delayed: tuple[Array, Array] | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -226,6 +227,10 @@ def rhs(
         ``numpy``: vectorised NumPy laws. ``numba``: the fused compiled kernel. ``auto``:
         ``numba`` from ``leadfollow.consensus.numerics.COMPILED_MIN_AGENTS`` followers on when
         numba is installed. Both agree to rounding (~1e-15 relative) and each is deterministic.
+
+    delayed : (x0 (d,), x (N, d)), optional
+        The positions at ``t - params.delay`` (required with a delay: ``closed_loop``'s
+        ``delayed``; ``leadfollow.sim.history.DelayHistory.at`` gives them).
 
     Returns
     -------
@@ -249,6 +254,7 @@ def rhs(
         params,
         neighbors=neighbors,
         backend=backend,
+        delayed=delayed,
         out=ClosedLoopRate(leader_velocity=out.x0, velocity=out.x, controller_rate=out.z),
     )
     return out

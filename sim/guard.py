@@ -58,6 +58,42 @@ class GainGuard:
         self.first_unstable: float | None = None
         self._cand_id: int | None = None
         self._cand_bound = math.inf
+        self.delay, self.delay_limit = 0.0, math.inf
+        self.controller: Any = None
+        self.first_delay_unstable: float | None = None
+
+    def set_delay(self, delay: float, k_tau: float, controller: Any) -> None:
+        """Also stop at a graph whose delay margin ("all" model) is at or below ``delay``:
+        ``T`` is non-increasing in ``k lambda`` (``leadfollow.consensus.delay``), so that is
+        every graph with ``lambda_max >= K_tau / k`` (``k_tau`` from
+        :func:`leadfollow.consensus.delay.critical_gain_for_delay`); the guard's limit
+        becomes the smaller of ``GM / k`` and ``K_tau / k``."""
+        self.delay, self.controller = float(delay), controller
+        self.delay_limit = k_tau / self.k
+        self.limit = min(self.limit, self.delay_limit)
+
+    def _delay_check(self, t: float, lam: float) -> None:
+        """Stop (or warn once with ``allow``) at a graph the delay destabilises."""
+        from leadfollow.sim.delay_check import graph_delay_margin
+
+        if self.allow and self.first_delay_unstable is not None:
+            return  # warned already: the margin is not recomputed at every step
+
+        tau, exact = graph_delay_margin(self.controller, self.k, lam)
+        why = (
+            f"t = {t:.4g} s: the graph the run reached has lambda_max(H) = {lam:.4g}, so its "
+            f"delay margin tau* = {tau:.4g} s{'' if exact else ' (a guaranteed lower bound)'} "
+            f"<= control.delay = {self.delay:g} s: that graph is unstable with this delay "
+            "when frozen"
+        )
+        if not self.allow:
+            raise SimulationError(
+                why + "; lower control.delay or control.k, or pass --allow-unstable-gain to "
+                "record it and go on"
+            )
+        if self.first_delay_unstable is None:
+            self.first_delay_unstable = t
+            warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
 
     def _candidate_bound(self, cand: CandidatePairs) -> float:
         if id(cand) != self._cand_id:
@@ -92,6 +128,8 @@ class GainGuard:
             lam = extreme_eigenvalues(h, smallest=False).lambda_max
             self.ref, self.ref_lam = graph, lam
             self.exact_solves += 1
+        if lam >= self.delay_limit:  # exact here (lam >= limit): the delay's own bound
+            self._delay_check(t, lam)
         ratio = self.k * lam / self.gm
         self._record(ratio, t)
         if ratio < 1:

@@ -103,13 +103,15 @@ class HistoryBuffers(NamedTuple):
 
     ``pos`` and ``vel`` are ``(slots, d (N + 1))``; ``out`` ``(d (N + 1),)`` receives the
     interpolated positions (the compiled closed loop's delayed inputs are views of it);
-    ``lag`` is ``tau / dt``. Without a delay every array is empty and ``lag`` 0.
+    ``lag`` is ``tau / dt``, ``dt`` the step. Without a delay every array is empty and
+    ``lag`` 0.
     """
 
     pos: Array
     vel: Array
     out: Array
     lag: float
+    dt: float
 
     @classmethod
     def new(cls, delay: float, dt: float, steps: float, n: int, dim: int) -> HistoryBuffers:
@@ -121,6 +123,7 @@ class HistoryBuffers(NamedTuple):
             vel=np.zeros((slots, width)),
             out=np.zeros(width),
             lag=delay / dt if slots else 0.0,
+            dt=float(dt),
         )
 
     def delayed_views(self, n: int, dim: int) -> tuple[Array, Array]:

@@ -162,6 +162,14 @@ class Summary:
         Steps with a follower outside the workspace box.
     max_excursion : float
         Largest Euclidean distance of a follower outside the box (0 when none left it).
+    delay, delay_model : float, str
+        ``control.delay`` and ``control.delay_model``.
+    tau_star : float or None
+        The delay margin of the initial graph at k (``leadfollow.sim.delay_check``; "all":
+        exact unless ``tau_star_exact`` is False, "neighbors": a bound), None without a delay.
+    tau_star_exact : bool or None
+    delay_k_max : float or None
+        The largest k for which the delay is stable on the initial graph ("all" model).
 
     Examples
     --------
@@ -214,6 +222,11 @@ class Summary:
     step_seconds: float
     record_every: int = 1
     reference: ReferenceSpec | None = None
+    delay: float = 0.0
+    delay_model: str = "all"
+    tau_star: float | None = None
+    tau_star_exact: bool | None = None
+    delay_k_max: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities and NaN become ``None``; ``reference`` only when there is one).

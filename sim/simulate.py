@@ -236,6 +236,11 @@ def _simulate(
     rec = Recorder(recorded_rows(steps, adm.record_every), n, d, params.nc, directory=record_dir)
     _recorders.append(rec)
     guard = GainGuard(n, params.k, gain.gain_margin, params.rho, allow_unstable_gain)
+    if adm.delay is not None and adm.delay.model == "all":  # the delay's margin too
+        from leadfollow.consensus.controller import Controller
+
+        ctrl = Controller.from_coefficients(scenario.control.num, scenario.control.den)
+        guard.set_delay(adm.delay.delay, adm.delay.k_tau, ctrl)
     run = _compiled_loop if loop == "compiled" else _python_loop
     try:
         state, m, loop0 = run(
@@ -317,7 +322,17 @@ def _summary(
         step_seconds=(time.perf_counter() - loop0) / steps,
         record_every=record_every,
         reference=scenario.reference,
+        **_delay_summary(adm),
     )
+
+
+def _delay_summary(adm: Admission) -> dict[str, Any]:
+    """The Summary's delay fields (issue 20)."""
+    c, r = adm.scenario.control, adm.delay
+    out: dict[str, Any] = {"delay": c.delay, "delay_model": c.delay_model}
+    if r is not None:
+        out.update(tau_star=r.tau_star, tau_star_exact=r.exact, delay_k_max=r.k_max)
+    return out
 
 
 @dataclass(frozen=True)
@@ -417,6 +432,7 @@ def _python_loop(
     target = advance_waypoint(state.x0, waypoints, 0, tol)
     cand = refresh_candidates(None, state.x, params.rho, _SKIN)
     tally = _Tally(scenario, params.offsets)
+    line = _history(params, state, dt, steps)
 
     def record(t: float, s: State) -> None:
         stats = graph_stats(s.x, s.x0, params.rho)
@@ -435,7 +451,8 @@ def _python_loop(
         ) -> State:
             return rhs(tt, s, params, _wp, neighbors=_nb)
 
-        new = step_fn(f, t, state, dt)
+        fn = f if line is None else _delayed_rhs(line, params, wp, cand, t, step - 1)
+        new = step_fn(fn, t, state, dt)
         t = step * dt
         check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
         state = new
@@ -451,6 +468,40 @@ def _python_loop(
     if step % record_every:  # always keep the final state
         record(t, state)
     return state, tally.metrics(), loop0
+
+
+def _history(params: ProtocolParams, state: State, dt: float, steps: int) -> Any:
+    """The reference loop's :class:`leadfollow.sim.history.DelayHistory` (None: no delay)."""
+    if not params.delay:
+        return None
+    from leadfollow.sim.history import DelayHistory
+
+    return DelayHistory(state.dim, state.n, params.delay, dt, steps)
+
+
+def _delayed_rhs(
+    line: Any,
+    params: ProtocolParams,
+    wp: NDArray[np.float64],
+    cand: CandidatePairs,
+    t0: float,
+    step: int,
+) -> Callable[[float, State], State]:
+    """The right-hand side of step ``step`` (from ``t0``) with the delayed positions: each
+    stage reads the history at its step time (``step``, ``+ 1/2``, ``+ 1``, from the stage's
+    time), and the first stage stores the step's positions and rate in it (as the compiled
+    loop's ``_push_history``)."""
+    dt = line.dt
+
+    def f(tt: float, s: State) -> State:
+        frac = round(2.0 * (tt - t0) / dt) / 2.0
+        out = rhs(tt, s, params, wp, neighbors=cand, delayed=line.at(step + frac))
+        if frac == 0.0:
+            w = s.dim * (s.n + 1)
+            line.push(step, s.flat[:w], out.flat[:w])
+        return out
+
+    return f
 
 
 class _Candidates:
@@ -507,8 +558,11 @@ def _setup(
     """The stepper's ``Setup``: the run's fixed arguments of the compiled loop."""
     from leadfollow.consensus.kernels import rate_constants
     from leadfollow.sim import stepper as st
+    from leadfollow.sim.history import HistoryBuffers
 
     n, d = state.n, state.dim
+    hist = HistoryBuffers.new(params.delay, scenario.sim.dt, steps, n, d)
+    late = hist.delayed_views(n, d) if params.delay else None
     ws = scenario.workspace
     geo = st.Geometry(
         np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d),
@@ -524,7 +578,7 @@ def _setup(
         rk4=scenario.sim.integrator == "rk4",
         dt=float(scenario.sim.dt),
         offs=np.ascontiguousarray(params.offsets_t(n, d)),
-        consts=rate_constants(params, d),
+        consts=rate_constants(params, d, delayed=late),
         geo=geo,
         rho=float(params.rho),
         waypoints=np.ascontiguousarray(waypoints, dtype=float),
@@ -535,6 +589,7 @@ def _setup(
         record_every=int(record_every),
         deg=np.zeros(n, dtype=np.int64),
         parent=np.zeros(n + 1, dtype=np.int64),
+        hist=hist,
     )
 
 

@@ -57,6 +57,7 @@ import numba
 import numpy as np
 from leadfollow.consensus.kernels import RateConstants, closed_loop_rate
 from leadfollow.sim.guard import EXACT_GUARD_N
+from leadfollow.sim.history import HistoryBuffers
 from leadfollow.sim.integrator import EXPLODE_LIMIT
 from numpy.typing import NDArray
 
@@ -249,6 +250,7 @@ class Setup(NamedTuple):
     record_every: int
     deg: NDArray[np.int64]  #: scratch: follower degrees, (N,)
     parent: NDArray[np.int64]  #: scratch: the union-find, (N + 1,)
+    hist: HistoryBuffers  #: the delay's ring buffer (empty without ``control.delay``)
 
 
 class Lists(NamedTuple):
@@ -604,6 +606,54 @@ def _rate(y, out, n, offs, ci, cj, target, consts, e):
     return closed_loop_rate(xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e)
 
 
+# -- the delay's history (leadfollow.sim.history: the same formula as DelayHistory) ---------
+
+
+@_inline
+def _fill_delayed(hist, tc):
+    """The positions at step time ``tc - tau / dt`` into ``hist.out`` (cubic Hermite between
+    the two stored steps around it; the slot itself at a step; x(0) before the start)."""
+    s = tc - hist.lag
+    pos, vel, out = hist.pos, hist.vel, hist.out
+    slots = pos.shape[0]
+    if s <= 0.0:
+        out[:] = pos[0]
+        return
+    m = math.floor(s)
+    theta = s - m
+    a = int(m) % slots
+    if theta == 0.0:
+        out[:] = pos[a]
+        return
+    b = (int(m) + 1) % slots
+    t2 = theta * theta
+    t3 = t2 * theta
+    h00 = 2.0 * t3 - 3.0 * t2 + 1.0
+    h10 = (t3 - 2.0 * t2 + theta) * hist.dt
+    h01 = -2.0 * t3 + 3.0 * t2
+    h11 = (t3 - t2) * hist.dt
+    for q in range(out.shape[0]):
+        out[q] = pos[a, q] * h00 + vel[a, q] * h10 + pos[b, q] * h01 + vel[b, q] * h11
+
+
+@_inline
+def _push_history(hist, y, k1, step):
+    """Store step ``step``'s positions (leader, followers) and their rate ``k1``."""
+    r = step % hist.pos.shape[0]
+    w = hist.pos.shape[1]
+    for q in range(w):
+        hist.pos[r, q] = y[q]
+        hist.vel[r, q] = k1[q]
+
+
+@_inline
+def _rate_at(y, out, n, offs, ci, cj, target, consts, e, hist, tc):
+    """:func:`_rate` at step time ``tc`` (the delayed positions read from the history first)."""
+    if consts.delay_model:
+        _fill_delayed(hist, tc)
+    return _rate(y, out, n, offs, ci, cj, target, consts, e)
+
+
 @_jit
 def _stage_ok(y, n, d, ref, rho, reach, verlet):
     if not verlet:
@@ -613,25 +663,28 @@ def _stage_ok(y, n, d, ref, rho, reach, verlet):
 
 
 @_inline
-def _rk4_rest(y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, reach, verlet):
+def _rk4_rest(
+    y, out, work, n, offs, ci, cj, target, consts, e, dt, ref, rho, reach, verlet, hist, tc
+):
     """Stages 2-4 of an RK4 step from ``y`` (its rate, k1, already in ``work[0]``) and the new
     state into ``out`` (``y`` itself is allowed); False, leaving ``out`` undefined, when a
-    stage finds the candidate list not exact (:func:`_stage_ok`)."""
+    stage finds the candidate list not exact (:func:`_stage_ok`). ``tc`` is ``y``'s step (the
+    stages' delayed positions are read at ``tc + 1/2`` and ``tc + 1``)."""
     d = len(consts.dim_tag)
     k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
     h = 0.5 * dt
     _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k2, n, offs, ci, cj, target, consts, e)
+    _rate_at(ys, k2, n, offs, ci, cj, target, consts, e, hist, tc + 0.5)
     _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k3, n, offs, ci, cj, target, consts, e)
+    _rate_at(ys, k3, n, offs, ci, cj, target, consts, e, hist, tc + 0.5)
     _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate(ys, k4, n, offs, ci, cj, target, consts, e)
+    _rate_at(ys, k4, n, offs, ci, cj, target, consts, e, hist, tc + 1.0)
     _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
@@ -680,7 +733,10 @@ def _state_metrics(c, s, lists, k1, e):
     # nearest pair, so the metrics need no pass of their own for it
     if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, s.geo.verlet):
         return _STAGE
-    best2 = _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e)
+    best2 = _rate_at(
+        c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e, s.hist,
+        float(step),
+    )  # fmt: skip
     c.iacc[_I_RATE_VALID] = 1
     want_guard = use_guard and not (big and g.cand_bound < g.limit)
     f = _metrics(
@@ -711,15 +767,19 @@ def _one_step(c, s, lists, k1, ys, e):
     if not c.iacc[_I_RATE_VALID]:
         if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, verlet):
             return _STAGE
-        _rate(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e)
+        _rate_at(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e, s.hist,
+                 float(c.iacc[_I_STEP]))  # fmt: skip
         c.iacc[_I_RATE_VALID] = 1
+    step = c.iacc[_I_STEP]
+    if s.consts.delay_model:  # the history gets this step (its rate is final now)
+        _push_history(s.hist, c.y, k1, step)
     if s.rk4:
         if not _rk4_rest(c.y, ys, c.work, n, s.offs, lists.ci, lists.cj, target, s.consts, e,
-                         s.dt, lists.ref, s.rho, lists.reach, verlet):  # fmt: skip
+                         s.dt, lists.ref, s.rho, lists.reach, verlet, s.hist,
+                         float(step)):  # fmt: skip
             return _STAGE
     else:
         _axpy(s.dt, k1, c.y, ys)
-    step = c.iacc[_I_STEP]
     if not _state_ok(ys, c.y, n, d, s.geo.max_step):
         c.failed[:] = ys
         c.acc[_A_FAILED_TIME] = (step + 1) * s.dt
@@ -765,7 +825,7 @@ def advance(chunk: Chunk, *, end: int, setup: Setup, lists: Lists) -> int:
 
 
 @_jit
-def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
+def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work, hist):
     d = len(consts.dim_tag)
     k1 = work[0]
     e = work[5, : d * n].reshape((d, n))
@@ -773,7 +833,10 @@ def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work):
     for _ in range(steps):
         _rate(y, k1, n, offs, ci, cj, target, consts, e)
         if rk4:  # every candidate pair is exact here (no stage check): the step into y
-            _rk4_rest(y, y, work, n, offs, ci, cj, target, consts, e, dt, none, 0.0, 0.0, False)
+            _rk4_rest(
+                y, y, work, n, offs, ci, cj, target, consts, e, dt, none, 0.0, 0.0, False,
+                hist, 0.0,
+            )  # fmt: skip
         else:
             _axpy(dt, k1, y, y)
 
@@ -807,5 +870,8 @@ def kernel_steps(
     [0.02, 0.0]
     """
     d = len(consts.dim_tag)
+    if consts.delay_model:
+        raise ValueError("kernel_steps: no history here (rate constants without a delay)")
     work = np.zeros((6, max(y.shape[0], d * n)))
-    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work)
+    hist = HistoryBuffers.new(0.0, float(dt), 0, n, d)
+    _kernel_steps(y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work, hist)

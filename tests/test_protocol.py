@@ -3,6 +3,8 @@ symmetries (antisymmetric repulsion, permutation, translation, rotation), 2-D an
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import event, given, settings
@@ -322,9 +324,10 @@ def test_bad_input(call, message):
     walls=st.booleans(),
     offsets=st.booleans(),
     mu=st.sampled_from([(5.0, 4.0), (0.0, 4.0), (5.0, 0.0), (0.0, 0.0)]),
+    delay=st.sampled_from([None, "all", "neighbors"]),
 )
 def test_backends_agree_with_offsets_leader_repulsion_and_walls(
-    seed, d, n, m, ctrl, lead, walls, offsets, mu
+    seed, d, n, m, ctrl, lead, walls, offsets, mu, delay
 ):
     """Every term of the follower law, compiled against the NumPy reference on random 2-D and
     3-D inputs (the test a new term adds its switch to: see docs/CONTRIBUTING.md)."""
@@ -337,21 +340,42 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
         walls=np.array([np.full(d, 1.0), np.full(d, 9.0)]) if walls else None,
         offsets=rng.normal(scale=2.0, size=(n, d)) if offsets else None,
     )
+    event(f"delay model {delay}")
+    if delay is not None:  # issue 20: the delayed links (positions from t - tau)
+        extra.update(delay=0.1, delay_model=delay)
     p = make(d, m, ctrl, "surface", rng, **extra)
     x0, x, z, target = scene(d, n, p, rng)
     x[0] = x0 + rng.normal(scale=0.5, size=d)  # inside the leader's repulsion
     if walls:
         x[-1, 0] = 9.7  # outside the box: the clamped push back
-    ref = closed_loop(x, x0, z, target, p, backend="numpy")
+    late = None
+    if delay is not None:
+        late = (x0 + rng.normal(size=d), x + rng.normal(size=(n, d)))
+    ref = closed_loop(x, x0, z, target, p, backend="numpy", delayed=late)
     cand = candidate_pairs(x, p.rho, 0.5) if n > 1 else None
     for nb in (None, cand):
-        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba")
+        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba", delayed=late)
         close(got.leader_velocity, ref.leader_velocity)
         close(got.velocity, ref.velocity)
         close(got.controller_rate, ref.controller_rate)
-    pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
-    close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
-    close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
+    if delay is not None:
+        _check_delayed_links(x, x0, z, target, p, ref)
+    else:
+        pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
+        close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
+        close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
+
+
+def _check_delayed_links(x, x0, z, target, p, ref):
+    """A history equal to the present is no delay (either model, both backends), and the
+    leader's law has none."""
+    plain = dataclasses.replace(p, delay=0.0)
+    now = closed_loop(x, x0, z, target, plain, backend="numpy")
+    for backend in ("numpy", "numba"):
+        same = closed_loop(x, x0, z, target, p, backend=backend, delayed=(x0, x))
+        close(same.velocity, now.velocity)
+        close(same.controller_rate, now.controller_rate)
+    close(ref.leader_velocity, now.leader_velocity)  # the leader's law has no delay
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

@@ -75,6 +75,7 @@ def _check(args: argparse.Namespace) -> int:
         ),
         ("followers", _followers_line(adm)),
         ("gain", _gain_line(adm)),
+        *_delay_lines(adm),
         (
             "dt",
             f"ok: dt = {sc.sim.dt:g} s <= {adm.dt_hint.dt:.3g} ({sc.sim.integrator}, limited "
@@ -112,6 +113,18 @@ def _followers_line(adm: Admission) -> str:
         f"ok: {sc.followers.count} followers {how} in {adm.spawn_seconds:.2f} s, min "
         f"clearance at spawn {spawn_clear:.3g}"
     )
+
+
+def _delay_lines(adm: Admission) -> list[tuple[str, str]]:
+    """The delay margin on the initial graph (issue 20), computed also without a delay (the
+    margin at the scenario's k is what a user picks a delay against)."""
+    from leadfollow.sim.admission import scenario_delay
+    from leadfollow.sim.delay_check import delay_lines
+
+    r = adm.delay if adm.delay is not None else scenario_delay(adm.scenario, adm.positions)
+    if r is None:
+        return []
+    return [(lab, "ok: " + txt if lab == "delay" else txt) for lab, txt in delay_lines(r)]
 
 
 def _gain_line(adm: Admission) -> str:

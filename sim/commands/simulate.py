@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import warnings
@@ -214,6 +215,21 @@ def _gap_text(s: Summary) -> str:
     )
 
 
+def _delay_line(s: Summary) -> list[str]:
+    """The gain line's delay figures (none without a delay)."""
+    if not s.delay:
+        return []
+    if s.tau_star is None:
+        return [f"delay         tau = {s.delay:g} s ({s.delay_model}): no margin computed"]
+    bound = "" if s.tau_star_exact else " (a bound)"
+    star = "inf" if s.tau_star == math.inf else f"{s.tau_star:.4g}"
+    k_max = "" if s.delay_k_max is None else f", stable for k < {s.delay_k_max:.4g}"
+    return [
+        f"delay         tau = {s.delay:g} s ({s.delay_model} model): tau* initial graph = "
+        f"{star} s{bound}{k_max}; tau* = 0 at k = k* on every graph"
+    ]
+
+
 def summary_lines(sc: Scenario, s: Summary) -> list[str]:
     """The text report of a run, one line per topic (what ``leadfollow simulate`` prints)."""
     ratio = (
@@ -231,6 +247,7 @@ def summary_lines(sc: Scenario, s: Summary) -> list[str]:
         f"{s.k_certified_switching:.4g}"
         + ("" if s.gain_ok else "  (OUTSIDE: run allowed by --allow-unstable-gain)"),
         f"gain guard    {ratio}; analysis {s.analysis_seconds:.2f} s",
+        *_delay_line(s),
         f"arrival       {_arrival_text(s)}",
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
         f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps",

@@ -1,0 +1,164 @@
+"""Issue 20: the delayed closed loop in both step loops, its history and its margins.
+
+* the history's cubic Hermite interpolation is fourth order (the error falls 16x per halving);
+* the compiled product loop equals the NumPy reference loop with a delay (both models);
+* the "neighbors" model on a ring with every follower pinned, simulated by the product loop,
+  is stable below the exact modal margin and unstable above it;
+* the runtime guard stops at a graph whose delay margin the delay exceeds.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.delay import critical_gain_for_delay, neighbors_modal_margin
+from leadfollow.consensus.graph import disk_adjacency
+from leadfollow.sim.delay_check import graph_delay_margin
+from leadfollow.sim.errors import SimulationError
+from leadfollow.sim.guard import GainGuard
+from leadfollow.sim.history import DelayHistory, history_slots
+from leadfollow.sim.scenario import load_scenario, scenario_from_dict, with_overrides
+from leadfollow.sim.simulate import simulate
+
+PAPER_C = ([1.0], [0.0025, 0.1, 1.0])
+
+
+def _interpolation_error(dt: float, tau: float) -> float:
+    """Largest error of the history at the RK4 stage times of a smooth 2-D trajectory."""
+    steps = round(4.0 / dt)
+    h = DelayHistory(dim=2, n=1, delay=tau, dt=dt, steps=steps)
+
+    def traj(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.stack([np.sin(3 * t), np.cos(2 * t), np.exp(-t), t * t * 0.1], axis=-1)
+        v = np.stack([3 * np.cos(3 * t), -2 * np.sin(2 * t), -np.exp(-t), 0.2 * t], axis=-1)
+        return x, v
+
+    worst = 0.0
+    for step in range(steps):
+        x, v = traj(np.array(step * dt))
+        h.push(step, x, v)
+        for frac in (0.0, 0.5, 1.0):
+            t_late = (step + frac) * dt - tau
+            if t_late <= 0:
+                continue  # before the start: the constant history
+            x0, xs = h.at(step + frac)
+            want, _ = traj(np.array(t_late))
+            got = np.concatenate([x0, xs.T.ravel()])
+            worst = max(worst, float(np.max(np.abs(got - want))))
+    return worst
+
+
+def test_history_interpolation_is_fourth_order():
+    tau = 0.2337  # not a multiple of any dt: every stage interpolates
+    errs = [_interpolation_error(dt, tau) for dt in (0.04, 0.02, 0.01)]
+    ratios = [errs[i] / errs[i + 1] for i in range(2)]
+    assert all(12 < r < 20 for r in ratios), (errs, ratios)  # 2^4 = 16
+    assert errs[-1] < 1e-7
+
+
+def test_history_slots_cover_the_oldest_stage_and_are_capped():
+    assert history_slots(0.0, 0.01, 100) == 0
+    assert history_slots(0.01, 0.01, 100) == 4  # tau = dt: steps n - 1 .. n and slack
+    assert history_slots(5.0, 0.01, 100) == 102  # never more than the run's steps + 2
+
+
+@pytest.mark.parametrize("model", ["all", "neighbors"])
+def test_compiled_loop_equals_the_reference_loop_with_a_delay(model):
+    sc = with_overrides(
+        load_scenario("paper"),
+        {
+            "sim.duration": 1.5,
+            "planner.iterations": 1000,
+            "control.delay": 0.0537,
+            "control.delay_model": model,
+        },
+    )
+    a = simulate(sc, loop="compiled")
+    b = simulate(sc, loop="python", plan=a.plan)
+    assert np.max(np.abs(a.positions - b.positions)) < 1e-12
+    assert np.max(np.abs(a.controller_states - b.controller_states)) < 1e-10
+    plain = simulate(with_overrides(sc, {"control.delay": 0.0}), loop="compiled", plan=a.plan)
+    assert np.max(np.abs(a.positions - plain.positions)) > 1e-3  # the delay acts
+
+
+def _ring(n: int, k: float, tau: float, model: str, duration: float) -> dict:
+    """Followers on a circle of radius 5 around a resting leader, each pinned and linked to
+    its two neighbours only (rho = 6), holding their slots (offsets); no repulsion."""
+    ang = 2 * np.pi * np.arange(n) / n
+    slots = 5.0 * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    rng = np.random.default_rng(3)
+    start = np.array([50.0, 50.0])
+    pos = start + slots + rng.normal(scale=0.05, size=slots.shape)
+    return {
+        "name": "ring",
+        "workspace": {"bounds": [[0.0, 0.0], [100.0, 100.0]]},
+        "leader": {"start": start.tolist(), "goal": [50.0, 90.0], "gain": 1e-12},
+        "planner": {"algorithm": "exact"},
+        "followers": {"count": n, "positions": pos.tolist(), "offsets": slots.tolist()},
+        "control": {
+            "k": k,
+            "controller": {"num": PAPER_C[0], "den": PAPER_C[1]},
+            "mu_b": 0.0,
+            "mu_c": 0.0,
+            "leader_repulsion": False,
+            "delay": tau,
+            "delay_model": model,
+        },
+        "sim": {"dt": 0.001, "duration": duration},
+    }
+
+
+def _growth(sc) -> float:
+    """The slot error's largest value over the last tenth of the run against the tenth after
+    its middle: below 1 when the perturbation decays, above when some mode grows (the
+    transient of the fast modes is over by then)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate(sc, allow_unstable_gain=True)
+    slots = np.asarray(sc.followers.offsets_array(2))
+    dev = np.abs(res.positions[:, 1:] - res.positions[:, :1] - slots).max(axis=(1, 2))
+    m = max(1, len(dev) // 10)
+    return float(dev[-m:].max() / dev[5 * m : 6 * m].max())
+
+
+def test_neighbors_model_on_a_pinned_ring_matches_the_modal_margin():
+    n, k = 6, 7.0
+    sc = scenario_from_dict(_ring(n, k, 0.0, "neighbors", 1.0))
+    pts = np.vstack([np.asarray(sc.leader.start), np.asarray(sc.followers.positions)])
+    A = disk_adjacency(pts, sc.control.rho)
+    assert A[0, 1:].all() and (A[1:, 1:].sum(axis=1) == 2).all()  # a pinned ring
+    m = neighbors_modal_margin(PAPER_C, k, A)
+    assert 0.001 < m.tau < math.inf and m.mu_binding == pytest.approx(-2.0)
+    below = _growth(scenario_from_dict(_ring(n, k, 0.8 * m.tau, "neighbors", 10.0)))
+    above = _growth(scenario_from_dict(_ring(n, k, 1.2 * m.tau, "neighbors", 10.0)))
+    assert below < 0.9 < 1.1 < above, (m.tau, below, above)
+
+
+def test_guard_stops_at_a_graph_whose_margin_the_delay_exceeds():
+    """A path graph (lambda_max < 4) keeps tau = 0.12 s; six followers all linked and pinned
+    (lambda_max = 7, tau* < 0.12) stop the run with one line naming the time and tau*."""
+    ctrl = Controller.from_coefficients(*PAPER_C)
+    k_tau = critical_gain_for_delay(ctrl, 0.12)
+    guard = GainGuard(6, k=1.5, gm=40.0, rho=6.0, allow=False)
+    guard.set_delay(0.12, k_tau, ctrl)
+    assert guard.limit == pytest.approx(k_tau / 1.5) and guard.limit < 40.0 / 1.5
+    path = np.stack([np.arange(1, 7) * 5.0, np.zeros(6)], axis=1)
+    guard.check(0.0, path, np.zeros(2), None)  # lambda_max(path) < 4: fine
+    tight = np.stack([np.cos(np.arange(6)), np.sin(np.arange(6))], axis=1)
+    with pytest.raises(SimulationError) as err:
+        guard.check(2.5, tight, np.zeros(2), None)
+    text = str(err.value)
+    tau, exact = graph_delay_margin(ctrl, 1.5, 7.0)
+    assert exact and tau < 0.12
+    assert text.startswith("t = 2.5 s: the graph the run reached has lambda_max(H) = 7")
+    assert f"delay margin tau* = {tau:.4g} s <= control.delay = 0.12 s" in text
+    assert "\n" not in text
+    loose = GainGuard(6, k=1.5, gm=40.0, rho=6.0, allow=True)
+    loose.set_delay(0.12, k_tau, ctrl)
+    with pytest.warns(RuntimeWarning, match="delay margin"):
+        loose.check(2.5, tight, np.zeros(2), None)
+    assert loose.first_delay_unstable == 2.5
