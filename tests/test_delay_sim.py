@@ -162,3 +162,15 @@ def test_guard_stops_at_a_graph_whose_margin_the_delay_exceeds():
     with pytest.warns(RuntimeWarning, match="delay margin"):
         loose.check(2.5, tight, np.zeros(2), None)
     assert loose.first_delay_unstable == 2.5
+
+
+def test_gain_and_scenario_check_print_the_delay_margin(capsys):
+    from leadfollow.sim.cli import main
+
+    assert main(["gain", "paper", "--no-switching", "--delay", "0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "tau* = 0.1367 s on the initial graph at k = 1.5 (exact, lambda = 5 binds)" in out
+    assert "tau*(k* = 8) = 0 s on every graph" in out and "k < 1.872 keeps tau = 0.1 s" in out
+    assert main(["scenario", "check", "paper"]) == 0
+    out = capsys.readouterr().out
+    assert "delay      ok: tau = 0 s ('all' model): tau* = 0.1367 s" in out

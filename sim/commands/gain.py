@@ -11,7 +11,9 @@ the other commands should not pay for); this module parses the arguments
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
+import dataclasses
+import math
+from typing import TYPE_CHECKING, Any
 
 from leadfollow.sim.commands.common import (
     add_scenario_argument,
@@ -27,6 +29,18 @@ if TYPE_CHECKING:
     from leadfollow.sim.analysis import GainAnalysis
 
 __all__ = ["add_gain_arguments", "analysis_from_args", "register", "register_figure"]
+
+
+def _nonneg_float(text: str) -> float:
+    """A finite number >= 0 (``--delay``)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
 
 _AD_HOC = ("num", "den", "edges", "weights")
 
@@ -120,18 +134,57 @@ def register(sub: argparse._SubParsersAction) -> None:
         "k and initial disk graph) or --num/--den/--edges.",
     )
     add_gain_arguments(p)
+    p.add_argument(
+        "--delay",
+        type=_nonneg_float,
+        metavar="TAU",
+        help="communication delay (s) to judge (default: the scenario's control.delay; ad "
+        "hoc 0); the delay margin tau* of the graph is reported with or without it",
+    )
+    p.add_argument(
+        "--delay-model",
+        choices=("all", "neighbors"),
+        help="the delay model (default: the scenario's control.delay_model, else 'all')",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)
 
 
+def _delay(analysis: GainAnalysis, args: argparse.Namespace) -> Any:
+    """The :class:`~leadfollow.sim.delay_check.DelayReport` of the analysed graph (None
+    without k, for a non-SNI C(s) or an unpinned graph)."""
+    from leadfollow.sim.delay_check import delay_report
+
+    if analysis.k is None:
+        return None
+    tau, model = args.delay, args.delay_model
+    if analysis.source == "scenario" and (tau is None or model is None):
+        sc = load_from_args(args)
+        tau = sc.control.delay if tau is None else tau
+        model = sc.control.delay_model if model is None else model
+    return delay_report(
+        analysis.controller, analysis.k, analysis.adjacency, tau or 0.0, model or "all"
+    )
+
+
 def _run(args: argparse.Namespace) -> int:
     from leadfollow.sim.commands.gain_report import format_report
+    from leadfollow.sim.delay_check import delay_lines
 
     analysis = analysis_from_args(args)
+    delay = _delay(analysis, args)
     if args.json:
-        print_json(analysis.to_dict())
+        out = analysis.to_dict()
+        if delay is not None:
+            out["delay"] = {
+                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in dataclasses.asdict(delay).items()
+            }
+        print_json(out)
     else:
         print(format_report(analysis))
+        for label, text in delay_lines(delay) if delay is not None else []:
+            print(f"{label:<14} {text}")
     return 0
 
 
