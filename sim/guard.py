@@ -94,6 +94,7 @@ class GainGuard:
         if self.first_delay_unstable is None:
             self.first_delay_unstable = t
             warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
+            self.limit = self.gm / self.k if math.isfinite(self.gm) else math.inf  # recorded
 
     def _candidate_bound(self, cand: CandidatePairs) -> float:
         if id(cand) != self._cand_id:
