@@ -180,7 +180,8 @@ CASES = [
         "is not below the delay margin tau* = 0.1367 s of the initial graph",
         True,
     ),
-    # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off
+    # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off; a delay below tau*
+    ("delay_below_tau_star", {"control__delay": 0.05}, None, "", False),
     ("mu_b_zero", {"control__mu_b": 0.0}, None, "", False),
     ("mu_c_zero", {"control__mu_c": 0.0}, None, "", False),
 ]
