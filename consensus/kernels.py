@@ -71,7 +71,6 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
-from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
 from numpy.typing import NDArray
@@ -769,10 +768,10 @@ def _delay_fields(params: Any, dim: int, delayed: tuple[Array, Array] | None) ->
     if delay == 0.0:
         return {"delay_model": 0, "xd": np.zeros((dim, 0)), "x0d": np.zeros(dim)}
     if delayed is None:
-        raise ConsensusInputError("delayed", None, f"positions at t - tau (delay = {delay:g})")
+        raise ValueError(f"delayed: positions at t - tau needed (params.delay = {delay:g})")
     x0d, xdt = delayed
     if x0d.shape != (dim,) or xdt.ndim != 2 or xdt.shape[0] != dim:
-        raise ConsensusInputError("delayed", (x0d.shape, xdt.shape), f"({dim},), ({dim}, N)")
+        raise ValueError(f"delayed: shapes ({dim},) and ({dim}, N) expected")
     return {
         "delay_model": 1 if params.delay_model == "all" else 2,
         "xd": xdt,
