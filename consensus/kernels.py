@@ -72,8 +72,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 from leadfollow.consensus.jit import jit as _jit
-from leadfollow.consensus.numerics import MIN_DISTANCE_FRACTION, build_tree
-from leadfollow.consensus.params import LEADER_INFO
+from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, build_tree
 from numpy.typing import NDArray
 
 __all__ = [
@@ -525,6 +524,39 @@ def _relay_feedforward(c, ru0t, out_xt, out_lt):
             out_lt[0, a, p] = ru0t[a, p]
 
 
+@numba.njit(inline="always", cache=False)
+def _delayed_error_pass(xt, x0, ot, ci, cj, c, e):
+    """The consensus error of the delayed links, into ``e`` (reset): the graph of the current
+    positions, the positions from ``c.xd``/``c.x0d`` (t - tau); the follower's own position is
+    delayed too (``c.delay_model == 1``, "all") or current (2, "neighbors"). The reference is
+    ``leadfollow.consensus.laws.delayed_consensus_error``."""
+    d = len(c.dim_tag)
+    xd, x0d = c.xd, c.x0d
+    every = c.delay_model == 1
+    e[...] = 0.0
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        d2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - xt[a, q]
+            d2 += t * t
+        if d2 <= c.rho2:
+            for a in range(d):
+                sp = xd[a, p] if every else xt[a, p]
+                sq = xd[a, q] if every else xt[a, q]
+                e[a, p] += (sp - ot[a, p]) - (xd[a, q] - ot[a, q])
+                e[a, q] += (sq - ot[a, q]) - (xd[a, p] - ot[a, p])
+    for p in range(xt.shape[1]):
+        l2 = 0.0
+        for a in range(d):
+            t = xt[a, p] - x0[a]
+            l2 += t * t
+        if l2 <= c.rho2:
+            for a in range(d):
+                sp = xd[a, p] if every else xt[a, p]
+                e[a, p] += (sp - ot[a, p]) - x0d[a]
+
+
 @_jit
 def leader_velocity(x0, target, consts, out_x0, uc):
     """Eq. (12), the leader's velocity alone, into ``out_x0`` (``uc``: a ``(d,)`` scratch), for
@@ -574,6 +606,8 @@ def closed_loop_rate(
         _relay_links(xt, x0, offsets_t, c, lt, rpin, e, out_xt)
     else:
         _leader_links(xt, x0, offsets_t, c, e, out_xt)
+    if c.delay_model:  # delayed links: e from t - tau (the repulsion above stays current)
+        _delayed_error_pass(xt, x0, offsets_t, ci, cj, c, e)
     if c.walls:
         _wall_pass(xt, c, out_xt)
     _controller_pass(zt, c, e, out_xt, out_zt)
@@ -748,6 +782,9 @@ class RateConstants(NamedTuple):
     gamma_v: float  #: the observer's gain
     dim_tag: tuple[int, ...]
     order_tag: tuple[int, ...]
+    delay_model: int = 0  #: 0 no delay, 1 "all", 2 "neighbors" (``params.delay > 0``)
+    xd: Array = np.zeros((0, 0))  #: followers at t - tau, (d, N): the caller fills it
+    x0d: Array = np.zeros(0)  #: the leader at t - tau, (d,)
 
 
 def _realisation(p: Any) -> dict[str, Any]:
@@ -782,14 +819,22 @@ def _obstacle_fields(p: Any, dim: int, dense: bool) -> dict[str, Any]:
 
 
 def rate_constants(
-    params: Any, dim: int, *, dense_obstacles: bool = True, leader_force: Array | None = None
+    params: Any,
+    dim: int,
+    *,
+    dense_obstacles: bool = True,
+    leader_force: Array | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> RateConstants:
     """The :class:`RateConstants` of ``params`` (a
     :class:`~leadfollow.consensus.params.ProtocolParams`) for ``dim``-D agents.
 
     ``dense_obstacles=False`` leaves the obstacles out (the caller adds their force itself:
     many obstacles go through a KD-tree); ``leader_force`` is then the obstacle force on the
-    leader (``None``: zeros).
+    leader (``None``: zeros). ``delayed = (x0d (d,), xdt (d, N))``: the arrays the compiled
+    loop reads the positions at ``t - params.delay`` from (required when
+    ``params.delay > 0``; the caller fills them before each rate, or keeps them as views of
+    its history's output: ``leadfollow.sim.history.HistoryBuffers``).
 
     Examples
     --------
@@ -821,4 +866,22 @@ def rate_constants(
         dim_tag=(0,) * dim,
         **_realisation(params),
         **_obstacle_fields(params, dim, dense_obstacles),
+        **_delay_fields(params, dim, delayed),
     )
+
+
+def _delay_fields(params: Any, dim: int, delayed: tuple[Array, Array] | None) -> dict[str, Any]:
+    """The delay's fields of :class:`RateConstants` (none without a delay)."""
+    delay = float(getattr(params, "delay", 0.0))
+    if delay == 0.0:
+        return {"delay_model": 0, "xd": np.zeros((dim, 0)), "x0d": np.zeros(dim)}
+    if delayed is None:
+        raise ValueError(f"delayed: positions at t - tau needed (params.delay = {delay:g})")
+    x0d, xdt = delayed
+    if x0d.shape != (dim,) or xdt.ndim != 2 or xdt.shape[0] != dim:
+        raise ValueError(f"delayed: shapes ({dim},) and ({dim}, N) expected")
+    return {
+        "delay_model": 1 if params.delay_model == "all" else 2,
+        "xd": xdt,
+        "x0d": x0d,
+    }

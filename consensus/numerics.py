@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 __all__ = [
     "COMPILED_MIN_AGENTS",
+    "LEADER_INFO",
     "LEAFSIZE",
     "MIN_DISTANCE_FRACTION",
     "TREE_OBSTACLES",
@@ -30,6 +31,11 @@ __all__ = [
     "Measure",
     "build_tree",
 ]
+
+#: What the followers know of the leader (``ProtocolParams.leader_info``): ``"direct"`` (the
+#: paper), ``"observer"`` (a leader-velocity observer) or ``"relay"`` (a multi-hop relay); the
+#: compiled kernels' codes are the indices. Re-exported by ``leadfollow.consensus.params``.
+LEADER_INFO = ("direct", "observer", "relay")
 
 #: Default clamp of repulsion distances, as a fraction of the cut-off (d_b or d_c).
 MIN_DISTANCE_FRACTION = 1e-3

@@ -23,14 +23,11 @@ from typing import Any
 import numpy as np
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.numerics import Measure
+from leadfollow.consensus.numerics import LEADER_INFO, Measure
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["LEADER_INFO", "ProtocolParams", "check_parameter"]
 
-#: What the followers know of the leader (``ProtocolParams.leader_info``): ``"direct"`` (the
-#: paper), ``"observer"`` (a leader-velocity observer) or ``"relay"`` (a multi-hop relay).
-LEADER_INFO = ("direct", "observer", "relay")
 
 Array = NDArray[np.float64]
 
@@ -118,6 +115,15 @@ class ProtocolParams:
         estimate ``x0_hat`` and adds the relayed ``u_0``.
     observer_gain : float
         ``gamma_v`` of the observer (positive; read only with ``leader_info = "observer"``).
+    delay : float
+        Communication delay ``tau >= 0`` (s) of the consensus term (0, the default: none). The
+        graph and the repulsion use the current positions; the delayed positions are the
+        caller's (a history: ``leadfollow.sim.history``), given to
+        :func:`leadfollow.consensus.protocol.closed_loop` as ``delayed``.
+    delay_model : {"all", "neighbors"}
+        ``"all"``: every position of the consensus error from ``t - tau`` (the follower's own
+        and the leader's too); ``"neighbors"``: the follower's own current, its neighbours' and
+        the leader's from ``t - tau`` (:func:`leadfollow.consensus.laws.delayed_consensus_error`).
 
     Examples
     --------
@@ -152,6 +158,8 @@ class ProtocolParams:
     walls: Array | None = None
     leader_info: str = "direct"
     observer_gain: float = 1.0
+    delay: float = 0.0
+    delay_model: str = "all"
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -200,6 +208,9 @@ class ProtocolParams:
                 "leader_info", self.leader_info, "one of " + ", ".join(map(repr, LEADER_INFO))
             )
         set_(self, "observer_gain", check_parameter("observer_gain", self.observer_gain))
+        set_(self, "delay", check_parameter("delay", self.delay, zero=True))
+        if self.delay_model not in ("all", "neighbors"):
+            raise ConsensusInputError("delay_model", self.delay_model, "'all' or 'neighbors'")
 
     def offsets_t(self, n: int, d: int) -> Array:
         """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""

@@ -136,6 +136,7 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import (
     controller_derivative,
     controller_output,
+    delayed_consensus_error,
     leader_repulsion,
     obstacle_repulsion_sum,
     pair_repulsion_sum,
@@ -290,13 +291,16 @@ def _consensus_numpy(
     p: ProtocolParams,
     dist2: Array | None = None,
     pins: tuple[Array, NDArray[np.bool_]] | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array]:
     """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``.
 
     ``diff`` is masked (zero beyond ``rho``) or every edge is within ``rho``; with a formation,
     ``dist2`` (the real squared edge lengths) masks the offset differences the same way.
     ``pins = (x0_hat axis-major (d, N), pinned (N,))``: the relay's leader term, each pinned
-    follower on its own estimate (else ``a_i0`` and ``x_0``)."""
+    follower on its own estimate (else ``a_i0`` and ``x_0``).
+    ``delayed = (x0(t - tau), x(t - tau) (N, d))``: the error of the delayed links instead
+    (:func:`~leadfollow.consensus.laws.delayed_consensus_error`)."""
     n = xt.shape[1]
     z = zt.T
     e = pair_sum(i, j, diff.T, n)  # sum_j a_ij (x_i - x_j), an (N, d) view
@@ -317,6 +321,10 @@ def _consensus_numpy(
         lead -= ot
     lead *= pinned
     e.T[...] += lead  # + a_i0 (x_i - delta_i - x0)
+    if delayed is not None:  # the delayed links: the same graph, positions from t - tau
+        e = delayed_consensus_error(
+            xt.T, x0, delayed[1], delayed[0], (i, j), p.rho, p.delay_model, p.offsets
+        )
     ua = controller_output(z, e, p.C, p.D)
     ua *= -p.k
     return ua, controller_derivative(z, e, p.A, p.B), e
@@ -337,6 +345,7 @@ def _follower_numpy(
     tree: cKDTree | None,
     uc: Array | None = None,
     info: _Info | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array]:
     """Eq. (11) on the NumPy backend: ``(u, dz/dt)``. ``uc`` is the obstacle term when the
     caller computed it (for the leader too, in one pass); ``tree`` (on the positions) is reused
@@ -347,7 +356,9 @@ def _follower_numpy(
     pins = None
     if info is not None and info.relay is not None:
         pins = (np.ascontiguousarray(info.state.T), info.relay.pinned)
-    u, dz, _ = _consensus_numpy(xt, x0, zt, i, j, diff, p, dist2 if masked else None, pins)
+    u, dz, _ = _consensus_numpy(
+        xt, x0, zt, i, j, diff, p, dist2 if masked else None, pins, delayed=delayed
+    )
     u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
     if p.leader_repulsion:  # eq. (7) over j = 0
         u += leader_repulsion(xt.T, x0, p.mu_b, p.d_b, p.rho)
@@ -409,15 +420,19 @@ def _numba_into(
     p: ProtocolParams,
     out: tuple[Array, Array, Array],
     info: _Info | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> None:
     """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
     ``info.rate`` gets the leader-information rate (``info.u0`` is not read: the kernel
-    computes the leader's velocity itself)."""
+    computes the leader's velocity itself); ``delayed = (x0d (d,), xdt (d, N))`` with
+    ``p.delay > 0``."""
     dense = len(p.centers) <= TREE_OBSTACLES
     uc0 = None
     if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
         uc0 = obstacle_repulsion_sum(x0[None, :], *_obstacles(p), method="dense")[0]
-    consts = kern.rate_constants(p, len(x0), dense_obstacles=dense, leader_force=uc0)
+    consts = kern.rate_constants(
+        p, len(x0), dense_obstacles=dense, leader_force=uc0, delayed=delayed
+    )
     dx0, dxt, dzt = out
     offsets = None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1])
     lstate = relay = None
@@ -481,6 +496,7 @@ def consensus_input(
     >>> r.error.tolist(), (r.u_a + 0.0).tolist()  # 8 apart: no edge; one follower sees x0
     ([[1.0, 0.0], [0.0, 0.0]], [[-1.0, 0.0], [0.0, 0.0]])
     """
+    _refuse_delay(params)
     xl, xt, zt = _arrays(x, x0, z, params)
     i, j = check_pairs(pairs, xt.shape[1])
     diff, dist2 = _edge_vectors(xt, i, j, params.rho * params.rho, True)
@@ -522,6 +538,7 @@ def follower_law(
     [-3.0, 3.0]
     """
     backend = check_backend(backend)
+    _refuse_delay(params)
     xl, xt, zt = _arrays(x, x0, z, params)
     n = xt.shape[1]
     i, j = check_pairs(pairs, n)
@@ -576,7 +593,8 @@ def leader_law(
         return _leader_numpy(xl, tg, params, np.empty(d))
     dx0, dxt, dzt = _blocks(d, 0, params.nc)
     empty = np.empty(0, dtype=np.intp)
-    _numba_into(kern, xl, dxt, dzt, empty, empty, tg, params, (dx0, dxt, dzt))
+    late = (xl, dxt) if params.delay else None  # no followers: nothing is delayed
+    _numba_into(kern, xl, dxt, dzt, empty, empty, tg, params, (dx0, dxt, dzt), delayed=late)
     return dx0
 
 
@@ -592,6 +610,7 @@ def closed_loop(
     out: ClosedLoopRate | None = None,
     leader_state: ArrayLike | None = None,
     relay: RelayInput | None = None,
+    delayed: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -622,6 +641,11 @@ def closed_loop(
         relay's ``x0_hat`` (module docstring, "Leader information").
     relay : RelayInput, optional
         Required with ``leader_info = "relay"``: the packets held between rounds.
+    delayed : (x0_delayed, x_delayed), optional
+        The leader ``(d,)`` and the followers ``(N, d)`` at ``t - params.delay``: required
+        when ``params.delay > 0`` (the consensus error of the delayed links,
+        :func:`~leadfollow.consensus.laws.delayed_consensus_error`; the graph and the
+        repulsion stay on the current positions), refused otherwise.
 
     Returns
     -------
@@ -646,10 +670,15 @@ def closed_loop(
         result = ClosedLoopRate(*blocks[:1], result.velocity, result.controller_rate, info.rate)
     exact = neighbors is not None and neighbors.exact_for(xt.T, params.rho)
     kern = kernels_for(n, backend)
+    late = _delayed_inputs(delayed, params, n, d)
     if kern is not None:
-        _closed_loop_numba(kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks, info)
+        _closed_loop_numba(
+            kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks, info, delayed=late
+        )
     else:
-        _closed_loop_numpy(xl, xt, zt, tg, params, neighbors if exact else None, blocks, info)
+        _closed_loop_numpy(
+            xl, xt, zt, tg, params, neighbors if exact else None, blocks, info, delayed=late
+        )
     return result
 
 
@@ -688,6 +717,33 @@ def _leader_info(
     return _Info(w, out.leader_velocity, relay, rate)
 
 
+def _delayed_inputs(
+    delayed: tuple[ArrayLike, ArrayLike] | None, p: ProtocolParams, n: int, d: int
+) -> tuple[Array, Array] | None:
+    """``(x0d (d,), xd (N, d))`` checked: given iff ``p.delay > 0``."""
+    if p.delay == 0:
+        if delayed is not None:
+            raise ConsensusInputError("delayed", "positions", "None when params.delay = 0")
+        return None
+    if delayed is None:
+        raise ConsensusInputError(
+            "delayed", None, f"the positions at t - tau (params.delay = {p.delay:g})"
+        )
+    x0d = check_vector(delayed[0], d, "delayed[0]")
+    xd = np.asarray(delayed[1], dtype=np.float64)
+    if xd.shape != (n, d) or not np.all(np.isfinite(xd)):
+        raise ConsensusInputError("delayed[1]", xd.shape, f"finite positions of shape ({n}, {d})")
+    return x0d, xd
+
+
+def _refuse_delay(p: ProtocolParams) -> None:
+    """The single laws have no history: a delayed protocol goes through :func:`closed_loop`."""
+    if p.delay != 0:
+        raise ConsensusInputError(
+            "params.delay", p.delay, "0 here (a delayed law needs closed_loop(..., delayed=...))"
+        )
+
+
 def _out_blocks(
     out: ClosedLoopRate | None, d: int, n: int, nc: int
 ) -> tuple[ClosedLoopRate, tuple[Array, Array, Array]]:
@@ -712,6 +768,7 @@ def _closed_loop_numba(
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
     info: _Info | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -729,7 +786,8 @@ def _closed_loop_numba(
         i, j = kern.cell_pairs_t(xt, params.rho)
     contiguous = all(b.flags.c_contiguous for b in blocks)
     work = blocks if contiguous else _blocks(d, n, params.nc)
-    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, info)
+    late = None if delayed is None else (delayed[0], np.ascontiguousarray(delayed[1].T))
+    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, info, delayed=late)
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
 
@@ -743,6 +801,7 @@ def _closed_loop_numpy(
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
     info: _Info | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape
@@ -770,6 +829,6 @@ def _closed_loop_numpy(
     _leader_numpy(xl, tg, params, dx0, uc0)  # first: the observer reads u_0 = dx0
     if info is not None:
         info = _Info(info.state, dx0, info.relay, info.rate)
-    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, info)
+    u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, info, delayed)
     dxt[...] = u.T
     dzt[...] = dz.T

@@ -10,7 +10,8 @@ refuse the same inputs with the same field and message. The stages, in order:
    the recorded series' memory or disk;
 2. magnitudes: k and C(s) (:func:`leadfollow.sim.analysis.check_magnitudes`) and the repulsion
    gains ``control.mu_b`` and ``control.mu_c`` (at most ``MAX_MAGNITUDE``; 0 switches a
-   repulsion off);
+   repulsion off); ``control.delay > 0`` with ``control.leader_info`` other than ``"direct"``
+   (a delayed relayed or estimated leader state is not modelled yet: ``control.delay``);
 3. the leader: start and goal outside ``planner.clearance`` of every obstacle, and in 2-D the
    goal reachable in the exact tangent graph (refused as ``leader.goal``: obstacles sealing
    the start or the goal off);
@@ -19,6 +20,9 @@ refuse the same inputs with the same field and message. The stages, in order:
    (``control.controller``), some follower unable to hear the leader (``followers``) or k not
    below k* (``control.k``) are refused unless ``allow_unstable_gain`` (a sweep, or
    ``--allow-unstable-gain``: then they are reported in :attr:`Admission.waived`);
+   With ``control.delay > 0`` and the ``"all"`` model, a delay at or above ``tau*`` of the
+   initial graph (:func:`leadfollow.sim.delay_check.delay_report`) is refused the same way,
+   as ``control.delay`` (waivable);
 6. the dynamics parameters (:func:`leadfollow.sim.dynamics.make_params`);
 7. the time step against the stiffest repulsion at the spawn (pair, leader when
    ``control.leader_repulsion``, obstacles and walls) and the consensus modes the run can reach
@@ -69,6 +73,7 @@ from leadfollow.planner.exact_path import EXACT_PLANNER, check_waypoint_count
 from leadfollow.planner.ompl_backend import PlanningProblem
 from leadfollow.sim.analysis import MAX_MAGNITUDE, analyse_scenario, check_magnitudes
 from leadfollow.sim.budget import RunEstimate, check_run, run_steps
+from leadfollow.sim.delay_check import DelayReport, delay_report
 from leadfollow.sim.dynamics import make_params
 from leadfollow.sim.errors import ScenarioError
 from leadfollow.sim.integrator import DtHint, dt_refusal, max_stable_dt_hint
@@ -91,9 +96,11 @@ __all__ = [
     "admit",
     "check_gain",
     "check_leader_info",
+    "delay_refusal",
     "gain_refusal",
     "guarded_lambda",
     "resolve_record_every",
+    "scenario_delay",
     "spawn_margins",
     "unstable_gain_failure",
 ]
@@ -370,6 +377,18 @@ def _check_repulsion(scenario: Scenario) -> None:
             )
 
 
+def _check_delay_mode(scenario: Scenario) -> None:
+    """``control.delay > 0`` only with ``control.leader_info = "direct"`` (not modelled yet)."""
+    c = scenario.control
+    if c.delay > 0 and c.leader_info != "direct":
+        raise ScenarioError(
+            "control.delay",
+            c.delay,
+            "0 with control.leader_info = 'observer' or 'relay' (a delayed relayed or "
+            "estimated leader state is not modelled yet)",
+        )
+
+
 @dataclass(frozen=True)
 class LeaderCheck:
     """The leader's planning problem, and in 2-D the exact shortest path's length.
@@ -503,6 +522,9 @@ class Admission:
     allow_unstable_gain : bool
     leader_info : LeaderInfoCheck or None
         What ``control.leader_info`` guarantees on the initial graph.
+    delay : DelayReport or None
+        The delay analysis on the initial graph (``control.delay > 0`` and C(s) SNI; None
+        otherwise).
     """
 
     scenario: Scenario
@@ -519,6 +541,7 @@ class Admission:
     dt_hint: DtHint
     allow_unstable_gain: bool
     leader_info: LeaderInfoCheck | None = None
+    delay: DelayReport | None = None
 
 
 def _check_sizes(
@@ -611,6 +634,7 @@ def admit(
     stride, est = _check_sizes(scenario, record_every, record_dir)
     check_magnitudes(scenario)
     _check_repulsion(scenario)
+    _check_delay_mode(scenario)
     lead = leader if leader is not None else _check_leader(scenario)
     t0 = time.perf_counter()
     x = initial_positions(scenario)
@@ -624,6 +648,11 @@ def admit(
         gain = dataclasses.replace(gain, bound=bound, ok=gain.ok and gain.k < bound)
     if refusal is not None and not allow_unstable_gain:
         raise refusal.error()
+    delay = scenario_delay(scenario, x) if scenario.control.delay > 0 and gain.sni else None
+    if refusal is None and delay is not None:
+        refusal = delay_refusal(delay)
+        if refusal is not None and not allow_unstable_gain:
+            raise refusal.error()
     params, margins = make_params(scenario), spawn_margins(scenario, x)
     hint = _check_dt(scenario, params, margins, gain, allow_unstable_gain)
     return Admission(
@@ -641,4 +670,42 @@ def admit(
         dt_hint=hint,
         allow_unstable_gain=allow_unstable_gain,
         leader_info=info,
+        delay=delay,
+    )
+
+
+def scenario_delay(
+    scenario: Scenario, positions: NDArray[np.float64] | None = None
+) -> DelayReport | None:
+    """The scenario's :class:`~leadfollow.sim.delay_check.DelayReport` on its initial graph
+    (``positions``: the followers' spawn, drawn if not given)."""
+    from leadfollow.consensus.controller import Controller
+    from leadfollow.sim.analysis import scenario_graph
+
+    c = scenario.control
+    _, A = scenario_graph(scenario, positions)
+    ctrl = Controller.from_coefficients(c.num, c.den)
+    return delay_report(ctrl, c.k, A, c.delay, c.delay_model)
+
+
+def delay_refusal(delay: DelayReport) -> GainRefusal | None:
+    """A delay at or above the initial graph's tau* ("all" model; None when below, or for the
+    "neighbors" model, whose figure is a bound that certifies nothing when it fails).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"control.delay": 0.3})
+    >>> delay_refusal(scenario_delay(sc)).field
+    'control.delay'
+    """
+    if delay.ok or delay.model != "all":
+        return None
+    kind = "" if delay.exact else " (a guaranteed lower bound)"
+    return GainRefusal(
+        "control.delay",
+        delay.delay,
+        f"tau = {delay.delay:g} s is not below the delay margin tau* = {delay.tau_star:.4g} s"
+        f"{kind} of the initial graph at k = {delay.k:g} (this delay is stable for "
+        f"k < {delay.k_max:.4g})",
     )

@@ -219,6 +219,8 @@ def make_params(scenario: Scenario) -> ProtocolParams:
         walls=walls,
         leader_info=c.leader_info,
         observer_gain=c.observer_gain,
+        delay=c.delay,
+        delay_model=c.delay_model,
     )
 
 
@@ -231,6 +233,7 @@ def rhs(
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
     relay: RelayInput | None = None,
+    delayed: tuple[Array, Array] | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -251,6 +254,9 @@ def rhs(
         numba is installed. Both agree to rounding (~1e-15 relative) and each is deterministic.
     relay : RelayInput, optional
         The relay's packets between rounds (``leader_info = "relay"``; required then).
+    delayed : (x0 (d,), x (N, d)), optional
+        The positions at ``t - params.delay`` (required with a delay: ``closed_loop``'s
+        ``delayed``; ``leadfollow.sim.history.DelayHistory.at`` gives them).
 
     Returns
     -------
@@ -284,6 +290,7 @@ def rhs(
         ),
         leader_state=state.w[:, :, 0] if state.nl else None,
         relay=relay,
+        delayed=delayed,
     )
     return out
 

@@ -121,6 +121,8 @@ class ControlSpec:
     leader_info: str = default("control", "leader_info")
     observer_gain: float = default("control", "observer_gain")
     relay_period: int = default("control", "relay_period")
+    delay: float = default("control", "delay")
+    delay_model: str = default("control", "delay_model")
 
 
 @dataclass(frozen=True)
@@ -241,6 +243,17 @@ class Scenario:
                 "leader_info": c.leader_info,
                 "observer_gain": c.observer_gain,
                 "relay_period": c.relay_period,
-            },
+            }
+            | _delay_keys(c),
             "sim": dict(vars(self.sim)),
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
+
+
+def _delay_keys(c: ControlSpec) -> dict[str, Any]:
+    """``control.delay`` and ``control.delay_model`` when not the defaults (no delay): a
+    scenario without a delay writes (and hashes) exactly as before the keys existed."""
+    if c.delay == default("control", "delay") and c.delay_model == default(
+        "control", "delay_model"
+    ):
+        return {}
+    return {"delay": c.delay, "delay_model": c.delay_model}

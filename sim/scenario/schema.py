@@ -135,6 +135,17 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             1,
             "steps between two relay rounds (leader_info = 'relay'); 1: every step",
         ),
+        "delay": (
+            0.0,
+            "communication delay tau >= 0 (s) of the consensus term (0: none; else at least "
+            "sim.dt); repulsion always uses the current positions",
+        ),
+        "delay_model": (
+            "all",
+            "'all' (every position in the consensus term from t - tau, the follower's own and "
+            "the leader's too) or 'neighbors' (own position current, neighbours' and the "
+            "leader's from t - tau)",
+        ),
     },
     "sim": {
         "dt": (0.01, "fixed integration step (s)"),
