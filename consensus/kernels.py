@@ -460,6 +460,26 @@ def _leader_rate(x0, target, c, out_x0, uc):
 
 
 @numba.njit(inline="always", cache=False)
+def _pair_d2(xt, p, q, dim_tag):
+    """``|x_p - x_q|^2`` of two followers (axis-major ``xt``), summed axis by axis."""
+    d2 = 0.0
+    for a in range(len(dim_tag)):
+        t = xt[a, p] - xt[a, q]
+        d2 += t * t
+    return d2
+
+
+@numba.njit(inline="always", cache=False)
+def _leader_d2(xt, x0, p, dim_tag):
+    """``|x_p - x_0|^2`` of follower ``p`` and the leader, summed axis by axis."""
+    l2 = 0.0
+    for a in range(len(dim_tag)):
+        t = xt[a, p] - x0[a]
+        l2 += t * t
+    return l2
+
+
+@numba.njit(inline="always", cache=False)
 def _relay_links(xt, x0, ot, c, lt, rpin, e, out_xt):
     """Relay mode's leader term: ``e_i += pinned_i (x_i - delta_i - x0_hat_i)`` (``lt[0]`` holds
     ``x0_hat``), and eq. (7) over ``j = 0`` on the real leader as in :func:`_leader_links`."""
@@ -469,10 +489,7 @@ def _relay_links(xt, x0, ot, c, lt, rpin, e, out_xt):
             for a in range(d):
                 e[a, p] += (xt[a, p] - ot[a, p]) - lt[0, a, p]
         if c.leader_repulsion:
-            l2 = 0.0
-            for a in range(d):
-                t = xt[a, p] - x0[a]
-                l2 += t * t
+            l2 = _leader_d2(xt, x0, p, c.dim_tag)
             if l2 <= c.db2 and l2 <= c.rho2 and l2 > 0.0:
                 dist = math.sqrt(l2)
                 scale = _repulsion(dist, c.mu_b, c.inv_db, c.dmin_b) / dist
@@ -491,21 +508,13 @@ def _observer_pass(xt, x0, ci, cj, c, lt, u0, out_xt, out_lt):
             out_lt[0, a, p] = 0.0
     for m in range(ci.shape[0]):
         p, q = ci[m], cj[m]
-        d2 = 0.0
-        for a in range(d):
-            t = xt[a, p] - xt[a, q]
-            d2 += t * t
-        if d2 <= c.rho2:
+        if _pair_d2(xt, p, q, c.dim_tag) <= c.rho2:
             for a in range(d):
                 t = lt[0, a, p] - lt[0, a, q]
                 out_lt[0, a, p] += t
                 out_lt[0, a, q] -= t
     for p in range(n):
-        l2 = 0.0
-        for a in range(d):
-            t = xt[a, p] - x0[a]
-            l2 += t * t
-        if l2 <= c.rho2:
+        if _leader_d2(xt, x0, p, c.dim_tag) <= c.rho2:
             for a in range(d):
                 out_lt[0, a, p] += lt[0, a, p] - u0[a]
     for a in range(d):
@@ -536,22 +545,14 @@ def _delayed_error_pass(xt, x0, ot, ci, cj, c, e):
     e[...] = 0.0
     for m in range(ci.shape[0]):
         p, q = ci[m], cj[m]
-        d2 = 0.0
-        for a in range(d):
-            t = xt[a, p] - xt[a, q]
-            d2 += t * t
-        if d2 <= c.rho2:
+        if _pair_d2(xt, p, q, c.dim_tag) <= c.rho2:
             for a in range(d):
                 sp = xd[a, p] if every else xt[a, p]
                 sq = xd[a, q] if every else xt[a, q]
                 e[a, p] += (sp - ot[a, p]) - (xd[a, q] - ot[a, q])
                 e[a, q] += (sq - ot[a, q]) - (xd[a, p] - ot[a, p])
     for p in range(xt.shape[1]):
-        l2 = 0.0
-        for a in range(d):
-            t = xt[a, p] - x0[a]
-            l2 += t * t
-        if l2 <= c.rho2:
+        if _leader_d2(xt, x0, p, c.dim_tag) <= c.rho2:
             for a in range(d):
                 sp = xd[a, p] if every else xt[a, p]
                 e[a, p] += (sp - ot[a, p]) - x0d[a]
