@@ -182,6 +182,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _report(command, "interrupted", None, "", as_json)
         return 130
+    except ImportError as exc:
+        if not _interrupted(exc):
+            raise
+        _report(command, "interrupted", None, "", as_json)  # Ctrl-C inside a module's C init
+        return 130
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by a Ctrl-C: an extension module whose initialisation is
+    interrupted (scipy's pybind11 modules, say) raises ``ImportError`` from the
+    ``KeyboardInterrupt``."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _main(argv: list[str], as_json: bool) -> int:

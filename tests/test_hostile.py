@@ -554,6 +554,37 @@ def test_ctrl_c_during_start_up(delay):
     assert "Traceback" not in err and err.strip().splitlines() == ["leadfollow gain: interrupted"]
 
 
+@pytest.mark.parametrize("chain", ["cause", "context"])
+def test_ctrl_c_inside_an_extension_import_is_an_interruption(monkeypatch, capsys, chain):
+    """A SIGINT during a C extension's initialisation surfaces as ``ImportError`` raised from
+    the ``KeyboardInterrupt`` (seen with scipy.spatial under load): one line, exit 130."""
+    import leadfollow.sim.cli as cli
+
+    def interrupted_import(argv, as_json):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            err = ImportError("initialization failed")
+            if chain == "cause":
+                raise err from ki
+            raise err  # noqa: B904 - the implicit chain (__context__) is what is tested
+
+    monkeypatch.setattr(cli, "_main", interrupted_import)
+    assert cli.main(["gain", "paper"]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["leadfollow gain: interrupted"]
+
+
+def test_an_import_error_that_is_not_an_interruption_still_raises(monkeypatch):
+    import leadfollow.sim.cli as cli
+
+    def broken(argv, as_json):
+        raise ImportError("no module named nothing")
+
+    monkeypatch.setattr(cli, "_main", broken)
+    with pytest.raises(ImportError, match="nothing"):
+        cli.main(["gain", "paper"])
+
+
 def _limited(limit_bytes: int):
     def apply() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))
