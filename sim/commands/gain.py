@@ -96,8 +96,9 @@ def _scenario(args: argparse.Namespace) -> Scenario:
     return sc
 
 
-def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
-    """The :class:`GainAnalysis` the arguments ask for (one-line errors, exit 2)."""
+def analysis_from_args(args: argparse.Namespace, scenario: Scenario | None = None) -> GainAnalysis:
+    """The :class:`GainAnalysis` the arguments ask for (one-line errors, exit 2);
+    ``scenario``: the arguments' scenario when the caller has loaded it already."""
     from leadfollow.sim.analysis import analyse_edges, analyse_scenario
     from leadfollow.sim.commands.gain_args import parse_edges, parse_numbers
 
@@ -109,7 +110,8 @@ def analysis_from_args(args: argparse.Namespace) -> GainAnalysis:
                 args.scenario,
                 f"either SCENARIO or --num/--den/--edges, not both (got --{given[0]} too)",
             )
-        return analyse_scenario(_scenario(args), k=args.k, switching=args.switching)
+        sc = _scenario(args) if scenario is None else scenario
+        return analyse_scenario(sc, k=args.k, switching=args.switching)
     missing = [f"--{name}" for name in ("num", "den", "edges") if getattr(args, name) is None]
     if missing:
         raise ScenarioError(
@@ -156,7 +158,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def _delay(analysis: GainAnalysis, args: argparse.Namespace) -> Any:
+def _delay(analysis: GainAnalysis, args: argparse.Namespace, sc: Scenario | None) -> Any:
     """The :class:`~leadfollow.sim.delay_check.DelayReport` of the analysed graph (None
     without k, for a non-SNI C(s) or an unpinned graph)."""
     from leadfollow.sim.delay_check import delay_report
@@ -164,8 +166,7 @@ def _delay(analysis: GainAnalysis, args: argparse.Namespace) -> Any:
     if analysis.k is None:
         return None
     tau, model = args.delay, args.delay_model
-    if analysis.source == "scenario" and (tau is None or model is None):
-        sc = load_from_args(args)
+    if sc is not None and (tau is None or model is None):
         tau = sc.control.delay if tau is None else tau
         model = sc.control.delay_model if model is None else model
     return delay_report(
@@ -177,23 +178,21 @@ def _run(args: argparse.Namespace) -> int:
     from leadfollow.sim.commands.gain_report import format_report
     from leadfollow.sim.delay_check import delay_lines
 
-    analysis = analysis_from_args(args)
+    ad_hoc = any(getattr(args, name) is not None for name in _AD_HOC)  # refused with SCENARIO
+    sc = _scenario(args) if args.scenario is not None and not ad_hoc else None  # loaded once
+    analysis = analysis_from_args(args, sc)
     info = ""
-    if args.scenario is not None and analysis.positions is not None:
+    if sc is not None and analysis.positions is not None:
         import numpy as np
         from leadfollow.sim.admission import check_leader_info
 
-        sc = _scenario(args)
         if sc.control.leader_info != "direct":  # what the mode guarantees (H_relay's k*, ...)
             info = check_leader_info(sc, np.asarray(analysis.positions)[1:]).text
-    delay = _delay(analysis, args)
+    delay = _delay(analysis, args, sc)
     if args.json:
         out = {**analysis.to_dict(), **({"leader_info": info} if info else {})}
         if delay is not None:
-            out["delay"] = {
-                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in dataclasses.asdict(delay).items()
-            }
+            out["delay"] = dataclasses.asdict(delay)  # print_json makes inf/NaN null
         print_json(out)
     else:
         print(format_report(analysis) + (f"\n{'leader info':<14} {info}" if info else ""))
