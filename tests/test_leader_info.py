@@ -13,6 +13,7 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.gain import k_star
 from leadfollow.consensus.graph import grounded_from_pairs
 from leadfollow.consensus.neighbors import leader_links, radius_pairs
+from leadfollow.sim.integrator import rk4_step
 
 SWARM_C = Controller([1.0], [0.0004, 0.04, 1.0])
 
@@ -25,11 +26,8 @@ def _geometric(rng, n, d, side, rho):
 
 
 def _rk4(f, y, dt):
-    k1 = f(y)
-    k2 = f(y + 0.5 * dt * k1)
-    k3 = f(y + 0.5 * dt * k2)
-    k4 = f(y + dt * k3)
-    return y + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    """One RK4 step of the autonomous ``y' = f(y)`` (the integrator's own step)."""
+    return rk4_step(lambda _t, v: f(v), 0.0, y, dt)
 
 
 # -- the observer law --------------------------------------------------------------------------

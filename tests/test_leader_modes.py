@@ -11,6 +11,7 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.neighbors import leader_links, radius_pairs
 from leadfollow.consensus.params import ProtocolParams
 from leadfollow.consensus.protocol import closed_loop
+from leadfollow.sim.integrator import rk4_step
 
 GAINS = dict(k=1.0, rho=5.0, d_b=0.5, d_c=0.5, mu_b=0.0, mu_c=0.0, gamma=0.5, leader_gain=1.0)
 
@@ -28,11 +29,7 @@ def _observer_step(x, x0, z, target, p, w, dt):
     def f(v):
         return closed_loop(x, x0, z, target, p, backend="numpy", leader_state=v).leader_state_rate
 
-    k1 = f(w)
-    k2 = f(w + 0.5 * dt * k1)
-    k3 = f(w + 0.5 * dt * k2)
-    k4 = f(w + dt * k3)
-    return w + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return rk4_step(lambda _t, v: f(v), 0.0, w, dt)
 
 
 @pytest.mark.parametrize("d", [2, 3])
