@@ -12,22 +12,31 @@ on a built-in scenario with ``control.leader_info`` set to ``direct``, ``observe
   (:func:`leadfollow.consensus.leader_info.direct_lag`, ``v`` the leader's mean speed over the
   window; the leader's repulsion off: the linear loop the formula describes): within 5 %;
   the observer's and the relay's steady lags at most 1 % of the direct's;
-* ``swarm``: the ``swarm`` scenario (1 000 followers, obstacles);
+* ``swarm``: the ``swarm`` scenario (1 000 followers, obstacles; its planned path is a straight
+  line: the disks sit between the grid's rows, off the leader's line);
+* ``corner``: ``swarm`` with one more disk on the leader's line (:data:`CORNER_OBSTACLE`), so
+  that the path bends around it: the case for the peak lag after a bend;
 * ``swarm10k``: the ``swarm10k`` scenario (10 000 followers; about 10-15 min of wall time per
   mode here: pass ``--cases swarm10k --modes relay`` for one).
 
 Printed per run, from the recorded group lag ``|mean(x_i - delta_i) - x_0|``
 (``SimulationResult.leader_lag``): the steady lag on straight stretches (median over recorded
 rows whose leader heading changed by less than 2 degrees over the surrounding second, at
-least 5 s after a corner), the peak lag in the 10 s after a corner (a heading change of more
-than 15 degrees within a second), the overshoot at the goal (how far the formation's centre
+least 5 s after a bend), the peak lag in the path's bends and the 10 s after them (a bend: a
+heading change of 2 degrees or more within a second; the exact shortest paths of ``swarm`` and
+``swarm10k`` turn on arcs around the obstacles, a few degrees per second at the leader's
+speed, rather than at sharp corners), the overshoot at the goal (how far the formation's centre
 passes the goal along the last approach direction once the leader has reached it), the
 arrival time, collision steps and wall time.
 
 Usage::
 
-    python benchmarks/leader_tracking.py [--cases straight,swarm,swarm10k]
+    python benchmarks/leader_tracking.py [--cases straight,swarm,corner,swarm10k]
         [--modes direct,observer,relay] [--duration-straight 300] [--window 60]
+        [--from-output DIR ...]
+
+``--from-output DIR`` prints the same row for a finished ``leadfollow simulate --out DIR`` run
+(``--cases ""`` to print only those), so a 10-minute ``simulate swarm10k`` need not be rerun.
 
 Measured here (``--cases straight``, 1 000 followers, 300 s, leader at 0.0958 units/s, window
 the last 60 s, a loaded shared 2-core machine): direct slot lag 4.0794 against
@@ -44,15 +53,23 @@ run for the direct and observer modes here (CPU budget).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.leader_info import direct_lag
 from leadfollow.consensus.neighbors import leader_links, radius_pairs
+from leadfollow.sim.errors import SimulationError
 from leadfollow.sim.scenario import load_scenario, with_overrides
 from leadfollow.sim.simulate import simulate
+
+#: the ``corner`` case's extra disk (x, y, r): between two grid rows like swarm's own disks,
+#: on the leader's straight line, so that the planned path (clearance 5) bends around it
+CORNER_OBSTACLE = (137.0, 101.75, 1.5)
 
 
 def _heading(x0: np.ndarray) -> np.ndarray:
@@ -71,21 +88,17 @@ def tracking_figures(res) -> dict[str, float]:
     moving = np.r_[np.linalg.norm(np.diff(x0, axis=0), axis=1) > 1e-6 * dt_row, False]
     head = _heading(x0)
     turn = np.abs(np.r_[head[w:] - head[:-w], np.zeros(w)])  # heading change over a second
-    corner = moving & (turn > math.radians(15))
+    bend = moving & (turn >= math.radians(2))  # a corner or an arc around an obstacle
     since = np.full(len(t), np.inf)
     last = -np.inf
     for r in range(len(t)):
-        if corner[r]:
+        if bend[r]:
             last = t[r]
         since[r] = t[r] - last
-    straight = moving & (turn < math.radians(2)) & (since >= 5.0)
+    straight = moving & ~bend & (since >= 5.0)
     steady = float(np.median(lag[straight])) if straight.any() else math.nan
-    peak = math.nan
-    if corner.any():
-        after = np.zeros(len(t), bool)
-        for tc in t[corner]:
-            after |= (t >= tc) & (t <= tc + 10.0)
-        peak = float(lag[after].max())
+    after = since <= 10.0  # in a bend, or within 10 s after one
+    peak = float(lag[after].max()) if after.any() else math.nan
     goal = np.asarray(res.waypoints[-1])
     at_goal = np.linalg.norm(x0 - goal, axis=1) <= res.scenario.leader.waypoint_tolerance
     over = math.nan
@@ -99,6 +112,12 @@ def tracking_figures(res) -> dict[str, float]:
             centre = centre - np.asarray(offs).mean(axis=0)
         over = max(0.0, float(((centre - goal) @ u).max()))
     return {"steady": steady, "peak": peak, "overshoot": over}
+
+
+_HEADER = (
+    f"{'mode':<9} {'steady lag':>10} {'peak lag':>9} {'overshoot':>9} {'arrival':>8} "
+    f"{'collisions':>10} {'wall s':>7}"
+)
 
 
 def _fmt(v: float | None) -> str:
@@ -118,6 +137,15 @@ def run_case(case: str, mode: str, args: argparse.Namespace):
                 "control.leader_repulsion": False,  # the linear loop the formula is about
             }
         )
+        name = "swarm"
+    elif case == "corner":  # swarm with one more disk on the leader's line: its path bends
+        base = load_scenario("swarm")
+        extra = {"center": list(CORNER_OBSTACLE[:2]), "radius": CORNER_OBSTACLE[2]}
+        ws = base.workspace
+        over["workspace.obstacles"] = [
+            {"center": [float(v) for v in c], "radius": float(r)}
+            for c, r in zip(ws.centers, ws.radii, strict=True)
+        ] + [extra]
         name = "swarm"
     else:
         name = case
@@ -157,6 +185,39 @@ def straight_checks(sc, res, args) -> dict[str, float]:
     }
 
 
+def from_output(out: str) -> tuple[str, SimpleNamespace, float]:
+    """The figures' inputs from a ``leadfollow simulate --out DIR`` directory (its
+    ``scenario.toml``, ``results.npz``, ``positions.npy`` and ``summary.json``): the mode, a
+    result with the fields :func:`tracking_figures` reads, and the run's ``wall_seconds``."""
+    d = Path(out)
+    sc = load_scenario(d / "scenario.toml")
+    rec = np.load(d / "results.npz")
+    summary = json.loads((d / "summary.json").read_text())
+    res = SimpleNamespace(
+        t=rec["t"],
+        leader_lag=rec["leader_lag"],
+        positions=np.load(d / "positions.npy", mmap_mode="r"),
+        waypoints=rec["waypoints"],
+        scenario=sc,
+        summary=SimpleNamespace(
+            arrival_time=summary["arrival_time"], collisions=summary["collisions"]
+        ),
+    )
+    return sc.control.leader_info, res, float(summary["wall_seconds"])
+
+
+def _row(mode: str, res, wall: float) -> None:
+    f = tracking_figures(res)
+    s = res.summary
+    arrival = math.nan if s.arrival_time is None else s.arrival_time
+    print(
+        f"{mode:<9} {_fmt(f['steady']):>10} {_fmt(f['peak']):>9} "
+        f"{_fmt(f['overshoot']):>9} {_fmt(arrival):>8} {s.collisions:>10} "
+        f"{wall:>7.1f}",
+        flush=True,
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="straight,swarm")
@@ -166,25 +227,33 @@ def main() -> None:
     ap.add_argument("--straight-gain", type=float, default=0.3)
     ap.add_argument("--range", type=float, default=0.2)
     ap.add_argument("--window", type=float, default=60.0)
+    ap.add_argument(
+        "--from-output",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="also print the row of a finished `leadfollow simulate --out DIR` run (repeatable)",
+    )
     args = ap.parse_args()
     modes = args.modes.split(",")
-    for case in args.cases.split(","):
+    if args.from_output:
+        print("== from output directories (wall: the run's wall_seconds)")
+        print(_HEADER)
+        for out in args.from_output:
+            mode, res, wall = from_output(out)
+            _row(mode, res, wall)
+    for case in args.cases.split(",") if args.cases else ():
         print(f"== {case}")
-        print(
-            f"{'mode':<9} {'steady lag':>10} {'peak lag':>9} {'overshoot':>9} {'arrival':>8} "
-            f"{'collisions':>10} {'wall s':>7}"
-        )
+        print(_HEADER)
         checks: dict[str, dict[str, float]] = {}
         for mode in modes:
-            sc, res, wall = run_case(case, mode, args)
-            f = tracking_figures(res)
-            s = res.summary
-            print(
-                f"{mode:<9} {_fmt(f['steady']):>10} {_fmt(f['peak']):>9} "
-                f"{_fmt(f['overshoot']):>9} {_fmt(s.arrival_time):>8} {s.collisions:>10} "
-                f"{wall:>7.1f}",
-                flush=True,
-            )
+            t0 = time.perf_counter()
+            try:
+                sc, res, wall = run_case(case, mode, args)
+            except SimulationError as err:  # the run failed: a row saying how, then go on
+                print(f"{mode:<9} failed after {time.perf_counter() - t0:.1f} s: {err}", flush=True)
+                continue
+            _row(mode, res, wall)
             if case == "straight":
                 checks[mode] = straight_checks(sc, res, args)
         if case == "straight" and checks:
