@@ -498,10 +498,12 @@ def _relay_links(xt, x0, ot, c, lt, rpin, e, out_xt):
 
 
 @numba.njit(inline="always", cache=False)
-def _observer_pass(xt, x0, ci, cj, c, lt, u0, out_xt, out_lt):
-    """Observer mode: ``dx_i/dt += v_i`` (the feed-forward) and the estimate's rate
-    ``dv_i/dt = -gamma_v [sum_j a_ij (v_i - v_j) + a_i0 (v_i - u_0)]`` (``lt[0]`` holds ``v``,
-    ``u0`` the leader's velocity of this stage; ``leadfollow.consensus.leader_info``)."""
+def _observer_pass(xt, x0, ci, cj, c, own, far, u0, lt, out_xt, out_lt):
+    """Observer mode: ``dx_i/dt += v_i`` (the feed-forward, ``lt[0]``: the current ``v``) and
+    the estimate's rate ``dv_i/dt = -gamma_v [sum_j a_ij (s_i - w_j) + a_i0 (s_i - u_0)]``
+    (``leadfollow.consensus.leader_info``). Without a delay ``s = w = v`` (``own``, ``far``)
+    and ``u0`` the leader's velocity of this stage; with one ``w = v(t - tau)``, ``u0`` the
+    leader's at ``t - tau`` and ``s = v(t - tau)`` ("all") or ``v(t)`` ("neighbors")."""
     d, n = len(c.dim_tag), xt.shape[1]
     for a in range(d):
         for p in range(n):
@@ -510,13 +512,12 @@ def _observer_pass(xt, x0, ci, cj, c, lt, u0, out_xt, out_lt):
         p, q = ci[m], cj[m]
         if _pair_d2(xt, p, q, c.dim_tag) <= c.rho2:
             for a in range(d):
-                t = lt[0, a, p] - lt[0, a, q]
-                out_lt[0, a, p] += t
-                out_lt[0, a, q] -= t
+                out_lt[0, a, p] += own[a, p] - far[a, q]
+                out_lt[0, a, q] += own[a, q] - far[a, p]
     for p in range(n):
         if _leader_d2(xt, x0, p, c.dim_tag) <= c.rho2:
             for a in range(d):
-                out_lt[0, a, p] += lt[0, a, p] - u0[a]
+                out_lt[0, a, p] += own[a, p] - u0[a]
     for a in range(d):
         for p in range(n):
             out_lt[0, a, p] = 0.0 - c.gamma_v * out_lt[0, a, p]
@@ -534,11 +535,13 @@ def _relay_feedforward(c, ru0t, out_xt, out_lt):
 
 
 @numba.njit(inline="always", cache=False)
-def _delayed_error_pass(xt, x0, ot, ci, cj, c, e):
+def _delayed_error_pass(xt, x0, ot, ci, cj, c, e, lt, rpin):
     """The consensus error of the delayed links, into ``e`` (reset): the graph of the current
     positions, the positions from ``c.xd``/``c.x0d`` (t - tau); the follower's own position is
     delayed too (``c.delay_model == 1``, "all") or current (2, "neighbors"). The reference is
-    ``leadfollow.consensus.laws.delayed_consensus_error``."""
+    ``leadfollow.consensus.laws.delayed_consensus_error``. Relay mode: the leader term is the
+    pin on the follower's own estimate, ``x0_hat(t - tau)`` (``c.ld``) with the pins of
+    ``t - tau`` (``c.pd``) for "all", ``x0_hat(t)`` (``lt[0]``) and ``rpin`` for "neighbors"."""
     d = len(c.dim_tag)
     xd, x0d = c.xd, c.x0d
     every = c.delay_model == 1
@@ -551,11 +554,19 @@ def _delayed_error_pass(xt, x0, ot, ci, cj, c, e):
                 sq = xd[a, q] if every else xt[a, q]
                 e[a, p] += (sp - ot[a, p]) - (xd[a, q] - ot[a, q])
                 e[a, q] += (sq - ot[a, q]) - (xd[a, p] - ot[a, p])
+    relay = c.leader_info == _RELAY
     for p in range(xt.shape[1]):
-        if _leader_d2(xt, x0, p, c.dim_tag) <= c.rho2:
+        if relay:
+            pinned = (c.pd[p] if every else rpin[p]) != 0.0
+        else:
+            pinned = _leader_d2(xt, x0, p, c.dim_tag) <= c.rho2
+        if pinned:
             for a in range(d):
                 sp = xd[a, p] if every else xt[a, p]
-                e[a, p] += (sp - ot[a, p]) - x0d[a]
+                if relay:
+                    e[a, p] += (sp - ot[a, p]) - (c.ld[a, p] if every else lt[0, a, p])
+                else:
+                    e[a, p] += (sp - ot[a, p]) - x0d[a]
 
 
 @_jit
@@ -608,7 +619,7 @@ def closed_loop_rate(
     else:
         _leader_links(xt, x0, offsets_t, c, e, out_xt)
     if c.delay_model:  # delayed links: e from t - tau (the repulsion above stays current)
-        _delayed_error_pass(xt, x0, offsets_t, ci, cj, c, e)
+        _delayed_error_pass(xt, x0, offsets_t, ci, cj, c, e, lt, rpin)
     if c.walls:
         _wall_pass(xt, c, out_xt)
     _controller_pass(zt, c, e, out_xt, out_zt)
@@ -617,8 +628,12 @@ def closed_loop_rate(
     if c.centers.shape[0]:
         _obstacle_pass(xt, c, out_xt, pos, uc)
     _leader_rate(x0, target, c, out_x0, uc)
-    if c.leader_info == _OBSERVER:
-        _observer_pass(xt, x0, ci, cj, c, lt, out_x0, out_xt, out_lt)
+    if c.leader_info == _OBSERVER and c.delay_model == 0:
+        _observer_pass(xt, x0, ci, cj, c, lt[0], lt[0], out_x0, lt, out_xt, out_lt)
+    elif c.leader_info == _OBSERVER and c.delay_model == 1:  # "all": every estimate of t - tau
+        _observer_pass(xt, x0, ci, cj, c, c.ld, c.ld, c.u0d, lt, out_xt, out_lt)
+    elif c.leader_info == _OBSERVER:  # "neighbors": the own estimate now
+        _observer_pass(xt, x0, ci, cj, c, lt[0], c.ld, c.u0d, lt, out_xt, out_lt)
     elif c.leader_info == _RELAY:
         _relay_feedforward(c, ru0t, out_xt, out_lt)
     return best2
@@ -786,6 +801,9 @@ class RateConstants(NamedTuple):
     delay_model: int = 0  #: 0 no delay, 1 "all", 2 "neighbors" (``params.delay > 0``)
     xd: Array = np.zeros((0, 0))  #: followers at t - tau, (d, N): the caller fills it
     x0d: Array = np.zeros(0)  #: the leader at t - tau, (d,)
+    ld: Array = np.zeros((0, 0))  #: the leader-information block at t - tau, (d, N)
+    u0d: Array = np.zeros(0)  #: the leader's velocity at t - tau, (d,) (the observer's)
+    pd: Array = np.zeros(0)  #: the relay's pins at t - tau, (N,) (1.0: pinned; "all")
 
 
 def _realisation(p: Any) -> dict[str, Any]:
@@ -825,7 +843,7 @@ def rate_constants(
     *,
     dense_obstacles: bool = True,
     leader_force: Array | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: tuple[Array, ...] | None = None,
 ) -> RateConstants:
     """The :class:`RateConstants` of ``params`` (a
     :class:`~leadfollow.consensus.params.ProtocolParams`) for ``dim``-D agents.
@@ -835,7 +853,9 @@ def rate_constants(
     leader (``None``: zeros). ``delayed = (x0d (d,), xdt (d, N))``: the arrays the compiled
     loop reads the positions at ``t - params.delay`` from (required when
     ``params.delay > 0``; the caller fills them before each rate, or keeps them as views of
-    its history's output: ``leadfollow.sim.history.HistoryBuffers``).
+    its history's output: ``leadfollow.sim.history.HistoryBuffers``); outside the direct
+    mode ``(x0d, xdt, ldt (d, N), u0d (d,), pd (N,))``, with the leader-information block,
+    the leader's velocity and the relay's pins at ``t - tau`` too.
 
     Examples
     --------
@@ -871,18 +891,21 @@ def rate_constants(
     )
 
 
-def _delay_fields(params: Any, dim: int, delayed: tuple[Array, Array] | None) -> dict[str, Any]:
+def _delay_fields(params: Any, dim: int, delayed: tuple[Array, ...] | None) -> dict[str, Any]:
     """The delay's fields of :class:`RateConstants` (none without a delay)."""
     delay = float(getattr(params, "delay", 0.0))
     if delay == 0.0:
         return {"delay_model": 0, "xd": np.zeros((dim, 0)), "x0d": np.zeros(dim)}
     if delayed is None:
         raise ValueError(f"delayed: positions at t - tau needed (params.delay = {delay:g})")
-    x0d, xdt = delayed
+    x0d, xdt = delayed[0], delayed[1]
     if x0d.shape != (dim,) or xdt.ndim != 2 or xdt.shape[0] != dim:
         raise ValueError(f"delayed: shapes ({dim},) and ({dim}, N) expected")
-    return {
-        "delay_model": 1 if params.delay_model == "all" else 2,
-        "xd": xdt,
-        "x0d": x0d,
-    }
+    out = {"delay_model": 1 if params.delay_model == "all" else 2, "xd": xdt, "x0d": x0d}
+    if getattr(params, "leader_info", "direct") != "direct":
+        if len(delayed) != 5 or delayed[2].shape != xdt.shape:
+            raise ValueError(
+                "delayed: (x0d, xdt, ldt, u0d, pd) expected outside leader_info 'direct'"
+            )
+        out.update(ld=delayed[2], u0d=delayed[3], pd=delayed[4])
+    return out

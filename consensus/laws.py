@@ -205,6 +205,10 @@ def delayed_consensus_error(
     rho: float,
     model: str,
     offsets: Array | None = None,
+    *,
+    values: Array | None = None,
+    anchor: Array | None = None,
+    pinned: NDArray[np.bool_] | None = None,
 ) -> Array:
     """The consensus error of a delayed link, on the graph of the current positions.
 
@@ -227,6 +231,14 @@ def delayed_consensus_error(
     model : {"all", "neighbors"}
     offsets : ndarray, shape (N, d), optional
         Formation offsets ``delta``.
+    values : ndarray, shape (N, d), optional
+        The current quantity the links carry, when it is not the positions (the observer's
+        estimates ``v_hat``; ``x_delayed`` and ``x0_delayed`` are then that quantity's delayed
+        values, the leader's velocity for the leader): ``s = values`` for "neighbors". The
+        graph stays on ``x``.
+    anchor, pinned : ndarray, shapes (N, d) and (N,), optional
+        The relay's leader term: each ``pinned`` follower on its own ``anchor`` (its estimate
+        ``x0_hat``) in place of ``a_i0`` and ``xd_0``.
 
     Returns
     -------
@@ -243,10 +255,14 @@ def delayed_consensus_error(
     >>> e = delayed_consensus_error(x, np.zeros(2), xd, np.zeros(2), pairs, 1.5, "neighbors")
     >>> e[:, 0].tolist()  # (1 - 3) + (1 - 0), (2 - 0.5)
     [-1.0, 1.5]
+    >>> e = delayed_consensus_error(x, np.zeros(2), xd, np.zeros(2), pairs, 1.5, "neighbors",
+    ...     anchor=np.full((2, 2), 1.5), pinned=np.array([False, True]))
+    >>> e[:, 0].tolist()  # (1 - 3), (2 - 0.5) + (2 - 1.5): the relay pins follower 2
+    [-2.0, 2.0]
     """
     i, j = pairs
     n, d = x.shape
-    own = x_delayed if model == "all" else x
+    own = x_delayed if model == "all" else (x if values is None else values)
     o = np.zeros((n, d)) if offsets is None else offsets
     src = own - o  # s_i - delta_i
     far = x_delayed - o  # xd_j - delta_j
@@ -256,9 +272,11 @@ def delayed_consensus_error(
     for a in range(d):
         e[a] = np.bincount(ii, weights=src[ii, a] - far[jj, a], minlength=n)
         e[a] += np.bincount(jj, weights=src[jj, a] - far[ii, a], minlength=n)
-    lead = x - x0
-    pinned = np.einsum("nd,nd->n", lead, lead) <= rho * rho
-    e += ((src - x0_delayed) * pinned[:, None]).T
+    if pinned is None:
+        lead = x - x0
+        pinned = np.einsum("nd,nd->n", lead, lead) <= rho * rho
+    target = x0_delayed if anchor is None else anchor
+    e += ((src - target) * pinned[:, None]).T
     return e.T
 
 

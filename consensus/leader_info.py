@@ -158,6 +158,7 @@ __all__ = [
     "ObserverReport",
     "RelayEstimate",
     "RelayReport",
+    "RelaySent",
     "RelayState",
     "direct_lag",
     "leader_hops",
@@ -167,6 +168,8 @@ __all__ = [
     "relay_analysis",
     "relay_estimate",
     "relay_round",
+    "relay_round_delayed",
+    "relay_sent_round",
 ]
 
 Array = NDArray[np.float64]
@@ -435,6 +438,94 @@ def relay_round(
     return RelayState(nx0, nu0, best)
 
 
+@dataclass(frozen=True, eq=False)
+class RelaySent:
+    """What a delayed relay round hears: everything broadcast at one earlier round.
+
+    Attributes
+    ----------
+    packets : RelayState
+        Every follower's packet as it held it after that round (``x0`` its estimate
+        ``x0_hat`` then, ``u0``, ``stamp``).
+    x0, u0 : ndarray, shape (d,)
+        The leader's broadcast at that round.
+    time : float
+        That round's time (the leader's stamp).
+    """
+
+    packets: RelayState
+    x0: Array
+    u0: Array
+    time: float
+
+
+def relay_sent_round(period: float, delay: float) -> int:
+    """Rounds back a delayed round hears: the last round at or before ``t - delay`` is
+    ``ceil(delay / period)`` rounds back (0 without a delay). The quotient is rounded to 1e-9
+    first, so a delay of a whole number of periods is that number (not one more).
+
+    Examples
+    --------
+    >>> relay_sent_round(0.01, 0.0), relay_sent_round(0.01, 0.03), relay_sent_round(0.1, 0.01)
+    (0, 3, 1)
+    """
+    if not delay > 0:
+        return 0
+    q = delay / period
+    return max(1, math.ceil(q - 1e-9 * max(1.0, q)))
+
+
+def relay_round_delayed(
+    state: RelayState,
+    sent: RelaySent | None,
+    t: float,
+    pairs: tuple[ArrayLike, ArrayLike],
+    leader_mask: ArrayLike,
+) -> RelayState:
+    """One relay round at ``t`` with delayed links: each follower takes the freshest of its own
+    packet, the leader's broadcast ``sent`` (with ``a_i0`` now) and its ``rho``-neighbours'
+    packets as they held them at ``sent``'s round, age-compensated to now
+    (``x0_hat_j + u0_j (t - sent.time)``); ``sent = None`` (before the first broadcast
+    arrives, ``t < tau``): nothing is heard.
+
+    Examples
+    --------
+    >>> s = RelayState.empty(2, 2)
+    >>> sent = RelaySent(s, np.array([0.0, 0.0]), np.array([1.0, 0.0]), 0.0)
+    >>> s = relay_round_delayed(s, sent, 0.5, ([0], [1]), [True, False])
+    >>> s.stamp.tolist(), s.x0[0].tolist()  # the leader's packet of t = 0, aged 0.5
+    ([0.0, -inf], [0.5, 0.0])
+    """
+    if not isinstance(state, RelayState):
+        raise ConsensusInputError("state", type(state).__name__, "a RelayState")
+    n, d = state.x0.shape
+    tt = _finite_time("t", t)
+    i, j = check_pairs(pairs, n)
+    mask = _mask(leader_mask, n)
+    if sent is None:
+        return RelayState(state.x0.copy(), state.u0.copy(), state.stamp.copy())
+    if not isinstance(sent, RelaySent) or sent.packets.x0.shape != (n, d):
+        raise ConsensusInputError("sent", type(sent).__name__, f"a RelaySent of {n} packets")
+    age = tt - _finite_time("sent.time", sent.time)
+    if age < 0:
+        raise ConsensusInputError("sent.time", sent.time, f"at most t = {tt}")
+    ss, own = sent.packets.stamp, state.stamp
+    best = own.copy()
+    np.maximum.at(best, i, ss[j])
+    np.maximum.at(best, j, ss[i])
+    dst = np.concatenate([i, j])
+    src = np.concatenate([j, i])
+    win = (ss[src] == best[dst]) & (best[dst] > own[dst])
+    nx0, nu0 = state.x0.copy(), state.u0.copy()
+    got = sent.packets.x0[src[win]] + sent.packets.u0[src[win]] * age
+    nx0[dst[win]] = got
+    nu0[dst[win]] = sent.packets.u0[src[win]]
+    nx0[mask] = _vector("sent.x0", sent.x0, d) + _vector("sent.u0", sent.u0, d) * age
+    nu0[mask] = sent.u0
+    best[mask] = sent.time
+    return RelayState(nx0, nu0, best)
+
+
 def relay_estimate(state: RelayState, t: float, *, max_age: float = math.inf) -> RelayEstimate:
     """The relayed leader estimate at time ``t``: ``x0_hat = x_0 + u_0 (t - stamp)``, ``u_0``.
 
@@ -550,6 +641,51 @@ def _relay_round_kernel(
                 out_u0t[a, p] = pu0t[a, q]
 
 
+def _relay_delayed_kernel(
+    stamp, px0t, pu0t, sstamp, sx0t, su0t, lead, heard, xt, x0, t, ci, cj, rho2, out_stamp,
+    out_x0t, out_u0t,
+):  # fmt: skip
+    """:func:`relay_round_delayed` axis-major: own packets ``(stamp, px0t, pu0t)``, the sent
+    ones ``(sstamp, sx0t, su0t)`` and the leader's ``lead = (x0 (d), u0 (d), time)`` of the
+    sending round; ``heard`` False: nothing arrives yet (the own packets are kept)."""
+    d, n = xt.shape
+    age = t - lead[2 * d]
+    take = np.empty(n, dtype=np.intp)
+    for p in range(n):
+        out_stamp[p] = stamp[p]
+        take[p] = -1
+    for m in range(ci.shape[0] if heard else 0):
+        p, q = ci[m], cj[m]
+        d2 = 0.0
+        for a in range(d):
+            s = xt[a, p] - xt[a, q]
+            d2 += s * s
+        if d2 <= rho2:
+            if sstamp[q] > out_stamp[p]:
+                out_stamp[p], take[p] = sstamp[q], q
+            if sstamp[p] > out_stamp[q]:
+                out_stamp[q], take[q] = sstamp[p], p
+    for p in range(n):
+        l2 = 0.0
+        for a in range(d):
+            s = xt[a, p] - x0[a]
+            l2 += s * s
+        q = take[p]
+        if heard and l2 <= rho2:
+            out_stamp[p] = lead[2 * d]
+            for a in range(d):
+                out_x0t[a, p] = lead[a] + lead[d + a] * age
+                out_u0t[a, p] = lead[d + a]
+        elif q >= 0:
+            for a in range(d):
+                out_x0t[a, p] = sx0t[a, q] + su0t[a, q] * age
+                out_u0t[a, p] = su0t[a, q]
+        else:
+            for a in range(d):
+                out_x0t[a, p] = px0t[a, p]
+                out_u0t[a, p] = pu0t[a, p]
+
+
 def _relay_estimate_kernel(stamp, px0t, pu0t, t, max_age, out_x0t, out_u0t, out_age, out_pinned):
     """:func:`relay_estimate` axis-major."""
     d, n = px0t.shape
@@ -586,11 +722,16 @@ class LeaderKernels:
     relay_estimate_into : callable
         ``(stamp, px0t, pu0t, t, max_age, out_x0t, out_u0t, out_age, out_pinned)``:
         :func:`relay_estimate` (``out_pinned`` a bool array).
+    relay_delayed_into : callable
+        ``(stamp, px0t, pu0t, sstamp, sx0t, su0t, lead, heard, xt, x0, t, ci, cj, rho2,
+        out_stamp, out_x0t, out_u0t)``: :func:`relay_round_delayed` (``lead`` the sending
+        round's leader ``(x0, u0, time)`` packed in ``2 d + 1`` floats).
     """
 
     observer_rate_into: Callable[..., Any]
     relay_round_into: Callable[..., Any]
     relay_estimate_into: Callable[..., Any]
+    relay_delayed_into: Callable[..., Any]
 
 
 @functools.cache
@@ -618,7 +759,10 @@ def leader_kernels() -> LeaderKernels | None:
             return numba.njit(nogil=True)(fn)
 
     return LeaderKernels(
-        jit(_observer_rate_kernel), jit(_relay_round_kernel), jit(_relay_estimate_kernel)
+        jit(_observer_rate_kernel),
+        jit(_relay_round_kernel),
+        jit(_relay_estimate_kernel),
+        jit(_relay_delayed_kernel),
     )
 
 

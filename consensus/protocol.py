@@ -76,6 +76,34 @@ leader; every mode keeps communication local (``rho``-disk neighbours only).
   with the Gershgorin fallback. By Weyl ``lambda_max(H) <= lambda_max(H_relay) <=
   lambda_max(H) + 1`` (a bound).
 
+Delay and the leader information
+--------------------------------
+With ``ProtocolParams.delay = tau > 0`` (``closed_loop(..., delayed=DelayedInput(...))``)
+follower ``i`` hears every neighbour's broadcast and the leader's ``tau`` late; the graph
+``a_ij(t)``, ``a_i0(t)`` and the repulsion stay on the current positions.
+
+* ``"observer"``: ``dv_i/dt = -gamma_v [sum_j a_ij (s_i - v_j(t - tau)) + a_i0 (s_i -
+  u_0(t - tau))]``, ``s_i = v_i(t)`` ("neighbors") or ``v_i(t - tau)`` ("all"); the
+  feed-forward ``u_i += v_i(t)`` is the follower's own current estimate (not communicated).
+  For constant ``u_0``, "all": ``de/dt = -gamma_v (H kron I) e(t - tau)``, stable iff
+  ``tau < pi / (2 gamma_v lambda_max(H))`` (Olfati-Saber & Murray 2004; exact on a fixed
+  graph: the mode ``s + gamma_v lambda e^{-s tau}`` reaches the axis at ``s = j gamma_v
+  lambda`` when ``gamma_v lambda tau = pi/2``). "neighbors": ``de/dt = -gamma_v [(D + P) e -
+  A e(t - tau)]``: the undelayed matrix ``-(D + P)`` is Metzler and the delayed one ``A``
+  nonnegative, a positive delay system, stable for every ``tau`` iff ``-(D + P) + A = -H`` is
+  Hurwitz (Haddad & Chellaboina 2004), i.e. iff every follower has a path to the leader
+  (delay-independent, exact). Without a path, ``H`` is singular: the unreachable estimates
+  stay bounded and never reach ``u_0``. The position loop's ``tau*`` is unchanged: the
+  observer's error is a decaying exogenous input, as without delay.
+* ``"relay"``: packets are delayed per hop (``leader_info.relay_round_delayed``): a round at
+  ``t`` takes the freshest of the own packet, the leader's broadcast of the last round at or
+  before ``t - tau`` and the neighbours' packets as held then, age-compensated to ``t``
+  (exact for constant ``u_0``, whatever ``tau``). The pin term is ``x_i(t) - delta_i -
+  x0_hat_i(t)`` ("neighbors") or ``x_i(t - tau) - delta_i - x0_hat_i(t - tau)`` with the
+  pins of ``t - tau`` ("all"); the feed-forward is the held ``u_0``. The estimate error is
+  still exogenous, so the position loop is the delayed paper loop on ``H_relay``: its delay
+  figures (``leadfollow.sim.delay_check``) are computed on ``H_relay = L + D_pinned``.
+
 Full derivations, and the analysis functions, are in ``leadfollow.consensus.leader_info``.
 
 Functions (pure, over ``(n_agents, dim)`` arrays, 2-D and 3-D alike; results are frozen
@@ -153,6 +181,7 @@ from scipy.spatial import cKDTree
 __all__ = [
     "ClosedLoopRate",
     "ConsensusInput",
+    "DelayedInput",
     "FollowerRate",
     "ProtocolParams",
     "RelayInput",
@@ -243,6 +272,34 @@ class RelayInput:
     pinned: NDArray[np.bool_]
 
 
+@dataclass(frozen=True, eq=False)
+class DelayedInput:
+    """What a delayed closed loop reads from ``t - tau`` (``params.delay > 0``).
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (d,)
+        The leader's position.
+    x : ndarray, shape (N, d)
+        The followers' positions.
+    leader_state : ndarray, shape (N, d), optional
+        Outside the direct mode: the leader-information block (the observer's ``v_hat``, the
+        relay's ``x0_hat``).
+    leader_velocity : ndarray, shape (d,), optional
+        The observer's: the leader's velocity (what the linked followers heard).
+    pinned : ndarray of bool, shape (N,), optional
+        The relay's "all" model: the followers pinned then.
+
+    A plain ``(x0, x)`` pair is accepted where the direct mode needs nothing more.
+    """
+
+    x0: Array
+    x: Array
+    leader_state: Array | None = None
+    leader_velocity: Array | None = None
+    pinned: NDArray[np.bool_] | None = None
+
+
 # -- shared pieces: _arrays validates, the others trust their (validated) arguments ------------
 
 
@@ -291,7 +348,7 @@ def _consensus_numpy(
     p: ProtocolParams,
     dist2: Array | None = None,
     pins: tuple[Array, NDArray[np.bool_]] | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: DelayedInput | None = None,
 ) -> tuple[Array, Array, Array]:
     """Eq. (4) from the edge differences: ``(u_a, dz/dt, e)`` as ``(N, d)``/``(N, d, nc)``.
 
@@ -299,8 +356,9 @@ def _consensus_numpy(
     ``dist2`` (the real squared edge lengths) masks the offset differences the same way.
     ``pins = (x0_hat axis-major (d, N), pinned (N,))``: the relay's leader term, each pinned
     follower on its own estimate (else ``a_i0`` and ``x_0``).
-    ``delayed = (x0(t - tau), x(t - tau) (N, d))``: the error of the delayed links instead
-    (:func:`~leadfollow.consensus.laws.delayed_consensus_error`)."""
+    ``delayed``: the error of the delayed links instead
+    (:func:`~leadfollow.consensus.laws.delayed_consensus_error`; with ``pins`` the relay's
+    pin on ``x0_hat(t)`` ("neighbors") or ``x0_hat(t - tau)`` with the pins then ("all"))."""
     n = xt.shape[1]
     z = zt.T
     e = pair_sum(i, j, diff.T, n)  # sum_j a_ij (x_i - x_j), an (N, d) view
@@ -322,9 +380,15 @@ def _consensus_numpy(
     lead *= pinned
     e.T[...] += lead  # + a_i0 (x_i - delta_i - x0)
     if delayed is not None:  # the delayed links: the same graph, positions from t - tau
+        anchor = pin = None
+        if pins is not None:
+            every = p.delay_model == "all"
+            anchor = delayed.leader_state if every else pins[0].T
+            pin = delayed.pinned if every else pins[1]
         e = delayed_consensus_error(
-            xt.T, x0, delayed[1], delayed[0], (i, j), p.rho, p.delay_model, p.offsets
-        )
+            xt.T, x0, delayed.x, delayed.x0, (i, j), p.rho, p.delay_model, p.offsets,
+            anchor=anchor, pinned=pin,
+        )  # fmt: skip
     ua = controller_output(z, e, p.C, p.D)
     ua *= -p.k
     return ua, controller_derivative(z, e, p.A, p.B), e
@@ -345,7 +409,7 @@ def _follower_numpy(
     tree: cKDTree | None,
     uc: Array | None = None,
     info: _Info | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: DelayedInput | None = None,
 ) -> tuple[Array, Array]:
     """Eq. (11) on the NumPy backend: ``(u, dz/dt)``. ``uc`` is the obstacle term when the
     caller computed it (for the leader too, in one pass); ``tree`` (on the positions) is reused
@@ -374,6 +438,14 @@ def _follower_numpy(
     if info is not None and info.relay is not None:  # the relayed u_0 and d x0_hat/dt
         u += info.relay.u0
         info.rate[...] = info.relay.u0
+    elif info is not None and delayed is not None:  # the observer over delayed links
+        u += info.state
+        e = delayed_consensus_error(
+            xt.T, x0, delayed.leader_state, delayed.leader_velocity, (i, j), p.rho,
+            p.delay_model, values=info.state,
+        )  # fmt: skip
+        e *= p.observer_gain
+        info.rate[...] = np.subtract(0.0, e, out=e)
     elif info is not None:  # the observer: the feed-forward v_hat and dv_hat/dt
         u += info.state
         keep = dist2 <= p.rho * p.rho
@@ -420,7 +492,7 @@ def _numba_into(
     p: ProtocolParams,
     out: tuple[Array, Array, Array],
     info: _Info | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: tuple[Array, ...] | None = None,
 ) -> None:
     """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
     ``info.rate`` gets the leader-information rate (``info.u0`` is not read: the kernel
@@ -593,7 +665,9 @@ def leader_law(
         return _leader_numpy(xl, tg, params, np.empty(d))
     dx0, dxt, dzt = _blocks(d, 0, params.nc)
     empty = np.empty(0, dtype=np.intp)
-    late = (xl, dxt) if params.delay else None  # no followers: nothing is delayed
+    late: tuple[Array, ...] | None = None  # no followers: nothing is delayed
+    if params.delay:
+        late = (xl, dxt) if params.leader_info == "direct" else (xl, dxt, dxt, xl, np.zeros(0))
     _numba_into(kern, xl, dxt, dzt, empty, empty, tg, params, (dx0, dxt, dzt), delayed=late)
     return dx0
 
@@ -610,7 +684,7 @@ def closed_loop(
     out: ClosedLoopRate | None = None,
     leader_state: ArrayLike | None = None,
     relay: RelayInput | None = None,
-    delayed: tuple[ArrayLike, ArrayLike] | None = None,
+    delayed: DelayedInput | tuple[ArrayLike, ArrayLike] | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -641,11 +715,13 @@ def closed_loop(
         relay's ``x0_hat`` (module docstring, "Leader information").
     relay : RelayInput, optional
         Required with ``leader_info = "relay"``: the packets held between rounds.
-    delayed : (x0_delayed, x_delayed), optional
+    delayed : DelayedInput or (x0_delayed, x_delayed), optional
         The leader ``(d,)`` and the followers ``(N, d)`` at ``t - params.delay``: required
         when ``params.delay > 0`` (the consensus error of the delayed links,
         :func:`~leadfollow.consensus.laws.delayed_consensus_error`; the graph and the
-        repulsion stay on the current positions), refused otherwise.
+        repulsion stay on the current positions), refused otherwise. Outside the direct mode
+        a :class:`DelayedInput` with the leader information of ``t - tau`` too (module
+        docstring, "Delay and the leader information").
 
     Returns
     -------
@@ -718,9 +794,9 @@ def _leader_info(
 
 
 def _delayed_inputs(
-    delayed: tuple[ArrayLike, ArrayLike] | None, p: ProtocolParams, n: int, d: int
-) -> tuple[Array, Array] | None:
-    """``(x0d (d,), xd (N, d))`` checked: given iff ``p.delay > 0``."""
+    delayed: DelayedInput | tuple[ArrayLike, ArrayLike] | None, p: ProtocolParams, n: int, d: int
+) -> DelayedInput | None:
+    """The delayed inputs checked: given iff ``p.delay > 0``, with what the mode reads."""
     if p.delay == 0:
         if delayed is not None:
             raise ConsensusInputError("delayed", "positions", "None when params.delay = 0")
@@ -729,11 +805,27 @@ def _delayed_inputs(
         raise ConsensusInputError(
             "delayed", None, f"the positions at t - tau (params.delay = {p.delay:g})"
         )
-    x0d = check_vector(delayed[0], d, "delayed[0]")
-    xd = np.asarray(delayed[1], dtype=np.float64)
+    given = delayed if isinstance(delayed, DelayedInput) else DelayedInput(*delayed)
+    x0d = check_vector(given.x0, d, "delayed[0]")
+    xd = np.asarray(given.x, dtype=np.float64)
     if xd.shape != (n, d) or not np.all(np.isfinite(xd)):
         raise ConsensusInputError("delayed[1]", xd.shape, f"finite positions of shape ({n}, {d})")
-    return x0d, xd
+    if p.leader_info == "direct":
+        return DelayedInput(x0d, xd)
+    ls = given.leader_state
+    if ls is None or np.shape(ls) != (n, d):
+        raise ConsensusInputError(
+            "delayed.leader_state", None if ls is None else np.shape(ls),
+            f"shape ({n}, {d}) for {p.leader_info!r}",
+        )  # fmt: skip
+    lv = pin = None
+    if p.leader_info == "observer":
+        lv = check_vector(given.leader_velocity, d, "delayed.leader_velocity")
+    elif p.delay_model == "all":
+        pin = np.asarray(given.pinned, dtype=bool)
+        if pin.shape != (n,):
+            raise ConsensusInputError("delayed.pinned", pin.shape, f"shape ({n},) for 'relay'")
+    return DelayedInput(x0d, xd, np.asarray(ls, dtype=np.float64), lv, pin)
 
 
 def _refuse_delay(p: ProtocolParams) -> None:
@@ -768,7 +860,7 @@ def _closed_loop_numba(
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
     info: _Info | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: DelayedInput | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -786,10 +878,21 @@ def _closed_loop_numba(
         i, j = kern.cell_pairs_t(xt, params.rho)
     contiguous = all(b.flags.c_contiguous for b in blocks)
     work = blocks if contiguous else _blocks(d, n, params.nc)
-    late = None if delayed is None else (delayed[0], np.ascontiguousarray(delayed[1].T))
-    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, info, delayed=late)
+    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, info, delayed=_late_t(delayed, n))
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
+
+
+def _late_t(delayed: DelayedInput | None, n: int) -> tuple[Array, ...] | None:
+    """The compiled loop's delayed inputs, axis-major (``rate_constants``' ``delayed``)."""
+    if delayed is None:
+        return None
+    x0d, xdt = delayed.x0, np.ascontiguousarray(delayed.x.T)
+    if delayed.leader_state is None:
+        return x0d, xdt
+    u0d = delayed.leader_velocity if delayed.leader_velocity is not None else np.zeros_like(x0d)
+    pd = np.zeros(n) if delayed.pinned is None else delayed.pinned.astype(np.float64)
+    return x0d, xdt, np.ascontiguousarray(delayed.leader_state.T), u0d, pd
 
 
 def _closed_loop_numpy(
@@ -801,7 +904,7 @@ def _closed_loop_numpy(
     exact: CandidatePairs | None,
     blocks: tuple[Array, Array, Array],
     info: _Info | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: DelayedInput | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape

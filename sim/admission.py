@@ -10,8 +10,7 @@ refuse the same inputs with the same field and message. The stages, in order:
    the recorded series' memory or disk;
 2. magnitudes: k and C(s) (:func:`leadfollow.sim.analysis.check_magnitudes`) and the repulsion
    gains ``control.mu_b`` and ``control.mu_c`` (at most ``MAX_MAGNITUDE``; 0 switches a
-   repulsion off); ``control.delay > 0`` with ``control.leader_info`` other than ``"direct"``
-   (a delayed relayed or estimated leader state is not modelled yet: ``control.delay``);
+   repulsion off);
 3. the leader: start and goal outside ``planner.clearance`` of every obstacle, and in 2-D the
    goal reachable in the exact tangent graph (refused as ``leader.goal``: obstacles sealing
    the start or the goal off);
@@ -21,8 +20,10 @@ refuse the same inputs with the same field and message. The stages, in order:
    below k* (``control.k``) are refused unless ``allow_unstable_gain`` (a sweep, or
    ``--allow-unstable-gain``: then they are reported in :attr:`Admission.waived`);
    With ``control.delay > 0`` and the ``"all"`` model, a delay at or above ``tau*`` of the
-   initial graph (:func:`leadfollow.sim.delay_check.delay_report`) is refused the same way,
-   as ``control.delay`` (waivable);
+   initial graph (:func:`leadfollow.sim.delay_check.delay_report`; on ``H_relay`` with the
+   relay) is refused the same way, as ``control.delay`` (waivable); with the observer and
+   the ``"all"`` model also a delay at or above the observer's
+   ``pi / (2 gamma_v lambda_max(H))``;
 6. the dynamics parameters (:func:`leadfollow.sim.dynamics.make_params`);
 7. the time step against the stiffest repulsion at the spawn (pair, leader when
    ``control.leader_repulsion``, obstacles and walls) and the consensus modes the run can reach
@@ -377,18 +378,6 @@ def _check_repulsion(scenario: Scenario) -> None:
             )
 
 
-def _check_delay_mode(scenario: Scenario) -> None:
-    """``control.delay > 0`` only with ``control.leader_info = "direct"`` (not modelled yet)."""
-    c = scenario.control
-    if c.delay > 0 and c.leader_info != "direct":
-        raise ScenarioError(
-            "control.delay",
-            c.delay,
-            "0 with control.leader_info = 'observer' or 'relay' (a delayed relayed or "
-            "estimated leader state is not modelled yet)",
-        )
-
-
 @dataclass(frozen=True)
 class LeaderCheck:
     """The leader's planning problem, and in 2-D the exact shortest path's length.
@@ -634,7 +623,6 @@ def admit(
     stride, est = _check_sizes(scenario, record_every, record_dir)
     check_magnitudes(scenario)
     _check_repulsion(scenario)
-    _check_delay_mode(scenario)
     lead = leader if leader is not None else _check_leader(scenario)
     t0 = time.perf_counter()
     x = initial_positions(scenario)
@@ -685,12 +673,16 @@ def scenario_delay(
     c = scenario.control
     _, A = scenario_graph(scenario, positions)
     ctrl = Controller.from_coefficients(c.num, c.den)
-    return delay_report(ctrl, c.k, A, c.delay, c.delay_model)
+    return delay_report(
+        ctrl, c.k, A, c.delay, c.delay_model, leader_info=c.leader_info,
+        observer_gain=c.observer_gain,
+    )  # fmt: skip
 
 
 def delay_refusal(delay: DelayReport) -> GainRefusal | None:
     """A delay at or above the initial graph's tau* ("all" model; None when below, or for the
-    "neighbors" model, whose figure is a bound that certifies nothing when it fails).
+    "neighbors" model, whose figure is a bound that certifies nothing when it fails); with the
+    observer also one at or above its ``pi / (2 gamma_v lambda_max)`` ("all").
 
     Examples
     --------
@@ -699,13 +691,24 @@ def delay_refusal(delay: DelayReport) -> GainRefusal | None:
     >>> delay_refusal(scenario_delay(sc)).field
     'control.delay'
     """
-    if delay.ok or delay.model != "all":
+    if delay.model != "all":
         return None
-    kind = "" if delay.exact else " (a guaranteed lower bound)"
-    return GainRefusal(
-        "control.delay",
-        delay.delay,
-        f"tau = {delay.delay:g} s is not below the delay margin tau* = {delay.tau_star:.4g} s"
-        f"{kind} of the initial graph at k = {delay.k:g} (this delay is stable for "
-        f"k < {delay.k_max:.4g})",
-    )
+    if not delay.ok:
+        kind = "" if delay.exact else " (a guaranteed lower bound)"
+        on = " of H_relay" if delay.leader_info == "relay" else ""
+        return GainRefusal(
+            "control.delay",
+            delay.delay,
+            f"tau = {delay.delay:g} s is not below the delay margin tau* = "
+            f"{delay.tau_star:.4g} s{kind} of the initial graph{on} at k = {delay.k:g} (this "
+            f"delay is stable for k < {delay.k_max:.4g})",
+        )
+    if not delay.observer_ok and delay.observer_tau is not None:
+        return GainRefusal(
+            "control.delay",
+            delay.delay,
+            f"tau = {delay.delay:g} s is not below the observer's delay margin "
+            f"pi/(2 gamma_v lambda_max(H)) = {delay.observer_tau:.4g} s of the initial graph "
+            "(lower control.observer_gain or control.delay)",
+        )
+    return None

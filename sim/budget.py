@@ -267,6 +267,8 @@ def estimate_run(
     record_every: int = 1,
     record_rows: float | None = None,
     delay: float = 0.0,
+    leader_blocks: int = 0,
+    relay_period: int = 0,
 ) -> RunEstimate:
     """Bytes a run will need, computed from its sizes (nothing is allocated).
 
@@ -281,6 +283,9 @@ def estimate_run(
         Rows held in memory at once instead (a streaming writer's buffer).
     delay : float
         ``control.delay``: its history buffer is counted (``history_bytes``).
+    leader_blocks, relay_period : int
+        The leader-information blocks (1 for the observer and the relay) the history keeps
+        too, and the relay's period in steps (its ring of delayed packets; 0: no relay).
 
     Examples
     --------
@@ -305,7 +310,9 @@ def estimate_run(
         record_bytes=2.0 * rows * row,
         working_bytes=float(working),
         gain_bytes=float(gain_bytes(n, nc)),
-        history_bytes=history_bytes(delay, dt, steps, n, d),
+        history_bytes=history_bytes(
+            delay, dt, steps, n, d, leader_blocks=leader_blocks, relay_period=relay_period
+        ),
     )
 
 
@@ -370,6 +377,7 @@ def check_run(
         )
     check_steps(sim.dt, sim.duration)
     order = max(len(scenario.control.den) - 1, 0)  # states of C(s) per axis
+    mode = scenario.control.leader_info
     est = estimate_run(
         n_followers=n,
         dim=scenario.dim,
@@ -378,6 +386,8 @@ def check_run(
         duration=sim.duration,
         record_every=record_every,
         delay=scenario.control.delay,
+        leader_blocks=0 if mode == "direct" else 1,
+        relay_period=scenario.control.relay_period if mode == "relay" else 0,
     )
     have = available_memory()
     _check_history(est, scenario, have)

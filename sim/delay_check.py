@@ -55,9 +55,18 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.gain import gain_margin
 from leadfollow.consensus.graph import grounded_laplacian, grounded_laplacian_sparse
 from leadfollow.consensus.sni import sni_test
+from numpy.typing import NDArray
 from scipy import sparse
+from scipy.sparse import csgraph
 
-__all__ = ["DelayReport", "delay_lines", "delay_report", "graph_delay_margin"]
+__all__ = [
+    "DelayReport",
+    "delay_lines",
+    "delay_report",
+    "graph_delay_margin",
+    "observer_delay_margin",
+    "relay_adjacency",
+]
 
 
 @dataclass(frozen=True)
@@ -91,6 +100,17 @@ class DelayReport:
         ``delay < tau_star``.
     note : str
         How ``tau_star`` was obtained.
+    leader_info : str
+        ``"direct"``, ``"observer"`` or ``"relay"``; with the relay every figure above is of
+        ``H_relay = L + D_pinned`` (:func:`relay_adjacency`).
+    observer_tau : float or None
+        The observer's delay margin (None outside the observer): "all",
+        ``pi / (2 gamma_v lambda_max(H))`` (exact on the fixed graph); "neighbors", ``inf``
+        when every follower has a path to the leader (stable for every delay, exact), 0 when
+        not (the unreachable estimates never converge to ``u_0``).
+    observer_ok : bool
+        ``delay < observer_tau`` (True outside the observer).
+    observer_note : str
     """
 
     delay: float
@@ -106,6 +126,10 @@ class DelayReport:
     k_max: float
     ok: bool
     note: str
+    leader_info: str = "direct"
+    observer_tau: float | None = None
+    observer_ok: bool = True
+    observer_note: str = ""
 
 
 def _neighbors(c: Controller, k: float, A: Any) -> tuple[float, bool, str]:
@@ -123,14 +147,26 @@ def _neighbors(c: Controller, k: float, A: Any) -> tuple[float, bool, str]:
 
 
 def delay_report(
-    controller: Controller, k: float, adjacency: Any, delay: float, model: str
+    controller: Controller,
+    k: float,
+    adjacency: Any,
+    delay: float,
+    model: str,
+    *,
+    leader_info: str = "direct",
+    observer_gain: float = 1.0,
 ) -> DelayReport | None:
     """The :class:`DelayReport` of an SNI ``controller`` (None otherwise, or for an infinite
     gain margin or an unpinned graph: the gain check refuses those first).
 
     ``adjacency`` is the (N + 1)-node adjacency, leader first (dense, or ``scipy.sparse``
-    above the dense limit: then only the extremes of H's spectrum are used).
+    above the dense limit: then only the extremes of H's spectrum are used). With
+    ``leader_info = "relay"`` the position loop's figures are those of ``H_relay``; with
+    ``"observer"`` the observer's margin (gain ``observer_gain``) is added.
     """
+    if leader_info == "relay":
+        adjacency = relay_adjacency(adjacency)
+    obs = leader_info == "observer"
     if not sni_test(controller).is_sni:
         return None
     gm = gain_margin(controller).gm
@@ -169,7 +205,74 @@ def delay_report(
         k_max=float(k_tau / dm.lambda_max),
         ok=bool(delay < tau),
         note=note,
+        leader_info=leader_info,
+        **(_observer(adjacency, dm.lambda_max, delay, model, observer_gain) if obs else {}),
     )
+
+
+def _reachable(adjacency: Any) -> NDArray[np.bool_]:
+    """Followers with a path to the leader (node 0) in the (N + 1)-node adjacency."""
+    a = sparse.csr_array(adjacency)
+    _, lab = csgraph.connected_components(a, directed=False)
+    return np.asarray(lab[1:] == lab[0])
+
+
+def relay_adjacency(adjacency: Any) -> Any:
+    """The relay's graph as an (N + 1)-node adjacency: the leader linked to every follower
+    with a path to it, so that its grounded Laplacian is ``H_relay = L + D_pinned``
+    (dense in, dense out; sparse in, sparse out).
+
+    Examples
+    --------
+    >>> from leadfollow.consensus.graph import adjacency_from_edges
+    >>> relay_adjacency(adjacency_from_edges(4, [(0, 1), (1, 2)]))[0].tolist()
+    [0.0, 1.0, 1.0, 0.0]
+    """
+    pin = _reachable(adjacency).astype(float)
+    if sparse.issparse(adjacency):
+        a = sparse.lil_array(adjacency, dtype=float)
+        a[0, 1:] = pin
+        a[1:, 0] = pin
+        return sparse.csr_array(a)
+    a = np.array(adjacency, dtype=float)
+    a[0, 1:] = pin
+    a[1:, 0] = pin
+    return a
+
+
+def observer_delay_margin(gamma_v: float, lambda_max: float) -> float:
+    """The observer's delay margin, "all" model: ``e' = -gamma_v H e(t - tau)`` is stable iff
+    ``tau < pi / (2 gamma_v lambda_max(H))`` (Olfati-Saber & Murray 2004; exact on a fixed
+    graph, every mode ``s + gamma_v lambda e^{-s tau}`` loses stability at
+    ``tau = pi / (2 gamma_v lambda)``, the largest ``lambda`` first).
+
+    Examples
+    --------
+    >>> round(observer_delay_margin(2.0, math.pi), 6)
+    0.25
+    """
+    return math.pi / (2.0 * gamma_v * lambda_max) if lambda_max > 0 else math.inf
+
+
+def _observer(adjacency: Any, lam: float, delay: float, model: str, g: float) -> dict[str, Any]:
+    """The observer's fields of :class:`DelayReport` (module docstring)."""
+    if model == "all":
+        tau = observer_delay_margin(g, lam)
+        note = (
+            f"e' = -gamma_v H e(t - tau): stable iff tau < pi/(2 gamma_v lambda_max) = "
+            f"pi/(2 x {g:g} x {lam:.4g}) (exact on the fixed graph)"
+        )
+    else:
+        cut = int(np.count_nonzero(~_reachable(adjacency)))
+        tau = math.inf if cut == 0 else 0.0
+        note = (
+            "e' = -gamma_v[(D + P) e - A e(t - tau)], a positive delay system: stable for "
+            "every tau since -H is Hurwitz (every follower has a path; exact)"
+            if cut == 0
+            else f"{cut} followers have no path to the leader: their estimates never "
+            "converge to u_0 (bounded, not asymptotically stable)"
+        )
+    return {"observer_tau": tau, "observer_ok": bool(delay < tau), "observer_note": note}
 
 
 def graph_delay_margin(controller: Controller, k: float, lam: float) -> tuple[float, bool]:
@@ -196,8 +299,21 @@ def delay_lines(r: DelayReport) -> list[tuple[str, str]]:
             f"tau = {r.delay:g} s ('neighbors' model): tau* >= {_g(r.tau_star)} s "
             f"({r.note}); the 'all' model's figures below are for comparison"
         )
+    if r.leader_info == "relay":
+        head += "; relay: on H_relay = L + D_pinned (every follower with a path pinned)"
+    extra = []
+    if r.observer_tau is not None:
+        extra.append(
+            (
+                "  observer",
+                f"tau* = {_g(r.observer_tau)} s for |v_hat - u_0| ({r.observer_note}); the "
+                "position loop's tau* above is unchanged (the observer's error is a decaying "
+                "input)",
+            )
+        )
     return [
         ("delay", head),
+        *extra,
         (
             "  at k*",
             f"tau*(k* = {r.k_star:.4g}) = {r.tau_at_k_star:g} s on every graph (the lambda_max "

@@ -62,7 +62,7 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import Backend
 from leadfollow.consensus.params import ProtocolParams
-from leadfollow.consensus.protocol import ClosedLoopRate, RelayInput, closed_loop
+from leadfollow.consensus.protocol import ClosedLoopRate, DelayedInput, RelayInput, closed_loop
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import ArrayLike, NDArray
 
@@ -233,7 +233,7 @@ def rhs(
     neighbors: CandidatePairs | None = None,
     backend: Backend = "auto",
     relay: RelayInput | None = None,
-    delayed: tuple[Array, Array] | None = None,
+    delayed: DelayedInput | tuple[Array, Array] | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -254,9 +254,9 @@ def rhs(
         numba is installed. Both agree to rounding (~1e-15 relative) and each is deterministic.
     relay : RelayInput, optional
         The relay's packets between rounds (``leader_info = "relay"``; required then).
-    delayed : (x0 (d,), x (N, d)), optional
-        The positions at ``t - params.delay`` (required with a delay: ``closed_loop``'s
-        ``delayed``; ``leadfollow.sim.history.DelayHistory.at`` gives them).
+    delayed : DelayedInput or (x0 (d,), x (N, d)), optional
+        What is read at ``t - params.delay`` (required with a delay: ``closed_loop``'s
+        ``delayed``; ``leadfollow.sim.history.DelayHistory.delayed`` gives it).
 
     Returns
     -------

@@ -63,6 +63,34 @@ class GainGuard:
         self.delay, self.delay_limit = 0.0, math.inf
         self.controller: Any = None
         self.first_delay_unstable: float | None = None
+        self.observer_gain, self.observer_limit = 0.0, math.inf
+
+    def set_observer_delay(self, delay: float, gamma_v: float) -> None:
+        """Also stop at a graph on which the observer's error ``e' = -gamma_v H e(t - tau)``
+        ("all" model) is unstable: ``lambda_max(H) >= pi / (2 gamma_v tau)``, with the same
+        lambda_max bound as the gain; the guard's limit becomes the smaller one."""
+        self.delay, self.observer_gain = float(delay), float(gamma_v)
+        self.observer_limit = math.pi / (2.0 * gamma_v * delay)
+        self.limit = min(self.limit, self.observer_limit)
+
+    def _observer_check(self, t: float, lam: float) -> None:
+        """Stop (or warn once with ``allow``) at a graph the delay destabilises the observer on."""
+        if self.allow and self.first_delay_unstable is not None:
+            return
+        tau = math.pi / (2.0 * self.observer_gain * lam)
+        why = (
+            f"t = {t:.4g} s: the graph the run reached has lambda_max(H) = {lam:.4g}, so the "
+            f"observer's delay margin pi/(2 gamma_v lambda_max) = {tau:.4g} s <= control.delay "
+            f"= {self.delay:g} s: its estimate is unstable with this delay on that graph"
+        )
+        if not self.allow:
+            raise SimulationError(
+                why + "; lower control.delay or control.observer_gain, or pass "
+                "--allow-unstable-gain to record it and go on"
+            )
+        self.first_delay_unstable = t
+        warnings.warn(f"running on: {why}", RuntimeWarning, stacklevel=3)
+        self.limit = self.gm / self.k if math.isfinite(self.gm) else math.inf  # recorded
 
     def set_delay(self, delay: float, k_tau: float, controller: Any) -> None:
         """Also stop at a graph whose delay margin ("all" model) is at or below ``delay``:
@@ -143,6 +171,8 @@ class GainGuard:
             self.exact_solves += 1
         if lam >= self.delay_limit:  # exact here (lam >= limit): the delay's own bound
             self._delay_check(t, lam)
+        if lam >= self.observer_limit:  # exact here too: the observer's
+            self._observer_check(t, lam)
         ratio = self.k * lam / self.gm
         self._record(ratio, t)
         if ratio < 1:

@@ -98,7 +98,13 @@ from leadfollow.consensus.backend import compiled_kernels
 from leadfollow.consensus.graph import (
     gershgorin_bound,
 )
-from leadfollow.consensus.leader_info import RelayState, relay_round
+from leadfollow.consensus.leader_info import (
+    RelaySent,
+    RelayState,
+    relay_round,
+    relay_round_delayed,
+    relay_sent_round,
+)
 from leadfollow.consensus.neighbors import (
     CandidatePairs,
     graph_stats,
@@ -274,6 +280,8 @@ def _gain_guard(adm: Admission, allow_unstable_gain: bool) -> GainGuard:
         guard.set_delay(
             adm.delay.delay, adm.delay.k_tau, Controller.from_coefficients(c.num, c.den)
         )
+        if params.leader_info == "observer":  # its error's margin too, on the same bound
+            guard.set_observer_delay(adm.delay.delay, params.observer_gain)
     return guard
 
 
@@ -480,24 +488,36 @@ class _Tally:
 class _Relay:
     """The reference loop's relay packets (``control.leader_info = "relay"``): a round every
     ``control.relay_period`` steps, on the state at the step's start (``leadfollow.sim.stepper``
-    does the same in compiled code). The estimates ``x0_hat`` are the state's ``w`` block."""
+    does the same in compiled code). The estimates ``x0_hat`` are the state's ``w`` block.
+    With ``control.delay`` a round hears what was sent ``shift`` rounds before
+    (``leadfollow.consensus.leader_info.relay_round_delayed``), kept in ``ring``."""
 
     def __init__(self, scenario: Scenario, params: ProtocolParams, n: int, d: int) -> None:
         self.params, self.period = params, int(scenario.control.relay_period)
         self.u0, self.stamp = np.zeros((n, d)), np.full(n, -np.inf)
+        self.since = np.full(n, np.inf)  # the step of each follower's first packet
+        self.shift = relay_sent_round(self.period * scenario.sim.dt, params.delay)
+        self.ring: dict[int, RelaySent] = {}
 
     def round(self, step: int, t: float, state: State, target: NDArray[np.float64]) -> None:
         """A round at ``step`` (every ``period``-th): the freshest packet over one hop."""
         if step % self.period:
             return
-        p = self.params
+        p, r = self.params, step // self.period
         pairs = radius_pairs(state.x, p.rho)
         mask = leader_links(state.x, state.x0, p.rho)
         u0 = leader_law(state.x0, target, p, backend="numpy")
         held = RelayState(state.w[:, :, 0].copy(), self.u0, self.stamp)
-        new = relay_round(held, state.x0, u0, t, (pairs.i, pairs.j), mask)
+        if self.shift:
+            sent = self.ring.pop(r - self.shift, None)
+            new = relay_round_delayed(held, sent, t, (pairs.i, pairs.j), mask)
+            packets = RelayState(new.x0.copy(), new.u0.copy(), new.stamp.copy())
+            self.ring[r] = RelaySent(packets, state.x0.copy(), u0, t)
+        else:
+            new = relay_round(held, state.x0, u0, t, (pairs.i, pairs.j), mask)
         state.w[:, :, 0] = new.x0
         self.u0, self.stamp = new.u0, new.stamp
+        self.since[np.isfinite(new.stamp) & np.isinf(self.since)] = step
 
     def figures(self, t: float) -> tuple[float, int]:
         """The oldest held packet's age at ``t`` (NaN: none held) and the pinned count."""
@@ -565,7 +585,8 @@ def _python_loop(
         ) -> State:
             return rhs(tt, s, params, _wp, neighbors=_nb, relay=_r)
 
-        fn = f if line is None else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in)
+        since = relay.since if relay is not None else None
+        fn = f if line is None else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since)
         new = step_fn(fn, t, state, dt)
         t = step * dt
         check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
@@ -592,7 +613,9 @@ def _history(params: ProtocolParams, state: State, dt: float, steps: int) -> Any
         return None
     from leadfollow.sim.history import DelayHistory
 
-    return DelayHistory(state.dim, state.n, params.delay, dt, steps)
+    n, d = state.n, state.dim
+    lead = d + d * n * (1 + state.nc)
+    return DelayHistory(d, n, params.delay, dt, steps, lead=lead, nl=state.nl)
 
 
 def _delayed_rhs(
@@ -603,19 +626,20 @@ def _delayed_rhs(
     t0: float,
     step: int,
     relay: RelayInput | None = None,
+    since: NDArray[np.float64] | None = None,
 ) -> Callable[[float, State], State]:
-    """The right-hand side of step ``step`` (from ``t0``) with the delayed positions: each
+    """The right-hand side of step ``step`` (from ``t0``) with the delayed inputs: each
     stage reads the history at its step time (``step``, ``+ 1/2``, ``+ 1``, from the stage's
-    time), and the first stage stores the step's positions and rate in it (as the compiled
-    loop's ``_push_history``)."""
+    time), and the first stage stores the step's slot and rate in it (as the compiled
+    loop's ``_push_history``). ``since``: the relay's first-packet steps (its pins then)."""
     dt = line.dt
 
     def f(tt: float, s: State) -> State:
         frac = round(2.0 * (tt - t0) / dt) / 2.0
-        out = rhs(tt, s, params, wp, neighbors=cand, relay=relay, delayed=line.at(step + frac))
+        late = line.delayed(step + frac, since)
+        out = rhs(tt, s, params, wp, neighbors=cand, relay=relay, delayed=late)
         if frac == 0.0:
-            w = s.dim * (s.n + 1)
-            line.push(step, s.flat[:w], out.flat[:w])
+            line.push_state(step, s.flat, out.flat)
         return out
 
     return f
@@ -678,8 +702,11 @@ def _setup(
     from leadfollow.sim.history import HistoryBuffers
 
     n, d = state.n, state.dim
-    hist = HistoryBuffers.new(params.delay, scenario.sim.dt, steps, n, d)
+    lead = d + d * n * (1 + params.nc)  # the leader-information block in the packed state
+    hist = HistoryBuffers.new(params.delay, scenario.sim.dt, steps, n, d, lead=lead, nl=params.nl)
     late = hist.delayed_views(n, d) if params.delay else None
+    period = scenario.control.relay_period if params.leader_info == "relay" else 0
+    shift = relay_sent_round(period * scenario.sim.dt, params.delay) if period else 0
     ws = scenario.workspace
     geo = st.Geometry(
         np.ascontiguousarray(ws.centers, dtype=float).reshape(-1, d),
@@ -706,9 +733,7 @@ def _setup(
         record_every=int(record_every),
         deg=np.zeros(n, dtype=np.int64),
         parent=np.zeros(n + 1, dtype=np.int64),
-        li=st.LeaderInfo.new(
-            n, d, scenario.control.relay_period if params.leader_info == "relay" else 0
-        ),
+        li=st.LeaderInfo.new(n, d, period, shift),
         hist=hist,
     )
 

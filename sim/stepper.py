@@ -273,7 +273,9 @@ class LeaderInfo(NamedTuple):
     """The relay's packets between rounds (``control.leader_info = "relay"``), mutated in place
     by the rounds; zero-size arrays and ``period = 0`` in the other modes. The age-compensated
     estimate ``x0_hat`` is the state's leader-information block (integrated with
-    ``d x0_hat / dt = u0``), so a round only resets it."""
+    ``d x0_hat / dt = u0``), so a round only resets it. With a delay (``shift > 0`` rounds
+    back, ``leadfollow.consensus.leader_info.relay_sent_round``) a ring of the last rounds'
+    packets (``ring_*``, ``shift + 2`` rounds) is what the followers hear."""
 
     period: int  #: steps between two rounds (0: no relay)
     stamp: Array  #: the packets' leader times, (N,); -inf: nothing heard
@@ -284,11 +286,19 @@ class LeaderInfo(NamedTuple):
     nu0t: Array  #: (d, N)
     u0: Array  #: scratch: the leader's velocity at a round, (d,)
     uc: Array  #: scratch, (d,)
+    since: Array  #: the step of the first packet, (N,); inf before
+    shift: int = 0  #: rounds between sending and hearing (0: no delay)
+    ring_stamp: Array = np.zeros((0, 0))  #: the rounds' stamps, (R, N)
+    ring_x0t: Array = np.zeros((0, 0, 0))  #: the rounds' estimates x0_hat, (R, d, N)
+    ring_u0t: Array = np.zeros((0, 0, 0))  #: the rounds' relayed u0, (R, d, N)
+    ring_lead: Array = np.zeros((0, 0))  #: the rounds' leader (x0, u0, time), (R, 2 d + 1)
 
     @classmethod
-    def new(cls, n: int, d: int, period: int) -> LeaderInfo:
-        """Empty packets for ``n`` followers (``period = 0``: not a relay run, no arrays)."""
+    def new(cls, n: int, d: int, period: int, shift: int = 0) -> LeaderInfo:
+        """Empty packets for ``n`` followers (``period = 0``: not a relay run, no arrays);
+        ``shift`` rounds of delay (a ring of ``shift + 2`` rounds)."""
         m = n if period > 0 else 0
+        rounds = shift + 2 if shift and period > 0 else 0
         return cls(
             period=int(period),
             stamp=np.full(m, -np.inf),
@@ -299,6 +309,12 @@ class LeaderInfo(NamedTuple):
             nu0t=np.zeros((d, m)),
             u0=np.zeros(d),
             uc=np.zeros(d),
+            since=np.full(m, np.inf),
+            shift=int(shift) if rounds else 0,
+            ring_stamp=np.full((rounds, m), -np.inf),
+            ring_x0t=np.zeros((rounds, d, m)),
+            ring_u0t=np.zeros((rounds, d, m)),
+            ring_lead=np.zeros((rounds, 2 * d + 1)),
         )
 
 
@@ -334,6 +350,7 @@ _inline = numba.njit(inline="always", cache=False)
 _LEADER_KERNELS = leader_kernels()  # numba is imported above: never None here
 assert _LEADER_KERNELS is not None
 _relay_round_into = _LEADER_KERNELS.relay_round_into
+_relay_delayed_into = _LEADER_KERNELS.relay_delayed_into
 
 
 @_inline
@@ -666,42 +683,70 @@ def _rate(y, out, n, offs, ci, cj, target, consts, e, li):
 
 
 @_inline
-def _relay_round(y, n, ci, cj, target, consts, t, li):
-    """One relay round at time ``t`` on state ``y`` (``leadfollow.consensus.leader_info``'s
-    ``relay_round``): the packets in ``li`` and the estimate block of ``y`` are replaced."""
+def _relay_round(y, n, ci, cj, target, consts, step, t, li):
+    """One relay round at step ``step`` (time ``t``) on state ``y``
+    (``leadfollow.consensus.leader_info``'s ``relay_round``, or with a delay
+    ``relay_round_delayed`` on the ring's round ``li.shift`` back): the packets in ``li`` and
+    the estimate block of ``y`` are replaced, and with a delay this round's packets stored."""
     d, nc = len(consts.dim_tag), len(consts.order_tag)
     x0, xt, _, lt = _views(y, d, n, nc, consts.leader_info)
     leader_velocity(x0, target, consts, li.u0, li.uc)
-    _relay_round_into(
-        li.stamp, lt[0], li.ru0t, xt, x0, li.u0, t, ci, cj, consts.rho2, li.nstamp, li.nx0t,
-        li.nu0t,
-    )  # fmt: skip
+    r = step // li.period
+    if li.shift == 0:
+        _relay_round_into(
+            li.stamp, lt[0], li.ru0t, xt, x0, li.u0, t, ci, cj, consts.rho2, li.nstamp,
+            li.nx0t, li.nu0t,
+        )  # fmt: skip
+    else:
+        rounds = li.ring_stamp.shape[0]
+        sr = (r - li.shift) % rounds
+        _relay_delayed_into(
+            li.stamp, lt[0], li.ru0t, li.ring_stamp[sr], li.ring_x0t[sr], li.ring_u0t[sr],
+            li.ring_lead[sr], r >= li.shift, xt, x0, t, ci, cj, consts.rho2, li.nstamp,
+            li.nx0t, li.nu0t,
+        )  # fmt: skip
     for p in range(n):
         li.stamp[p] = li.nstamp[p]
         li.rpin[p] = 1.0 if li.stamp[p] > -math.inf else 0.0
+        if li.rpin[p] != 0.0 and li.since[p] == math.inf:
+            li.since[p] = float(step)
         for a in range(d):
             lt[0, a, p] = li.nx0t[a, p]
             li.ru0t[a, p] = li.nu0t[a, p]
+    if li.shift:  # what this round sends, heard ``shift`` rounds later
+        w = r % li.ring_stamp.shape[0]
+        for p in range(n):
+            li.ring_stamp[w, p] = li.stamp[p]
+            for a in range(d):
+                li.ring_x0t[w, a, p] = lt[0, a, p]
+                li.ring_u0t[w, a, p] = li.ru0t[a, p]
+        for a in range(d):
+            li.ring_lead[w, a] = x0[a]
+            li.ring_lead[w, d + a] = li.u0[a]
+        li.ring_lead[w, 2 * d] = t
 
 
 # -- the delay's history (leadfollow.sim.history: the same formula as DelayHistory) ---------
 
 
 @_inline
-def _fill_delayed(hist, tc):
-    """The positions at step time ``tc - tau / dt`` into ``hist.out`` (cubic Hermite between
-    the two stored steps around it; the slot itself at a step; x(0) before the start)."""
+def _fill_delayed(hist, tc, d):
+    """The slot at step time ``tc - tau / dt`` into ``hist.out`` (cubic Hermite between the two
+    stored steps around it; the slot itself at a step; x(0) before the start) and, after it,
+    the leader's velocity there (the interpolant's derivative; 0 before the start)."""
     s = tc - hist.lag
     pos, vel, out = hist.pos, hist.vel, hist.out
-    slots = pos.shape[0]
+    slots, w = pos.shape[0], pos.shape[1]
     if s <= 0.0:
-        out[:] = pos[0]
+        out[:w] = pos[0]
+        out[w:] = 0.0
         return
     m = math.floor(s)
     theta = s - m
     a = int(m) % slots
     if theta == 0.0:
-        out[:] = pos[a]
+        out[:w] = pos[a]
+        out[w:] = vel[a, :d]
         return
     b = (int(m) + 1) % slots
     t2 = theta * theta
@@ -710,25 +755,37 @@ def _fill_delayed(hist, tc):
     h10 = (t3 - 2.0 * t2 + theta) * hist.dt
     h01 = -2.0 * t3 + 3.0 * t2
     h11 = (t3 - t2) * hist.dt
-    for q in range(out.shape[0]):
+    for q in range(w):
         out[q] = pos[a, q] * h00 + vel[a, q] * h10 + pos[b, q] * h01 + vel[b, q] * h11
+    g00, g10 = 6.0 * t2 - 6.0 * theta, 3.0 * t2 - 4.0 * theta + 1.0
+    g01, g11 = 6.0 * theta - 6.0 * t2, 3.0 * t2 - 2.0 * theta
+    for q in range(d):  # the leader's velocity (leadfollow.sim.history.hermite_slopes)
+        u = (pos[a, q] * g00 + pos[b, q] * g01) / hist.dt
+        out[w + q] = u + vel[a, q] * g10 + vel[b, q] * g11
 
 
 @_inline
 def _push_history(hist, y, k1, step):
-    """Store step ``step``'s positions (leader, followers) and their rate ``k1``."""
+    """Store step ``step``'s positions (leader, followers), the leader-information block
+    (``hist.nlw`` entries from ``hist.lead``) and their rate ``k1``."""
     r = step % hist.pos.shape[0]
-    w = hist.pos.shape[1]
+    w = hist.pos.shape[1] - hist.nlw
     for q in range(w):
         hist.pos[r, q] = y[q]
         hist.vel[r, q] = k1[q]
+    for q in range(hist.nlw):
+        hist.pos[r, w + q] = y[hist.lead + q]
+        hist.vel[r, w + q] = k1[hist.lead + q]
 
 
 @_inline
 def _rate_at(y, out, n, offs, ci, cj, target, consts, e, li, hist, tc):
-    """:func:`_rate` at step time ``tc`` (the delayed positions read from the history first)."""
+    """:func:`_rate` at step time ``tc`` (the delayed slot read from the history first, and
+    with the relay the pins of ``t - tau``: a follower pinned since a step at or before)."""
     if consts.delay_model:
-        _fill_delayed(hist, tc)
+        _fill_delayed(hist, tc, len(consts.dim_tag))
+        for p in range(min(hist.pin.shape[0], li.since.shape[0])):  # (relay only)
+            hist.pin[p] = 1.0 if li.since[p] <= tc - hist.lag else 0.0
     return _rate(y, out, n, offs, ci, cj, target, consts, e, li)
 
 
@@ -829,7 +886,7 @@ def _state_metrics(c, s, lists, k1, e):
         return _STAGE
     li = s.li
     if li.period > 0 and step % li.period == 0:  # a relay round, before this step's rate
-        _relay_round(c.y, n, lists.ci, lists.cj, s.waypoints[tgt], s.consts, t, li)
+        _relay_round(c.y, n, lists.ci, lists.cj, s.waypoints[tgt], s.consts, step, t, li)
     best2 = _rate_at(
         c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e, li, s.hist,
         float(step),

@@ -231,20 +231,38 @@ CASES = [
         "is not below the delay margin tau* = 0.1367 s of the initial graph",
         True,
     ),
-    # the delay with a leader-information mode (issues 18 and 20): not modelled yet
+    # the delay with a leader-information mode (issues 18 and 20): the relay's margin is on
+    # H_relay, the observer's own pi / (2 gamma_v lambda_max) is refused like tau* (waivable)
     (
-        "delay_with_observer",
-        {"control__leader_info": "observer", "control__delay": 0.05},
+        "delay_above_tau_star_relay",
+        {"control__leader_info": "relay", "control__delay": 0.3},
         "control.delay",
-        "expected 0 with control.leader_info = 'observer' or 'relay' (a delayed relayed or "
-        "estimated leader state is not modelled yet)",
+        "s of the initial graph of H_relay at k = 1.5 (this delay is stable for k < ",
+        True,
+    ),
+    (
+        "delay_above_observer_margin",  # the position loop's tau* at k = 0.5 is above 0.2 s
+        {"control__leader_info": "observer", "control__delay": 0.2, "control__k": 0.5},
+        "control.delay",
+        "is not below the observer's delay margin pi/(2 gamma_v lambda_max(H)) = 0.1571 s",
+        True,
+    ),
+    (
+        "delay_with_observer_ok",
+        {"control__leader_info": "observer", "control__delay": 0.05},
+        None,
+        "",
         False,
     ),
     (
-        "delay_with_relay",
-        {"control__leader_info": "relay", "control__delay": 0.05},
-        "control.delay",
-        "not modelled yet",
+        "delay_with_relay_ok",
+        {
+            "control__leader_info": "relay",
+            "control__delay": 0.05,
+            "control__delay_model": "neighbors",
+        },
+        None,
+        "",
         False,
     ),
     # accepted: mu_b = 0 / mu_c = 0 switch a repulsion off; a delay below tau*

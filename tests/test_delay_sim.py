@@ -174,3 +174,47 @@ def test_gain_and_scenario_check_print_the_delay_margin(capsys):
     assert main(["scenario", "check", "paper"]) == 0
     out = capsys.readouterr().out
     assert "delay      ok: tau = 0 s ('all' model): tau* = 0.1367 s" in out
+
+
+def _chain_3d(sc):
+    """The same chain lifted to 3-D (z = 1 for every agent, an empty box)."""
+    data = sc.to_dict()
+    data["workspace"] = {"bounds": [[0.0, 0.0, 0.0], [50.0, 50.0, 50.0]], "obstacles": []}
+    data["leader"].update(start=[0.0, 0.0, 1.0], goal=[49.0, 49.0, 1.0])
+    data["followers"]["positions"] = [[*p, 1.0] for p in data["followers"]["positions"]]
+    return scenario_from_dict(data)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("model", ["all", "neighbors"])
+@pytest.mark.parametrize("mode", ["observer", "relay"])
+def test_compiled_loop_equals_the_reference_loop_with_the_leader_information(mode, model, d):
+    """The delayed observer and relay (issue 20's last item) in both step loops: a chain of 4
+    followers (hops 1-4), tau = 0.0537 s (Hermite between steps; the relay, a round every 2
+    steps, hears what was sent 3 rounds before): positions, controller states and the mode's
+    series agree to 1e-12, and the delay changes the run."""
+    sc = with_overrides(
+        load_scenario("paper"),
+        {
+            "followers.spawn_box": None,
+            "followers.positions": [[1.0, 4.0], [1.0, 9.0], [1.0, 14.0], [1.0, 19.0]],
+            "sim.duration": 0.6,
+            "planner.iterations": 1000,
+            "control.leader_info": mode,
+            "control.relay_period": 2,
+            "control.delay": 0.0537,
+            "control.delay_model": model,
+        },
+    )
+    sc = _chain_3d(sc) if d == 3 else sc
+    a = simulate(sc, record_every=1, loop="python")
+    b = simulate(sc, record_every=1, loop="compiled", plan=a.plan)
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.controller_states, a.controller_states, rtol=0, atol=1e-10)
+    series = "estimate_error" if mode == "observer" else "relay_age"
+    np.testing.assert_allclose(getattr(b, series), getattr(a, series), rtol=0, atol=1e-12)
+    if mode == "relay":  # nothing heard before tau: the first packet at round 3 (t = 0.06)
+        assert np.array_equal(a.relay_pinned, b.relay_pinned)
+        assert a.relay_pinned[:6].tolist() == [0] * 6 and a.relay_pinned[6] == 1
+    plain = simulate(with_overrides(sc, {"control.delay": 0.0}), loop="compiled", plan=a.plan)
+    assert np.max(np.abs(b.positions - plain.positions)) > 1e-6  # the delay acts

@@ -138,3 +138,143 @@ def test_compiled_loop_equals_the_reference_loop(mode):
     series = "estimate_error" if mode == "observer" else "relay_age"
     np.testing.assert_allclose(getattr(b, series), getattr(a, series), rtol=0, atol=1e-12)
     assert a.summary.leader_info == mode and a.summary.leader_info_guarantee.startswith(mode)
+
+
+# -- issue 20: the delay with the observer and the relay ------------------------------------
+
+LINE = [[10.0, 54.0], [10.0, 59.0], [10.0, 64.0], [10.0, 69.0]]  # a chain above the leader
+
+
+def _moving_chain(tau: float, model: str, duration: float, **control):
+    """The 4-follower chain holding its slots behind a leader at about constant velocity
+    (0.08 units/s towards a goal 80 away: its velocity changes by 0.1 %/s), no repulsion, no
+    obstacles: the graph stays the initial one (a path, H's lambda_max = 3.532)."""
+    from leadfollow.sim.scenario import scenario_from_dict
+
+    start = np.array([10.0, 50.0])
+    return scenario_from_dict(
+        {
+            "name": "chain",
+            "workspace": {"bounds": [[0.0, 0.0], [100.0, 100.0]]},
+            "leader": {"start": start.tolist(), "goal": [90.0, 50.0], "gain": 0.005},
+            "planner": {"algorithm": "exact"},
+            "followers": {"count": 4, "positions": LINE, "offsets": (LINE - start).tolist()},
+            "control": {
+                "k": 0.3,
+                "controller": {"num": [1.0], "den": [0.0025, 0.1, 1.0]},
+                "gamma": 0.2,
+                "mu_b": 0.0,
+                "mu_c": 0.0,
+                "leader_repulsion": False,
+                "delay": tau,
+                "delay_model": model,
+                **control,
+            },
+            "sim": {"dt": 0.01, "duration": duration},
+        }
+    )
+
+
+def _estimate_growth(sc) -> float:
+    """max |v_hat - u_0| over the last second against the second from t = 2 s."""
+    import warnings
+
+    from leadfollow.sim.simulate import simulate
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate(sc, allow_unstable_gain=True, record_every=1)
+    t, err = np.asarray(res.t), np.asarray(res.estimate_error)
+    assert res.edges.min() == res.edges.max() == 3 and res.leader_links.max() == 1  # a path
+    return float(err[t >= t[-1] - 1.0].max() / err[(t >= 2.0) & (t < 3.0)].max())
+
+
+def test_delayed_observer_all_model_is_stable_below_pi_over_2_gamma_lambda_max():
+    """The observer's error e' = -gamma_v H e(t - tau) ("all"): it decays at 0.8 and grows at
+    1.2 times pi / (2 gamma_v lambda_max(H)) (the figure the delay report gives)."""
+    from leadfollow.sim.admission import scenario_delay
+
+    rep = scenario_delay(_moving_chain(0.1, "all", 6.0, leader_info="observer"))
+    lam = 2.0 + 2.0 * np.cos(2.0 * np.pi / 9.0)  # the path's lambda_max(H), pinned at one end
+    assert rep.lambda_max == pytest.approx(lam, rel=1e-9)
+    assert rep.observer_tau == pytest.approx(np.pi / (2.0 * 2.0 * lam), rel=1e-12)
+    assert rep.tau_star > 1.2 * rep.observer_tau  # the position loop keeps both delays
+    tau = rep.observer_tau
+    below = _estimate_growth(_moving_chain(0.8 * tau, "all", 6.0, leader_info="observer"))
+    above = _estimate_growth(_moving_chain(1.2 * tau, "all", 6.0, leader_info="observer"))
+    assert below < 0.8 < 1.2 < above, (tau, below, above)
+
+
+def test_delayed_observer_neighbors_model_is_delay_independent():
+    """The "neighbors" model: a positive delay system, stable for every tau when every
+    follower has a path to the leader: the error decays at three times the "all" margin."""
+    from leadfollow.sim.admission import scenario_delay
+
+    sc = _moving_chain(0.667, "neighbors", 6.0, leader_info="observer")
+    rep = scenario_delay(sc)
+    assert rep.observer_tau == np.inf and "every tau" in rep.observer_note
+    assert 0.667 > 3.0 * np.pi / (2.0 * 2.0 * rep.lambda_max)
+    assert _estimate_growth(sc) < 0.8
+
+
+def _constant_velocity_rounds(round_fn, shift: int, rounds: int, period: float):
+    """Relay rounds on a chain of 5 (hops 1-5) with a leader at exactly constant velocity and
+    the estimates integrated between rounds (d x0_hat/dt = u0, exact here); returns the
+    stamps after every round and the worst |x0_hat - x0(t)| of a pinned follower."""
+    n, u0 = 5, np.array([0.7, -0.2])
+    pairs = (np.arange(n - 1), np.arange(1, n))
+    mask = np.zeros(n, bool)
+    mask[0] = True
+    s = LI.RelayState.empty(n, 2)
+    ring: dict = {}
+    stamps, worst = [], 0.0
+    for r in range(rounds):
+        t = r * period
+        if r:  # between rounds: the estimate moves with the held u0
+            s = LI.RelayState(s.x0 + s.u0 * period, s.u0, s.stamp)
+        s = round_fn(s, ring.pop(r - shift, None), t, pairs, mask)
+        ring[r] = LI.RelaySent(s, u0 * t + 3.0, u0, t)
+        pin = np.isfinite(s.stamp)
+        if pin.any():
+            worst = max(worst, float(np.abs(s.x0[pin] - (u0 * t + 3.0)).max()))
+        stamps.append(s.stamp.copy())
+    return np.array(stamps), worst
+
+
+def _compiled_round(s, sent, t, pairs, mask):
+    """:func:`relay_round_delayed` through its compiled twin (positions: a path, 1 apart)."""
+    kern = LI.leader_kernels()
+    n, d = s.x0.shape
+    xt = np.ascontiguousarray(np.stack([np.zeros(n), 1.0 + np.arange(n)]))
+    x0 = np.zeros(d)  # rho2 = 1.5: only the first follower is within reach of the leader
+    ci, cj = (np.ascontiguousarray(a, dtype=np.intp) for a in pairs)
+    heard = sent is not None
+    sp = sent.packets if heard else s
+    lead = np.concatenate([sent.x0, sent.u0, [sent.time]]) if heard else np.zeros(2 * d + 1)
+    out = (np.empty(n), np.empty((d, n)), np.empty((d, n)))
+    kern.relay_delayed_into(
+        s.stamp, np.ascontiguousarray(s.x0.T), np.ascontiguousarray(s.u0.T), sp.stamp,
+        np.ascontiguousarray(sp.x0.T), np.ascontiguousarray(sp.u0.T), lead, heard, xt, x0, t,
+        ci, cj, 1.5, *out,
+    )  # fmt: skip
+    return LI.RelayState(out[1].T.copy(), out[2].T.copy(), out[0])
+
+
+@pytest.mark.parametrize("round_fn", [LI.relay_round_delayed, _compiled_round])
+@pytest.mark.parametrize("tau", [0.03, 0.05])
+def test_delayed_relay_pins_within_hops_times_period_plus_tau_and_stays_exact(round_fn, tau):
+    """A round every 0.02 s hears what was sent ceil(tau / 0.02) rounds before: hop h is pinned
+    at round h x shift, within hops x (period + tau) rounded up to rounds; nothing is heard
+    before tau; a constant-velocity leader is estimated exactly (age compensation)."""
+    period = 0.02
+    shift = LI.relay_sent_round(period, tau)
+    assert shift == int(np.ceil(tau / period - 1e-9))
+    stamps, worst = _constant_velocity_rounds(round_fn, shift, 30, period)
+    first = np.argmax(np.isfinite(stamps), axis=0)  # the round of each follower's first packet
+    hops = np.arange(1, 6)
+    assert first.tolist() == (hops * shift).tolist()
+    bound = np.ceil(hops * (period + tau) / period - 1e-9)
+    assert np.all(first <= bound) and np.all(first * period >= tau)
+    assert worst < 1e-9
+    r = 29  # the newest packet at hop h was sent at round r - h x shift (fixed graph)
+    np.testing.assert_allclose(stamps[r], (r - hops * shift) * period, rtol=0, atol=1e-12)

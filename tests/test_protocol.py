@@ -17,6 +17,7 @@ from leadfollow.consensus.numerics import TREE_OBSTACLES
 from leadfollow.consensus.params import LEADER_INFO
 from leadfollow.consensus.protocol import (
     ClosedLoopRate,
+    DelayedInput,
     ProtocolParams,
     RelayInput,
     closed_loop,
@@ -346,8 +347,6 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
         walls=np.array([np.full(d, 1.0), np.full(d, 9.0)]) if walls else None,
         offsets=rng.normal(scale=2.0, size=(n, d)) if offsets else None,
     )
-    if info != "direct":  # a delayed relayed or estimated leader state is not modelled yet
-        delay = None
     event(f"delay model {delay}")
     if delay is not None:  # issue 20: the delayed links (positions from t - tau)
         extra.update(delay=0.1, delay_model=delay)
@@ -362,8 +361,14 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
     if info == "relay":
         pinned = rng.random(n) < 0.6
         li["relay"] = RelayInput(rng.normal(size=(n, d)) * pinned[:, None], pinned)
-    if delay is not None:
-        li["delayed"] = (x0 + rng.normal(size=d), x + rng.normal(size=(n, d)))
+    if delay is not None:  # the leader information of t - tau too (observer, relay)
+        li["delayed"] = DelayedInput(
+            x0 + rng.normal(size=d),
+            x + rng.normal(size=(n, d)),
+            None if info == "direct" else x0 + rng.normal(scale=3.0, size=(n, d)),
+            rng.normal(size=d) if info == "observer" else None,
+            rng.random(n) < 0.5 if info == "relay" else None,
+        )
     ref = closed_loop(x, x0, z, target, p, backend="numpy", **li)
     cand = candidate_pairs(x, p.rho, 0.5) if n > 1 else None
     for nb in (None, cand):
@@ -374,22 +379,32 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
         if info != "direct":
             close(got.leader_state_rate, ref.leader_state_rate)
     if delay is not None:
-        _check_delayed_links(x, x0, z, target, p, ref)
+        _check_delayed_links(x, x0, z, target, p, ref, li)
     elif info == "direct":  # follower_law is the direct mode's (no leader-information state)
         pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
         close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
         close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
 
 
-def _check_delayed_links(x, x0, z, target, p, ref):
-    """A history equal to the present is no delay (either model, both backends), and the
-    leader's law has none."""
+def _check_delayed_links(x, x0, z, target, p, ref, li):
+    """A history equal to the present is no delay (either model, both backends, every mode:
+    the observer hearing the leader's current velocity, the relay its current estimates and
+    pins), and the leader's law has none."""
     plain = dataclasses.replace(p, delay=0.0)
-    now = closed_loop(x, x0, z, target, plain, backend="numpy")
+    given = {key: v for key, v in li.items() if key != "delayed"}
+    now = closed_loop(x, x0, z, target, plain, backend="numpy", **given)
+    w = given.get("leader_state")
+    relay = given.get("relay")
+    late = DelayedInput(
+        x0, x, w, now.leader_velocity if p.leader_info == "observer" else None,
+        None if relay is None else relay.pinned,
+    )  # fmt: skip
     for backend in ("numpy", "numba"):
-        same = closed_loop(x, x0, z, target, p, backend=backend, delayed=(x0, x))
+        same = closed_loop(x, x0, z, target, p, backend=backend, delayed=late, **given)
         close(same.velocity, now.velocity)
         close(same.controller_rate, now.controller_rate)
+        if w is not None:
+            close(same.leader_state_rate, now.leader_state_rate)
     close(ref.leader_velocity, now.leader_velocity)  # the leader's law has no delay
 
 

@@ -169,9 +169,11 @@ def _delay(analysis: GainAnalysis, args: argparse.Namespace, sc: Scenario | None
     if sc is not None and (tau is None or model is None):
         tau = sc.control.delay if tau is None else tau
         model = sc.control.delay_model if model is None else model
+    li, gv = ("direct", 1.0) if sc is None else (sc.control.leader_info, sc.control.observer_gain)
     return delay_report(
-        analysis.controller, analysis.k, analysis.adjacency, tau or 0.0, model or "all"
-    )
+        analysis.controller, analysis.k, analysis.adjacency, tau or 0.0, model or "all",
+        leader_info=li, observer_gain=gv,
+    )  # fmt: skip
 
 
 def _run(args: argparse.Namespace) -> int:
