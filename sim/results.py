@@ -183,6 +183,9 @@ class Summary:
     tau_star_exact : bool or None
     delay_k_max : float or None
         The largest k for which the delay is stable on the initial graph ("all" model).
+    observer_tau_star : float or None
+        The observer's delay margin on the initial graph (``leader_info = "observer"`` with a
+        delay; ``inf``: stable for every delay), None otherwise.
 
     Examples
     --------
@@ -247,6 +250,7 @@ class Summary:
     tau_star: float | None = None
     tau_star_exact: bool | None = None
     delay_k_max: float | None = None
+    observer_tau_star: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities and NaN become ``None``; ``reference`` only when there is one).

@@ -404,6 +404,7 @@ def _delay_summary(adm: Admission) -> dict[str, Any]:
     out: dict[str, Any] = {"delay": c.delay, "delay_model": c.delay_model}
     if r is not None:
         out.update(tau_star=r.tau_star, tau_star_exact=r.exact, delay_k_max=r.k_max)
+        out.update(observer_tau_star=r.observer_tau)
     return out
 
 

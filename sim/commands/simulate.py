@@ -225,9 +225,13 @@ def _delay_line(s: Summary) -> list[str]:
     bound = "" if s.tau_star_exact else " (a bound)"
     star = "inf" if s.tau_star == math.inf else f"{s.tau_star:.4g}"
     k_max = "" if s.delay_k_max is None else f", stable for k < {s.delay_k_max:.4g}"
+    obs = s.observer_tau_star
+    seen = ""
+    if obs is not None:
+        seen = "; observer tau* = " + ("inf" if obs == math.inf else f"{obs:.4g}") + " s"
     return [
         f"delay         tau = {s.delay:g} s ({s.delay_model} model): tau* initial graph = "
-        f"{star} s{bound}{k_max}; tau* = 0 at k = k* on every graph"
+        f"{star} s{bound}{k_max}; tau* = 0 at k = k* on every graph{seen}"
     ]
 
 
