@@ -440,10 +440,10 @@ def _follower_numpy(
         info.rate[...] = info.relay.u0
     elif info is not None and delayed is not None:  # the observer over delayed links
         u += info.state
+        late_v, late_u0 = np.asarray(delayed.leader_state), np.asarray(delayed.leader_velocity)
         e = delayed_consensus_error(
-            xt.T, x0, delayed.leader_state, delayed.leader_velocity, (i, j), p.rho,
-            p.delay_model, values=info.state,
-        )  # fmt: skip
+            xt.T, x0, late_v, late_u0, (i, j), p.rho, p.delay_model, values=info.state
+        )
         e *= p.observer_gain
         info.rate[...] = np.subtract(0.0, e, out=e)
     elif info is not None:  # the observer: the feed-forward v_hat and dv_hat/dt
@@ -805,7 +805,10 @@ def _delayed_inputs(
         raise ConsensusInputError(
             "delayed", None, f"the positions at t - tau (params.delay = {p.delay:g})"
         )
-    given = delayed if isinstance(delayed, DelayedInput) else DelayedInput(*delayed)
+    if isinstance(delayed, DelayedInput):
+        given = delayed
+    else:
+        given = DelayedInput(np.asarray(delayed[0], float), np.asarray(delayed[1], float))
     x0d = check_vector(given.x0, d, "delayed[0]")
     xd = np.asarray(given.x, dtype=np.float64)
     if xd.shape != (n, d) or not np.all(np.isfinite(xd)):
@@ -820,6 +823,8 @@ def _delayed_inputs(
         )  # fmt: skip
     lv = pin = None
     if p.leader_info == "observer":
+        if given.leader_velocity is None:
+            raise ConsensusInputError("delayed.leader_velocity", None, f"shape ({d},) (observer)")
         lv = check_vector(given.leader_velocity, d, "delayed.leader_velocity")
     elif p.delay_model == "all":
         pin = np.asarray(given.pinned, dtype=bool)
