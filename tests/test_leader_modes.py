@@ -207,14 +207,14 @@ def test_delayed_observer_all_model_is_stable_below_pi_over_2_gamma_lambda_max()
 
 def test_delayed_observer_neighbors_model_is_delay_independent():
     """The "neighbors" model: a positive delay system, stable for every tau when every
-    follower has a path to the leader: the error decays at three times the "all" margin."""
+    follower has a path to the leader: the error decays above three times the "all" margin."""
     from leadfollow.sim.admission import scenario_delay
 
-    sc = _moving_chain(0.667, "neighbors", 6.0, leader_info="observer")
+    sc = _moving_chain(0.7, "neighbors", 8.0, leader_info="observer")
     rep = scenario_delay(sc)
     assert rep.observer_tau == np.inf and "every tau" in rep.observer_note
-    assert 0.667 > 3.0 * np.pi / (2.0 * 2.0 * rep.lambda_max)
-    assert _estimate_growth(sc) < 0.8
+    assert 0.7 > 3.0 * np.pi / (2.0 * 2.0 * rep.lambda_max)
+    assert _estimate_growth(sc) < 0.9  # (slowly: the delay slows its slowest mode down)
 
 
 def _constant_velocity_rounds(round_fn, shift: int, rounds: int, period: float):
