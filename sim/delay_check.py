@@ -160,21 +160,14 @@ def delay_report(
     gain margin or an unpinned graph: the gain check refuses those first).
 
     ``adjacency`` is the (N + 1)-node adjacency, leader first (dense, or ``scipy.sparse``
-    above the dense limit: then only the extremes of H's spectrum are used). With
-    ``leader_info = "relay"`` the position loop's figures are those of ``H_relay``; with
-    ``"observer"`` the observer's margin (gain ``observer_gain``) is added.
-    """
+    above the dense limit: only the extremes of H's spectrum are used). ``"relay"``: the
+    figures are H_relay's; ``"observer"``: its margin (gain ``observer_gain``) is added."""
     if leader_info == "relay":
         adjacency = relay_adjacency(adjacency)
-    obs = leader_info == "observer"
     if not sni_test(controller).is_sni:
         return None
     gm = gain_margin(controller).gm
-    H = (
-        grounded_laplacian_sparse(adjacency)
-        if sparse.issparse(adjacency)
-        else (grounded_laplacian(np.asarray(adjacency, dtype=float)))
-    )
+    H = _grounded(adjacency)
     if not math.isfinite(gm) or H.shape[0] == 0:
         return None
     dm = delay_margin(controller, k, H)
@@ -206,8 +199,19 @@ def delay_report(
         ok=bool(delay < tau),
         note=note,
         leader_info=leader_info,
-        **(_observer(adjacency, dm.lambda_max, delay, model, observer_gain) if obs else {}),
+        **(
+            _observer(adjacency, dm.lambda_max, delay, model, observer_gain)
+            if leader_info == "observer"
+            else {}
+        ),
     )
+
+
+def _grounded(adjacency: Any) -> Any:
+    """H of the (N + 1)-node adjacency (sparse in, sparse out)."""
+    if sparse.issparse(adjacency):
+        return grounded_laplacian_sparse(adjacency)
+    return grounded_laplacian(np.asarray(adjacency, dtype=float))
 
 
 def _reachable(adjacency: Any) -> NDArray[np.bool_]:
