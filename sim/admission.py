@@ -66,6 +66,7 @@ from leadfollow.consensus.leader_info import (
     RelayReport,
     observer_analysis,
     relay_analysis,
+    relay_sent_round,
 )
 from leadfollow.consensus.neighbors import leader_links, radius_pairs
 from leadfollow.consensus.params import ProtocolParams
@@ -315,6 +316,12 @@ def check_leader_info(scenario: Scenario, positions: NDArray[np.float64]) -> Lea
         f"k*_relay = GM/lambda_max(L + D_pinned) = {r.gain_margin:.4g}/{r.lambda_max:.4g} = "
         f"{r.k_star:.4g} ({kind}); the relayed estimate is an exogenous input"
     )
+    if c.delay > 0:  # packets delayed per hop: hop h is heard h x shift rounds on
+        shift = relay_sent_round(period, c.delay)
+        text += (
+            f"; with tau = {c.delay:g} s a hop takes {shift} rounds: the farthest is pinned at "
+            f"{r.max_hops * shift * period:.3g} s (fixed graph)"
+        )
     return LeaderInfoCheck("relay", None, r, text)
 
 

@@ -218,3 +218,24 @@ def test_compiled_loop_equals_the_reference_loop_with_the_leader_information(mod
         assert a.relay_pinned[:6].tolist() == [0] * 6 and a.relay_pinned[6] == 1
     plain = simulate(with_overrides(sc, {"control.delay": 0.0}), loop="compiled", plan=a.plan)
     assert np.max(np.abs(b.positions - plain.positions)) > 1e-6  # the delay acts
+
+
+def test_scenario_check_prints_the_observer_and_relay_delay_lines(tmp_path, capsys):
+    """The observer's own margin pi/(2 g_v lambda_max) = pi/20 on the paper's graph, and the
+    relay's per-hop delay (5 rounds a hop at tau = 0.05 s, one round a step)."""
+    from leadfollow.sim.cli import main
+    from leadfollow.sim.scenario import dumps_toml
+
+    for mode, needle in (
+        ("observer", "observer tau* = 0.1571 s for |v_hat - u_0|"),
+        ("relay", "a hop takes 5 rounds: the farthest is pinned at 0.1 s"),
+    ):
+        sc = with_overrides(
+            load_scenario("paper"), {"control.leader_info": mode, "control.delay": 0.05}
+        )
+        f = tmp_path / f"{mode}.toml"
+        f.write_text(dumps_toml(sc.to_dict()))
+        assert main(["scenario", "check", str(f)]) == 0
+        out = capsys.readouterr().out
+        assert needle in out, out
+        assert ("on H_relay = L + D_pinned" in out) == (mode == "relay")
