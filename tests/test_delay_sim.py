@@ -239,3 +239,26 @@ def test_scenario_check_prints_the_observer_and_relay_delay_lines(tmp_path, caps
         out = capsys.readouterr().out
         assert needle in out, out
         assert ("on H_relay = L + D_pinned" in out) == (mode == "relay")
+
+
+@pytest.mark.parametrize("mode", ["direct", "observer", "relay"])
+def test_budget_counts_the_wider_slots_and_the_relay_ring(mode):
+    """A slot holds the positions and, outside the direct mode, the leader-information block;
+    the relay adds its ring of ceil(tau / (period dt)) + 2 rounds of packets."""
+    from leadfollow.sim import budget
+    from leadfollow.sim.history import HistoryBuffers, relay_ring_rounds
+
+    n, d, tau, dt, period = 4, 2, 0.05, 0.01, 2
+    sc = with_overrides(
+        load_scenario("paper"),
+        {"control.leader_info": mode, "control.delay": tau, "control.relay_period": period},
+    )
+    est = budget.check_run(sc, 1)
+    blocks = 0 if mode == "direct" else 1
+    buf = HistoryBuffers.new(tau, dt, est.steps, n, d, lead=0, nl=blocks)
+    slots_bytes = buf.pos.nbytes + buf.vel.nbytes
+    rounds = relay_ring_rounds(tau, dt, period) if mode == "relay" else 0
+    assert rounds == (5 if mode == "relay" else 0)  # ceil(0.05 / 0.02) + 2
+    ring = rounds * (n * (1 + 2 * d) + 2 * d + 1) + (2 * n if rounds else 0)
+    assert est.history_bytes == slots_bytes + 8.0 * ring
+    assert buf.pos.shape[1] == d * (n + 1) + blocks * d * n
