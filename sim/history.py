@@ -21,7 +21,14 @@ so a stage never reads a velocity not yet stored). Because ``tau >= dt`` (refuse
 load), every delayed time of a step's stages lies at or before ``t_n + dt - tau <= t_n``: no
 extrapolation. Before the start the history is constant, ``x(t) = x(0)`` for ``t <= 0``.
 
-The buffer holds :func:`history_slots` slots of ``2 d (N + 1)`` floats
+Outside the direct mode a slot also holds the leader-information block of the packed state
+(the observer's ``v_hat``, the relay's ``x0_hat``) and its rate, interpolated by the same
+formula, and the read gives the leader's velocity at ``t - tau`` too: the derivative of its
+interpolant, ``(h00' x_m + h01' x_{m+1}) / dt + h10' v_m + h11' v_{m+1}``
+(:func:`hermite_slopes`; exact at ``theta = 0``, 0 before the start).
+
+The buffer holds :func:`history_slots` slots of ``2 d (N + 1)`` floats (``2 d (2 N + 1)``
+with the leader-information block)
 (:func:`leadfollow.sim.budget.check_run` counts them and refuses a ``tau / dt`` too large for
 the memory). The compiled loop (``leadfollow.sim.stepper``) reads and writes the same arrays
 with the same formula; :class:`DelayHistory` is the reference loop's NumPy version.
