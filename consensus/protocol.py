@@ -715,12 +715,13 @@ def closed_loop(
         relay's ``x0_hat`` (module docstring, "Leader information").
     relay : RelayInput, optional
         Required with ``leader_info = "relay"``: the packets held between rounds.
-    delayed : DelayedInput or (x0_delayed, x_delayed), optional
-        The leader ``(d,)`` and the followers ``(N, d)`` at ``t - params.delay``: required
+    delayed : optional
+        A ``DelayedInput``, or ``(x0_delayed, x_delayed)``: the leader ``(d,)`` and the
+        followers ``(N, d)`` at ``t - params.delay``: required
         when ``params.delay > 0`` (the consensus error of the delayed links,
         :func:`~leadfollow.consensus.laws.delayed_consensus_error`; the graph and the
         repulsion stay on the current positions), refused otherwise. Outside the direct mode
-        a :class:`DelayedInput` with the leader information of ``t - tau`` too (module
+        a ``DelayedInput`` with the leader information of ``t - tau`` too (module
         docstring, "Delay and the leader information").
 
     Returns

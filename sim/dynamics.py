@@ -254,9 +254,10 @@ def rhs(
         numba is installed. Both agree to rounding (~1e-15 relative) and each is deterministic.
     relay : RelayInput, optional
         The relay's packets between rounds (``leader_info = "relay"``; required then).
-    delayed : DelayedInput or (x0 (d,), x (N, d)), optional
-        What is read at ``t - params.delay`` (required with a delay: ``closed_loop``'s
-        ``delayed``; ``leadfollow.sim.history.DelayHistory.delayed`` gives it).
+    delayed : optional
+        A ``DelayedInput`` or ``(x0 (d,), x (N, d))``: what is read at ``t - params.delay``
+        (required with a delay: ``closed_loop``'s ``delayed``;
+        ``leadfollow.sim.history.DelayHistory.delayed`` gives it).
 
     Returns
     -------

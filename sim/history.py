@@ -278,7 +278,7 @@ class DelayHistory:
 
     def delayed(self, stage: float, since: Array | None = None) -> DelayedInput:
         """What the closed loop reads at step time ``stage - tau / dt``
-        (:class:`~leadfollow.consensus.protocol.DelayedInput`); ``since``: the relay's step of
+        (``leadfollow.consensus.protocol.DelayedInput``); ``since``: the relay's step of
         each follower's first packet, whose pins then it gives."""
         x0d, xd = self.at(stage)
         if not self.buf.nlw:
