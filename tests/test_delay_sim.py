@@ -262,3 +262,21 @@ def test_budget_counts_the_wider_slots_and_the_relay_ring(mode):
     ring = rounds * (n * (1 + 2 * d) + 2 * d + 1) + (2 * n if rounds else 0)
     assert est.history_bytes == slots_bytes + 8.0 * ring
     assert buf.pos.shape[1] == d * (n + 1) + blocks * d * n
+
+
+def test_guard_stops_at_a_graph_the_delay_destabilises_the_observer_on():
+    """The observer's "all"-model margin pi / (2 gamma_v lambda_max) on every visited graph:
+    six followers all linked and pinned (lambda_max = 7) stop at tau = 0.12 s with gamma_v = 2
+    (pi / 28 = 0.1122 s), a path of six does not."""
+    guard = GainGuard(6, k=1.5, gm=40.0, rho=6.0, allow=False)
+    guard.set_observer_delay(0.12, 2.0)
+    assert guard.limit == pytest.approx(math.pi / (2 * 2.0 * 0.12))
+    path = np.stack([np.arange(1, 7) * 5.0, np.zeros(6)], axis=1)
+    guard.check(0.0, path, np.zeros(2), None)
+    tight = np.stack([np.cos(np.arange(6)), np.sin(np.arange(6))], axis=1)
+    with pytest.raises(SimulationError) as err:
+        guard.check(1.5, tight, np.zeros(2), None)
+    text = str(err.value)
+    assert text.startswith("t = 1.5 s: the graph the run reached has lambda_max(H) = 7")
+    assert f"pi/(2 gamma_v lambda_max) = {math.pi / 28:.4g} s <= control.delay = 0.12 s" in text
+    assert "\n" not in text
