@@ -174,3 +174,109 @@ def test_gain_and_scenario_check_print_the_delay_margin(capsys):
     assert main(["scenario", "check", "paper"]) == 0
     out = capsys.readouterr().out
     assert "delay      ok: tau = 0 s ('all' model): tau* = 0.1367 s" in out
+
+
+def _chain_3d(sc):
+    """The same chain lifted to 3-D (z = 1 for every agent, an empty box)."""
+    data = sc.to_dict()
+    data["workspace"] = {"bounds": [[0.0, 0.0, 0.0], [50.0, 50.0, 50.0]], "obstacles": []}
+    data["leader"].update(start=[0.0, 0.0, 1.0], goal=[49.0, 49.0, 1.0])
+    data["followers"]["positions"] = [[*p, 1.0] for p in data["followers"]["positions"]]
+    return scenario_from_dict(data)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("model", ["all", "neighbors"])
+@pytest.mark.parametrize("mode", ["observer", "relay"])
+def test_compiled_loop_equals_the_reference_loop_with_the_leader_information(mode, model, d):
+    """The delayed observer and relay (issue 20's last item) in both step loops: a chain of 4
+    followers (hops 1-4), tau = 0.0537 s (Hermite between steps; the relay, a round every 2
+    steps, hears what was sent 3 rounds before): positions, controller states and the mode's
+    series agree to 1e-12, and the delay changes the run."""
+    sc = with_overrides(
+        load_scenario("paper"),
+        {
+            "followers.spawn_box": None,
+            "followers.positions": [[1.0, 4.0], [1.0, 9.0], [1.0, 14.0], [1.0, 19.0]],
+            "sim.duration": 0.6,
+            "planner.iterations": 1000,
+            "control.leader_info": mode,
+            "control.relay_period": 2,
+            "control.delay": 0.0537,
+            "control.delay_model": model,
+        },
+    )
+    sc = _chain_3d(sc) if d == 3 else sc
+    a = simulate(sc, record_every=1, loop="python")
+    b = simulate(sc, record_every=1, loop="compiled", plan=a.plan)
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.controller_states, a.controller_states, rtol=0, atol=1e-10)
+    series = "estimate_error" if mode == "observer" else "relay_age"
+    np.testing.assert_allclose(getattr(b, series), getattr(a, series), rtol=0, atol=1e-12)
+    if mode == "relay":  # nothing heard before tau: the first packet at round 3 (t = 0.06)
+        assert np.array_equal(a.relay_pinned, b.relay_pinned)
+        assert a.relay_pinned[:6].tolist() == [0] * 6 and a.relay_pinned[6] == 1
+    plain = simulate(with_overrides(sc, {"control.delay": 0.0}), loop="compiled", plan=a.plan)
+    assert np.max(np.abs(b.positions - plain.positions)) > 1e-6  # the delay acts
+
+
+def test_scenario_check_prints_the_observer_and_relay_delay_lines(tmp_path, capsys):
+    """The observer's own margin pi/(2 g_v lambda_max) = pi/20 on the paper's graph, and the
+    relay's per-hop delay (5 rounds a hop at tau = 0.05 s, one round a step)."""
+    from leadfollow.sim.cli import main
+    from leadfollow.sim.scenario import dumps_toml
+
+    for mode, needle in (
+        ("observer", "observer tau* = 0.1571 s for |v_hat - u_0|"),
+        ("relay", "a hop takes 5 rounds: the farthest is pinned at 0.1 s"),
+    ):
+        sc = with_overrides(
+            load_scenario("paper"), {"control.leader_info": mode, "control.delay": 0.05}
+        )
+        f = tmp_path / f"{mode}.toml"
+        f.write_text(dumps_toml(sc.to_dict()))
+        assert main(["scenario", "check", str(f)]) == 0
+        out = capsys.readouterr().out
+        assert needle in out, out
+        assert ("on H_relay = L + D_pinned" in out) == (mode == "relay")
+
+
+@pytest.mark.parametrize("mode", ["direct", "observer", "relay"])
+def test_budget_counts_the_wider_slots_and_the_relay_ring(mode):
+    """A slot holds the positions and, outside the direct mode, the leader-information block;
+    the relay adds its ring of ceil(tau / (period dt)) + 2 rounds of packets."""
+    from leadfollow.sim import budget
+    from leadfollow.sim.history import HistoryBuffers, relay_ring_rounds
+
+    n, d, tau, dt, period = 4, 2, 0.05, 0.01, 2
+    sc = with_overrides(
+        load_scenario("paper"),
+        {"control.leader_info": mode, "control.delay": tau, "control.relay_period": period},
+    )
+    est = budget.check_run(sc, 1)
+    blocks = 0 if mode == "direct" else 1
+    buf = HistoryBuffers.new(tau, dt, est.steps, n, d, lead=0, nl=blocks)
+    slots_bytes = buf.pos.nbytes + buf.vel.nbytes
+    rounds = relay_ring_rounds(tau, dt, period) if mode == "relay" else 0
+    assert rounds == (5 if mode == "relay" else 0)  # ceil(0.05 / 0.02) + 2
+    ring = rounds * (n * (1 + 2 * d) + 2 * d + 1) + (2 * n if rounds else 0)
+    assert est.history_bytes == slots_bytes + 8.0 * ring
+    assert buf.pos.shape[1] == d * (n + 1) + blocks * d * n
+
+
+def test_guard_stops_at_a_graph_the_delay_destabilises_the_observer_on():
+    """The observer's "all"-model margin pi / (2 gamma_v lambda_max) on every visited graph:
+    six followers all linked and pinned (lambda_max = 7) stop at tau = 0.12 s with gamma_v = 2
+    (pi / 28 = 0.1122 s), a path of six does not."""
+    guard = GainGuard(6, k=1.5, gm=40.0, rho=6.0, allow=False)
+    guard.set_observer_delay(0.12, 2.0)
+    assert guard.limit == pytest.approx(math.pi / (2 * 2.0 * 0.12))
+    path = np.stack([np.arange(1, 7) * 5.0, np.zeros(6)], axis=1)
+    guard.check(0.0, path, np.zeros(2), None)
+    tight = np.stack([np.cos(np.arange(6)), np.sin(np.arange(6))], axis=1)
+    with pytest.raises(SimulationError) as err:
+        guard.check(1.5, tight, np.zeros(2), None)
+    text = str(err.value)
+    assert text.startswith("t = 1.5 s: the graph the run reached has lambda_max(H) = 7")
+    assert f"pi/(2 gamma_v lambda_max) = {math.pi / 28:.4g} s <= control.delay = 0.12 s" in text
+    assert "\n" not in text
