@@ -38,16 +38,23 @@ Usage::
 ``--from-output DIR`` prints the same row for a finished ``leadfollow simulate --out DIR`` run
 (``--cases ""`` to print only those), so a 10-minute ``simulate swarm10k`` need not be rerun.
 
-Measured here (``--cases straight``, 1 000 followers, 300 s, leader at 0.0958 units/s, window
-the last 60 s, a loaded shared 2-core machine): direct slot lag 4.0794 against
-``v max(H^-1 1) / (k C(0))`` = 4.0883 on the run's graph (-0.22 %), centroid 3.8773 against
-3.8857; relay 0.00022 (0.0054 % of the direct's); wall 224 s and 278 s. An earlier run with the
-leader's repulsion on (and the initial graph): direct 3.466, observer 0.0066 (0.19 % of the
-direct's; its median over the whole run, 0.111, still holds the start, while the estimate
-converges at gamma_v lambda_min(H) = 0.043/s), relay 0.00022; wall 487, 324 and 134 s.
-``swarm`` with the relay at leader.gain = 3 (``leadfollow simulate swarm``): arrival 81.52 s,
-0 collisions, group lag at most 0.155. The ``swarm``/``swarm10k`` rows of this script were not
-run for the direct and observer modes here (CPU budget).
+Measured here (``--cases straight --modes direct,observer`` and the relay from an earlier run;
+1 000 followers, 300 s, leader at 0.0958 units/s, window the last 60 s, shared 2-core machine):
+direct slot lag 4.0794 against ``v max(H^-1 1) / (k C(0))`` = 4.0883 on the run's graph
+(-0.22 %, within 5 %), centroid 3.8773 against 3.8857; observer 0.0066234 (0.162 % of the
+direct's), relay 0.00022 (0.0054 %); wall 56 s and 105 s (direct, observer).
+
+``--cases swarm,corner,swarm10k --duration 320`` (leader.gain = 3, about 1.5 units/s; the
+swarm10k relay row by ``--from-output`` of a ``leadfollow simulate swarm10k`` run), as
+steady lag / peak lag / overshoot / arrival / collisions:
+
+* swarm: direct 56.6 / - / 0 / none (the group lost the leader) / 0; observer 13.69 / - / 13.2 /
+  83.86 s / 0; relay 0.0168 / - / 0 / 81.52 s / 0;
+* corner: direct failed at t = 42.96 s (a follower jumped 3.88 > d_b in one step); observer
+  13.44 / 17.27 / 11.02 / 104.8 s / 0; relay 0.0441 / 0.2455 / 0 / 95.67 s / 0;
+* swarm10k: direct failed at t = 144.8 s (a jump of 2.49 > d_b); observer 163.6 / - / - / none in
+  320 s / 0 (1 487 s of wall at load 7); relay 0.0596 / - / 0 / 286.64 s / 0 (620 s of wall on a
+  quiet machine, 10 min 24 s end to end with ``time leadfollow simulate swarm10k``).
 """
 
 from __future__ import annotations
