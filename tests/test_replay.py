@@ -38,11 +38,11 @@ T_CHECK = 10.0
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory, paper) -> Path:
+def run_dir(tmp_path_factory, paper, paper_plan) -> Path:
     """A 12 s paper run (full planner budget), written as ``leadfollow simulate`` writes it."""
     out = tmp_path_factory.mktemp("replay_run")
     sc = with_overrides(paper, {"sim.duration": 12.0})
-    write_outputs(sc, simulate(sc), out, figures=False)
+    write_outputs(sc, simulate(sc, plan=paper_plan), out, figures=False)
     return out
 
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from leadfollow.sim.analysis import analyse_scenario
 from leadfollow.sim.metrics import box_excursion, leader_distance, tracking_errors
-from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.scenario import with_overrides
 from leadfollow.sim.simulate import simulate
 from scipy.spatial.distance import cdist
@@ -32,11 +31,6 @@ def test_metrics_against_brute_force():
             tracking_errors(x, x0, off), np.linalg.norm(x - off - x0, axis=1)
         )
     assert leader_distance(np.empty((0, 2)), np.zeros(2)) == math.inf
-
-
-@pytest.fixture(scope="module")
-def paper_plan(paper):
-    return plan_scenario(paper)
 
 
 def _run(paper, plan, seed, **overrides):

@@ -27,8 +27,8 @@ pytestmark = pytest.mark.xdist_group("ompl")
 
 
 @pytest.fixture(scope="module")
-def paper_run(paper):
-    return simulate(paper)
+def paper_run(paper, paper_plan):
+    return simulate(paper, plan=paper_plan)
 
 
 @pytest.fixture(scope="module")

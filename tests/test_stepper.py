@@ -37,8 +37,8 @@ FIGURES = (
 EXACT = ("arrived", "arrival_time", "collisions", "steps", "excursions", "worst_gain_time")
 
 
-def _both(sc, **kw):
-    plan = plan_scenario(sc)
+def _both(sc, plan=None, **kw):
+    plan = plan_scenario(sc) if plan is None else plan
     return tuple(simulate(sc, plan=plan, loop=loop, **kw) for loop in ("python", "compiled"))
 
 
@@ -97,8 +97,8 @@ def test_paper_short_run_matches_the_python_loop(paper):
 
 
 @pytest.mark.slow
-def test_paper_run_same_arrival_and_minima(paper):
-    a, b = _both(paper)
+def test_paper_run_same_arrival_and_minima(paper, paper_plan):
+    a, b = _both(paper, paper_plan)
     _assert_same(a, b, 1e-9)
     assert b.summary.arrived and a.summary.arrival_time == b.summary.arrival_time
     assert b.summary.collisions == 0

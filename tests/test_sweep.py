@@ -32,7 +32,10 @@ pytestmark = pytest.mark.xdist_group("sweep")
 
 FAST = {"sim.duration": 0.05, "planner.iterations": 1500}
 K_VALUES = "control.k=0.5:2:4"
-SEEDS = 20
+#: Seeds per value of k: 4 x 5 = 20 runs, enough for both pool workers to take several; the
+#: properties (one row per run, resume, extend, table formats, Dask equals local) do not depend
+#: on the count.
+SEEDS = 5
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +52,7 @@ def fast_toml(tmp_path_factory, fast_base):
 
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory, fast_base):
-    """4 values of k x 20 seeds on the paper scenario, on the local pool (2 workers)."""
+    """4 values of k x SEEDS seeds on the paper scenario, on the local pool (2 workers)."""
     out = tmp_path_factory.mktemp("local")
     sweep = build_sweep(fast_base, [K_VALUES], seeds=SEEDS)
     report = run_sweep(sweep, out, workers=2)
