@@ -248,22 +248,19 @@ def test_seeds_recorded_and_shared_across_budgets(timed, swept):
 
 
 @pytest.mark.slow
-def test_time_budget_runs_replay_with_leadfollow_plan(timed):
-    """Each planner's first run, replayed by `leadfollow plan --seed S --iterations N`."""
+def test_time_budget_runs_replay_with_leadfollow_plan(timed, capsys):
+    """Each planner's first run, replayed by `leadfollow plan --seed S --iterations N` (the
+    command line as recorded, run in this process: `plan` reseeds OMPL for every plan, so
+    the earlier plans of the process do not matter; the benchmark ran in its worker process)."""
     first = {r.planner: r for r in timed.runs if r.run == 0}
     assert set(first) == set(TIME_PLANNERS)
-    procs = {}
+    capsys.readouterr()
     for name, rec in first.items():
         assert rec.replay is not None and f"--seed {rec.seed} " in rec.replay
         argv = rec.replay.split()
         assert argv[0] == "leadfollow"
-        procs[name] = subprocess.Popen(
-            [LEADFOLLOW, *argv[1:], "--json"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
-        )
-    for name, proc in procs.items():
-        out, _ = proc.communicate(timeout=120)
-        assert proc.returncode == 0
-        replayed = json.loads(out)
+        assert main([*argv[1:], "--json"]) == 0
+        replayed = json.loads(capsys.readouterr().out)
         assert replayed["iterations"] == first[name].iterations
         assert replayed["length"] == first[name].length, name  # bit for bit
 

@@ -219,6 +219,18 @@ KNOWN = [
 # --------------------------------------------------------------------------- running the CLI
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _kernels_ready():
+    """Run each base scenario once before the timed commands: on a cold numba cache (a fresh
+    clone) the first run compiles the step loop, minutes of CPU on a loaded machine, which the
+    hang guard (:data:`TIME_BOUND`, one command) is not meant to time."""
+    from leadfollow.sim.scenario import scenario_from_dict
+    from leadfollow.sim.simulate import simulate
+
+    for data in BASES.values():
+        assert simulate(scenario_from_dict(data)).summary.steps > 0
+
+
 class _Hang(BaseException):
     """A command ran past :data:`TIME_BOUND` (raised by the alarm)."""
 

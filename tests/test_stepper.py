@@ -98,9 +98,15 @@ def test_paper_short_run_matches_the_python_loop(paper):
 
 @pytest.mark.slow
 def test_paper_run_same_arrival_and_minima(paper, paper_plan):
-    a, b = _both(paper, paper_plan)
+    """The paper run (its own plan) through both loops up to 2 s past its arrival (29.91 s):
+    the Python loop costs about 0.4 s of CPU per simulated second, and the 28 s of settling
+    at the goal after that add nothing the comparison needs (tests/test_simulate.py checks
+    the settling on the full 60 s run)."""
+    sc = with_overrides(paper, {"sim.duration": 32.0})
+    a, b = _both(sc, paper_plan)
     _assert_same(a, b, 1e-9)
     assert b.summary.arrived and a.summary.arrival_time == b.summary.arrival_time
+    assert b.summary.arrival_time < sc.sim.duration - 1.0
     assert b.summary.collisions == 0
 
 
