@@ -102,7 +102,7 @@ def _fixed_graph_error(k_factor: float, t_end: float = 15.0) -> tuple[float, flo
     rng = np.random.default_rng(0)
     state = State.pack(np.zeros(2), rng.normal(size=(n, 2)), nc=ctrl.order)
     target = np.zeros(2)
-    dt = 0.005
+    dt = 0.01  # the paper's step: RK4 error ~(dt w)^4 on the 20 rad/s modes, far below the rates
     steps = round(t_end / dt)
     norms = np.empty(steps)
     for step in range(steps):
