@@ -209,16 +209,34 @@ def register_figure(kinds: argparse._SubParsersAction) -> None:
     )
     add_gain_arguments(p)
     p.add_argument("--out", required=True, metavar="FILE.png")
+    p.add_argument(
+        "--no-onsets",
+        action="store_true",
+        help="skip the simulated delay onsets of panel (d) (SCENARIO only: bisections over "
+        "the delay through the simulation, at k and k*/2)",
+    )
     p.set_defaults(func=_figure)
 
 
 def _figure(args: argparse.Namespace) -> int:
-    from leadfollow.sim.figures.gain import gain_figure
+    from leadfollow.sim.errors import SimulationError
+    from leadfollow.sim.figures.gain import delay_onsets, gain_figure
 
     check_output_file(args.out, "--out", FIGURE_FORMATS)
     analysis = analysis_from_args(args)
-    save_figure(gain_figure(analysis), args.out, dpi=110)
+    onsets: tuple[Any, ...] = ()
+    if not args.no_onsets:
+        try:
+            onsets = delay_onsets(analysis)
+        except SimulationError as exc:  # drawn without them, said so
+            print(f"simulated delay onsets left out: {exc}")
+    save_figure(gain_figure(analysis, onsets=onsets), args.out, dpi=110)
     r = analysis.report
     print(f"{analysis.controller}; lambda_max {r.lambda_max:.6g}; k* {r.k_star:.6g}")
+    for o in onsets:
+        print(
+            f"k = {o.k:g}: tau* {o.tau_star:.5g} s, simulated onset in ({o.tau_lo:.5g}, "
+            f"{o.tau_hi:.5g}] s ({100 * o.relative_error:+.1f} %, {o.runs} runs)"
+        )
     print(f"wrote {args.out}")
     return 0

@@ -17,6 +17,9 @@ Four panels for one :class:`leadfollow.sim.analysis.GainAnalysis`:
     eigenvalues of H (a guaranteed lower bound from lambda_max alone,
     :func:`leadfollow.consensus.delay.delay_margin_bound`, when only the extremes are known),
     with the static-gain value ``pi / (2 k lambda_max)`` for comparison; tau* falls to 0 at k*.
+    Over it, when given, the simulated onsets of instability with their brackets
+    (:func:`delay_onsets`: bisection over tau through the product loop,
+    :func:`leadfollow.sim.delay_onset.delay_onset`, on the scenario's initial graph).
 
 Without a k the points of (a) use :func:`leadfollow.sim.analysis.reference_k`.
 
@@ -35,6 +38,7 @@ import math
 import numpy as np
 from leadfollow.consensus.delay import delay_margin, delay_margin_bound
 from leadfollow.sim.analysis import GainAnalysis, pole_loci, reference_k
+from leadfollow.sim.delay_onset import DelayOnset, FollowerLayout, delay_onset
 from leadfollow.sim.figures.common import new_figure
 from matplotlib.axes import Axes
 from matplotlib.collections import PathCollection
@@ -42,11 +46,13 @@ from matplotlib.figure import Figure
 
 __all__ = [
     "delay_margin_curve",
+    "delay_onsets",
     "draw_delay_margin",
     "draw_nyquist",
     "draw_pole_loci",
     "draw_stability_vs_k",
     "gain_figure",
+    "onset_gains",
 ]
 
 
@@ -218,8 +224,89 @@ def delay_margin_curve(analysis: GainAnalysis, n: int = 40) -> tuple[np.ndarray,
     return ks, np.array(taus), exact
 
 
-def draw_delay_margin(ax: Axes, analysis: GainAnalysis, n: int = 40) -> None:
-    """Panel (d): tau* against k (log-log), k* and k marked; a note when undefined."""
+def onset_gains(analysis: GainAnalysis) -> tuple[float, ...]:
+    """The gains :func:`delay_onsets` simulates by default: the analysis's k and k*/2 (those
+    below 0.98 k*, at least 10 % apart), none without a finite k*.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.analysis import analyse_scenario
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> onset_gains(analyse_scenario(load_scenario("paper"), switching=False))
+    (1.5, 4.0)
+    """
+    r = analysis.report
+    if not (0 < r.k_star < math.inf):
+        return ()
+    out: list[float] = []
+    for k in (analysis.k, 0.5 * r.k_star):
+        if k is not None and 0 < k < 0.98 * r.k_star and all(abs(k / g - 1) > 0.1 for g in out):
+            out.append(float(k))
+    return tuple(out)
+
+
+def delay_onsets(
+    analysis: GainAnalysis,
+    ks: tuple[float, ...] | None = None,
+    *,
+    iterations: int = 2,
+    bracket: tuple[float, float] = (0.8, 1.2),
+) -> tuple[DelayOnset, ...]:
+    """Simulated onsets of instability for panel (d), one per gain in ``ks``
+    (default :func:`onset_gains`), through the product loop.
+
+    The followers are held at the analysis's initial positions (its graph) with the leader at
+    rest, no repulsion (:func:`leadfollow.sim.delay_onset.delay_onset`); ``bracket`` and
+    ``iterations`` are its. Empty for an edge-list analysis (no positions to simulate), an
+    unpinned graph or a C(s) that is not SNI.
+
+    Examples
+    --------
+    >>> from leadfollow.sim.analysis import analyse_scenario
+    >>> from leadfollow.sim.scenario import load_scenario
+    >>> a = analyse_scenario(load_scenario("paper"), switching=False)
+    >>> (o,) = delay_onsets(a, (1.5,), iterations=0)
+    >>> o.runs, o.tau_lo < o.tau_star <= o.tau_hi
+    (2, True)
+    """
+    r = analysis.report
+    x = analysis.positions
+    if x is None or r.unpinned or not r.sni:
+        return ()
+    layout = FollowerLayout(analysis.scenario or "scenario", x[0], x[1:] - x[0])
+    gains = onset_gains(analysis) if ks is None else ks
+    return tuple(
+        delay_onset(
+            analysis.controller,
+            k,
+            layout,
+            bracket=bracket,
+            iterations=iterations,
+            rho=analysis.rho,
+        )
+        for k in gains
+    )
+
+
+def _draw_onsets(ax: Axes, onsets: tuple[DelayOnset, ...]) -> None:
+    for i, o in enumerate(onsets):
+        ax.errorbar(
+            [o.k],
+            [o.onset],
+            yerr=[[o.onset - o.tau_lo], [o.tau_hi - o.onset]],
+            fmt="s",
+            color="tab:green",
+            ms=4,
+            capsize=3,
+            label="simulated onset (bracket), product loop" if i == 0 else None,
+        )
+
+
+def draw_delay_margin(
+    ax: Axes, analysis: GainAnalysis, n: int = 40, onsets: tuple[DelayOnset, ...] = ()
+) -> None:
+    """Panel (d): tau* against k (log-log), k* and k marked, the simulated ``onsets``
+    (:func:`delay_onsets`) over it; a note when undefined."""
     r = analysis.report
     ax.set_title("(d) delay margin tau* ('all' model: every position delayed)", fontsize=9)
     ax.set_xlabel("k")
@@ -256,11 +343,17 @@ def draw_delay_margin(ax: Axes, analysis: GainAnalysis, n: int = 40) -> None:
         ax.plot(
             [analysis.k], [t_k], "o", color="k", label=f"k = {analysis.k:g}: tau* = {t_k:.4g} s"
         )
+    _draw_onsets(ax, onsets)
     ax.legend(loc="lower left", fontsize=7)
 
 
 def gain_figure(
-    analysis: GainAnalysis, *, k_max: float | None = None, n_k: int = 200, n_delay: int = 40
+    analysis: GainAnalysis,
+    *,
+    k_max: float | None = None,
+    n_k: int = 200,
+    n_delay: int = 40,
+    onsets: tuple[DelayOnset, ...] = (),
 ) -> Figure:
     """The four panels for one analysis (see the module docstring).
 
@@ -273,6 +366,8 @@ def gain_figure(
         Grid size.
     n_delay : int
         Grid size of the delay-margin panel (d).
+    onsets : tuple of DelayOnset
+        Simulated onsets drawn in panel (d) (:func:`delay_onsets`; none by default).
     """
     fig, axes = new_figure(ncols=4, size=(4.6, 4.4))
     ks, poles = pole_loci(analysis, k_max=k_max, n=n_k)
@@ -280,7 +375,7 @@ def gain_figure(
     sc = draw_pole_loci(axes[1], analysis, ks, poles)
     fig.colorbar(sc, ax=axes[1], label="k", shrink=0.8)
     draw_stability_vs_k(axes[2], analysis, ks, poles)
-    draw_delay_margin(axes[3], analysis, n_delay)
+    draw_delay_margin(axes[3], analysis, n_delay, onsets)
     r = analysis.report
     where = f"scenario {analysis.scenario}" if analysis.scenario else "edge list"
     fig.suptitle(
