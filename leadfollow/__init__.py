@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from leadfollow.sim.analysis import GainAnalysis, analyse_edges
     from leadfollow.sim.bench.driver import run_benchmark
     from leadfollow.sim.bench.records import BenchmarkResult
+    from leadfollow.sim.delay_onset import DelayOnset, delay_onset
     from leadfollow.sim.replay import Replay, write_replay
     from leadfollow.sim.results import SimulationResult, Summary, load_results
     from leadfollow.sim.scenario import Scenario, builtin_names, load_scenario, with_overrides
@@ -66,6 +67,8 @@ _LAZY = {
     "analyse_edges": "leadfollow.sim.analysis",
     "BenchmarkResult": "leadfollow.sim.bench.records",
     "run_benchmark": "leadfollow.sim.bench.driver",
+    "DelayOnset": "leadfollow.sim.delay_onset",
+    "delay_onset": "leadfollow.sim.delay_onset",
     "Replay": "leadfollow.sim.replay",
     "write_replay": "leadfollow.sim.replay",
     "load_results": "leadfollow.sim.results",
@@ -98,6 +101,7 @@ def __dir__() -> list[str]:
 __all__ = [
     "BenchmarkResult",
     "Controller",
+    "DelayOnset",
     "GainAnalysis",
     "GainReport",
     "OptimalPath",
@@ -113,6 +117,7 @@ __all__ = [
     "analyse_edges",
     "build_sweep",
     "builtin_names",
+    "delay_onset",
     "load_results",
     "load_scenario",
     "plan",

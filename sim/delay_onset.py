@@ -309,6 +309,12 @@ class DelayOnset:
     n_followers : int
     k : float
         The gain.
+
+    Examples
+    --------
+    >>> r = delay_onset(([1.0], [0.0025, 0.1, 1.0]), 1.5, iterations=0)
+    >>> r.runs, round(r.bracket_error, 12), r.tau_lo < r.tau_star <= r.tau_hi
+    (2, 0.2, True)
     """
 
     tau_lo: float
@@ -467,6 +473,34 @@ def _prepared(
     return sc, pred
 
 
+def _result(
+    k: float,
+    n: int,
+    pred: tuple[float, bool, float, Any],
+    found: tuple[float, float, float, float],
+    fractions: tuple[float, float],
+    iterations: int,
+) -> DelayOnset:
+    tau_star, exact, lam, w_c = pred
+    lo, hi, g_lo, g_hi = found
+    return DelayOnset(
+        tau_lo=lo,
+        tau_hi=hi,
+        onset=0.5 * (lo + hi),
+        tau_star=float(tau_star),
+        relative_error=0.5 * (lo + hi) / tau_star - 1.0,
+        bracket_error=(fractions[1] - fractions[0]) / 2 ** (iterations + 1),
+        exact=bool(exact),
+        lambda_max=float(lam),
+        frequency=None if w_c is None else float(w_c),
+        growth_lo=g_lo,
+        growth_hi=g_hi,
+        runs=2 + iterations,
+        n_followers=n,
+        k=k,
+    )
+
+
 def delay_onset(
     controller: Any,
     k: float,
@@ -499,6 +533,10 @@ def delay_onset(
     perturbation, seed, rho
         See :func:`onset_scenario`. Bad input raises ScenarioError naming the field.
 
+    Returns
+    -------
+    DelayOnset
+
     Examples
     --------
     >>> r = delay_onset(([1.0], [1.0]), 1.5, iterations=2)  # C = 1: pi / (2 k lambda_max)
@@ -507,23 +545,7 @@ def delay_onset(
     """
     c, layout, f_lo, f_hi = _checked(controller, k, layout, bracket, iterations, dt, duration)
     sc = onset_scenario(c, k, layout, perturbation=perturbation, seed=seed, rho=rho)
-    sc, (tau_star, exact, lam, w_c) = _prepared(sc, c, float(k), bracket, dt, duration)
-    lo, hi, g_lo, g_hi = _bisect(
-        sc, f_lo * tau_star, f_hi * tau_star, int(iterations), (f_lo, f_hi)
-    )
-    return DelayOnset(
-        tau_lo=lo,
-        tau_hi=hi,
-        onset=0.5 * (lo + hi),
-        tau_star=float(tau_star),
-        relative_error=0.5 * (lo + hi) / tau_star - 1.0,
-        bracket_error=(f_hi - f_lo) / 2 ** (int(iterations) + 1),
-        exact=bool(exact),
-        lambda_max=float(lam),
-        frequency=None if w_c is None else float(w_c),
-        growth_lo=g_lo,
-        growth_hi=g_hi,
-        runs=2 + int(iterations),
-        n_followers=len(layout.slots),
-        k=float(k),
-    )
+    sc, pred = _prepared(sc, c, float(k), bracket, dt, duration)
+    n = int(iterations)
+    found = _bisect(sc, f_lo * pred[0], f_hi * pred[0], n, (f_lo, f_hi))
+    return _result(float(k), len(layout.slots), pred, found, (f_lo, f_hi), n)

@@ -67,5 +67,8 @@ def test_notebook_conclusions(executed) -> None:
     assert "matches switched_error_norms: True" in text
     assert "certificate feasible: True" in text
     assert "V strictly decreasing at every step: True" in text
+    # section 6: the onsets through the product loop (leadfollow.delay_onset), within 5 %
+    onsets = re.findall(r"simulated onset in \(\S+, \S+\] s \(([-+][0-9.]+)% of tau\*", text)
+    assert len(onsets) == 4 and all(abs(float(p)) < 5 for p in onsets), onsets
     n_png = sum("image/png" in o.get("data", {}) for c in nb.cells for o in c.get("outputs", []))
     assert n_png >= 5  # SNI, gain figure, k* vs N and density, counterexample, certificate
