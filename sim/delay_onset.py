@@ -38,11 +38,13 @@ panel (d) of ``leadfollow figure gain`` draw them over the predicted curve.
 
 Examples
 --------
->>> r = delay_onset(([1.0], [0.0025, 0.1, 1.0]), 1.5, iterations=1)
->>> r.runs, round(r.tau_star, 5), r.tau_lo < r.tau_star <= r.tau_hi
-(3, 0.13658, True)
->>> abs(r.relative_error) < 0.05
-True
+The static gain C(s) = 1 on the paper's graph, where ``tau* = pi / (2 k lambda_max)``:
+
+>>> r = delay_onset(([1.0], [1.0]), 1.5, "paper", iterations=3)
+>>> r.runs, round(r.tau_star, 6), round(math.pi / (2 * 1.5 * r.lambda_max), 6)
+(5, 0.20944, 0.20944)
+>>> r.tau_lo < r.tau_hi, abs(r.relative_error) < 0.05
+(True, True)
 """
 
 from __future__ import annotations
@@ -262,8 +264,8 @@ def onset_growth(scenario: Scenario, tau: float, *, plan: PlanResult | None = No
 
     Examples
     --------
-    >>> sc = onset_scenario(([1.0], [0.0025, 0.1, 1.0]), 1.5, paper_layout(), duration=5.0)
-    >>> onset_growth(sc, 0.1) < 1.0 < onset_growth(sc, 0.2)
+    >>> sc = onset_scenario(([1.0], [1.0]), 1.5, paper_layout(), duration=5.0)  # tau* 0.209
+    >>> onset_growth(sc, 0.15) < 1.0 < onset_growth(sc, 0.3)
     True
     """
     sc = with_overrides(scenario, {"control.delay": tau})
@@ -312,8 +314,8 @@ class DelayOnset:
 
     Examples
     --------
-    >>> r = delay_onset(([1.0], [0.0025, 0.1, 1.0]), 1.5, iterations=0)
-    >>> r.runs, round(r.bracket_error, 12), r.tau_lo < r.tau_star <= r.tau_hi
+    >>> r = delay_onset(([1.0], [1.0]), 1.5, iterations=0)
+    >>> r.runs, round(r.bracket_error, 12), r.tau_lo < r.tau_star < r.tau_hi
     (2, 0.2, True)
     """
 
@@ -539,7 +541,7 @@ def delay_onset(
 
     Examples
     --------
-    >>> r = delay_onset(([1.0], [1.0]), 1.5, iterations=2)  # C = 1: pi / (2 k lambda_max)
+    >>> r = delay_onset(([1.0], [1.0]), 1.5, iterations=4)  # C = 1: pi / (2 k lambda_max)
     >>> round(r.tau_star * 2 * 1.5 * r.lambda_max / math.pi, 12), abs(r.relative_error) < 0.05
     (1.0, True)
     """

@@ -55,6 +55,7 @@ def _check_result(r: DelayOnset, iterations: int, bracket: tuple[float, float]) 
     assert r.runs == 2 + iterations
 
 
+@pytest.mark.slow
 def test_paper_onset_is_within_5_percent_of_tau_star() -> None:
     r = delay_onset(PAPER_C, 1.5, "paper", iterations=3)
     _check_result(r, 3, (0.8, 1.2))
@@ -67,14 +68,15 @@ def test_paper_onset_is_within_5_percent_of_tau_star() -> None:
 
 def test_static_gain_onset_is_the_classical_margin() -> None:
     """C(s) = 1 (not SNI: the per-mode margin) is pi / (2 k lambda_max), and so is the onset."""
-    r = delay_onset(([1.0], [1.0]), 1.5, paper_layout(), iterations=2)
-    _check_result(r, 2, (0.8, 1.2))
+    r = delay_onset(([1.0], [1.0]), 1.5, paper_layout(), iterations=3)
+    _check_result(r, 3, (0.8, 1.2))
     assert r.tau_star == pytest.approx(math.pi / (2 * 1.5 * r.lambda_max), rel=1e-12)
     assert abs(r.relative_error) < 0.05
 
 
+@pytest.mark.slow
 def test_small_grid_onset_and_its_own_bracket() -> None:
-    """A 3 x 2 lattice (a path-like pinned graph), a narrower bracket, a slower gain."""
+    """A 3 x 2 lattice (a path-like pinned graph), a narrower bracket, a larger gain."""
     layout = grid_layout(3, 2)
     r = delay_onset(PAPER_C, 3.0, layout, bracket=(0.9, 1.1), iterations=2)
     _check_result(r, 2, (0.9, 1.1))
@@ -82,14 +84,25 @@ def test_small_grid_onset_and_its_own_bracket() -> None:
     assert r.tau_star == delay_margin(PAPER_C, 3.0, [_lambda_max(layout)]).tau
 
 
-def test_a_bracket_that_does_not_bracket_fails_saying_so() -> None:
-    with pytest.raises(SimulationError, match=r"the bracket failed: growth .* at 1.1 tau\*"):
-        delay_onset(PAPER_C, 1.5, bracket=(1.1, 1.3), iterations=0)
+def test_static_gain_on_a_small_grid() -> None:
+    """C(s) = 1 on a 3 x 2 lattice: the classical margin of its lambda_max, and the onset."""
+    layout = grid_layout(3, 2)
+    r = delay_onset(([1.0], [1.0]), 1.0, layout, bracket=(0.9, 1.1), iterations=3)
+    _check_result(r, 3, (0.9, 1.1))
+    assert r.lambda_max == pytest.approx(_lambda_max(layout), rel=1e-12)
+    assert r.tau_star == pytest.approx(math.pi / (2 * r.lambda_max), rel=1e-12)
+    assert r.n_followers == 6 and abs(r.relative_error) < 0.05
+
+
+@pytest.mark.parametrize("bracket", [(1.1, 1.3), (0.5, 0.7)])
+def test_a_bracket_that_does_not_bracket_fails_saying_so(bracket) -> None:
+    with pytest.raises(SimulationError, match=rf"the bracket failed: growth .* at {bracket[0]}"):
+        delay_onset(([1.0], [1.0]), 1.5, bracket=bracket, iterations=0)
 
 
 def test_growth_separates_stable_and_unstable_delays() -> None:
-    sc = onset_scenario(PAPER_C, 1.5, paper_layout())
-    tau_star = delay_margin(PAPER_C, 1.5, [_lambda_max(paper_layout())]).tau
+    sc = onset_scenario(([1.0], [1.0]), 1.5, paper_layout())
+    tau_star = math.pi / (2 * 1.5 * _lambda_max(paper_layout()))
     assert onset_growth(sc, 0.5 * tau_star) < 1.0 < onset_growth(sc, 1.5 * tau_star)
 
 
@@ -202,9 +215,10 @@ def test_edge_list_analysis_has_no_onsets_to_simulate() -> None:
 @pytest.mark.slow
 def test_figure_gain_draws_the_product_loop_onsets(tmp_path, capsys) -> None:
     a = analyse_scenario(load_scenario("paper"), switching=False)
-    onsets = delay_onsets(a, (1.5,), iterations=1)
+    onsets = delay_onsets(a, (1.5,))
     (o,) = onsets
-    assert o.k == 1.5 and abs(o.relative_error) < 0.05 and o.runs == 3
+    assert o.k == 1.5 and abs(o.relative_error) < 0.05 and o.runs == 4
+    assert o.tau_lo < o.tau_star * 1.05 and o.tau_hi > o.tau_star * 0.95
     assert o.tau_star == pytest.approx(delay_margin(a.controller, 1.5, a.eigenvalues).tau)
     fig = gain_figure(a, onsets=onsets)
     labels = fig.axes[3].get_legend_handles_labels()[1]
@@ -219,7 +233,7 @@ def test_figure_gain_draws_the_product_loop_onsets(tmp_path, capsys) -> None:
     lines = [x for x in out.splitlines() if "simulated onset in" in x]
     assert [x.split(":")[0] for x in lines] == ["k = 1.5", "k = 4"]
     for x in lines:
-        pct = float(x.split("(")[1].split("%")[0])
+        pct = float(x.split("] s (")[1].split("%")[0])
         assert abs(pct) < 5.0, x
     assert main(["figure", "gain", "paper", "--no-onsets", "--out", str(png)]) == 0
     assert "simulated onset" not in capsys.readouterr().out

@@ -250,24 +250,25 @@ def delay_onsets(
     ks: tuple[float, ...] | None = None,
     *,
     iterations: int = 2,
-    bracket: tuple[float, float] = (0.8, 1.2),
+    bracket: tuple[float, float] = (0.9, 1.1),
 ) -> tuple[DelayOnset, ...]:
     """Simulated onsets of instability for panel (d), one per gain in ``ks``
     (default :func:`onset_gains`), through the product loop.
 
     The followers are held at the analysis's initial positions (its graph) with the leader at
-    rest, no repulsion (:func:`leadfollow.sim.delay_onset.delay_onset`); ``bracket`` and
-    ``iterations`` are its. Empty for an edge-list analysis (no positions to simulate), an
-    unpinned graph or a C(s) that is not SNI.
+    rest, no repulsion (:func:`leadfollow.sim.delay_onset.delay_onset`, whose ``bracket`` and
+    ``iterations`` these are: by default 4 runs per gain, a final bracket of +-2.5 %). Empty
+    for an edge-list analysis (no positions to simulate), an unpinned graph or a C(s) that is
+    not SNI.
 
     Examples
     --------
-    >>> from leadfollow.sim.analysis import analyse_scenario
-    >>> from leadfollow.sim.scenario import load_scenario
-    >>> a = analyse_scenario(load_scenario("paper"), switching=False)
-    >>> (o,) = delay_onsets(a, (1.5,), iterations=0)
-    >>> o.runs, o.tau_lo < o.tau_star <= o.tau_hi
-    (2, True)
+    >>> from leadfollow.sim.analysis import analyse_edges
+    >>> delay_onsets(analyse_edges([1], [0.0025, 0.1, 1], "0-1,1-2,2-3,3-4", k=1.5))
+    ()
+
+    With a scenario, ``delay_onsets(analyse_scenario(load_scenario("paper")))`` gives two
+    (k = 1.5 and k*/2 = 4), each within 5 % of tau* (``tests/test_delay_onset.py``).
     """
     r = analysis.report
     x = analysis.positions
