@@ -305,7 +305,7 @@ class DelayOnset:
     frequency : float or None
         The crossover frequency (rad/s) at which the binding mode loses stability.
     growth_lo, growth_hi : float
-        :func:`onset_growth` at ``tau_lo`` (< 1) and ``tau_hi`` (> 1).
+        ``onset_growth()`` at ``tau_lo`` (< 1) and ``tau_hi`` (> 1).
     runs : int
         Simulations run: the two ends of the bracket and one per bisection step.
     n_followers : int
@@ -524,16 +524,17 @@ def delay_onset(
         C(s): SNI, or a static gain (``C(s) = 1``, the classical limit).
     k : float
         The gain, below the graph's k* (``tau* > 0``).
-    layout : FollowerLayout, "paper" (:func:`paper_layout`) or "grid" (:func:`grid_layout`)
+    layout : FollowerLayout, "paper" or "grid"
+        ``paper_layout()``, ``grid_layout()`` (1 000 followers) or any.
     bracket : (float, float)
         The first bracket, fractions of ``tau*``: its lower end must come out stable, its
         upper unstable (both are run; else SimulationError); ``bracket[0] tau* >= dt``.
     iterations : int
         Bisection steps after the two ends.
     dt, duration : float, optional
-        ``sim.dt``, ``sim.duration`` (default :func:`onset_step`, :func:`onset_duration`).
+        ``sim.dt``, ``sim.duration`` (default ``onset_step()``, ``onset_duration()``).
     perturbation, seed, rho
-        See :func:`onset_scenario`. Bad input raises ScenarioError naming the field.
+        See ``onset_scenario()``. Bad input raises ScenarioError naming the field.
 
     Returns
     -------
