@@ -1,8 +1,9 @@
 """Reference integrator for linear delay-differential equations, and the consensus loops.
 
-Used by ``tests/test_delay.py``, ``benchmarks/delay_margin.py`` and the delay section of
-``notebooks/sni_gain_analysis.ipynb`` to check the delay margins of
-:mod:`leadfollow.consensus.delay` in the time domain.
+Used by ``tests/test_delay.py`` to check the delay margins of
+:mod:`leadfollow.consensus.delay` in the time domain, independently of the product loop (the
+benchmark, the notebook and ``figure gain`` find their onsets with
+:func:`leadfollow.sim.delay_onset.delay_onset`, through ``leadfollow.simulate``).
 
 **Scheme.** Fixed-step classical RK4 for ``z'(t) = f(z(t), z(t - tau))`` with the constant
 initial function ``z(t) = z0`` for ``t <= 0``. The grid values ``z_n`` and their derivatives
