@@ -71,8 +71,9 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+from leadfollow.consensus.cbf import filter_kernel, neighbour_csr
 from leadfollow.consensus.jit import jit as _jit
-from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, build_tree
+from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, SAFETY, build_tree
 from numpy.typing import NDArray
 
 __all__ = [
@@ -97,6 +98,8 @@ Array = NDArray[np.float64]
 
 #: ``RateConstants.leader_info`` codes: indices into ``LEADER_INFO`` (direct, observer, relay).
 _OBSERVER, _RELAY = LEADER_INFO.index("observer"), LEADER_INFO.index("relay")
+#: ``RateConstants.safety`` codes: indices into ``SAFETY`` (apf, cbf, apf+cbf).
+_CBF = SAFETY.index("cbf")
 
 
 # The grid is always indexed as 3-D, (g0, g1, g2) with g2 the fastest (2-D points use g1, g2
@@ -569,6 +572,44 @@ def _delayed_error_pass(xt, x0, ot, ci, cj, c, e, lt, rpin):
                     e[a, p] += (sp - ot[a, p]) - x0d[a]
 
 
+@numba.njit(inline="always", cache=False)
+def _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t):
+    """The observer's rate and feed-forward (current, or its delayed links), or the relay's
+    feed-forward (``c.leader_info`` 1 or 2)."""
+    if c.leader_info == _OBSERVER and c.delay_model == 0:
+        _observer_pass(xt, x0, ci, cj, c, lt[0], lt[0], out_x0, lt, out_xt, out_lt)
+    elif c.leader_info == _OBSERVER and c.delay_model == 1:  # "all": every estimate of t - tau
+        _observer_pass(xt, x0, ci, cj, c, c.ld, c.ld, c.u0d, lt, out_xt, out_lt)
+    elif c.leader_info == _OBSERVER:  # "neighbors": the own estimate now
+        _observer_pass(xt, x0, ci, cj, c, lt[0], c.ld, c.u0d, lt, out_xt, out_lt)
+    elif c.leader_info == _RELAY:
+        _relay_feedforward(c, ru0t, out_xt, out_lt)
+
+
+@numba.njit(inline="always", cache=False)
+def _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0):
+    """The CBF filter (``leadfollow.consensus.cbf.filter_kernel``) over every follower's
+    velocity in ``out_xt``, in place, with the leader's velocity ``out_x0`` in its constraint;
+    the relaxed count and the largest violation go to ``c.cbf_stats`` (added, max)."""
+    n = xt.shape[1]
+    indptr, indices = neighbour_csr(ci, cj, n)
+    status = np.empty(n, dtype=np.int8)
+    active = np.empty(n, dtype=np.int64)
+    viol = np.empty(n)
+    wlo = c.wall_lo if c.walls else c.wall_lo[:0]
+    whi = c.wall_hi if c.walls else c.wall_hi[:0]
+    bad = filter_kernel(
+        xt, out_xt, indptr, indices, x0, out_x0, c.centers, c.radii, wlo, whi, c.cbf, out_xt,
+        status, active, viol,
+    )  # fmt: skip
+    c.cbf_stats[0] += bad
+    worst = c.cbf_stats[1]
+    for p in range(n):
+        if viol[p] > worst:
+            worst = viol[p]
+    c.cbf_stats[1] = worst
+
+
 @_jit
 def leader_velocity(x0, target, consts, out_x0, uc):
     """Eq. (12), the leader's velocity alone, into ``out_x0`` (``uc``: a ``(d,)`` scratch), for
@@ -620,22 +661,19 @@ def closed_loop_rate(
         _leader_links(xt, x0, offsets_t, c, e, out_xt)
     if c.delay_model:  # delayed links: e from t - tau (the repulsion above stays current)
         _delayed_error_pass(xt, x0, offsets_t, ci, cj, c, e, lt, rpin)
-    if c.walls:
+    apf = c.safety != _CBF  # the followers' potential fields (off under the filter alone)
+    if c.walls and apf:
         _wall_pass(xt, c, out_xt)
     _controller_pass(zt, c, e, out_xt, out_zt)
     pos = np.empty(len(c.dim_tag))
     uc = np.empty(len(c.dim_tag))
-    if c.centers.shape[0]:
+    if c.centers.shape[0] and apf:
         _obstacle_pass(xt, c, out_xt, pos, uc)
     _leader_rate(x0, target, c, out_x0, uc)
-    if c.leader_info == _OBSERVER and c.delay_model == 0:
-        _observer_pass(xt, x0, ci, cj, c, lt[0], lt[0], out_x0, lt, out_xt, out_lt)
-    elif c.leader_info == _OBSERVER and c.delay_model == 1:  # "all": every estimate of t - tau
-        _observer_pass(xt, x0, ci, cj, c, c.ld, c.ld, c.u0d, lt, out_xt, out_lt)
-    elif c.leader_info == _OBSERVER:  # "neighbors": the own estimate now
-        _observer_pass(xt, x0, ci, cj, c, lt[0], c.ld, c.u0d, lt, out_xt, out_lt)
-    elif c.leader_info == _RELAY:
-        _relay_feedforward(c, ru0t, out_xt, out_lt)
+    if c.leader_info:
+        _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t)
+    if c.safety:  # last: the filter acts on the whole velocity
+        _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0)
     return best2
 
 
@@ -804,6 +842,11 @@ class RateConstants(NamedTuple):
     ld: Array = np.zeros((0, 0))  #: the leader-information block at t - tau, (d, N)
     u0d: Array = np.zeros(0)  #: the leader's velocity at t - tau, (d,) (the observer's)
     pd: Array = np.zeros(0)  #: the relay's pins at t - tau, (N,) (1.0: pinned; "all")
+    safety: int = 0  #: 0 apf, 1 cbf, 2 apf+cbf (``ProtocolParams.safety``)
+    cbf: Array = np.zeros(6)  #: the filter's settings (``CBFParams.pack``)
+    #: the filter's figures, mutated by every rate: [relaxed agent count (added), largest
+    #: violation (max)]; the caller resets it (``rate_constants(..., safety_stats=)``)
+    cbf_stats: Array = np.zeros(2)
 
 
 def _realisation(p: Any) -> dict[str, Any]:
@@ -844,6 +887,7 @@ def rate_constants(
     dense_obstacles: bool = True,
     leader_force: Array | None = None,
     delayed: tuple[Array, ...] | None = None,
+    safety_stats: Array | None = None,
 ) -> RateConstants:
     """The :class:`RateConstants` of ``params`` (a
     :class:`~leadfollow.consensus.params.ProtocolParams`) for ``dim``-D agents.
@@ -855,7 +899,9 @@ def rate_constants(
     ``params.delay > 0``; the caller fills them before each rate, or keeps them as views of
     its history's output: ``leadfollow.sim.history.HistoryBuffers``); outside the direct
     mode ``(x0d, xdt, ldt (d, N), u0d (d,), pd (N,))``, with the leader-information block,
-    the leader's velocity and the relay's pins at ``t - tau`` too.
+    the leader's velocity and the relay's pins at ``t - tau`` too. ``safety_stats``: a
+    ``(2,)`` array the CBF filter adds its relaxed count to and maxes its largest violation
+    into (``params.safety`` other than ``"apf"``; ``None``: a fresh one).
 
     Examples
     --------
@@ -867,10 +913,12 @@ def rate_constants(
     (36.0, 0.5, (0, 0), (0,))
     """
     d_b, d_c = float(params.d_b), float(params.d_c)
+    safety = SAFETY.index(getattr(params, "safety", "apf"))
+    apf = safety != _CBF  # under the filter alone the followers' u_b is off (db2 < 0)
     return RateConstants(
         k=float(params.k),
         rho2=float(params.rho) * float(params.rho),
-        db2=d_b * d_b,
+        db2=d_b * d_b if apf else -1.0,
         mu_b=float(params.mu_b),
         inv_db=1.0 / d_b,
         dmin_b=MIN_DISTANCE_FRACTION * d_b,
@@ -881,13 +929,16 @@ def rate_constants(
         leader_gain=float(params.leader_gain),
         gamma=float(params.gamma),
         leader_force=np.zeros(dim) if leader_force is None else _contig(leader_force),
-        leader_repulsion=bool(params.leader_repulsion),
+        leader_repulsion=bool(params.leader_repulsion) and apf,
         leader_info=LEADER_INFO.index(getattr(params, "leader_info", "direct")),
         gamma_v=float(getattr(params, "observer_gain", 1.0)),
         dim_tag=(0,) * dim,
         **_realisation(params),
         **_obstacle_fields(params, dim, dense_obstacles),
         **_delay_fields(params, dim, delayed),
+        safety=safety,
+        cbf=params.cbf_params().pack() if safety else np.zeros(6),
+        cbf_stats=np.zeros(2) if safety_stats is None else safety_stats,
     )
 
 

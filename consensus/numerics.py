@@ -26,6 +26,7 @@ __all__ = [
     "LEADER_INFO",
     "LEAFSIZE",
     "MIN_DISTANCE_FRACTION",
+    "SAFETY",
     "TREE_OBSTACLES",
     "Backend",
     "Measure",
@@ -36,6 +37,10 @@ __all__ = [
 #: paper), ``"observer"`` (a leader-velocity observer) or ``"relay"`` (a multi-hop relay); the
 #: compiled kernels' codes are the indices. Re-exported by ``leadfollow.consensus.params``.
 LEADER_INFO = ("direct", "observer", "relay")
+
+#: The safety modes (``ProtocolParams.safety``): the paper's potential fields, the CBF filter
+#: in their place, or the potential fields then the filter (``leadfollow.consensus.cbf``).
+SAFETY = ("apf", "cbf", "apf+cbf")
 
 #: Default clamp of repulsion distances, as a fraction of the cut-off (d_b or d_c).
 MIN_DISTANCE_FRACTION = 1e-3

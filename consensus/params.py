@@ -21,12 +21,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from leadfollow.consensus.cbf import CBFParams
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.numerics import LEADER_INFO, Measure
+from leadfollow.consensus.numerics import LEADER_INFO, SAFETY, Measure
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["LEADER_INFO", "ProtocolParams", "check_parameter"]
+__all__ = ["LEADER_INFO", "SAFETY", "ProtocolParams", "check_parameter"]
 
 
 Array = NDArray[np.float64]
@@ -124,6 +125,21 @@ class ProtocolParams:
         ``"all"``: every position of the consensus error from ``t - tau`` (the follower's own
         and the leader's too); ``"neighbors"``: the follower's own current, its neighbours' and
         the leader's from ``t - tau`` (:func:`leadfollow.consensus.laws.delayed_consensus_error`).
+    safety : {"apf", "cbf", "apf+cbf"}
+        ``"apf"`` (the default) is the paper: the potential fields ``u_b``, ``u_c`` (and the
+        walls') alone. ``"cbf"``: the followers' potential fields are off and every follower's
+        velocity passes the decentralised CBF filter (``leadfollow.consensus.cbf``);
+        ``"apf+cbf"``: the paper's velocity, then the filter. The leader's own obstacle term
+        ``u_c,0`` (eq. 12) is kept in every mode.
+    safety_distance : float
+        ``D_s``: the centre distance the filter keeps between agents (leader included); an
+        agent keeps ``D_s / 2`` from an obstacle's surface and from a wall.
+    cbf_alpha : float
+        ``alpha`` of the barrier condition ``dh/dt >= -alpha h``.
+    cbf_radius : float, optional
+        The filter's sensing radius, in ``(safety_distance, rho]`` (``None``: ``rho``).
+    max_speed : float
+        The filter's speed limit per axis, ``|u_i|_inf <= max_speed`` (``inf``: none).
 
     Examples
     --------
@@ -160,6 +176,11 @@ class ProtocolParams:
     observer_gain: float = 1.0
     delay: float = 0.0
     delay_model: str = "all"
+    safety: str = "apf"
+    safety_distance: float = 1.0
+    cbf_alpha: float = 2.0
+    cbf_radius: float | None = None
+    max_speed: float = float("inf")
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -211,6 +232,30 @@ class ProtocolParams:
         set_(self, "delay", check_parameter("delay", self.delay, zero=True))
         if self.delay_model not in ("all", "neighbors"):
             raise ConsensusInputError("delay_model", self.delay_model, "'all' or 'neighbors'")
+        self._check_safety()
+
+    def _check_safety(self) -> None:
+        """The safety filter's fields (checked in every mode; read outside ``"apf"`` only)."""
+        set_ = object.__setattr__
+        if self.safety not in SAFETY:
+            raise ConsensusInputError(
+                "safety", self.safety, "one of " + ", ".join(map(repr, SAFETY))
+            )
+        for name in ("safety_distance", "cbf_alpha"):
+            set_(self, name, check_parameter(name, getattr(self, name)))
+        radius = check_parameter(
+            "cbf_radius", self.rho if self.cbf_radius is None else self.cbf_radius
+        )
+        if self.safety != "apf" and not self.safety_distance < radius <= self.rho:
+            raise ConsensusInputError(
+                "cbf_radius", radius,
+                f"a radius in (safety_distance = {self.safety_distance:g}, rho = {self.rho:g}]",
+            )  # fmt: skip
+        set_(self, "cbf_radius", radius)
+        v = self.max_speed
+        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+            raise ConsensusInputError("max_speed", v, "a positive number (inf: no limit)")
+        set_(self, "max_speed", float(v))
 
     def offsets_t(self, n: int, d: int) -> Array:
         """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""
@@ -221,6 +266,30 @@ class ProtocolParams:
                 "offsets", self.offsets.shape, f"one {d}-D offset per follower: shape ({n}, {d})"
             )
         return np.ascontiguousarray(self.offsets.T)
+
+    @property
+    def filtered(self) -> bool:
+        """The CBF filter is on (``safety`` is ``"cbf"`` or ``"apf+cbf"``)."""
+        return self.safety != "apf"
+
+    @property
+    def follower_apf(self) -> bool:
+        """The followers' potential fields are on (``safety`` is ``"apf"`` or ``"apf+cbf"``)."""
+        return self.safety != "cbf"
+
+    def cbf_params(self) -> CBFParams:
+        """The filter's settings (:class:`leadfollow.consensus.cbf.CBFParams`).
+
+        Examples
+        --------
+        >>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0,
+        ...     d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0,
+        ...     safety="cbf", safety_distance=1.0)
+        >>> p.cbf_params().pack().tolist()
+        [1.0, 2.0, 6.0, inf, 1000000.0, 0.0]
+        """
+        radius = self.rho if self.cbf_radius is None else self.cbf_radius
+        return CBFParams(self.safety_distance, self.cbf_alpha, radius, self.max_speed)
 
     @property
     def nl(self) -> int:

@@ -158,6 +158,7 @@ from types import ModuleType
 
 import numpy as np
 from leadfollow.consensus.backend import check_backend, kernels_for
+from leadfollow.consensus.cbf import cbf_filter
 from leadfollow.consensus.checks import check_pairs, check_positions, check_vector
 from leadfollow.consensus.controller import Controller  # noqa: F401 (the examples use it)
 from leadfollow.consensus.errors import ConsensusInputError
@@ -415,7 +416,6 @@ def _follower_numpy(
     caller computed it (for the leader too, in one pass); ``tree`` (on the positions) is reused
     for many obstacles. ``info``: the leader information (observer, relay), whose rate is
     written into ``info.rate`` (the leader's velocity ``info.u0`` must be there already)."""
-    n = xt.shape[1]
     diff, dist2 = _edge_vectors(xt, i, j, p.rho * p.rho, masked)
     pins = None
     if info is not None and info.relay is not None:
@@ -423,18 +423,8 @@ def _follower_numpy(
     u, dz, _ = _consensus_numpy(
         xt, x0, zt, i, j, diff, p, dist2 if masked else None, pins, delayed=delayed
     )
-    u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
-    if p.leader_repulsion:  # eq. (7) over j = 0
-        u += leader_repulsion(xt.T, x0, p.mu_b, p.d_b, p.rho)
-    if p.walls is not None:  # the box faces, eqs. (8), (10)
-        u += wall_repulsion(xt.T, p.walls[0], p.walls[1], p.mu_c, p.d_c)
-    m = len(p.centers)
-    if uc is not None:
-        u += uc
-    elif m and m <= TREE_OBSTACLES:  # eqs. (8), (10)
-        u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="dense")
-    elif m:
-        u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="tree", tree=tree)
+    if p.follower_apf:  # the potential fields (off under the CBF filter alone)
+        _apf_numpy(xt, x0, i, j, diff, dist2, p, tree, uc, u)
     if info is not None and info.relay is not None:  # the relayed u_0 and d x0_hat/dt
         u += info.relay.u0
         info.rate[...] = info.relay.u0
@@ -455,6 +445,53 @@ def _follower_numpy(
             info.state, info.u0, (i[keep], j[keep]), a_i0, p.observer_gain
         )
     return u, dz
+
+
+def _apf_numpy(
+    xt: Array,
+    x0: Array,
+    i: Index,
+    j: Index,
+    diff: Array,
+    dist2: Array,
+    p: ProtocolParams,
+    tree: cKDTree | None,
+    uc: Array | None,
+    u: Array,
+) -> None:
+    """``u += u_b + u_c``: the pair, leader and wall repulsion and the obstacles' (eqs. 7-10)."""
+    n = xt.shape[1]
+    u += pair_repulsion_sum(i, j, diff.T, dist2, p.mu_b, p.d_b, n)  # eqs. (7), (9)
+    if p.leader_repulsion:  # eq. (7) over j = 0
+        u += leader_repulsion(xt.T, x0, p.mu_b, p.d_b, p.rho)
+    if p.walls is not None:  # the box faces, eqs. (8), (10)
+        u += wall_repulsion(xt.T, p.walls[0], p.walls[1], p.mu_c, p.d_c)
+    m = len(p.centers)
+    if uc is not None:
+        u += uc
+    elif m and m <= TREE_OBSTACLES:  # eqs. (8), (10)
+        u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="dense")
+    elif m:
+        u += obstacle_repulsion_sum(xt.T, *_obstacles(p), method="tree", tree=tree)
+
+
+def _filter_numpy(
+    xt: Array, x0: Array, u: Array, i: Index, j: Index, u0: Array, p: ProtocolParams,
+    stats: Array | None,
+) -> Array:  # fmt: skip
+    """The CBF filter on the followers' velocities ``u`` (N, d) (``leadfollow.consensus.cbf``):
+    the leader with its velocity ``u0``, the obstacles, the walls; ``stats`` as the compiled
+    loop's ``cbf_stats`` (relaxed count added, largest violation maxed)."""
+    centers = p.centers if len(p.centers) else None
+    r = cbf_filter(
+        xt.T, u, i, j, p.cbf_params(), leader_position=x0, leader_velocity=u0,
+        obstacle_centers=centers, obstacle_radii=p.radii if centers is not None else None,
+        walls=None if p.walls is None else (p.walls[0], p.walls[1]),
+    )  # fmt: skip
+    if stats is not None:
+        stats[0] += float(r.infeasible.sum())
+        stats[1] = max(stats[1], float(r.violation.max(initial=0.0)))
+    return r.u
 
 
 @dataclass(frozen=True, eq=False)
@@ -493,18 +530,20 @@ def _numba_into(
     out: tuple[Array, Array, Array],
     info: _Info | None = None,
     delayed: tuple[Array, ...] | None = None,
+    safety_stats: Array | None = None,
 ) -> None:
     """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
     ``info.rate`` gets the leader-information rate (``info.u0`` is not read: the kernel
     computes the leader's velocity itself); ``delayed = (x0d (d,), xdt (d, N))`` with
-    ``p.delay > 0``."""
-    dense = len(p.centers) <= TREE_OBSTACLES
+    ``p.delay > 0``; ``safety_stats`` the CBF filter's figures (``rate_constants``)."""
+    dense = len(p.centers) <= TREE_OBSTACLES or p.filtered  # the filter reads every obstacle
     uc0 = None
     if not dense:  # many obstacles: KD-tree per centre on the NumPy path, added below
         uc0 = obstacle_repulsion_sum(x0[None, :], *_obstacles(p), method="dense")[0]
     consts = kern.rate_constants(
-        p, len(x0), dense_obstacles=dense, leader_force=uc0, delayed=delayed
-    )
+        p, len(x0), dense_obstacles=dense, leader_force=uc0, delayed=delayed,
+        safety_stats=safety_stats,
+    )  # fmt: skip
     dx0, dxt, dzt = out
     offsets = None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1])
     lstate = relay = None
@@ -611,6 +650,7 @@ def follower_law(
     """
     backend = check_backend(backend)
     _refuse_delay(params)
+    _refuse_filter(params)
     xl, xt, zt = _arrays(x, x0, z, params)
     n = xt.shape[1]
     i, j = check_pairs(pairs, n)
@@ -685,6 +725,7 @@ def closed_loop(
     leader_state: ArrayLike | None = None,
     relay: RelayInput | None = None,
     delayed: DelayedInput | tuple[ArrayLike, ArrayLike] | None = None,
+    safety_stats: Array | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -723,6 +764,12 @@ def closed_loop(
         repulsion stay on the current positions), refused otherwise. Outside the direct mode
         a ``DelayedInput`` with the leader information of ``t - tau`` too (module
         docstring, "Delay and the leader information").
+    safety_stats : ndarray, shape (2,), optional
+        With ``params.safety`` other than ``"apf"``: the CBF filter adds the number of
+        followers whose QP was relaxed (constraints in conflict) to ``safety_stats[0]`` and
+        raises ``safety_stats[1]`` to the largest violation (a step's figures, summed over its
+        stages by the caller). The filtered velocity is the last term: it acts on ``u_a``
+        plus whatever the mode adds (the feed-forward, the potential fields of ``"apf+cbf"``).
 
     Returns
     -------
@@ -748,14 +795,13 @@ def closed_loop(
     exact = neighbors is not None and neighbors.exact_for(xt.T, params.rho)
     kern = kernels_for(n, backend)
     late = _delayed_inputs(delayed, params, n, d)
+    if safety_stats is not None and np.shape(safety_stats) != (2,):
+        raise ConsensusInputError("safety_stats", np.shape(safety_stats), "an array of shape (2,)")
+    nb = neighbors if exact else None
     if kern is not None:
-        _closed_loop_numba(
-            kern, xl, xt, zt, tg, params, neighbors if exact else None, blocks, info, delayed=late
-        )
+        _closed_loop_numba(kern, xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats)
     else:
-        _closed_loop_numpy(
-            xl, xt, zt, tg, params, neighbors if exact else None, blocks, info, delayed=late
-        )
+        _closed_loop_numpy(xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats)
     return result
 
 
@@ -842,6 +888,15 @@ def _refuse_delay(p: ProtocolParams) -> None:
         )
 
 
+def _refuse_filter(p: ProtocolParams) -> None:
+    """The follower law alone has no leader velocity: the CBF filter goes through
+    :func:`closed_loop`."""
+    if p.filtered:
+        raise ConsensusInputError(
+            "params.safety", p.safety, "'apf' here (the CBF filter needs closed_loop)"
+        )
+
+
 def _out_blocks(
     out: ClosedLoopRate | None, d: int, n: int, nc: int
 ) -> tuple[ClosedLoopRate, tuple[Array, Array, Array]]:
@@ -867,6 +922,7 @@ def _closed_loop_numba(
     blocks: tuple[Array, Array, Array],
     info: _Info | None = None,
     delayed: DelayedInput | None = None,
+    safety_stats: Array | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -884,7 +940,10 @@ def _closed_loop_numba(
         i, j = kern.cell_pairs_t(xt, params.rho)
     contiguous = all(b.flags.c_contiguous for b in blocks)
     work = blocks if contiguous else _blocks(d, n, params.nc)
-    _numba_into(kern, xl, xt, zt, i, j, tg, params, work, info, delayed=_late_t(delayed, n))
+    _numba_into(
+        kern, xl, xt, zt, i, j, tg, params, work, info, delayed=_late_t(delayed, n),
+        safety_stats=safety_stats,
+    )  # fmt: skip
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
 
@@ -911,6 +970,7 @@ def _closed_loop_numpy(
     blocks: tuple[Array, Array, Array],
     info: _Info | None = None,
     delayed: DelayedInput | None = None,
+    safety_stats: Array | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape
@@ -939,5 +999,7 @@ def _closed_loop_numpy(
     if info is not None:
         info = _Info(info.state, dx0, info.relay, info.rate)
     u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, info, delayed)
+    if params.filtered:  # last: the filter acts on the whole velocity
+        u = _filter_numpy(xt, xl, u, i, j, dx0, params, safety_stats)
     dxt[...] = u.T
     dzt[...] = dz.T

@@ -221,6 +221,11 @@ def make_params(scenario: Scenario) -> ProtocolParams:
         observer_gain=c.observer_gain,
         delay=c.delay,
         delay_model=c.delay_model,
+        safety=c.safety,
+        safety_distance=c.safety_distance,
+        cbf_alpha=c.cbf_alpha,
+        cbf_radius=c.cbf_radius,
+        max_speed=math.inf if c.max_speed is None else c.max_speed,
     )
 
 
@@ -234,6 +239,7 @@ def rhs(
     backend: Backend = "auto",
     relay: RelayInput | None = None,
     delayed: DelayedInput | tuple[Array, Array] | None = None,
+    safety_stats: Array | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -258,6 +264,8 @@ def rhs(
         A ``DelayedInput`` or ``(x0 (d,), x (N, d))``: what is read at ``t - params.delay``
         (required with a delay: ``closed_loop``'s ``delayed``;
         ``leadfollow.sim.history.DelayHistory.delayed`` gives it).
+    safety_stats : ndarray, shape (2,), optional
+        The CBF filter's figures (``closed_loop``'s ``safety_stats``).
 
     Returns
     -------
@@ -292,6 +300,7 @@ def rhs(
         leader_state=state.w[:, :, 0] if state.nl else None,
         relay=relay,
         delayed=delayed,
+        safety_stats=safety_stats,
     )
     return out
 

@@ -327,8 +327,9 @@ def _repulsion_rates(
 ) -> tuple[float, float]:
     """The linearised pair and obstacle (or wall) repulsion rates at the closest approach.
 
-    Pair repulsion is 0 for fewer than two followers or ``mu_b = 0``, obstacle repulsion
-    without obstacles and walls or with ``mu_c = 0``.
+    Pair repulsion is 0 for fewer than two followers, ``mu_b = 0`` or ``safety = "cbf"`` (the
+    filter in place of the followers' potential fields), obstacle repulsion without obstacles
+    and walls or with ``mu_c = 0`` (kept under ``"cbf"``: the leader's ``u_c,0``).
     """
     s = params.d_b / 2 if min_separation is None else float(min_separation)
     c = params.d_c / 2 if min_clearance is None else float(min_clearance)
@@ -337,8 +338,8 @@ def _repulsion_rates(
     if not c > 0:
         raise ScenarioError("min_clearance", min_clearance, "a positive number")
     rate_b = 2.0 * params.mu_b * max(_g_prime(s, params.d_b), 0.0) * max(close_neighbours, 1)
-    if n_followers < 2:
-        rate_b = 0.0  # no pair to repel
+    if n_followers < 2 or not getattr(params, "follower_apf", True):
+        rate_b = 0.0  # no pair to repel (or the CBF filter alone: no pair repulsion)
     surfaces = len(params.centers) > 0 or params.walls is not None
     rate_c = params.mu_c * max(_g_prime(c, params.d_c), 0.0) if surfaces else 0.0
     return rate_b, rate_c

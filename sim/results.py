@@ -186,6 +186,22 @@ class Summary:
     observer_tau_star : float or None
         The observer's delay margin on the initial graph (``leader_info = "observer"`` with a
         delay; ``inf``: stable for every delay), None otherwise.
+    safety : str
+        ``control.safety``: ``"apf"`` (the paper), ``"cbf"`` or ``"apf+cbf"``.
+    safety_distance : float or None
+        ``D_s`` of the CBF filter (None under ``"apf"``).
+    unsafe_steps : int or None
+        Steps with two followers, or a follower and the leader, closer than ``D_s``.
+    infeasible_steps : int or None
+        Steps in which some follower's QP was relaxed (its constraints conflicted) at some
+        RK4 stage: on those steps the barrier guarantee does not hold.
+    max_cbf_violation : float or None
+        The largest violation of a relaxed QP (a velocity, on the normalised rows; 0: none).
+    cbf_separation_bound : float or None
+        The distance between followers the filter guarantees over the run with this
+        integrator, ``sqrt(D_s^2 - C dt / alpha)`` (``leadfollow.consensus.cbf.separation_bound``
+        with ``V = 2 sqrt(d) max_speed``; ``D_s`` itself for Euler), when no step was infeasible;
+        None without ``control.max_speed`` (no speed bound, no integration bound).
 
     Examples
     --------
@@ -251,6 +267,12 @@ class Summary:
     tau_star_exact: bool | None = None
     delay_k_max: float | None = None
     observer_tau_star: float | None = None
+    safety: str = "apf"
+    safety_distance: float | None = None
+    unsafe_steps: int | None = None
+    infeasible_steps: int | None = None
+    max_cbf_violation: float | None = None
+    cbf_separation_bound: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities and NaN become ``None``; ``reference`` only when there is one).

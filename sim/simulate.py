@@ -91,7 +91,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from leadfollow.consensus.backend import compiled_kernels
@@ -348,6 +348,7 @@ def _summary(
         reference=scenario.reference,
         **_leader_summary(adm, series),
         **_delay_summary(adm),
+        **_safety_summary(adm, m),
     )
 
 
@@ -408,6 +409,29 @@ def _delay_summary(adm: Admission) -> dict[str, Any]:
     return out
 
 
+def _safety_summary(adm: Admission, m: _LoopMetrics) -> dict[str, Any]:
+    """The Summary's CBF filter fields (issue 19; only ``safety`` under ``"apf"``)."""
+    c, sim = adm.scenario.control, adm.scenario.sim
+    if c.safety == "apf":
+        return {"safety": "apf"}
+    bound = None
+    if c.max_speed is not None:
+        from leadfollow.consensus.cbf import separation_bound
+
+        method: Literal["euler", "rk4"] = "euler" if sim.integrator == "euler" else "rk4"
+        speed = 2.0 * c.max_speed * math.sqrt(adm.scenario.dim)  # |u|_2 <= sqrt(d) |u|_inf
+        b = separation_bound(c.safety_distance, c.cbf_alpha, sim.dt, speed, method)
+        bound = b.min_distance
+    return {
+        "safety": c.safety,
+        "safety_distance": c.safety_distance,
+        "unsafe_steps": m.unsafe_steps,
+        "infeasible_steps": m.infeasible_steps,
+        "max_cbf_violation": m.max_violation,
+        "cbf_separation_bound": bound,
+    }
+
+
 @dataclass(frozen=True)
 class _LoopMetrics:
     """What a step loop measured over every step (the Summary's per-step figures)."""
@@ -421,6 +445,9 @@ class _LoopMetrics:
     excursions: int
     max_excursion: float
     leader_collisions: int
+    infeasible_steps: int = 0  #: steps with a relaxed CBF QP at some stage
+    unsafe_steps: int = 0  #: steps with two agents closer than D_s (filtered runs)
+    max_violation: float = 0.0  #: the largest relaxation violation
 
 
 def _min_distance(x: NDArray[np.float64]) -> float:
@@ -449,6 +476,10 @@ class _Tally:
         self.collisions = self.leader_collisions = self.excursions = 0
         self.arrival: float | None = None
         self.step_dist, self.step_clear = math.inf, math.inf
+        filtered = scenario.control.safety != "apf"
+        self.safe = scenario.control.safety_distance if filtered else 0.0
+        self.unsafe = self.infeasible = 0
+        self.violation = 0.0
 
     def add(self, state: State) -> None:
         """Measure ``state`` and fold it in."""
@@ -462,6 +493,12 @@ class _Tally:
         self.collisions += int(cl <= 0 or md < self.coll or lead < self.coll)
         self.leader_collisions += int(lead < self.coll)
         self.excursions += int(exc > 0)
+        self.unsafe += int(md < self.safe or lead < self.safe)
+
+    def add_filter(self, stats: NDArray[np.float64]) -> None:
+        """A step's CBF figures (``closed_loop``'s ``safety_stats`` over its stages)."""
+        self.infeasible += int(stats[0] > 0)
+        self.violation = max(self.violation, float(stats[1]))
 
     def check_arrival(self, t: float, state: State, at_last: bool) -> None:
         """Arrival: the leader at its last waypoint and every ``x_i - delta_i`` near the goal."""
@@ -483,6 +520,9 @@ class _Tally:
             self.excursions,
             self.exc,
             self.leader_collisions,
+            self.infeasible,
+            self.unsafe,
+            self.violation,
         )
 
 
@@ -576,6 +616,7 @@ def _python_loop(
         wp = waypoints[target]
 
         r_in = relay.input() if relay is not None else None
+        stats = np.zeros(2) if params.filtered else None
 
         def f(
             tt: float,
@@ -583,12 +624,19 @@ def _python_loop(
             _wp: NDArray[np.float64] = wp,
             _nb: CandidatePairs = cand,
             _r: RelayInput | None = r_in,
+            _st: NDArray[np.float64] | None = stats,
         ) -> State:
-            return rhs(tt, s, params, _wp, neighbors=_nb, relay=_r)
+            return rhs(tt, s, params, _wp, neighbors=_nb, relay=_r, safety_stats=_st)
 
         since = relay.since if relay is not None else None
-        fn = f if line is None else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since)
+        fn = (
+            f
+            if line is None
+            else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since, stats)
+        )
         new = step_fn(fn, t, state, dt)
+        if stats is not None:
+            tally.add_filter(stats)
         t = step * dt
         check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
         state = new
@@ -628,6 +676,7 @@ def _delayed_rhs(
     step: int,
     relay: RelayInput | None = None,
     since: NDArray[np.float64] | None = None,
+    stats: NDArray[np.float64] | None = None,
 ) -> Callable[[float, State], State]:
     """The right-hand side of step ``step`` (from ``t0``) with the delayed inputs: each
     stage reads the history at its step time (``step``, ``+ 1/2``, ``+ 1``, from the stage's
@@ -638,7 +687,7 @@ def _delayed_rhs(
     def f(tt: float, s: State) -> State:
         frac = round(2.0 * (tt - t0) / dt) / 2.0
         late = line.delayed(step + frac, since)
-        out = rhs(tt, s, params, wp, neighbors=cand, relay=relay, delayed=late)
+        out = rhs(tt, s, params, wp, neighbors=cand, relay=relay, delayed=late, safety_stats=stats)
         if frac == 0.0:
             line.push_state(step, s.flat, out.flat)
         return out
@@ -736,6 +785,7 @@ def _setup(
         parent=np.zeros(n + 1, dtype=np.int64),
         li=st.LeaderInfo.new(n, d, period, shift),
         hist=hist,
+        safety_dist=float(params.safety_distance) if params.filtered else 0.0,
     )
 
 
@@ -769,6 +819,9 @@ def _chunk_metrics(chunk: Any, dt: float) -> _LoopMetrics:
         excursions=int(iacc[IACC.EXCURSIONS]),
         max_excursion=float(acc[ACC.MAX_EXCURSION]),
         leader_collisions=int(iacc[IACC.LEADER_COLLISIONS]),
+        infeasible_steps=int(iacc[IACC.INFEASIBLE]),
+        unsafe_steps=int(iacc[IACC.UNSAFE]),
+        max_violation=float(acc[ACC.MAX_VIOLATION]),
     )
 
 

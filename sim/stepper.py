@@ -116,6 +116,7 @@ class ACC(enum.IntEnum):
     LAST_DISTANCE = 7  #: the last step's nearest pair
     LAST_CLEARANCE = 8  #: the last step's clearance
     FAILED_TIME = 9  #: the time of the state that failed the finite/jump test
+    MAX_VIOLATION = 10  #: the CBF filter's largest relaxation violation so far (0: none)
 
 
 class IACC(enum.IntEnum):
@@ -132,17 +133,19 @@ class IACC(enum.IntEnum):
     ARRIVED = 8  #: 1 once arrived
     LEADER_COLLISIONS = 9  #: follower-leader collision steps
     RATE_VALID = 10  #: 1 while ``work[0]`` holds the rate of ``y`` with the current list
+    INFEASIBLE = 11  #: steps with a relaxed CBF QP at some stage (``control.safety``)
+    UNSAFE = 12  #: steps with two agents (the leader included) closer than ``safety_dist``
 
 
 # the slots as plain ints for the compiled code (derived from ACC and IACC)
 (
     _A_MIN_DISTANCE, _A_CLEARANCE, _A_LEADER_CLEARANCE, _A_MIN_LEADER_DISTANCE,
     _A_MAX_EXCURSION, _A_WORST_RATIO, _A_WORST_TIME, _A_LAST_DISTANCE, _A_LAST_CLEARANCE,
-    _A_FAILED_TIME,
+    _A_FAILED_TIME, _A_MAX_VIOLATION,
 ) = (int(s) for s in ACC)  # fmt: skip
 (
     _I_STEP, _I_TARGET, _I_COLLISIONS, _I_EXCURSIONS, _I_ARRIVAL_STEP, _I_PENDING, _I_STATUS,
-    _I_ROWS, _I_ARRIVED, _I_LEADER_COLLISIONS, _I_RATE_VALID,
+    _I_ROWS, _I_ARRIVED, _I_LEADER_COLLISIONS, _I_RATE_VALID, _I_INFEASIBLE, _I_UNSAFE,
 ) = (int(s) for s in IACC)  # fmt: skip
 
 
@@ -256,6 +259,7 @@ class Setup(NamedTuple):
     parent: NDArray[np.int64]  #: scratch: the union-find, (N + 1,)
     li: LeaderInfo  #: the relay's packets (mutated by the rounds)
     hist: HistoryBuffers  #: the delay's ring buffer (empty without ``control.delay``)
+    safety_dist: float = 0.0  #: D_s of the CBF filter: closer pairs are unsafe steps (0: none)
 
 
 class Lists(NamedTuple):
@@ -493,7 +497,7 @@ def _axpy(a, x, y, out):
 
 
 @_inline
-def _count_collisions(acc, iacc, f, collision_dist):
+def _count_collisions(acc, iacc, f, collision_dist, safety_dist):
     """Fold one state's :class:`Figures` into the run's minima, maxima and counts."""
     acc[_A_MIN_DISTANCE] = min(acc[_A_MIN_DISTANCE], f.min_distance)
     acc[_A_CLEARANCE] = min(acc[_A_CLEARANCE], f.clearance)
@@ -508,6 +512,8 @@ def _count_collisions(acc, iacc, f, collision_dist):
         iacc[_I_LEADER_COLLISIONS] += 1
     if f.excursion > 0:
         iacc[_I_EXCURSIONS] += 1
+    if f.min_distance < safety_dist or lead < safety_dist:
+        iacc[_I_UNSAFE] += 1
 
 
 # -- the metrics of one state ---------------------------------------------------------------
@@ -897,7 +903,7 @@ def _state_metrics(c, s, lists, k1, e):
         c.y, n, lists.ci, lists.cj, s.consts, s.geo, lists.ref, lists.reach, s.deg, s.parent,
         rec, want_guard, best2, li.rpin,
     )  # fmt: skip
-    _count_collisions(c.acc, c.iacc, f, s.collision_dist)
+    _count_collisions(c.acc, c.iacc, f, s.collision_dist, s.safety_dist)
     last = s.waypoints.shape[0] - 1
     if step > 0 and c.iacc[_I_ARRIVED] == 0 and tgt == last:
         if _arrived(c.y, n, d, s.offs, s.goal, s.tol, s.arrival_radius):
@@ -909,6 +915,16 @@ def _state_metrics(c, s, lists, k1, e):
     if use_guard:
         return _guard_step(c, f, t, g, big)
     return _GO_ON
+
+
+@_inline
+def _fold_filter(c, stats):
+    """A step with a relaxed QP at some stage counts once; the step's count is reset (the
+    next step's first stage, computed by the metrics, adds to it before that step ends)."""
+    if stats[0] > 0.0:
+        c.iacc[_I_INFEASIBLE] += 1
+    stats[0] = 0.0
+    c.acc[_A_MAX_VIOLATION] = max(c.acc[_A_MAX_VIOLATION], stats[1])
 
 
 @_inline
@@ -939,6 +955,8 @@ def _one_step(c, s, lists, k1, ys, e):
         c.acc[_A_FAILED_TIME] = (step + 1) * s.dt
         return _ERROR
     c.y[:] = ys
+    if s.consts.safety:  # the filter's figures of this step's stages (k1's too)
+        _fold_filter(c, s.consts.cbf_stats)
     c.iacc[_I_STEP] = step + 1
     c.iacc[_I_PENDING] = 1
     c.iacc[_I_RATE_VALID] = 0

@@ -14,7 +14,7 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import obstacle_repulsion, pairwise_repulsion
 from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs
 from leadfollow.consensus.numerics import TREE_OBSTACLES
-from leadfollow.consensus.params import LEADER_INFO
+from leadfollow.consensus.params import LEADER_INFO, SAFETY
 from leadfollow.consensus.protocol import (
     ClosedLoopRate,
     DelayedInput,
@@ -329,9 +329,10 @@ def test_bad_input(call, message):
     mu=st.sampled_from([(5.0, 4.0), (0.0, 4.0), (5.0, 0.0), (0.0, 0.0)]),
     info=st.sampled_from(LEADER_INFO),
     delay=st.sampled_from([None, "all", "neighbors"]),
+    safety=st.sampled_from(SAFETY),
 )
 def test_backends_agree_with_offsets_leader_repulsion_and_walls(
-    seed, d, n, m, ctrl, lead, walls, offsets, mu, info, delay
+    seed, d, n, m, ctrl, lead, walls, offsets, mu, info, delay, safety
 ):
     """Every term of the follower law, compiled against the NumPy reference on random 2-D and
     3-D inputs (the test a new term adds its switch to: see docs/CONTRIBUTING.md)."""
@@ -350,6 +351,10 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
     event(f"delay model {delay}")
     if delay is not None:  # issue 20: the delayed links (positions from t - tau)
         extra.update(delay=0.1, delay_model=delay)
+    event(f"safety {safety}")
+    if safety != "apf":  # issue 19: the CBF filter last, on the whole velocity
+        speed = float(rng.choice([np.inf, 2.0]))
+        extra.update(safety=safety, safety_distance=0.5, cbf_alpha=2.0, max_speed=speed)
     p = make(d, m, ctrl, "surface", rng, **extra)
     x0, x, z, target = scene(d, n, p, rng)
     x[0] = x0 + rng.normal(scale=0.5, size=d)  # inside the leader's repulsion
@@ -369,21 +374,61 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
             rng.normal(size=d) if info == "observer" else None,
             rng.random(n) < 0.5 if info == "relay" else None,
         )
-    ref = closed_loop(x, x0, z, target, p, backend="numpy", **li)
+    ref_stats = np.zeros(2)
+    ref = closed_loop(x, x0, z, target, p, backend="numpy", safety_stats=ref_stats, **li)
     cand = candidate_pairs(x, p.rho, 0.5) if n > 1 else None
     for nb in (None, cand):
-        got = closed_loop(x, x0, z, target, p, neighbors=nb, backend="numba", **li)
+        stats = np.zeros(2)
+        got = closed_loop(
+            x, x0, z, target, p, neighbors=nb, backend="numba", safety_stats=stats, **li
+        )
         close(got.leader_velocity, ref.leader_velocity)
-        close(got.velocity, ref.velocity)
+        # the filter projects a nominal velocity that agrees to rounding of its own (large:
+        # the clamped repulsion), and its relaxation is conditioned like its weight 1e6
+        close(got.velocity, ref.velocity, 1e-12 if safety == "apf" else 1e-9)
         close(got.controller_rate, ref.controller_rate)
         if info != "direct":
             close(got.leader_state_rate, ref.leader_state_rate)
+        assert stats[0] == ref_stats[0]  # the same QPs relaxed
+        close(stats[1:], ref_stats[1:])
+    if safety != "apf":
+        event(f"relaxed QPs: {'some' if ref_stats[0] else 'none'}")
+        _check_filtered(x, x0, p, ref)
     if delay is not None:
         _check_delayed_links(x, x0, z, target, p, ref, li)
-    elif info == "direct":  # follower_law is the direct mode's (no leader-information state)
+    elif info == "direct" and safety == "apf":  # follower_law: the direct, unfiltered mode's
         pairs = radius_pairs(x, p.rho + 1.0) if n > 1 else ([], [])
         close(follower_law(x, x0, z, pairs, p, backend="numba").velocity, ref.velocity)
         close(follower_law(x, x0, z, pairs, p, backend="numpy").velocity, ref.velocity)
+
+
+def _check_filtered(x, x0, p, ref):
+    """The filtered velocities meet every barrier row of a follower whose QP was feasible
+    (pairs within the radius at half responsibility, the leader, the obstacles, the walls,
+    the speed limit), up to rounding."""
+    from leadfollow.consensus.cbf import cbf_filter
+
+    n = len(x)
+    i, j = np.triu_indices(n, 1)
+    r = cbf_filter(
+        x, ref.velocity, i, j, p.cbf_params(), leader_position=x0,
+        leader_velocity=ref.leader_velocity,
+        obstacle_centers=p.centers if len(p.centers) else None,
+        obstacle_radii=p.radii if len(p.centers) else None,
+        walls=None if p.walls is None else (p.walls[0], p.walls[1]),
+    )  # fmt: skip
+    ok = ~r.infeasible
+    close(r.u[ok], ref.velocity[ok], 1e-9)  # a filtered velocity is its own projection
+    u, ds2, alpha = ref.velocity, p.safety_distance**2, p.cbf_alpha
+    for a in range(n):
+        if not ok[a]:
+            continue
+        for b in range(n):
+            dx = x[a] - x[b]
+            if b != a and dx @ dx <= p.cbf_radius**2:
+                lhs, rhs = 2 * dx @ u[a], -0.5 * alpha * (dx @ dx - ds2)
+                assert lhs >= rhs - 1e-9 * (1 + abs(lhs) + abs(rhs))
+        assert np.all(np.abs(u[a]) <= p.max_speed * (1 + 1e-9))
 
 
 def _check_delayed_links(x, x0, z, target, p, ref, li):
@@ -401,7 +446,7 @@ def _check_delayed_links(x, x0, z, target, p, ref, li):
     )  # fmt: skip
     for backend in ("numpy", "numba"):
         same = closed_loop(x, x0, z, target, p, backend=backend, delayed=late, **given)
-        close(same.velocity, now.velocity)
+        close(same.velocity, now.velocity, 1e-12 if p.safety == "apf" else 1e-9)
         close(same.controller_rate, now.controller_rate)
         if w is not None:
             close(same.leader_state_rate, now.leader_state_rate)

@@ -235,6 +235,24 @@ def _delay_line(s: Summary) -> list[str]:
     ]
 
 
+def _filter_line(s: Summary) -> list[str]:
+    """The CBF filter's figures (none under ``control.safety = "apf"``)."""
+    if s.safety == "apf" or s.safety_distance is None:
+        return []
+    bound = (
+        "no integration bound without control.max_speed"
+        if s.cbf_separation_bound is None
+        else f"guaranteed >= {s.cbf_separation_bound:.4g} between followers when feasible"
+    )
+    relaxed = f"{s.infeasible_steps} infeasible steps" + (
+        f" (max violation {s.max_cbf_violation:.3g})" if s.infeasible_steps else ""
+    )
+    return [
+        f"cbf filter    {s.safety}, D_s = {s.safety_distance:g}: {s.unsafe_steps} steps with "
+        f"agents closer than D_s, {relaxed}; {bound}"
+    ]
+
+
 def summary_lines(sc: Scenario, s: Summary) -> list[str]:
     """The text report of a run, one line per topic (what ``leadfollow simulate`` prints)."""
     ratio = (
@@ -262,6 +280,7 @@ def summary_lines(sc: Scenario, s: Summary) -> list[str]:
         f"arrival       {_arrival_text(s)}",
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
         f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps",
+        *_filter_line(s),
         f"leader        min follower-leader distance {s.min_leader_distance:.3f}, "
         f"{s.leader_collisions} follower-leader collision steps (in the count above)",
         f"workspace     {s.excursions} steps with a follower outside the box"

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from leadfollow.consensus.params import LEADER_INFO
+from leadfollow.consensus.params import LEADER_INFO, SAFETY
 from leadfollow.planner.errors import PlannerInputError
 from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
@@ -288,6 +288,15 @@ def _control(c: Mapping[str, Any]) -> ControlSpec:
         ),
         delay=number("control.delay", c["delay"], lo=0.0),
         delay_model=choice("control.delay_model", c["delay_model"], ("all", "neighbors")),
+        safety=choice("control.safety", c["safety"], SAFETY),
+        safety_distance=length("control.safety_distance", c["safety_distance"]),
+        cbf_alpha=gain("control.cbf_alpha", c["cbf_alpha"]),
+        cbf_radius=None
+        if c["cbf_radius"] is None
+        else length("control.cbf_radius", c["cbf_radius"]),
+        max_speed=None
+        if c["max_speed"] is None
+        else number("control.max_speed", c["max_speed"], lo=0.0, lo_open=True),
     )
 
 
@@ -330,6 +339,28 @@ def _check_delay(control: ControlSpec, sim: SimSpec) -> None:
             control.delay,
             f"0 or a delay of at least sim.dt = {sim.dt:g} s (the history buffer interpolates "
             "between stored steps)",
+        )
+
+
+def _check_safety(control: ControlSpec, sim: SimSpec) -> None:
+    """The CBF filter's radius within the graph's (its neighbours are the graph's candidates)
+    and beyond ``D_s``; ``alpha dt <= 1`` (the sampled barrier's guarantee,
+    ``leadfollow.consensus.cbf``)."""
+    if control.safety == "apf":
+        return
+    radius = control.rho if control.cbf_radius is None else control.cbf_radius
+    if not control.safety_distance < radius <= control.rho:
+        fail(
+            "control.cbf_radius",
+            radius,
+            f"a radius in (control.safety_distance = {control.safety_distance:g}, "
+            f"control.rho = {control.rho:g}]",
+        )
+    if control.cbf_alpha * sim.dt > 1:
+        fail(
+            "control.cbf_alpha",
+            control.cbf_alpha,
+            f"alpha * sim.dt <= 1 (sim.dt = {sim.dt:g}): the sampled barrier's guarantee",
         )
 
 
@@ -429,6 +460,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     sim = _sim(s["sim"])
     _check_positions(followers, leader.start, sim.collision_distance)
     _check_delay(control, sim)
+    _check_safety(control, sim)
     return Scenario(
         name=top["name"],
         description=top["description"],
@@ -493,7 +525,7 @@ def builtin_names() -> tuple[str, ...]:
     Examples
     --------
     >>> builtin_names()
-    ('maze', 'paper', 'swarm', 'swarm10k')
+    ('crowd', 'maze', 'paper', 'swarm', 'swarm10k')
     """
     files = resources.files("leadfollow.sim").joinpath("scenarios").iterdir()
     return tuple(sorted(f.name[:-5] for f in files if f.name.endswith(".toml")))

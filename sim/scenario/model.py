@@ -123,6 +123,11 @@ class ControlSpec:
     relay_period: int = default("control", "relay_period")
     delay: float = default("control", "delay")
     delay_model: str = default("control", "delay_model")
+    safety: str = default("control", "safety")
+    safety_distance: float = default("control", "safety_distance")
+    cbf_alpha: float = default("control", "cbf_alpha")
+    cbf_radius: float | None = default("control", "cbf_radius")
+    max_speed: float | None = default("control", "max_speed")
 
 
 @dataclass(frozen=True)
@@ -244,9 +249,19 @@ class Scenario:
                 "observer_gain": c.observer_gain,
                 "relay_period": c.relay_period,
             }
-            | _delay_keys(c),
+            | _delay_keys(c)
+            | _safety_keys(c),
             "sim": dict(vars(self.sim)),
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
+
+
+_SAFETY_KEYS = ("safety", "safety_distance", "cbf_alpha", "cbf_radius", "max_speed")
+
+
+def _safety_keys(c: ControlSpec) -> dict[str, Any]:
+    """The safety filter's keys that differ from their defaults (absent ones stay absent): a
+    scenario with the paper's potential fields writes (and hashes) as before the keys existed."""
+    return {k: getattr(c, k) for k in _SAFETY_KEYS if getattr(c, k) != default("control", k)}
 
 
 def _delay_keys(c: ControlSpec) -> dict[str, Any]:

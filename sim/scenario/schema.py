@@ -146,6 +146,26 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             "the leader's too) or 'neighbors' (own position current, neighbours' and the "
             "leader's from t - tau)",
         ),
+        "safety": (
+            "apf",
+            "'apf' (the paper's potential fields), 'cbf' (the decentralised CBF safety filter "
+            "in place of the followers' u_b and u_c) or 'apf+cbf' (the paper's input, then the "
+            "filter)",
+        ),
+        "safety_distance": (
+            1.0,
+            "D_s: the centre distance the CBF filter keeps between agents (the leader "
+            "included); D_s / 2 from obstacle surfaces and walls",
+        ),
+        "cbf_alpha": (2.0, "alpha of the barrier condition dh/dt >= -alpha h (alpha dt <= 1)"),
+        "cbf_radius": (
+            None,
+            "the CBF filter's sensing radius, in (safety_distance, rho] (absent: rho)",
+        ),
+        "max_speed": (
+            None,
+            "the CBF filter's speed limit per axis, |u_i|_inf <= max_speed (absent: none)",
+        ),
     },
     "sim": {
         "dt": (0.01, "fixed integration step (s)"),
