@@ -556,9 +556,21 @@ def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, pr
     d = xt.shape[0]
     ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
     ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
+    # a row a^T u >= b that the speed box implies (b <= -U |a|_1) is left out: never active
     m = 0
     for e in range(indptr[i], indptr[i + 1]):  # half responsibility towards each follower
-        if _row(A, b, hard, m, d, xi, xt[:, indices[e]], 0.5 * alpha, ds2) <= rad2:
+        j = indices[e]  # (read by index: a column view per pair costs more than the row)
+        r2 = 0.0
+        l1 = 0.0
+        for a in range(d):
+            dx = xi[a] - xt[a, j]
+            A[m, a] = 2.0 * dx
+            r2 += dx * dx
+            l1 += abs(dx)
+        rhs = -0.5 * alpha * (r2 - ds2)
+        if r2 <= rad2 and not rhs <= -2.0 * vmax * l1:
+            b[m] = rhs
+            hard[m] = False
             m += 1
     if len(x0) == d:  # full responsibility towards the leader, which does not cooperate
         r2 = _row(A, b, hard, m, d, xi, x0, alpha, ds2)
@@ -570,8 +582,17 @@ def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, pr
             m += 1
     for k in range(len(radii)):
         rr = radii[k] + half
-        r2 = _row(A, b, hard, m, d, xi, centers[k], alpha, rr * rr)
-        if math.sqrt(r2) - radii[k] <= radius:
+        r2 = 0.0
+        l1 = 0.0
+        for a in range(d):
+            dx = xi[a] - centers[k, a]
+            A[m, a] = 2.0 * dx
+            r2 += dx * dx
+            l1 += abs(dx)
+        rhs = -alpha * (r2 - rr * rr)
+        if math.sqrt(r2) - radii[k] <= radius and not rhs <= -2.0 * vmax * l1:
+            b[m] = rhs
+            hard[m] = False
             m += 1
     if len(wlo) == d:
         for ax in range(d):
@@ -589,6 +610,74 @@ def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, pr
             _axis_row(A, b, hard, m + 1, d, ax, -1.0, -vmax, True)
             m += 2
     return m
+
+
+@_inline
+def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, whi, prm):
+    """Does ``un`` meet every row :func:`_agent_rows` would build for agent ``i`` (the same
+    rows, the same arithmetic, nothing stored)? The filter's fast path: most agents are free."""
+    d = xt.shape[0]
+    ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
+    ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
+    for e in range(indptr[i], indptr[i + 1]):
+        j = indices[e]
+        r2 = 0.0
+        l1 = 0.0
+        dot = 0.0
+        for a in range(d):
+            dx = xi[a] - xt[a, j]
+            r2 += dx * dx
+            l1 += abs(dx)
+        rhs = -0.5 * alpha * (r2 - ds2)
+        if r2 <= rad2 and not rhs <= -2.0 * vmax * l1:
+            dot = -rhs
+            for a in range(d):
+                dot += 2.0 * (xi[a] - xt[a, j]) * un[a]
+            if not dot >= 0.0:
+                return False
+    if len(x0) == d:
+        r2 = 0.0
+        for a in range(d):
+            dx = xi[a] - x0[a]
+            r2 += dx * dx
+        if r2 <= rad2:
+            lead = 0.0
+            for a in range(d):
+                lead += 2.0 * (xi[a] - x0[a]) * u0[a]
+            rhs = -alpha * (r2 - ds2) + lead + 2.0 * math.sqrt(r2) * v0
+            s = -rhs
+            for a in range(d):
+                s += 2.0 * (xi[a] - x0[a]) * un[a]
+            if not s >= 0.0:
+                return False
+    for k in range(len(radii)):
+        rr = radii[k] + half
+        r2 = 0.0
+        l1 = 0.0
+        for a in range(d):
+            dx = xi[a] - centers[k, a]
+            r2 += dx * dx
+            l1 += abs(dx)
+        rhs = -alpha * (r2 - rr * rr)
+        if math.sqrt(r2) - radii[k] <= radius and not rhs <= -2.0 * vmax * l1:
+            s = -rhs
+            for a in range(d):
+                s += 2.0 * (xi[a] - centers[k, a]) * un[a]
+            if not s >= 0.0:
+                return False
+    if len(wlo) == d:
+        for ax in range(d):
+            h = xi[ax] - wlo[ax] - half
+            if h <= radius and not alpha * h + un[ax] >= 0.0:
+                return False
+            h = whi[ax] - half - xi[ax]
+            if h <= radius and not alpha * h - un[ax] >= 0.0:
+                return False
+    if vmax < math.inf:
+        for ax in range(d):
+            if not (vmax + un[ax] >= 0.0 and vmax - un[ax] >= 0.0):
+                return False
+    return True
 
 
 @_jit
@@ -623,12 +712,13 @@ def filter_kernel(
         for a in range(d):
             xi[a] = xt[a, i]
             un[a] = ut_nom[a, i]
-        m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, params,
-                        A, b, hard)  # fmt: skip
-        if _feasible(un, A, b, m, d):  # fast path, outside the call
+        if _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, whi,
+                        params):  # fast path: no row built  # fmt: skip
             q, st, viol = 0, 0, 0.0
             uo[:] = un
         else:
+            m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi,
+                            params, A, b, hard)  # fmt: skip
             q, st, viol = _agent_qp(un, A, b, hard, m, d, w, uo, act, S)
         for a in range(d):
             out_ut[a, i] = uo[a]

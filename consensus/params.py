@@ -278,7 +278,7 @@ class ProtocolParams:
         return self.safety != "cbf"
 
     def cbf_params(self) -> CBFParams:
-        """The filter's settings (:class:`leadfollow.consensus.cbf.CBFParams`).
+        """The filter's settings (``leadfollow.consensus.cbf.CBFParams``).
 
         Examples
         --------

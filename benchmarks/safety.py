@@ -1,0 +1,137 @@
+"""The three ``control.safety`` modes (issue 19) end to end: potential fields, the CBF filter,
+both.
+
+Every run is ``leadfollow.simulate`` (the compiled step loop with the guard, the obstacles and
+the filter at every RK4 stage) on a built-in scenario with ``control.safety`` set to ``apf``,
+``cbf`` and ``apf+cbf`` (``D_s = control.safety_distance``, default 1; ``max_speed``: the
+scenario's, else ``--max-speed``). Cases:
+
+* ``paper``: the paper's run (4 followers), and with ``--seeds N`` the same over N spawn seeds
+  (``followers.seed`` 0 .. N-1): the largest deficit below ``D_s`` over the runs without an
+  infeasible step must stay within the RK4 bound (``cbf_separation_bound``);
+* ``crowd``: the built-in crowd (100 followers at one per 6.25 area in grid slots);
+* ``crowd-paper-law``: the crowd's density with the paper's law (no formation: every follower
+  driven onto the leader, spawned at density 0.16 around it, direct leader information): the
+  potential fields' failure case of issue 19;
+* ``swarm``: the ``swarm`` scenario (1 000 followers);
+* ``swarm10k``: ``swarm10k`` for ``--duration-10k`` simulated seconds (default 10): the
+  per-step cost of the filter at 10 000 followers against the potential fields', back to back
+  in this process.
+
+Printed per run: the nearest follower pair and the nearest follower-leader pair, the steps
+with two agents closer than ``D_s`` (``unsafe``), the infeasible steps (a relaxed QP at some
+stage), the guaranteed separation (``bound``), the arrival, the per-step cost
+(``summary.step_seconds``) and the wall time; a failed run prints its one line. Per-step costs
+are what the machine gives at the time: run it alone.
+
+Usage::
+
+    python benchmarks/safety.py [--cases paper,crowd,crowd-paper-law,swarm,swarm10k]
+        [--modes apf,cbf,apf+cbf] [--seeds 20] [--duration-10k 10] [--max-speed 3]
+
+Measured here (2-core machine; see docs/scenarios.md, "The crowd scenario", for the crowd rows):
+filled in by the issue's note from this script's output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from typing import Any
+
+from leadfollow.errors import InputError
+from leadfollow.sim.errors import SimulationError
+from leadfollow.sim.scenario import load_scenario, with_overrides
+from leadfollow.sim.simulate import simulate
+
+MODES = ("apf", "cbf", "apf+cbf")
+CASES = ("paper", "crowd", "crowd-paper-law", "swarm", "swarm10k")
+
+
+def _case(name: str, args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
+    """The built-in scenario and the overrides of a case."""
+    if name == "crowd-paper-law":
+        return "crowd", {
+            "followers.formation": "none",
+            "followers.spawn_box": [[-12.5, -12.5], [12.5, 12.5]],
+            "followers.spawn_density": 0.16,
+            "control.leader_info": "direct",
+        }
+    if name == "swarm10k":
+        return "swarm10k", {"sim.duration": args.duration_10k}
+    return name, {}
+
+
+def _row(label: str, s: Any, wall: float) -> str:
+    arrival = f"{s.arrival_time:.2f} s" if s.arrived else "none"
+    bound = "-" if s.cbf_separation_bound is None else f"{s.cbf_separation_bound:.4f}"
+    unsafe = "-" if s.unsafe_steps is None else str(s.unsafe_steps)
+    infeasible = "-" if s.infeasible_steps is None else str(s.infeasible_steps)
+    return (
+        f"{label:<34} {s.min_agent_distance:>8.4f} {s.min_leader_distance:>8.4f} {unsafe:>7} "
+        f"{infeasible:>7} {bound:>7} {arrival:>10} {1e3 * s.step_seconds:>9.3f} {wall:>7.1f}"
+    )
+
+
+def _run(name: str, mode: str, args: argparse.Namespace, **extra: Any) -> Any:
+    """One run's summary and wall time, or the one line of its failure."""
+    builtin, changes = _case(name, args)
+    sc = load_scenario(builtin)
+    changes = {**changes, "control.safety": mode, **extra}
+    if mode != "apf" and sc.control.max_speed is None:
+        changes["control.max_speed"] = args.max_speed
+    t0 = time.perf_counter()
+    try:
+        s = simulate(with_overrides(sc, changes)).summary
+    except (SimulationError, InputError) as e:
+        return None, f"failed: {e}", time.perf_counter() - t0
+    return s, "", time.perf_counter() - t0
+
+
+def _seeds(args: argparse.Namespace) -> None:
+    """The paper over ``args.seeds`` spawn seeds with the filter: the deficit below D_s."""
+    for mode in ("cbf", "apf+cbf"):
+        worst, runs, relaxed, failed = math.inf, 0, 0, 0
+        bound = None
+        for seed in range(args.seeds):
+            s, why, _ = _run("paper", mode, args, **{"followers.seed": seed})
+            if s is None:
+                failed += 1
+                continue
+            runs += 1
+            if s.infeasible_steps:
+                relaxed += 1
+                continue
+            bound = s.cbf_separation_bound
+            worst = min(worst, s.min_agent_distance, s.min_leader_distance)
+        print(
+            f"paper x {args.seeds} seeds, {mode}: {runs} ran ({failed} failed), {relaxed} with "
+            f"infeasible steps; over the others the nearest pair (leader included) {worst:.4f} "
+            f"against D_s = 1 and the follower bound {bound}"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default="paper,crowd,crowd-paper-law,swarm")
+    ap.add_argument("--modes", default=",".join(MODES))
+    ap.add_argument("--seeds", type=int, default=0, help="paper over this many spawn seeds")
+    ap.add_argument("--duration-10k", type=float, default=10.0)
+    ap.add_argument("--max-speed", type=float, default=3.0)
+    args = ap.parse_args()
+    print(
+        f"{'case / mode':<34} {'min pair':>8} {'min ldr':>8} {'unsafe':>7} {'infeas':>7} "
+        f"{'bound':>7} {'arrival':>10} {'ms/step':>9} {'wall s':>7}"
+    )
+    for name in filter(None, args.cases.split(",")):
+        for mode in args.modes.split(","):
+            s, why, wall = _run(name, mode, args)
+            label = f"{name} / {mode}"
+            print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
+    if args.seeds:
+        _seeds(args)
+
+
+if __name__ == "__main__":
+    main()
