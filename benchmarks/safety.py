@@ -28,9 +28,25 @@ Usage::
 
     python benchmarks/safety.py [--cases paper,crowd,crowd-paper-law,swarm,swarm10k]
         [--modes apf,cbf,apf+cbf] [--seeds 20] [--duration-10k 10] [--max-speed 3]
+        [--cbf-alpha A]
 
-Measured here (2-core machine; see docs/scenarios.md, "The crowd scenario", for the crowd rows):
-filled in by the issue's note from this script's output.
+Measured here (2-core machine, nothing else running; docs/scenarios.md has the discussion), as
+nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arrival / ms per step:
+
+* paper: apf 1.4131 / 1.3188 / - / - / 29.91 s / 0.031; cbf 0.8167 / 0.7088 / 135 / 156 / none /
+  0.048; apf+cbf 1.4179 / 0.7576 / 75 / 133 / none / 0.039 (the leader drives through the
+  followers: infeasible steps; with the paper's law the filtered group jams and loses the leader);
+* crowd: apf 1.3292 / 1.4638 / - / - / 106.38 s / 0.097; cbf 1.0010 / 0.9874 / 1317 / 59 /
+  106.38 s / 0.253; apf+cbf 1.5582 / 1.1320 / 0 / 0 / 106.38 s / 0.254;
+* crowd-paper-law: apf failed at t = 1.44 s (a jump of 3.06 > d_b); cbf 0.7762 / 0.7863 / 13573 /
+  335 / none / 0.854; apf+cbf 1.0000 / 0.8734 / 12896 / 405 / none / 0.884;
+* swarm: apf 1.8009 / 3.2304 / - / - / 81.52 s / 0.80; cbf 2.1597 / 1.6786 / 0 / 0 / 81.52 s /
+  4.48 (alpha = 2: the trailing followers are filtered at every stage);
+* swarm10k, 10 s: apf 8.60 ms per step, cbf 72.1 (alpha = 2, 8.4x) and 16.5 (``--cbf-alpha 20``,
+  1.9x against 8.68-9.04 for apf back to back), 0 infeasible steps, nearest pair 2.1184;
+* ``--cases "" --seeds 20``: 16 of the paper's 20 spawn seeds are admitted (4 have no path to the
+  leader); with cbf 15 of them have infeasible steps, and the one without keeps every pair (leader
+  included) at 1.0000 >= D_s; with apf+cbf 13 of 16, the others at 1.1223.
 """
 
 from __future__ import annotations
@@ -40,10 +56,11 @@ import math
 import time
 from typing import Any
 
-from leadfollow.errors import InputError
 from leadfollow.sim.errors import SimulationError
 from leadfollow.sim.scenario import load_scenario, with_overrides
 from leadfollow.sim.simulate import simulate
+
+from leadfollow.errors import InputError
 
 MODES = ("apf", "cbf", "apf+cbf")
 CASES = ("paper", "crowd", "crowd-paper-law", "swarm", "swarm10k")
@@ -81,6 +98,8 @@ def _run(name: str, mode: str, args: argparse.Namespace, **extra: Any) -> Any:
     changes = {**changes, "control.safety": mode, **extra}
     if mode != "apf" and sc.control.max_speed is None:
         changes["control.max_speed"] = args.max_speed
+    if mode != "apf" and args.cbf_alpha is not None:
+        changes["control.cbf_alpha"] = args.cbf_alpha
     t0 = time.perf_counter()
     try:
         s = simulate(with_overrides(sc, changes)).summary
@@ -95,7 +114,7 @@ def _seeds(args: argparse.Namespace) -> None:
         worst, runs, relaxed, failed = math.inf, 0, 0, 0
         bound = None
         for seed in range(args.seeds):
-            s, why, _ = _run("paper", mode, args, **{"followers.seed": seed})
+            s, _, _ = _run("paper", mode, args, **{"followers.seed": seed})
             if s is None:
                 failed += 1
                 continue
@@ -106,7 +125,8 @@ def _seeds(args: argparse.Namespace) -> None:
             bound = s.cbf_separation_bound
             worst = min(worst, s.min_agent_distance, s.min_leader_distance)
         print(
-            f"paper x {args.seeds} seeds, {mode}: {runs} ran ({failed} failed), {relaxed} with "
+            f"paper x {args.seeds} seeds, {mode}: {runs} ran ({failed} refused or failed), "
+            f"{relaxed} with "
             f"infeasible steps; over the others the nearest pair (leader included) {worst:.4f} "
             f"against D_s = 1 and the follower bound {bound}"
         )
@@ -119,6 +139,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=0, help="paper over this many spawn seeds")
     ap.add_argument("--duration-10k", type=float, default=10.0)
     ap.add_argument("--max-speed", type=float, default=3.0)
+    ap.add_argument("--cbf-alpha", type=float, default=None, help="default: the scenario's")
     args = ap.parse_args()
     print(
         f"{'case / mode':<34} {'min pair':>8} {'min ldr':>8} {'unsafe':>7} {'infeas':>7} "

@@ -147,6 +147,7 @@ __all__ = [
     "SeparationBound",
     "cbf_filter",
     "filter_kernel",
+    "filter_pairs",
     "neighbour_csr",
     "qp_project",
     "qp_project_many",
@@ -590,7 +591,7 @@ def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, pr
             r2 += dx * dx
             l1 += abs(dx)
         rhs = -alpha * (r2 - rr * rr)
-        if math.sqrt(r2) - radii[k] <= radius and not rhs <= -2.0 * vmax * l1:
+        if r2 <= (radius + radii[k]) * (radius + radii[k]) and not rhs <= -2.0 * vmax * l1:
             b[m] = rhs
             hard[m] = False
             m += 1
@@ -617,13 +618,12 @@ def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, wh
     """Does ``un`` meet every row :func:`_agent_rows` would build for agent ``i`` (the same
     rows, the same arithmetic, nothing stored)? The filter's fast path: most agents are free."""
     d = xt.shape[0]
-    ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
-    ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
+    ds, alpha, radius, vmax = prm[0], prm[1], prm[2], prm[3]
+    ds2, rad2 = ds * ds, radius * radius
     for e in range(indptr[i], indptr[i + 1]):
         j = indices[e]
         r2 = 0.0
         l1 = 0.0
-        dot = 0.0
         for a in range(d):
             dx = xi[a] - xt[a, j]
             r2 += dx * dx
@@ -635,6 +635,15 @@ def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, wh
                 dot += 2.0 * (xi[a] - xt[a, j]) * un[a]
             if not dot >= 0.0:
                 return False
+    return _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, prm, d)
+
+
+@_inline
+def _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, prm, d):
+    """:func:`_agent_meets` for the rows other than the pairs (leader, obstacles, walls,
+    speed)."""
+    ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
+    ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
     if len(x0) == d:
         r2 = 0.0
         for a in range(d):
@@ -659,7 +668,7 @@ def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, wh
             r2 += dx * dx
             l1 += abs(dx)
         rhs = -alpha * (r2 - rr * rr)
-        if math.sqrt(r2) - radii[k] <= radius and not rhs <= -2.0 * vmax * l1:
+        if r2 <= (radius + radii[k]) * (radius + radii[k]) and not rhs <= -2.0 * vmax * l1:
             s = -rhs
             for a in range(d):
                 s += 2.0 * (xi[a] - centers[k, a]) * un[a]
@@ -696,10 +705,23 @@ def filter_kernel(
     ``active`` (int64, active constraint count) and ``violation`` (the relaxation's shared
     violation, 0 when feasible) per agent. Returns the number of agents with status != 0.
     """
-    d, n = xt.shape
+    todo = np.arange(xt.shape[1])
+    return _filter_agents(
+        xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
+        active, violation, todo,
+    )  # fmt: skip
+
+
+@_inline
+def _filter_agents(
+    xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
+    active, violation, todo,
+):  # fmt: skip
+    """:func:`filter_kernel` for the agents ``todo`` (the others are left as they are)."""
+    d = xt.shape[0]
     w = params[4]
     maxdeg = 0
-    for i in range(n):
+    for i in todo:
         maxdeg = max(maxdeg, indptr[i + 1] - indptr[i])
     mmax = maxdeg + 1 + len(radii) + 4 * d
     A, b = np.empty((mmax, d)), np.empty(mmax)
@@ -708,7 +730,7 @@ def filter_kernel(
     xi, un, uo = np.empty(d), np.empty(d), np.empty(d)
     act = np.empty(d + 1, dtype=np.int64)
     bad = 0
-    for i in range(n):
+    for i in todo:
         for a in range(d):
             xi[a] = xt[a, i]
             un[a] = ut_nom[a, i]
@@ -728,6 +750,68 @@ def filter_kernel(
         if st != 0:
             bad += 1
     return bad
+
+
+@_jit
+def filter_pairs(
+    xt, ut_nom, ci, cj, x0, u0, centers, radii, wlo, whi, params, out_ut, status, active,
+    violation, dim_tag,
+):  # fmt: skip
+    """:func:`filter_kernel` on the unordered candidate pairs ``(ci, cj)`` themselves, with the
+    same results: one pass over the pairs checks both agents' pair rows at their nominal
+    velocities (each pair once, with the same arithmetic as the per-agent check), then each
+    agent's other rows; an agent that meets them all keeps its velocity without its neighbour
+    list. The lists (:func:`neighbour_csr`) are built only when some agent does not, and the
+    full filter runs for those agents alone. ``dim_tag = (0,) * d`` specialises the compiled
+    code on the dimension (the axis loops unroll, as in ``leadfollow.consensus.kernels``)."""
+    d = len(dim_tag)
+    n = xt.shape[1]
+    ds, alpha, radius, vmax = params[0], params[1], params[2], params[3]
+    ds2, rad2 = ds * ds, radius * radius
+    free = np.ones(n, dtype=np.bool_)
+    for m in range(ci.shape[0]):
+        p, q = ci[m], cj[m]
+        r2 = 0.0
+        l1 = 0.0
+        for a in range(d):
+            t = xt[a, p] - xt[a, q]
+            r2 += t * t
+            l1 += abs(t)
+        rhs = -0.5 * alpha * (r2 - ds2)
+        if r2 <= rad2 and not rhs <= -2.0 * vmax * l1:  # the row of each (_agent_rows)
+            sp = -rhs
+            sq = -rhs
+            for a in range(d):
+                t = xt[a, p] - xt[a, q]
+                sp += 2.0 * t * ut_nom[a, p]
+                sq += 2.0 * -t * ut_nom[a, q]
+            if not sp >= 0.0:
+                free[p] = False
+            if not sq >= 0.0:
+                free[q] = False
+    busy = np.empty(n, dtype=np.int64)
+    nb = 0
+    xi, un = np.empty(d), np.empty(d)
+    for i in range(n):
+        for a in range(d):
+            xi[a] = xt[a, i]
+            un[a] = ut_nom[a, i]
+        if free[i] and _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, params, d):
+            for a in range(d):
+                out_ut[a, i] = un[a]
+            status[i] = 0
+            active[i] = 0
+            violation[i] = 0.0
+        else:
+            busy[nb] = i
+            nb += 1
+    if nb == 0:
+        return 0
+    indptr, indices = neighbour_csr(ci, cj, n)
+    return _filter_agents(
+        xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
+        active, violation, busy[:nb],
+    )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- NumPy API

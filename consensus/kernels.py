@@ -71,7 +71,7 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
-from leadfollow.consensus.cbf import filter_kernel, neighbour_csr
+from leadfollow.consensus.cbf import filter_pairs
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, SAFETY, build_tree
 from numpy.typing import NDArray
@@ -588,19 +588,18 @@ def _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t):
 
 @numba.njit(inline="always", cache=False)
 def _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0):
-    """The CBF filter (``leadfollow.consensus.cbf.filter_kernel``) over every follower's
+    """The CBF filter (``leadfollow.consensus.cbf.filter_pairs``) over every follower's
     velocity in ``out_xt``, in place, with the leader's velocity ``out_x0`` in its constraint;
     the relaxed count and the largest violation go to ``c.cbf_stats`` (added, max)."""
     n = xt.shape[1]
-    indptr, indices = neighbour_csr(ci, cj, n)
     status = np.empty(n, dtype=np.int8)
     active = np.empty(n, dtype=np.int64)
     viol = np.empty(n)
     wlo = c.wall_lo if c.walls else c.wall_lo[:0]
     whi = c.wall_hi if c.walls else c.wall_hi[:0]
-    bad = filter_kernel(
-        xt, out_xt, indptr, indices, x0, out_x0, c.centers, c.radii, wlo, whi, c.cbf, out_xt,
-        status, active, viol,
+    bad = filter_pairs(
+        xt, out_xt, ci, cj, x0, out_x0, c.centers, c.radii, wlo, whi, c.cbf, out_xt, status,
+        active, viol, c.dim_tag,
     )  # fmt: skip
     c.cbf_stats[0] += bad
     worst = c.cbf_stats[1]

@@ -389,3 +389,38 @@ def test_bad_input(call, message):
         call()
     assert message in str(err.value)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("spacing", [0.9, 1.2, 3.0])
+def test_pair_driver_equals_the_csr_driver(d, spacing):
+    """``filter_pairs`` (the step loops' entry: a quick test per agent, neighbour lists only for
+    the agents that fail it) gives the same bits as ``filter_kernel`` on the CSR lists."""
+    from leadfollow.consensus.cbf import filter_kernel, filter_pairs
+
+    rng = np.random.default_rng(7 + d)
+    n = 80
+    x, u = scene(rng, n, d, spacing)
+    u *= rng.choice([0.05, 1.0, 3.0], size=(n, 1))  # free, busy and fast agents
+    xt, ut = np.ascontiguousarray(x.T), np.ascontiguousarray(u.T)
+    ci, cj = (a.astype(np.int64) for a in cKDTree(x).query_pairs(3.5, output_type="ndarray").T)
+    centers = x.mean(0) + rng.normal(size=(3, d)) * 2
+    radii = np.array([0.3, 0.5, 0.2])
+    lo, hi = x.min(0) - 0.6, x.max(0) + 0.6
+    args = (x.mean(0) + 0.4, np.full(d, 0.3), centers, radii, lo, hi)  # leader, obstacles, walls
+    ptr, idx = neighbour_csr(ci, cj, n)
+    for speed in (math.inf, 2.0):
+        prm = CBFParams(1.0, 2.0, 3.0, speed).pack()
+        outs = []
+        for kind in ("csr", "pairs"):
+            out, st = np.empty_like(ut), np.empty(n, np.int8)
+            act, vio = np.empty(n, np.int64), np.empty(n)
+            if kind == "csr":
+                bad = filter_kernel(xt, ut, ptr, idx, *args, prm, out, st, act, vio)
+            else:
+                bad = filter_pairs(xt, ut, ci, cj, *args, prm, out, st, act, vio, (0,) * d)
+            outs.append((bad, out, st, act, vio))
+        (b1, o1, s1, a1, v1), (b2, o2, s2, a2, v2) = outs
+        assert b1 == b2 and np.array_equal(o1, o2) and np.array_equal(s1, s2)
+        assert np.array_equal(a1, a2) and np.array_equal(v1, v2)
+        assert 0 < (a1 > 0).sum() or spacing == 3.0  # some agents were busy

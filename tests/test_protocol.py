@@ -427,7 +427,7 @@ def _check_filtered(x, x0, p, ref):
             dx = x[a] - x[b]
             if b != a and dx @ dx <= p.cbf_radius**2:
                 lhs, rhs = 2 * dx @ u[a], -0.5 * alpha * (dx @ dx - ds2)
-                assert lhs >= rhs - 1e-9 * (1 + abs(lhs) + abs(rhs))
+                assert lhs >= rhs - 1e-7 * (1 + abs(lhs) + abs(rhs))  # the relaxation: ~1e6
         assert np.all(np.abs(u[a]) <= p.max_speed * (1 + 1e-9))
 
 
