@@ -16,7 +16,12 @@ scenario's, else ``--max-speed``). Cases:
 * ``swarm``: the ``swarm`` scenario (1 000 followers);
 * ``swarm10k``: ``swarm10k`` for ``--duration-10k`` simulated seconds (default 10): the
   per-step cost of the filter at 10 000 followers against the potential fields', back to back
-  in this process.
+  in this process;
+* ``--unicycle paper,swarm`` (the default): the same cases with ``followers.model =
+  "unicycle"`` (look-ahead 0.5), without limits and with ``--unicycle-limits V,W``
+  (``followers.max_speed``, ``max_turn_rate``; default 2,2), under each mode; the extra column
+  is the fraction of saturated steps. The distances are the look-ahead points' (the bodies are
+  at least ``min pair - 2 d`` apart).
 
 Printed per run: the nearest follower pair and the nearest follower-leader pair, the steps
 with two agents closer than ``D_s`` (``unsafe``), the infeasible steps (a relaxed QP at some
@@ -28,7 +33,7 @@ Usage::
 
     python benchmarks/safety.py [--cases paper,crowd,crowd-paper-law,swarm,swarm10k]
         [--modes apf,cbf,apf+cbf] [--seeds 20] [--duration-10k 10] [--max-speed 3]
-        [--cbf-alpha A]
+        [--cbf-alpha A] [--unicycle paper,swarm] [--unicycle-limits 2,2]
 
 Measured here (2-core machine, nothing else running; docs/scenarios.md has the discussion), as
 nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arrival / ms per step:
@@ -85,9 +90,11 @@ def _row(label: str, s: Any, wall: float) -> str:
     bound = "-" if s.cbf_separation_bound is None else f"{s.cbf_separation_bound:.4f}"
     unsafe = "-" if s.unsafe_steps is None else str(s.unsafe_steps)
     infeasible = "-" if s.infeasible_steps is None else str(s.infeasible_steps)
+    sat = "-" if s.saturated_fraction is None else f"{100 * s.saturated_fraction:.1f} %"
     return (
         f"{label:<34} {s.min_agent_distance:>8.4f} {s.min_leader_distance:>8.4f} {unsafe:>7} "
-        f"{infeasible:>7} {bound:>7} {arrival:>10} {1e3 * s.step_seconds:>9.3f} {wall:>7.1f}"
+        f"{infeasible:>7} {bound:>7} {arrival:>10} {1e3 * s.step_seconds:>9.3f} {wall:>7.1f} "
+        f"{sat:>7}"
     )
 
 
@@ -140,16 +147,31 @@ def main() -> None:
     ap.add_argument("--duration-10k", type=float, default=10.0)
     ap.add_argument("--max-speed", type=float, default=3.0)
     ap.add_argument("--cbf-alpha", type=float, default=None, help="default: the scenario's")
+    ap.add_argument("--unicycle", default="paper,swarm", help="cases run as unicycles too")
+    ap.add_argument("--unicycle-limits", default="2,2", help="max_speed,max_turn_rate")
     args = ap.parse_args()
     print(
         f"{'case / mode':<34} {'min pair':>8} {'min ldr':>8} {'unsafe':>7} {'infeas':>7} "
-        f"{'bound':>7} {'arrival':>10} {'ms/step':>9} {'wall s':>7}"
+        f"{'bound':>7} {'arrival':>10} {'ms/step':>9} {'wall s':>7} {'sat':>7}"
     )
     for name in filter(None, args.cases.split(",")):
         for mode in args.modes.split(","):
             s, why, wall = _run(name, mode, args)
             label = f"{name} / {mode}"
             print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
+    v, w = (float(x) for x in args.unicycle_limits.split(","))
+    bodies = {
+        "unicycle": {"followers.model": "unicycle"},
+        f"unicycle {v:g},{w:g}": {
+            "followers.model": "unicycle", "followers.max_speed": v, "followers.max_turn_rate": w
+        },
+    }  # fmt: skip
+    for name in filter(None, args.unicycle.split(",")):
+        for body, extra in bodies.items():
+            for mode in args.modes.split(","):
+                s, why, wall = _run(name, mode, args, **extra)
+                label = f"{name} / {body} / {mode}"
+                print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
     if args.seeds:
         _seeds(args)
 

@@ -74,6 +74,7 @@ import numpy as np
 from leadfollow.consensus.cbf import filter_pairs
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, SAFETY, build_tree
+from leadfollow.consensus.unicycle import lookahead_rate_kernel
 from numpy.typing import NDArray
 
 __all__ = [
@@ -619,7 +620,7 @@ def leader_velocity(x0, target, consts, out_x0, uc):
 @_jit
 def closed_loop_rate(
     xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e, lt, out_lt, ru0t,
-    rpin,
+    rpin, ht, out_ht,
 ):  # fmt: skip
     """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
 
@@ -632,7 +633,8 @@ def closed_loop_rate(
     ``lt`` / ``out_lt`` are the leader-information state block and its rate, ``(nl, d, N)``
     (``nl = 0`` for ``consts.leader_info == 0``, direct; the observer's ``v_hat`` or the
     relay's ``x0_hat`` otherwise); ``ru0t`` ``(d, N)`` and ``rpin`` ``(N,)`` (1.0: pinned) are
-    the relay's packets between rounds, read only in relay mode (else any arrays).
+    the relay's packets between rounds, read only in relay mode (else any arrays); ``ht`` /
+    ``out_ht`` ``(N,)`` the unicycles' headings and their rates (``consts.unicycle``).
 
     Examples
     --------
@@ -643,7 +645,7 @@ def closed_loop_rate(
     >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
     ...                  np.array([1]), np.array([10.0, 0.0]), rate_constants(p, 2), dx, dz, d0,
     ...                  np.empty((2, 2)), np.empty((0, 2, 2)), np.empty((0, 2, 2)),
-    ...                  np.empty((2, 0)), np.empty(0))
+    ...                  np.empty((2, 0)), np.empty(0), np.empty(0), np.empty(0))
     18.0
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
@@ -671,8 +673,10 @@ def closed_loop_rate(
     _leader_rate(x0, target, c, out_x0, uc)
     if c.leader_info:
         _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t)
-    if c.safety:  # last: the filter acts on the whole velocity
+    if c.safety:  # the filter acts on the whole velocity
         _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0)
+    if c.unicycle:  # last: the bodies realise (a scaled) u at their look-ahead points
+        c.uni_stats[0] += lookahead_rate_kernel(ht, out_xt, c.uni[0], c.uni[1], c.uni[2], out_ht)
     return best2
 
 
@@ -739,6 +743,7 @@ def closed_loop_into(
     offsets: Array | None = None,
     leader_state: tuple[Array, Array] | None = None,
     relay: tuple[Array, Array] | None = None,
+    heading: tuple[Array, Array] | None = None,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -764,6 +769,8 @@ def closed_loop_into(
         The leader-information block ``(1, d, N)`` and its rate (observer and relay modes).
     relay : (ru0t, rpin), optional
         The relay's packets: velocities ``(d, N)`` and the pinned flags ``(N,)`` (1.0/0.0).
+    heading : (ht, out_ht), optional
+        The unicycles' headings ``(N,)`` and their rates (``consts.unicycle``).
 
     Notes
     -----
@@ -776,6 +783,7 @@ def closed_loop_into(
     dxt, dzt, dx0 = out
     lt, olt = leader_state if leader_state is not None else (np.empty((0, d, n)),) * 2
     ru0t, rpin = relay if relay is not None else (np.empty((d, 0)), np.empty(0))
+    ht, oht = heading if heading is not None else (np.empty(0), np.empty(0))
     closed_loop_rate(
         xt,
         _contig(x0),
@@ -793,6 +801,8 @@ def closed_loop_into(
         olt,
         _contig(ru0t),
         _contig(rpin),
+        _contig(ht),
+        oht,
     )
 
 
@@ -846,6 +856,11 @@ class RateConstants(NamedTuple):
     #: the filter's figures, mutated by every rate: [relaxed agent count (added), largest
     #: violation (max)]; the caller resets it (``rate_constants(..., safety_stats=)``)
     cbf_stats: Array = np.zeros(2)
+    unicycle: bool = False  #: ``ProtocolParams.model == "unicycle"``
+    uni: Array = np.zeros(3)  #: [lookahead, max forward speed, max turn rate]
+    #: the unicycle's figure, mutated by every rate: [saturated followers (added)]; the caller
+    #: resets it (``rate_constants(..., saturation_stats=)``)
+    uni_stats: Array = np.zeros(1)
 
 
 def _realisation(p: Any) -> dict[str, Any]:
@@ -887,20 +902,19 @@ def rate_constants(
     leader_force: Array | None = None,
     delayed: tuple[Array, ...] | None = None,
     safety_stats: Array | None = None,
+    saturation_stats: Array | None = None,
 ) -> RateConstants:
-    """The :class:`RateConstants` of ``params`` (a
-    :class:`~leadfollow.consensus.params.ProtocolParams`) for ``dim``-D agents.
+    """The :class:`RateConstants` of ``params`` (``ProtocolParams``) for ``dim``-D agents.
 
     ``dense_obstacles=False`` leaves the obstacles out (the caller adds their force itself:
     many obstacles go through a KD-tree); ``leader_force`` is then the obstacle force on the
     leader (``None``: zeros). ``delayed = (x0d (d,), xdt (d, N))``: the arrays the compiled
-    loop reads the positions at ``t - params.delay`` from (required when
-    ``params.delay > 0``; the caller fills them before each rate, or keeps them as views of
-    its history's output: ``leadfollow.sim.history.HistoryBuffers``); outside the direct
+    loop reads the positions at ``t - params.delay`` from (required when ``params.delay > 0``;
+    filled by the caller, or views of ``leadfollow.sim.history.HistoryBuffers``); outside the direct
     mode ``(x0d, xdt, ldt (d, N), u0d (d,), pd (N,))``, with the leader-information block,
-    the leader's velocity and the relay's pins at ``t - tau`` too. ``safety_stats``: a
-    ``(2,)`` array the CBF filter adds its relaxed count to and maxes its largest violation
-    into (``params.safety`` other than ``"apf"``; ``None``: a fresh one).
+    the leader's velocity and the relay's pins at ``t - tau`` too. ``safety_stats`` ``(2,)``
+    gets the CBF filter's relaxed count (added) and largest violation (maxed),
+    ``saturation_stats`` ``(1,)`` the unicycles' saturated count (``None``: fresh arrays).
 
     Examples
     --------
@@ -938,7 +952,19 @@ def rate_constants(
         safety=safety,
         cbf=params.cbf_params().pack() if safety else np.zeros(6),
         cbf_stats=np.zeros(2) if safety_stats is None else safety_stats,
+        **_model_fields(params, saturation_stats),
     )
+
+
+def _model_fields(params: Any, saturation_stats: Array | None) -> dict[str, Any]:
+    """The body model's fields of :class:`RateConstants` (the unicycle's limits)."""
+    uni = getattr(params, "model", "single") == "unicycle"
+    limits = (params.lookahead, params.max_forward_speed, params.max_turn_rate) if uni else (0,) * 3
+    return {
+        "unicycle": uni,
+        "uni": np.array(limits, dtype=np.float64),
+        "uni_stats": np.zeros(1) if saturation_stats is None else saturation_stats,
+    }
 
 
 def _delay_fields(params: Any, dim: int, delayed: tuple[Array, ...] | None) -> dict[str, Any]:

@@ -26,6 +26,7 @@ __all__ = [
     "LEADER_INFO",
     "LEAFSIZE",
     "MIN_DISTANCE_FRACTION",
+    "MODELS",
     "SAFETY",
     "TREE_OBSTACLES",
     "Backend",
@@ -41,6 +42,11 @@ LEADER_INFO = ("direct", "observer", "relay")
 #: The safety modes (``ProtocolParams.safety``): the paper's potential fields, the CBF filter
 #: in their place, or the potential fields then the filter (``leadfollow.consensus.cbf``).
 SAFETY = ("apf", "cbf", "apf+cbf")
+
+#: The followers' body models (``ProtocolParams.model``): ``"single"`` (the paper's points,
+#: ``dx/dt = u``) or ``"unicycle"`` (differential drive through the look-ahead point,
+#: ``leadfollow.consensus.unicycle``).
+MODELS = ("single", "unicycle")
 
 #: Default clamp of repulsion distances, as a fraction of the cut-off (d_b or d_c).
 MIN_DISTANCE_FRACTION = 1e-3

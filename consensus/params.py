@@ -24,10 +24,10 @@ import numpy as np
 from leadfollow.consensus.cbf import CBFParams
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.numerics import LEADER_INFO, SAFETY, Measure
+from leadfollow.consensus.numerics import LEADER_INFO, MODELS, SAFETY, Measure
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["LEADER_INFO", "SAFETY", "ProtocolParams", "check_parameter"]
+__all__ = ["LEADER_INFO", "MODELS", "SAFETY", "ProtocolParams", "check_parameter"]
 
 
 Array = NDArray[np.float64]
@@ -140,6 +140,18 @@ class ProtocolParams:
         The filter's sensing radius, in ``(safety_distance, rho]`` (``None``: ``rho``).
     max_speed : float
         The filter's speed limit per axis, ``|u_i|_inf <= max_speed`` (``inf``: none).
+    model : {"single", "unicycle"}
+        ``"single"`` (the default, the paper): ``dx_i/dt = u_i``. ``"unicycle"`` (2-D only):
+        the positions are the look-ahead points ``p_i`` of differential-drive bodies with
+        headings ``theta_i``; ``dp_i/dt = s_i u_i``, ``dtheta_i/dt = s_i omega_i``
+        (``leadfollow.consensus.unicycle``; ``s_i = 1`` while unsaturated). The filter keeps
+        the points ``safety_distance + 2 lookahead`` apart (``cbf_params``), so the bodies,
+        each within ``lookahead`` of its point, keep ``safety_distance``.
+    lookahead : float
+        ``d > 0`` of the look-ahead point (read under ``"unicycle"`` only).
+    max_forward_speed, max_turn_rate : float
+        The unicycle's limits ``|v| <= max_forward_speed``, ``|omega| <= max_turn_rate``
+        (``inf``: none).
 
     Examples
     --------
@@ -181,6 +193,10 @@ class ProtocolParams:
     cbf_alpha: float = 2.0
     cbf_radius: float | None = None
     max_speed: float = float("inf")
+    model: str = "single"
+    lookahead: float = 0.5
+    max_forward_speed: float = float("inf")
+    max_turn_rate: float = float("inf")
 
     def __post_init__(self) -> None:
         a = np.asarray(self.A, dtype=np.float64)
@@ -232,7 +248,40 @@ class ProtocolParams:
         set_(self, "delay", check_parameter("delay", self.delay, zero=True))
         if self.delay_model not in ("all", "neighbors"):
             raise ConsensusInputError("delay_model", self.delay_model, "'all' or 'neighbors'")
+        self._check_model()
         self._check_safety()
+
+    def _check_model(self) -> None:
+        """The body model's fields (checked in every mode; read under ``"unicycle"`` only)."""
+        set_ = object.__setattr__
+        if self.model not in MODELS:
+            raise ConsensusInputError("model", self.model, "one of " + ", ".join(map(repr, MODELS)))
+        set_(self, "lookahead", check_parameter("lookahead", self.lookahead))
+        for name in ("max_forward_speed", "max_turn_rate"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                raise ConsensusInputError(name, v, "a positive number (inf: no limit)")
+            set_(self, name, float(v))
+        if self.model == "unicycle" and self.dim == 3:
+            raise ConsensusInputError(
+                "model", self.model, "'single' in 3-D (the unicycle is planar)"
+            )
+
+    @property
+    def unicycle(self) -> bool:
+        """The followers are unicycles (``model == "unicycle"``)."""
+        return self.model == "unicycle"
+
+    @property
+    def nh(self) -> int:
+        """Heading state entries per follower: 1 for unicycles, else 0."""
+        return 1 if self.unicycle else 0
+
+    @property
+    def body_margin(self) -> float:
+        """What the filter adds to ``safety_distance`` for the bodies: ``2 lookahead`` for
+        unicycles (each body is within ``lookahead`` of its point), else 0."""
+        return 2.0 * self.lookahead if self.unicycle else 0.0
 
     def _check_safety(self) -> None:
         """The safety filter's fields (checked in every mode; read outside ``"apf"`` only)."""
@@ -246,11 +295,12 @@ class ProtocolParams:
         radius = check_parameter(
             "cbf_radius", self.rho if self.cbf_radius is None else self.cbf_radius
         )
-        if self.safety != "apf" and not self.safety_distance < radius <= self.rho:
+        inner = self.safety_distance + self.body_margin
+        if self.safety != "apf" and not inner < radius <= self.rho:
+            what = "safety_distance" + (" + 2 lookahead" if self.body_margin else "")
             raise ConsensusInputError(
-                "cbf_radius", radius,
-                f"a radius in (safety_distance = {self.safety_distance:g}, rho = {self.rho:g}]",
-            )  # fmt: skip
+                "cbf_radius", radius, f"a radius in ({what} = {inner:g}, rho = {self.rho:g}]"
+            )
         set_(self, "cbf_radius", radius)
         v = self.max_speed
         if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
@@ -289,7 +339,8 @@ class ProtocolParams:
         [1.0, 2.0, 6.0, inf, 1000000.0, 0.0]
         """
         radius = self.rho if self.cbf_radius is None else self.cbf_radius
-        return CBFParams(self.safety_distance, self.cbf_alpha, radius, self.max_speed)
+        distance = self.safety_distance + self.body_margin
+        return CBFParams(distance, self.cbf_alpha, radius, self.max_speed)
 
     @property
     def nl(self) -> int:

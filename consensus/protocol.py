@@ -176,6 +176,7 @@ from leadfollow.consensus.leader_info import observer_rate
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import TREE_OBSTACLES, Backend, build_tree
 from leadfollow.consensus.params import ProtocolParams
+from leadfollow.consensus.unicycle import unicycle_rate
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
@@ -242,6 +243,9 @@ class ClosedLoopRate:
     leader_state_rate : ndarray, shape (N, d), optional
         Derivative of the leader-information state (``leader_info`` "observer": ``dv_hat/dt``;
         "relay": ``d x0_hat / dt``, the relayed ``u_0``); None in the direct mode.
+    heading_rate : ndarray, shape (N,), optional
+        ``dtheta/dt`` of unicycle followers (``ProtocolParams.model = "unicycle"``; their
+        ``velocity`` is then that of the look-ahead points); None for points.
 
     Built by :func:`closed_loop`; pass one as ``out=`` to have the arrays filled in place (the
     compiled backend writes straight into them when ``velocity.T`` and ``controller_rate.T``
@@ -252,6 +256,7 @@ class ClosedLoopRate:
     velocity: Array
     controller_rate: Array
     leader_state_rate: Array | None = None
+    heading_rate: Array | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -494,6 +499,16 @@ def _filter_numpy(
     return r.u
 
 
+def _unicycle_numpy(u: Array, p: ProtocolParams, body: _Body) -> Array:
+    """The look-ahead map on the followers' velocities ``u`` (N, 2): ``s u`` returned,
+    ``s omega`` into ``body.rate``, the saturated count added to ``body.stats``
+    (``leadfollow.consensus.unicycle.unicycle_rate``)."""
+    r = unicycle_rate(body.heading, u, p.lookahead, p.max_forward_speed, p.max_turn_rate)
+    body.rate[...] = r.turn_rate
+    body.stats[0] += float(np.count_nonzero(r.saturated))
+    return np.where(r.saturated[:, None], u * r.scale[:, None], u)
+
+
 @dataclass(frozen=True, eq=False)
 class _Info:
     """The leader information of one call: ``state`` (N, d) (``v_hat`` or ``x0_hat``), the
@@ -531,6 +546,7 @@ def _numba_into(
     info: _Info | None = None,
     delayed: tuple[Array, ...] | None = None,
     safety_stats: Array | None = None,
+    body: _Body | None = None,
 ) -> None:
     """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
     ``info.rate`` gets the leader-information rate (``info.u0`` is not read: the kernel
@@ -542,7 +558,7 @@ def _numba_into(
         uc0 = obstacle_repulsion_sum(x0[None, :], *_obstacles(p), method="dense")[0]
     consts = kern.rate_constants(
         p, len(x0), dense_obstacles=dense, leader_force=uc0, delayed=delayed,
-        safety_stats=safety_stats,
+        safety_stats=safety_stats, saturation_stats=None if body is None else body.stats,
     )  # fmt: skip
     dx0, dxt, dzt = out
     offsets = None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1])
@@ -554,9 +570,10 @@ def _numba_into(
         if info.relay is not None:
             pin = info.relay.pinned.astype(np.float64)
             relay = (np.ascontiguousarray(info.relay.u0.T), pin)
+    heading = None if body is None else (body.heading, body.rate)
     kern.closed_loop_into(
         xt, x0, zt, i, j, target, consts, (dxt, dzt, dx0), offsets=offsets,
-        leader_state=lstate, relay=relay,
+        leader_state=lstate, relay=relay, heading=heading,
     )  # fmt: skip
     if info is not None and rate_t is not None:
         info.rate[...] = rate_t[0].T
@@ -726,6 +743,8 @@ def closed_loop(
     relay: RelayInput | None = None,
     delayed: DelayedInput | tuple[ArrayLike, ArrayLike] | None = None,
     safety_stats: Array | None = None,
+    heading: ArrayLike | None = None,
+    saturation_stats: Array | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -770,6 +789,10 @@ def closed_loop(
         raises ``safety_stats[1]`` to the largest violation (a step's figures, summed over its
         stages by the caller). The filtered velocity is the last term: it acts on ``u_a``
         plus whatever the mode adds (the feed-forward, the potential fields of ``"apf+cbf"``).
+    heading, saturation_stats : ndarray, shapes (N,) and (1,), optional
+        The headings, required with ``params.model = "unicycle"`` (2-D; ``x`` are the look-ahead
+        points, and ``velocity = s u``, ``heading_rate = s omega`` the last step: module
+        ``leadfollow.consensus.unicycle``); the saturated count (``s < 1``) is added to the other.
 
     Returns
     -------
@@ -797,12 +820,58 @@ def closed_loop(
     late = _delayed_inputs(delayed, params, n, d)
     if safety_stats is not None and np.shape(safety_stats) != (2,):
         raise ConsensusInputError("safety_stats", np.shape(safety_stats), "an array of shape (2,)")
+    body, result = _body(params, heading, result, n, d, saturation_stats)
     nb = neighbors if exact else None
     if kern is not None:
-        _closed_loop_numba(kern, xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats)
+        _closed_loop_numba(
+            kern, xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats, body
+        )  # fmt: skip
     else:
-        _closed_loop_numpy(xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats)
+        _closed_loop_numpy(xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats, body)
     return result
+
+
+@dataclass(frozen=True, eq=False)
+class _Body:
+    """The unicycles' headings of one call, their rate to fill and the saturation count."""
+
+    heading: Array
+    rate: Array
+    stats: Array
+
+
+def _body(
+    p: ProtocolParams,
+    heading: ArrayLike | None,
+    out: ClosedLoopRate,
+    n: int,
+    d: int,
+    stats: Array | None,
+) -> tuple[_Body | None, ClosedLoopRate]:
+    """The checked headings of a call (None for point followers) and the result with their
+    rate."""
+    if not p.unicycle:
+        if heading is not None:
+            raise ConsensusInputError("heading", "given", "None with model 'single' (no headings)")
+        return None, out
+    if d != 2:
+        raise ConsensusInputError("x", f"{d}-D positions", "2-D positions for model 'unicycle'")
+    th = None if heading is None else np.ascontiguousarray(np.asarray(heading, dtype=np.float64))
+    if th is None or th.shape != (n,) or not np.isfinite(th).all():
+        got = None if th is None else th.shape
+        raise ConsensusInputError("heading", got, f"{n} finite headings for model 'unicycle'")
+    rate = out.heading_rate
+    if rate is None:
+        rate = np.empty(n)
+    elif rate.shape != (n,):
+        raise ConsensusInputError("out.heading_rate", rate.shape, f"shape ({n},)")
+    if stats is not None and np.shape(stats) != (1,):
+        raise ConsensusInputError("saturation_stats", np.shape(stats), "an array of shape (1,)")
+    if out.heading_rate is None:
+        out = ClosedLoopRate(
+            out.leader_velocity, out.velocity, out.controller_rate, out.leader_state_rate, rate
+        )
+    return _Body(th, rate, np.zeros(1) if stats is None else stats), out
 
 
 def _leader_info(
@@ -895,6 +964,10 @@ def _refuse_filter(p: ProtocolParams) -> None:
         raise ConsensusInputError(
             "params.safety", p.safety, "'apf' here (the CBF filter needs closed_loop)"
         )
+    if p.unicycle:  # the look-ahead map needs the headings
+        raise ConsensusInputError(
+            "params.model", p.model, "'single' here (unicycles need closed_loop(heading=...))"
+        )
 
 
 def _out_blocks(
@@ -923,6 +996,7 @@ def _closed_loop_numba(
     info: _Info | None = None,
     delayed: DelayedInput | None = None,
     safety_stats: Array | None = None,
+    body: _Body | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -935,6 +1009,8 @@ def _closed_loop_numba(
             block.fill(np.nan)
         if info is not None:
             info.rate.fill(np.nan)
+        if body is not None:
+            body.rate.fill(np.nan)
         return
     else:
         i, j = kern.cell_pairs_t(xt, params.rho)
@@ -942,7 +1018,7 @@ def _closed_loop_numba(
     work = blocks if contiguous else _blocks(d, n, params.nc)
     _numba_into(
         kern, xl, xt, zt, i, j, tg, params, work, info, delayed=_late_t(delayed, n),
-        safety_stats=safety_stats,
+        safety_stats=safety_stats, body=body,
     )  # fmt: skip
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
@@ -971,6 +1047,7 @@ def _closed_loop_numpy(
     info: _Info | None = None,
     delayed: DelayedInput | None = None,
     safety_stats: Array | None = None,
+    body: _Body | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape
@@ -1001,5 +1078,7 @@ def _closed_loop_numpy(
     u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, info, delayed)
     if params.filtered:  # last: the filter acts on the whole velocity
         u = _filter_numpy(xt, xl, u, i, j, dx0, params, safety_stats)
+    if body is not None:  # last: the look-ahead map of the unicycles
+        u = _unicycle_numpy(u, params, body)
     dxt[...] = u.T
     dzt[...] = dz.T

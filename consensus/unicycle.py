@@ -26,6 +26,19 @@ Planar only: a 3-D input is refused with one line naming the field.
 on axis-major ``(2, N)`` arrays, callable from other compiled code (same formulas, same order
 of operations).
 
+In the step loops
+-----------------
+With ``followers.model = "unicycle"`` the loops integrate the look-ahead points ``p`` and the
+headings ``theta``: a change of coordinates of the body's ``(x, theta)`` in which the
+protocol's positions are the state itself. Their rates are ``dp/dt = s u`` and
+``dtheta/dt = omega`` (:func:`lookahead_rate_kernel`, in place on the protocol's velocity,
+after the safety filter). Unsaturated (``s = 1``), ``dp/dt = u`` bit for bit, so the points
+follow the single-integrator run exactly and the body is ``x = p - d [cos, sin](theta)``
+(:func:`body_position`). Saturation scales ``u`` by ``s <= 1``; on the safe set a CBF row
+``a^T u >= b`` between followers, towards an obstacle or a wall has ``b <= 0``, so
+``a^T (s u) >= s b >= b``: the scaled velocity still meets it. The leader's row does not keep
+(its ``b`` carries the leader's velocity), nor the potential fields' balance.
+
 Examples
 --------
 >>> import numpy as np
@@ -43,7 +56,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from leadfollow.consensus.jit import jit
+from leadfollow.consensus.jit import inline, jit
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConsensusInputError
@@ -52,6 +65,7 @@ __all__ = [
     "UnicycleRate",
     "body_position",
     "lookahead_point",
+    "lookahead_rate_kernel",
     "unicycle_rate",
     "unicycle_rate_kernel",
 ]
@@ -225,4 +239,30 @@ def unicycle_rate_kernel(theta, ut, lookahead, max_speed, max_turn_rate, out_xt,
         scale[i] = f
         if f < 1.0:
             count += 1
+    return count
+
+
+@inline
+def lookahead_rate_kernel(theta, ut, lookahead, max_speed, max_turn_rate, out_theta):
+    """The look-ahead state's rates in place (compiled, inlined into the closed loop):
+    ``ut`` ``(2, N)`` holds the commanded ``u`` and becomes ``dp/dt = s u``; ``out_theta``
+    ``(N,)`` gets ``dtheta/dt = s omega`` (:func:`unicycle_rate`'s ``scale`` and ``turn_rate``,
+    same formulas). Returns the number of saturated agents (``s < 1``). No validation.
+    """
+    count = 0
+    for i in range(len(theta)):
+        c = math.cos(theta[i])
+        s = math.sin(theta[i])
+        v = c * ut[0, i] + s * ut[1, i]
+        w = (-s * ut[0, i] + c * ut[1, i]) / lookahead
+        f = 1.0
+        if abs(v) > max_speed:
+            f = min(f, max_speed / abs(v))
+        if abs(w) > max_turn_rate:
+            f = min(f, max_turn_rate / abs(w))
+        if f < 1.0:
+            ut[0, i] *= f
+            ut[1, i] *= f
+            count += 1
+        out_theta[i] = w * f
     return count

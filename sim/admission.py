@@ -83,7 +83,12 @@ from leadfollow.sim.metrics import leader_distance
 from leadfollow.sim.planning import planning_problem
 from leadfollow.sim.recording import auto_record_every
 from leadfollow.sim.results import GainCheck
-from leadfollow.sim.scenario import Scenario, check_spawn_room, initial_positions
+from leadfollow.sim.scenario import (
+    Scenario,
+    check_spawn_room,
+    initial_headings,
+    initial_positions,
+)
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -521,6 +526,9 @@ class Admission:
     delay : DelayReport or None
         The delay analysis on the initial graph (``control.delay > 0`` and C(s) SNI; None
         otherwise).
+    headings : ndarray, shape (N,), or None
+        The unicycles' initial headings (``followers.model = "unicycle"``;
+        ``leadfollow.sim.scenario.initial_headings``), None for points.
     """
 
     scenario: Scenario
@@ -538,6 +546,7 @@ class Admission:
     allow_unstable_gain: bool
     leader_info: LeaderInfoCheck | None = None
     delay: DelayReport | None = None
+    headings: NDArray[np.float64] | None = None
 
 
 def _check_sizes(
@@ -666,6 +675,7 @@ def admit(
         allow_unstable_gain=allow_unstable_gain,
         leader_info=info,
         delay=delay,
+        headings=initial_headings(scenario),
     )
 
 

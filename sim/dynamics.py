@@ -18,7 +18,10 @@ One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in 
   ``(N, d, nl)``: ``nl = 0`` in the direct mode (the paper: no block), ``nl = 1`` with
   ``control.leader_info = "observer"`` (the estimates ``v_hat``) or ``"relay"`` (the
   age-compensated leader estimates ``x0_hat``; the rest of the relay's packets, discrete
-  state, are kept by the step loop: ``leadfollow.consensus.protocol.RelayInput``).
+  state, are kept by the step loop: ``leadfollow.consensus.protocol.RelayInput``);
+* the headings, ``(nh * N,)``, exposed as ``State.heading``: ``nh = 1`` with
+  ``followers.model = "unicycle"`` (the positions are then the look-ahead points;
+  ``leadfollow.consensus.unicycle``), else ``nh = 0`` (no block).
 
 The views share memory with ``flat`` (no copies): the integrator does its arithmetic on
 ``flat`` (one vector operation per stage) and :func:`rhs` has the protocol read and write the
@@ -55,7 +58,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from leadfollow.consensus.controller import Controller
@@ -98,6 +101,7 @@ class State:
     dim: int
     nc: int
     nl: int = 0
+    nh: int = 0
     x0: Array = field(init=False, repr=False)
     x: Array = field(init=False, repr=False)
     z: Array = field(init=False, repr=False)
@@ -105,6 +109,7 @@ class State:
     xt: Array = field(init=False, repr=False)
     zt: Array = field(init=False, repr=False)
     wt: Array = field(init=False, repr=False)
+    heading: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n, d, nc, nl = self.n, self.dim, self.nc, self.nl
@@ -114,11 +119,16 @@ class State:
         if not f.flags.c_contiguous:
             raise ScenarioError("state.flat", "a strided array", "a contiguous array")
         if f.size != self.size:
-            raise ScenarioError("state.flat", f.size, f"length d + N d (1 + nc + nl) = {self.size}")
+            raise ScenarioError(
+                "state.flat", f.size, f"length d + N d (1 + nc + nl) + N nh = {self.size}"
+            )
         z0 = d + n * d
+        w0 = z0 + nc * d * n
+        h0 = w0 + nl * d * n
         xt = f[d:z0].reshape(d, n)
-        zt = f[z0 : z0 + nc * d * n].reshape(nc, d, n)
-        wt = f[z0 + nc * d * n :].reshape(nl, d, n)
+        zt = f[z0:w0].reshape(nc, d, n)
+        wt = f[w0:h0].reshape(nl, d, n)
+        object.__setattr__(self, "heading", f[h0:])
         object.__setattr__(self, "x0", f[:d])
         object.__setattr__(self, "xt", xt)
         object.__setattr__(self, "zt", zt)
@@ -130,16 +140,16 @@ class State:
     @property
     def size(self) -> int:
         """Length of ``flat``."""
-        return self.dim + self.n * self.dim * (1 + self.nc + self.nl)
+        return self.dim + self.n * self.dim * (1 + self.nc + self.nl) + self.n * self.nh
 
     @classmethod
-    def from_flat(cls, flat: Array, n: int, dim: int, nc: int, nl: int = 0) -> State:
+    def from_flat(cls, flat: Array, n: int, dim: int, nc: int, nl: int = 0, nh: int = 0) -> State:
         """Wrap an existing contiguous float64 vector (no copy)."""
-        return cls(flat, n, dim, nc, nl)
+        return cls(flat, n, dim, nc, nl, nh)
 
     def like(self, flat: Array) -> State:
         """A state with this one's shape around another vector (no copy)."""
-        return State(flat, self.n, self.dim, self.nc, self.nl)
+        return State(flat, self.n, self.dim, self.nc, self.nl, self.nh)
 
     def copy(self) -> State:
         """A deep copy."""
@@ -154,9 +164,11 @@ class State:
         *,
         nc: int | None = None,
         nl: int = 0,
+        heading: ArrayLike | None = None,
     ) -> State:
         """Copy ``x0`` (d,), ``x`` (N, d) and ``z`` (N, d, nc) (default zeros) into a new state
-        with ``nl`` leader-information blocks (zeros)."""
+        with ``nl`` leader-information blocks (zeros) and the unicycles' ``heading`` (N,)
+        (``None``: point followers, no block)."""
         xl = np.asarray(x0, dtype=np.float64)
         xf = np.asarray(x, dtype=np.float64)
         if xl.ndim != 1 or xl.shape[0] not in (2, 3):
@@ -175,8 +187,11 @@ class State:
                 raise ScenarioError("z", zf.shape, f"shape ({n}, {d}, nc)")
         if nl not in (0, 1):
             raise ScenarioError("nl", nl, "0 or 1 leader-information blocks")
-        flat = np.concatenate([xl, xf.T.ravel(), zf.T.ravel(), np.zeros(nl * n * d)])
-        return cls(flat, n, d, zf.shape[2], nl)
+        th = np.zeros(0) if heading is None else np.asarray(heading, dtype=np.float64)
+        if heading is not None and th.shape != (n,):
+            raise ScenarioError("heading", th.shape, f"shape ({n},)")
+        flat = np.concatenate([xl, xf.T.ravel(), zf.T.ravel(), np.zeros(nl * n * d), th])
+        return cls(flat, n, d, zf.shape[2], nl, 0 if heading is None else 1)
 
 
 #: The protocol's parameters: one class, :class:`leadfollow.consensus.params.ProtocolParams`
@@ -226,7 +241,22 @@ def make_params(scenario: Scenario) -> ProtocolParams:
         cbf_alpha=c.cbf_alpha,
         cbf_radius=c.cbf_radius,
         max_speed=math.inf if c.max_speed is None else c.max_speed,
+        **_body_params(scenario),
     )
+
+
+def _body_params(scenario: Scenario) -> dict[str, Any]:
+    """The followers' body model of :class:`ProtocolParams` (none for points: the defaults)."""
+    fo = scenario.followers
+    if fo.model == "single":
+        return {}
+    inf = math.inf
+    return {
+        "model": fo.model,
+        "lookahead": fo.lookahead,
+        "max_forward_speed": inf if fo.max_speed is None else fo.max_speed,
+        "max_turn_rate": inf if fo.max_turn_rate is None else fo.max_turn_rate,
+    }
 
 
 def rhs(
@@ -240,6 +270,7 @@ def rhs(
     relay: RelayInput | None = None,
     delayed: DelayedInput | tuple[Array, Array] | None = None,
     safety_stats: Array | None = None,
+    saturation_stats: Array | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -266,6 +297,8 @@ def rhs(
         ``leadfollow.sim.history.DelayHistory.delayed`` gives it).
     safety_stats : ndarray, shape (2,), optional
         The CBF filter's figures (``closed_loop``'s ``safety_stats``).
+    saturation_stats : ndarray, shape (1,), optional
+        The unicycles' saturated count (``closed_loop``'s ``saturation_stats``).
 
     Returns
     -------
@@ -280,9 +313,11 @@ def rhs(
         raise ScenarioError("state.nc", nc, f"the controller order {params.nc}")
     if state.nl != params.nl:
         raise ScenarioError("state.nl", state.nl, f"{params.nl} for {params.leader_info!r}")
+    if state.nh != params.nh:
+        raise ScenarioError("state.nh", state.nh, f"{params.nh} for model {params.model!r}")
     if backend not in ("auto", "numpy", "numba"):
         raise ScenarioError("backend", backend, "'auto', 'numpy' or 'numba'")
-    out = State(np.empty(state.size), n, d, nc, state.nl)
+    out = State(np.empty(state.size), n, d, nc, state.nl, state.nh)
     closed_loop(
         state.x,
         state.x0,
@@ -296,11 +331,14 @@ def rhs(
             velocity=out.x,
             controller_rate=out.z,
             leader_state_rate=out.w[:, :, 0] if state.nl else None,
+            heading_rate=out.heading if state.nh else None,
         ),
         leader_state=state.w[:, :, 0] if state.nl else None,
         relay=relay,
         delayed=delayed,
         safety_stats=safety_stats,
+        heading=state.heading if state.nh else None,
+        saturation_stats=saturation_stats,
     )
     return out
 

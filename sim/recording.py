@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 #: The per-agent series that are streamed to ``<name>.npy`` (the others stay in results.npz).
-STREAMED = ("positions", "controller_states")
+STREAMED = ("positions", "controller_states", "headings")
 
 #: ``record_every="auto"`` (the default) records every step while the per-agent series stay
 #: within this many bytes, and otherwise the smallest stride that keeps them within it.
@@ -200,6 +200,9 @@ class Recorder:
         ``|mean(x_i - delta_i) - x_0|``): ``estimate_error`` (observer, ``max_i |v_hat_i -
         u_0|``), ``relay_age`` and ``relay_pinned`` (relay: the oldest held packet's age and
         the pinned followers).
+    headings : bool
+        Keep the unicycles' headings ``(T, N)`` too (``followers.model = "unicycle"``), streamed
+        beside the positions.
     """
 
     def __init__(
@@ -212,10 +215,16 @@ class Recorder:
         directory: str | os.PathLike[str] | None = None,
         chunk_rows: int | None = None,
         leader_info: str = "direct",
+        headings: bool = False,
     ) -> None:
         self.rows = rows
         self.count = 0
-        shapes = {"positions": (n + 1, d), "controller_states": (n, d, nc)}
+        shapes: dict[str, tuple[int, ...]] = {
+            "positions": (n + 1, d),
+            "controller_states": (n, d, nc),
+        }
+        if headings:
+            shapes["headings"] = (n,)
         self.scalars = {
             "t": np.empty(rows),
             "targets": np.empty(rows, dtype=np.intp),
@@ -294,6 +303,8 @@ class Recorder:
         pos[b, 0] = state.x0
         pos[b, 1:] = state.x
         self.buffers["controller_states"][b] = state.z
+        if "headings" in self.buffers:
+            self.buffers["headings"][b] = state.heading
         self._in_buffer += 1
         self.count += 1
         if self.streams and self._in_buffer == self.chunk:

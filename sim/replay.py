@@ -156,6 +156,8 @@ def _series(run: SimulationResult, idx: NDArray[np.intp], q: NDArray[Any]) -> di
         values = getattr(run, name)
         if len(values) == len(t):
             series[name] = _b64(np.asarray(values, dtype=float)[idx].astype("<f4"))
+    if run.headings is not None:  # unicycles: (frames, N) radians, drawn as body-to-point strokes
+        series["headings"] = _b64(np.asarray(run.headings[idx], dtype=float).astype("<f4"))
     return series
 
 
@@ -181,6 +183,7 @@ def _meta(
         "d_c": sc.control.d_c,
         "arrival_radius": sc.sim.arrival_radius,
         "distance": sc.control.obstacle_distance,
+        "lookahead": run.summary.lookahead,
     }
 
 

@@ -202,6 +202,15 @@ class Summary:
         integrator, ``sqrt(D_s^2 - C dt / alpha)`` (``leadfollow.consensus.cbf.separation_bound``
         with ``V = 2 sqrt(d) max_speed``; ``D_s`` itself for Euler), when no step was infeasible;
         None without ``control.max_speed`` (no speed bound, no integration bound).
+    model : str
+        ``followers.model``: ``"single"`` (the paper's points) or ``"unicycle"``.
+    lookahead : float or None
+        The unicycles' look-ahead distance ``d`` (None for points). The distances above are
+        those of the look-ahead points; each body is within ``d`` of its point, so two bodies
+        are at least ``min_agent_distance - 2 d`` apart.
+    saturated_steps, saturated_fraction : int, float, or None
+        Steps in which some unicycle's inputs were scaled down to its limits at some RK4
+        stage, and their fraction of the steps (None for points).
 
     Examples
     --------
@@ -273,6 +282,10 @@ class Summary:
     infeasible_steps: int | None = None
     max_cbf_violation: float | None = None
     cbf_separation_bound: float | None = None
+    model: str = "single"
+    lookahead: float | None = None
+    saturated_steps: int | None = None
+    saturated_fraction: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (infinities and NaN become ``None``; ``reference`` only when there is one).
@@ -353,6 +366,10 @@ class SimulationResult:
     estimate_error, relay_age, relay_pinned : ndarray, shape (T,), or None
         The observer's ``max_i |v_hat_i - u_0|``; the relay's oldest held packet and its
         pinned followers (None outside those modes).
+    headings : ndarray, shape (T, N), or None
+        The unicycles' headings (``followers.model = "unicycle"``: ``positions`` are then the
+        look-ahead points; the bodies are ``leadfollow.consensus.unicycle.body_position`` of
+        them); None for point followers.
     waypoints : ndarray, shape (M, d)
     summary : Summary
     plan : PlanResult or None
@@ -401,6 +418,7 @@ class SimulationResult:
     estimate_error: NDArray[np.float64] | None = None
     relay_age: NDArray[np.float64] | None = None
     relay_pinned: NDArray[np.intp] | None = None
+    headings: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         if self.optimal_path is None and self.plan is not None:
@@ -412,7 +430,7 @@ class SimulationResult:
         ``controller_states.npy``) and those of ``results.npz`` (``optimal_path`` when there
         is one)."""
         out = {name: getattr(self, name) for name in SERIES}
-        for name in ("optimal_path", *LEADER_SERIES):
+        for name in ("optimal_path", "headings", *LEADER_SERIES):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
         return out
@@ -514,4 +532,5 @@ def load_results(path: str | os.PathLike[str]) -> SimulationResult:
         estimate_error=arrays.get("estimate_error"),
         relay_age=arrays.get("relay_age"),
         relay_pinned=arrays.get("relay_pinned"),
+        headings=arrays.get("headings"),
     )

@@ -242,9 +242,12 @@ def _simulate(
     params, gain, steps = adm.params, adm.gain, adm.steps
     n, d = scenario.followers.count, scenario.dim
     start = np.asarray(scenario.leader.start, dtype=float)
-    state = State.pack(start, adm.positions, nc=params.nc, nl=params.nl)
+    state = State.pack(start, adm.positions, nc=params.nc, nl=params.nl, heading=adm.headings)
     rows = recorded_rows(steps, adm.record_every)
-    rec = Recorder(rows, n, d, params.nc, directory=record_dir, leader_info=params.leader_info)
+    rec = Recorder(
+        rows, n, d, params.nc, directory=record_dir, leader_info=params.leader_info,
+        headings=params.unicycle,
+    )  # fmt: skip
     _recorders.append(rec)
     guard = _gain_guard(adm, allow_unstable_gain)
     run = _compiled_loop if loop == "compiled" else _python_loop
@@ -349,7 +352,21 @@ def _summary(
         **_leader_summary(adm, series),
         **_delay_summary(adm),
         **_safety_summary(adm, m),
+        **_body_summary(adm, m, steps),
     )
+
+
+def _body_summary(adm: Admission, m: _LoopMetrics, steps: int) -> dict[str, Any]:
+    """The Summary's body-model fields (only ``model`` for point followers)."""
+    p = adm.params
+    if not p.unicycle:
+        return {"model": p.model}
+    return {
+        "model": p.model,
+        "lookahead": p.lookahead,
+        "saturated_steps": m.saturated_steps,
+        "saturated_fraction": m.saturated_steps / steps if steps else 0.0,
+    }
 
 
 def _leader_summary(adm: Admission, series: dict[str, Any]) -> dict[str, Any]:
@@ -448,6 +465,7 @@ class _LoopMetrics:
     infeasible_steps: int = 0  #: steps with a relaxed CBF QP at some stage
     unsafe_steps: int = 0  #: steps with two agents closer than D_s (filtered runs)
     max_violation: float = 0.0  #: the largest relaxation violation
+    saturated_steps: int = 0  #: steps with a saturated unicycle at some stage
 
 
 def _min_distance(x: NDArray[np.float64]) -> float:
@@ -478,7 +496,7 @@ class _Tally:
         self.step_dist, self.step_clear = math.inf, math.inf
         filtered = scenario.control.safety != "apf"
         self.safe = scenario.control.safety_distance if filtered else 0.0
-        self.unsafe = self.infeasible = 0
+        self.unsafe = self.infeasible = self.saturated = 0
         self.violation = 0.0
 
     def add(self, state: State) -> None:
@@ -499,6 +517,10 @@ class _Tally:
         """A step's CBF figures (``closed_loop``'s ``safety_stats`` over its stages)."""
         self.infeasible += int(stats[0] > 0)
         self.violation = max(self.violation, float(stats[1]))
+
+    def add_saturation(self, stats: NDArray[np.float64]) -> None:
+        """A step's unicycle figure (``closed_loop``'s ``saturation_stats`` over its stages)."""
+        self.saturated += int(stats[0] > 0)
 
     def check_arrival(self, t: float, state: State, at_last: bool) -> None:
         """Arrival: the leader at its last waypoint and every ``x_i - delta_i`` near the goal."""
@@ -523,6 +545,7 @@ class _Tally:
             self.infeasible,
             self.unsafe,
             self.violation,
+            self.saturated,
         )
 
 
@@ -617,6 +640,7 @@ def _python_loop(
 
         r_in = relay.input() if relay is not None else None
         stats = np.zeros(2) if params.filtered else None
+        sat = np.zeros(1) if params.unicycle else None
 
         def f(
             tt: float,
@@ -625,18 +649,24 @@ def _python_loop(
             _nb: CandidatePairs = cand,
             _r: RelayInput | None = r_in,
             _st: NDArray[np.float64] | None = stats,
+            _sa: NDArray[np.float64] | None = sat,
         ) -> State:
-            return rhs(tt, s, params, _wp, neighbors=_nb, relay=_r, safety_stats=_st)
+            return rhs(
+                tt, s, params, _wp, neighbors=_nb, relay=_r, safety_stats=_st,
+                saturation_stats=_sa,
+            )  # fmt: skip
 
         since = relay.since if relay is not None else None
         fn = (
             f
             if line is None
-            else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since, stats)
+            else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since, stats, sat)
         )
         new = step_fn(fn, t, state, dt)
         if stats is not None:
             tally.add_filter(stats)
+        if sat is not None:
+            tally.add_saturation(sat)
         t = step * dt
         check_finite(new, t, previous=state, max_step=params.d_b, dt=dt)
         state = new
@@ -677,6 +707,7 @@ def _delayed_rhs(
     relay: RelayInput | None = None,
     since: NDArray[np.float64] | None = None,
     stats: NDArray[np.float64] | None = None,
+    sat: NDArray[np.float64] | None = None,
 ) -> Callable[[float, State], State]:
     """The right-hand side of step ``step`` (from ``t0``) with the delayed inputs: each
     stage reads the history at its step time (``step``, ``+ 1/2``, ``+ 1``, from the stage's
@@ -687,7 +718,10 @@ def _delayed_rhs(
     def f(tt: float, s: State) -> State:
         frac = round(2.0 * (tt - t0) / dt) / 2.0
         late = line.delayed(step + frac, since)
-        out = rhs(tt, s, params, wp, neighbors=cand, relay=relay, delayed=late, safety_stats=stats)
+        out = rhs(
+            tt, s, params, wp, neighbors=cand, relay=relay, delayed=late, safety_stats=stats,
+            saturation_stats=sat,
+        )  # fmt: skip
         if frac == 0.0:
             line.push_state(step, s.flat, out.flat)
         return out
@@ -822,6 +856,7 @@ def _chunk_metrics(chunk: Any, dt: float) -> _LoopMetrics:
         infeasible_steps=int(iacc[IACC.INFEASIBLE]),
         unsafe_steps=int(iacc[IACC.UNSAFE]),
         max_violation=float(acc[ACC.MAX_VIOLATION]),
+        saturated_steps=int(iacc[IACC.SATURATED]),
     )
 
 

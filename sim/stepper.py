@@ -135,6 +135,7 @@ class IACC(enum.IntEnum):
     RATE_VALID = 10  #: 1 while ``work[0]`` holds the rate of ``y`` with the current list
     INFEASIBLE = 11  #: steps with a relaxed CBF QP at some stage (``control.safety``)
     UNSAFE = 12  #: steps with two agents (the leader included) closer than ``safety_dist``
+    SATURATED = 13  #: steps with a saturated unicycle at some stage (``followers.model``)
 
 
 # the slots as plain ints for the compiled code (derived from ACC and IACC)
@@ -146,6 +147,7 @@ class IACC(enum.IntEnum):
 (
     _I_STEP, _I_TARGET, _I_COLLISIONS, _I_EXCURSIONS, _I_ARRIVAL_STEP, _I_PENDING, _I_STATUS,
     _I_ROWS, _I_ARRIVED, _I_LEADER_COLLISIONS, _I_RATE_VALID, _I_INFEASIBLE, _I_UNSAFE,
+    _I_SATURATED,
 ) = (int(s) for s in IACC)  # fmt: skip
 
 
@@ -358,17 +360,20 @@ _relay_delayed_into = _LEADER_KERNELS.relay_delayed_into
 
 
 @_inline
-def _views(y, d, n, nc, li_code):
-    """``x0, xt, zt`` and the leader-information block ``lt`` ``(nl, d, N)`` of a packed state
-    (``nl = 0`` in direct mode, ``li_code = 0``)."""
+def _views(y, d, n, nc, li_code, uni):
+    """``x0, xt, zt``, the leader-information block ``lt`` ``(nl, d, N)`` and the headings
+    ``ht`` ``(nh N,)`` of a packed state (``nl = 0`` in direct mode, ``li_code = 0``; ``nh =
+    1`` for unicycles, ``uni``)."""
     nl = 0 if li_code == 0 else 1
     z0 = d + d * n
     z1 = z0 + nc * d * n
+    z2 = z1 + nl * d * n
     return (
         y[:d],
         y[d:z0].reshape((d, n)),
         y[z0:z1].reshape((nc, d, n)),
-        y[z1 : z1 + nl * d * n].reshape((nl, d, n)),
+        y[z1:z2].reshape((nl, d, n)),
+        y[z2 : z2 + (n if uni else 0)],
     )
 
 
@@ -641,7 +646,7 @@ def _metrics(
     dtag = consts.dim_tag
     d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
-    x0, xt, _, _ = _views(y, d, n, nc, consts.leader_info)
+    x0, xt, _, _, _ = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
     if want_stats:
         for p in range(n + 1):
             parent[p] = p
@@ -681,10 +686,27 @@ def _metrics(
 @_jit
 def _rate(y, out, n, offs, ci, cj, target, consts, e, li):
     d, nc = len(consts.dim_tag), len(consts.order_tag)
-    x0, xt, zt, lt = _views(y, d, n, nc, consts.leader_info)
-    o0, oxt, ozt, olt = _views(out, d, n, nc, consts.leader_info)
+    x0, xt, zt, lt, ht = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
+    o0, oxt, ozt, olt, oht = _views(out, d, n, nc, consts.leader_info, consts.unicycle)
     return closed_loop_rate(
-        xt, x0, zt, offs, ci, cj, target, consts, oxt, ozt, o0, e, lt, olt, li.ru0t, li.rpin
+        xt,
+        x0,
+        zt,
+        offs,
+        ci,
+        cj,
+        target,
+        consts,
+        oxt,
+        ozt,
+        o0,
+        e,
+        lt,
+        olt,
+        li.ru0t,
+        li.rpin,
+        ht,
+        oht,
     )
 
 
@@ -695,7 +717,7 @@ def _relay_round(y, n, ci, cj, target, consts, step, t, li):
     ``relay_round_delayed`` on the ring's round ``li.shift`` back): the packets in ``li`` and
     the estimate block of ``y`` are replaced, and with a delay this round's packets stored."""
     d, nc = len(consts.dim_tag), len(consts.order_tag)
-    x0, xt, _, lt = _views(y, d, n, nc, consts.leader_info)
+    x0, xt, _, lt, _ = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
     leader_velocity(x0, target, consts, li.u0, li.uc)
     r = step // li.period
     if li.shift == 0:
@@ -928,6 +950,14 @@ def _fold_filter(c, stats):
 
 
 @_inline
+def _fold_saturation(c, stats):
+    """A step with a saturated unicycle at some stage counts once (as :func:`_fold_filter`)."""
+    if stats[0] > 0.0:
+        c.iacc[_I_SATURATED] += 1
+    stats[0] = 0.0
+
+
+@_inline
 def _one_step(c, s, lists, k1, ys, e):
     """One RK4 or Euler step from ``c.y`` (``k1`` is its rate when the metrics just computed
     it), checked by :func:`_state_ok`; REBUILD when the list went stale."""
@@ -957,6 +987,8 @@ def _one_step(c, s, lists, k1, ys, e):
     c.y[:] = ys
     if s.consts.safety:  # the filter's figures of this step's stages (k1's too)
         _fold_filter(c, s.consts.cbf_stats)
+    if s.consts.unicycle:
+        _fold_saturation(c, s.consts.uni_stats)
     c.iacc[_I_STEP] = step + 1
     c.iacc[_I_PENDING] = 1
     c.iacc[_I_RATE_VALID] = 0

@@ -14,7 +14,7 @@ from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.laws import obstacle_repulsion, pairwise_repulsion
 from leadfollow.consensus.neighbors import candidate_pairs, radius_pairs
 from leadfollow.consensus.numerics import TREE_OBSTACLES
-from leadfollow.consensus.params import LEADER_INFO, SAFETY
+from leadfollow.consensus.params import LEADER_INFO, MODELS, SAFETY
 from leadfollow.consensus.protocol import (
     ClosedLoopRate,
     DelayedInput,
@@ -330,9 +330,10 @@ def test_bad_input(call, message):
     info=st.sampled_from(LEADER_INFO),
     delay=st.sampled_from([None, "all", "neighbors"]),
     safety=st.sampled_from(SAFETY),
+    model=st.sampled_from(MODELS),
 )
 def test_backends_agree_with_offsets_leader_repulsion_and_walls(
-    seed, d, n, m, ctrl, lead, walls, offsets, mu, info, delay, safety
+    seed, d, n, m, ctrl, lead, walls, offsets, mu, info, delay, safety, model
 ):
     """Every term of the follower law, compiled against the NumPy reference on random 2-D and
     3-D inputs (the test a new term adds its switch to: see docs/CONTRIBUTING.md)."""
@@ -355,6 +356,12 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
     if safety != "apf":  # issue 19: the CBF filter last, on the whole velocity
         speed = float(rng.choice([np.inf, 2.0]))
         extra.update(safety=safety, safety_distance=0.5, cbf_alpha=2.0, max_speed=speed)
+    uni = model == "unicycle" and d == 2  # the unicycle is planar
+    event(f"model {model if uni else 'single'}")
+    if uni:  # issue 19: the look-ahead map last, after the filter
+        extra.update(model="unicycle", lookahead=float(rng.uniform(0.05, 0.3)))
+        extra.update(max_forward_speed=float(rng.choice([np.inf, 1.5])))
+        extra.update(max_turn_rate=float(rng.choice([np.inf, 2.0])))
     p = make(d, m, ctrl, "surface", rng, **extra)
     x0, x, z, target = scene(d, n, p, rng)
     x[0] = x0 + rng.normal(scale=0.5, size=d)  # inside the leader's repulsion
@@ -374,14 +381,21 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
             rng.normal(size=d) if info == "observer" else None,
             rng.random(n) < 0.5 if info == "relay" else None,
         )
-    ref_stats = np.zeros(2)
-    ref = closed_loop(x, x0, z, target, p, backend="numpy", safety_stats=ref_stats, **li)
+    if uni:
+        li["heading"] = rng.uniform(-np.pi, np.pi, n)
+    ref_stats, ref_sat = np.zeros(2), np.zeros(1)
+    sat_arg = {"saturation_stats": ref_sat} if uni else {}
+    ref = closed_loop(
+        x, x0, z, target, p, backend="numpy", safety_stats=ref_stats, **li, **sat_arg
+    )  # fmt: skip
     cand = candidate_pairs(x, p.rho, 0.5) if n > 1 else None
     for nb in (None, cand):
-        stats = np.zeros(2)
+        stats, sat = np.zeros(2), np.zeros(1)
+        sat_arg = {"saturation_stats": sat} if uni else {}
         got = closed_loop(
-            x, x0, z, target, p, neighbors=nb, backend="numba", safety_stats=stats, **li
-        )
+            x, x0, z, target, p, neighbors=nb, backend="numba", safety_stats=stats, **li,
+            **sat_arg,
+        )  # fmt: skip
         close(got.leader_velocity, ref.leader_velocity)
         # the filter projects a nominal velocity that agrees to rounding of its own (large:
         # the clamped repulsion), and its relaxation is conditioned like its weight 1e6
@@ -391,6 +405,12 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
             close(got.leader_state_rate, ref.leader_state_rate)
         assert stats[0] == ref_stats[0]  # the same QPs relaxed
         close(stats[1:], ref_stats[1:])
+        if uni:
+            close(got.heading_rate, ref.heading_rate, 1e-9)
+            assert sat[0] == ref_sat[0]  # the same followers saturated
+    if uni:
+        event(f"saturated: {'some' if ref_sat[0] else 'none'}")
+        return  # the checks below are of the commanded velocity, before the map
     if safety != "apf":
         event(f"relaxed QPs: {'some' if ref_stats[0] else 'none'}")
         _check_filtered(x, x0, p, ref)

@@ -366,3 +366,45 @@ def test_3d_page_loads_without_errors(browser, paper, tiny, tmp_path):
     assert len(page.evaluate("window.replay.frame().positions")[0]) == 3
     page.close()
     assert log["console"] == [] and log["requests"] == [url]
+
+
+@pytest.fixture(scope="module")
+def unicycle_dir(tmp_path_factory, paper, paper_plan) -> Path:
+    """A 3 s run of the paper's followers as unicycles (their limits bind), written out."""
+    out = tmp_path_factory.mktemp("replay_unicycle")
+    sc = with_overrides(
+        paper,
+        {"sim.duration": 3.0, "followers.model": "unicycle", "followers.max_turn_rate": 2.0},
+    )
+    write_outputs(sc, simulate(sc, plan=paper_plan), out, figures=False)
+    return out
+
+
+def test_unicycle_headings_are_embedded(unicycle_dir):
+    run = load_results(unicycle_dir)
+    p = replay_payload(run, optimum=False)
+    heads = np.frombuffer(base64.b64decode(p["series"]["headings"]), dtype="<f4")
+    np.testing.assert_allclose(heads.reshape(run.headings.shape), run.headings, atol=1e-5)
+    assert p["meta"]["lookahead"] == 0.5
+    assert "headings" not in replay_payload(tiny_run(run), optimum=False)["series"]
+
+
+def tiny_run(run: SimulationResult) -> SimulationResult:
+    """The same run without its headings (a point run's payload)."""
+    return replace(run, headings=None)
+
+
+def test_unicycle_bodies_in_browser(browser, unicycle_dir):
+    """The page draws each body at p - d [cos, sin](theta) of the frame shown."""
+    from leadfollow.consensus.unicycle import body_position
+
+    write_replay(unicycle_dir)
+    run = load_results(unicycle_dir)
+    page, _, log = _open(browser, unicycle_dir / "replay.html")
+    i = len(run.t) // 2
+    page.evaluate(f"window.replay.seek({float(run.t[i])})")
+    bodies = np.asarray(page.evaluate("window.replay.bodies()"))
+    want = body_position(run.positions[i, 1:], run.headings[i], 0.5)
+    quantum = np.asarray(page.evaluate("window.replay.meta.quantum"))
+    np.testing.assert_allclose(bodies, want, atol=quantum.max() + 1e-5)
+    assert not log["console"]

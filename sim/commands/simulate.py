@@ -43,6 +43,7 @@ __all__ = ["RUN_FILES", "register", "summary_lines", "write_outputs"]
 RUN_FILES = (
     "positions.npy",
     "controller_states.npy",
+    "headings.npy",
     "results.npz",
     "summary.json",
     "scenario.toml",
@@ -120,6 +121,8 @@ def write_outputs(
     written: list[Path] = []
     arrays = result.arrays
     for name in STREAMED:  # the per-agent series: one .npy each, streamed during the run or not
+        if name not in arrays:  # the headings of point followers
+            continue
         target = out / f"{name}.npy"
         if name in result.files:
             os.replace(result.files[name], target)
@@ -253,6 +256,17 @@ def _filter_line(s: Summary) -> list[str]:
     ]
 
 
+def _body_line(s: Summary) -> list[str]:
+    """The unicycles' figures (none for point followers)."""
+    if s.model != "unicycle" or s.lookahead is None:
+        return []
+    frac = s.saturated_fraction or 0.0
+    return [
+        f"unicycles     look-ahead d = {s.lookahead:g}: positions are the look-ahead points "
+        f"(bodies within d); {s.saturated_steps} saturated steps ({100 * frac:.3g} %)"
+    ]
+
+
 def summary_lines(sc: Scenario, s: Summary) -> list[str]:
     """The text report of a run, one line per topic (what ``leadfollow simulate`` prints)."""
     ratio = (
@@ -281,6 +295,7 @@ def summary_lines(sc: Scenario, s: Summary) -> list[str]:
         f"safety        min follower distance {s.min_agent_distance:.3f}, min obstacle "
         f"clearance {s.min_obstacle_clearance:.3f}, {s.collisions} collision steps",
         *_filter_line(s),
+        *_body_line(s),
         f"leader        min follower-leader distance {s.min_leader_distance:.3f}, "
         f"{s.leader_collisions} follower-leader collision steps (in the count above)",
         f"workspace     {s.excursions} steps with a follower outside the box"

@@ -54,7 +54,8 @@ def snapshots_figure(
 
     Each panel shows the trails so far (thin), the followers (dots), the leader (star) and its
     communication disk of radius rho; with a formation also the slots ``x_0 + delta_i``
-    (hollow grey circles) the followers converge to.
+    (hollow grey circles) the followers converge to. Unicycles (``res.headings``) are drawn
+    as their bodies with an arrow along the heading to the look-ahead point (the dot).
     """
     rows = _snapshot_rows(res, times, panels)
     s = res.summary
@@ -90,6 +91,8 @@ def _draw_snapshot(
             ax.plot(*as_xy(trail[:, i]), "-", lw=0.6, color=_COLORS[(i - 1) % len(_COLORS)])
     ax.plot(*as_xy(trail[:, 0]), "-", lw=0.8, color="k")
     x = res.positions[r]
+    if res.headings is not None and res.summary.lookahead is not None:
+        _draw_headings(ax, x[1:], np.asarray(res.headings[r]), res.summary.lookahead)
     ax.scatter(
         *as_xy(x[1:]),
         s=8 if many else 18,
@@ -109,6 +112,15 @@ def _draw_snapshot(
     ax.plot(x[0, 0], x[0, 1], "*", color="k", ms=10, zorder=6, label="leader")
     ax.add_patch(Circle((x[0, 0], x[0, 1]), scenario.control.rho, fill=False, ls=":", color="0.3"))
     ax.set_title(f"t = {res.t[r]:.1f} s", fontsize=10)
+
+
+def _draw_headings(ax: Axes, p: np.ndarray, theta: np.ndarray, d: float) -> None:
+    """The unicycles' bodies ``p - d [cos, sin](theta)`` and arrows to their look-ahead points."""
+    dx, dy = d * np.cos(theta), d * np.sin(theta)
+    ax.quiver(
+        p[:, 0] - dx, p[:, 1] - dy, dx, dy, angles="xy", scale_units="xy", scale=1.0,
+        width=0.004, color="0.25", zorder=5, label="heading",
+    )  # fmt: skip
 
 
 def _snapshots_title(name: str, s: Summary, n: int) -> str:

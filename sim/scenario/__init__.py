@@ -53,7 +53,12 @@ from leadfollow.sim.scenario.model import (
 )
 from leadfollow.sim.scenario.overrides import with_overrides
 from leadfollow.sim.scenario.schema import SCHEMA
-from leadfollow.sim.scenario.spawn import check_spawn_room, initial_positions, spawn_capacity
+from leadfollow.sim.scenario.spawn import (
+    check_spawn_room,
+    initial_headings,
+    initial_positions,
+    spawn_capacity,
+)
 from leadfollow.sim.scenario.writer import dumps_toml
 
 __all__ = [
@@ -69,6 +74,7 @@ __all__ = [
     "builtin_text",
     "check_spawn_room",
     "dumps_toml",
+    "initial_headings",
     "initial_positions",
     "load_scenario",
     "load_scenario_text",

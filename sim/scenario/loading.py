@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from leadfollow.consensus.params import LEADER_INFO, SAFETY
+from leadfollow.consensus.params import LEADER_INFO, MODELS, SAFETY
 from leadfollow.planner.errors import PlannerInputError
 from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
@@ -69,7 +69,7 @@ from leadfollow.sim.scenario.model import (
     Scenario,
     SimSpec,
 )
-from leadfollow.sim.scenario.schema import SCHEMA
+from leadfollow.sim.scenario.schema import SCHEMA, default
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -233,6 +233,7 @@ def _followers(fo: Mapping[str, Any], ws: Workspace) -> FollowersSpec:
         for i, q in enumerate(positions):
             point_check(ws, f"followers.positions[{i}]", q)
     min_sep = fo["min_separation"]
+    body = _body(fo, ws.dim, count)
     return FollowersSpec(
         count=count,
         seed=integer("followers.seed", fo["seed"], lo=0),
@@ -245,7 +246,43 @@ def _followers(fo: Mapping[str, Any], ws: Workspace) -> FollowersSpec:
         formation=formation,
         spacing=spacing,
         offsets=offsets,
+        **body,
     )
+
+
+def _body(fo: Mapping[str, Any], dim: int, count: int) -> dict[str, Any]:
+    """The body model's keys: 'unicycle' is planar; its keys are refused for points (a key
+    that would do nothing is a mistake, not a default)."""
+    model = choice("followers.model", fo["model"], MODELS)
+    keys = ("max_speed", "max_turn_rate", "headings")
+    if model == "single":
+        for k in (*keys, "lookahead"):
+            if fo[k] != default("followers", k):
+                fail(f"followers.{k}", fo[k], "no value with followers.model = 'single'")
+        return {}
+    if dim != 2:
+        fail("followers.model", model, "'single' in 3-D (the unicycle is planar)")
+    out: dict[str, Any] = {
+        "model": model,
+        "lookahead": length("followers.lookahead", fo["lookahead"]),
+    }
+    for k in ("max_speed", "max_turn_rate"):
+        if fo[k] is not None:
+            out[k] = number(f"followers.{k}", fo[k], lo=0.0, lo_open=True)
+    h = fo["headings"]
+    if h is None:
+        return out
+    if isinstance(h, list | tuple):
+        if len(h) != count:
+            fail(
+                "followers.headings", f"{len(h)} values", f"one number or {count} (followers.count)"
+            )
+        out["headings"] = tuple(
+            number(f"followers.headings[{i}]", v, lo=-1e6, hi=1e6) for i, v in enumerate(h)
+        )
+    else:
+        out["headings"] = number("followers.headings", h, lo=-1e6, hi=1e6)
+    return out
 
 
 def _control(c: Mapping[str, Any]) -> ControlSpec:
@@ -342,19 +379,22 @@ def _check_delay(control: ControlSpec, sim: SimSpec) -> None:
         )
 
 
-def _check_safety(control: ControlSpec, sim: SimSpec) -> None:
+def _check_safety(control: ControlSpec, sim: SimSpec, followers: FollowersSpec) -> None:
     """The CBF filter's radius within the graph's (its neighbours are the graph's candidates)
-    and beyond ``D_s``; ``alpha dt <= 1`` (the sampled barrier's guarantee,
+    and beyond ``D_s`` (plus ``2 lookahead`` for unicycles: the filter keeps their look-ahead
+    points that far apart); ``alpha dt <= 1`` (the sampled barrier's guarantee,
     ``leadfollow.consensus.cbf``)."""
     if control.safety == "apf":
         return
     radius = control.rho if control.cbf_radius is None else control.cbf_radius
-    if not control.safety_distance < radius <= control.rho:
+    uni = followers.model == "unicycle"
+    inner = control.safety_distance + (2 * followers.lookahead if uni else 0.0)
+    if not inner < radius <= control.rho:
+        what = "control.safety_distance" + (" + 2 followers.lookahead" if uni else "")
         fail(
             "control.cbf_radius",
             radius,
-            f"a radius in (control.safety_distance = {control.safety_distance:g}, "
-            f"control.rho = {control.rho:g}]",
+            f"a radius in ({what} = {inner:g}, control.rho = {control.rho:g}]",
         )
     if control.cbf_alpha * sim.dt > 1:
         fail(
@@ -460,7 +500,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     sim = _sim(s["sim"])
     _check_positions(followers, leader.start, sim.collision_distance)
     _check_delay(control, sim)
-    _check_safety(control, sim)
+    _check_safety(control, sim, followers)
     return Scenario(
         name=top["name"],
         description=top["description"],

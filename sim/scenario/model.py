@@ -73,6 +73,11 @@ class FollowersSpec:
     formation: str = default("followers", "formation")
     spacing: float = default("followers", "spacing")
     offsets: tuple[tuple[float, ...], ...] | None = default("followers", "offsets")
+    model: str = default("followers", "model")
+    lookahead: float = default("followers", "lookahead")
+    max_speed: float | None = default("followers", "max_speed")
+    max_turn_rate: float | None = default("followers", "max_turn_rate")
+    headings: float | tuple[float, ...] | None = default("followers", "headings")
 
     @property
     def has_formation(self) -> bool:
@@ -233,7 +238,7 @@ class Scenario:
                 "waypoint_tolerance": self.leader.waypoint_tolerance,
             },
             "planner": dict(vars(self.planner)),
-            "followers": followers,
+            "followers": followers | _body_keys(fol),
             "control": {
                 "k": c.k,
                 "controller": {"num": list(c.num), "den": list(c.den)},
@@ -253,6 +258,20 @@ class Scenario:
             | _safety_keys(c),
             "sim": dict(vars(self.sim)),
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
+
+
+_BODY_KEYS = ("model", "lookahead", "max_speed", "max_turn_rate", "headings")
+
+
+def _body_keys(fol: FollowersSpec) -> dict[str, Any]:
+    """The body model's keys that differ from their defaults: a scenario of point followers
+    writes (and hashes) as before the keys existed."""
+    out = {}
+    for k in _BODY_KEYS:
+        v = getattr(fol, k)
+        if v != default("followers", k):
+            out[k] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 _SAFETY_KEYS = ("safety", "safety_distance", "cbf_alpha", "cbf_radius", "max_speed")

@@ -102,6 +102,19 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
         ),
         "spacing": (3.0, "distance between neighbouring slots of a named formation"),
         "offsets": (None, "explicit formation offsets [[...], ...], one per follower"),
+        "model": (
+            "single",
+            "'single' (the paper's points, dx/dt = u) or 'unicycle' (2-D differential drive: "
+            "the protocol moves each follower's look-ahead point lookahead ahead of its body)",
+        ),
+        "lookahead": (0.5, "the unicycle's look-ahead distance d > 0 (model = 'unicycle')"),
+        "max_speed": (None, "the unicycle's forward speed limit |v| (absent: none)"),
+        "max_turn_rate": (None, "the unicycle's turn rate limit |omega|, rad/s (absent: none)"),
+        "headings": (
+            None,
+            "the unicycles' initial headings, rad: one number for all or one per follower "
+            "(absent: uniform in [-pi, pi) from followers.seed)",
+        ),
     },
     "control": {
         "k": (REQUIRED, "consensus gain k (Theorem 1: 0 < k < k*)"),

@@ -19,7 +19,7 @@ from leadfollow.sim.scenario.model import Scenario
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-__all__ = ["check_spawn_room", "initial_positions", "spawn_capacity"]
+__all__ = ["check_spawn_room", "initial_headings", "initial_positions", "spawn_capacity"]
 
 
 def _greedy_separated(
@@ -99,6 +99,33 @@ def _slot_spawn(scenario: Scenario) -> NDArray[np.float64]:
             "leader.start, shrink followers.spacing or lower followers.count",
         )
     return x
+
+
+def initial_headings(scenario: Scenario) -> NDArray[np.float64] | None:
+    """The unicycles' initial headings ``(N,)`` (rad), or None for point followers.
+
+    ``followers.headings`` as given (one number for all, or one per follower), else uniform
+    in ``[-pi, pi)`` from ``followers.seed``, on a stream of its own (the positions' draw is
+    the same with or without unicycles).
+
+    Examples
+    --------
+    >>> from leadfollow.sim.scenario import load_scenario, with_overrides
+    >>> sc = with_overrides(load_scenario("paper"), {"followers.model": "unicycle"})
+    >>> initial_headings(sc).round(3).tolist()
+    [-2.511, 0.833, 0.181, 2.6]
+    >>> initial_headings(load_scenario("paper")) is None
+    True
+    """
+    fol = scenario.followers
+    if fol.model != "unicycle":
+        return None
+    if isinstance(fol.headings, tuple):
+        return np.array(fol.headings, dtype=float)
+    if fol.headings is not None:
+        return np.full(fol.count, float(fol.headings))
+    rng = np.random.default_rng(np.random.SeedSequence(fol.seed, spawn_key=(1,)))
+    return rng.uniform(-math.pi, math.pi, fol.count)
 
 
 def initial_positions(scenario: Scenario) -> NDArray[np.float64]:
