@@ -48,7 +48,16 @@ nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arriv
 * swarm: apf 1.8009 / 3.2304 / - / - / 81.52 s / 0.80; cbf 2.1597 / 1.6786 / 0 / 0 / 81.52 s /
   4.48 (alpha = 2: the trailing followers are filtered at every stage);
 * swarm10k, 10 s: apf 8.60 ms per step, cbf 72.1 (alpha = 2, 8.4x) and 16.5 (``--cbf-alpha 20``,
-  1.9x against 8.68-9.04 for apf back to back), 0 infeasible steps, nearest pair 2.1184;
+  1.9x against 8.68-9.04 for apf back to back), 15.9 (``--cbf-alpha 100``, 1.76x against 9.04;
+  ``--cbf-alpha 50``: 21.6 against 9.87, 2.2x), 0 infeasible steps, nearest pair 2.1184;
+* unicycles (look-ahead 0.5; the filter keeps the points D_s + 2 d = 2 apart), as above plus the
+  saturated fraction: paper apf 1.4131 / 1.3188 / - / - / 29.91 s / 0.034, 0 % (the single
+  integrator's run); cbf 1.4083 / 1.2695 / 0 / 271 / none / 0.053; with limits 2, 2: apf 1.3814 /
+  0.0551 / - / - / none / 0.035, 25.9 % saturated (the slowed followers cannot get out of the
+  leader's way); cbf 1.5661 / 0.3349 / 76 / 229 / none / 0.054, 6.6 %. swarm apf 1.8009 / 3.2304 /
+  81.52 s / 0.844, 0 %; cbf 2.0582 / 1.9344 / 0 / 1387 / 96.37 s / 6.01 (every point pair >= 2:
+  the bodies >= 1.058); with limits 2, 2: apf 1.8626 / 2.3370 / 81.52 s / 0.883, 55.4 %; cbf
+  2.0378 / 1.7144 / 0 / 1714 / 96.44 s / 4.94, 34.7 %;
 * ``--cases "" --seeds 20``: 16 of the paper's 20 spawn seeds are admitted (4 have no path to the
   leader); with cbf 15 of them have infeasible steps, and the one without keeps every pair (leader
   included) at 1.0000 >= D_s; with apf+cbf 13 of 16, the others at 1.1223.

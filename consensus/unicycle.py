@@ -204,6 +204,22 @@ def unicycle_rate(
     return UnicycleRate(vel, w, v, w, scale, scale < 1.0)
 
 
+@inline
+def _inputs(theta, ux, uy, lookahead, max_speed, max_turn_rate):
+    """``cos, sin`` of ``theta``, the unsaturated ``v``, ``omega`` of ``(ux, uy)`` and the common
+    factor ``s = min(1, max_speed / |v|, max_turn_rate / |omega|)`` (:func:`unicycle_rate`)."""
+    c = math.cos(theta)
+    s = math.sin(theta)
+    v = c * ux + s * uy
+    w = (-s * ux + c * uy) / lookahead
+    f = 1.0
+    if abs(v) > max_speed:
+        f = min(f, max_speed / abs(v))
+    if abs(w) > max_turn_rate:
+        f = min(f, max_turn_rate / abs(w))
+    return c, s, v, w, f
+
+
 @jit
 def unicycle_rate_kernel(theta, ut, lookahead, max_speed, max_turn_rate, out_xt, out_theta,
                          scale):  # fmt: skip
@@ -222,15 +238,7 @@ def unicycle_rate_kernel(theta, ut, lookahead, max_speed, max_turn_rate, out_xt,
     n = len(theta)
     count = 0
     for i in range(n):
-        c = math.cos(theta[i])
-        s = math.sin(theta[i])
-        v = c * ut[0, i] + s * ut[1, i]
-        w = (-s * ut[0, i] + c * ut[1, i]) / lookahead
-        f = 1.0
-        if abs(v) > max_speed:
-            f = min(f, max_speed / abs(v))
-        if abs(w) > max_turn_rate:
-            f = min(f, max_turn_rate / abs(w))
+        c, s, v, w, f = _inputs(theta[i], ut[0, i], ut[1, i], lookahead, max_speed, max_turn_rate)
         v = v * f
         w = w * f
         out_xt[0, i] = v * c
@@ -251,15 +259,7 @@ def lookahead_rate_kernel(theta, ut, lookahead, max_speed, max_turn_rate, out_th
     """
     count = 0
     for i in range(len(theta)):
-        c = math.cos(theta[i])
-        s = math.sin(theta[i])
-        v = c * ut[0, i] + s * ut[1, i]
-        w = (-s * ut[0, i] + c * ut[1, i]) / lookahead
-        f = 1.0
-        if abs(v) > max_speed:
-            f = min(f, max_speed / abs(v))
-        if abs(w) > max_turn_rate:
-            f = min(f, max_turn_rate / abs(w))
+        _, _, _, w, f = _inputs(theta[i], ut[0, i], ut[1, i], lookahead, max_speed, max_turn_rate)
         if f < 1.0:
             ut[0, i] *= f
             ut[1, i] *= f

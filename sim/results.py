@@ -191,7 +191,9 @@ class Summary:
     safety_distance : float or None
         ``D_s`` of the CBF filter (None under ``"apf"``).
     unsafe_steps : int or None
-        Steps with two followers, or a follower and the leader, closer than ``D_s``.
+        Steps with two followers, or a follower and the leader, closer than ``D_s`` (unicycles:
+        two look-ahead points closer than ``D_s + 2 lookahead``, where the bodies' ``D_s`` is not
+        assured).
     infeasible_steps : int or None
         Steps in which some follower's QP was relaxed (its constraints conflicted) at some
         RK4 stage: on those steps the barrier guarantee does not hold.
@@ -201,7 +203,8 @@ class Summary:
         The distance between followers the filter guarantees over the run with this
         integrator, ``sqrt(D_s^2 - C dt / alpha)`` (``leadfollow.consensus.cbf.separation_bound``
         with ``V = 2 sqrt(d) max_speed``; ``D_s`` itself for Euler), when no step was infeasible;
-        None without ``control.max_speed`` (no speed bound, no integration bound).
+        None without ``control.max_speed`` (no speed bound, no integration bound). Unicycles:
+        the bodies' bound, the points' (for ``D_s + 2 lookahead``) less ``2 lookahead``.
     model : str
         ``followers.model``: ``"single"`` (the paper's points) or ``"unicycle"``.
     lookahead : float or None

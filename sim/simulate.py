@@ -432,13 +432,14 @@ def _safety_summary(adm: Admission, m: _LoopMetrics) -> dict[str, Any]:
     if c.safety == "apf":
         return {"safety": "apf"}
     bound = None
+    margin = adm.params.body_margin  # unicycles: the points are kept D_s + 2 d apart
     if c.max_speed is not None:
         from leadfollow.consensus.cbf import separation_bound
 
         method: Literal["euler", "rk4"] = "euler" if sim.integrator == "euler" else "rk4"
         speed = 2.0 * c.max_speed * math.sqrt(adm.scenario.dim)  # |u|_2 <= sqrt(d) |u|_inf
-        b = separation_bound(c.safety_distance, c.cbf_alpha, sim.dt, speed, method)
-        bound = b.min_distance
+        b = separation_bound(c.safety_distance + margin, c.cbf_alpha, sim.dt, speed, method)
+        bound = b.min_distance - margin  # the bodies', each within d of its point
     return {
         "safety": c.safety,
         "safety_distance": c.safety_distance,
@@ -484,8 +485,8 @@ class _Tally:
     """The reference loop's per-step figures and their running minima, maxima and counts (the
     compiled loop's ``_count_collisions`` and ``_arrived`` of ``leadfollow.sim.stepper``)."""
 
-    def __init__(self, scenario: Scenario, offsets: NDArray[np.float64] | None) -> None:
-        self.sc, self.offsets = scenario, offsets
+    def __init__(self, scenario: Scenario, params: ProtocolParams) -> None:
+        self.sc, self.offsets = scenario, params.offsets
         self.coll = scenario.sim.collision_distance
         self.box = (np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper))
         self.goal = np.asarray(scenario.leader.goal, dtype=float)
@@ -494,8 +495,7 @@ class _Tally:
         self.collisions = self.leader_collisions = self.excursions = 0
         self.arrival: float | None = None
         self.step_dist, self.step_clear = math.inf, math.inf
-        filtered = scenario.control.safety != "apf"
-        self.safe = scenario.control.safety_distance if filtered else 0.0
+        self.safe = params.safety_distance + params.body_margin if params.filtered else 0.0
         self.unsafe = self.infeasible = self.saturated = 0
         self.violation = 0.0
 
@@ -613,7 +613,7 @@ def _python_loop(
     last = len(waypoints) - 1
     target = advance_waypoint(state.x0, waypoints, 0, tol)
     cand = refresh_candidates(None, state.x, params.rho, _SKIN)
-    tally = _Tally(scenario, params.offsets)
+    tally = _Tally(scenario, params)
     relay = _Relay(scenario, params, state.n, state.dim) if params.leader_info == "relay" else None
     if relay is not None:
         relay.round(0, 0.0, state, waypoints[target])
@@ -819,7 +819,7 @@ def _setup(
         parent=np.zeros(n + 1, dtype=np.int64),
         li=st.LeaderInfo.new(n, d, period, shift),
         hist=hist,
-        safety_dist=float(params.safety_distance) if params.filtered else 0.0,
+        safety_dist=float(params.safety_distance + params.body_margin) if params.filtered else 0.0,
     )
 
 
