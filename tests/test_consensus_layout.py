@@ -77,10 +77,14 @@ def test_no_import_cycle_in_consensus():
     for node in sorted(graph):
         if node not in state:
             visit(node, [])
-    assert graph["leadfollow.consensus.kernels"] <= {
-        "leadfollow.consensus.jit",
-        "leadfollow.consensus.numerics",
-    }
+    # the compiled layer: the closed loop's kernels read only the decorators, the constants and
+    # the compiled building blocks of its last passes (the CBF filter, the look-ahead map),
+    # which themselves read nothing above the decorators, the constants and the errors
+    base = {"leadfollow.consensus.jit", "leadfollow.consensus.numerics"}
+    blocks = {"leadfollow.consensus.cbf", "leadfollow.consensus.unicycle"}
+    assert graph["leadfollow.consensus.kernels"] <= base | blocks
+    for block in blocks:
+        assert graph[block] <= base | {"leadfollow.consensus.errors"}, block
 
 
 def test_equation_table_covers_eqs_4_to_12_and_theorem_1_with_real_functions():
