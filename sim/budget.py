@@ -243,6 +243,7 @@ class RunEstimate:
     working_bytes: float
     gain_bytes: float
     history_bytes: float = 0.0
+    headings: int = 0  #: 1: the unicycles' headings, one number per follower in a row
 
     @property
     def total_bytes(self) -> float:
@@ -254,7 +255,7 @@ class RunEstimate:
     def row_bytes(self) -> int:
         """Bytes of one recorded row (for a streaming writer's buffer)."""
         n, d, nc = self.n_followers, self.dim, self.order
-        return _F8 * ((n + 1) * d + n * d * nc + 6)
+        return _F8 * ((n + 1) * d + n * d * nc + n * self.headings + 6)
 
 
 def estimate_run(
@@ -269,6 +270,7 @@ def estimate_run(
     delay: float = 0.0,
     leader_blocks: int = 0,
     relay_period: int = 0,
+    headings: int = 0,
 ) -> RunEstimate:
     """Bytes a run will need, computed from its sizes (nothing is allocated).
 
@@ -283,9 +285,10 @@ def estimate_run(
         Rows held in memory at once instead (a streaming writer's buffer).
     delay : float
         ``control.delay``: its history buffer is counted (``history_bytes``).
-    leader_blocks, relay_period : int
-        The leader-information blocks (1 for the observer and the relay) the history keeps
-        too, and the relay's period in steps (its ring of delayed packets; 0: no relay).
+    leader_blocks, relay_period, headings : int
+        The leader-information blocks (1 for the observer and the relay) in the state and
+        the history, the relay's period in steps (its ring of delayed packets; 0: no relay),
+        and 1 for unicycles (a heading per follower in the state and in every row).
 
     Examples
     --------
@@ -298,8 +301,8 @@ def estimate_run(
     steps = run_steps(dt, duration)
     rows = record_rows if record_rows is not None else (steps // record_every + 2)
     n, d, nc = n_followers, dim, order
-    row = _F8 * ((n + 1) * d + n * d * nc + 6)
-    state = _F8 * ((n + 1) * d + n * d * nc)
+    row = _F8 * ((n + 1) * d + n * d * nc + n * headings + 6)
+    state = _F8 * ((n + 1) * d + n * d * (nc + leader_blocks) + n * headings)
     working = 12 * state + _F8 * n * (4 + 3 * d) + 40 * _F8 * n  # RK4 stages, temporaries, pairs
     return RunEstimate(
         steps=steps,
@@ -313,6 +316,7 @@ def estimate_run(
         history_bytes=history_bytes(
             delay, dt, steps, n, d, leader_blocks=leader_blocks, relay_period=relay_period
         ),
+        headings=headings,
     )
 
 
@@ -388,6 +392,7 @@ def check_run(
         delay=scenario.control.delay,
         leader_blocks=0 if mode == "direct" else 1,
         relay_period=scenario.control.relay_period if mode == "relay" else 0,
+        headings=1 if scenario.followers.model == "unicycle" else 0,
     )
     have = available_memory()
     _check_history(est, scenario, have)

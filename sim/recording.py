@@ -74,21 +74,25 @@ def recorded_rows(steps: int, record_every: int) -> int:
     return 1 + steps // record_every + (1 if steps % record_every else 0)
 
 
-def row_bytes(n: int, d: int, nc: int) -> int:
-    """Bytes of one recorded row of the per-agent series: positions ``(n + 1, d)`` and
-    controller states ``(n, d, nc)``, float64.
+def row_bytes(n: int, d: int, nc: int, nh: int = 0) -> int:
+    """Bytes of one recorded row of the per-agent series: positions ``(n + 1, d)``,
+    controller states ``(n, d, nc)`` and, for unicycles (``nh = 1``), headings ``(n,)``, float64.
 
     Examples
     --------
     >>> row_bytes(4, 2, 2)  # the paper: 10 + 16 numbers
     208
+    >>> row_bytes(4, 2, 2, nh=1)  # and 4 headings
+    240
     """
-    return 8 * ((n + 1) * d + n * d * nc)
+    return 8 * ((n + 1) * d + n * d * nc + n * nh)
 
 
-def auto_record_every(steps: int, n: int, d: int, nc: int, budget: int = AUTO_RECORD_BYTES) -> int:
+def auto_record_every(
+    steps: int, n: int, d: int, nc: int, budget: int = AUTO_RECORD_BYTES, nh: int = 0
+) -> int:
     """The stride ``record_every="auto"`` picks: 1 when every step fits in ``budget`` bytes of
-    per-agent series (``row_bytes(n, d, nc)`` per row), else the smallest stride that fits.
+    per-agent series (``row_bytes(n, d, nc, nh)`` per row), else the smallest stride that fits.
 
     Examples
     --------
@@ -100,7 +104,7 @@ def auto_record_every(steps: int, n: int, d: int, nc: int, budget: int = AUTO_RE
     >>> k, recorded_rows(1000, k) * row_bytes(10000, 2, 2) <= AUTO_RECORD_BYTES
     (2, True)
     """
-    row = row_bytes(n, d, nc)
+    row = row_bytes(n, d, nc, nh)
     if steps < 1 or recorded_rows(steps, 1) * row <= budget:
         return 1
     fits = budget // row  # rows that fit; a stride that fits has steps / k < rows(k) <= fits

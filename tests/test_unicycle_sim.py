@@ -148,3 +148,19 @@ def test_unicycle_is_refused_in_3d():
     with pytest.raises(ScenarioError, match=r"followers.model: got 'unicycle'; expected 'single' "
                        r"in 3-D \(the unicycle is planar\)"):  # fmt: skip
         scenario_from_dict(data)
+
+
+def test_the_memory_estimates_count_the_headings(paper):
+    """The recorded row and the working state of a unicycle run include one heading per
+    follower: the estimate's row is the recorder's, and auto recording budgets for it."""
+    from leadfollow.sim.budget import check_run
+    from leadfollow.sim.recording import Recorder, row_bytes
+
+    uni = with_overrides(paper, UNI)
+    est, base = check_run(uni, 1), check_run(paper, 1)
+    assert est.headings == 1 and base.headings == 0
+    assert est.row_bytes - base.row_bytes == 8 * 4
+    assert est.working_bytes > base.working_bytes
+    rec = Recorder(2, 4, 2, 2, headings=True)
+    per_row = sum(b[0].nbytes for b in rec.buffers.values())
+    assert per_row == row_bytes(4, 2, 2, nh=1) == row_bytes(4, 2, 2) + 8 * 4
