@@ -783,6 +783,8 @@ def closed_loop_into(
     dxt, dzt, dx0 = out
     lt, olt = leader_state if leader_state is not None else (np.empty((0, d, n)),) * 2
     ru0t, rpin = relay if relay is not None else (np.empty((d, 0)), np.empty(0))
+    if consts.unicycle and heading is None:
+        raise ValueError("heading: the unicycles' (headings, rates) are required (consts.unicycle)")
     ht, oht = heading if heading is not None else (np.empty(0), np.empty(0))
     closed_loop_rate(
         xt,

@@ -503,6 +503,9 @@ def _unicycle_numpy(u: Array, p: ProtocolParams, body: _Body) -> Array:
     """The look-ahead map on the followers' velocities ``u`` (N, 2): ``s u`` returned,
     ``s omega`` into ``body.rate``, the saturated count added to ``body.stats``
     (``leadfollow.consensus.unicycle.unicycle_rate``)."""
+    if not (np.isfinite(u).all() and np.isfinite(body.heading).all()):
+        body.rate.fill(np.nan)  # a blown-up stage: the integrator's finite check reports it
+        return np.full_like(u, np.nan)
     r = unicycle_rate(body.heading, u, p.lookahead, p.max_forward_speed, p.max_turn_rate)
     body.rate[...] = r.turn_rate
     body.stats[0] += float(np.count_nonzero(r.saturated))
@@ -857,9 +860,9 @@ def _body(
     if d != 2:
         raise ConsensusInputError("x", f"{d}-D positions", "2-D positions for model 'unicycle'")
     th = None if heading is None else np.ascontiguousarray(np.asarray(heading, dtype=np.float64))
-    if th is None or th.shape != (n,) or not np.isfinite(th).all():
+    if th is None or th.shape != (n,):  # (a blown-up stage's NaN goes through, as for x)
         got = None if th is None else th.shape
-        raise ConsensusInputError("heading", got, f"{n} finite headings for model 'unicycle'")
+        raise ConsensusInputError("heading", got, f"{n} headings for model 'unicycle'")
     rate = out.heading_rate
     if rate is None:
         rate = np.empty(n)

@@ -31,7 +31,7 @@ In the step loops
 With ``followers.model = "unicycle"`` the loops integrate the look-ahead points ``p`` and the
 headings ``theta``: a change of coordinates of the body's ``(x, theta)`` in which the
 protocol's positions are the state itself. Their rates are ``dp/dt = s u`` and
-``dtheta/dt = omega`` (:func:`lookahead_rate_kernel`, in place on the protocol's velocity,
+``dtheta/dt = s omega`` (:func:`lookahead_rate_kernel`, in place on the protocol's velocity,
 after the safety filter). Unsaturated (``s = 1``), ``dp/dt = u`` bit for bit, so the points
 follow the single-integrator run exactly and the body is ``x = p - d [cos, sin](theta)``
 (:func:`body_position`). Saturation scales ``u`` by ``s <= 1``; on the safe set a CBF row

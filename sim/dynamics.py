@@ -6,7 +6,7 @@ eq. 12); this module only packs the state into one vector, unpacks it into views
 
 State layout
 ------------
-One contiguous float64 vector ``flat`` of length ``d + N d + N d nc`` holds, in order,
+One contiguous float64 vector ``flat`` of length ``d + N d (1 + nc + nl) + N nh`` holds, in order,
 
 * ``x0`` — the leader position, shape ``(d,)``;
 * the follower positions stored *axis-major* as a ``(d, N)`` block (all x coordinates, then

@@ -13,7 +13,8 @@ Data
     Positions are quantised to 16 bits per coordinate over the box that holds every recorded
     position (the step is ``extent / 65535`` per axis, stored in the page as
     ``replay.meta.quantum``; 0.0008 for the 50 m paper map, far below a pixel), then base64
-    encoded. Runs whose positions would exceed ``max_bytes`` are decimated in time (every
+    encoded. Runs whose positions (and the unicycles' float32 headings) would exceed ``max_bytes``
+    are decimated in time (every
     ``stride``-th recorded frame, the last one always kept) and the page says so.
 3-D
     Drawn as the orthographic projection onto the x–y plane (top view; a sphere's outline is
@@ -104,8 +105,10 @@ def _b64(a: NDArray[Any]) -> str:
     return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
 
 
-def _frame_indices(n_frames: int, n_agents: int, dim: int, max_bytes: int) -> NDArray[np.intp]:
-    per_frame = n_agents * dim * 2
+def _frame_indices(
+    n_frames: int, n_agents: int, dim: int, max_bytes: int, headings: bool = False
+) -> NDArray[np.intp]:
+    per_frame = n_agents * dim * 2 + (4 * (n_agents - 1) if headings else 0)  # f4 headings
     cap = max(2, max_bytes // per_frame)
     stride = max(1, math.ceil(n_frames / cap))
     idx = np.arange(0, n_frames, stride)
@@ -234,7 +237,7 @@ def replay_payload(
     (21, 1, 5, 8)
     """
     n_t, n_agents, dim = run.positions.shape
-    idx = _frame_indices(n_t, n_agents, dim, max_bytes)
+    idx = _frame_indices(n_t, n_agents, dim, max_bytes, run.headings is not None)
     xs = np.asarray(run.positions[idx], dtype=float)  # reads only these frames of a memmap
     q, lo, span = _quantised(xs)
     return json_safe(
@@ -333,13 +336,13 @@ def write_replay(
     page = replay_html(run, max_bytes=max_bytes)
     with atomic_path(path) as tmp:
         tmp.write_text(page, encoding="utf-8")
-    return _written(path, run.positions.shape, max_bytes)
+    return _written(path, run.positions.shape, max_bytes, run.headings is not None)
 
 
-def _written(path: Path, shape: tuple[int, ...], max_bytes: int) -> Replay:
+def _written(path: Path, shape: tuple[int, ...], max_bytes: int, headings: bool = False) -> Replay:
     """What a written page holds: its size and the frames (of a ``(T, N + 1, d)`` run)."""
     n_t, n_agents, dim = shape
-    idx = _frame_indices(n_t, n_agents, dim, max_bytes)
+    idx = _frame_indices(n_t, n_agents, dim, max_bytes, headings)
     return Replay(
         path=path,
         bytes=path.stat().st_size,

@@ -193,7 +193,7 @@ class Summary:
     unsafe_steps : int or None
         Steps with two followers, or a follower and the leader, closer than ``D_s`` (unicycles:
         two look-ahead points closer than ``D_s + 2 lookahead``, where the bodies' ``D_s`` is not
-        assured).
+        assured; the same threshold for a point and the leader, conservative by ``lookahead``).
     infeasible_steps : int or None
         Steps in which some follower's QP was relaxed (its constraints conflicted) at some
         RK4 stage: on those steps the barrier guarantee does not hold.

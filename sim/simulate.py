@@ -439,7 +439,7 @@ def _safety_summary(adm: Admission, m: _LoopMetrics) -> dict[str, Any]:
         method: Literal["euler", "rk4"] = "euler" if sim.integrator == "euler" else "rk4"
         speed = 2.0 * c.max_speed * math.sqrt(adm.scenario.dim)  # |u|_2 <= sqrt(d) |u|_inf
         b = separation_bound(c.safety_distance + margin, c.cbf_alpha, sim.dt, speed, method)
-        bound = b.min_distance - margin  # the bodies', each within d of its point
+        bound = max(0.0, b.min_distance - margin)  # the bodies', each within d of its point
     return {
         "safety": c.safety,
         "safety_distance": c.safety_distance,

@@ -164,3 +164,37 @@ def test_the_memory_estimates_count_the_headings(paper):
     rec = Recorder(2, 4, 2, 2, headings=True)
     per_row = sum(b[0].nbytes for b in rec.buffers.values())
     assert per_row == row_bytes(4, 2, 2, nh=1) == row_bytes(4, 2, 2) + 8 * 4
+
+
+def test_back_to_points_drops_the_body_keys(paper):
+    """Overriding the model to 'single' on a unicycle scenario drops its body keys (a sweep over
+    followers.model), and a point scenario with a body key is still refused."""
+    uni = with_overrides(paper, {**LIMITS, "followers.headings": 0.5})
+    back = with_overrides(uni, {"followers.model": "single"})
+    assert back.followers.model == "single" and back.followers.max_speed is None
+    assert back.to_dict()["followers"] == paper.to_dict()["followers"]
+    arr = with_overrides(paper, {**UNI, "followers.headings": np.zeros(4)})
+    assert arr.followers.headings == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_blown_up_stage_is_nan_on_both_backends():
+    """Non-finite headings give NaN rates (the integrator's finite check names the time), not
+    an input error, on the NumPy path as the compiled one fills NaN; the compiled entry refuses
+    a unicycle without headings."""
+    from leadfollow.consensus.kernels import closed_loop_into, rate_constants
+    from leadfollow.consensus.params import ProtocolParams
+    from leadfollow.consensus.protocol import closed_loop
+
+    p = ProtocolParams.from_transfer_function(
+        [1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0, mu_b=0.0, mu_c=0.0, gamma=0.2,
+        leader_gain=1.0, model="unicycle", max_turn_rate=1.0,
+    )  # fmt: skip
+    x = np.array([[1.0, 0.0], [3.0, 0.0]])  # the headings blew up (the KD-tree refuses NaN x)
+    r = closed_loop(x, np.zeros(2), np.zeros((2, 2, 1)), np.ones(2), p, backend="numpy",
+                    heading=np.array([0.0, np.nan]))  # fmt: skip
+    assert np.isnan(r.velocity).all() and np.isnan(r.heading_rate).all()
+    c = rate_constants(p, 2)
+    out = (np.empty((2, 2)), np.empty((1, 2, 2)), np.empty(2))
+    with pytest.raises(ValueError, match="heading"):
+        closed_loop_into(np.zeros((2, 2)), np.zeros(2), np.zeros((1, 2, 2)), np.array([0]),
+                         np.array([1]), np.ones(2), c, out)  # fmt: skip

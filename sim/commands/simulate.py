@@ -250,9 +250,13 @@ def _filter_line(s: Summary) -> list[str]:
     relaxed = f"{s.infeasible_steps} infeasible steps" + (
         f" (max violation {s.max_cbf_violation:.3g})" if s.infeasible_steps else ""
     )
+    close = "agents closer than D_s"
+    if s.model == "unicycle":  # the points are kept D_s + 2 d apart, the bound is the bodies'
+        close = "look-ahead points closer than D_s + 2 d"
+        bound = bound.replace("between followers", "between bodies")
     return [
         f"cbf filter    {s.safety}, D_s = {s.safety_distance:g}: {s.unsafe_steps} steps with "
-        f"agents closer than D_s, {relaxed}; {bound}"
+        f"{close}, {relaxed}; {bound}"
     ]
 
 

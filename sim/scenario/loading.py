@@ -257,8 +257,9 @@ def _body(fo: Mapping[str, Any], dim: int, count: int) -> dict[str, Any]:
     keys = ("max_speed", "max_turn_rate", "headings")
     if model == "single":
         for k in (*keys, "lookahead"):
-            if fo[k] != default("followers", k):
-                fail(f"followers.{k}", fo[k], "no value with followers.model = 'single'")
+            given = fo[k].tolist() if isinstance(fo[k], np.ndarray) else fo[k]
+            if given != default("followers", k):
+                fail(f"followers.{k}", given, "no value with followers.model = 'single'")
         return {}
     if dim != 2:
         fail("followers.model", model, "'single' in 3-D (the unicycle is planar)")
@@ -269,7 +270,7 @@ def _body(fo: Mapping[str, Any], dim: int, count: int) -> dict[str, Any]:
     for k in ("max_speed", "max_turn_rate"):
         if fo[k] is not None:
             out[k] = number(f"followers.{k}", fo[k], lo=0.0, lo_open=True)
-    h = fo["headings"]
+    h = fo["headings"].tolist() if isinstance(fo["headings"], np.ndarray) else fo["headings"]
     if h is None:
         return out
     if isinstance(h, list | tuple):

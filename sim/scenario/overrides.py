@@ -42,6 +42,9 @@ def _drop_conflicts(dotted: str, value: object, table: dict[str, Any]) -> None:
     if dotted in ("followers.formation", "followers.offsets") and value not in ("none", None):
         table.pop("spawn_box", None)  # a formation spawns around its slots
         table.pop("spawn_density", None)
+    if dotted == "followers.model" and value == "single":  # points have no body keys
+        for key in ("lookahead", "max_speed", "max_turn_rate", "headings"):
+            table.pop(key, None)
 
 
 def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
