@@ -63,6 +63,13 @@ def check_parameter(name: str, v: object, *, zero: bool = False, unit: bool = Fa
     return f
 
 
+def _limit(name: str, v: object) -> float:
+    """A limit (a speed, a turn rate): a positive number, ``inf`` for none."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+        raise ConsensusInputError(name, v, "a positive number (inf: no limit)")
+    return float(v)
+
+
 def _matrix(name: str, v: ArrayLike, shape: tuple[int, int]) -> Array:
     m = np.ascontiguousarray(np.asarray(v, dtype=np.float64))
     if m.shape != shape or not np.all(np.isfinite(m)):
@@ -258,10 +265,7 @@ class ProtocolParams:
             raise ConsensusInputError("model", self.model, "one of " + ", ".join(map(repr, MODELS)))
         set_(self, "lookahead", check_parameter("lookahead", self.lookahead))
         for name in ("max_forward_speed", "max_turn_rate"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-                raise ConsensusInputError(name, v, "a positive number (inf: no limit)")
-            set_(self, name, float(v))
+            set_(self, name, _limit(name, getattr(self, name)))
         if self.model == "unicycle" and self.dim == 3:
             raise ConsensusInputError(
                 "model", self.model, "'single' in 3-D (the unicycle is planar)"
@@ -302,10 +306,7 @@ class ProtocolParams:
                 "cbf_radius", radius, f"a radius in ({what} = {inner:g}, rho = {self.rho:g}]"
             )
         set_(self, "cbf_radius", radius)
-        v = self.max_speed
-        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-            raise ConsensusInputError("max_speed", v, "a positive number (inf: no limit)")
-        set_(self, "max_speed", float(v))
+        set_(self, "max_speed", _limit("max_speed", self.max_speed))
 
     def offsets_t(self, n: int, d: int) -> Array:
         """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""

@@ -509,7 +509,7 @@ def _unicycle_numpy(u: Array, p: ProtocolParams, body: _Body) -> Array:
     r = unicycle_rate(body.heading, u, p.lookahead, p.max_forward_speed, p.max_turn_rate)
     body.rate[...] = r.turn_rate
     body.stats[0] += float(np.count_nonzero(r.saturated))
-    return np.where(r.saturated[:, None], u * r.scale[:, None], u)
+    return u * r.scale[:, None]  # scale is exactly 1.0 where nothing saturates
 
 
 @dataclass(frozen=True, eq=False)

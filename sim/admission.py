@@ -367,8 +367,7 @@ def resolve_record_every(record_every: int | str, scenario: Scenario) -> int:
             return 1  # the step cap refuses it (check_run)
         nc = max(len(scenario.control.den) - 1, 0)
         n, d = scenario.followers.count, scenario.dim
-        nh = 1 if scenario.followers.model == "unicycle" else 0
-        return auto_record_every(int(steps), n, d, nc, nh=nh)
+        return auto_record_every(int(steps), n, d, nc, nh=scenario.followers.nh)
     if (
         isinstance(record_every, bool)
         or not isinstance(record_every, numbers.Integral)

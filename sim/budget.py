@@ -392,7 +392,7 @@ def check_run(
         delay=scenario.control.delay,
         leader_blocks=0 if mode == "direct" else 1,
         relay_period=scenario.control.relay_period if mode == "relay" else 0,
-        headings=1 if scenario.followers.model == "unicycle" else 0,
+        headings=scenario.followers.nh,
     )
     have = available_memory()
     _check_history(est, scenario, have)

@@ -95,8 +95,7 @@ def _size_line(adm: Admission) -> str:
 
     sc = adm.scenario
     stride, steps = adm.record_every, adm.steps
-    nh = 1 if sc.followers.model == "unicycle" else 0
-    row = row_bytes(sc.followers.count, sc.dim, len(sc.control.den) - 1, nh)
+    row = row_bytes(sc.followers.count, sc.dim, len(sc.control.den) - 1, sc.followers.nh)
     kept = "every step" if stride == 1 else f"one step in {stride}"
     full = "" if stride == 1 else f"every step: {format_bytes(recorded_rows(steps, 1) * row)}; "
     return (

@@ -69,7 +69,7 @@ from leadfollow.sim.scenario.model import (
     Scenario,
     SimSpec,
 )
-from leadfollow.sim.scenario.schema import SCHEMA, default
+from leadfollow.sim.scenario.schema import BODY_KEYS, SCHEMA, default
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -254,12 +254,11 @@ def _body(fo: Mapping[str, Any], dim: int, count: int) -> dict[str, Any]:
     """The body model's keys: 'unicycle' is planar; its keys are refused for points (a key
     that would do nothing is a mistake, not a default)."""
     model = choice("followers.model", fo["model"], MODELS)
-    keys = ("max_speed", "max_turn_rate", "headings")
+    given = {k: fo[k].tolist() if isinstance(fo[k], np.ndarray) else fo[k] for k in BODY_KEYS}
     if model == "single":
-        for k in (*keys, "lookahead"):
-            given = fo[k].tolist() if isinstance(fo[k], np.ndarray) else fo[k]
-            if given != default("followers", k):
-                fail(f"followers.{k}", given, "no value with followers.model = 'single'")
+        for k, v in given.items():
+            if v != default("followers", k):
+                fail(f"followers.{k}", v, "no value with followers.model = 'single'")
         return {}
     if dim != 2:
         fail("followers.model", model, "'single' in 3-D (the unicycle is planar)")
@@ -270,7 +269,7 @@ def _body(fo: Mapping[str, Any], dim: int, count: int) -> dict[str, Any]:
     for k in ("max_speed", "max_turn_rate"):
         if fo[k] is not None:
             out[k] = number(f"followers.{k}", fo[k], lo=0.0, lo_open=True)
-    h = fo["headings"].tolist() if isinstance(fo["headings"], np.ndarray) else fo["headings"]
+    h = given["headings"]
     if h is None:
         return out
     if isinstance(h, list | tuple):
@@ -388,10 +387,9 @@ def _check_safety(control: ControlSpec, sim: SimSpec, followers: FollowersSpec) 
     if control.safety == "apf":
         return
     radius = control.rho if control.cbf_radius is None else control.cbf_radius
-    uni = followers.model == "unicycle"
-    inner = control.safety_distance + (2 * followers.lookahead if uni else 0.0)
+    inner = control.safety_distance + followers.body_margin
     if not inner < radius <= control.rho:
-        what = "control.safety_distance" + (" + 2 followers.lookahead" if uni else "")
+        what = "control.safety_distance" + (" + 2 followers.lookahead" if followers.nh else "")
         fail(
             "control.cbf_radius",
             radius,

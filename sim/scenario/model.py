@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from leadfollow.planner.geometry import Workspace
 from leadfollow.sim.formations import formation_offsets
-from leadfollow.sim.scenario.schema import default
+from leadfollow.sim.scenario.schema import BODY_KEYS, default
 from numpy.typing import NDArray
 
 __all__ = [
@@ -78,6 +78,18 @@ class FollowersSpec:
     max_speed: float | None = default("followers", "max_speed")
     max_turn_rate: float | None = default("followers", "max_turn_rate")
     headings: float | tuple[float, ...] | None = default("followers", "headings")
+
+    @property
+    def nh(self) -> int:
+        """Headings per follower in the state and in every recorded row: 1 for unicycles."""
+        return 1 if self.model == "unicycle" else 0
+
+    @property
+    def body_margin(self) -> float:
+        """What the CBF filter adds to ``D_s`` between look-ahead points: ``2 lookahead`` for
+        unicycles (each body within ``lookahead`` of its point), else 0 (as
+        ``ProtocolParams.body_margin``)."""
+        return 2.0 * self.lookahead if self.model == "unicycle" else 0.0
 
     @property
     def has_formation(self) -> bool:
@@ -260,14 +272,11 @@ class Scenario:
         } | ({"reference": dict(vars(self.reference))} if self.reference is not None else {})
 
 
-_BODY_KEYS = ("model", "lookahead", "max_speed", "max_turn_rate", "headings")
-
-
 def _body_keys(fol: FollowersSpec) -> dict[str, Any]:
     """The body model's keys that differ from their defaults: a scenario of point followers
     writes (and hashes) as before the keys existed."""
     out = {}
-    for k in _BODY_KEYS:
+    for k in ("model", *BODY_KEYS):
         v = getattr(fol, k)
         if v != default("followers", k):
             out[k] = list(v) if isinstance(v, tuple) else v

@@ -16,7 +16,7 @@ from typing import Any
 from leadfollow.sim.scenario.fields import fail
 from leadfollow.sim.scenario.loading import scenario_from_dict
 from leadfollow.sim.scenario.model import Scenario
-from leadfollow.sim.scenario.schema import SCHEMA
+from leadfollow.sim.scenario.schema import BODY_KEYS, SCHEMA
 
 __all__ = ["with_overrides"]
 
@@ -43,7 +43,7 @@ def _drop_conflicts(dotted: str, value: object, table: dict[str, Any]) -> None:
         table.pop("spawn_box", None)  # a formation spawns around its slots
         table.pop("spawn_density", None)
     if dotted == "followers.model" and value == "single":  # points have no body keys
-        for key in ("lookahead", "max_speed", "max_turn_rate", "headings"):
+        for key in BODY_KEYS:
             table.pop(key, None)
 
 

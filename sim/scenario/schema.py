@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["REQUIRED", "SCHEMA", "SECTIONS", "default"]
+__all__ = ["BODY_KEYS", "REQUIRED", "SCHEMA", "SECTIONS", "default"]
 
 
 class _Required:
@@ -29,6 +29,10 @@ class _Required:
 
 #: The default of a key that must be given.
 REQUIRED: Any = _Required()
+
+#: The followers' keys that only a body model reads (``followers.model = "unicycle"``): refused
+#: for points, dropped when an override turns the model back to ``"single"``.
+BODY_KEYS = ("lookahead", "max_speed", "max_turn_rate", "headings")
 
 #: Every key of the format: ``section -> key -> (default or REQUIRED, description)``.
 SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
