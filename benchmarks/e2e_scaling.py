@@ -45,8 +45,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from leadfollow.consensus.adjacency import build_adjacency, empty_adjacency
+from leadfollow.consensus.jit import set_threads
 from leadfollow.consensus.kernels import rate_constants
 from leadfollow.consensus.neighbors import refresh_candidates
 from leadfollow.sim.dynamics import State, make_params, rhs
@@ -63,11 +66,20 @@ class RefusedRun(RuntimeError):
 
 
 def run_cli(
-    scenario: str, n: int, duration: float, out: Path, record_every: str = "auto"
+    scenario: str,
+    n: int,
+    duration: float,
+    out: Path,
+    record_every: str = "auto",
+    threads: int | None = None,
+    cli: str = LEADFOLLOW,
 ) -> tuple[dict, float, float]:
-    """Run the CLI; return (summary, wall seconds, peak RSS in MB)."""
-    cmd = [LEADFOLLOW, "simulate", scenario, "--followers", str(n), "--duration", str(duration)]
+    """Run the CLI (``cli``: another checkout's, for a back-to-back comparison); return
+    (summary, wall seconds, peak RSS in MB)."""
+    cmd = [cli, "simulate", scenario, "--followers", str(n), "--duration", str(duration)]
     cmd += ["--record-every", str(record_every), "--no-figures", "--json", "--out", str(out)]
+    if threads is not None:
+        cmd += ["--threads", str(threads)]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -118,9 +130,11 @@ def scaled_swarm(n: int, path: Path) -> str:
     return str(path)
 
 
-def kernel_step_seconds(out: Path, reps: int) -> tuple[float, float]:
+def kernel_step_seconds(out: Path, reps: int, split: bool = False) -> tuple[float, float]:
     """One step of the closed loop alone on the run's final state (median of ``reps``): the
-    compiled loop's right-hand side, and RK4 over :func:`leadfollow.sim.dynamics.rhs`."""
+    compiled loop's right-hand side (with the per-follower rows and obstacle lists of the
+    threaded passes above ``ALL_PAIRS_N`` followers, as the loop), and RK4 over
+    :func:`leadfollow.sim.dynamics.rhs`. ``split`` also prints the kernel's time split."""
     run = load_results(out)
     sc = run.scenario
     # the paper's law (a relay run's packets are not recorded): the kernel cost of direct mode
@@ -144,19 +158,72 @@ def kernel_step_seconds(out: Path, reps: int) -> tuple[float, float]:
     consts = rate_constants(params, d)  # the run's own constants (leader repulsion, walls)
     i, j = all_pairs(n) if n <= ALL_PAIRS_N else (cand.i, cand.j)
     rk4 = sc.sim.integrator == "rk4"
-    y = state.flat.copy()
-    kernel_steps(y, n, i, j, wp, consts, sc.sim.dt, rk4=rk4)  # warm-up (JIT cache)
-    batch = max(1, min(200, 20_000_000 // max(1, n * 200)))  # steps per timed call
-    compiled = []
-    for _ in range(reps):
+    adj = None
+    if n > ALL_PAIRS_N:
+        xt = np.ascontiguousarray(state.x.T)
+        adj = build_adjacency(i, j, xt, consts.centers, consts.radii, consts.reach2, 0.5)
+
+    def timed(c: Any, ii: Any, jj: Any, a: Any) -> float:
         y = state.flat.copy()
-        t0 = time.perf_counter()
-        kernel_steps(y, n, i, j, wp, consts, sc.sim.dt, rk4=rk4, steps=batch)
-        compiled.append((time.perf_counter() - t0) / batch)
-    return float(np.median(compiled)), float(np.median(times))
+        kernel_steps(y, n, ii, jj, wp, c, sc.sim.dt, rk4=rk4, adjacency=a)  # warm-up (JIT)
+        batch = max(1, min(200, 20_000_000 // max(1, n * 200)))  # steps per timed call
+        compiled = []
+        for _ in range(reps):
+            y = state.flat.copy()
+            t0 = time.perf_counter()
+            kernel_steps(y, n, ii, jj, wp, c, sc.sim.dt, rk4=rk4, steps=batch, adjacency=a)
+            compiled.append((time.perf_counter() - t0) / batch)
+        return float(np.median(compiled))
+
+    kernel = timed(consts, i, j, adj)
+    if split:
+        none = np.empty(0, dtype=np.intp)
+        free = consts._replace(centers=consts.centers[:0], radii=consts.radii[:0])
+        free = free._replace(reach2=consts.reach2[:0])
+        bare = timed(free, none, none, None if adj is None else empty_adjacency())
+        no_pairs = timed(consts, none, none, None if adj is None else adj._replace(nbr=none))
+        print(
+            f"{'':>12} kernel split (ms per step): pairs {1e3 * (kernel - no_pairs):.3f}, "
+            f"obstacles {1e3 * (no_pairs - bare):.3f}, controller, leader and RK4 "
+            f"{1e3 * bare:.3f}; the loop's metrics, rebuilds and recording "
+            "= step - kernel",
+            flush=True,
+        )
+    return kernel, float(np.median(times))
 
 
 DEFAULT_CASES = "swarm:100,swarm:1000,swarm10k:10000,scaled:100000"
+
+
+def dense_field(n: int, count: int, path: Path, seed: int = 0) -> str:
+    """``swarm10k`` (or its layout for ``n`` followers) with ``count`` small disks (radius
+    0.3) at random in the band the group crosses, none within 3 of the leader's line: the
+    obstacle-dense case where the index matters. Written to ``path`` (returned)."""
+    base = load_scenario(scaled_swarm(n, path) if n != 10_000 else "swarm10k")
+    rng = np.random.default_rng(seed)
+    (sx, yc), (gx, _) = base.leader.start, base.leader.goal
+    r = base.followers.spacing * math.sqrt(n / math.pi)
+    obstacles: list[dict] = []
+    while len(obstacles) < count:
+        x, y = rng.uniform(sx + r + 10.0, gx - 10.0), rng.uniform(yc - r, yc + r)
+        if abs(y - yc) > 3.0:
+            obstacles.append({"center": [float(x), float(y)], "radius": 0.3})
+    sc = with_overrides(base, {"name": f"dense{count}", "workspace.obstacles": obstacles})
+    path.write_text(dumps_toml(sc.to_dict()), encoding="utf-8")
+    return str(path)
+
+
+def _row(label: str, n: int, duration: float, threads: str, summary: dict, wall: float,
+         rss: float, kernel: float, py_kernel: float) -> str:  # fmt: skip
+    step = summary["step_seconds"]
+    arrival = f"{summary['arrival_time']:.1f} s" if summary.get("arrived") else "no"
+    ratio = f"{step / kernel:>6.2f}" if kernel == kernel else f"{'':>6}"
+    return (
+        f"{label:>12} {n:>7} {duration:>6g} {threads:>7} {summary['setup_seconds']:>9.2f} "
+        f"{wall:>8.1f} {1e3 * step:>9.3f} {1e3 * kernel:>11.3f} {ratio} "
+        f"{1e3 * py_kernel:>14.3f} {summary['record_every']:>5} {rss:>13.0f}  "
+        f"{arrival}, {summary['collisions']}"
+    )
 
 
 def main() -> None:
@@ -177,9 +244,24 @@ def main() -> None:
     ap.add_argument(
         "--record-every", default="auto", help="the CLI's --record-every (default auto, the CLI's)"
     )
+    ap.add_argument(
+        "--threads",
+        default="default",
+        help="comma-separated --threads values, one run each (default: numba's setting)",
+    )
+    ap.add_argument(
+        "--baseline",
+        metavar="CLI",
+        help="another checkout's leadfollow executable (e.g. a git worktree's "
+        ".venv/bin/leadfollow): each case is also run with it, back to back (its own scenario "
+        "files; no kernel timing)",
+    )
+    ap.add_argument(
+        "--split", action="store_true", help="print the kernel's time split for each case"
+    )
     args = ap.parse_args()
     print(
-        f"{'scenario':>12} {'N':>7} {'T (s)':>6} {'setup (s)':>9} {'wall (s)':>8} "
+        f"{'scenario':>12} {'N':>7} {'T (s)':>6} {'threads':>7} {'setup (s)':>9} {'wall (s)':>8} "
         f"{'step (ms)':>9} {'kernel (ms)':>11} {'ratio':>6} {'py-kernel (ms)':>14} "
         f"{'every':>5} {'peak RSS (MB)':>13}  arrival, collisions"
     )
@@ -188,23 +270,30 @@ def main() -> None:
         n = int(count)
         duration = args.duration or (60.0 if n <= 10_000 else 10.0)
         with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "run"
-            scenario = scaled_swarm(n, Path(tmp) / "scaled.toml") if name == "scaled" else name
-            try:
-                summary, wall, rss = run_cli(scenario, n, duration, out, args.record_every)
-            except RefusedRun as exc:  # e.g. a formation that does not fit the workspace
-                print(f"{name:>12} {n:>7} {duration:>6g}  not run: {exc}", flush=True)
-                continue
-            kernel, py_kernel = kernel_step_seconds(out, args.reps)
-        step = summary["step_seconds"]
-        arrival = f"{summary['arrival_time']:.1f} s" if summary["arrived"] else "no"
-        print(
-            f"{name:>12} {n:>7} {duration:>6g} {summary['setup_seconds']:>9.2f} {wall:>8.1f} "
-            f"{1e3 * step:>9.3f} {1e3 * kernel:>11.3f} {step / kernel:>6.2f} "
-            f"{1e3 * py_kernel:>14.3f} {summary['record_every']:>5} {rss:>13.0f}  "
-            f"{arrival}, {summary['collisions']}",
-            flush=True,
-        )
+            scenario = name
+            if name == "scaled":
+                scenario = scaled_swarm(n, Path(tmp) / "scaled.toml")
+            elif name.startswith("dense"):  # denseK: K small disks in swarm10k's field
+                scenario = dense_field(n, int(name[5:] or 1000), Path(tmp) / "dense.toml")
+            if args.baseline:
+                try:
+                    got = run_cli(scenario, n, duration, Path(tmp) / "base", args.record_every,
+                                  cli=args.baseline)  # fmt: skip
+                    print(_row("baseline", n, duration, "-", *got, math.nan, math.nan))
+                except RefusedRun as exc:
+                    print(f"{'baseline':>12} {n:>7} {duration:>6g}  not run: {exc}", flush=True)
+            for th in args.threads.split(","):
+                threads = None if th == "default" else int(th)
+                out = Path(tmp) / f"run{th}"
+                try:
+                    got = run_cli(scenario, n, duration, out, args.record_every, threads)
+                except RefusedRun as exc:  # e.g. a formation that does not fit the workspace
+                    print(f"{name:>12} {n:>7} {duration:>6g}  not run: {exc}", flush=True)
+                    continue
+                if threads is not None:
+                    set_threads(threads)
+                kernel, py_kernel = kernel_step_seconds(out, args.reps, args.split)
+                print(_row(name, n, duration, th, *got, kernel, py_kernel), flush=True)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import numba
 
 from leadfollow.numba_cache import cache_works
 
-__all__ = ["CACHE", "inline", "jit"]
+__all__ = ["CACHE", "check_threads", "inline", "jit", "set_threads", "threaded"]
 
 
 def _cache_probe() -> None:  # a function of this folder: can numba cache beside it?
@@ -40,3 +40,54 @@ def jit(fn: Callable[..., Any]) -> Any:
 def inline(fn: Callable[..., Any]) -> Any:
     """A helper inlined into its compiled callers (no per-call array passing; not cached)."""
     return numba.njit(inline="always", cache=False, nogil=True)(fn)
+
+
+def threaded(fn: Callable[..., Any]) -> Any:
+    """``njit(cache=True, parallel=True)``: a per-follower pass whose ``prange`` loop numba
+    splits over its threads (``numba.set_num_threads``, ``NUMBA_NUM_THREADS``). Every iteration
+    writes only its own follower's entries, in an order that does not depend on the partition,
+    so the results are the same bits with any thread count."""
+    return numba.njit(cache=False, nogil=True, parallel=True)(fn)
+
+
+def set_threads(n: int | None) -> int:
+    """Use ``n`` threads in the threaded passes (``numba.set_num_threads``); ``None`` keeps
+    numba's setting (``NUMBA_NUM_THREADS``, else every CPU). Returns the count in use.
+
+    The results do not depend on it: the threaded passes give the same bits with any count.
+
+    Raises
+    ------
+    ConsensusInputError
+        ``n`` not an integer from 1 to ``NUMBA_NUM_THREADS``.
+
+    Examples
+    --------
+    >>> set_threads(1)
+    1
+    """
+    if n is None:
+        return int(numba.get_num_threads())
+    numba.set_num_threads(check_threads(n))
+    return n
+
+
+def check_threads(n: object) -> int:
+    """``n`` if it is a thread count numba can use (1 to ``NUMBA_NUM_THREADS``).
+
+    Raises
+    ------
+    ConsensusInputError
+        Anything else, naming ``threads``, the value and the range.
+
+    Examples
+    --------
+    >>> check_threads(1)
+    1
+    """
+    from leadfollow.consensus.errors import ConsensusInputError
+
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
+        raise ConsensusInputError("threads", n, f"an integer from 1 to {top} (NUMBA_NUM_THREADS)")
+    return n

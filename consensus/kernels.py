@@ -71,8 +71,10 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+from leadfollow.consensus.adjacency import Adjacency, empty_adjacency
 from leadfollow.consensus.cbf import filter_pairs
 from leadfollow.consensus.jit import jit as _jit
+from leadfollow.consensus.jit import threaded as _threaded
 from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, SAFETY, build_tree
 from leadfollow.consensus.unicycle import lookahead_rate_kernel
 from numpy.typing import NDArray
@@ -349,22 +351,31 @@ def _edge_pass(xt, ot, ci, cj, rho2, db2, mu_b, inv_db, dmin_b, e, ub, dtag):
 
 
 @numba.njit(inline="always", cache=False)
+def _obstacle_magnitude(s, radius, reach2, surface, d_c, mu_c, inv_dc, dmin_c):
+    """``(|u_c|, distance)`` of one obstacle at squared centre distance ``s`` (eqs. 8, 10);
+    ``(0, 0)`` beyond its reach."""
+    if not s <= reach2:
+        return 0.0, 0.0
+    dist = math.sqrt(s)
+    delta = dist - radius if surface else dist
+    if delta > d_c:
+        return 0.0, 0.0
+    return _repulsion(delta, mu_c, inv_dc, dmin_c), dist
+
+
+@numba.njit(inline="always", cache=False)
 def _obstacle_add(pos, c, acc):
     """Add the repulsion of every obstacle of ``c`` within reach of ``pos`` to ``acc`` (eqs. 8,
-    10)."""
+    10), in ascending obstacle order."""
     d = len(c.dim_tag)
     for k in range(c.centers.shape[0]):
         s = 0.0
         for a in range(d):
             t = pos[a] - c.centers[k, a]
             s += t * t
-        if not s <= c.reach2[k]:
-            continue
-        dist = math.sqrt(s)
-        delta = dist - c.radii[k] if c.surface else dist
-        if delta > c.d_c:
-            continue
-        mag = _repulsion(delta, c.mu_c, c.inv_dc, c.dmin_c)
+        mag, dist = _obstacle_magnitude(
+            s, c.radii[k], c.reach2[k], c.surface, c.d_c, c.mu_c, c.inv_dc, c.dmin_c
+        )
         if dist > 0.0:
             scale = mag / dist
             for a in range(d):
@@ -447,6 +458,116 @@ def _obstacle_pass(xt, c, out_xt, pos, uc):
         _obstacle_add(pos, c, uc)
         for a in range(d):
             out_xt[a, p] += uc[a]
+
+
+@_threaded
+def _edge_rows(xt, ot, ptr, nbr, rho2, db2, mu_b, inv_db, dmin_b, e, ub, best, dtag):
+    """:func:`_edge_pass` follower by follower over the CSR rows (threaded): ``e`` and ``ub``
+    are written (not added to), ``best[p]`` gets row ``p``'s smallest squared distance. Rows in
+    the pair list's order give :func:`_edge_pass`'s sums bit for bit
+    (``leadfollow.consensus.adjacency``). ``dtag`` is a zero-size array of ``d`` dimensions
+    (a threaded pass takes no tuple): ``d`` is a compile-time constant, 2 or 3."""
+    for p in numba.prange(xt.shape[1]):
+        three = dtag.ndim == 3
+        x0, x1, x2 = xt[0, p], xt[1, p], xt[2, p] if three else 0.0
+        o0, o1, o2 = ot[0, p], ot[1, p], ot[2, p] if three else 0.0
+        e0 = e1 = e2 = u0 = u1 = u2 = 0.0
+        b2 = math.inf
+        for r in range(ptr[p], ptr[p + 1]):
+            q = nbr[r]
+            t0, t1 = x0 - xt[0, q], x1 - xt[1, q]
+            t2 = x2 - xt[2, q] if three else 0.0
+            d2 = t0 * t0
+            d2 += t1 * t1
+            if three:
+                d2 += t2 * t2
+            b2 = min(b2, d2)
+            w = 1.0 if d2 <= rho2 else 0.0
+            e0 += (t0 - (o0 - ot[0, q])) * w
+            e1 += (t1 - (o1 - ot[1, q])) * w
+            if three:
+                e2 += (t2 - (o2 - ot[2, q])) * w
+            if d2 <= db2 and d2 <= rho2 and d2 > 0.0:
+                dist = math.sqrt(d2)
+                scale = _repulsion(dist, mu_b, inv_db, dmin_b) / dist
+                u0 += t0 * scale
+                u1 += t1 * scale
+                if three:
+                    u2 += t2 * scale
+        e[0, p], e[1, p], ub[0, p], ub[1, p] = e0, e1, u0, u1
+        if three:
+            e[2, p], ub[2, p] = e2, u2
+        best[p] = b2
+
+
+@_threaded
+def _obstacle_rows(
+    xt, optr, oidx, centers, radii, reach2, surface, d_c, mu_c, inv_dc, dmin_c, out_xt, dtag
+):  # fmt: skip
+    """:func:`_obstacle_pass` over each follower's listed obstacles (threaded): the listed
+    obstacles, ascending, hold every one within reach, so the sums are the dense loop's bit for
+    bit (``dtag`` as in :func:`_edge_rows`)."""
+    for p in numba.prange(xt.shape[1]):
+        three = dtag.ndim == 3
+        x0, x1, x2 = xt[0, p], xt[1, p], xt[2, p] if three else 0.0
+        a0 = a1 = a2 = 0.0
+        for r in range(optr[p], optr[p + 1]):
+            k = oidx[r]
+            t0, t1 = x0 - centers[k, 0], x1 - centers[k, 1]
+            t2 = x2 - centers[k, 2] if three else 0.0
+            s = t0 * t0
+            s += t1 * t1
+            if three:
+                s += t2 * t2
+            mag, dist = _obstacle_magnitude(
+                s, radii[k], reach2[k], surface, d_c, mu_c, inv_dc, dmin_c
+            )
+            if dist > 0.0:
+                scale = mag / dist
+                a0 += t0 * scale
+                a1 += t1 * scale
+                if three:
+                    a2 += t2 * scale
+            elif mag > 0.0:  # at the centre: along axis 0, as the dense loop
+                a0 += mag
+        out_xt[0, p] += a0
+        out_xt[1, p] += a1
+        if three:
+            out_xt[2, p] += a2
+
+
+#: followers per block of the threaded controller pass (its inner loops vectorise)
+_BLOCK = 512
+
+
+@_threaded
+def _controller_rows(zt, a_mat, b_vec, c_vec, d_gain, k, e, out_xt, out_zt, dtag, otag):
+    """:func:`_controller_pass`, threaded over blocks of followers: in each block the loops of
+    :func:`_controller_pass` in its order, so every entry gets the same operations (``dtag``
+    as in :func:`_edge_rows`, ``otag`` zero-size of ``nc`` dimensions: the controller order as
+    a type)."""
+    n = zt.shape[2]
+    for blk in numba.prange((n + _BLOCK - 1) // _BLOCK):
+        nc, lo, hi = otag.ndim, blk * _BLOCK, min(n, (blk + 1) * _BLOCK)
+        for a in range(dtag.ndim):
+            for p in range(lo, hi):
+                y = 0.0
+                for r in range(nc):
+                    if c_vec[r] != 0.0:
+                        y += c_vec[r] * zt[r, a, p]
+                if d_gain != 0.0:
+                    y += d_gain * e[a, p]
+                v = y * -k
+                v += out_xt[a, p]
+                out_xt[a, p] = v
+            for r in range(nc):
+                for p in range(lo, hi):
+                    s = 0.0
+                    for q in range(nc):
+                        s += a_mat[r, q] * zt[q, a, p]
+                    if b_vec[r] != 0.0:
+                        s += b_vec[r] * e[a, p]
+                    out_zt[r, a, p] = s
 
 
 @numba.njit(inline="always", cache=False)
@@ -610,6 +731,50 @@ def _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0):
     c.cbf_stats[1] = worst
 
 
+@numba.njit(inline="always", cache=False)
+def _edge_terms(xt, offsets_t, ci, cj, adj, c, e, out_xt, rows):
+    """The consensus differences into ``e`` and ``u_b`` into ``out_xt`` (both reset), over
+    the CSR rows (threaded) or the pair list; returns the nearest candidate's squared
+    distance."""
+    if rows:
+        best = np.empty(xt.shape[1])
+        _edge_rows(
+            xt, offsets_t, adj.ptr, adj.nbr, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt,
+            best, c.dim_arr,
+        )  # fmt: skip
+        return best.min() if best.shape[0] else math.inf
+    e[...] = 0.0
+    out_xt[...] = 0.0
+    return _edge_pass(
+        xt, offsets_t, ci, cj, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt, c.dim_tag
+    )
+
+
+@numba.njit(inline="always", cache=False)
+def _other_terms(xt, zt, adj, c, e, out_xt, out_zt, rows, apf):
+    """The controller (eq. 4) and the obstacles' ``u_c`` (with ``apf``), threaded over the
+    followers with ``rows`` (the obstacle lists when ``adj`` has them); returns a ``(d,)``
+    scratch."""
+    if rows:
+        _controller_rows(
+            zt, c.a_mat, c.b_vec, c.c_vec, c.d_gain, c.k, e, out_xt, out_zt, c.dim_arr,
+            c.order_arr,
+        )  # fmt: skip
+    else:
+        _controller_pass(zt, c, e, out_xt, out_zt)
+    pos = np.empty(len(c.dim_tag))
+    uc = np.empty(len(c.dim_tag))
+    if c.centers.shape[0] and apf:
+        if rows and adj.optr.shape[0]:
+            _obstacle_rows(
+                xt, adj.optr, adj.oidx, c.centers, c.radii, c.reach2, c.surface, c.d_c, c.mu_c,
+                c.inv_dc, c.dmin_c, out_xt, c.dim_arr,
+            )  # fmt: skip
+        else:
+            _obstacle_pass(xt, c, out_xt, pos, uc)
+    return uc
+
+
 @_jit
 def leader_velocity(x0, target, consts, out_x0, uc):
     """Eq. (12), the leader's velocity alone, into ``out_x0`` (``uc``: a ``(d,)`` scratch), for
@@ -620,7 +785,7 @@ def leader_velocity(x0, target, consts, out_x0, uc):
 @_jit
 def closed_loop_rate(
     xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e, lt, out_lt, ru0t,
-    rpin, ht, out_ht,
+    rpin, ht, out_ht, adj,
 ):  # fmt: skip
     """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
 
@@ -645,17 +810,15 @@ def closed_loop_rate(
     >>> closed_loop_rate(xt, np.zeros(2), np.zeros((1, 2, 2)), np.zeros((2, 2)), np.array([0]),
     ...                  np.array([1]), np.array([10.0, 0.0]), rate_constants(p, 2), dx, dz, d0,
     ...                  np.empty((2, 2)), np.empty((0, 2, 2)), np.empty((0, 2, 2)),
-    ...                  np.empty((2, 0)), np.empty(0), np.empty(0), np.empty(0))
+    ...                  np.empty((2, 0)), np.empty(0), np.empty(0), np.empty(0),
+    ...                  empty_adjacency())
     18.0
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
     """  # noqa: E501
     c = consts
-    e[...] = 0.0
-    out_xt[...] = 0.0
-    best2 = _edge_pass(
-        xt, offsets_t, ci, cj, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt, c.dim_tag
-    )  # u_b
+    rows = adj.ptr.shape[0] > 0  # the per-follower passes, threaded (large groups)
+    best2 = _edge_terms(xt, offsets_t, ci, cj, adj, c, e, out_xt, rows)  # u_b
     if c.leader_info == _RELAY:
         _relay_links(xt, x0, offsets_t, c, lt, rpin, e, out_xt)
     else:
@@ -665,11 +828,7 @@ def closed_loop_rate(
     apf = c.safety != _CBF  # the followers' potential fields (off under the filter alone)
     if c.walls and apf:
         _wall_pass(xt, c, out_xt)
-    _controller_pass(zt, c, e, out_xt, out_zt)
-    pos = np.empty(len(c.dim_tag))
-    uc = np.empty(len(c.dim_tag))
-    if c.centers.shape[0] and apf:
-        _obstacle_pass(xt, c, out_xt, pos, uc)
+    uc = _other_terms(xt, zt, adj, c, e, out_xt, out_zt, rows, apf)  # eq. (4), u_c
     _leader_rate(x0, target, c, out_x0, uc)
     if c.leader_info:
         _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t)
@@ -744,6 +903,7 @@ def closed_loop_into(
     leader_state: tuple[Array, Array] | None = None,
     relay: tuple[Array, Array] | None = None,
     heading: tuple[Array, Array] | None = None,
+    adjacency: Adjacency | None = None,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -771,6 +931,11 @@ def closed_loop_into(
         The relay's packets: velocities ``(d, N)`` and the pinned flags ``(N,)`` (1.0/0.0).
     heading : (ht, out_ht), optional
         The unicycles' headings ``(N,)`` and their rates (``consts.unicycle``).
+    adjacency : Adjacency, optional
+        The per-follower rows of ``(i, j)`` and the obstacles' lists
+        (``leadfollow.consensus.adjacency.build_adjacency``): the edge, controller and obstacle
+        passes then run follower by follower over numba's threads, with the same bits as
+        without (``None``: the serial passes over the pair list, every obstacle).
 
     Notes
     -----
@@ -805,6 +970,7 @@ def closed_loop_into(
         _contig(rpin),
         _contig(ht),
         oht,
+        empty_adjacency() if adjacency is None else adjacency,
     )
 
 
@@ -863,6 +1029,10 @@ class RateConstants(NamedTuple):
     #: the unicycle's figure, mutated by every rate: [saturated followers (added)]; the caller
     #: resets it (``rate_constants(..., saturation_stats=)``)
     uni_stats: Array = np.zeros(1)
+    #: zero-size, of ``d`` dimensions: the dimension as a type for the threaded passes
+    dim_arr: Array = np.zeros((0, 0))
+    #: zero-size, of ``nc`` dimensions: the controller order as a type (likewise)
+    order_arr: Array = np.zeros((0,))
 
 
 def _realisation(p: Any) -> dict[str, Any]:
@@ -874,6 +1044,7 @@ def _realisation(p: Any) -> dict[str, Any]:
         "c_vec": _contig(p.C[0] if nc else np.empty(0)),
         "d_gain": float(p.D[0, 0]),
         "order_tag": (0,) * nc,
+        "order_arr": np.zeros((0,) * nc),
     }
 
 
@@ -886,6 +1057,7 @@ def _obstacle_fields(p: Any, dim: int, dense: bool) -> dict[str, Any]:
     reach = p.d_c + r if surface else np.full(len(r), float(p.d_c))
     walls = None if p.walls is None else np.asarray(p.walls, dtype=float)
     return {
+        "dim_arr": np.zeros((0,) * dim),  # (the dimension as a type, for the threaded passes)
         "centers": c,
         "radii": r,
         "reach2": _contig(reach * reach),

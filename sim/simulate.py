@@ -741,9 +741,14 @@ class _Candidates:
         self.cand: CandidatePairs | None = None
         self.skin = _SKIN  # doubled while a step moves agents too far for the list (rare)
         self.stage_step = -1
+        #: the obstacles as the closed loop reads them (centres, radii, squared reach): the
+        #: per-follower lists of the threaded passes (set by the loop from its constants)
+        self.obstacles = (np.empty((0, d)), np.empty(0), np.empty(0))
 
     def lists(self, x: NDArray[np.float64]) -> Any:
         """The stepper's ``Lists`` for positions ``x`` (a fresh Verlet list, or every pair)."""
+        from leadfollow.consensus.adjacency import build_adjacency
+
         st, n, g = self.st, self.n, self.guard
         if not self.verlet:
             i, j = st.all_pairs(n)
@@ -751,14 +756,14 @@ class _Candidates:
             return st.Lists(i, j, np.zeros((self.d, n)), math.inf, float(self.skin), bounds)
         self.cand = c = refresh_candidates(self.cand, x, self.rho, self.skin)
         cb = gershgorin_bound(n, c.i, c.j, np.ones(n)) if n > EXACT_GUARD_N else 0.0
-        return st.Lists(
-            np.ascontiguousarray(c.i, dtype=np.intp),
-            np.ascontiguousarray(c.j, dtype=np.intp),
-            np.ascontiguousarray(c.reference.T),
-            float(c.reach),
-            float(self.skin),
-            st.GuardBounds(g.limit, g.k, g.gm, cb),
-        )
+        ci = np.ascontiguousarray(c.i, dtype=np.intp)
+        cj = np.ascontiguousarray(c.j, dtype=np.intp)
+        ref = np.ascontiguousarray(c.reference.T)
+        # the stage check keeps every follower within (reach - rho) / 2 of ref: the obstacle
+        # lists' margin
+        adj = build_adjacency(ci, cj, ref, *self.obstacles, 0.5 * (float(c.reach) - self.rho))
+        bounds = st.GuardBounds(g.limit, g.k, g.gm, cb)
+        return st.Lists(ci, cj, ref, float(c.reach), float(self.skin), bounds, adj)
 
     def rebuild(self, x: NDArray[np.float64], status: int, step: int) -> Any:
         """New lists after a REBUILD (the usual skin) or a STAGE (a fresh list at the step's
@@ -882,6 +887,7 @@ def _compiled_loop(
     n, d, dt, size = state.n, state.dim, scenario.sim.dt, state.size
     cands = _Candidates(n, d, params, guard)
     setup = _setup(scenario, params, state, waypoints, steps, record_every, cands.verlet)
+    cands.obstacles = (setup.consts.centers, setup.consts.radii, setup.consts.reach2)
     rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // (8 * size)))
     chunk = st.Chunk.new(size, n, d, rows, state.flat, guard.worst, guard.worst_t)
     acc, iacc, ACC, IACC = chunk.acc, chunk.iacc, st.ACC, st.IACC

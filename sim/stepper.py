@@ -55,6 +55,7 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+from leadfollow.consensus.adjacency import Adjacency, empty_adjacency
 from leadfollow.consensus.kernels import RateConstants, closed_loop_rate, leader_velocity
 from leadfollow.consensus.leader_info import leader_kernels
 from leadfollow.sim.guard import EXACT_GUARD_N
@@ -273,6 +274,9 @@ class Lists(NamedTuple):
     reach: float  #: the list's radius (rho + skin; inf for every pair)
     skin: float
     guard: GuardBounds
+    #: per-follower rows of the list and obstacle lists (the threaded passes); empty arrays:
+    #: the serial passes (``leadfollow.consensus.adjacency``)
+    adj: Adjacency = empty_adjacency()
 
 
 class LeaderInfo(NamedTuple):
@@ -684,7 +688,7 @@ def _metrics(
 
 
 @_jit
-def _rate(y, out, n, offs, ci, cj, target, consts, e, li):
+def _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li):
     d, nc = len(consts.dim_tag), len(consts.order_tag)
     x0, xt, zt, lt, ht = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
     o0, oxt, ozt, olt, oht = _views(out, d, n, nc, consts.leader_info, consts.unicycle)
@@ -707,6 +711,7 @@ def _rate(y, out, n, offs, ci, cj, target, consts, e, li):
         li.rpin,
         ht,
         oht,
+        adj,
     )
 
 
@@ -807,14 +812,14 @@ def _push_history(hist, y, k1, step):
 
 
 @_inline
-def _rate_at(y, out, n, offs, ci, cj, target, consts, e, li, hist, tc):
+def _rate_at(y, out, n, offs, ci, cj, adj, target, consts, e, li, hist, tc):
     """:func:`_rate` at step time ``tc`` (the delayed slot read from the history first, and
     with the relay the pins of ``t - tau``: a follower pinned since a step at or before)."""
     if consts.delay_model:
         _fill_delayed(hist, tc, len(consts.dim_tag))
         for p in range(min(hist.pin.shape[0], li.since.shape[0])):  # (relay only)
             hist.pin[p] = 1.0 if li.since[p] <= tc - hist.lag else 0.0
-    return _rate(y, out, n, offs, ci, cj, target, consts, e, li)
+    return _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li)
 
 
 @_jit
@@ -827,7 +832,25 @@ def _stage_ok(y, n, d, ref, rho, reach, verlet):
 
 @_inline
 def _rk4_rest(
-    y, out, work, n, offs, ci, cj, target, consts, e, li, dt, ref, rho, reach, verlet, hist, tc
+    y,
+    out,
+    work,
+    n,
+    offs,
+    ci,
+    cj,
+    adj,
+    target,
+    consts,
+    e,
+    li,
+    dt,
+    ref,
+    rho,
+    reach,
+    verlet,
+    hist,
+    tc,
 ):
     """Stages 2-4 of an RK4 step from ``y`` (its rate, k1, already in ``work[0]``) and the new
     state into ``out`` (``y`` itself is allowed); False, leaving ``out`` undefined, when a
@@ -839,15 +862,15 @@ def _rk4_rest(
     _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate_at(ys, k2, n, offs, ci, cj, target, consts, e, li, hist, tc + 0.5)
+    _rate_at(ys, k2, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
     _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate_at(ys, k3, n, offs, ci, cj, target, consts, e, li, hist, tc + 0.5)
+    _rate_at(ys, k3, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
     _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate_at(ys, k4, n, offs, ci, cj, target, consts, e, li, hist, tc + 1.0)
+    _rate_at(ys, k4, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 1.0)
     _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
@@ -916,7 +939,8 @@ def _state_metrics(c, s, lists, k1, e):
     if li.period > 0 and step % li.period == 0:  # a relay round, before this step's rate
         _relay_round(c.y, n, lists.ci, lists.cj, s.waypoints[tgt], s.consts, step, t, li)
     best2 = _rate_at(
-        c.y, k1, n, s.offs, lists.ci, lists.cj, s.waypoints[tgt], s.consts, e, li, s.hist,
+        c.y, k1, n, s.offs, lists.ci, lists.cj, lists.adj, s.waypoints[tgt], s.consts, e, li,
+        s.hist,
         float(step),
     )  # fmt: skip
     c.iacc[_I_RATE_VALID] = 1
@@ -967,14 +991,16 @@ def _one_step(c, s, lists, k1, ys, e):
     if not c.iacc[_I_RATE_VALID]:
         if not _stage_ok(c.y, n, d, lists.ref, s.rho, lists.reach, verlet):
             return _STAGE
-        _rate_at(c.y, k1, n, s.offs, lists.ci, lists.cj, target, s.consts, e, s.li, s.hist,
+        _rate_at(c.y, k1, n, s.offs, lists.ci, lists.cj, lists.adj, target, s.consts, e, s.li,
+                 s.hist,
                  float(c.iacc[_I_STEP]))  # fmt: skip
         c.iacc[_I_RATE_VALID] = 1
     step = c.iacc[_I_STEP]
     if s.consts.delay_model:  # the history gets this step (its rate is final now)
         _push_history(s.hist, c.y, k1, step)
     if s.rk4:
-        if not _rk4_rest(c.y, ys, c.work, n, s.offs, lists.ci, lists.cj, target, s.consts, e,
+        if not _rk4_rest(c.y, ys, c.work, n, s.offs, lists.ci, lists.cj, lists.adj, target,
+                         s.consts, e,
                          s.li, s.dt, lists.ref, s.rho, lists.reach, verlet, s.hist,
                          float(step)):  # fmt: skip
             return _STAGE
@@ -1029,16 +1055,16 @@ def advance(chunk: Chunk, *, end: int, setup: Setup, lists: Lists) -> int:
 
 
 @_jit
-def _kernel_steps(y, n, offs, ci, cj, target, consts, dt, rk4, steps, work, li, hist):
+def _kernel_steps(y, n, offs, ci, cj, adj, target, consts, dt, rk4, steps, work, li, hist):
     d = len(consts.dim_tag)
     k1 = work[0]
     e = work[5, : d * n].reshape((d, n))
     none = np.zeros((d, n))
     for _ in range(steps):
-        _rate(y, k1, n, offs, ci, cj, target, consts, e, li)
+        _rate(y, k1, n, offs, ci, cj, adj, target, consts, e, li)
         if rk4:  # every candidate pair is exact here (no stage check): the step into y
             _rk4_rest(
-                y, y, work, n, offs, ci, cj, target, consts, e, li, dt, none, 0.0, 0.0, False,
+                y, y, work, n, offs, ci, cj, adj, target, consts, e, li, dt, none, 0.0, 0.0, False,
                 hist, 0.0,
             )  # fmt: skip
         else:
@@ -1056,10 +1082,14 @@ def kernel_steps(
     *,
     rk4: bool = True,
     steps: int = 1,
+    adjacency: Adjacency | None = None,
 ) -> None:
     """``steps`` bare integration steps of the packed state ``y`` (in place) with the same
     compiled right-hand side as :func:`advance` and nothing else (no metrics, no checks, a
     fixed candidate list and target): the kernel-only cost the benchmarks compare with.
+    ``adjacency`` (``leadfollow.consensus.adjacency.build_adjacency`` of the list, with a
+    margin for the steps' motion) selects the threaded passes, as :func:`advance` does above
+    :data:`ALL_PAIRS_N` followers.
 
     Examples
     --------
@@ -1080,6 +1110,7 @@ def kernel_steps(
     relay = consts.leader_info == 2  # no rounds here: a relay run's packets stay empty
     li = LeaderInfo.new(n, d, 1 if relay else 0)
     hist = HistoryBuffers.new(0.0, float(dt), 0, n, d)
+    adj = empty_adjacency() if adjacency is None else adjacency
     _kernel_steps(
-        y, n, np.zeros((d, n)), ci, cj, target, consts, float(dt), rk4, steps, work, li, hist
+        y, n, np.zeros((d, n)), ci, cj, adj, target, consts, float(dt), rk4, steps, work, li, hist
     )

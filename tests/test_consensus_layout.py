@@ -81,7 +81,11 @@ def test_no_import_cycle_in_consensus():
     # the compiled building blocks of its last passes (the CBF filter, the look-ahead map),
     # which themselves read nothing above the decorators, the constants and the errors
     base = {"leadfollow.consensus.jit", "leadfollow.consensus.numerics"}
-    blocks = {"leadfollow.consensus.cbf", "leadfollow.consensus.unicycle"}
+    blocks = {
+        "leadfollow.consensus.adjacency",
+        "leadfollow.consensus.cbf",
+        "leadfollow.consensus.unicycle",
+    }
     assert graph["leadfollow.consensus.kernels"] <= base | blocks
     for block in blocks:
         assert graph[block] <= base | {"leadfollow.consensus.errors"}, block

@@ -17,6 +17,7 @@ from leadfollow.jsonsafe import json_safe
 __all__ = [
     "add_json_argument",
     "add_scenario_argument",
+    "add_threads_argument",
     "iterations_int",
     "load_from_args",
     "nonneg_int",
@@ -37,6 +38,12 @@ def add_scenario_argument(parser: argparse.ArgumentParser, nargs: str | None = N
         nargs=nargs,
         help="built-in scenario name (see `leadfollow scenario list`) or a TOML file",
     )
+
+
+def add_threads_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--threads N``: the threaded passes' thread count (numba's; the results do not depend
+    on it)."""
+    parser.add_argument("--threads", type=positive_int, metavar="N", help=help)
 
 
 def load_from_args(args: argparse.Namespace) -> Scenario:

@@ -12,6 +12,7 @@ from pathlib import Path
 from leadfollow.sim.commands.common import (
     add_json_argument,
     add_scenario_argument,
+    add_threads_argument,
     load_from_args,
     nonneg_int,
     positive_float,
@@ -100,6 +101,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="write only the data (.npy, results.npz, summary.json, scenario.toml)",
     )
     add_json_argument(p, help="print the summary as one JSON object")
+    add_threads_argument(
+        p,
+        help="threads of the compiled loop above 64 followers (default: numba's, "
+        "NUMBA_NUM_THREADS or every CPU); the results are the same bits with any count",
+    )
     p.add_argument(
         "--allow-unstable-gain",
         action="store_true",
@@ -310,6 +316,10 @@ def summary_lines(sc: Scenario, s: Summary) -> list[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.threads is not None:
+        from leadfollow.consensus.jit import set_threads
+
+        set_threads(args.threads)
     sc = _scenario(args)
     out = ensure_output_dir(args.out or Path("out") / safe_label(sc.name))
     clean_stale_temporaries(out, RUN_FILES)

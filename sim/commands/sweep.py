@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 from leadfollow.sim.commands.common import (
     add_json_argument,
     add_scenario_argument,
+    add_threads_argument,
     load_from_args,
     positive_float,
     positive_int,
@@ -33,6 +34,12 @@ if TYPE_CHECKING:
     from leadfollow.sim.sweep.grid import Sweep
 
 __all__ = ["register"]
+
+
+_THREADS = (
+    "threads of each local worker's compiled loop (default 1: W workers use W CPUs, none "
+    "oversubscribed); a Dask worker keeps its own numba setting"
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,6 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seconds to reach the scheduler and find a worker on it (default 3)",
     )
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/sweep.png")
+    add_threads_argument(p, help=_THREADS)
     add_json_argument(p)
     p.set_defaults(func=_run)
 
@@ -98,6 +106,10 @@ def _run(args: argparse.Namespace) -> int:
     from leadfollow.sim.sweep.driver import LOG, route_dask_logs, run_sweep
     from leadfollow.sim.sweep.grid import build_sweep
 
+    if args.threads is not None:  # refused before any word on stdout
+        from leadfollow.consensus.jit import check_threads
+
+        check_threads(args.threads)
     base = load_from_args(args)
     sweep = build_sweep(base, args.sets, seeds=args.seeds, plan=args.plan)
     out = Path(args.out) if args.out else Path("out") / f"sweep-{safe_label(base.name)}"
@@ -114,6 +126,7 @@ def _run(args: argparse.Namespace) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         connect_timeout=args.connect_timeout,
+        threads=args.threads,
         progress=sys.stderr.isatty() and not args.json,
         log=say,
     )

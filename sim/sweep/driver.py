@@ -148,6 +148,7 @@ def run_sweep(
     workers: int | None = None,
     scheduler: str | None = None,
     connect_timeout: float = 3.0,
+    threads: int | None = None,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
     parquet: bool | None = None,
@@ -164,6 +165,8 @@ def run_sweep(
         Local pool or LocalCluster size (default: the CPUs available; not with an address).
     scheduler : str, optional
         None (local pool), ``"local"`` (a LocalCluster) or a Dask scheduler address.
+    threads : int, optional
+        Each local worker's numba threads (default 1: no oversubscription; not Dask's).
     connect_timeout : float
         Seconds to reach a scheduler (and to find a worker on it).
     progress, log, parquet
@@ -196,11 +199,19 @@ def run_sweep(
     """
     wall0 = time.perf_counter()
     workers, out_dir = _check_options(workers, scheduler), ensure_output_dir(out)
+    threads = _check_threads(threads)
     with exclusive(out_dir):
-        run = _Run(sweep, out_dir, log or (lambda _msg: None), progress)
+        run = _Run(sweep, out_dir, log or (lambda _msg: None), progress, threads)
         run.execute_logged(scheduler, workers, connect_timeout, parquet)
         table = _rebuild(sweep, out_dir, parquet)
     return run.report(table, time.perf_counter() - wall0)
+
+
+def _check_threads(threads: int | None) -> int:
+    """The local workers' thread count: 1 by default, else 1..NUMBA_NUM_THREADS."""
+    from leadfollow.consensus.jit import check_threads
+
+    return 1 if threads is None else check_threads(threads)
 
 
 def _check_options(workers: int | None, scheduler: str | None) -> int:
@@ -284,7 +295,9 @@ def dask_logs(path: Path) -> Iterator[_Counter]:
 class _Run:
     """One call's runs: the journal, the counters, the progress bar and the phases."""
 
-    def __init__(self, sweep: Sweep, out: Path, say: Callable[[str], None], bar: bool) -> None:
+    def __init__(
+        self, sweep: Sweep, out: Path, say: Callable[[str], None], bar: bool, threads: int = 1
+    ) -> None:
         self.sweep, self.out, self.say, self.want_bar = sweep, out, say, bar
         check_out(sweep, out, write=False)
         done_ids = {r["run_id"] for r in read_journal(out)}
@@ -295,6 +308,7 @@ class _Run:
         self.ran = self.made = self.failed_now = 0
         self.bar: Any = None
         self.plans: dict[str, Any] = {}
+        self.threads = threads  #: each local worker's numba threads
 
     def execute_logged(
         self, scheduler: str | None, workers: int, timeout: float, parquet: bool | None
@@ -336,7 +350,7 @@ class _Run:
     ) -> None:
         """Start the backend (when anything is to run), repair the journal, plan and run."""
         t0 = time.perf_counter()
-        backend = make_backend(scheduler, workers, timeout) if self.todo else None
+        backend = make_backend(scheduler, workers, timeout, self.threads) if self.todo else None
         try:
             check_out(self.sweep, self.out, write=True)
             dropped = repair_journal(self.out / JOURNAL)

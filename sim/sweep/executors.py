@@ -74,16 +74,20 @@ def have_dask() -> bool:
     return True
 
 
-def _init_worker(main_pid: int, stop: Any) -> None:
-    """Pool worker initialiser: die with the sweep's main process, or when ``stop`` is set."""
+def _init_worker(main_pid: int, stop: Any, threads: int = 1) -> None:
+    """Pool worker initialiser: die with the sweep's main process, or when ``stop`` is set;
+    ``threads`` numba threads (one by default: W workers use W CPUs)."""
     die_with(main_pid, stop=stop)
+    import numba
+
+    numba.set_num_threads(threads)
 
 
 class LocalBackend:
     """A process pool (forkserver or spawn) whose workers die with this process (see the
     module docstring)."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, threads: int = 1) -> None:
         from concurrent.futures import ProcessPoolExecutor
 
         methods = multiprocessing.get_all_start_methods()
@@ -106,7 +110,7 @@ class LocalBackend:
             max_workers=workers,
             mp_context=ctx,
             initializer=_init_worker,
-            initargs=(os.getpid(), self.stop),
+            initargs=(os.getpid(), self.stop, threads),
         )
         self.name = f"local process pool, {workers} worker{'s' * (workers != 1)} ({self.method})"
 
@@ -367,9 +371,9 @@ def _connect(client_cls: Any, address: str, timeout: float) -> Any:
     return client
 
 
-def make_backend(scheduler: str | None, workers: int, timeout: float) -> Any:
+def make_backend(scheduler: str | None, workers: int, timeout: float, threads: int = 1) -> Any:
     """The backend for ``scheduler``: None -> :class:`LocalBackend`, ``"local"`` or an address
-    -> :class:`DaskBackend`.
+    -> :class:`DaskBackend`. ``threads``: each local worker's numba threads.
 
     Raises
     ------
@@ -378,7 +382,7 @@ def make_backend(scheduler: str | None, workers: int, timeout: float) -> Any:
         unreachable.
     """
     if scheduler is None:
-        return LocalBackend(workers)
+        return LocalBackend(workers, threads)
     if scheduler != "local" and "://" not in scheduler and ":" not in scheduler:
         raise ScenarioError(
             "--scheduler", scheduler, "'local' or a scheduler address such as tcp://host:8786"

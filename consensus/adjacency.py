@@ -1,0 +1,245 @@
+"""Per-follower views of the neighbour candidates, for the compiled loop's threaded passes.
+
+The Verlet list (``leadfollow.consensus.neighbors``) is a list of candidate pairs ``(i, j)``,
+which the serial passes walk once, adding each pair's term to both of its followers. A pass
+split over threads cannot do that (two threads would add to one follower), so above
+``leadfollow.sim.stepper.ALL_PAIRS_N`` followers the compiled loop also keeps, per list
+rebuild, an :class:`Adjacency`:
+
+* every follower's candidates in CSR form (``ptr``, ``nbr``), **in the order of the pair
+  list**: a follower's sum over its row adds the same terms in the same order as the pair
+  pass (the pair's other end adds ``-t``, and ``a - b == -(b - a)`` exactly in IEEE
+  arithmetic), so the threaded and the serial passes give the same bits, and any thread
+  count gives the same bits;
+* every follower's candidate obstacles (``optr``, ``oidx``), in ascending obstacle order:
+  those whose centre was within ``sqrt(reach2_k) + margin`` of the follower when the list
+  was built, found through a uniform grid over the obstacle centres. While no follower has
+  moved more than ``margin`` since (the stage check of the step loop), every obstacle that
+  acts on a follower is in its list, so the indexed repulsion equals the dense loop's sum
+  bit for bit; ``obstacle_bound`` is the smallest surface distance an unlisted obstacle can
+  have, which makes the indexed clearance exact whenever it is below the bound.
+
+Examples
+--------
+>>> import numpy as np
+>>> adj = build_adjacency(np.array([0, 0]), np.array([1, 2]), np.zeros((2, 3)),
+...                       np.empty((0, 2)), np.empty(0), np.empty(0), 0.5)
+>>> adj.ptr.tolist(), adj.nbr.tolist()  # 0: {1, 2}; 1: {0}; 2: {0}
+([0, 2, 3, 4], [1, 2, 0, 0])
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from leadfollow.consensus.jit import jit as _jit
+from numpy.typing import NDArray
+
+__all__ = ["Adjacency", "build_adjacency", "csr_rows", "empty_adjacency", "obstacle_lists"]
+
+Array = NDArray[np.float64]
+Index = NDArray[np.int64]
+
+#: relative and absolute slack of the obstacle lists' radius (rounding of the reach test)
+_SLACK = 1e-9
+
+
+class Adjacency(NamedTuple):
+    """Per-follower candidates (see the module's docstring); zero-size ``ptr`` / ``optr``:
+    none (the serial pair pass, every obstacle)."""
+
+    ptr: Index  #: (N + 1,) row pointers of ``nbr``
+    nbr: Index  #: (2 M,) the candidates of each follower, in the pair list's order
+    optr: Index  #: (N + 1,) row pointers of ``oidx``
+    oidx: Index  #: the candidate obstacles of each follower, ascending
+    obstacle_bound: float  #: unlisted obstacles are farther than this from a surface
+
+
+def empty_adjacency() -> Adjacency:
+    """No per-follower view: the compiled loop's serial passes over the pair list.
+
+    Examples
+    --------
+    >>> empty_adjacency().ptr.shape
+    (0,)
+    """
+    z = np.zeros(0, dtype=np.int64)
+    return Adjacency(z, z, z, z, -math.inf)
+
+
+@_jit
+def _csr(ci, cj, n):
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    for m in range(ci.shape[0]):
+        ptr[ci[m] + 1] += 1
+        ptr[cj[m] + 1] += 1
+    for p in range(n):
+        ptr[p + 1] += ptr[p]
+    fill = ptr[:n].copy()
+    nbr = np.empty(ptr[n], dtype=np.int64)
+    for m in range(ci.shape[0]):  # pair order: each row is filled in ascending m
+        p, q = ci[m], cj[m]
+        nbr[fill[p]] = q
+        fill[p] += 1
+        nbr[fill[q]] = p
+        fill[q] += 1
+    return ptr, nbr
+
+
+def csr_rows(ci: NDArray[np.intp], cj: NDArray[np.intp], n: int) -> tuple[Index, Index]:
+    """Every follower's candidates from the pair list ``(ci, cj)``, row by row in pair order.
+
+    Examples
+    --------
+    >>> ptr, nbr = csr_rows(np.array([1, 0]), np.array([2, 2]), 3)
+    >>> ptr.tolist(), nbr.tolist()  # 2's row: pair 0 (with 1), then pair 1 (with 0)
+    ([0, 1, 2, 4], [2, 2, 1, 0])
+    """
+    return _csr(np.asarray(ci, dtype=np.int64), np.asarray(cj, dtype=np.int64), int(n))
+
+
+@_jit
+def _grid(centers, h):
+    """A uniform grid of cell ``h`` over the centres' box: ``(lo, shape, start, order)``,
+    the obstacles of cell ``c`` being ``order[start[c]:start[c + 1]]``, ascending."""
+    m, d = centers.shape
+    lo = np.empty(d)
+    shape = np.empty(d, dtype=np.int64)
+    for a in range(d):
+        lo[a] = centers[:, a].min()
+        shape[a] = int((centers[:, a].max() - lo[a]) / h) + 1
+    cell = np.empty(m, dtype=np.int64)
+    for k in range(m):
+        c = 0
+        for a in range(d):
+            c = c * shape[a] + min(int((centers[k, a] - lo[a]) / h), shape[a] - 1)
+        cell[k] = c
+    start = np.zeros(int(np.prod(shape)) + 1, dtype=np.int64)
+    for k in range(m):
+        start[cell[k] + 1] += 1
+    for c in range(start.shape[0] - 1):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(m, dtype=np.int64)
+    for k in range(m):  # ascending k within a cell
+        order[fill[cell[k]]] = k
+        fill[cell[k]] += 1
+    return lo, shape, start, order
+
+
+@_jit
+def _visit(xt, p, centers, lim2, lo, shape, start, order, h, base, out, at):
+    """The obstacles of follower ``p`` within ``sqrt(lim2_k)``: counted (``out`` empty) or
+    written to ``out[at:]``, ascending; returns the count. ``base``: a ``(d,)`` scratch."""
+    d = centers.shape[1]
+    for a in range(d):
+        u = (xt[a, p] - lo[a]) / h
+        if not abs(u) < 1e15:  # far away (or not a number): no cell near
+            return 0
+        base[a] = int(math.floor(u))  # noqa: RUF046 (numba: an int64)
+    count = 0
+    for t in range(3**d):  # the 3^d cells around the follower's
+        c, r, div, ok = 0, t, 3 ** (d - 1), True
+        for a in range(d):
+            ca = base[a] + (r // div) % 3 - 1
+            div //= 3
+            if ca < 0 or ca >= shape[a]:
+                ok = False
+                break
+            c = c * shape[a] + ca
+        if not ok:
+            continue
+        for s in range(start[c], start[c + 1]):
+            k = order[s]
+            s2 = 0.0
+            for a in range(d):
+                u = xt[a, p] - centers[k, a]
+                s2 += u * u
+            if s2 <= lim2[k]:
+                if out.shape[0]:
+                    out[at + count] = k
+                count += 1
+    if out.shape[0] and count > 1:  # the cells come in no particular order: sort the row
+        out[at : at + count].sort()
+    return count
+
+
+@_jit
+def _obstacle_rows(xt, centers, lim2, h):
+    n = xt.shape[1]
+    lo, shape, start, order = _grid(centers, h)
+    none = np.empty(0, dtype=np.int64)
+    base = np.empty(centers.shape[1], dtype=np.int64)
+    optr = np.zeros(n + 1, dtype=np.int64)
+    for p in range(n):
+        got = _visit(xt, p, centers, lim2, lo, shape, start, order, h, base, none, 0)
+        optr[p + 1] = optr[p] + got
+    oidx = np.empty(optr[n], dtype=np.int64)
+    for p in range(n):
+        _visit(xt, p, centers, lim2, lo, shape, start, order, h, base, oidx, optr[p])
+    return optr, oidx
+
+
+def obstacle_lists(
+    xt: Array, centers: Array, reach2: Array, margin: float
+) -> tuple[Index, Index, float]:
+    """Every follower's obstacles whose centre is within ``sqrt(reach2_k) + margin``.
+
+    ``xt`` is ``(d, N)`` (axis-major), ``centers`` ``(M, d)``, ``reach2`` ``(M,)`` the
+    squared centre distances within which each obstacle acts. Returns ``(optr, oidx, h)``: the
+    rows (ascending obstacle indices) and the grid's cell size.
+
+    Examples
+    --------
+    >>> optr, oidx, h = obstacle_lists(np.array([[0.0, 10.0], [0.0, 0.0]]),
+    ...                                np.array([[1.0, 0.0], [30.0, 0.0]]), np.array([4.0, 4.0]), 0.5)
+    >>> optr.tolist(), oidx.tolist()  # follower 0 sees obstacle 0; follower 1 none
+    ([0, 1, 1], [0])
+    """  # noqa: E501
+    lim = np.sqrt(np.asarray(reach2, dtype=float)) + float(margin)
+    lim = lim * (1.0 + _SLACK) + _SLACK
+    h = float(lim.max())
+    if not math.isfinite(h) or h <= 0.0:
+        raise ValueError(f"obstacle_lists: the reach must be finite and positive, got {h}")
+    c = np.ascontiguousarray(centers, dtype=float)
+    span = c.max(axis=0) - c.min(axis=0)
+    cells = np.prod(np.floor(span / h) + 1.0)
+    if cells > 8.0 * len(c) + 64.0:  # a sparse field: larger cells, a bounded grid
+        h = max(h, float(span.max()) / max(1.0, (8.0 * len(c)) ** (1.0 / c.shape[1])))
+    optr, oidx = _obstacle_rows(np.ascontiguousarray(xt, dtype=float), c, lim * lim, h)
+    return optr, oidx, h
+
+
+def build_adjacency(
+    ci: NDArray[np.intp],
+    cj: NDArray[np.intp],
+    xt: Array,
+    centers: Array,
+    radii: Array,
+    reach2: Array,
+    margin: float,
+) -> Adjacency:
+    """The :class:`Adjacency` of the pair list ``(ci, cj)`` of the ``(d, N)`` positions
+    ``xt``, with the obstacles' lists valid while no follower moves more than ``margin``.
+
+    ``centers`` ``(M, d)``, ``radii`` ``(M,)``, ``reach2`` ``(M,)`` are the obstacles as the
+    closed loop reads them (``RateConstants``); with no obstacle the lists are empty and the
+    bound infinite.
+
+    Examples
+    --------
+    >>> adj = build_adjacency(np.array([0]), np.array([1]), np.array([[0.0, 3.0], [0.0, 0.0]]),
+    ...                       np.array([[0.0, 20.0]]), np.array([1.0]), np.array([9.0]), 0.5)
+    >>> adj.optr.tolist(), adj.obstacle_bound  # nobody near the disk; unlisted: > 3 - 1
+    ([0, 0, 0], 2.0)
+    """
+    n = xt.shape[1]
+    ptr, nbr = csr_rows(ci, cj, n)
+    if len(radii) == 0:
+        z = np.zeros(n + 1, dtype=np.int64)
+        return Adjacency(ptr, nbr, z, np.zeros(0, dtype=np.int64), math.inf)
+    optr, oidx, _ = obstacle_lists(xt, centers, reach2, margin)
+    bound = float(np.min(np.sqrt(np.asarray(reach2, dtype=float)) - np.asarray(radii)))
+    return Adjacency(ptr, nbr, optr, oidx, bound)

@@ -1,0 +1,106 @@
+"""The threaded passes (issue 21): any thread count gives the same bits, and the per-follower
+rows and obstacle lists give the serial pair pass's and the dense obstacle loop's sums."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from leadfollow.consensus.adjacency import build_adjacency, csr_rows, obstacle_lists
+from leadfollow.consensus.kernels import closed_loop_into, rate_constants
+from leadfollow.consensus.neighbors import candidate_pairs
+from leadfollow.consensus.params import ProtocolParams
+
+LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
+
+
+def _params(dim: int, centers: np.ndarray, radii: np.ndarray) -> ProtocolParams:
+    return ProtocolParams.from_transfer_function(
+        [1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2,
+        leader_gain=1.0, centers=centers, radii=radii,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_rows_and_indexed_obstacles_equal_the_serial_dense_rate_bit_for_bit(dim, seed):
+    rng = np.random.default_rng(seed)
+    n, m = 300, 120
+    x = rng.uniform(0.0, 40.0, (n, dim))
+    centers = rng.uniform(0.0, 40.0, (m, dim))
+    radii = rng.uniform(0.2, 1.5, m)
+    p = _params(dim, centers, radii)
+    c = rate_constants(p, dim)
+    cand = candidate_pairs(x, 6.0, 1.0)
+    xt = np.ascontiguousarray(x.T)
+    zt = np.ascontiguousarray(rng.normal(size=(1, dim, n)))
+    x0, target = rng.uniform(0.0, 40.0, dim), rng.uniform(0.0, 40.0, dim)
+    outs = []
+    for adj in (None, build_adjacency(cand.i, cand.j, xt, c.centers, c.radii, c.reach2, 0.5)):
+        out = (np.empty((dim, n)), np.empty((1, dim, n)), np.empty(dim))
+        closed_loop_into(xt, x0, zt, cand.i, cand.j, target, c, out, adjacency=adj)
+        outs.append(out)
+    for a, b in zip(*outs, strict=True):
+        assert np.array_equal(a, b)
+    assert np.abs(outs[0][0]).max() > 0.0
+
+
+def test_obstacle_lists_hold_every_obstacle_within_reach_after_a_move_of_margin():
+    rng = np.random.default_rng(5)
+    for dim in (2, 3):
+        x = rng.uniform(0.0, 30.0, (dim, 500))
+        centers = rng.uniform(0.0, 30.0, (200, dim))
+        reach2 = rng.uniform(0.5, 3.0, 200) ** 2
+        optr, oidx, _ = obstacle_lists(x, centers, reach2, 0.5)
+        step = rng.normal(size=x.shape)
+        moved = x + 0.5 * step / np.linalg.norm(step, axis=0)  # every follower 0.5 away
+        d2 = ((moved.T[:, None, :] - centers[None]) ** 2).sum(-1)
+        for p in range(x.shape[1]):
+            row = oidx[optr[p] : optr[p + 1]]
+            assert np.all(np.diff(row) > 0)  # ascending: the dense loop's order
+            assert set(np.flatnonzero(d2[p] <= reach2)) <= set(row.tolist())
+
+
+def test_csr_rows_list_each_followers_pairs_in_the_pair_lists_order():
+    ci, cj = np.array([0, 2, 1, 0]), np.array([1, 0, 2, 3])
+    ptr, nbr = csr_rows(ci, cj, 4)
+    assert [nbr[ptr[p] : ptr[p + 1]].tolist() for p in range(4)] == [[1, 2, 3], [0, 2], [0, 1], [0]]
+
+
+def _positions(tmp: Path, threads: int) -> np.ndarray:
+    out = tmp / f"t{threads}"
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    cmd = [LEADFOLLOW, "simulate", "swarm", "--followers", "1000", "--duration", "2"]
+    cmd += ["--threads", str(threads), "--no-figures", "--json", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["collisions"] == 0
+    return np.load(out / "positions.npy")
+
+
+def test_one_and_two_threads_give_bit_identical_swarm_positions(tmp_path):
+    one, two = _positions(tmp_path, 1), _positions(tmp_path, 2)
+    assert one.shape[1] == 1001 and np.array_equal(one, two)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["simulate", "paper", "--threads", "3"], "threads: got 3; expected an integer from 1"),
+        (["sweep", "paper", "--set", "control.k=1,2", "--threads", "3"], "threads: got 3"),
+        (["simulate", "paper", "--threads", "0"], "--threads: got '0'"),
+    ],
+)
+def test_a_thread_count_numba_cannot_use_is_refused_with_one_line(tmp_path, argv, message):
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    proc = subprocess.run(
+        [LEADFOLLOW, *argv, "--out", str(tmp_path / "o")], capture_output=True, text=True,
+        env=env, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 2 and message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and proc.stdout == ""
