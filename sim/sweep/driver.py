@@ -157,16 +157,13 @@ def run_sweep(
 
     Parameters
     ----------
-    sweep : Sweep
-        What to run (:func:`leadfollow.build_sweep`).
-    out : path
-        Output directory (created).
-    workers : int, optional
-        Local pool or LocalCluster size (default: the CPUs available; not with an address).
+    sweep, out : Sweep, path
+        What to run (:func:`leadfollow.build_sweep`); the output directory (created).
+    workers, threads : int, optional
+        Local pool or LocalCluster size (default: the CPUs available; not with an address),
+        and each local worker's numba threads (default 1: no oversubscription).
     scheduler : str, optional
         None (local pool), ``"local"`` (a LocalCluster) or a Dask scheduler address.
-    threads : int, optional
-        Each local worker's numba threads (default 1: no oversubscription; not Dask's).
     connect_timeout : float
         Seconds to reach a scheduler (and to find a worker on it).
     progress, log, parquet
@@ -184,7 +181,7 @@ def run_sweep(
         Unusable ``out``, Dask missing, the scheduler unreachable: all before any run.
     SimulationError
         A local worker died, or the Dask scheduler went away (the journal keeps what
-        finished, nothing of the runs in flight; rerun to resume).
+        finished; rerun to resume).
 
     Examples
     --------
@@ -199,9 +196,8 @@ def run_sweep(
     """
     wall0 = time.perf_counter()
     workers, out_dir = _check_options(workers, scheduler), ensure_output_dir(out)
-    threads = _check_threads(threads)
     with exclusive(out_dir):
-        run = _Run(sweep, out_dir, log or (lambda _msg: None), progress, threads)
+        run = _Run(sweep, out_dir, log or (lambda _msg: None), progress, _check_threads(threads))
         run.execute_logged(scheduler, workers, connect_timeout, parquet)
         table = _rebuild(sweep, out_dir, parquet)
     return run.report(table, time.perf_counter() - wall0)
