@@ -25,12 +25,22 @@ formation's radius; 10 simulated seconds).
 Targets at 10 000 followers on the 2-core machine (issue 9): set-up <= 10 s, per-step cost
 <= 1.5x the kernel-only cost, peak RSS <= 2 GB.
 
+Threads (issue 21): ``--threads 1,2`` runs each case once per count (the CLI's ``--threads``)
+and first prints the machine's ceiling (a compute-bound ``prange`` loop with 1 and 2 threads);
+``--baseline CLI`` also runs each case with another checkout's ``leadfollow`` (a git worktree
+of an older commit with its own venv), back to back; ``--split`` prints the kernel's time split
+(the candidate pairs, the obstacles, the rest; the loop's metrics, rebuilds and recording are
+``step - kernel``). Case ``denseK:N`` is swarm10k's field (laid out for N) with K small disks
+(:func:`dense_field`).
+
 Usage::
 
     .venv/bin/python benchmarks/e2e_scaling.py                     # the default cases
     .venv/bin/python benchmarks/e2e_scaling.py --cases swarm:100,swarm:1000
     .venv/bin/python benchmarks/e2e_scaling.py --cases paper:4 --duration 60
     .venv/bin/python benchmarks/e2e_scaling.py --cases swarm10k:10000 --record-every 1
+    .venv/bin/python benchmarks/e2e_scaling.py --cases swarm10k:10000,dense1000:10000 \
+        --duration 10 --threads 1,2 --split --baseline ../wt/base/.venv/bin/leadfollow
 """
 
 from __future__ import annotations
@@ -213,6 +223,38 @@ def dense_field(n: int, count: int, path: Path, seed: int = 0) -> str:
     return str(path)
 
 
+def thread_ceiling() -> str:
+    """What a second thread gives on this machine: a compute-bound ``prange`` loop (no memory
+    traffic, no serial part) timed with 1 and 2 threads, best and median of 20. On a VM whose
+    two CPUs share a core or a host, this bounds any speed-up of the step loop."""
+    import numba
+
+    @numba.njit(parallel=True, cache=False)
+    def spin(a: np.ndarray) -> None:
+        for i in numba.prange(a.shape[0]):
+            s = 0.0
+            for j in range(2000):
+                s += math.sin(a[i] + j)
+            a[i] = s
+
+    a = np.random.default_rng(0).random(2000)
+    spin(a)
+    out = []
+    for th in (1, 2):
+        set_threads(th)
+        ts = []
+        for _ in range(20):
+            t0 = time.perf_counter()
+            spin(a)
+            ts.append(time.perf_counter() - t0)
+        out.append((min(ts), float(np.median(ts))))
+    set_threads(None)
+    return (
+        f"machine ceiling: a compute-bound prange loop runs {out[0][0] / out[1][0]:.2f}x "
+        f"faster with 2 threads (best of 20; median {out[0][1] / out[1][1]:.2f}x)"
+    )
+
+
 def _row(label: str, n: int, duration: float, threads: str, summary: dict, wall: float,
          rss: float, kernel: float, py_kernel: float) -> str:  # fmt: skip
     step = summary["step_seconds"]
@@ -260,6 +302,8 @@ def main() -> None:
         "--split", action="store_true", help="print the kernel's time split for each case"
     )
     args = ap.parse_args()
+    if args.threads != "default":
+        print(thread_ceiling(), flush=True)
     print(
         f"{'scenario':>12} {'N':>7} {'T (s)':>6} {'threads':>7} {'setup (s)':>9} {'wall (s)':>8} "
         f"{'step (ms)':>9} {'kernel (ms)':>11} {'ratio':>6} {'py-kernel (ms)':>14} "

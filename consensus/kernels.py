@@ -461,12 +461,13 @@ def _obstacle_pass(xt, c, out_xt, pos, uc):
 
 
 @_threaded
-def _edge_rows(xt, ot, ptr, nbr, rho2, db2, mu_b, inv_db, dmin_b, e, ub, best, dtag):
+def _edge_rows(xt, ot, ptr, nbr, rho2, db2, mu_b, inv_db, dmin_b, e, ub, best, dtag, offs):
     """:func:`_edge_pass` follower by follower over the CSR rows (threaded): ``e`` and ``ub``
     are written (not added to), ``best[p]`` gets row ``p``'s smallest squared distance. Rows in
     the pair list's order give :func:`_edge_pass`'s sums bit for bit
     (``leadfollow.consensus.adjacency``). ``dtag`` is a zero-size array of ``d`` dimensions
-    (a threaded pass takes no tuple): ``d`` is a compile-time constant, 2 or 3."""
+    (a threaded pass takes no tuple): ``d`` is a compile-time constant, 2 or 3. ``offs``
+    False: the offsets are zeros and are not read (``t - (0 - 0)`` is ``t``, exactly)."""
     for p in numba.prange(xt.shape[1]):
         three = dtag.ndim == 3
         x0, x1, x2 = xt[0, p], xt[1, p], xt[2, p] if three else 0.0
@@ -483,10 +484,16 @@ def _edge_rows(xt, ot, ptr, nbr, rho2, db2, mu_b, inv_db, dmin_b, e, ub, best, d
                 d2 += t2 * t2
             b2 = min(b2, d2)
             w = 1.0 if d2 <= rho2 else 0.0
-            e0 += (t0 - (o0 - ot[0, q])) * w
-            e1 += (t1 - (o1 - ot[1, q])) * w
-            if three:
-                e2 += (t2 - (o2 - ot[2, q])) * w
+            if offs:
+                e0 += (t0 - (o0 - ot[0, q])) * w
+                e1 += (t1 - (o1 - ot[1, q])) * w
+                if three:
+                    e2 += (t2 - (o2 - ot[2, q])) * w
+            else:
+                e0 += t0 * w
+                e1 += t1 * w
+                if three:
+                    e2 += t2 * w
             if d2 <= db2 and d2 <= rho2 and d2 > 0.0:
                 dist = math.sqrt(d2)
                 scale = _repulsion(dist, mu_b, inv_db, dmin_b) / dist
@@ -740,7 +747,7 @@ def _edge_terms(xt, offsets_t, ci, cj, adj, c, e, out_xt, rows):
         best = np.empty(xt.shape[1])
         _edge_rows(
             xt, offsets_t, adj.ptr, adj.nbr, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt,
-            best, c.dim_arr,
+            best, c.dim_arr, np.any(offsets_t != 0.0),
         )  # fmt: skip
         return best.min() if best.shape[0] else math.inf
     e[...] = 0.0

@@ -56,6 +56,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from leadfollow.consensus.adjacency import Adjacency, empty_adjacency
+from leadfollow.consensus.jit import threaded
 from leadfollow.consensus.kernels import RateConstants, closed_loop_rate, leader_velocity
 from leadfollow.consensus.leader_info import leader_kernels
 from leadfollow.sim.guard import EXACT_GUARD_N
@@ -356,6 +357,7 @@ def all_pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 
 _jit = numba.njit(cache=True, nogil=True)
 _inline = numba.njit(inline="always", cache=False)
+_threaded = threaded
 
 _LEADER_KERNELS = leader_kernels()  # numba is imported above: never None here
 assert _LEADER_KERNELS is not None
@@ -621,6 +623,75 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
     return clear, lead2, exc2, links, gersh
 
 
+@_threaded
+def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, optr, oidx, ptr, nbr, deg, fig):
+    """:func:`_follower_pass` and the degrees, follower by follower over numba's threads:
+    ``fig[:, p]`` = (clearance over the listed obstacles, ``|x_p - x0|^2``, the squared box
+    excursion), ``deg[p]`` the edges within rho of row ``p`` (``ptr``, ``nbr``). The caller
+    reduces them (minima, maxima and counts: the same values in any order)."""
+    d = xt.shape[0]
+    for p in numba.prange(xt.shape[1]):
+        clear = math.inf
+        for r in range(optr[p], optr[p + 1]):
+            k = oidx[r]
+            s = 0.0
+            for a in range(d):
+                t = xt[a, p] - centers[k, a]
+                s += t * t
+            c = math.sqrt(s) - radii[k]
+            if c < clear:
+                clear = c
+        l2, o2 = 0.0, 0.0
+        for a in range(d):
+            t = xt[a, p] - x0[a]
+            l2 += t * t
+            v = xt[a, p]
+            if v < lo[a]:
+                o2 += (lo[a] - v) * (lo[a] - v)
+            elif v > hi[a]:
+                o2 += (v - hi[a]) * (v - hi[a])
+        fig[0, p], fig[1, p], fig[2, p] = clear, l2, o2
+        count = 0
+        for r in range(ptr[p], ptr[p + 1]):
+            q = nbr[r]
+            s = 0.0
+            for a in range(d):
+                t = xt[a, p] - xt[a, q]
+                s += t * t
+            count += s <= rho2
+        deg[p] = count
+
+
+@_inline
+def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj):
+    """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded) and the edge
+    count; the clearance is the listed obstacles' when it is within ``adj.obstacle_bound``
+    (then exact: an unlisted obstacle is farther), else every obstacle's (dense)."""
+    n = xt.shape[1]
+    fig = np.empty((3, n))
+    _follower_rows(
+        xt, x0, geo.centers, geo.radii, geo.lower, geo.upper, rho2, adj.optr, adj.oidx, adj.ptr,
+        adj.nbr, deg, fig,
+    )  # fmt: skip
+    clear, lead2, exc2, links, gersh, edges2 = math.inf, math.inf, 0.0, 0, 0.0, 0
+    for p in range(n):
+        clear = min(clear, fig[0, p])
+        lead2 = min(lead2, fig[1, p])
+        exc2 = max(exc2, fig[2, p])
+        pinned = fig[1, p] <= rho2
+        links += pinned
+        if want_stats and pinned:
+            _union(parent, p, n)
+        diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
+        gersh = max(gersh, 2.0 * deg[p] + diag)
+        edges2 += deg[p]
+    if geo.centers.shape[0] and not clear <= adj.obstacle_bound:
+        clear = math.inf
+        for p in range(n):
+            clear = _clearance_of(xt, p, geo.centers, geo.radii, clear, dtag)
+    return clear, lead2, exc2, links, gersh, edges2 // 2
+
+
 @_inline
 def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin):
     """lambda_max of the dense grounded Laplacian ``H = L + D_0`` (degrees in ``deg``; the
@@ -643,10 +714,11 @@ def _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin):
 
 @_jit
 def _metrics(
-    y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2, rpin
+    y, n, ci, cj, consts, geo, ref, reach, deg, parent, want_stats, want_guard, best2, rpin, adj
 ):  # fmt: skip
     """The :class:`Figures` of state ``y``. ``best2`` is the smallest squared candidate
-    distance (the rate at ``y`` computed it; exact within ``reach - 2 m``)."""
+    distance (the rate at ``y`` computed it; exact within ``reach - 2 m``). With ``adj``'s
+    rows the per-follower figures are threaded (:func:`_follower_rows`)."""
     dtag = consts.dim_tag
     d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
@@ -655,14 +727,20 @@ def _metrics(
         for p in range(n + 1):
             parent[p] = p
     edges = 0
-    if want_stats or want_guard:  # one pass over the candidates, on demand
+    rows = adj.ptr.shape[0] > 0 and adj.optr.shape[0] > 0
+    if want_stats or (want_guard and not rows):  # one pass over the candidates, on demand
         edges = _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats, dtag)
     mind = math.sqrt(best2) if n >= 2 else math.inf
     if geo.verlet and n >= 2 and not mind <= reach - 2.0 * _max_disp(xt, ref):
         mind = math.sqrt(_nearest_all_pairs(xt, dtag))  # no candidate within reach: all pairs
-    clear, lead2, exc2, links, gersh = _follower_pass(
-        xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin
-    )
+    if rows:
+        clear, lead2, exc2, links, gersh, edges = _follower_reduce(
+            xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj
+        )
+    else:
+        clear, lead2, exc2, links, gersh = _follower_pass(
+            xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin
+        )
     lam = gersh
     if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
         lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin)
@@ -947,7 +1025,7 @@ def _state_metrics(c, s, lists, k1, e):
     want_guard = use_guard and not (big and g.cand_bound < g.limit)
     f = _metrics(
         c.y, n, lists.ci, lists.cj, s.consts, s.geo, lists.ref, lists.reach, s.deg, s.parent,
-        rec, want_guard, best2, li.rpin,
+        rec, want_guard, best2, li.rpin, lists.adj,
     )  # fmt: skip
     _count_collisions(c.acc, c.iacc, f, s.collision_dist, s.safety_dist)
     last = s.waypoints.shape[0] - 1
