@@ -58,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from leadfollow.consensus.adjacency import build_adjacency, empty_adjacency
+from leadfollow.consensus.adjacency import build_adjacency
 from leadfollow.consensus.jit import set_threads
 from leadfollow.consensus.kernels import rate_constants
 from leadfollow.consensus.neighbors import refresh_candidates
@@ -190,8 +190,13 @@ def kernel_step_seconds(out: Path, reps: int, split: bool = False) -> tuple[floa
         none = np.empty(0, dtype=np.intp)
         free = consts._replace(centers=consts.centers[:0], radii=consts.radii[:0])
         free = free._replace(reach2=consts.reach2[:0])
-        bare = timed(free, none, none, None if adj is None else empty_adjacency())
-        no_pairs = timed(consts, none, none, None if adj is None else adj._replace(nbr=none))
+        lone = None  # the same passes with every row empty (threaded above ALL_PAIRS_N)
+        if adj is not None:
+            lone = adj._replace(ptr=np.zeros_like(adj.ptr), nbr=adj.nbr[:0])
+        no_pairs = timed(consts, none, none, lone)
+        if lone is not None:
+            lone = lone._replace(optr=np.zeros_like(adj.optr), oidx=adj.oidx[:0])
+        bare = timed(free, none, none, lone)
         print(
             f"{'':>12} kernel split (ms per step): pairs {1e3 * (kernel - no_pairs):.3f}, "
             f"obstacles {1e3 * (no_pairs - bare):.3f}, controller, leader and RK4 "

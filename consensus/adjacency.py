@@ -16,8 +16,11 @@ rebuild, an :class:`Adjacency`:
   was built, found through a uniform grid over the obstacle centres. While no follower has
   moved more than ``margin`` since (the stage check of the step loop), every obstacle that
   acts on a follower is in its list, so the indexed repulsion equals the dense loop's sum
-  bit for bit; ``obstacle_bound`` is the smallest surface distance an unlisted obstacle can
-  have, which makes the indexed clearance exact whenever it is below the bound.
+  bit for bit;
+* every follower's clearance candidates (``cptr``, ``cidx``): the obstacles whose surface was
+  within ``c_p + 2 margin`` of it, ``c_p`` its clearance then. After a move of at most
+  ``margin`` its nearest obstacle is among them (every surface distance changed by at most
+  ``margin``), so the clearance over them is exact, however far the obstacles are.
 
 Examples
 --------
@@ -33,11 +36,20 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from leadfollow.consensus.jit import jit as _jit
+from leadfollow.consensus.jit import threaded as _threaded
 from numpy.typing import NDArray
 
-__all__ = ["Adjacency", "build_adjacency", "csr_rows", "empty_adjacency", "obstacle_lists"]
+__all__ = [
+    "Adjacency",
+    "build_adjacency",
+    "clearance_lists",
+    "csr_rows",
+    "empty_adjacency",
+    "obstacle_lists",
+]
 
 Array = NDArray[np.float64]
 Index = NDArray[np.int64]
@@ -54,7 +66,8 @@ class Adjacency(NamedTuple):
     nbr: Index  #: (2 M,) the candidates of each follower, in the pair list's order
     optr: Index  #: (N + 1,) row pointers of ``oidx``
     oidx: Index  #: the candidate obstacles of each follower, ascending
-    obstacle_bound: float  #: unlisted obstacles are farther than this from a surface
+    cptr: Index  #: (N + 1,) row pointers of ``cidx``
+    cidx: Index  #: each follower's candidates for its nearest obstacle
 
 
 def empty_adjacency() -> Adjacency:
@@ -66,7 +79,7 @@ def empty_adjacency() -> Adjacency:
     (0,)
     """
     z = np.zeros(0, dtype=np.int64)
-    return Adjacency(z, z, z, z, -math.inf)
+    return Adjacency(z, z, z, z, z, z)
 
 
 @_jit
@@ -212,6 +225,73 @@ def obstacle_lists(
     return optr, oidx, h
 
 
+@_threaded
+def _nearest_surface(xt, centers, radii, out):
+    """``out[p]``: follower ``p``'s smallest surface distance over every obstacle (dense,
+    threaded; a list rebuild's cost, not a step's)."""
+    d = xt.shape[0]
+    for p in numba.prange(xt.shape[1]):
+        best = math.inf
+        for k in range(centers.shape[0]):
+            s = 0.0
+            for a in range(d):
+                t = xt[a, p] - centers[k, a]
+                s += t * t
+            c = math.sqrt(s) - radii[k]
+            if c < best:
+                best = c
+        out[p] = best
+
+
+@_threaded
+def _clearance_pass(xt, centers, radii, near, margin, cptr, cidx, fill):
+    """Count (``fill`` False: into ``cptr[p + 1]``) or write (into ``cidx`` from ``cptr[p]``)
+    follower ``p``'s obstacles within ``near[p] + 2 margin`` of its surface, ascending."""
+    d = xt.shape[0]
+    for p in numba.prange(xt.shape[1]):
+        lim = near[p] + 2.0 * margin
+        lim += _SLACK * (1.0 + abs(lim))
+        at = cptr[p] if fill else 0
+        for k in range(centers.shape[0]):
+            s = 0.0
+            for a in range(d):
+                t = xt[a, p] - centers[k, a]
+                s += t * t
+            if math.sqrt(s) - radii[k] <= lim:
+                if fill:
+                    cidx[at] = k
+                at += 1
+        if not fill:
+            cptr[p + 1] = at
+
+
+def clearance_lists(xt: Array, centers: Array, radii: Array, margin: float) -> tuple[Index, Index]:
+    """Every follower's candidates for its nearest obstacle after a move of at most
+    ``margin``: the obstacles whose surface is within ``c_p + 2 margin`` of it (``c_p``: its
+    clearance now). Returns the rows ``(cptr, cidx)``.
+
+    Examples
+    --------
+    >>> cptr, cidx = clearance_lists(np.array([[0.0], [0.0]]),
+    ...                              np.array([[3.0, 0.0], [0.0, 3.5], [10.0, 0.0]]),
+    ...                              np.array([1.0, 1.0, 1.0]), 0.5)
+    >>> cidx.tolist()  # surfaces at 2, 2.5 and 9: the first two can be nearest
+    [0, 1]
+    """
+    xt = np.ascontiguousarray(xt, dtype=float)
+    c, r = np.ascontiguousarray(centers, dtype=float), np.ascontiguousarray(radii, dtype=float)
+    n = xt.shape[1]
+    near = np.empty(n)
+    _nearest_surface(xt, c, r, near)
+    cptr = np.zeros(n + 1, dtype=np.int64)
+    none = np.zeros(0, dtype=np.int64)
+    _clearance_pass(xt, c, r, near, float(margin), cptr, none, False)
+    np.cumsum(cptr, out=cptr)
+    cidx = np.empty(int(cptr[n]), dtype=np.int64)
+    _clearance_pass(xt, c, r, near, float(margin), cptr, cidx, True)
+    return cptr, cidx
+
+
 def build_adjacency(
     ci: NDArray[np.intp],
     cj: NDArray[np.intp],
@@ -225,21 +305,20 @@ def build_adjacency(
     ``xt``, with the obstacles' lists valid while no follower moves more than ``margin``.
 
     ``centers`` ``(M, d)``, ``radii`` ``(M,)``, ``reach2`` ``(M,)`` are the obstacles as the
-    closed loop reads them (``RateConstants``); with no obstacle the lists are empty and the
-    bound infinite.
+    closed loop reads them (``RateConstants``); with no obstacle the lists are empty.
 
     Examples
     --------
     >>> adj = build_adjacency(np.array([0]), np.array([1]), np.array([[0.0, 3.0], [0.0, 0.0]]),
     ...                       np.array([[0.0, 20.0]]), np.array([1.0]), np.array([9.0]), 0.5)
-    >>> adj.optr.tolist(), adj.obstacle_bound  # nobody near the disk; unlisted: > 3 - 1
-    ([0, 0, 0], 2.0)
+    >>> adj.optr.tolist(), adj.cidx.tolist()  # nobody within its reach; nearest: the disk
+    ([0, 0, 0], [0, 0])
     """
     n = xt.shape[1]
     ptr, nbr = csr_rows(ci, cj, n)
     if len(radii) == 0:
-        z = np.zeros(n + 1, dtype=np.int64)
-        return Adjacency(ptr, nbr, z, np.zeros(0, dtype=np.int64), math.inf)
+        z, e = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return Adjacency(ptr, nbr, z, e, z, e)
     optr, oidx, _ = obstacle_lists(xt, centers, reach2, margin)
-    bound = float(np.min(np.sqrt(np.asarray(reach2, dtype=float)) - np.asarray(radii)))
-    return Adjacency(ptr, nbr, optr, oidx, bound)
+    cptr, cidx = clearance_lists(xt, centers, radii, margin)
+    return Adjacency(ptr, nbr, optr, oidx, cptr, cidx)

@@ -624,16 +624,16 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
 
 
 @_threaded
-def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, optr, oidx, ptr, nbr, deg, fig):
+def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, cptr, cidx, ptr, nbr, deg, fig):
     """:func:`_follower_pass` and the degrees, follower by follower over numba's threads:
-    ``fig[:, p]`` = (clearance over the listed obstacles, ``|x_p - x0|^2``, the squared box
-    excursion), ``deg[p]`` the edges within rho of row ``p`` (``ptr``, ``nbr``). The caller
-    reduces them (minima, maxima and counts: the same values in any order)."""
+    ``fig[:, p]`` = (clearance over its nearest-obstacle candidates, ``|x_p - x0|^2``, the
+    squared box excursion), ``deg[p]`` the edges within rho of row ``p`` (``ptr``, ``nbr``).
+    The caller reduces them (minima, maxima and counts: the same values in any order)."""
     d = xt.shape[0]
     for p in numba.prange(xt.shape[1]):
         clear = math.inf
-        for r in range(optr[p], optr[p + 1]):
-            k = oidx[r]
+        for r in range(cptr[p], cptr[p + 1]):
+            k = cidx[r]
             s = 0.0
             for a in range(d):
                 t = xt[a, p] - centers[k, a]
@@ -665,12 +665,11 @@ def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, optr, oidx, ptr, nbr, d
 @_inline
 def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj):
     """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded) and the edge
-    count; the clearance is the listed obstacles' when it is within ``adj.obstacle_bound``
-    (then exact: an unlisted obstacle is farther), else every obstacle's (dense)."""
+    count; the clearance is exact (``adj``'s nearest-obstacle candidates)."""
     n = xt.shape[1]
     fig = np.empty((3, n))
     _follower_rows(
-        xt, x0, geo.centers, geo.radii, geo.lower, geo.upper, rho2, adj.optr, adj.oidx, adj.ptr,
+        xt, x0, geo.centers, geo.radii, geo.lower, geo.upper, rho2, adj.cptr, adj.cidx, adj.ptr,
         adj.nbr, deg, fig,
     )  # fmt: skip
     clear, lead2, exc2, links, gersh, edges2 = math.inf, math.inf, 0.0, 0, 0.0, 0
@@ -685,10 +684,6 @@ def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj
         diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
         gersh = max(gersh, 2.0 * deg[p] + diag)
         edges2 += deg[p]
-    if geo.centers.shape[0] and not clear <= adj.obstacle_bound:
-        clear = math.inf
-        for p in range(n):
-            clear = _clearance_of(xt, p, geo.centers, geo.radii, clear, dtag)
     return clear, lead2, exc2, links, gersh, edges2 // 2
 
 

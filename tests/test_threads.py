@@ -11,7 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from leadfollow.consensus.adjacency import build_adjacency, csr_rows, obstacle_lists
+from leadfollow.consensus.adjacency import (
+    build_adjacency,
+    clearance_lists,
+    csr_rows,
+    obstacle_lists,
+)
 from leadfollow.consensus.kernels import closed_loop_into, rate_constants
 from leadfollow.consensus.neighbors import candidate_pairs
 from leadfollow.consensus.params import ProtocolParams
@@ -64,6 +69,22 @@ def test_obstacle_lists_hold_every_obstacle_within_reach_after_a_move_of_margin(
             row = oidx[optr[p] : optr[p + 1]]
             assert np.all(np.diff(row) > 0)  # ascending: the dense loop's order
             assert set(np.flatnonzero(d2[p] <= reach2)) <= set(row.tolist())
+
+
+def test_clearance_lists_give_each_followers_exact_nearest_surface_after_a_move():
+    rng = np.random.default_rng(9)
+    for dim in (2, 3):
+        x = rng.uniform(-50.0, 80.0, (dim, 400))  # many far from every obstacle
+        centers = rng.uniform(0.0, 30.0, (150, dim))
+        radii = rng.uniform(0.1, 2.0, 150)
+        cptr, cidx = clearance_lists(x, centers, radii, 0.5)
+        step = rng.normal(size=x.shape)
+        moved = x + rng.uniform(0, 0.5, x.shape[1]) * step / np.linalg.norm(step, axis=0)
+        surf = np.sqrt(((moved.T[:, None, :] - centers[None]) ** 2).sum(-1)) - radii
+        for p in range(x.shape[1]):
+            row = cidx[cptr[p] : cptr[p + 1]]
+            assert surf[p, row].min() == surf[p].min()
+        assert cidx.shape[0] < 3 * x.shape[1]  # a few candidates each, not every obstacle
 
 
 def test_csr_rows_list_each_followers_pairs_in_the_pair_lists_order():
