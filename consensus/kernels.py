@@ -90,6 +90,7 @@ __all__ = [
     "max_displacement",
     "max_displacement_t",
     "rate_constants",
+    "relay_rows_kernel",
 ]
 
 #: Largest number of cells of the grid, as a multiple of the number of points, or at least
@@ -541,6 +542,47 @@ def _obstacle_rows(
         out_xt[1, p] += a1
         if three:
             out_xt[2, p] += a2
+
+
+@_threaded
+def relay_rows_kernel(
+    stamp, px0t, pu0t, xt, x0, u0, t, ptr, nbr, rho2, out_stamp, out_x0t, out_u0t
+):
+    """One relay round (``leadfollow.consensus.leader_info``'s compiled
+    ``relay_round_into``) follower by follower over the CSR rows, threaded: each follower meets
+    its neighbours in the pair list's order, so it keeps the same packet (the first newest)
+    as the pair pass, bit for bit. The outputs must not alias the inputs."""
+    d, n = xt.shape
+    for p in numba.prange(n):
+        best = stamp[p]
+        take = -1  # its own packet
+        for r in range(ptr[p], ptr[p + 1]):
+            q = nbr[r]
+            d2 = 0.0
+            for a in range(d):
+                s = xt[a, p] - xt[a, q]
+                d2 += s * s
+            if d2 <= rho2 and stamp[q] > best:
+                best = stamp[q]
+                take = q
+        l2 = 0.0
+        for a in range(d):
+            s = xt[a, p] - x0[a]
+            l2 += s * s
+        if l2 <= rho2:
+            out_stamp[p] = t
+            for a in range(d):
+                out_x0t[a, p] = x0[a]
+                out_u0t[a, p] = u0[a]
+        else:
+            out_stamp[p] = best
+            for a in range(d):
+                if take < 0:
+                    out_x0t[a, p] = px0t[a, p]
+                    out_u0t[a, p] = pu0t[a, p]
+                else:
+                    out_x0t[a, p] = px0t[a, take]
+                    out_u0t[a, p] = pu0t[a, take]
 
 
 #: followers per block of the threaded controller pass (its inner loops vectorise)

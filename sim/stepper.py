@@ -57,7 +57,12 @@ import numba
 import numpy as np
 from leadfollow.consensus.adjacency import Adjacency, empty_adjacency
 from leadfollow.consensus.jit import threaded
-from leadfollow.consensus.kernels import RateConstants, closed_loop_rate, leader_velocity
+from leadfollow.consensus.kernels import (
+    RateConstants,
+    closed_loop_rate,
+    leader_velocity,
+    relay_rows_kernel,
+)
 from leadfollow.consensus.leader_info import leader_kernels
 from leadfollow.sim.guard import EXACT_GUARD_N
 from leadfollow.sim.history import HistoryBuffers
@@ -789,7 +794,7 @@ def _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li):
 
 
 @_inline
-def _relay_round(y, n, ci, cj, target, consts, step, t, li):
+def _relay_round(y, n, ci, cj, adj, target, consts, step, t, li):
     """One relay round at step ``step`` (time ``t``) on state ``y``
     (``leadfollow.consensus.leader_info``'s ``relay_round``, or with a delay
     ``relay_round_delayed`` on the ring's round ``li.shift`` back): the packets in ``li`` and
@@ -798,7 +803,12 @@ def _relay_round(y, n, ci, cj, target, consts, step, t, li):
     x0, xt, _, lt, _ = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
     leader_velocity(x0, target, consts, li.u0, li.uc)
     r = step // li.period
-    if li.shift == 0:
+    if li.shift == 0 and adj.ptr.shape[0]:  # the rows, threaded (the same bits)
+        relay_rows_kernel(
+            li.stamp, lt[0], li.ru0t, xt, x0, li.u0, t, adj.ptr, adj.nbr, consts.rho2,
+            li.nstamp, li.nx0t, li.nu0t,
+        )  # fmt: skip
+    elif li.shift == 0:
         _relay_round_into(
             li.stamp, lt[0], li.ru0t, xt, x0, li.u0, t, ci, cj, consts.rho2, li.nstamp,
             li.nx0t, li.nu0t,
@@ -1010,7 +1020,7 @@ def _state_metrics(c, s, lists, k1, e):
         return _STAGE
     li = s.li
     if li.period > 0 and step % li.period == 0:  # a relay round, before this step's rate
-        _relay_round(c.y, n, lists.ci, lists.cj, s.waypoints[tgt], s.consts, step, t, li)
+        _relay_round(c.y, n, lists.ci, lists.cj, lists.adj, s.waypoints[tgt], s.consts, step, t, li)
     best2 = _rate_at(
         c.y, k1, n, s.offs, lists.ci, lists.cj, lists.adj, s.waypoints[tgt], s.consts, e, li,
         s.hist,
