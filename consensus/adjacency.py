@@ -17,9 +17,9 @@ rebuild, an :class:`Adjacency`:
   moved more than ``margin`` since (the stage check of the step loop), every obstacle that
   acts on a follower is in its list, so the indexed repulsion equals the dense loop's sum
   bit for bit;
-* every follower's clearance candidates (``cptr``, ``cidx``): the obstacles whose surface was
-  within ``c_p + 2 margin`` of it, ``c_p`` its clearance then. After a move of at most
-  ``margin`` its nearest obstacle is among them (every surface distance changed by at most
+* the (follower, obstacle) pairs that can hold the group's clearance (``cfol``, ``cobs``):
+  those within ``C + 2 margin`` of a surface, ``C`` the clearance then. After a move of at most
+  ``margin`` the nearest pair is among them (every surface distance changed by at most
   ``margin``), so the clearance over them is exact, however far the obstacles are.
 
 Examples
@@ -36,16 +36,15 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from leadfollow.consensus.jit import jit as _jit
-from leadfollow.consensus.jit import threaded as _threaded
+from leadfollow.consensus.numerics import build_tree
 from numpy.typing import NDArray
 
 __all__ = [
     "Adjacency",
     "build_adjacency",
-    "clearance_lists",
+    "clearance_pairs",
     "csr_rows",
     "empty_adjacency",
     "obstacle_lists",
@@ -66,8 +65,8 @@ class Adjacency(NamedTuple):
     nbr: Index  #: (2 M,) the candidates of each follower, in the pair list's order
     optr: Index  #: (N + 1,) row pointers of ``oidx``
     oidx: Index  #: the candidate obstacles of each follower, ascending
-    cptr: Index  #: (N + 1,) row pointers of ``cidx``
-    cidx: Index  #: each follower's candidates for its nearest obstacle
+    cfol: Index  #: the followers of the pairs that can hold the clearance
+    cobs: Index  #: their obstacles
 
 
 def empty_adjacency() -> Adjacency:
@@ -225,71 +224,32 @@ def obstacle_lists(
     return optr, oidx, h
 
 
-@_threaded
-def _nearest_surface(xt, centers, radii, out):
-    """``out[p]``: follower ``p``'s smallest surface distance over every obstacle (dense,
-    threaded; a list rebuild's cost, not a step's)."""
-    d = xt.shape[0]
-    for p in numba.prange(xt.shape[1]):
-        best = math.inf
-        for k in range(centers.shape[0]):
-            s = 0.0
-            for a in range(d):
-                t = xt[a, p] - centers[k, a]
-                s += t * t
-            c = math.sqrt(s) - radii[k]
-            if c < best:
-                best = c
-        out[p] = best
-
-
-@_threaded
-def _clearance_pass(xt, centers, radii, near, margin, cptr, cidx, fill):
-    """Count (``fill`` False: into ``cptr[p + 1]``) or write (into ``cidx`` from ``cptr[p]``)
-    follower ``p``'s obstacles within ``near[p] + 2 margin`` of its surface, ascending."""
-    d = xt.shape[0]
-    for p in numba.prange(xt.shape[1]):
-        lim = near[p] + 2.0 * margin
-        lim += _SLACK * (1.0 + abs(lim))
-        at = cptr[p] if fill else 0
-        for k in range(centers.shape[0]):
-            s = 0.0
-            for a in range(d):
-                t = xt[a, p] - centers[k, a]
-                s += t * t
-            if math.sqrt(s) - radii[k] <= lim:
-                if fill:
-                    cidx[at] = k
-                at += 1
-        if not fill:
-            cptr[p + 1] = at
-
-
-def clearance_lists(xt: Array, centers: Array, radii: Array, margin: float) -> tuple[Index, Index]:
-    """Every follower's candidates for its nearest obstacle after a move of at most
-    ``margin``: the obstacles whose surface is within ``c_p + 2 margin`` of it (``c_p``: its
-    clearance now). Returns the rows ``(cptr, cidx)``.
+def clearance_pairs(xt: Array, centers: Array, radii: Array, margin: float) -> tuple[Index, Index]:
+    """The (follower, obstacle) pairs that can hold the group's clearance after every follower
+    moved at most ``margin``: those whose surface distance is within ``C + 2 margin``, ``C``
+    the clearance now (each pair's distance changes by at most ``margin``, so the nearest pair
+    then was within ``C + 2 margin`` now). Found with a KD-tree of the followers (the nearest
+    follower of each obstacle, then each obstacle's ball). Returns ``(followers, obstacles)``,
+    ascending by obstacle.
 
     Examples
     --------
-    >>> cptr, cidx = clearance_lists(np.array([[0.0], [0.0]]),
-    ...                              np.array([[3.0, 0.0], [0.0, 3.5], [10.0, 0.0]]),
-    ...                              np.array([1.0, 1.0, 1.0]), 0.5)
-    >>> cidx.tolist()  # surfaces at 2, 2.5 and 9: the first two can be nearest
-    [0, 1]
+    >>> p, k = clearance_pairs(np.array([[0.0, 20.0], [0.0, 0.0]]),
+    ...                        np.array([[3.0, 0.0], [0.0, 3.5], [40.0, 0.0]]),
+    ...                        np.array([1.0, 1.0, 1.0]), 0.5)
+    >>> p.tolist(), k.tolist()  # follower 0 is 2 and 2.5 from the first two surfaces
+    ([0, 0], [0, 1])
     """
-    xt = np.ascontiguousarray(xt, dtype=float)
-    c, r = np.ascontiguousarray(centers, dtype=float), np.ascontiguousarray(radii, dtype=float)
-    n = xt.shape[1]
-    near = np.empty(n)
-    _nearest_surface(xt, c, r, near)
-    cptr = np.zeros(n + 1, dtype=np.int64)
-    none = np.zeros(0, dtype=np.int64)
-    _clearance_pass(xt, c, r, near, float(margin), cptr, none, False)
-    np.cumsum(cptr, out=cptr)
-    cidx = np.empty(int(cptr[n]), dtype=np.int64)
-    _clearance_pass(xt, c, r, near, float(margin), cptr, cidx, True)
-    return cptr, cidx
+    pts = np.ascontiguousarray(np.asarray(xt, dtype=float).T)
+    c, r = np.asarray(centers, dtype=float), np.asarray(radii, dtype=float)
+    tree = build_tree(pts)
+    dist, _ = tree.query(c, k=1)
+    lim = float(np.min(dist - r)) + 2.0 * float(margin)
+    lim += _SLACK * (1.0 + abs(lim))
+    balls = tree.query_ball_point(c, r + lim)
+    counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
+    followers = np.fromiter((q for b in balls for q in sorted(b)), np.int64, int(counts.sum()))
+    return followers, np.repeat(np.arange(len(c), dtype=np.int64), counts)
 
 
 def build_adjacency(
@@ -311,8 +271,8 @@ def build_adjacency(
     --------
     >>> adj = build_adjacency(np.array([0]), np.array([1]), np.array([[0.0, 3.0], [0.0, 0.0]]),
     ...                       np.array([[0.0, 20.0]]), np.array([1.0]), np.array([9.0]), 0.5)
-    >>> adj.optr.tolist(), adj.cidx.tolist()  # nobody within its reach; nearest: the disk
-    ([0, 0, 0], [0, 0])
+    >>> adj.optr.tolist(), adj.cfol.tolist()  # nobody within reach; both can be the nearest
+    ([0, 0, 0], [0, 1])
     """
     n = xt.shape[1]
     ptr, nbr = csr_rows(ci, cj, n)
@@ -320,5 +280,5 @@ def build_adjacency(
         z, e = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
         return Adjacency(ptr, nbr, z, e, z, e)
     optr, oidx, _ = obstacle_lists(xt, centers, reach2, margin)
-    cptr, cidx = clearance_lists(xt, centers, radii, margin)
-    return Adjacency(ptr, nbr, optr, oidx, cptr, cidx)
+    cfol, cobs = clearance_pairs(xt, centers, radii, margin)
+    return Adjacency(ptr, nbr, optr, oidx, cfol, cobs)

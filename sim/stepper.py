@@ -629,23 +629,13 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
 
 
 @_threaded
-def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, cptr, cidx, ptr, nbr, deg, fig):
+def _follower_rows(xt, x0, lo, hi, rho2, ptr, nbr, deg, fig):
     """:func:`_follower_pass` and the degrees, follower by follower over numba's threads:
-    ``fig[:, p]`` = (clearance over its nearest-obstacle candidates, ``|x_p - x0|^2``, the
-    squared box excursion), ``deg[p]`` the edges within rho of row ``p`` (``ptr``, ``nbr``).
-    The caller reduces them (minima, maxima and counts: the same values in any order)."""
+    ``fig[:, p]`` = (``|x_p - x0|^2``, the squared box excursion), ``deg[p]`` the edges within
+    rho of row ``p`` (``ptr``, ``nbr``). The caller reduces them (minima, maxima and counts:
+    the same values in any order)."""
     d = xt.shape[0]
     for p in numba.prange(xt.shape[1]):
-        clear = math.inf
-        for r in range(cptr[p], cptr[p + 1]):
-            k = cidx[r]
-            s = 0.0
-            for a in range(d):
-                t = xt[a, p] - centers[k, a]
-                s += t * t
-            c = math.sqrt(s) - radii[k]
-            if c < clear:
-                clear = c
         l2, o2 = 0.0, 0.0
         for a in range(d):
             t = xt[a, p] - x0[a]
@@ -655,7 +645,7 @@ def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, cptr, cidx, ptr, nbr, d
                 o2 += (lo[a] - v) * (lo[a] - v)
             elif v > hi[a]:
                 o2 += (v - hi[a]) * (v - hi[a])
-        fig[0, p], fig[1, p], fig[2, p] = clear, l2, o2
+        fig[0, p], fig[1, p] = l2, o2
         count = 0
         for r in range(ptr[p], ptr[p + 1]):
             q = nbr[r]
@@ -670,19 +660,24 @@ def _follower_rows(xt, x0, centers, radii, lo, hi, rho2, cptr, cidx, ptr, nbr, d
 @_inline
 def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj):
     """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded) and the edge
-    count; the clearance is exact (``adj``'s nearest-obstacle candidates)."""
+    count; the clearance is exact (over ``adj``'s pairs that can hold it)."""
     n = xt.shape[1]
-    fig = np.empty((3, n))
-    _follower_rows(
-        xt, x0, geo.centers, geo.radii, geo.lower, geo.upper, rho2, adj.cptr, adj.cidx, adj.ptr,
-        adj.nbr, deg, fig,
-    )  # fmt: skip
+    fig = np.empty((2, n))
+    _follower_rows(xt, x0, geo.lower, geo.upper, rho2, adj.ptr, adj.nbr, deg, fig)
     clear, lead2, exc2, links, gersh, edges2 = math.inf, math.inf, 0.0, 0, 0.0, 0
+    for m in range(adj.cfol.shape[0]):
+        p, k = adj.cfol[m], adj.cobs[m]
+        s = 0.0
+        for a in range(len(dtag)):
+            t = xt[a, p] - geo.centers[k, a]
+            s += t * t
+        c = math.sqrt(s) - geo.radii[k]
+        if c < clear:
+            clear = c
     for p in range(n):
-        clear = min(clear, fig[0, p])
-        lead2 = min(lead2, fig[1, p])
-        exc2 = max(exc2, fig[2, p])
-        pinned = fig[1, p] <= rho2
+        lead2 = min(lead2, fig[0, p])
+        exc2 = max(exc2, fig[1, p])
+        pinned = fig[0, p] <= rho2
         links += pinned
         if want_stats and pinned:
             _union(parent, p, n)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from leadfollow.consensus.adjacency import (
     build_adjacency,
-    clearance_lists,
+    clearance_pairs,
     csr_rows,
     obstacle_lists,
 )
@@ -71,20 +71,19 @@ def test_obstacle_lists_hold_every_obstacle_within_reach_after_a_move_of_margin(
             assert set(np.flatnonzero(d2[p] <= reach2)) <= set(row.tolist())
 
 
-def test_clearance_lists_give_each_followers_exact_nearest_surface_after_a_move():
+def test_clearance_pairs_hold_the_exact_clearance_after_every_follower_moved():
     rng = np.random.default_rng(9)
     for dim in (2, 3):
-        x = rng.uniform(-50.0, 80.0, (dim, 400))  # many far from every obstacle
-        centers = rng.uniform(0.0, 30.0, (150, dim))
-        radii = rng.uniform(0.1, 2.0, 150)
-        cptr, cidx = clearance_lists(x, centers, radii, 0.5)
-        step = rng.normal(size=x.shape)
-        moved = x + rng.uniform(0, 0.5, x.shape[1]) * step / np.linalg.norm(step, axis=0)
-        surf = np.sqrt(((moved.T[:, None, :] - centers[None]) ** 2).sum(-1)) - radii
-        for p in range(x.shape[1]):
-            row = cidx[cptr[p] : cptr[p + 1]]
-            assert surf[p, row].min() == surf[p].min()
-        assert cidx.shape[0] < 3 * x.shape[1]  # a few candidates each, not every obstacle
+        for trial in range(5):
+            x = rng.uniform(-50.0, 80.0, (dim, 400))  # many far from every obstacle
+            centers = rng.uniform(0.0, 30.0, (150, dim))
+            radii = rng.uniform(0.1, 2.0, 150)
+            fol, obs = clearance_pairs(x, centers, radii, 0.5)
+            step = rng.normal(size=x.shape)
+            moved = x + rng.uniform(0, 0.5, x.shape[1]) * step / np.linalg.norm(step, axis=0)
+            surf = np.sqrt(((moved.T[:, None, :] - centers[None]) ** 2).sum(-1)) - radii
+            assert surf[fol, obs].min() == surf.min(), trial
+            assert len(fol) < 50  # a few pairs, not N M
 
 
 def test_csr_rows_list_each_followers_pairs_in_the_pair_lists_order():
