@@ -278,7 +278,7 @@ def build_adjacency(
     ptr, nbr = csr_rows(ci, cj, n)
     if len(radii) == 0:
         z, e = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return Adjacency(ptr, nbr, z, e, z, e)
+        return Adjacency(ptr, nbr, z, e, e, e)  # (no obstacle: empty lists, no pair)
     optr, oidx, _ = obstacle_lists(xt, centers, reach2, margin)
     cfol, cobs = clearance_pairs(xt, centers, radii, margin)
     return Adjacency(ptr, nbr, optr, oidx, cfol, cobs)
