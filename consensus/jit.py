@@ -87,7 +87,7 @@ def check_threads(n: object) -> int:
     """
     from leadfollow.consensus.errors import ConsensusInputError
 
-    top = int(numba.config.NUMBA_NUM_THREADS)
+    top = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
         raise ConsensusInputError("threads", n, f"an integer from 1 to {top} (NUMBA_NUM_THREADS)")
     return n

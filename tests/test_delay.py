@@ -85,7 +85,10 @@ def _sweep_margin(c: Controller, K: float, n: int = 400_000) -> tuple[int, float
 @given(c=sni_controllers(), frac=st.sampled_from([0.05, 0.3, 0.7, 0.95]))
 def test_crossovers_match_a_dense_sweep(c: Controller, frac: float) -> None:
     gm = gain_margin(c).gm
-    K = frac * (gm if gm < math.inf else 50.0)
+    # a gain margin of 1e19 (the phase reaches -180 degrees only in the limit) puts the
+    # crossover near sqrt(K) ~ 1e10 rad/s, beyond the dense sweep's grid (a draw that found
+    # it: num (0.005, 1), den (1e-4, 0.02, 1), frac 0.05); such gains are not a design
+    K = frac * (gm if gm < 1e6 else 50.0)
     m = mode_delay_margin(c, K)
     n_sweep, tau_sweep = _sweep_margin(c, K)
     event(f"{len(m.crossovers)} crossover(s)")
