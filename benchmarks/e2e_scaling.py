@@ -244,6 +244,7 @@ def thread_ceiling() -> str:
 
     a = np.random.default_rng(0).random(2000)
     spin(a)
+    before = set_threads(None)
     out = []
     for th in (1, 2):
         set_threads(th)
@@ -253,7 +254,7 @@ def thread_ceiling() -> str:
             spin(a)
             ts.append(time.perf_counter() - t0)
         out.append((min(ts), float(np.median(ts))))
-    set_threads(None)
+    set_threads(before)
     return (
         f"machine ceiling: a compute-bound prange loop runs {out[0][0] / out[1][0]:.2f}x "
         f"faster with 2 threads (best of 20; median {out[0][1] / out[1][1]:.2f}x)"

@@ -194,18 +194,16 @@ def _obstacle_rows(xt, centers, lim2, h):
     return optr, oidx
 
 
-def obstacle_lists(
-    xt: Array, centers: Array, reach2: Array, margin: float
-) -> tuple[Index, Index, float]:
+def obstacle_lists(xt: Array, centers: Array, reach2: Array, margin: float) -> tuple[Index, Index]:
     """Every follower's obstacles whose centre is within ``sqrt(reach2_k) + margin``.
 
     ``xt`` is ``(d, N)`` (axis-major), ``centers`` ``(M, d)``, ``reach2`` ``(M,)`` the
-    squared centre distances within which each obstacle acts. Returns ``(optr, oidx, h)``: the
-    rows (ascending obstacle indices) and the grid's cell size.
+    squared centre distances within which each obstacle acts. Returns the rows
+    ``(optr, oidx)`` (ascending obstacle indices).
 
     Examples
     --------
-    >>> optr, oidx, h = obstacle_lists(np.array([[0.0, 10.0], [0.0, 0.0]]),
+    >>> optr, oidx = obstacle_lists(np.array([[0.0, 10.0], [0.0, 0.0]]),
     ...                                np.array([[1.0, 0.0], [30.0, 0.0]]), np.array([4.0, 4.0]), 0.5)
     >>> optr.tolist(), oidx.tolist()  # follower 0 sees obstacle 0; follower 1 none
     ([0, 1, 1], [0])
@@ -220,8 +218,7 @@ def obstacle_lists(
     cells = np.prod(np.floor(span / h) + 1.0)
     if cells > 8.0 * len(c) + 64.0:  # a sparse field: larger cells, a bounded grid
         h = max(h, float(span.max()) / max(1.0, (8.0 * len(c)) ** (1.0 / c.shape[1])))
-    optr, oidx = _obstacle_rows(np.ascontiguousarray(xt, dtype=float), c, lim * lim, h)
-    return optr, oidx, h
+    return _obstacle_rows(np.ascontiguousarray(xt, dtype=float), c, lim * lim, h)
 
 
 def clearance_pairs(xt: Array, centers: Array, radii: Array, margin: float) -> tuple[Index, Index]:
@@ -279,6 +276,6 @@ def build_adjacency(
     if len(radii) == 0:
         z, e = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
         return Adjacency(ptr, nbr, z, e, e, e)  # (no obstacle: empty lists, no pair)
-    optr, oidx, _ = obstacle_lists(xt, centers, reach2, margin)
+    optr, oidx = obstacle_lists(xt, centers, reach2, margin)
     cfol, cobs = clearance_pairs(xt, centers, radii, margin)
     return Adjacency(ptr, nbr, optr, oidx, cfol, cobs)

@@ -598,6 +598,22 @@ def _leader_clearance(x0, centers, radii, dtag):
 
 
 @_inline
+def _leader_excursion(xt, p, x0, lo, hi, d):
+    """``(|x_p - x0|^2, squared distance of x_p outside the box [lo, hi])``, axis by axis."""
+    l2 = 0.0
+    o2 = 0.0
+    for a in range(d):
+        t = xt[a, p] - x0[a]
+        l2 += t * t
+        v = xt[a, p]
+        if v < lo[a]:
+            o2 += (lo[a] - v) * (lo[a] - v)
+        elif v > hi[a]:
+            o2 += (v - hi[a]) * (v - hi[a])
+    return l2, o2
+
+
+@_inline
 def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
     """Per follower: clearance, leader link (and its union), leader distance, box excursion
     and the Gershgorin bound ``max_i 2 deg_i + a_i0`` (the relay's: ``+ pinned_i``, from
@@ -607,16 +623,7 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
     clear, lead2, exc2, links, gersh = math.inf, math.inf, 0.0, 0, 0.0
     for p in range(n):
         clear = _clearance_of(xt, p, geo.centers, geo.radii, clear, dtag)
-        l2 = 0.0
-        o2 = 0.0
-        for a in range(d):
-            t = xt[a, p] - x0[a]
-            l2 += t * t
-            v = xt[a, p]
-            if v < lo[a]:
-                o2 += (lo[a] - v) * (lo[a] - v)
-            elif v > hi[a]:
-                o2 += (v - hi[a]) * (v - hi[a])
+        l2, o2 = _leader_excursion(xt, p, x0, lo, hi, d)
         lead2 = min(lead2, l2)
         exc2 = max(exc2, o2)
         pinned = l2 <= rho2
@@ -636,15 +643,7 @@ def _follower_rows(xt, x0, lo, hi, rho2, ptr, nbr, deg, fig):
     the same values in any order)."""
     d = xt.shape[0]
     for p in numba.prange(xt.shape[1]):
-        l2, o2 = 0.0, 0.0
-        for a in range(d):
-            t = xt[a, p] - x0[a]
-            l2 += t * t
-            v = xt[a, p]
-            if v < lo[a]:
-                o2 += (lo[a] - v) * (lo[a] - v)
-            elif v > hi[a]:
-                o2 += (v - hi[a]) * (v - hi[a])
+        l2, o2 = _leader_excursion(xt, p, x0, lo, hi, d)
         fig[0, p], fig[1, p] = l2, o2
         count = 0
         for r in range(ptr[p], ptr[p + 1]):

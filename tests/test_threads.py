@@ -61,7 +61,7 @@ def test_obstacle_lists_hold_every_obstacle_within_reach_after_a_move_of_margin(
         x = rng.uniform(0.0, 30.0, (dim, 500))
         centers = rng.uniform(0.0, 30.0, (200, dim))
         reach2 = rng.uniform(0.5, 3.0, 200) ** 2
-        optr, oidx, _ = obstacle_lists(x, centers, reach2, 0.5)
+        optr, oidx = obstacle_lists(x, centers, reach2, 0.5)
         step = rng.normal(size=x.shape)
         moved = x + 0.5 * step / np.linalg.norm(step, axis=0)  # every follower 0.5 away
         d2 = ((moved.T[:, None, :] - centers[None]) ** 2).sum(-1)
