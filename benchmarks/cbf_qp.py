@@ -30,7 +30,8 @@ import math
 import time
 
 import numpy as np
-from leadfollow.consensus.cbf import CBFParams, filter_kernel, neighbour_csr, qp_project_many
+from leadfollow.consensus.adjacency import neighbour_csr
+from leadfollow.consensus.cbf import CBFParams, filter_kernel, qp_project_many
 from leadfollow.consensus.kernels import edge_sums
 from scipy.spatial import cKDTree
 

@@ -45,19 +45,21 @@ nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arriv
   106.38 s / 0.253; apf+cbf 1.5582 / 1.1320 / 0 / 0 / 106.38 s / 0.254;
 * crowd-paper-law: apf failed at t = 1.44 s (a jump of 3.06 > d_b); cbf 0.7762 / 0.7863 / 13573 /
   335 / none / 0.854; apf+cbf 1.0000 / 0.8734 / 12896 / 405 / none / 0.884;
-* swarm: apf 1.8009 / 3.2304 / - / - / 81.52 s / 0.80; cbf 2.1597 / 1.6786 / 0 / 0 / 81.52 s /
-  4.48 (alpha = 2: the trailing followers are filtered at every stage);
-* swarm10k, 10 s: apf 8.60 ms per step, cbf 72.1 (alpha = 2, 8.4x) and 16.5 (``--cbf-alpha 20``,
-  1.9x against 8.68-9.04 for apf back to back), 15.9 (``--cbf-alpha 100``, 1.76x against 9.04;
-  ``--cbf-alpha 50``: 21.6 against 9.87, 2.2x), 0 infeasible steps, nearest pair 2.1184;
+* swarm: apf 1.8009 / 3.2304 / - / - / 81.52 s / 0.95; cbf 2.1597 / 1.6786 / 0 / 0 / 81.52 s /
+  2.48 (alpha = 2: the trailing followers are filtered at every stage);
+* swarm10k, 10 s (the filter threaded over the rows, the clipped velocity checked first): apf
+  7.4-10.5 ms per step, cbf 24.8 (alpha = 2, 2.6x against 9.5; 71.3 before), 13.3
+  (``--cbf-alpha 20``, 1.45x against 9.2 for apf back to back), 9.1-10.5 (``--cbf-alpha 100``,
+  1.0-1.2x against 7.4-10.5), 0 infeasible steps, nearest pair 2.1184;
 * unicycles (look-ahead 0.5; the filter keeps the points D_s + 2 d = 2 apart), as above plus the
   saturated fraction: paper apf 1.4131 / 1.3188 / - / - / 29.91 s / 0.034, 0 % (the single
-  integrator's run); cbf 1.4083 / 1.2695 / 0 / 271 / none / 0.053; with limits 2, 2: apf 1.3814 /
+  integrator's run); cbf 1.4083 / 1.2695 / 4017 / 271 / none / 0.062; with limits 2, 2: apf 1.3814 /
   0.0551 / - / - / none / 0.035, 25.9 % saturated (the slowed followers cannot get out of the
-  leader's way); cbf 1.5661 / 0.3349 / 76 / 229 / none / 0.054, 6.6 %. swarm apf 1.8009 / 3.2304 /
-  81.52 s / 0.844, 0 %; cbf 2.0582 / 1.9344 / 0 / 1387 / 96.37 s / 6.01 (every point pair >= 2:
-  the bodies >= 1.058); with limits 2, 2: apf 1.8626 / 2.3370 / 81.52 s / 0.883, 55.4 %; cbf
-  2.0378 / 1.7144 / 0 / 1714 / 96.44 s / 4.94, 34.7 %;
+  leader's way); cbf 1.5661 / 0.3349 / 3968 / 229 / none / 0.093, 6.6 %. swarm apf 1.8009 /
+  3.2304 / 81.52 s / 0.806, 0 %; cbf 2.0582 / 1.9344 / 4362 / 1387 / 96.37 s / 2.01 (every
+  point pair >= 2: the bodies >= 1.058; the unsafe steps are those with two points closer than
+  D_s + 2 d, the follower-leader pairs among them); with limits 2, 2: apf 1.8626 / 2.3370 /
+  81.52 s / 1.04, 55.4 %; cbf 2.0378 / 1.7144 / 4841 / 1714 / 96.44 s / 2.10, 34.7 %;
 * ``--cases "" --seeds 20``: 16 of the paper's 20 spawn seeds are admitted (4 have no path to the
   leader); with cbf 15 of them have infeasible steps, and the one without keeps every pair (leader
   included) at 1.0000 >= D_s; with apf+cbf 13 of 16, the others at 1.1223.

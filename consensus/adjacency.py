@@ -47,6 +47,7 @@ __all__ = [
     "clearance_pairs",
     "csr_rows",
     "empty_adjacency",
+    "neighbour_csr",
     "obstacle_lists",
 ]
 
@@ -82,7 +83,17 @@ def empty_adjacency() -> Adjacency:
 
 
 @_jit
-def _csr(ci, cj, n):
+def neighbour_csr(ci, cj, n):
+    """Both directions of the unordered pairs ``(ci, cj)`` as a CSR list (compiled):
+    ``indptr`` (``n + 1``) and ``indices``; agent ``i``'s neighbours are
+    ``indices[indptr[i]:indptr[i + 1]]``, in the order of the pairs. ``O(n + pairs)``.
+
+    Examples
+    --------
+    >>> ptr, idx = neighbour_csr(np.array([0, 0]), np.array([1, 2]), 3)
+    >>> ptr.tolist(), idx.tolist()
+    ([0, 2, 3, 4], [1, 2, 0, 0])
+    """
     ptr = np.zeros(n + 1, dtype=np.int64)
     for m in range(ci.shape[0]):
         ptr[ci[m] + 1] += 1
@@ -109,7 +120,7 @@ def csr_rows(ci: NDArray[np.intp], cj: NDArray[np.intp], n: int) -> tuple[Index,
     >>> ptr.tolist(), nbr.tolist()  # 2's row: pair 0 (with 1), then pair 1 (with 0)
     ([0, 1, 2, 4], [2, 2, 1, 0])
     """
-    return _csr(np.asarray(ci, dtype=np.int64), np.asarray(cj, dtype=np.int64), int(n))
+    return neighbour_csr(np.asarray(ci, dtype=np.int64), np.asarray(cj, dtype=np.int64), int(n))
 
 
 @_jit

@@ -45,6 +45,13 @@ A_S u_nom``), so the result is exact to rounding: about 1e-15 relative, 1e-12 ag
 ``O(m d + d^3)``; the dual objective increases strictly, so no active set repeats; the loop is
 also capped at ``10 m + 20`` iterations (status 2 if ever reached; never observed).
 
+Over all agents (:func:`filter_kernel` and its variants) an agent's QP is solved only when it
+must be: the velocity ``u_nom`` clipped to the speed box (``u_nom`` itself without a limit, or
+inside the box) is checked against every row first, and when it meets them all it is the
+solution (the box's projection is the optimum over the box, and it is feasible), with the
+clipped axes as its active rows. A group driven faster than ``max_speed`` is then clipped, not
+solved: at 10 000 followers most agents take this path at every stage.
+
 Infeasibility
 -------------
 When the constraints conflict (detected by the dual method: a violated constraint whose normal
@@ -104,12 +111,14 @@ filter may stop a follower, e.g. behind an obstacle or in a deadlock of symmetri
 
 Compiled entry points
 ---------------------
-:func:`qp_project` (one agent), :func:`qp_project_many` (a batch), :func:`neighbour_csr`
-and :func:`filter_kernel` (all agents, axis-major ``(d, N)`` arrays, callable from other
-compiled code) are ``numba`` functions;
+:func:`qp_project` (one agent), :func:`qp_project_many` (a batch), :func:`filter_kernel` (all
+agents, axis-major ``(d, N)`` arrays, callable from other compiled code, with the CSR lists of
+``leadfollow.consensus.adjacency.neighbour_csr``), :func:`filter_pairs` (the same on a pair
+list: the step loops' serial path) and :func:`filter_rows` (the same over per-agent rows and
+obstacle lists, threaded: the step loops' path above 64 followers) are ``numba`` functions;
 :func:`solve_qp` and :func:`cbf_filter` are their validated NumPy wrappers, returning result
-dataclasses. Loops run in a fixed order, single-threaded, no ``fastmath``: equal inputs give
-bitwise-equal outputs.
+dataclasses. Each agent's QP is computed alone, in a fixed order, no ``fastmath``: equal
+inputs give bitwise-equal outputs, whatever the entry point and the thread count.
 
 Examples
 --------
@@ -130,9 +139,12 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
+from leadfollow.consensus.adjacency import neighbour_csr
 from leadfollow.consensus.jit import inline as _inline
 from leadfollow.consensus.jit import jit as _jit
+from leadfollow.consensus.jit import threaded as _threaded
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConsensusInputError
@@ -148,7 +160,7 @@ __all__ = [
     "cbf_filter",
     "filter_kernel",
     "filter_pairs",
-    "neighbour_csr",
+    "filter_rows",
     "qp_project",
     "qp_project_many",
     "separation_bound",
@@ -338,20 +350,23 @@ def _feasible(u_nom, A, b, m, d):
 
 
 @_inline
-def _agent_qp(u_nom, A, b, hard, m, d, w, u_out, act_out, S):
-    """One agent's safety QP on rows ``A[:m, :d] u >= b[:m]`` (``hard[k]``: never relaxed).
+def _agent_qp(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
+    """One agent's safety QP on rows ``A[:m, :d] u >= b[:m]`` (``hard[k]``: never relaxed),
+    ``dtag`` an array of ``d`` dimensions (the compiled code is specialised on it).
 
     ``S`` is the scratch tuple of :func:`_scratch`. Returns ``(q, status, violation)`` with the
     active original rows in ``act_out[:q]``."""
+    d = dtag.ndim
     if _feasible(u_nom, A, b, m, d):  # fast path: u_nom meets every row as given
         for a in range(d):
             u_out[a] = u_nom[a]
         return 0, 0, 0.0
-    return _agent_qp_full(u_nom, A, b, hard, m, d, w, u_out, act_out, S)
+    return _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S)
 
 
 @_jit
-def _agent_qp_full(u_nom, A, b, hard, m, d, w, u_out, act_out, S):
+def _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
+    d = dtag.ndim
     N, c, idx, N2, c2, y0, y, act, lam, G, r, z = S
     scale = 1.0
     for a in range(d):
@@ -460,7 +475,10 @@ def qp_project(u_nom, A, b, hard, slack_weight, u_out, active_out):
     """
     m, d = A.shape
     S = _scratch(m, d)
-    return _agent_qp(u_nom, A, b, hard, m, d, slack_weight, u_out, active_out, S)
+    if d == 2:
+        return _agent_qp(u_nom, A, b, hard, m, np.zeros((0, 0)), slack_weight, u_out, active_out,
+                         S)  # fmt: skip
+    return _agent_qp(u_nom, A, b, hard, m, np.zeros((0, 0, 0)), slack_weight, u_out, active_out, S)
 
 
 @_jit
@@ -488,43 +506,18 @@ def qp_project_many(u_nom, A, b, hard, slack_weight, u_out, status):
             u_out[k, :] = u_nom[k]
             status[k] = 0
             continue
-        q, st, _ = _agent_qp(u_nom[k], A[k], b[k], hard[k], m, d, slack_weight, u_out[k], act, S)
+        if d == 2:
+            q, st, _ = _agent_qp(u_nom[k], A[k], b[k], hard[k], m, np.zeros((0, 0)), slack_weight,
+                                 u_out[k], act, S)  # fmt: skip
+        else:
+            q, st, _ = _agent_qp(u_nom[k], A[k], b[k], hard[k], m, np.zeros((0, 0, 0)),
+                                 slack_weight, u_out[k], act, S)  # fmt: skip
         status[k] = st
         total += q
     return total
 
 
 # ----------------------------------------------------------------------------- all agents
-
-
-@_jit
-def neighbour_csr(ci, cj, n):
-    """Both directions of the unordered pairs ``(ci, cj)`` as a CSR list (compiled):
-    ``indptr`` (``n + 1``) and ``indices``; agent ``i``'s neighbours are
-    ``indices[indptr[i]:indptr[i + 1]]``, in the order of the pairs. ``O(n + pairs)``.
-
-    Examples
-    --------
-    >>> ptr, idx = neighbour_csr(np.array([0, 0]), np.array([1, 2]), 3)
-    >>> ptr.tolist(), idx.tolist()
-    ([0, 2, 3, 4], [1, 2, 0, 0])
-    """
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    for e in range(len(ci)):
-        indptr[ci[e] + 1] += 1
-        indptr[cj[e] + 1] += 1
-    for i in range(n):
-        indptr[i + 1] += indptr[i]
-    fill = indptr[:n].copy()
-    indices = np.empty(indptr[n], dtype=np.int64)
-    for e in range(len(ci)):
-        i = ci[e]
-        j = cj[e]
-        indices[fill[i]] = j
-        fill[i] += 1
-        indices[fill[j]] = i
-        fill[j] += 1
-    return indptr, indices
 
 
 @_inline
@@ -552,9 +545,13 @@ def _axis_row(A, b, hard, m, d, ax, sgn, rhs, is_hard):
 
 
 @_inline
-def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, prm, A, b, hard):
-    """The constraint rows of agent ``i`` (pairs, leader, obstacles, walls, speed); their count."""
-    d = xt.shape[0]
+def _agent_rows(
+    i, xt, xi, indptr, indices, x0, u0, centers, radii, ol, wlo, whi, prm, A, b, hard, dtag
+):  # fmt: skip
+    """The constraint rows of agent ``i`` (pairs, leader, obstacles ``ol`` (ascending indices:
+    every obstacle within reach among them), walls, speed); their count. ``dtag``: an array
+    of ``d`` dimensions (the axis loops unroll)."""
+    d = dtag.ndim
     ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
     ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
     # a row a^T u >= b that the speed box implies (b <= -U |a|_1) is left out: never active
@@ -581,7 +578,7 @@ def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, pr
                 dot += A[m, a] * u0[a]
             b[m] = b[m] + dot + 2.0 * math.sqrt(r2) * v0
             m += 1
-    for k in range(len(radii)):
+    for k in ol:
         rr = radii[k] + half
         r2 = 0.0
         l1 = 0.0
@@ -614,33 +611,43 @@ def _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi, pr
 
 
 @_inline
-def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, whi, prm):
+def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, ol, wlo, whi, prm, dtag):
     """Does ``un`` meet every row :func:`_agent_rows` would build for agent ``i`` (the same
-    rows, the same arithmetic, nothing stored)? The filter's fast path: most agents are free."""
-    d = xt.shape[0]
+    rows, nothing stored)? The filter's fast path: most agents are free. The pair rows are
+    checked without a branch (:func:`_pair_unmet`), all of them: several times faster than
+    stopping at the first unmet row."""
+    d = dtag.ndim
     ds, alpha, radius, vmax = prm[0], prm[1], prm[2], prm[3]
     ds2, rad2 = ds * ds, radius * radius
+    unmet = False
     for e in range(indptr[i], indptr[i + 1]):
         j = indices[e]
         r2 = 0.0
         l1 = 0.0
+        dot = 0.0
         for a in range(d):
             dx = xi[a] - xt[a, j]
             r2 += dx * dx
             l1 += abs(dx)
-        rhs = -0.5 * alpha * (r2 - ds2)
-        if r2 <= rad2 and not rhs <= -2.0 * vmax * l1:
-            dot = -rhs
-            for a in range(d):
-                dot += 2.0 * (xi[a] - xt[a, j]) * un[a]
-            if not dot >= 0.0:
-                return False
-    return _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, prm, d)
+            dot += 2.0 * dx * un[a]
+        unmet |= _pair_unmet(r2, l1, dot, alpha, ds2, rad2, vmax)
+    if unmet:
+        return False
+    return _others_meet(xi, un, x0, u0, centers, radii, ol, wlo, whi, prm, d)
 
 
 @_inline
-def _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, prm, d):
-    """:func:`_agent_meets` for the rows other than the pairs (leader, obstacles, walls,
+def _pair_unmet(r2, l1, dot, alpha, ds2, rad2, vmax):
+    """Is the pair row of :func:`_agent_rows` at squared distance ``r2`` (``l1``: the 1-norm
+    of the separation, ``dot``: ``2 (x_i - x_j)^T u``) built, and not met by ``u``? (A row
+    the speed box implies is not built.) Branch-free."""
+    rhs = -0.5 * alpha * (r2 - ds2)
+    return (r2 <= rad2) & (not rhs <= -2.0 * vmax * l1) & (not dot - rhs >= 0.0)
+
+
+@_inline
+def _others_meet(xi, un, x0, u0, centers, radii, ol, wlo, whi, prm, d):
+    """:func:`_agent_meets` for the rows other than the pairs (leader, obstacles ``ol``, walls,
     speed)."""
     ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
     ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
@@ -659,7 +666,7 @@ def _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, prm, d):
                 s += 2.0 * (xi[a] - x0[a]) * un[a]
             if not s >= 0.0:
                 return False
-    for k in range(len(radii)):
+    for k in ol:
         rr = radii[k] + half
         r2 = 0.0
         l1 = 0.0
@@ -705,43 +712,73 @@ def filter_kernel(
     ``active`` (int64, active constraint count) and ``violation`` (the relaxation's shared
     violation, 0 when feasible) per agent. Returns the number of agents with status != 0.
     """
+    every = np.arange(len(radii))
     todo = np.arange(xt.shape[1])
+    if xt.shape[0] == 2:  # the dimension as an array's (the axis loops unroll)
+        return _filter_agents(
+            xt, ut_nom, indptr, indices, every[:0], every, x0, u0, centers, radii, wlo, whi,
+            params, out_ut, status, active, violation, todo, np.zeros((0, 0)),
+        )  # fmt: skip
     return _filter_agents(
-        xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
-        active, violation, todo,
+        xt, ut_nom, indptr, indices, every[:0], every, x0, u0, centers, radii, wlo, whi, params,
+        out_ut, status, active, violation, todo, np.zeros((0, 0, 0)),
     )  # fmt: skip
 
 
 @_inline
+def _clip(v, vmax):
+    """``v`` clipped to ``[-vmax, vmax]`` (``vmax = inf``: ``v``)."""
+    return min(max(v, -vmax), vmax)
+
+
+@_inline
+def _obstacles_of(i, optr, oidx):
+    """Agent ``i``'s candidate obstacles: its row of ``(optr, oidx)``, or all of ``oidx`` when
+    ``optr`` is empty."""
+    return oidx if optr.shape[0] == 0 else oidx[optr[i] : optr[i + 1]]
+
+
+@_inline
 def _filter_agents(
-    xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
-    active, violation, todo,
+    xt, ut_nom, indptr, indices, optr, oidx, x0, u0, centers, radii, wlo, whi, params, out_ut,
+    status, active, violation, todo, dtag,
 ):  # fmt: skip
-    """:func:`filter_kernel` for the agents ``todo`` (the others are left as they are)."""
-    d = xt.shape[0]
+    """:func:`filter_kernel` for the agents ``todo`` (the others are left as they are), agent
+    ``i`` seeing the obstacles :func:`_obstacles_of` gives; the count of status != 0.
+    ``dtag``: an array of ``d`` dimensions."""
+    d = dtag.ndim
     w = params[4]
     maxdeg = 0
+    maxobs = 0
     for i in todo:
         maxdeg = max(maxdeg, indptr[i + 1] - indptr[i])
-    mmax = maxdeg + 1 + len(radii) + 4 * d
+        maxobs = max(maxobs, len(_obstacles_of(i, optr, oidx)))
+    mmax = maxdeg + 1 + maxobs + 4 * d
     A, b = np.empty((mmax, d)), np.empty(mmax)
     hard = np.zeros(mmax, dtype=np.bool_)
     S = _scratch(mmax, d)
-    xi, un, uo = np.empty(d), np.empty(d), np.empty(d)
+    vmax = params[3]
+    xi, un, uc, uo = np.empty(d), np.empty(d), np.empty(d), np.empty(d)
     act = np.empty(d + 1, dtype=np.int64)
     bad = 0
     for i in todo:
+        ol = _obstacles_of(i, optr, oidx)
+        q = 0
         for a in range(d):
             xi[a] = xt[a, i]
             un[a] = ut_nom[a, i]
-        if _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, wlo, whi,
-                        params):  # fast path: no row built  # fmt: skip
-            q, st, viol = 0, 0, 0.0
-            uo[:] = un
+            uc[a] = _clip(un[a], vmax)
+            q += uc[a] != un[a]  # an active row of the speed box
+        # fast path, no row built: the box's projection of u_nom (u_nom itself inside the box)
+        # meets every row, so it solves the QP (the optimum over the box, and feasible)
+        if _agent_meets(i, xt, xi, uc, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,
+                        params, dtag):  # fmt: skip
+            st, viol = 0, 0.0
+            uo[:] = uc
         else:
-            m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, wlo, whi,
-                            params, A, b, hard)  # fmt: skip
-            q, st, viol = _agent_qp(un, A, b, hard, m, d, w, uo, act, S)
+            m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,
+                            params, A, b, hard, dtag)  # fmt: skip
+            q, st, viol = _agent_qp(un, A, b, hard, m, dtag, w, uo, act, S)
         for a in range(d):
             out_ut[a, i] = uo[a]
         status[i] = st
@@ -752,19 +789,50 @@ def _filter_agents(
     return bad
 
 
+#: agents per block of :func:`filter_rows` (one scratch each)
+_BLOCK = 256
+
+
+@_threaded
+def filter_rows(
+    xt, ut_nom, ptr, nbr, optr, oidx, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
+    active, violation, dtag,
+):  # fmt: skip
+    """:func:`filter_kernel` over the per-agent rows of ``leadfollow.consensus.adjacency``,
+    threaded over blocks of agents, with the same results bit for bit and for any thread count.
+
+    ``ptr``/``nbr``: every agent's candidates (:func:`neighbour_csr`); ``optr``/``oidx``: its
+    candidate obstacles, ascending, holding every obstacle whose rows can be built (centre
+    within ``radius + r_k``). Each agent's QP reads only its own nominal velocity and the
+    positions, so ``out_ut`` may be ``ut_nom`` and the blocks are independent. ``dtag``: an
+    array of ``d`` dimensions (``np.zeros((0,) * d)``). Returns the count of agents with
+    status != 0.
+    """
+    n = xt.shape[1]
+    nblk = (n + _BLOCK - 1) // _BLOCK
+    bad = np.zeros(nblk, dtype=np.int64)
+    for blk in numba.prange(nblk):
+        bad[blk] = _filter_agents(
+            xt, ut_nom, ptr, nbr, optr, oidx, x0, u0, centers, radii, wlo, whi, params, out_ut,
+            status, active, violation, np.arange(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)), dtag,
+        )  # fmt: skip
+    return bad.sum()
+
+
 @_jit
 def filter_pairs(
     xt, ut_nom, ci, cj, x0, u0, centers, radii, wlo, whi, params, out_ut, status, active,
-    violation, dim_tag,
+    violation, dtag,
 ):  # fmt: skip
     """:func:`filter_kernel` on the unordered candidate pairs ``(ci, cj)`` themselves, with the
     same results: one pass over the pairs checks both agents' pair rows at their nominal
-    velocities (each pair once, with the same arithmetic as the per-agent check), then each
-    agent's other rows; an agent that meets them all keeps its velocity without its neighbour
-    list. The lists (:func:`neighbour_csr`) are built only when some agent does not, and the
-    full filter runs for those agents alone. ``dim_tag = (0,) * d`` specialises the compiled
-    code on the dimension (the axis loops unroll, as in ``leadfollow.consensus.kernels``)."""
-    d = len(dim_tag)
+    velocities clipped to the speed box (each pair once, with the same arithmetic as the
+    per-agent check), then each agent's other rows; an agent whose clipped velocity meets them
+    all gets it (the QP's solution) without its neighbour list. The lists (:func:`neighbour_csr`)
+    are built only when some agent does not, and the full filter runs for those agents alone.
+    ``dtag = np.zeros((0,) * d)`` specialises the compiled code on the dimension (the axis
+    loops unroll)."""
+    d = dtag.ndim
     n = xt.shape[1]
     ds, alpha, radius, vmax = params[0], params[1], params[2], params[3]
     ds2, rad2 = ds * ds, radius * radius
@@ -773,34 +841,33 @@ def filter_pairs(
         p, q = ci[m], cj[m]
         r2 = 0.0
         l1 = 0.0
-        for a in range(d):
+        dp = 0.0
+        dq = 0.0
+        for a in range(d):  # each end's row, as _agent_meets sums it (q's separation is -t)
             t = xt[a, p] - xt[a, q]
             r2 += t * t
             l1 += abs(t)
-        rhs = -0.5 * alpha * (r2 - ds2)
-        if r2 <= rad2 and not rhs <= -2.0 * vmax * l1:  # the row of each (_agent_rows)
-            sp = -rhs
-            sq = -rhs
-            for a in range(d):
-                t = xt[a, p] - xt[a, q]
-                sp += 2.0 * t * ut_nom[a, p]
-                sq += 2.0 * -t * ut_nom[a, q]
-            if not sp >= 0.0:
-                free[p] = False
-            if not sq >= 0.0:
-                free[q] = False
+            dp += 2.0 * t * _clip(ut_nom[a, p], vmax)
+            dq += 2.0 * -t * _clip(ut_nom[a, q], vmax)
+        if _pair_unmet(r2, l1, dp, alpha, ds2, rad2, vmax):
+            free[p] = False
+        if _pair_unmet(r2, l1, dq, alpha, ds2, rad2, vmax):
+            free[q] = False
+    every = np.arange(len(radii))
     busy = np.empty(n, dtype=np.int64)
     nb = 0
-    xi, un = np.empty(d), np.empty(d)
+    xi, uc = np.empty(d), np.empty(d)
     for i in range(n):
+        q = 0
         for a in range(d):
             xi[a] = xt[a, i]
-            un[a] = ut_nom[a, i]
-        if free[i] and _others_meet(xi, un, x0, u0, centers, radii, wlo, whi, params, d):
+            uc[a] = _clip(ut_nom[a, i], vmax)
+            q += uc[a] != ut_nom[a, i]
+        if free[i] and _others_meet(xi, uc, x0, u0, centers, radii, every, wlo, whi, params, d):
             for a in range(d):
-                out_ut[a, i] = un[a]
+                out_ut[a, i] = uc[a]
             status[i] = 0
-            active[i] = 0
+            active[i] = q
             violation[i] = 0.0
         else:
             busy[nb] = i
@@ -809,8 +876,8 @@ def filter_pairs(
         return 0
     indptr, indices = neighbour_csr(ci, cj, n)
     return _filter_agents(
-        xt, ut_nom, indptr, indices, x0, u0, centers, radii, wlo, whi, params, out_ut, status,
-        active, violation, busy[:nb],
+        xt, ut_nom, indptr, indices, every[:0], every, x0, u0, centers, radii, wlo, whi, params,
+        out_ut, status, active, violation, busy[:nb], dtag,
     )  # fmt: skip
 
 

@@ -72,7 +72,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 from leadfollow.consensus.adjacency import Adjacency, empty_adjacency
-from leadfollow.consensus.cbf import filter_pairs
+from leadfollow.consensus.cbf import filter_pairs, filter_rows
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.jit import threaded as _threaded
 from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, SAFETY, build_tree
@@ -89,6 +89,7 @@ __all__ = [
     "leader_velocity",
     "max_displacement",
     "max_displacement_t",
+    "obstacle_reach2",
     "rate_constants",
     "relay_rows_kernel",
 ]
@@ -758,20 +759,28 @@ def _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t):
 
 
 @numba.njit(inline="always", cache=False)
-def _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0):
-    """The CBF filter (``leadfollow.consensus.cbf.filter_pairs``) over every follower's
-    velocity in ``out_xt``, in place, with the leader's velocity ``out_x0`` in its constraint;
-    the relaxed count and the largest violation go to ``c.cbf_stats`` (added, max)."""
+def _safety_pass(xt, x0, ci, cj, adj, c, out_xt, out_x0, rows):
+    """The CBF filter over every follower's velocity in ``out_xt``, in place, with the leader's
+    velocity ``out_x0`` in its constraint: over the per-follower rows and obstacle lists
+    (``leadfollow.consensus.cbf.filter_rows``, threaded) or the pair list (``filter_pairs``),
+    with the same results. The relaxed count and the largest violation go to ``c.cbf_stats``
+    (added, max)."""
     n = xt.shape[1]
     status = np.empty(n, dtype=np.int8)
     active = np.empty(n, dtype=np.int64)
     viol = np.empty(n)
     wlo = c.wall_lo if c.walls else c.wall_lo[:0]
     whi = c.wall_hi if c.walls else c.wall_hi[:0]
-    bad = filter_pairs(
-        xt, out_xt, ci, cj, x0, out_x0, c.centers, c.radii, wlo, whi, c.cbf, out_xt, status,
-        active, viol, c.dim_tag,
-    )  # fmt: skip
+    if rows:
+        bad = filter_rows(
+            xt, out_xt, adj.ptr, adj.nbr, adj.optr, adj.oidx, x0, out_x0, c.centers, c.radii, wlo,
+            whi, c.cbf, out_xt, status, active, viol, c.dim_arr,
+        )  # fmt: skip
+    else:
+        bad = filter_pairs(
+            xt, out_xt, ci, cj, x0, out_x0, c.centers, c.radii, wlo, whi, c.cbf, out_xt, status,
+            active, viol, c.dim_arr,
+        )  # fmt: skip
     c.cbf_stats[0] += bad
     worst = c.cbf_stats[1]
     for p in range(n):
@@ -882,7 +891,7 @@ def closed_loop_rate(
     if c.leader_info:
         _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t)
     if c.safety:  # the filter acts on the whole velocity
-        _safety_pass(xt, x0, ci, cj, c, out_xt, out_x0)
+        _safety_pass(xt, x0, ci, cj, adj, c, out_xt, out_x0, rows)
     if c.unicycle:  # last: the bodies realise (a scaled) u at their look-ahead points
         c.uni_stats[0] += lookahead_rate_kernel(ht, out_xt, c.uni[0], c.uni[1], c.uni[2], out_ht)
     return best2
@@ -1115,6 +1124,34 @@ def _obstacle_fields(p: Any, dim: int, dense: bool) -> dict[str, Any]:
         "wall_lo": np.zeros(dim) if walls is None else _contig(walls[0]),
         "wall_hi": np.zeros(dim) if walls is None else _contig(walls[1]),
     }
+
+
+def obstacle_reach2(consts: RateConstants) -> Array:
+    """The squared centre distance within which some term of the closed loop reads each
+    obstacle: its repulsion's reach, and under the CBF filter also ``radius + r_k`` (the
+    filter's rows). What the per-follower obstacle lists (``leadfollow.consensus.adjacency``)
+    must cover.
+
+    Examples
+    --------
+    >>> from leadfollow.consensus.params import ProtocolParams
+    >>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0,
+    ...     centers=np.array([[0.0, 0.0]]), radii=np.array([1.0]), measure="surface")
+    >>> obstacle_reach2(rate_constants(p, 2)).tolist()  # (d_c + r)^2
+    [9.0]
+    >>> q = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0,
+    ...     centers=np.array([[0.0, 0.0]]), radii=np.array([1.0]), measure="surface",
+    ...     safety="cbf")
+    >>> obstacle_reach2(rate_constants(q, 2)).tolist()  # the filter's (radius + r)^2, radius = rho
+    [49.0]
+    """
+    c = consts
+    if not c.safety:
+        return c.reach2
+    rr = c.cbf[2] + c.radii
+    return np.maximum(c.reach2, rr * rr)
 
 
 def rate_constants(

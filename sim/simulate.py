@@ -882,12 +882,14 @@ def _compiled_loop(
     the Verlet list rebuild, the exact gain guard when the fused bound reaches GM / k, and the
     error message of a failed state (:func:`leadfollow.sim.integrator.check_finite` on it).
     """
+    from leadfollow.consensus.kernels import obstacle_reach2
     from leadfollow.sim import stepper as st
 
     n, d, dt, size = state.n, state.dim, scenario.sim.dt, state.size
     cands = _Candidates(n, d, params, guard)
     setup = _setup(scenario, params, state, waypoints, steps, record_every, cands.verlet)
-    cands.obstacles = (setup.consts.centers, setup.consts.radii, setup.consts.reach2)
+    c = setup.consts
+    cands.obstacles = (c.centers, c.radii, obstacle_reach2(c))
     rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // (8 * size)))
     chunk = st.Chunk.new(size, n, d, rows, state.flat, guard.worst, guard.worst_t)
     acc, iacc, ACC, IACC = chunk.acc, chunk.iacc, st.ACC, st.IACC

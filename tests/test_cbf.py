@@ -10,12 +10,12 @@ import math
 import cvxpy as cp
 import numpy as np
 import pytest
+from leadfollow.consensus.adjacency import neighbour_csr
 from leadfollow.consensus.cbf import (
     STATUS_OK,
     STATUS_RELAXED,
     CBFParams,
     cbf_filter,
-    neighbour_csr,
     separation_bound,
     solve_qp,
 )
@@ -418,7 +418,8 @@ def test_pair_driver_equals_the_csr_driver(d, spacing):
             if kind == "csr":
                 bad = filter_kernel(xt, ut, ptr, idx, *args, prm, out, st, act, vio)
             else:
-                bad = filter_pairs(xt, ut, ci, cj, *args, prm, out, st, act, vio, (0,) * d)
+                dtag = np.zeros((0,) * d)
+                bad = filter_pairs(xt, ut, ci, cj, *args, prm, out, st, act, vio, dtag)
             outs.append((bad, out, st, act, vio))
         (b1, o1, s1, a1, v1), (b2, o2, s2, a2, v2) = outs
         assert b1 == b2 and np.array_equal(o1, o2) and np.array_equal(s1, s2)

@@ -78,8 +78,9 @@ def test_no_import_cycle_in_consensus():
         if node not in state:
             visit(node, [])
     # the compiled layer: the closed loop's kernels read only the decorators, the constants and
-    # the compiled building blocks of its last passes (the CBF filter, the look-ahead map),
-    # which themselves read nothing above the decorators, the constants and the errors
+    # the compiled building blocks of its passes (the per-follower rows, the CBF filter, the
+    # look-ahead map), which themselves read nothing above the decorators, the constants, the
+    # errors and the lowest block, the per-follower rows (adjacency: it reads no other block)
     base = {"leadfollow.consensus.jit", "leadfollow.consensus.numerics"}
     blocks = {
         "leadfollow.consensus.adjacency",
@@ -87,8 +88,10 @@ def test_no_import_cycle_in_consensus():
         "leadfollow.consensus.unicycle",
     }
     assert graph["leadfollow.consensus.kernels"] <= base | blocks
+    rows = "leadfollow.consensus.adjacency"
     for block in blocks:
-        assert graph[block] <= base | {"leadfollow.consensus.errors"}, block
+        allowed = base | {"leadfollow.consensus.errors"} | ({rows} - {block})
+        assert graph[block] <= allowed, block
 
 
 def test_equation_table_covers_eqs_4_to_12_and_theorem_1_with_real_functions():

@@ -15,19 +15,22 @@ from leadfollow.consensus.adjacency import (
     build_adjacency,
     clearance_pairs,
     csr_rows,
+    neighbour_csr,
     obstacle_lists,
 )
-from leadfollow.consensus.kernels import closed_loop_into, rate_constants
+from leadfollow.consensus.cbf import CBFParams, filter_kernel, filter_rows
+from leadfollow.consensus.jit import set_threads
+from leadfollow.consensus.kernels import closed_loop_into, obstacle_reach2, rate_constants
 from leadfollow.consensus.neighbors import candidate_pairs
 from leadfollow.consensus.params import ProtocolParams
 
 LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
 
 
-def _params(dim: int, centers: np.ndarray, radii: np.ndarray) -> ProtocolParams:
+def _params(dim: int, centers: np.ndarray, radii: np.ndarray, **safety) -> ProtocolParams:
     return ProtocolParams.from_transfer_function(
         [1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2,
-        leader_gain=1.0, centers=centers, radii=radii,
+        leader_gain=1.0, centers=centers, radii=radii, **safety,
     )  # fmt: skip
 
 
@@ -53,6 +56,95 @@ def test_rows_and_indexed_obstacles_equal_the_serial_dense_rate_bit_for_bit(dim,
     for a, b in zip(*outs, strict=True):
         assert np.array_equal(a, b)
     assert np.abs(outs[0][0]).max() > 0.0
+
+
+SAFETY = [
+    {"safety": "cbf"},
+    {"safety": "apf+cbf", "max_speed": 4.0, "walls": np.array([[-1.0] * 3, [41.0] * 3])},
+    {"safety": "cbf", "cbf_alpha": 50.0, "cbf_radius": 3.0, "safety_distance": 0.5},
+]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("case", range(len(SAFETY)))
+def test_threaded_cbf_filter_equals_the_serial_pair_filter_bit_for_bit(dim, case):
+    """The filter over the rows and obstacle lists (built before a move of at most the margin)
+    gives the pair filter's velocities and counts, on 1 and on 2 threads; many agents bound."""
+    rng = np.random.default_rng(10 * case + dim)
+    n, m = 400, 150
+    x = rng.uniform(0.0, 40.0, (n, dim))
+    centers = rng.uniform(0.0, 40.0, (m, dim))
+    radii = rng.uniform(0.2, 1.5, m)
+    kw = dict(SAFETY[case])
+    if "walls" in kw:
+        kw["walls"] = kw["walls"][:, :dim]
+    c = rate_constants(_params(dim, centers, radii, **kw), dim)
+    cand = candidate_pairs(x, 6.0, 1.0)
+    step = rng.normal(size=x.shape)
+    moved = x + rng.uniform(0.0, 0.5, (n, 1)) * step / np.linalg.norm(step, axis=1)[:, None]
+    xt = np.ascontiguousarray(moved.T)
+    zt = np.ascontiguousarray(rng.normal(scale=20.0, size=(1, dim, n)))  # fast: many bound
+    x0, target = rng.uniform(0.0, 40.0, dim), rng.uniform(0.0, 40.0, dim)
+    reach2 = obstacle_reach2(c)
+    adj = build_adjacency(cand.i, cand.j, np.ascontiguousarray(x.T), c.centers, c.radii, reach2,
+                          0.5)  # fmt: skip
+    outs, stats = [], []
+    before = set_threads(None)  # the count in use, restored after each run
+    for a, threads in ((None, 1), (adj, 1), (adj, 2)):
+        set_threads(threads)
+        try:
+            c.cbf_stats[:] = 0.0
+            out = (np.empty((dim, n)), np.empty((1, dim, n)), np.empty(dim))
+            closed_loop_into(xt, x0, zt, cand.i, cand.j, target, c, out, adjacency=a)
+        finally:
+            set_threads(before)
+        outs.append(out)
+        stats.append(c.cbf_stats.copy())
+    for other, st in zip(outs[1:], stats[1:], strict=True):
+        for a, b in zip(outs[0], other, strict=True):
+            assert np.array_equal(a, b)
+        assert np.array_equal(st, stats[0])
+    assert np.isfinite(outs[0][0]).all()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_filter_rows_equals_filter_kernel_with_many_agents_bound(dim):
+    """``cbf.filter_rows`` (threaded, indexed obstacles) against ``cbf.filter_kernel`` (every
+    obstacle, one thread): the same velocities, statuses, active counts and violations."""
+    rng = np.random.default_rng(dim)
+    n, m = 700, 200
+    xt = rng.uniform(0.0, 40.0, (dim, n))
+    ut = rng.normal(scale=5.0, size=(dim, n))
+    centers = rng.uniform(0.0, 40.0, (m, dim))
+    radii = rng.uniform(0.2, 1.5, m)
+    prm = CBFParams(safety_distance=1.0, alpha=2.0, radius=4.0, max_speed=6.0).pack()
+    cand = candidate_pairs(xt.T, 4.0, 0.5)
+    ptr, nbr = neighbour_csr(cand.i, cand.j, n)
+    optr, oidx = obstacle_lists(xt, centers, (4.0 + radii) ** 2, 0.0)
+    x0, u0 = rng.uniform(0.0, 40.0, dim), rng.normal(size=dim)
+    wlo, whi = np.full(dim, -2.0), np.full(dim, 42.0)
+    res = []
+    before = set_threads(None)
+    for threads in (None, 1, 2):
+        out = (np.empty((dim, n)), np.empty(n, np.int8), np.empty(n, np.int64), np.empty(n))
+        if threads is None:
+            bad = filter_kernel(xt, ut, ptr, nbr, x0, u0, centers, radii, wlo, whi, prm, *out)
+        else:
+            set_threads(threads)
+            try:
+                u_in = ut.copy()  # in place, as the compiled loop calls it
+                bad = filter_rows(xt, u_in, ptr, nbr, optr, oidx, x0, u0, centers, radii, wlo,
+                                  whi, prm, u_in, *out[1:], np.zeros((0,) * dim))  # fmt: skip
+                out = (u_in, *out[1:])
+            finally:
+                set_threads(before)
+        res.append((bad, *out))
+    for other in res[1:]:
+        assert other[0] == res[0][0]
+        for a, b in zip(res[0][1:], other[1:], strict=True):
+            assert np.array_equal(a, b)
+    assert (res[0][3] > 0).sum() > n // 5  # many agents have active rows
+    assert res[0][0] > 0  # and some relaxed
 
 
 def test_obstacle_lists_hold_every_obstacle_within_reach_after_a_move_of_margin():
