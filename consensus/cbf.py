@@ -592,6 +592,13 @@ def _agent_rows(
             b[m] = rhs
             hard[m] = False
             m += 1
+    return _box_rows(A, b, hard, m, d, xi, wlo, whi, half, radius, alpha, vmax)
+
+
+@_inline
+def _box_rows(A, b, hard, m, d, xi, wlo, whi, half, radius, alpha, vmax):
+    """The wall rows (``wlo`` of length 0: none) and the speed box's (``vmax = inf``: none) of
+    :func:`_agent_rows` from row ``m``; the new count."""
     if len(wlo) == d:
         for ax in range(d):
             h = xi[ax] - wlo[ax] - half
