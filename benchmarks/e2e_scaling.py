@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 from leadfollow.consensus.adjacency import build_adjacency
 from leadfollow.consensus.jit import set_threads
-from leadfollow.consensus.kernels import rate_constants
+from leadfollow.consensus.kernels import obstacle_reach2, rate_constants
 from leadfollow.consensus.neighbors import refresh_candidates
 from leadfollow.sim.dynamics import State, make_params, rhs
 from leadfollow.sim.integrator import rk4_step
@@ -171,7 +171,7 @@ def kernel_step_seconds(out: Path, reps: int, split: bool = False) -> tuple[floa
     adj = None
     if n > ALL_PAIRS_N:
         xt = np.ascontiguousarray(state.x.T)
-        adj = build_adjacency(i, j, xt, consts.centers, consts.radii, consts.reach2, 0.5)
+        adj = build_adjacency(i, j, xt, consts.centers, consts.radii, obstacle_reach2(consts), 0.5)
 
     def timed(c: Any, ii: Any, jj: Any, a: Any) -> float:
         y = state.flat.copy()
