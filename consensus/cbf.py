@@ -497,21 +497,24 @@ def qp_project_many(u_nom, A, b, hard, slack_weight, u_out, status):
     >>> u.tolist(), st.tolist()
     ([[0.5, 0.0]], [0])
     """
+    if A.shape[2] == 2:  # the dimension as an array's (the axis loops unroll)
+        return _project_batch(u_nom, A, b, hard, slack_weight, u_out, status, np.zeros((0, 0)))
+    return _project_batch(u_nom, A, b, hard, slack_weight, u_out, status, np.zeros((0, 0, 0)))
+
+
+@_inline
+def _project_batch(u_nom, A, b, hard, w, u_out, status, dtag):
+    """:func:`qp_project_many` for ``d = dtag.ndim``."""
     B, m, d = A.shape
     S = _scratch(m, d)
     act = np.empty(d + 1, dtype=np.int64)
     total = 0
     for k in range(B):
-        if _feasible(u_nom[k], A[k], b[k], m, d):  # fast path, outside the call
+        if _feasible(u_nom[k], A[k], b[k], m, d):  # fast path: u_nom meets every row
             u_out[k, :] = u_nom[k]
             status[k] = 0
             continue
-        if d == 2:
-            q, st, _ = _agent_qp(u_nom[k], A[k], b[k], hard[k], m, np.zeros((0, 0)), slack_weight,
-                                 u_out[k], act, S)  # fmt: skip
-        else:
-            q, st, _ = _agent_qp(u_nom[k], A[k], b[k], hard[k], m, np.zeros((0, 0, 0)),
-                                 slack_weight, u_out[k], act, S)  # fmt: skip
+        q, st, _ = _agent_qp_full(u_nom[k], A[k], b[k], hard[k], m, dtag, w, u_out[k], act, S)
         status[k] = st
         total += q
     return total
@@ -783,9 +786,10 @@ def _filter_agents(
             st, viol = 0, 0.0
             uo[:] = uc
         else:
+            # u_nom fails a row too: inside the box it is uc, outside it fails the box's
             m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,
                             params, A, b, hard, dtag)  # fmt: skip
-            q, st, viol = _agent_qp(un, A, b, hard, m, dtag, w, uo, act, S)
+            q, st, viol = _agent_qp_full(un, A, b, hard, m, dtag, w, uo, act, S)
         for a in range(d):
             out_ut[a, i] = uo[a]
         status[i] = st
