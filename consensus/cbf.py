@@ -45,6 +45,17 @@ A_S u_nom``), so the result is exact to rounding: about 1e-15 relative, 1e-12 ag
 ``O(m d + d^3)``; the dual objective increases strictly, so no active set repeats; the loop is
 also capped at ``10 m + 20`` iterations (status 2 if ever reached; never observed).
 
+Screen: when ``u = 0`` meets every row (every ``b_k <= 0``, which the barrier rows of a safe
+state do: ``h >= 0`` everywhere), the rows that ``u_nom`` meets by more than ``|u_nom|`` in
+their unit form are left out before the solve. This is exact: the dual method's objective
+``|y - u_nom|^2`` rises monotonically to the optimum's, at most ``|0 - u_nom|^2`` since ``0`` is
+feasible, so every iterate lies within ``|u_nom|`` of ``u_nom`` and never violates such a row;
+the method takes the same steps without them. (The tolerance, ``1e-13`` times the largest
+``|u_nom|`` or ``|b_k| / |a_k|`` of the rows solved, is the one thing they change.) A screened
+solve that is not optimal is done again on every row. In a formation most of an agent's
+neighbours are far and few rows are left: at 10 000 followers on ``swarm10k``'s grid, 3 to 11
+of 25.
+
 Over all agents (:func:`filter_kernel` and its variants) an agent's QP is solved only when it
 must be: the velocity ``u_nom`` clipped to the speed box (``u_nom`` itself without a limit, or
 inside the box) is checked against every row first, and when it meets them all it is the
@@ -116,6 +127,9 @@ agents, axis-major ``(d, N)`` arrays, callable from other compiled code, with th
 ``leadfollow.consensus.adjacency.neighbour_csr``), :func:`filter_pairs` (the same on a pair
 list: the step loops' serial path) and :func:`filter_rows` (the same over per-agent rows and
 obstacle lists, threaded: the step loops' path above 64 followers) are ``numba`` functions;
+the per-agent loop and the QP are compiled without reference counting
+(``leadfollow.consensus.jit.kernel``: the atomic counts of the arrays every inlined helper
+binds cost 2-3x the arithmetic), and the pair rows are built without a branch;
 :func:`solve_qp` and :func:`cbf_filter` are their validated NumPy wrappers, returning result
 dataclasses. Each agent's QP is computed alone, in a fixed order, no ``fastmath``: equal
 inputs give bitwise-equal outputs, whatever the entry point and the thread count.
@@ -144,6 +158,7 @@ import numpy as np
 from leadfollow.consensus.adjacency import neighbour_csr
 from leadfollow.consensus.jit import inline as _inline
 from leadfollow.consensus.jit import jit as _jit
+from leadfollow.consensus.jit import kernel as _kernel
 from leadfollow.consensus.jit import threaded as _threaded
 from numpy.typing import ArrayLike, NDArray
 
@@ -178,6 +193,7 @@ STATUS_FAILED = 2
 
 _DEP = 1e-20  # |z|^2 below this (unit normals): the entering normal is dependent on the active
 _RPOS = 1e-14  # dual step component counted positive above this
+_REACH = (1.0 + 1e-9) ** 2  # the screen's margin on |u_nom|^2 (_solve), for the rounding
 
 
 # ----------------------------------------------------------------------------- dense kernel
@@ -364,8 +380,37 @@ def _agent_qp(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
     return _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S)
 
 
-@_jit
+@_kernel
 def _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
+    """:func:`_agent_qp` past its fast path, with the rows screened when ``u = 0`` meets them
+    all (:func:`_solve`); a screened solve that is not optimal (status 1 or 2) is done again
+    on every row."""
+    d = dtag.ndim
+    reach2 = 0.0
+    for a in range(d):
+        reach2 += u_nom[a] * u_nom[a]
+    zero_ok = True
+    for k in range(m):
+        zero_ok &= not b[k] > 0.0
+    if zero_ok:
+        q, status, violation = _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S,
+                                      _REACH * reach2)  # fmt: skip
+        if status == 0:
+            return q, status, violation
+    return _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S, math.inf)
+
+
+@_inline
+def _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S, reach2):
+    """One agent's QP by :func:`_dual_active_set` on the unit rows, with the least-violation
+    relaxation when they conflict; the rows that ``u_nom`` meets with a margin beyond
+    ``sqrt(reach2)`` in their unit form ``a/|a| u >= b/|a|`` are left out (``reach2 = inf``:
+    none).
+
+    The screen is exact when ``u = 0`` meets every row and ``reach2 >= |u_nom|^2``: the dual
+    method's objective ``|y - u_nom|^2`` rises monotonically to the optimum's, at most
+    ``|0 - u_nom|^2``, so no iterate ``y`` violates a row left out, and the method takes the
+    same steps with them as without (its tolerance, relative to the rows it keeps, aside)."""
     d = dtag.ndim
     N, c, idx, N2, c2, y0, y, act, lam, G, r, z = S
     scale = 1.0
@@ -373,21 +418,25 @@ def _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
         scale = max(scale, abs(u_nom[a]))
     forced = False
     mm = 0
-    for k in range(m):
+    for k in range(m):  # which rows stay, in idx[:mm] (no branch: the screen is unpredictable)
+        s = -b[k]
+        n2 = 0.0
+        for a in range(d):
+            s += A[k, a] * u_nom[a]
+            n2 += A[k, a] * A[k, a]
+        forced |= (n2 == 0.0) & (b[k] > 0.0) & (not hard[k])  # a zero row that cannot be met
+        idx[mm] = k
+        mm += (n2 > 0.0) & (not ((s > 0.0) & (s * s > reach2 * n2)))
+    for kk in range(mm):
+        k = idx[kk]
         nrm = 0.0
         for a in range(d):
             nrm += A[k, a] * A[k, a]
         nrm = math.sqrt(nrm)
-        if nrm == 0.0:
-            if b[k] > 0.0 and not hard[k]:
-                forced = True
-            continue
         for a in range(d):
-            N[mm, a] = A[k, a] / nrm
-        c[mm] = b[k] / nrm
-        scale = max(scale, abs(c[mm]))
-        idx[mm] = k
-        mm += 1
+            N[kk, a] = A[k, a] / nrm
+        c[kk] = b[k] / nrm
+        scale = max(scale, abs(c[kk]))
     tol = 1e-13 * scale
     max_iter = 10 * mm + 20
     for a in range(d):
@@ -497,21 +546,24 @@ def qp_project_many(u_nom, A, b, hard, slack_weight, u_out, status):
     >>> u.tolist(), st.tolist()
     ([[0.5, 0.0]], [0])
     """
-    if A.shape[2] == 2:  # the dimension as an array's (the axis loops unroll)
-        return _project_batch(u_nom, A, b, hard, slack_weight, u_out, status, np.zeros((0, 0)))
-    return _project_batch(u_nom, A, b, hard, slack_weight, u_out, status, np.zeros((0, 0, 0)))
+    _, m, d = A.shape
+    S, act = _scratch(m, d), np.empty(d + 1, dtype=np.int64)
+    if d == 2:  # the dimension as an array's (the axis loops unroll)
+        return _project_batch(u_nom, A, b, hard, slack_weight, u_out, status, np.zeros((0, 0)),
+                              S, act)  # fmt: skip
+    return _project_batch(u_nom, A, b, hard, slack_weight, u_out, status, np.zeros((0, 0, 0)), S,
+                          act)  # fmt: skip
 
 
-@_inline
-def _project_batch(u_nom, A, b, hard, w, u_out, status, dtag):
-    """:func:`qp_project_many` for ``d = dtag.ndim``."""
+@_kernel
+def _project_batch(u_nom, A, b, hard, w, u_out, status, dtag, S, act):
+    """:func:`qp_project_many` for ``d = dtag.ndim`` on its scratch (no reference counting)."""
     B, m, d = A.shape
-    S = _scratch(m, d)
-    act = np.empty(d + 1, dtype=np.int64)
     total = 0
     for k in range(B):
         if _feasible(u_nom[k], A[k], b[k], m, d):  # fast path: u_nom meets every row
-            u_out[k, :] = u_nom[k]
+            for a in range(d):
+                u_out[k, a] = u_nom[k, a]
             status[k] = 0
             continue
         q, st, _ = _agent_qp_full(u_nom[k], A[k], b[k], hard[k], m, dtag, w, u_out[k], act, S)
@@ -553,7 +605,9 @@ def _agent_rows(
 ):  # fmt: skip
     """The constraint rows of agent ``i`` (pairs, leader, obstacles ``ol`` (ascending indices:
     every obstacle within reach among them), walls, speed); their count. ``dtag``: an array
-    of ``d`` dimensions (the axis loops unroll)."""
+    of ``d`` dimensions (the axis loops unroll). The pair and obstacle rows are written
+    whether or not they count, the count raised by the test (no branch: a mispredicted one per
+    candidate cost 3x the row), so ``A`` and ``b`` have room for every candidate."""
     d = dtag.ndim
     ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
     ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
@@ -569,10 +623,9 @@ def _agent_rows(
             r2 += dx * dx
             l1 += abs(dx)
         rhs = -0.5 * alpha * (r2 - ds2)
-        if r2 <= rad2 and not rhs <= -2.0 * vmax * l1:
-            b[m] = rhs
-            hard[m] = False
-            m += 1
+        b[m] = rhs
+        hard[m] = False
+        m += (r2 <= rad2) & (not rhs <= -2.0 * vmax * l1)
     if len(x0) == d:  # full responsibility towards the leader, which does not cooperate
         r2 = _row(A, b, hard, m, d, xi, x0, alpha, ds2)
         if r2 <= rad2:
@@ -591,10 +644,9 @@ def _agent_rows(
             r2 += dx * dx
             l1 += abs(dx)
         rhs = -alpha * (r2 - rr * rr)
-        if r2 <= (radius + radii[k]) * (radius + radii[k]) and not rhs <= -2.0 * vmax * l1:
-            b[m] = rhs
-            hard[m] = False
-            m += 1
+        b[m] = rhs
+        hard[m] = False
+        m += (r2 <= (radius + radii[k]) * (radius + radii[k])) & (not rhs <= -2.0 * vmax * l1)
     return _box_rows(A, b, hard, m, d, xi, wlo, whi, half, radius, alpha, vmax)
 
 
@@ -755,21 +807,35 @@ def _filter_agents(
 ):  # fmt: skip
     """:func:`filter_kernel` for the agents ``todo`` (the others are left as they are), agent
     ``i`` seeing the obstacles :func:`_obstacles_of` gives; the count of status != 0.
-    ``dtag``: an array of ``d`` dimensions."""
+    ``dtag``: an array of ``d`` dimensions. Allocates the scratch for :func:`_filter_loop`."""
     d = dtag.ndim
-    w = params[4]
     maxdeg = 0
     maxobs = 0
     for i in todo:
         maxdeg = max(maxdeg, indptr[i + 1] - indptr[i])
         maxobs = max(maxobs, len(_obstacles_of(i, optr, oidx)))
     mmax = maxdeg + 1 + maxobs + 4 * d
-    A, b = np.empty((mmax, d)), np.empty(mmax)
-    hard = np.zeros(mmax, dtype=np.bool_)
-    S = _scratch(mmax, d)
+    rows = (np.empty((mmax, d)), np.empty(mmax), np.zeros(mmax, dtype=np.bool_))
+    vecs = (np.empty(d), np.empty(d), np.empty(d), np.empty(d), np.empty(d + 1, dtype=np.int64))
+    return _filter_loop(
+        xt, ut_nom, indptr, indices, optr, oidx, x0, u0, centers, radii, wlo, whi, params, out_ut,
+        status, active, violation, todo, dtag, rows, vecs, _scratch(mmax, d),
+    )  # fmt: skip
+
+
+@_kernel
+def _filter_loop(
+    xt, ut_nom, indptr, indices, optr, oidx, x0, u0, centers, radii, wlo, whi, params, out_ut,
+    status, active, violation, todo, dtag, rows, vecs, S,
+):  # fmt: skip
+    """The per-agent loop of :func:`_filter_agents` on its scratch (``rows``: ``A, b, hard``;
+    ``vecs``: four ``d``-vectors and the active-row buffer; ``S``: :func:`_scratch`), compiled
+    without reference counting (:func:`leadfollow.consensus.jit.kernel`)."""
+    d = dtag.ndim
+    w = params[4]
     vmax = params[3]
-    xi, un, uc, uo = np.empty(d), np.empty(d), np.empty(d), np.empty(d)
-    act = np.empty(d + 1, dtype=np.int64)
+    A, b, hard = rows
+    xi, un, uc, uo, act = vecs
     bad = 0
     for i in todo:
         ol = _obstacles_of(i, optr, oidx)
@@ -784,7 +850,8 @@ def _filter_agents(
         if _agent_meets(i, xt, xi, uc, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,
                         params, dtag):  # fmt: skip
             st, viol = 0, 0.0
-            uo[:] = uc
+            for a in range(d):
+                uo[a] = uc[a]
         else:
             # u_nom fails a row too: inside the box it is uc, outside it fails the box's
             m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,

@@ -22,7 +22,7 @@ import numba
 
 from leadfollow.numba_cache import cache_works
 
-__all__ = ["CACHE", "check_threads", "inline", "jit", "set_threads", "threaded"]
+__all__ = ["CACHE", "check_threads", "inline", "jit", "kernel", "set_threads", "threaded"]
 
 
 def _cache_probe() -> None:  # a function of this folder: can numba cache beside it?
@@ -40,6 +40,17 @@ def jit(fn: Callable[..., Any]) -> Any:
 def inline(fn: Callable[..., Any]) -> Any:
     """A helper inlined into its compiled callers (no per-call array passing; not cached)."""
     return numba.njit(inline="always", cache=False, nogil=True)(fn)
+
+
+def kernel(fn: Callable[..., Any]) -> Any:
+    """``njit(cache=True)`` compiled without numba's reference counting (its ``_nrt=False``
+    flag), for an allocation-free routine of a hot loop: every array an inlined helper binds
+    costs an atomic increment and decrement per call under reference counting, which in the
+    per-agent QP cost more than its arithmetic (4x on a small QP). Such a routine allocates
+    nothing (numba refuses to compile an allocation in it); its callers own the arrays it
+    reads and writes, so nothing needs counting. Its own helpers (:func:`inline`) are inlined
+    into it, uncounted too."""
+    return numba.njit(cache=CACHE, nogil=True, _nrt=False)(fn)
 
 
 def threaded(fn: Callable[..., Any]) -> Any:

@@ -156,6 +156,34 @@ def test_many_constraints(d, seed):
 
 
 @pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", range(6))
+def test_screened_rows_change_nothing(d, seed):
+    """With ``u = 0`` feasible (every ``b <= 0``, as the filter's rows of a safe state), the
+    rows ``u_nom`` meets by more than ``|u_nom|`` are left out of the solve (``cbf._solve``'s
+    screen, most of them here): the solution is cvxpy's, and the one found with a row added
+    that ``u = 0`` violates (so nothing is screened) but the solution meets."""
+    rng = np.random.default_rng(500 + 10 * d + seed)
+    m = 80
+    A = rng.normal(size=(m, d)) * rng.uniform(0.1, 10.0, size=(m, 1))
+    nrm = np.linalg.norm(A, axis=1)
+    b = -rng.exponential(1.5, size=m) * nrm  # u = 0 meets every row
+    u_nom = rng.normal(size=d)
+    u_nom *= 2.0 / np.linalg.norm(u_nom)
+    slack = (A @ u_nom - b) / nrm
+    assert (slack < 0).any() and (slack > np.linalg.norm(u_nom)).mean() > 0.5
+    r = solve_qp(u_nom, A, b)
+    assert r.status == STATUS_OK and len(r.active) > 0
+    u_ref, *_ = reference(u_nom, A, b)
+    np.testing.assert_allclose(r.u, u_ref, atol=TOL)
+    check_kkt(r, u_nom, A, b)
+    a = r.u / np.linalg.norm(r.u)  # a.u >= |r.u| / 2: violated at 0, met by r.u with slack
+    full = solve_qp(u_nom, np.vstack([A, a]), np.append(b, 0.5 * np.linalg.norm(r.u)))
+    assert full.status == STATUS_OK
+    np.testing.assert_allclose(full.u, r.u, atol=1e-13)
+    assert sorted(full.active.tolist()) == sorted(r.active.tolist())
+
+
+@pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("seed", range(8))
 def test_infeasible_relaxation_matches_cvxpy(d, seed):
     """Rows pointing every way with positive offsets: no u satisfies them all; the relaxation
