@@ -50,7 +50,8 @@ def kernel(fn: Callable[..., Any]) -> Any:
     nothing (numba refuses to compile an allocation in it); its callers own the arrays it
     reads and writes, so nothing needs counting. Its own helpers (:func:`inline`) are inlined
     into it, uncounted too."""
-    return numba.njit(cache=CACHE, nogil=True, _nrt=False)(fn)
+    options: dict[str, Any] = {"cache": CACHE, "nogil": True, "_nrt": False}  # private flag
+    return numba.njit(**options)(fn)
 
 
 def threaded(fn: Callable[..., Any]) -> Any:

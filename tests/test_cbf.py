@@ -166,7 +166,7 @@ def test_screened_rows_change_nothing(d, seed):
     m = 80
     A = rng.normal(size=(m, d)) * rng.uniform(0.1, 10.0, size=(m, 1))
     nrm = np.linalg.norm(A, axis=1)
-    b = -rng.exponential(1.5, size=m) * nrm  # u = 0 meets every row
+    b = -rng.exponential(4.0, size=m) * nrm  # u = 0 meets every row
     u_nom = rng.normal(size=d)
     u_nom *= 2.0 / np.linalg.norm(u_nom)
     slack = (A @ u_nom - b) / nrm
