@@ -52,9 +52,12 @@ their unit form are left out before the solve. This is exact: the dual method's 
 feasible, so every iterate lies within ``|u_nom|`` of ``u_nom`` and never violates such a row;
 the method takes the same steps without them. (The tolerance, ``1e-13`` times the largest
 ``|u_nom|`` or ``|b_k| / |a_k|`` of the rows solved, is the one thing they change.) A screened
-solve that is not optimal is done again on every row. In a formation most of an agent's
-neighbours are far and few rows are left: at 10 000 followers on ``swarm10k``'s grid, 3 to 11
-of 25.
+solve that is not optimal is done again on every row. In a formation moving at a moderate
+nominal velocity most of an agent's neighbours are far and few rows are left: on ``swarm10k``'s
+grid with every follower nominally at 1.5-3 units/s, 3 to 11 of 25 (``benchmarks/cbf_qp.py``).
+Where the consensus term has wound up against the filter (``swarm10k`` at ``alpha = 2`` after a
+few seconds) ``|u_nom|`` is large and nearly every row stays: the screen then saves nothing
+(the same cost per step with it disabled).
 
 Over all agents (:func:`filter_kernel` and its variants) an agent's QP is solved only when it
 must be: the velocity ``u_nom`` clipped to the speed box (``u_nom`` itself without a limit, or
