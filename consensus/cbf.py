@@ -395,12 +395,12 @@ def _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
     zero_ok = True
     for k in range(m):
         zero_ok &= not b[k] > 0.0
-    if zero_ok:
-        q, status, violation = _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S,
-                                      _REACH * reach2)  # fmt: skip
-        if status == 0:
+    reach2 = _REACH * reach2 if zero_ok else math.inf
+    while True:  # (one call site: the solver is inlined once)
+        q, status, violation = _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S, reach2)
+        if status == 0 or reach2 == math.inf:
             return q, status, violation
-    return _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S, math.inf)
+        reach2 = math.inf
 
 
 @_inline

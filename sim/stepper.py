@@ -12,8 +12,9 @@ computes after a step:
   largest displacement since they were built; when the nearest candidate is farther than
   that, an exact all-pairs search). The candidate pass is the one of the next step's first
   RK4 stage, which the metrics compute (it is kept for that step), so they need no pass of
-  their own; the degrees and the union-find below take one only on recorded steps or when
-  the guard needs the current degrees;
+  their own; on the pair list (up to ``ALL_PAIRS_N`` followers) the degrees and the
+  union-find below take one only on recorded steps or when the guard needs the current
+  degrees, on the per-follower rows the degrees come from the threaded follower pass;
 * the follower-obstacle clearance (surface distance), the leader's clearance, collision steps,
   the closest follower-leader approach (``min_leader_distance``), the steps with a follower
   outside the workspace box (``excursions``) and the largest distance outside it
@@ -26,7 +27,9 @@ computes after a step:
   Python guard (Weyl bound, exact sparse solve, stop or warn) on that state;
 * the leader's waypoint advance and arrival;
 * on recorded steps, the state and the graph statistics (edges, leader links, followers with a
-  path to the leader, by union-find) into a buffer of rows the caller hands to the recorder.
+  path to the leader: by union-find on the pair list, by a breadth-first search over the
+  rows from the followers within rho of the leader above it, which reads each row once) into
+  a buffer of rows the caller hands to the recorder.
 
 The ρ-graph of every RK4 stage is the candidate list filtered by distance, as in
 :func:`leadfollow.consensus.protocol.closed_loop`; a list is rebuilt (by the caller, with
@@ -265,7 +268,7 @@ class Setup(NamedTuple):
     collision_dist: float
     record_every: int
     deg: NDArray[np.int64]  #: scratch: follower degrees, (N,)
-    parent: NDArray[np.int64]  #: scratch: the union-find, (N + 1,)
+    parent: NDArray[np.int64]  #: scratch: the union-find or the search's marks, (N + 1,)
     li: LeaderInfo  #: the relay's packets (mutated by the rounds)
     hist: HistoryBuffers  #: the delay's ring buffer (empty without ``control.delay``)
     safety_dist: float = 0.0  #: D_s of the CBF filter: closer pairs are unsafe steps (0: none)
@@ -657,9 +660,38 @@ def _follower_rows(xt, x0, lo, hi, rho2, ptr, nbr, deg, fig):
 
 
 @_inline
+def _leader_component(xt, fig, rho2, ptr, nbr, seen):
+    """The followers joined to the leader by links within rho (the union-find's set of the
+    leader, node ``n``), counted by a breadth-first search over the candidate rows ``ptr``,
+    ``nbr`` from the followers within rho of it (``fig[0]``: the squared leader distances);
+    ``seen`` (``n`` entries or more) is scratch. Each row is read once: no union per edge."""
+    d, n = xt.shape
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for p in range(n):
+        seen[p] = fig[0, p] <= rho2
+        if seen[p]:
+            queue[tail] = p
+            tail += 1
+    head = 0
+    while head < tail:
+        p = queue[head]
+        head += 1
+        for r in range(ptr[p], ptr[p + 1]):
+            q = nbr[r]
+            if seen[q] == 0 and _dist2(xt, p, q, d) <= rho2:
+                seen[q] = 1
+                queue[tail] = q
+                tail += 1
+    return tail
+
+
+@_inline
 def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj):
-    """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded) and the edge
-    count; the clearance is exact (over ``adj``'s pairs that can hold it)."""
+    """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded), the edge
+    count and (``want_stats``) the followers joined to the leader (:func:`_leader_component`,
+    ``parent`` its scratch; else 0); the clearance is exact (over ``adj``'s pairs that can hold
+    it)."""
     n = xt.shape[1]
     fig = np.empty((2, n))
     _follower_rows(xt, x0, geo.lower, geo.upper, rho2, adj.ptr, adj.nbr, deg, fig)
@@ -678,12 +710,13 @@ def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj
         exc2 = max(exc2, fig[1, p])
         pinned = fig[0, p] <= rho2
         links += pinned
-        if want_stats and pinned:
-            _union(parent, p, n)
         diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
         gersh = max(gersh, 2.0 * deg[p] + diag)
         edges2 += deg[p]
-    return clear, lead2, exc2, links, gersh, edges2 // 2
+    reachable = 0
+    if want_stats:
+        reachable = _leader_component(xt, fig, rho2, adj.ptr, adj.nbr, parent)
+    return clear, lead2, exc2, links, gersh, edges2 // 2, reachable
 
 
 @_inline
@@ -717,32 +750,32 @@ def _metrics(
     d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
     x0, xt, _, _, _ = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
-    if want_stats:
-        for p in range(n + 1):
-            parent[p] = p
     edges = 0
     rows = adj.ptr.shape[0] > 0 and adj.optr.shape[0] > 0
-    if want_stats or (want_guard and not rows):  # one pass over the candidates, on demand
+    if want_stats and not rows:
+        for p in range(n + 1):
+            parent[p] = p
+    if not rows and (want_stats or want_guard):  # one pass over the candidates, on demand
         edges = _degree_pass(xt, ci, cj, rho2, deg, parent, want_stats, dtag)
     mind = math.sqrt(best2) if n >= 2 else math.inf
     if geo.verlet and n >= 2 and not mind <= reach - 2.0 * _max_disp(xt, ref):
         mind = math.sqrt(_nearest_all_pairs(xt, dtag))  # no candidate within reach: all pairs
+    reachable = 0
     if rows:
-        clear, lead2, exc2, links, gersh, edges = _follower_reduce(
+        clear, lead2, exc2, links, gersh, edges, reachable = _follower_reduce(
             xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin, adj
         )
     else:
         clear, lead2, exc2, links, gersh = _follower_pass(
             xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin
         )
+        if want_stats:  # followers in the leader's set
+            root = _find(parent, n)
+            for p in range(n):
+                reachable += _find(parent, p) == root
     lam = gersh
     if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
         lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin)
-    reachable = 0
-    if want_stats:  # followers in the leader's set
-        root = _find(parent, n)
-        for p in range(n):
-            reachable += _find(parent, p) == root
     return Figures(
         mind,
         clear,

@@ -254,6 +254,7 @@ def test_wheel_venv_cli_lists_and_simulates(wheel_venv, tmp_path):
         [exe, "simulate", "paper", "--no-figures", "--duration", "5", "--out", str(out)],
         cwd=tmp_path,
         env=_env(),
-    )
+        timeout=600,  # every kernel compiled cold (a fresh venv has no numba cache): ~130 s
+    )  # alone on the 2-core machine, up to twice that beside the suite's other worker
     assert run.returncode == 0, run.stdout + run.stderr
     assert (out / "summary.json").is_file() and (out / "results.npz").is_file()

@@ -169,6 +169,27 @@ def test_nearest_distance_exact_when_no_pair_is_within_reach(paper):
     assert math.isinf(b.summary.min_obstacle_clearance)
 
 
+def test_followers_cut_off_from_the_leader_are_counted_alike(paper):
+    """120 followers (the per-follower rows): 80 around the leader, 40 in a cluster far away
+    with no path to it. The compiled loop counts the leader's set by a search over the rows,
+    the reference by its own graph code: the same ``reachable`` at every recorded step."""
+    data = paper.to_dict()
+    near = 10.0 + 3.0 * np.stack(np.meshgrid(np.arange(10), np.arange(8)), -1).reshape(-1, 2)
+    far = 120.0 + 3.0 * np.stack(np.meshgrid(np.arange(8), np.arange(5)), -1).reshape(-1, 2)
+    pos = np.vstack([near, far])
+    data["workspace"] = {"bounds": [[0, 0], [200, 200]], "obstacles": []}
+    data["leader"].update(start=[20.5, 20.5], goal=[30.0, 30.0])
+    data["followers"] = {"count": len(pos), "seed": 0, "positions": pos.tolist()}
+    data["sim"]["duration"] = 0.2
+    sc = scenario_from_dict(data)
+    assert sc.followers.count > ALL_PAIRS_N
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # unpinned followers
+        a, b = _both(sc, allow_unstable_gain=True)
+    _assert_same(a, b, 1e-11)
+    assert (b.reachable == len(near)).all()
+
+
 def _error(sc, loop: str, **kw) -> str:
     with pytest.raises(SimulationError) as err:
         simulate(sc, loop=loop, **kw)
