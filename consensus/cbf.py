@@ -429,13 +429,11 @@ def _solve(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S, reach2):
             n2 += A[k, a] * A[k, a]
         forced |= (n2 == 0.0) & (b[k] > 0.0) & (not hard[k])  # a zero row that cannot be met
         idx[mm] = k
+        c[mm] = n2  # kept for the normalisation below (c[kk] is overwritten there)
         mm += (n2 > 0.0) & (not ((s > 0.0) & (s * s > reach2 * n2)))
     for kk in range(mm):
         k = idx[kk]
-        nrm = 0.0
-        for a in range(d):
-            nrm += A[k, a] * A[k, a]
-        nrm = math.sqrt(nrm)
+        nrm = math.sqrt(c[kk])
         for a in range(d):
             N[kk, a] = A[k, a] / nrm
         c[kk] = b[k] / nrm
