@@ -114,6 +114,28 @@ def auto_record_every(
     return k
 
 
+def _copy_transposed(dst: NDArray[np.float64], view: Any, block: Any) -> None:
+    """``dst[...] = view``, where ``view`` is the transpose of the C-contiguous ``block`` (a
+    state's ``x`` of ``xt``, ``z`` of ``zt``; None: no such block, a plain copy). The copy runs
+    along the block's contiguous rows, one per leading index: numpy's copy of the transposed
+    view as a whole reads across rows (6x slower at 10 000 followers). The same values.
+
+    Examples
+    --------
+    >>> zt = np.arange(12.0).reshape(2, 3, 2)  # (nc, d, N)
+    >>> dst = np.empty((2, 3, 2))
+    >>> _copy_transposed(dst, zt.T, zt)
+    >>> bool(np.array_equal(dst, zt.T))
+    True
+    """
+    if block is None or block.ndim < 2 or not block.flags.c_contiguous:
+        dst[...] = view
+        return
+    lead = block.shape[:-1]
+    for idx in np.ndindex(*lead):
+        dst[(slice(None), *idx[::-1])] = block[idx]
+
+
 class NpyStream:
     """Write an ``.npy`` file of a known shape row block by row block.
 
@@ -305,8 +327,8 @@ class Recorder:
         b = self._in_buffer
         pos = self.buffers["positions"]
         pos[b, 0] = state.x0
-        pos[b, 1:] = state.x
-        self.buffers["controller_states"][b] = state.z
+        _copy_transposed(pos[b, 1:], state.x, getattr(state, "xt", None))
+        _copy_transposed(self.buffers["controller_states"][b], state.z, getattr(state, "zt", None))
         if "headings" in self.buffers:
             self.buffers["headings"][b] = state.heading
         self._in_buffer += 1

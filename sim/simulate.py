@@ -402,13 +402,16 @@ class _LeadFigures:
 
     def __init__(self, params: ProtocolParams, waypoints: NDArray[np.float64]) -> None:
         self.params, self.waypoints = params, waypoints
+        #: the offsets axis-major, as the state's ``xt`` (the mean runs along contiguous rows)
+        o = params.offsets
+        self._offsets_t = None if o is None else params.offsets_t(*o.shape)
 
     def of(
         self, s: State, target: int, age: float = math.nan, pinned: int = 0
     ) -> tuple[float, float, float, int]:
         p = self.params
-        slots = s.x if p.offsets is None else s.x - p.offsets
-        lag = float(np.linalg.norm(slots.mean(axis=0) - s.x0)) if s.n else math.nan
+        slots_t = s.xt if self._offsets_t is None else s.xt - self._offsets_t
+        lag = float(np.linalg.norm(slots_t.mean(axis=1) - s.x0)) if s.n else math.nan
         err = math.nan
         if p.leader_info == "observer" and s.n:
             u0 = leader_law(s.x0, self.waypoints[target], p, backend="numpy")
