@@ -20,11 +20,7 @@ rebuild, an :class:`Adjacency`:
 * the (follower, obstacle) pairs that can hold the group's clearance (``cfol``, ``cobs``):
   those within ``C + 2 margin`` of a surface, ``C`` the clearance then. After a move of at most
   ``margin`` the nearest pair is among them (every surface distance changed by at most
-  ``margin``), so the clearance over them is exact, however far the obstacles are;
-* an output, ``deg``: every pass of the closed loop over the rows
-  (``leadfollow.consensus.kernels.closed_loop_rate``) writes each follower's candidates within
-  rho there, the degree in the graph of the state it was given. The step loop's metrics read
-  it after the rate at the same state, instead of a pass over the rows of their own.
+  ``margin``), so the clearance over them is exact, however far the obstacles are.
 
 Examples
 --------
@@ -72,9 +68,6 @@ class Adjacency(NamedTuple):
     oidx: Index  #: the candidate obstacles of each follower, ascending
     cfol: Index  #: the followers of the pairs that can hold the clearance
     cobs: Index  #: their obstacles
-    #: (N,) output of the closed loop's row pass: follower p's candidates within rho at the
-    #: state of the last rate evaluated with these rows (zero-size: not written)
-    deg: Index
 
 
 def empty_adjacency() -> Adjacency:
@@ -86,7 +79,7 @@ def empty_adjacency() -> Adjacency:
     (0,)
     """
     z = np.zeros(0, dtype=np.int64)
-    return Adjacency(z, z, z, z, z, z, z)
+    return Adjacency(z, z, z, z, z, z)
 
 
 @_jit
@@ -291,10 +284,9 @@ def build_adjacency(
     """
     n = xt.shape[1]
     ptr, nbr = csr_rows(ci, cj, n)
-    deg = np.zeros(n, dtype=np.int64)
     if len(radii) == 0:
         z, e = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return Adjacency(ptr, nbr, z, e, e, e, deg)  # (no obstacle: empty lists, no pair)
+        return Adjacency(ptr, nbr, z, e, e, e)  # (no obstacle: empty lists, no pair)
     optr, oidx = obstacle_lists(xt, centers, reach2, margin)
     cfol, cobs = clearance_pairs(xt, centers, radii, margin)
-    return Adjacency(ptr, nbr, optr, oidx, cfol, cobs, deg)
+    return Adjacency(ptr, nbr, optr, oidx, cfol, cobs)

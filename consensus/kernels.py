@@ -463,24 +463,19 @@ def _obstacle_pass(xt, c, out_xt, pos, uc):
 
 
 @_threaded
-def _edge_rows(
-    xt, ot, ptr, nbr, rho2, db2, mu_b, inv_db, dmin_b, e, ub, best, deg, dtag, offs
-):  # fmt: skip
+def _edge_rows(xt, ot, ptr, nbr, rho2, db2, mu_b, inv_db, dmin_b, e, ub, best, dtag, offs):
     """:func:`_edge_pass` follower by follower over the CSR rows (threaded): ``e`` and ``ub``
-    are written (not added to), ``best[p]`` gets row ``p``'s smallest squared distance and
-    ``deg[p]`` (when ``deg`` is not zero-size) its candidates within rho. Rows in
+    are written (not added to), ``best[p]`` gets row ``p``'s smallest squared distance. Rows in
     the pair list's order give :func:`_edge_pass`'s sums bit for bit
     (``leadfollow.consensus.adjacency``). ``dtag`` is a zero-size array of ``d`` dimensions
     (a threaded pass takes no tuple): ``d`` is a compile-time constant, 2 or 3. ``offs``
     False: the offsets are zeros and are not read (``t - (0 - 0)`` is ``t``, exactly)."""
-    counts = deg.shape[0] > 0
     for p in numba.prange(xt.shape[1]):
         three = dtag.ndim == 3
         x0, x1, x2 = xt[0, p], xt[1, p], xt[2, p] if three else 0.0
         o0, o1, o2 = ot[0, p], ot[1, p], ot[2, p] if three else 0.0
         e0 = e1 = e2 = u0 = u1 = u2 = 0.0
         b2 = math.inf
-        links = 0
         for r in range(ptr[p], ptr[p + 1]):
             q = nbr[r]
             t0, t1 = x0 - xt[0, q], x1 - xt[1, q]
@@ -490,7 +485,6 @@ def _edge_rows(
             if three:
                 d2 += t2 * t2
             b2 = min(b2, d2)
-            links += d2 <= rho2
             w = 1.0 if d2 <= rho2 else 0.0
             if offs:
                 e0 += (t0 - (o0 - ot[0, q])) * w
@@ -513,8 +507,6 @@ def _edge_rows(
         if three:
             e[2, p], ub[2, p] = e2, u2
         best[p] = b2
-        if counts:
-            deg[p] = links
 
 
 @_threaded
@@ -800,13 +792,13 @@ def _safety_pass(xt, x0, ci, cj, adj, c, out_xt, out_x0, rows):
 @numba.njit(inline="always", cache=False)
 def _edge_terms(xt, offsets_t, ci, cj, adj, c, e, out_xt, rows):
     """The consensus differences into ``e`` and ``u_b`` into ``out_xt`` (both reset), over
-    the CSR rows (threaded; each row's links within rho into ``adj.deg``) or the pair list;
-    returns the nearest candidate's squared distance."""
+    the CSR rows (threaded) or the pair list; returns the nearest candidate's squared
+    distance."""
     if rows:
         best = np.empty(xt.shape[1])
         _edge_rows(
             xt, offsets_t, adj.ptr, adj.nbr, c.rho2, c.db2, c.mu_b, c.inv_db, c.dmin_b, e, out_xt,
-            best, adj.deg, c.dim_arr, np.any(offsets_t != 0.0),
+            best, c.dim_arr, np.any(offsets_t != 0.0),
         )  # fmt: skip
         return best.min() if best.shape[0] else math.inf
     e[...] = 0.0

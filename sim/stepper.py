@@ -14,8 +14,7 @@ computes after a step:
   RK4 stage, which the metrics compute (it is kept for that step), so they need no pass of
   their own; on the pair list (up to ``ALL_PAIRS_N`` followers) the degrees and the
   union-find below take one only on recorded steps or when the guard needs the current
-  degrees, on the per-follower rows the degrees come from that same stage's pass over the
-  rows (``Adjacency.deg``);
+  degrees, and so does the threaded pass over the per-follower rows above it;
 * the follower-obstacle clearance (surface distance), the leader's clearance, collision steps,
   the closest follower-leader approach (``min_leader_distance``), the steps with a follower
   outside the workspace box (``excursions``) and the largest distance outside it
@@ -640,14 +639,26 @@ def _follower_pass(xt, x0, geo, rho2, deg, parent, want_stats, dtag, rpin):
 
 
 @_threaded
-def _follower_rows(xt, x0, lo, hi, fig):
-    """:func:`_follower_pass`'s per-follower figures over numba's threads: ``fig[:, p]`` =
-    (``|x_p - x0|^2``, the squared box excursion). The caller reduces them (minima, maxima and
-    counts: the same values in any order)."""
+def _follower_rows(xt, x0, lo, hi, rho2, ptr, nbr, deg, fig, degrees):
+    """:func:`_follower_pass` and (``degrees``) the degrees, follower by follower over numba's
+    threads: ``fig[:, p]`` = (``|x_p - x0|^2``, the squared box excursion), ``deg[p]`` the
+    edges within rho of row ``p`` (``ptr``, ``nbr``). The caller reduces them (minima, maxima
+    and counts: the same values in any order)."""
     d = xt.shape[0]
     for p in numba.prange(xt.shape[1]):
         l2, o2 = _leader_excursion(xt, p, x0, lo, hi, d)
         fig[0, p], fig[1, p] = l2, o2
+        if not degrees:
+            continue
+        count = 0
+        for r in range(ptr[p], ptr[p + 1]):
+            q = nbr[r]
+            s = 0.0
+            for a in range(d):
+                t = xt[a, p] - xt[a, q]
+                s += t * t
+            count += s <= rho2
+        deg[p] = count
 
 
 @_inline
@@ -678,15 +689,16 @@ def _leader_component(xt, fig, rho2, ptr, nbr, seen):
 
 
 @_inline
-def _follower_reduce(xt, x0, geo, rho2, parent, want_stats, dtag, rpin, adj):
-    """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded) and the degrees
-    ``adj.deg`` that the rate at this state wrote (its pass over the rows), the edge count and
-    (``want_stats``) the followers joined to the leader (:func:`_leader_component`, ``parent``
-    its scratch; else 0); the clearance is exact (over ``adj``'s pairs that can hold it)."""
+def _follower_reduce(xt, x0, geo, rho2, deg, parent, want_stats, want_guard, dtag, rpin, adj):
+    """:func:`_follower_pass`'s figures from :func:`_follower_rows` (threaded), the edge
+    count and (``want_stats``) the followers joined to the leader (:func:`_leader_component`,
+    ``parent`` its scratch; else 0); the clearance is exact (over ``adj``'s pairs that can hold
+    it). The degrees (a pass over every row) only for ``want_stats`` or ``want_guard``, as on
+    the pair list: else the edge count and the Gershgorin bound are 0 (nothing reads them)."""
     n = xt.shape[1]
-    deg = adj.deg
     fig = np.empty((2, n))
-    _follower_rows(xt, x0, geo.lower, geo.upper, fig)
+    degrees = want_stats or want_guard
+    _follower_rows(xt, x0, geo.lower, geo.upper, rho2, adj.ptr, adj.nbr, deg, fig, degrees)
     clear, lead2, exc2, links, gersh, edges2 = math.inf, math.inf, 0.0, 0, 0.0, 0
     for m in range(adj.cfol.shape[0]):
         p, k = adj.cfol[m], adj.cobs[m]
@@ -702,9 +714,10 @@ def _follower_reduce(xt, x0, geo, rho2, parent, want_stats, dtag, rpin, adj):
         exc2 = max(exc2, fig[1, p])
         pinned = fig[0, p] <= rho2
         links += pinned
-        diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
-        gersh = max(gersh, 2.0 * deg[p] + diag)
-        edges2 += deg[p]
+        if degrees:
+            diag = rpin[p] if rpin.shape[0] == n else (1.0 if pinned else 0.0)
+            gersh = max(gersh, 2.0 * deg[p] + diag)
+            edges2 += deg[p]
     reachable = 0
     if want_stats:
         reachable = _leader_component(xt, fig, rho2, adj.ptr, adj.nbr, parent)
@@ -737,8 +750,7 @@ def _metrics(
 ):  # fmt: skip
     """The :class:`Figures` of state ``y``. ``best2`` is the smallest squared candidate
     distance (the rate at ``y`` computed it; exact within ``reach - 2 m``). With ``adj``'s
-    rows the per-follower figures are threaded (:func:`_follower_rows`) and the degrees are
-    those that rate wrote (``adj.deg``)."""
+    rows the per-follower figures are threaded (:func:`_follower_rows`)."""
     dtag = consts.dim_tag
     d, nc = len(dtag), len(consts.order_tag)
     rho2 = consts.rho2
@@ -756,7 +768,7 @@ def _metrics(
     reachable = 0
     if rows:
         clear, lead2, exc2, links, gersh, edges, reachable = _follower_reduce(
-            xt, x0, geo, rho2, parent, want_stats, dtag, rpin, adj
+            xt, x0, geo, rho2, deg, parent, want_stats, want_guard, dtag, rpin, adj
         )
     else:
         clear, lead2, exc2, links, gersh = _follower_pass(
@@ -768,7 +780,7 @@ def _metrics(
                 reachable += _find(parent, p) == root
     lam = gersh
     if want_guard and n <= EXACT_GUARD_N and n >= 1:  # exact lambda_max
-        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, adj.deg if rows else deg, dtag, rpin)
+        lam = _dense_lambda_max(xt, x0, ci, cj, rho2, deg, dtag, rpin)
     return Figures(
         mind,
         clear,
