@@ -430,11 +430,8 @@ def test_ctrl_c_at_the_terminal(tmp_path):
     """SIGINT to the foreground process group mid-benchmark: exit 130, one line, files of
     the completed runs (the worker is in its own group, so only the caller sees Ctrl-C)."""
     out = tmp_path / "b"
-    # 3 planners x 20 runs of 0.2 s: ~10 s of runs still to go when 2 are done, so a poll
-    # below starved by a loaded machine cannot miss the benchmark (with 4 runs it once finished
-    # all 12 before the signal, exit 0, in a full suite on 2 cores)
     proc = subprocess.Popen(
-        [LEADFOLLOW, "bench", "paper", "--runs", "20", "--time-limit", "0.2", "--out", str(out)],
+        [LEADFOLLOW, "bench", "paper", "--runs", "4", "--time-limit", "0.2", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -452,7 +449,7 @@ def test_ctrl_c_at_the_terminal(tmp_path):
     assert stderr.count("\n") == 1 and "interrupted after" in stderr, stderr
     assert "Traceback" not in stderr and "nanobind" not in stderr
     rows = _csv_rows(out / "runs.csv")
-    assert 2 <= len(rows) < 60
+    assert 2 <= len(rows) < 12
     con = sqlite3.connect(out / "benchmark.db")
     assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == len(rows)
     assert "bench        paper" in stdout
