@@ -21,6 +21,7 @@ import nbclient
 import nbformat
 import numpy as np
 import pytest
+from _foreground import FOREGROUND
 from leadfollow.planner.optimal import shortest_path
 from leadfollow.planner.registry import planner_names
 from leadfollow.sim.bench.driver import run_benchmark
@@ -436,6 +437,7 @@ def test_ctrl_c_at_the_terminal(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        **FOREGROUND,  # SIGINT at its default even when the suite runs as a background job
     )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -445,7 +447,7 @@ def test_ctrl_c_at_the_terminal(tmp_path):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, (proc.returncode, stdout, stderr)
     assert stderr.count("\n") == 1 and "interrupted after" in stderr, stderr
     assert "Traceback" not in stderr and "nanobind" not in stderr
     rows = _csv_rows(out / "runs.csv")

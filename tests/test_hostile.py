@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _foreground import FOREGROUND
 from leadfollow.sim.cli import MAX_ECHO, main
 from leadfollow.sim.scenario import dumps_toml, load_scenario
 
@@ -543,7 +544,11 @@ def test_stdout_write_errors_are_one_line():
 def test_ctrl_c_during_start_up(delay):
     """SIGINT while the interpreter imports the heavy libraries: one line, exit 130."""
     proc = subprocess.Popen(
-        [LEADFOLLOW, "gain", "paper"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [LEADFOLLOW, "gain", "paper"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **FOREGROUND,  # SIGINT at its default even when the suite runs as a background job
     )
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from _foreground import FOREGROUND
 
 LEADFOLLOW = str(Path(sys.executable).with_name("leadfollow"))
 #: Seconds the descendants get to die after the main process is signalled (they take 0.1 s
@@ -79,6 +80,7 @@ def test_children_die_with_the_main_process(kind, sig, tmp_path):
         text=True,
         env=dict(os.environ, MPLBACKEND="Agg"),
         start_new_session=True,
+        **FOREGROUND,  # SIGINT at its default even when the suite runs as a background job
     )
     main = psutil.Process(proc.pid)
     kids: list[psutil.Process] = []
