@@ -26,7 +26,8 @@ Large graphs. Dense matrices are for small N. Up to :data:`DENSE_LIMIT` follower
 of H comes from ``numpy.linalg.eigvalsh`` (all eigenvalues, exact to rounding); above it H is a
 ``scipy.sparse`` matrix (:func:`sparse_adjacency`, :func:`grounded_laplacian_sparse`) and only
 its extremes are computed (:func:`extreme_eigenvalues`: Lanczos ``scipy.sparse.linalg.eigsh``
-for lambda_max, shift-invert for lambda_min), checked against the Gershgorin bound
+for lambda_max, multigrid-preconditioned LOBPCG for lambda_min), checked against the Gershgorin
+bound
 
     lambda_max(H) <= max_i sum_j |H_ij| = max_i (2 deg_i + a_i0)   (0/1 weights),
 
@@ -51,6 +52,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -59,7 +61,14 @@ from leadfollow.consensus.errors import ConsensusInputError
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
-from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, LinearOperator, eigsh, splu
+from scipy.sparse.linalg import (
+    ArpackError,
+    ArpackNoConvergence,
+    LinearOperator,
+    eigsh,
+    lobpcg,
+    splu,
+)
 from scipy.spatial.distance import cdist
 
 __all__ = [
@@ -563,8 +572,9 @@ def extreme_eigenvalues(
     Notes
     -----
     Large: ``eigsh(H, k=1, which="LA")`` (Lanczos, deterministic start vector, tolerance
-    1e-10) for lambda_max, clipped to the Gershgorin bound; ``eigsh(H, sigma=0)`` (shift-invert
-    on a sparse LU factor) for lambda_min. Both are O(edges) per iteration, no dense N x N.
+    1e-10) for lambda_max, clipped to the Gershgorin bound; LOBPCG preconditioned by algebraic
+    multigrid (``pyamg``) for lambda_min, with shift-invert Lanczos on a sparse LU factor as its
+    fallback. Both are O(edges) per iteration, no dense N x N.
 
     Examples
     --------
@@ -590,7 +600,7 @@ def extreme_eigenvalues(
         )
     v0 = np.random.default_rng(0).standard_normal(n)  # deterministic, not orthogonal to 1
     lam, resid, method, exact = _largest_sparse(h, v0, gersh)
-    lam_min = _smallest_sparse(h, v0) if smallest and not singular and exact else 0.0
+    lam_min = _smallest_sparse(h, v0, gersh) if smallest and not singular and exact else 0.0
     return ExtremeEigenvalues(lam_min, lam, method, exact, gersh, resid)
 
 
@@ -609,15 +619,42 @@ def _largest_sparse(
     return min(lam, gersh), resid, "lanczos", True
 
 
-def _smallest_sparse(h: sparse.csr_array, v0: NDArray[np.float64]) -> float:
-    """lambda_min by shift-invert Lanczos at 0; 0 (a lower bound) when exactly singular (the
-    LU fails) or without convergence.
+def _smallest_sparse(h: sparse.csr_array, v0: NDArray[np.float64], gersh: float) -> float:
+    """lambda_min: LOBPCG preconditioned by algebraic multigrid, checked by its residual; else
+    shift-invert Lanczos on a sparse LU factor; 0 (a lower bound) when both fail.
 
-    The LU factor is the one for a symmetric matrix (H is symmetric positive semi-definite):
-    minimum-degree ordering on ``H + H^T`` and the diagonal as pivots. On a 160 000-node
-    rho-graph of a grid it takes 18 s and 2.2 GB, against 31 s and 3.7 GB with scipy's default
-    (an ordering for ``H^T H`` with partial pivoting), for the same lambda_min to 4e-11.
+    H is symmetric positive definite here (every follower group pinned). LOBPCG (``scipy``)
+    iterates on H itself, preconditioned by one V-cycle of ``pyamg``'s smoothed-aggregation
+    multigrid for H: no factor, memory O(edges), a dozen iterations whatever N is. The result
+    is taken when the unit vector's residual ``|H v - lambda v|`` is at most ``1e-9 *
+    gershgorin``; the eigenvalue's error is then at most that residual (Weyl), and in practice
+    its square over the spectral gap. On a 1 000 000-node rho-graph of a grid it takes about 20 s
+    and 2.6 GB; the LU below did not finish in 10 minutes. Shift-invert is kept as the fallback
+    for a graph on which LOBPCG stalls: its LU is the one for a symmetric matrix (minimum degree
+    on ``H + H^T``, the diagonal as pivots).
     """
+    import pyamg  # here: its import takes ~0.5 s, and only large graphs need it
+
+    n = h.shape[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # non-convergence is judged by the residual below
+        try:
+            ml = pyamg.smoothed_aggregation_solver(h, symmetry="hermitian", max_coarse=500)
+            vals, vecs = lobpcg(
+                h,
+                v0.reshape(n, 1),
+                M=ml.aspreconditioner(cycle="V"),
+                tol=1e-10 * gersh,
+                largest=False,
+                maxiter=200,
+            )
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+            vals = None
+    if vals is not None and np.all(np.isfinite(vecs)):
+        lam = float(vals[0])
+        v = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+        if np.linalg.norm(h @ v - lam * v) <= 1e-9 * gersh:
+            return max(0.0, lam)
     try:
         lu = splu(
             h.tocsc(),

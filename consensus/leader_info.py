@@ -860,7 +860,8 @@ def observer_analysis(
 
     Eigenvalues from :func:`leadfollow.consensus.graph.extreme_eigenvalues`: dense ``eigvalsh``
     up to ``dense_limit`` followers (default ``leadfollow.consensus.graph.DENSE_LIMIT``), sparse
-    Lanczos / shift-invert above (exact to 1e-10), Gershgorin if those fail (bounds).
+    Lanczos / multigrid-preconditioned LOBPCG above (shift-invert Lanczos if LOBPCG stalls),
+    Gershgorin if those fail (bounds).
 
     Examples
     --------

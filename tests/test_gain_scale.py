@@ -94,6 +94,36 @@ def test_sparse_lambda_max_agrees_with_dense(A, drop):
     assert lambda_max(Hs) == pytest.approx(eig[-1], rel=1e-10)
 
 
+def _rho_graph(n: int, seed: int) -> tuple[sparse.csr_array, np.ndarray]:
+    """H of a random connected rho-disk graph of ``n`` followers pinned near the middle."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, math.sqrt(n) * 2.5, (n, 2))
+    i, j = np.nonzero(np.triu(np.linalg.norm(x[:, None] - x[None], axis=-1) <= 6.0, 1))
+    pin = np.linalg.norm(x - x.mean(axis=0), axis=1) <= 6.0
+    assert not unpinned_components(sparse_adjacency(n, i, j, pin)), "seed gives a split graph"
+    return grounded_from_pairs(n, i, j, pin), np.linalg.eigvalsh(
+        grounded_from_pairs(n, i, j, pin).toarray()
+    )
+
+
+@pytest.mark.parametrize("n, seed", [(400, 1), (1500, 2)])
+def test_multigrid_lambda_min_is_the_smallest_eigenvalue(n, seed):
+    """LOBPCG with the multigrid preconditioner, and its shift-invert fallback, both find the
+    smallest eigenvalue of a rho-graph's H (to 1e-9 of the dense one, which is ~1e-3 here)."""
+    H, eig = _rho_graph(n, seed)
+    e = extreme_eigenvalues(H)
+    assert e.method == "lanczos"
+    assert e.lambda_min == pytest.approx(eig[0], rel=1e-9)
+    assert e.lambda_max == pytest.approx(eig[-1], rel=1e-9)
+
+    def stalled(h, x, **kwargs):  # LOBPCG returning a vector that is not an eigenvector
+        return np.array([0.5]), x
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(graph_mod, "lobpcg", stalled)
+        assert extreme_eigenvalues(H).lambda_min == pytest.approx(eig[0], rel=1e-9)
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     A=connected_pinned(max_followers=12),
