@@ -913,9 +913,11 @@ class RelayReport:
     arrival_bound : float
         ``max_hops * relay_period``, the issue's bound.
     lambda_min, lambda_max : float
-        Of ``H_relay = L + diag(pinned)``.
+        Of ``H_relay = L + diag(pinned)``. ``lambda_min`` is 1 exactly when every follower is
+        pinned (``H_relay = L + I``, ``L 1 = 0``) and 0 otherwise (an unpinned group: singular),
+        without a solve.
     lambda_method : str
-        As :attr:`ObserverReport.lambda_method`.
+        As :attr:`ObserverReport.lambda_method` (for ``lambda_max``).
     gain_margin : float
         GM of ``C(s)/s`` (:func:`leadfollow.consensus.gain.gain_margin`).
     k_star : float
@@ -966,7 +968,10 @@ def relay_analysis(
     pinned = hops > 0
     n_pin = int(np.count_nonzero(pinned))
     h = grounded_from_pairs(n, i, j, pinned)
-    ev = extreme_eigenvalues(h, singular=n_pin < n, dense_limit=dense_limit)
+    # Every follower pinned: H = L + I, and L is positive semi-definite with L 1 = 0, so
+    # lambda_min(H) = 1 exactly; no solve (near 1 the spectrum of a large graph is clustered,
+    # which no iterative solver resolves cheaply).
+    ev = extreme_eigenvalues(h, singular=n_pin < n, dense_limit=dense_limit, smallest=False)
     max_hops = int(hops.max(initial=0)) if n_pin else 0
     return RelayReport(
         n_followers=n,
@@ -976,7 +981,7 @@ def relay_analysis(
         relay_period=period,
         max_delay=max(max_hops - 1, 0) * period,
         arrival_bound=max_hops * period,
-        lambda_min=ev.lambda_min if n_pin == n else 0.0,
+        lambda_min=1.0 if n_pin == n else 0.0,
         lambda_max=ev.lambda_max,
         lambda_method=ev.method,
         gain_margin=gm,

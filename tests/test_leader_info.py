@@ -149,12 +149,13 @@ def test_relay_reaches_every_connected_follower_within_hops_times_period(d):
     assert rep.max_delay <= rep.arrival_bound
 
 
-def test_relay_analysis_k_star_is_theorem_1_with_every_connected_follower_pinned():
+@pytest.mark.parametrize("side, everyone", [(9.0, False), (5.0, True)])
+def test_relay_analysis_k_star_is_theorem_1_with_every_connected_follower_pinned(side, everyone):
     rng = np.random.default_rng(40)
     n = 60
-    _, pairs, mask = _geometric(rng, n, 2, 9.0, 3.0)
+    _, pairs, mask = _geometric(rng, n, 2, side, 3.0)
     pinned = LI.leader_hops(n, pairs, mask) > 0
-    assert 0 < mask.sum() < pinned.sum()
+    assert 0 < mask.sum() < pinned.sum() and pinned.all() == everyone
     rep = LI.relay_analysis(SWARM_C, n, pairs, mask)
     h_relay = grounded_from_pairs(n, *pairs, pinned, dense=True)
     h_direct = grounded_from_pairs(n, *pairs, mask, dense=True)
@@ -164,6 +165,10 @@ def test_relay_analysis_k_star_is_theorem_1_with_every_connected_follower_pinned
     # Weyl: lambda_max(H) <= lambda_max(H_relay) <= lambda_max(H) + 1
     lam_d = np.linalg.eigvalsh(h_direct)[-1]
     assert lam_d - 1e-12 <= lam <= lam_d + 1 + 1e-12
+    eig = np.linalg.eigvalsh(h_relay)
+    # lambda_min without a solve: 1 exactly with every follower pinned (L + I), else 0
+    assert rep.lambda_min == (1.0 if pinned.all() else 0.0)
+    assert math.isclose(rep.lambda_min, max(eig[0], 0.0), abs_tol=1e-12)
     if pinned.all():
         assert math.isclose(rep.k_star, k_star(SWARM_C, h_relay), rel_tol=1e-12)
     sparse_rep = LI.relay_analysis(SWARM_C, n, pairs, mask, dense_limit=10)
