@@ -108,6 +108,9 @@ def scaled_swarm(n: int, path: Path) -> str:
     obstacle columns ``R + 32`` and ``R + 40`` ahead of it hold a disk of radius 1.5 between
     every 8th pair of the grid's rows over 0.93 R either side (none in the leader's band), the
     goal is ``R + 34`` past the second column, and the box ends ``R + 52`` beyond the goal.
+    The planner gets ``max(3000, 6 ceil(|goal - start| / range))`` iterations: 3000 up to
+    100 000 followers (swarm10k's), 8052 at 1 000 000, where swarm10k's 3000 end short of
+    the goal in the larger box.
     """
     base = load_scenario("swarm10k")
     spacing = base.followers.spacing
@@ -134,6 +137,9 @@ def scaled_swarm(n: int, path: Path) -> str:
             "leader.start": [float(sx), float(yc)],
             "leader.goal": [float(gx), float(yc)],
             "followers.count": n,
+            "planner.iterations": max(
+                base.planner.iterations, 6 * math.ceil((gx - sx) / base.planner.range)
+            ),
         },
     )
     path.write_text(dumps_toml(sc.to_dict()), encoding="utf-8")
