@@ -18,6 +18,7 @@ from leadfollow.consensus import switching as switching_mod
 from leadfollow.consensus.closed_loop import closed_loop_matrix, modal_poles
 from leadfollow.consensus.gain import analyse, k_star
 from leadfollow.consensus.graph import (
+    disk_adjacency,
     extreme_eigenvalues,
     gershgorin_bound,
     graph_change_bound,
@@ -95,15 +96,14 @@ def test_sparse_lambda_max_agrees_with_dense(A, drop):
 
 
 def _rho_graph(n: int, seed: int) -> tuple[sparse.csr_array, np.ndarray]:
-    """H of a random connected rho-disk graph of ``n`` followers pinned near the middle."""
+    """H of a random connected rho-disk graph (rho 6) of ``n`` followers around a leader at
+    the middle, and its eigenvalues."""
     rng = np.random.default_rng(seed)
     x = rng.uniform(0.0, math.sqrt(n) * 2.5, (n, 2))
-    i, j = np.nonzero(np.triu(np.linalg.norm(x[:, None] - x[None], axis=-1) <= 6.0, 1))
-    pin = np.linalg.norm(x - x.mean(axis=0), axis=1) <= 6.0
-    assert not unpinned_components(sparse_adjacency(n, i, j, pin)), "seed gives a split graph"
-    return grounded_from_pairs(n, i, j, pin), np.linalg.eigvalsh(
-        grounded_from_pairs(n, i, j, pin).toarray()
-    )
+    A = disk_adjacency(np.vstack([x.mean(axis=0), x]), 6.0)
+    assert not unpinned_components(A), "seed gives a split graph"
+    H = grounded_laplacian_sparse(sparse.csr_array(A))
+    return H, np.linalg.eigvalsh(H.toarray())
 
 
 @pytest.mark.parametrize("n, seed", [(400, 1), (1500, 2)])
