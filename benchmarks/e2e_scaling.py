@@ -27,6 +27,10 @@ Targets at 10 000 followers on the 2-core machine (issue 9): set-up <= 10 s, per
 
 Threads (issue 21): ``--threads 1,2`` runs each case once per count (the CLI's ``--threads``)
 and first prints the machine's ceiling (a compute-bound ``prange`` loop with 1 and 2 threads);
+with both 1 and 2 in the list, each case then prints what the second thread gave its step and
+its kernel, next to what it gives a memory-bound ``prange`` pass of the case's size measured
+right after (:func:`gather_ceiling`: on a VM whose second CPU is shared, that varies by the
+minute, and it bounds the loop's gain);
 ``--baseline CLI`` also runs each case with another checkout's ``leadfollow`` (a git worktree
 of an older commit with its own venv), back to back; ``--split`` prints the kernel's time split
 (the candidate pairs, the obstacles, the rest; the loop's metrics, rebuilds and recording are
@@ -146,6 +150,65 @@ def scaled_swarm(n: int, path: Path) -> str:
     return str(path)
 
 
+@dataclasses.dataclass(frozen=True)
+class KernelCase:
+    """The compiled loop's bare integration steps on a run's final state, with the
+    candidate pairs (and, above ``ALL_PAIRS_N`` followers, the rows and obstacle lists of the
+    threaded passes) the loop would use: what :func:`kernel_step_seconds` times."""
+
+    state: State
+    waypoint: np.ndarray
+    consts: Any
+    i: np.ndarray
+    j: np.ndarray
+    adj: Any
+    rk4: bool
+    dt: float
+
+    @property
+    def n(self) -> int:
+        return self.state.n
+
+    @classmethod
+    def of(cls, out: Path, run: Any = None, params: Any = None, state: Any = None,
+           wp: Any = None, cand: Any = None) -> KernelCase:  # fmt: skip
+        """From the run in ``out`` (the other arguments: what the caller has loaded already)."""
+        if run is None:
+            run = load_results(out)
+        sc = run.scenario
+        if params is None:  # the paper's law (a relay run's packets are not recorded)
+            params = dataclasses.replace(make_params(sc), leader_info="direct")
+        if state is None:
+            pos = np.asarray(run.positions[-1])
+            z = np.asarray(run.arrays["controller_states"][-1])
+            state = State.pack(pos[0], pos[1:], z)
+        wp = np.asarray(run.waypoints[-1]) if wp is None else wp
+        if cand is None:
+            cand = refresh_candidates(None, state.x, params.rho, 1.0)
+        n, d = state.n, state.dim
+        consts = rate_constants(params, d)  # the run's own constants (leader repulsion, walls)
+        i, j = all_pairs(n) if n <= ALL_PAIRS_N else (cand.i, cand.j)
+        adj = None
+        if n > ALL_PAIRS_N:
+            xt = np.ascontiguousarray(state.x.T)
+            reach2 = obstacle_reach2(consts)
+            adj = build_adjacency(i, j, xt, consts.centers, consts.radii, reach2, 0.5)
+        return cls(state, wp, consts, i, j, adj, sc.sim.integrator == "rk4", sc.sim.dt)
+
+    def steps(self, count: int, consts: Any = None, i: Any = None, j: Any = None,
+              adj: Any = "same") -> float:  # fmt: skip
+        """Seconds per step of ``count`` steps from the final state (``consts``, ``i``, ``j``,
+        ``adj``: other constants or candidates, e.g. without pairs or obstacles)."""
+        c = self.consts if consts is None else consts
+        ii, jj = (self.i, self.j) if i is None else (i, j)
+        a = self.adj if isinstance(adj, str) else adj
+        y = self.state.flat.copy()
+        t0 = time.perf_counter()
+        kernel_steps(y, self.n, ii, jj, self.waypoint, c, self.dt, rk4=self.rk4, steps=count,
+                     adjacency=a)  # fmt: skip
+        return (time.perf_counter() - t0) / count
+
+
 def kernel_step_seconds(out: Path, reps: int, split: bool = False) -> tuple[float, float]:
     """One step of the closed loop alone on the run's final state (median of ``reps``): the
     compiled loop's right-hand side (with the per-follower rows and obstacle lists of the
@@ -170,28 +233,15 @@ def kernel_step_seconds(out: Path, reps: int, split: bool = False) -> tuple[floa
         t0 = time.perf_counter()
         rk4_step(f, 0.0, state, sc.sim.dt)
         times.append(time.perf_counter() - t0)
-    n, d = state.n, state.dim
-    consts = rate_constants(params, d)  # the run's own constants (leader repulsion, walls)
-    i, j = all_pairs(n) if n <= ALL_PAIRS_N else (cand.i, cand.j)
-    rk4 = sc.sim.integrator == "rk4"
-    adj = None
-    if n > ALL_PAIRS_N:
-        xt = np.ascontiguousarray(state.x.T)
-        adj = build_adjacency(i, j, xt, consts.centers, consts.radii, obstacle_reach2(consts), 0.5)
+    k = KernelCase.of(out, run, params, state, wp, cand)
+    n, consts, adj = k.n, k.consts, k.adj
 
     def timed(c: Any, ii: Any, jj: Any, a: Any) -> float:
-        y = state.flat.copy()
-        kernel_steps(y, n, ii, jj, wp, c, sc.sim.dt, rk4=rk4, adjacency=a)  # warm-up (JIT)
+        k.steps(1, c, ii, jj, a)  # warm-up (JIT)
         batch = max(1, min(200, 20_000_000 // max(1, n * 200)))  # steps per timed call
-        compiled = []
-        for _ in range(reps):
-            y = state.flat.copy()
-            t0 = time.perf_counter()
-            kernel_steps(y, n, ii, jj, wp, c, sc.sim.dt, rk4=rk4, steps=batch, adjacency=a)
-            compiled.append((time.perf_counter() - t0) / batch)
-        return float(np.median(compiled))
+        return float(np.median([k.steps(batch, c, ii, jj, a) for _ in range(reps)]))
 
-    kernel = timed(consts, i, j, adj)
+    kernel = timed(consts, k.i, k.j, adj)
     if split:
         none = np.empty(0, dtype=np.intp)
         free = consts._replace(centers=consts.centers[:0], radii=consts.radii[:0])
@@ -267,6 +317,72 @@ def thread_ceiling() -> str:
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class GatherPass:
+    """A memory-bound ``prange`` pass of the step loop's shape: ``n`` rows of ``row`` sorted
+    random neighbours (swarm10k's mean candidate row), counting those within a radius (the
+    degree pass). No serial part: its gain from a second thread is the machine's."""
+
+    xt: np.ndarray
+    ptr: np.ndarray
+    nbr: np.ndarray
+    out: np.ndarray
+    kernel: Any
+
+    def run(self) -> None:
+        self.kernel(self.xt, self.ptr, self.nbr, self.out)
+
+    def seconds(self) -> float:
+        """One pass with the current threads (after a warm-up)."""
+        self.run()
+        t0 = time.perf_counter()
+        self.run()
+        return time.perf_counter() - t0
+
+
+def gather_counts(n: int, row: int = 35) -> GatherPass:
+    """The :class:`GatherPass` of ``n`` rows (compiled on first call)."""
+    import numba
+
+    @numba.njit(parallel=True, cache=False)
+    def count(xt: np.ndarray, ptr: np.ndarray, nbr: np.ndarray, out: np.ndarray) -> None:
+        for p in numba.prange(xt.shape[1]):
+            c = 0
+            for r in range(ptr[p], ptr[p + 1]):
+                q = nbr[r]
+                t0, t1 = xt[0, p] - xt[0, q], xt[1, p] - xt[1, q]
+                c += t0 * t0 + t1 * t1 <= 0.25
+            out[p] = c
+
+    rng = np.random.default_rng(0)
+    nbr = np.sort(rng.integers(0, n, (n, row)), axis=1).ravel()
+    return GatherPass(
+        rng.random((2, n)), np.arange(0, n * row + 1, row), nbr, np.zeros(n, np.int64), count
+    )
+
+
+def gather_ceiling(n: int, rounds: int = 15) -> tuple[float, float]:
+    """What a second thread gives :class:`GatherPass` of ``n`` rows now: timed with 1 and 2
+    threads back to back in each of ``rounds`` rounds; the best and the median of the rounds'
+    ratios. The loop cannot gain more from the second thread than this pass does then."""
+    g = gather_counts(n)
+    batch = max(1, 2_000_000 // (n * 35))
+    before = set_threads(None)
+    ratios = []
+    for _ in range(rounds):
+        t = []
+        for th in (1, 2):
+            set_threads(th)
+            g.run()
+            t0 = time.perf_counter()
+            for _ in range(batch):
+                g.run()
+            t.append(time.perf_counter() - t0)
+        ratios.append(t[0] / t[1])
+    set_threads(before)
+    return max(ratios), float(np.median(ratios))
+
+
 def _row(label: str, n: int, duration: float, threads: str, summary: dict, wall: float,
          rss: float, kernel: float, py_kernel: float) -> str:  # fmt: skip
     step = summary["step_seconds"]
@@ -331,13 +447,16 @@ def main() -> None:
                 scenario = scaled_swarm(n, Path(tmp) / "scaled.toml")
             elif name.startswith("dense"):  # denseK: K small disks in swarm10k's field
                 scenario = dense_field(n, int(name[5:] or 1000), Path(tmp) / "dense.toml")
+            base_step = math.nan
             if args.baseline:
                 try:
                     got = run_cli(scenario, n, duration, Path(tmp) / "base", args.record_every,
                                   cli=args.baseline)  # fmt: skip
+                    base_step = got[0]["step_seconds"]
                     print(_row("baseline", n, duration, "-", *got, math.nan, math.nan))
                 except RefusedRun as exc:
                     print(f"{'baseline':>12} {n:>7} {duration:>6g}  not run: {exc}", flush=True)
+            costs: dict[str, tuple[float, float]] = {}
             for th in args.threads.split(","):
                 threads = None if th == "default" else int(th)
                 out = Path(tmp) / f"run{th}"
@@ -349,7 +468,25 @@ def main() -> None:
                 if threads is not None:
                     set_threads(threads)
                 kernel, py_kernel = kernel_step_seconds(out, args.reps, args.split)
+                costs[th] = (got[0]["step_seconds"], kernel)
                 print(_row(name, n, duration, th, *got, kernel, py_kernel), flush=True)
+            if "1" in costs and "2" in costs:
+                best, median = gather_ceiling(n)
+                (s1, k1), (s2, k2) = costs["1"], costs["2"]
+                print(
+                    f"{'':>12} second thread: step {s1 / s2:.2f}x, kernel {k1 / k2:.2f}x; a "
+                    f"memory-bound prange pass of {n} rows, right after: {best:.2f}x best, "
+                    f"{median:.2f}x median of 15 rounds",
+                    flush=True,
+                )
+            if base_step == base_step and costs:
+                print(
+                    f"{'':>12} step against the baseline: "
+                    + ", ".join(
+                        f"{th} threads {s / base_step:.2f}x" for th, (s, _) in costs.items()
+                    ),
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ gain guard before and during a run, the fast spawn and the ``swarm`` scenario.""
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 from pathlib import Path
 
@@ -395,7 +396,7 @@ def test_swarm10k_passes_every_static_check_and_its_dt_follows_the_guard(capsys)
     assert msg.startswith("sim.dt: got 0.01; expected at most") and "guard is off" in msg
 
 
-def test_the_benchmark_layout_rule_is_swarm10k(tmp_path):
+def test_the_benchmark_layout_rule_is_swarm10k(tmp_path, monkeypatch):
     """benchmarks/e2e_scaling.py lays out 100 000 followers by the rule that gives swarm10k at
     10 000: the same rule reproduces the built-in exactly, and at 100 000 the formation fits
     (every slot inside the box, off the obstacles, clear of the obstacle columns)."""
@@ -404,6 +405,7 @@ def test_the_benchmark_layout_rule_is_swarm10k(tmp_path):
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "e2e_scaling.py"
     spec = importlib.util.spec_from_file_location("e2e_scaling", path)
     e2e = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "e2e_scaling", e2e)  # (its dataclasses look it up)
     spec.loader.exec_module(e2e)
     same = load_scenario(e2e.scaled_swarm(10_000, tmp_path / "a.toml")).to_dict()
     built = load_scenario("swarm10k").to_dict()
