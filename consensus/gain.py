@@ -396,6 +396,28 @@ class GainReport:
     switching_search: tuple[float, ...] = ()
     switching_solves: int = 0
 
+    @property
+    def spectrum(self) -> ExtremeEigenvalues:
+        """The extreme eigenvalues of H this report was computed from (without the dense
+        spectrum): what another analysis of the same graph can take instead of a solve
+        (``leadfollow.consensus.leader_info.observer_analysis``'s ``spectrum``).
+
+        Examples
+        --------
+        >>> r = analyse(([1], [1, 1]), [[0, 1], [1, 0]], 1.0, switching=False)
+        >>> s = r.spectrum
+        >>> s.lambda_min, s.lambda_max, s.method, s.exact, s.gershgorin
+        (1.0, 1.0, 'dense', True, 1.0)
+        """
+        return ExtremeEigenvalues(
+            lambda_min=self.lambda_min,
+            lambda_max=self.lambda_max,
+            method=self.lambda_method,
+            exact=self.lambda_method != "gershgorin",
+            gershgorin=self.lambda_gershgorin,
+            residual=self.lambda_residual,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly values: ``inf`` becomes None, tuples become lists.
 

@@ -139,7 +139,9 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.gain import gain_margin
 from leadfollow.consensus.graph import (
+    ExtremeEigenvalues,
     extreme_eigenvalues,
+    gershgorin_bound,
     grounded_from_pairs,
     sparse_adjacency,
     spectrum_bounds,
@@ -855,13 +857,16 @@ def observer_analysis(
     gamma_v: float,
     *,
     dense_limit: int | None = None,
+    spectrum: ExtremeEigenvalues | None = None,
 ) -> ObserverReport:
     """The observer's slowest rate ``gamma_v lambda_min(H)`` and its RK4 step limit.
 
     Eigenvalues from :func:`leadfollow.consensus.graph.extreme_eigenvalues`: dense ``eigvalsh``
     up to ``dense_limit`` followers (default ``leadfollow.consensus.graph.DENSE_LIMIT``), sparse
     Lanczos / multigrid-preconditioned LOBPCG above (shift-invert Lanczos if LOBPCG stalls),
-    Gershgorin if those fail (bounds).
+    Gershgorin if those fail (bounds). ``spectrum``: those of this graph's H, computed already
+    (the gain analysis's, ``GainReport.spectrum``), taken instead of a second solve; when its
+    Gershgorin bound is not this graph's (another graph's spectrum) it is solved here.
 
     Examples
     --------
@@ -874,8 +879,10 @@ def observer_analysis(
     g = _positive("gamma_v", gamma_v)
     n, i, j, mask = _graph(n_followers, pairs, leader_mask)
     unreachable = int(n - np.count_nonzero(leader_reachable(adjacency((i, j), n), mask)))
-    h = grounded_from_pairs(n, i, j, mask)
-    ev = extreme_eigenvalues(h, singular=unreachable > 0, dense_limit=dense_limit)
+    ev = spectrum
+    if ev is None or ev.gershgorin != gershgorin_bound(n, i, j, mask):  # (another graph's)
+        h = grounded_from_pairs(n, i, j, mask)
+        ev = extreme_eigenvalues(h, singular=unreachable > 0, dense_limit=dense_limit)
     lo, _ = spectrum_bounds(n)
     stiff = g * ev.lambda_max
     return ObserverReport(

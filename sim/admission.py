@@ -60,6 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from leadfollow.consensus.controller import Controller
+from leadfollow.consensus.graph import ExtremeEigenvalues
 from leadfollow.consensus.leader_info import (
     RK4_REAL_LIMIT,
     ObserverReport,
@@ -276,8 +277,16 @@ class LeaderInfoCheck:
         return self.relay.k_star if self.relay is not None else math.inf
 
 
-def check_leader_info(scenario: Scenario, positions: NDArray[np.float64]) -> LeaderInfoCheck:
+def check_leader_info(
+    scenario: Scenario,
+    positions: NDArray[np.float64],
+    *,
+    spectrum: ExtremeEigenvalues | None = None,
+) -> LeaderInfoCheck:
     """The leader-information mode's analysis on the graph of ``positions`` (the spawn).
+
+    ``spectrum``: the extreme eigenvalues of that graph's H when the caller has them (the gain
+    analysis's, :attr:`GainCheck.report`), so that the observer's rates need no second solve.
 
     Examples
     --------
@@ -294,7 +303,7 @@ def check_leader_info(scenario: Scenario, positions: NDArray[np.float64]) -> Lea
     pairs = radius_pairs(positions, c.rho)
     mask = leader_links(positions, np.asarray(scenario.leader.start, dtype=float), c.rho)
     if c.leader_info == "observer":
-        o = observer_analysis(n, (pairs.i, pairs.j), mask, c.observer_gain)
+        o = observer_analysis(n, (pairs.i, pairs.j), mask, c.observer_gain, spectrum=spectrum)
         how = "exact" if o.rate_exact else "a lower bound"
         stiff = "exact" if o.stiffness_exact else "an upper bound"
         text = (
@@ -645,7 +654,7 @@ def admit(
     t_spawn = time.perf_counter()
     gain = check_gain(scenario, switching=switching, positions=x)
     refusal = gain_refusal(gain, scenario)
-    info = check_leader_info(scenario, x) if gain.sni else None
+    info = check_leader_info(scenario, x, spectrum=gain.report.spectrum) if gain.sni else None
     if info is not None and info.relay is not None:
         refusal = refusal or _relay_refusal(gain, info)
         bound = min(gain.bound, info.k_star)

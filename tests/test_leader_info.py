@@ -3,6 +3,7 @@ twins and their analysis (leadfollow.consensus.leader_info)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -287,6 +288,52 @@ def test_observer_analysis_sparse_agrees_with_dense_and_flags_unreachable():
         assert math.isclose(sparse.rate, dense.rate, rel_tol=1e-6)
     none = LI.observer_analysis(n, pairs, np.zeros(n, bool), 2.0)
     assert none.n_unreachable == n and none.rate == 0.0
+
+
+@pytest.mark.parametrize("n, side", [(40, 7.0), (400, 14.0)])
+def test_observer_analysis_takes_the_gain_analysis_spectrum(n, side, monkeypatch):
+    """Admission hands the gain analysis's extreme eigenvalues of H to the observer's: the same
+    report as its own solve (dense at 40 followers, sparse at 400), no second solve; a spectrum
+    of another graph (another Gershgorin bound) is not taken."""
+    from leadfollow.consensus.gain import analyse
+    from leadfollow.consensus.graph import sparse_adjacency
+
+    rng = np.random.default_rng(n)
+    _, pairs, mask = _geometric(rng, n, 2, side, 3.0)
+    rep = analyse(SWARM_C, sparse_adjacency(n, *pairs, mask), 1.0, switching=False)
+    own = LI.observer_analysis(n, pairs, mask, 2.0)
+    assert own.lambda_method == ("dense" if n <= 300 else "lanczos")
+    solves = []
+    real = LI.extreme_eigenvalues
+    monkeypatch.setattr(
+        LI, "extreme_eigenvalues", lambda *a, **k: solves.append(1) or real(*a, **k)
+    )
+    taken = LI.observer_analysis(n, pairs, mask, 2.0, spectrum=rep.spectrum)
+    assert solves == []
+    for field in ("rate", "stiffness", "lambda_min", "lambda_max", "stiffness_bound"):
+        assert math.isclose(getattr(taken, field), getattr(own, field), rel_tol=1e-9), field
+    assert (taken.lambda_method, taken.rate_exact) == (own.lambda_method, own.rate_exact)
+    other = dataclasses.replace(rep.spectrum, gershgorin=rep.spectrum.gershgorin + 1.0)
+    again = LI.observer_analysis(n, pairs, mask, 2.0, spectrum=other)
+    assert solves == [1] and again == own
+
+
+def test_admission_solves_the_observer_spectrum_once(monkeypatch):
+    """An observer-mode admission computes H's extreme eigenvalues in the gain analysis only."""
+    from leadfollow.consensus import gain, graph
+    from leadfollow.sim import analysis
+    from leadfollow.sim.admission import admit
+    from leadfollow.sim.scenario import load_scenario, with_overrides
+
+    sc = with_overrides(load_scenario("swarm"), {"control.leader_info": "observer"})
+    calls = []
+    for mod in (graph, gain, analysis, LI):
+        real = mod.extreme_eigenvalues
+        monkeypatch.setattr(
+            mod, "extreme_eigenvalues", lambda *a, _r=real, **k: calls.append(1) or _r(*a, **k)
+        )
+    admitted = admit(sc, switching=False)
+    assert admitted.leader_info.observer is not None and len(calls) == 1
 
 
 # -- bad input ---------------------------------------------------------------------------------

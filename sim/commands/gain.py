@@ -189,7 +189,8 @@ def _run(args: argparse.Namespace) -> int:
         from leadfollow.sim.admission import check_leader_info
 
         if sc.control.leader_info != "direct":  # what the mode guarantees (H_relay's k*, ...)
-            info = check_leader_info(sc, np.asarray(analysis.positions)[1:]).text
+            x = np.asarray(analysis.positions)[1:]
+            info = check_leader_info(sc, x, spectrum=analysis.report.spectrum).text
     delay = _delay(analysis, args, sc)
     if args.json:
         out = {**analysis.to_dict(), **({"leader_info": info} if info else {})}
