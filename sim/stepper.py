@@ -79,6 +79,7 @@ __all__ = [
     "IACC",
     "REC_F",
     "REC_I",
+    "VECTOR_THREADS_MIN",
     "Chunk",
     "Geometry",
     "GuardBounds",
@@ -513,6 +514,44 @@ def _axpy(a, x, y, out):
     """``a x + y`` into ``out`` (an Euler step, an RK4 stage)."""
     for q in range(y.shape[0]):
         out[q] = x[q] * a + y[q]
+
+
+#: from this many state entries an RK4 step's vector passes are threaded (below, a threaded
+#: launch costs more than it saves: 2.8 against 2.3 us at 16 384 entries, 6.7 against 15.2
+#: at 65 536 on the 2-core machine)
+VECTOR_THREADS_MIN = 32768
+
+
+@_threaded
+def _axpy_threads(a, x, y, out):
+    """:func:`_axpy` on numba's threads: every entry gets the same operations, so the same
+    bits with any thread count. ``out`` may be ``y``."""
+    for q in numba.prange(y.shape[0]):
+        out[q] = x[q] * a + y[q]
+
+
+@_threaded
+def _rk4_combine_threads(y, k1, k2, k3, k4, dt, out):
+    """:func:`_rk4_combine` on numba's threads (the same operations on every entry; ``out``
+    may be ``y``)."""
+    c6 = dt / 6.0
+    for q in numba.prange(y.shape[0]):
+        v = k2[q] + k3[q]
+        v *= 2.0
+        v += k1[q]
+        v += k4[q]
+        v *= c6
+        v += y[q]
+        out[q] = v
+
+
+@_inline
+def _stage(a, x, y, out):
+    """An RK4 stage's ``a x + y``: threaded from :data:`VECTOR_THREADS_MIN` entries."""
+    if y.shape[0] >= VECTOR_THREADS_MIN:
+        _axpy_threads(a, x, y, out)
+    else:
+        _axpy(a, x, y, out)
 
 
 @_inline
@@ -974,19 +1013,22 @@ def _rk4_rest(
     d = len(consts.dim_tag)
     k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
     h = 0.5 * dt
-    _axpy(h, k1, y, ys)
+    _stage(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate_at(ys, k2, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
-    _axpy(h, k2, y, ys)
+    _stage(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate_at(ys, k3, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
-    _axpy(dt, k3, y, ys)
+    _stage(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate_at(ys, k4, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 1.0)
-    _rk4_combine(y, k1, k2, k3, k4, dt, out)
+    if y.shape[0] >= VECTOR_THREADS_MIN:
+        _rk4_combine_threads(y, k1, k2, k3, k4, dt, out)
+    else:
+        _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
 

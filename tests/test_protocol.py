@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import event, given, settings
+from hypothesis import event, example, given, settings
 from hypothesis import strategies as st
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
@@ -332,6 +332,10 @@ def test_bad_input(call, message):
     safety=st.sampled_from(SAFETY),
     model=st.sampled_from(MODELS),
 )
+@example(  # a relaxed QP's violation agrees to 3.9e-10 (found by a CI-sized run, 2026-12-25)
+    seed=337050868, d=2, n=39, m=0, ctrl=0, lead=False, walls=True, offsets=False,
+    mu=(5.0, 4.0), info="direct", delay=None, safety="apf+cbf", model="single",
+)  # fmt: skip
 def test_backends_agree_with_offsets_leader_repulsion_and_walls(
     seed, d, n, m, ctrl, lead, walls, offsets, mu, info, delay, safety, model
 ):
@@ -399,12 +403,13 @@ def test_backends_agree_with_offsets_leader_repulsion_and_walls(
         close(got.leader_velocity, ref.leader_velocity)
         # the filter projects a nominal velocity that agrees to rounding of its own (large:
         # the clamped repulsion), and its relaxation is conditioned like its weight 1e6
-        close(got.velocity, ref.velocity, 1e-12 if safety == "apf" else 1e-9)
+        filtered = 1e-12 if safety == "apf" else 1e-9
+        close(got.velocity, ref.velocity, filtered)
         close(got.controller_rate, ref.controller_rate)
         if info != "direct":
             close(got.leader_state_rate, ref.leader_state_rate)
         assert stats[0] == ref_stats[0]  # the same QPs relaxed
-        close(stats[1:], ref_stats[1:])
+        close(stats[1:], ref_stats[1:], filtered)  # their largest violation: as the velocity
         if uni:
             close(got.heading_rate, ref.heading_rate, 1e-9)
             assert sat[0] == ref_sat[0]  # the same followers saturated

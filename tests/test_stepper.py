@@ -18,7 +18,7 @@ from leadfollow.sim.planning import plan_scenario
 from leadfollow.sim.results import load_results
 from leadfollow.sim.scenario import load_scenario, scenario_from_dict, with_overrides
 from leadfollow.sim.simulate import Summary, simulate
-from leadfollow.sim.stepper import ALL_PAIRS_N, all_pairs, kernel_steps
+from leadfollow.sim.stepper import ALL_PAIRS_N, VECTOR_THREADS_MIN, all_pairs, kernel_steps
 
 pytestmark = pytest.mark.xdist_group("ompl")
 
@@ -148,6 +148,16 @@ def test_many_followers_bit_for_bit(dim):
     a, b = _both(sc)
     _assert_same(a, b, 0.0)
     assert a.summary.worst_gain_ratio == b.summary.worst_gain_ratio > 0
+
+
+def test_threaded_vector_passes_bit_for_bit():
+    """From ``VECTOR_THREADS_MIN`` state entries an RK4 step's stages and its combination run
+    over numba's threads in blocks: each entry gets the Python loop's operations, so the two
+    loops still agree bit for bit (``swarm10k``'s relay at 5 000 followers: 40 002 entries)."""
+    sc = with_overrides(load_scenario("swarm10k"), {"followers.count": 5000, "sim.duration": 0.1})
+    a, b = _both(sc)
+    assert b.summary.steps == 10 and 2 + 8 * 5000 >= VECTOR_THREADS_MIN
+    _assert_same(a, b, 0.0)
 
 
 def test_nearest_distance_exact_when_no_pair_is_within_reach(paper):

@@ -187,7 +187,7 @@ def test_csr_rows_list_each_followers_pairs_in_the_pair_lists_order():
 def _positions(tmp: Path, threads: int) -> np.ndarray:
     out = tmp / f"t{threads}"
     env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
-    cmd = [LEADFOLLOW, "simulate", "swarm", "--followers", "1000", "--duration", "2"]
+    cmd = [LEADFOLLOW, "simulate", "swarm10k", "--followers", "5000", "--duration", "1"]
     cmd += ["--threads", str(threads), "--no-figures", "--json", "--out", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     assert proc.returncode == 0, proc.stderr
@@ -197,7 +197,7 @@ def _positions(tmp: Path, threads: int) -> np.ndarray:
 
 def test_one_and_two_threads_give_bit_identical_swarm_positions(tmp_path):
     one, two = _positions(tmp_path, 1), _positions(tmp_path, 2)
-    assert one.shape[1] == 1001 and np.array_equal(one, two)
+    assert one.shape[1] == 5001 and np.array_equal(one, two)  # (threaded RK4 passes too)
 
 
 @pytest.mark.parametrize(
