@@ -500,13 +500,20 @@ def _rk4_combine(y, k1, k2, k3, k4, dt, out):
     ``leadfollow.sim.integrator.rk4_step``."""
     c6 = dt / 6.0
     for q in range(y.shape[0]):
-        v = k2[q] + k3[q]
-        v *= 2.0
-        v += k1[q]
-        v += k4[q]
-        v *= c6
-        v += y[q]
-        out[q] = v
+        out[q] = _rk4_entry(y, k1, k2, k3, k4, c6, q)
+
+
+@_inline
+def _rk4_entry(y, k1, k2, k3, k4, c6, q):
+    """Entry ``q`` of ``y + c6 (k1 + 2 k2 + 2 k3 + k4)``, in the operation order of
+    ``leadfollow.sim.integrator.rk4_step``."""
+    v = k2[q] + k3[q]
+    v *= 2.0
+    v += k1[q]
+    v += k4[q]
+    v *= c6
+    v += y[q]
+    return v
 
 
 @_inline
@@ -536,13 +543,7 @@ def _rk4_combine_threads(y, k1, k2, k3, k4, dt, out):
     may be ``y``)."""
     c6 = dt / 6.0
     for q in numba.prange(y.shape[0]):
-        v = k2[q] + k3[q]
-        v *= 2.0
-        v += k1[q]
-        v += k4[q]
-        v *= c6
-        v += y[q]
-        out[q] = v
+        out[q] = _rk4_entry(y, k1, k2, k3, k4, c6, q)
 
 
 @_inline
