@@ -30,7 +30,7 @@ and first prints the machine's ceiling (a compute-bound ``prange`` loop with 1 a
 with both 1 and 2 in the list, each case then prints what the second thread gave its step and
 its kernel, next to what it gives a memory-bound ``prange`` pass of the case's size measured
 right after (:func:`gather_ceiling`: on a VM whose second CPU is shared, that varies by the
-minute, and it bounds the loop's gain);
+minute, and the loop's gain follows it);
 ``--baseline CLI`` also runs each case with another checkout's ``leadfollow`` (a git worktree
 of an older commit with its own venv), back to back; ``--split`` prints the kernel's time split
 (the candidate pairs, the obstacles, the rest; the loop's metrics, rebuilds and recording are
@@ -321,7 +321,8 @@ def thread_ceiling() -> str:
 class GatherPass:
     """A memory-bound ``prange`` pass of the step loop's shape: ``n`` rows of ``row`` sorted
     random neighbours (swarm10k's mean candidate row), counting those within a radius (the
-    degree pass). No serial part: its gain from a second thread is the machine's."""
+    degree pass). No serial part: its gain from a second thread is what the machine gives a
+    pass of that size at that moment (a measurement, not a bound: one round is noisy)."""
 
     xt: np.ndarray
     ptr: np.ndarray
@@ -340,6 +341,17 @@ class GatherPass:
         return time.perf_counter() - t0
 
 
+def case_scenario(name: str, n: int, tmp: Path) -> str:
+    """The scenario (a name or a file written in ``tmp``) of case ``name``: ``scaled`` is
+    :func:`scaled_swarm` for ``n``, ``denseK`` :func:`dense_field` with K disks (default
+    1000), anything else a built-in name or a TOML path as given."""
+    if name == "scaled":
+        return scaled_swarm(n, tmp / "scaled.toml")
+    if name.startswith("dense"):  # denseK: K small disks in swarm10k's field
+        return dense_field(n, int(name[5:] or 1000), tmp / "dense.toml")
+    return name
+
+
 def gather_counts(n: int, row: int = 35) -> GatherPass:
     """The :class:`GatherPass` of ``n`` rows (compiled on first call)."""
     import numba
@@ -355,7 +367,9 @@ def gather_counts(n: int, row: int = 35) -> GatherPass:
             out[p] = c
 
     rng = np.random.default_rng(0)
-    nbr = np.sort(rng.integers(0, n, (n, row)), axis=1).ravel()
+    nbr = rng.integers(0, n, (n, row))
+    nbr.sort(axis=1)  # in place: one (n, row) array (280 MB at 10^6 rows)
+    nbr = nbr.reshape(-1)
     return GatherPass(
         rng.random((2, n)), np.arange(0, n * row + 1, row), nbr, np.zeros(n, np.int64), count
     )
@@ -364,7 +378,7 @@ def gather_counts(n: int, row: int = 35) -> GatherPass:
 def gather_ceiling(n: int, rounds: int = 15) -> tuple[float, float]:
     """What a second thread gives :class:`GatherPass` of ``n`` rows now: timed with 1 and 2
     threads back to back in each of ``rounds`` rounds; the best and the median of the rounds'
-    ratios. The loop cannot gain more from the second thread than this pass does then."""
+    ratios: what the machine gave such a pass just then, to read the loop's gain against."""
     g = gather_counts(n)
     batch = max(1, 2_000_000 // (n * 35))
     before = set_threads(None)
@@ -442,11 +456,7 @@ def main() -> None:
         n = int(count)
         duration = args.duration or (60.0 if n <= 10_000 else 10.0)
         with tempfile.TemporaryDirectory() as tmp:
-            scenario = name
-            if name == "scaled":
-                scenario = scaled_swarm(n, Path(tmp) / "scaled.toml")
-            elif name.startswith("dense"):  # denseK: K small disks in swarm10k's field
-                scenario = dense_field(n, int(name[5:] or 1000), Path(tmp) / "dense.toml")
+            scenario = case_scenario(name, n, Path(tmp))
             base_step = math.nan
             if args.baseline:
                 try:

@@ -14,12 +14,13 @@ Each round prints both gains (1-thread time / 2-thread time). The pass has no se
 its gain is what the machine's second CPU gave in that second; when the two gains rise and
 fall together (their correlation is printed at the end), the kernel's gain is bounded by the
 machine, not by its own serial work. On the 2-core VM of issue 21 the pass itself moved
-between about 1.0x and 2.0x from one round to the next.
+between about 1.1x and 2.3x from one round to the next.
 
 Usage::
 
     .venv/bin/python benchmarks/thread_gain.py                       # swarm10k, 10 000
     .venv/bin/python benchmarks/thread_gain.py --case swarm:1000 --rounds 20
+    .venv/bin/python benchmarks/thread_gain.py --case scaled:100000 --rounds 6
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from e2e_scaling import KernelCase, gather_counts, run_cli
+from e2e_scaling import KernelCase, RefusedRun, case_scenario, gather_counts, run_cli
 from leadfollow.consensus.jit import set_threads
 
 
@@ -58,11 +60,21 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=12, help="rounds of 1 and 2 threads")
     args = ap.parse_args()
     name, _, count = args.case.rpartition(":")
+    if not name or not count.isdigit() or int(count) < 1:
+        ap.error(f"--case: got {args.case!r}; expected SCENARIO:N with N a positive integer")
+    if args.rounds < 3:
+        ap.error(f"--rounds: got {args.rounds}; expected at least 3")
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        ap.error(f"needs 2 threads; numba has {numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS)")
     n = int(count)
     before = set_threads(None)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        run_cli(name, n, args.duration, out, "auto", 2)
+        try:
+            run_cli(case_scenario(name, n, Path(tmp)), n, args.duration, out, "auto", 2)
+        except RefusedRun as exc:
+            print(f"thread_gain.py: {args.case} not run: {exc}", file=sys.stderr)
+            raise SystemExit(1) from None
         k = KernelCase.of(out)
     batch = max(1, min(50, 2_000_000 // max(1, n * 200)))  # steps per kernel call
     gather = gather_counts(n)
@@ -77,7 +89,7 @@ def main() -> None:
         ps.append(_gain(gather.run, reps))
         print(f"{r:>5} {ks[-1]:>6.2f}x {ps[-1]:>6.2f}x", flush=True)
     set_threads(before)
-    corr = float(np.corrcoef(ks, ps)[0, 1]) if args.rounds > 2 else float("nan")
+    corr = float(np.corrcoef(ks, ps)[0, 1])
     print(
         f"kernel: median {np.median(ks):.2f}x (from {min(ks):.2f}x to {max(ks):.2f}x); "
         f"pass: median {np.median(ps):.2f}x (from {min(ps):.2f}x to {max(ps):.2f}x); "

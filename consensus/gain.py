@@ -349,6 +349,8 @@ class GainReport:
         Human-readable summary of k* and of the verdict at k.
     lambda_min : float
         Smallest eigenvalue of H (0 when H is singular).
+    lambda_min_exact : bool
+        False when ``lambda_min`` is only the lower bound 0 (its sparse solves failed).
     lambda_method : str
         How the spectrum was obtained (:func:`leadfollow.consensus.graph.extreme_eigenvalues`):
         ``"dense"`` (every eigenvalue, exact to rounding, N <= ``DENSE_LIMIT``), ``"lanczos"``
@@ -393,14 +395,17 @@ class GainReport:
     lambda_method: str = "dense"
     lambda_gershgorin: float = math.nan
     lambda_residual: float = 0.0
+    lambda_min_exact: bool = True
     switching_search: tuple[float, ...] = ()
     switching_solves: int = 0
 
     @property
     def spectrum(self) -> ExtremeEigenvalues:
-        """The extreme eigenvalues of H this report was computed from (without the dense
-        spectrum): what another analysis of the same graph can take instead of a solve
-        (``leadfollow.consensus.leader_info.observer_analysis``'s ``spectrum``).
+        """The extreme eigenvalues of H this report was computed from, for another analysis of
+        the same graph instead of a solve (``leadfollow.consensus.leader_info.observer_analysis``'s
+        ``spectrum``). Without the dense spectrum (``eigenvalues`` is None even when
+        ``method`` is ``"dense"``), so not for :func:`analyse`'s ``spectrum``, whose stability
+        test of a dense graph reads every eigenvalue.
 
         Examples
         --------
@@ -416,6 +421,7 @@ class GainReport:
             exact=self.lambda_method != "gershgorin",
             gershgorin=self.lambda_gershgorin,
             residual=self.lambda_residual,
+            lambda_min_exact=self.lambda_min_exact,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -624,6 +630,7 @@ def _report(
         lambda_method=spectrum.method,
         lambda_gershgorin=spectrum.gershgorin,
         lambda_residual=spectrum.residual,
+        lambda_min_exact=spectrum.lambda_min_exact,
         switching_search=sw.search,
         switching_solves=sw.solves,
     )

@@ -538,6 +538,10 @@ class ExtremeEigenvalues:
         ``||H v - lambda_max v||`` of the computed unit eigenvector (0 for dense).
     eigenvalues : ndarray or None
         Every eigenvalue, ascending, when dense; None otherwise.
+    lambda_min_exact : bool
+        False when ``lambda_min`` is only the lower bound 0: its sparse solves failed, it was
+        not asked for (``smallest=False``), or Lanczos failed for ``lambda_max``. True when
+        dense, solved, or 0 because H is singular (known).
     """
 
     lambda_min: float
@@ -547,6 +551,7 @@ class ExtremeEigenvalues:
     gershgorin: float
     residual: float
     eigenvalues: NDArray[np.float64] | None = None
+    lambda_min_exact: bool = True
 
 
 def extreme_eigenvalues(
@@ -600,8 +605,10 @@ def extreme_eigenvalues(
         )
     v0 = np.random.default_rng(0).standard_normal(n)  # deterministic, not orthogonal to 1
     lam, resid, method, exact = _largest_sparse(h, v0, gersh)
-    lam_min = _smallest_sparse(h, v0, gersh) if smallest and not singular and exact else 0.0
-    return ExtremeEigenvalues(lam_min, lam, method, exact, gersh, resid)
+    lam_min, min_exact = 0.0, bool(singular)  # singular: 0 is the value
+    if smallest and not singular and exact:
+        lam_min, min_exact = _smallest_sparse(h, v0, gersh)
+    return ExtremeEigenvalues(lam_min, lam, method, exact, gersh, resid, lambda_min_exact=min_exact)
 
 
 def _largest_sparse(
@@ -619,9 +626,12 @@ def _largest_sparse(
     return min(lam, gersh), resid, "lanczos", True
 
 
-def _smallest_sparse(h: sparse.csr_array, v0: NDArray[np.float64], gersh: float) -> float:
-    """lambda_min: LOBPCG preconditioned by algebraic multigrid, checked by its residual; else
-    shift-invert Lanczos on a sparse LU factor; 0 (a lower bound) when both fail.
+def _smallest_sparse(
+    h: sparse.csr_array, v0: NDArray[np.float64], gersh: float
+) -> tuple[float, bool]:
+    """lambda_min and whether it was solved: LOBPCG preconditioned by algebraic multigrid,
+    checked by its residual; else shift-invert Lanczos on a sparse LU factor; ``(0, False)``
+    (a lower bound) when both fail.
 
     H is symmetric positive definite here (every follower group pinned). LOBPCG (``scipy``)
     iterates on H itself, preconditioned by one V-cycle of ``pyamg``'s smoothed-aggregation
@@ -654,7 +664,7 @@ def _smallest_sparse(h: sparse.csr_array, v0: NDArray[np.float64], gersh: float)
         lam = float(vals[0])
         v = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
         if np.linalg.norm(h @ v - lam * v) <= 1e-9 * gersh:
-            return max(0.0, lam)
+            return max(0.0, lam), True
     try:
         lu = splu(
             h.tocsc(),
@@ -665,8 +675,8 @@ def _smallest_sparse(h: sparse.csr_array, v0: NDArray[np.float64], gersh: float)
         op = LinearOperator(h.shape, matvec=lu.solve, dtype=np.float64)
         vals = eigsh(h, k=1, sigma=0.0, which="LM", v0=v0, tol=1e-10, OPinv=op)[0]
     except (ArpackNoConvergence, ArpackError, RuntimeError):
-        return 0.0
-    return max(0.0, float(vals[0]))
+        return 0.0, False
+    return max(0.0, float(vals[0])), True
 
 
 def spectrum_bounds(

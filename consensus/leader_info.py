@@ -865,8 +865,10 @@ def observer_analysis(
     up to ``dense_limit`` followers (default ``leadfollow.consensus.graph.DENSE_LIMIT``), sparse
     Lanczos / multigrid-preconditioned LOBPCG above (shift-invert Lanczos if LOBPCG stalls),
     Gershgorin if those fail (bounds). ``spectrum``: those of this graph's H, computed already
-    (the gain analysis's, ``GainReport.spectrum``), taken instead of a second solve; when its
-    Gershgorin bound is not this graph's (another graph's spectrum) it is solved here.
+    (the gain analysis's, ``GainReport.spectrum``), taken instead of a second solve, and
+    ``dense_limit`` is then not read. The caller vouches that it is this graph's H: only a
+    Gershgorin bound that differs from this graph's is caught (then it is solved here), not
+    another graph with the same bound.
 
     Examples
     --------
@@ -893,7 +895,7 @@ def observer_analysis(
         lambda_max=ev.lambda_max,
         lambda_method=ev.method,
         rate=g * ev.lambda_min if unreachable == 0 else 0.0,
-        rate_exact=ev.exact or unreachable > 0,
+        rate_exact=(ev.exact and ev.lambda_min_exact) or unreachable > 0,
         rate_switching_bound=g * lo,
         stiffness=stiff,
         stiffness_exact=ev.exact,

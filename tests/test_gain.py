@@ -247,6 +247,7 @@ def test_analyse_with_switching_and_to_dict() -> None:
         "lambda_method",
         "lambda_gershgorin",
         "lambda_residual",
+        "lambda_min_exact",
         "switching_search",
         "switching_solves",
     }

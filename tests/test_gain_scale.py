@@ -122,7 +122,46 @@ def test_multigrid_lambda_min_is_the_smallest_eigenvalue(n, seed):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(graph_mod, "lobpcg", stalled)
-        assert extreme_eigenvalues(H).lambda_min == pytest.approx(eig[0], rel=1e-9)
+        fallback = extreme_eigenvalues(H)
+        assert fallback.lambda_min == pytest.approx(eig[0], rel=1e-9) and fallback.lambda_min_exact
+    assert e.lambda_min_exact and not extreme_eigenvalues(H, smallest=False).lambda_min_exact
+
+
+def test_a_failed_lambda_min_is_reported_as_a_bound(monkeypatch):
+    """When both sparse solves for lambda_min fail, 0 is reported as the lower bound it is, and
+    the observer's rate is flagged inexact (not "exact" with rate 0), through admission too."""
+    from leadfollow.consensus import leader_info as LI
+
+    H, _ = _rho_graph(400, 1)
+
+    def stalled(h, x, **kwargs):
+        return np.array([0.5]), x
+
+    def no_factor(*args, **kwargs):
+        raise RuntimeError("Factor is exactly singular")
+
+    monkeypatch.setattr(graph_mod, "lobpcg", stalled)
+    monkeypatch.setattr(graph_mod, "splu", no_factor)
+    e = extreme_eigenvalues(H)
+    assert (e.lambda_min, e.lambda_min_exact, e.exact) == (0.0, False, True)
+    rep = analyse(PAPER_C, sparse_adjacency(400, *_pairs_of(H), _pins_of(H)), 1.0, switching=False)
+    assert rep.lambda_min == 0.0 and not rep.lambda_min_exact and not rep.spectrum.lambda_min_exact
+    obs = LI.observer_analysis(400, _pairs_of(H), _pins_of(H), 2.0, spectrum=rep.spectrum)
+    own = LI.observer_analysis(400, _pairs_of(H), _pins_of(H), 2.0)
+    assert obs == own and obs.rate == 0.0 and not obs.rate_exact
+
+
+def _pairs_of(H):
+    """The follower pairs of a grounded Laplacian's off-diagonal entries."""
+    c = sparse.triu(sparse.csr_array(H), k=1).tocoo()
+    return c.row.astype(np.intp), c.col.astype(np.intp)
+
+
+def _pins_of(H):
+    """Which followers are pinned: a diagonal above the follower degree."""
+    h = sparse.csr_array(H)
+    deg = np.asarray(abs(h).sum(axis=1)).ravel() - h.diagonal()
+    return h.diagonal() - deg > 0.5
 
 
 @settings(max_examples=40, deadline=None)

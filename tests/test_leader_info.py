@@ -12,7 +12,7 @@ from leadfollow.consensus import leader_info as LI
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
 from leadfollow.consensus.gain import k_star
-from leadfollow.consensus.graph import grounded_from_pairs
+from leadfollow.consensus.graph import DENSE_LIMIT, grounded_from_pairs
 from leadfollow.consensus.neighbors import leader_links, radius_pairs
 from leadfollow.sim.integrator import rk4_step
 
@@ -294,7 +294,7 @@ def test_observer_analysis_sparse_agrees_with_dense_and_flags_unreachable():
 def test_observer_analysis_takes_the_gain_analysis_spectrum(n, side, monkeypatch):
     """Admission hands the gain analysis's extreme eigenvalues of H to the observer's: the same
     report as its own solve (dense at 40 followers, sparse at 400), no second solve; a spectrum
-    of another graph (another Gershgorin bound) is not taken."""
+    whose Gershgorin bound is not this graph's is not taken."""
     from leadfollow.consensus.gain import analyse
     from leadfollow.consensus.graph import sparse_adjacency
 
@@ -302,17 +302,14 @@ def test_observer_analysis_takes_the_gain_analysis_spectrum(n, side, monkeypatch
     _, pairs, mask = _geometric(rng, n, 2, side, 3.0)
     rep = analyse(SWARM_C, sparse_adjacency(n, *pairs, mask), 1.0, switching=False)
     own = LI.observer_analysis(n, pairs, mask, 2.0)
-    assert own.lambda_method == ("dense" if n <= 300 else "lanczos")
+    assert own.lambda_method == ("dense" if n <= DENSE_LIMIT else "lanczos")
     solves = []
     real = LI.extreme_eigenvalues
     monkeypatch.setattr(
         LI, "extreme_eigenvalues", lambda *a, **k: solves.append(1) or real(*a, **k)
     )
     taken = LI.observer_analysis(n, pairs, mask, 2.0, spectrum=rep.spectrum)
-    assert solves == []
-    for field in ("rate", "stiffness", "lambda_min", "lambda_max", "stiffness_bound"):
-        assert math.isclose(getattr(taken, field), getattr(own, field), rel_tol=1e-9), field
-    assert (taken.lambda_method, taken.rate_exact) == (own.lambda_method, own.rate_exact)
+    assert solves == [] and taken == own  # every field, bit for bit
     other = dataclasses.replace(rep.spectrum, gershgorin=rep.spectrum.gershgorin + 1.0)
     again = LI.observer_analysis(n, pairs, mask, 2.0, spectrum=other)
     assert solves == [1] and again == own

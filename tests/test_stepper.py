@@ -156,7 +156,9 @@ def test_threaded_vector_passes_bit_for_bit():
     loops still agree bit for bit (``swarm10k``'s relay at 5 000 followers: 40 002 entries)."""
     sc = with_overrides(load_scenario("swarm10k"), {"followers.count": 5000, "sim.duration": 0.1})
     a, b = _both(sc)
-    assert b.summary.steps == 10 and 2 + 8 * 5000 >= VECTOR_THREADS_MIN
+    x, z = b.positions[-1], b.controller_states[-1]
+    assert sc.control.leader_info == "relay"  # the packed state: x, z and the relay's estimates
+    assert b.summary.steps == 10 and x.size + z.size + (x.size - 2) >= VECTOR_THREADS_MIN
     _assert_same(a, b, 0.0)
 
 

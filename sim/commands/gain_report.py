@@ -88,7 +88,9 @@ def _inputs(a: GainAnalysis, row: Row) -> None:
         row(
             "",
             f"eig H in [{a.eigenvalues[0]:.6g}, {a.eigenvalues[-1]:.6g}] (extremes only: sparse, "
-            f"N > {DENSE_LIMIT})",
+            f"N > {DENSE_LIMIT}"
+            + ("" if a.report.lambda_min_exact else "; the lower end a bound: its solve failed")
+            + ")",
         )
 
 
