@@ -58,6 +58,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -375,24 +376,29 @@ def gather_counts(n: int, row: int = 35) -> GatherPass:
     )
 
 
+def second_thread_gain(f: Callable[[], object], reps: int) -> float:
+    """1-thread time over 2-thread time of ``reps`` calls of ``f``, back to back (each count
+    warmed up by one call). Leaves numba at 2 threads: callers restore their count."""
+    t = []
+    for th in (1, 2):
+        set_threads(th)
+        f()
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            f()
+        t.append(time.perf_counter() - t0)
+    return t[0] / t[1]
+
+
 def gather_ceiling(n: int, rounds: int = 15) -> tuple[float, float]:
-    """What a second thread gives :class:`GatherPass` of ``n`` rows now: timed with 1 and 2
-    threads back to back in each of ``rounds`` rounds; the best and the median of the rounds'
-    ratios: what the machine gave such a pass just then, to read the loop's gain against."""
+    """What a second thread gives :class:`GatherPass` of ``n`` rows now
+    (:func:`second_thread_gain` in each of ``rounds`` rounds); the best and the median of the
+    rounds' ratios: what the machine gave such a pass just then, to read the loop's gain
+    against."""
     g = gather_counts(n)
-    batch = max(1, 2_000_000 // (n * 35))
+    batch = max(1, 2_000_000 // g.nbr.size)
     before = set_threads(None)
-    ratios = []
-    for _ in range(rounds):
-        t = []
-        for th in (1, 2):
-            set_threads(th)
-            g.run()
-            t0 = time.perf_counter()
-            for _ in range(batch):
-                g.run()
-            t.append(time.perf_counter() - t0)
-        ratios.append(t[0] / t[1])
+    ratios = [second_thread_gain(g.run, batch) for _ in range(rounds)]
     set_threads(before)
     return max(ratios), float(np.median(ratios))
 

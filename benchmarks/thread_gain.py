@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numba
@@ -36,21 +35,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from e2e_scaling import KernelCase, RefusedRun, case_scenario, gather_counts, run_cli
+from e2e_scaling import (
+    KernelCase,
+    RefusedRun,
+    case_scenario,
+    gather_counts,
+    run_cli,
+    second_thread_gain,
+)
 from leadfollow.consensus.jit import set_threads
-
-
-def _gain(f: object, reps: int) -> float:
-    """1-thread time over 2-thread time of ``reps`` calls of ``f`` (each count warmed up)."""
-    t = []
-    for th in (1, 2):
-        set_threads(th)
-        f()  # type: ignore[operator]
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            f()  # type: ignore[operator]
-        t.append(time.perf_counter() - t0)
-    return t[0] / t[1]
 
 
 def main() -> None:
@@ -79,14 +72,15 @@ def main() -> None:
     batch = max(1, min(50, 2_000_000 // max(1, n * 200)))  # steps per kernel call
     gather = gather_counts(n)
     k.steps(batch)  # (compiled, warm)
-    calls = max(3, round(0.04 / (k.steps(batch) * batch)))  # about 40 ms per timing
-    reps = max(1, round(calls * k.steps(batch) * batch / max(gather.seconds(), 1e-6)))
+    call = k.steps(batch) * batch  # seconds per kernel call
+    calls = max(3, round(0.04 / call))  # about 40 ms per timing
+    reps = max(1, round(calls * call / max(gather.seconds(), 1e-6)))
     print(f"{args.case}: {calls * batch} kernel steps against {reps} passes per timing")
     print(f"{'round':>5} {'kernel':>7} {'pass':>7}")
     ks, ps = [], []
     for r in range(args.rounds):
-        ks.append(_gain(lambda: k.steps(batch), calls))
-        ps.append(_gain(gather.run, reps))
+        ks.append(second_thread_gain(lambda: k.steps(batch), calls))
+        ps.append(second_thread_gain(gather.run, reps))
         print(f"{r:>5} {ks[-1]:>6.2f}x {ps[-1]:>6.2f}x", flush=True)
     set_threads(before)
     corr = float(np.corrcoef(ks, ps)[0, 1])

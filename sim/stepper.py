@@ -494,13 +494,10 @@ def _state_ok(ys, y, n, d, max_step):
     return not math.sqrt(jump2) > max_step
 
 
-@_inline
-def _rk4_combine(y, k1, k2, k3, k4, dt, out):
-    """``y + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` into ``out``, in the operation order of
-    ``leadfollow.sim.integrator.rk4_step``."""
-    c6 = dt / 6.0
-    for q in range(y.shape[0]):
-        out[q] = _rk4_entry(y, k1, k2, k3, k4, c6, q)
+#: from this many state entries a step's vector passes (:func:`_axpy`, :func:`_rk4_combine`)
+#: are threaded (below, a threaded launch costs more than it saves: 2.8 against 2.3 us at
+#: 16 384 entries, 6.7 against 15.2 at 65 536 on the 2-core machine)
+VECTOR_THREADS_MIN = 32768
 
 
 @_inline
@@ -517,24 +514,15 @@ def _rk4_entry(y, k1, k2, k3, k4, c6, q):
 
 
 @_inline
-def _axpy(a, x, y, out):
-    """``a x + y`` into ``out`` (an Euler step, an RK4 stage)."""
+def _rk4_combine(y, k1, k2, k3, k4, dt, out):
+    """``y + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` into ``out``, in the operation order of
+    ``leadfollow.sim.integrator.rk4_step``."""
+    if y.shape[0] >= VECTOR_THREADS_MIN:
+        _rk4_combine_threads(y, k1, k2, k3, k4, dt, out)
+        return
+    c6 = dt / 6.0
     for q in range(y.shape[0]):
-        out[q] = x[q] * a + y[q]
-
-
-#: from this many state entries an RK4 step's vector passes are threaded (below, a threaded
-#: launch costs more than it saves: 2.8 against 2.3 us at 16 384 entries, 6.7 against 15.2
-#: at 65 536 on the 2-core machine)
-VECTOR_THREADS_MIN = 32768
-
-
-@_threaded
-def _axpy_threads(a, x, y, out):
-    """:func:`_axpy` on numba's threads: every entry gets the same operations, so the same
-    bits with any thread count. ``out`` may be ``y``."""
-    for q in numba.prange(y.shape[0]):
-        out[q] = x[q] * a + y[q]
+        out[q] = _rk4_entry(y, k1, k2, k3, k4, c6, q)
 
 
 @_threaded
@@ -547,12 +535,22 @@ def _rk4_combine_threads(y, k1, k2, k3, k4, dt, out):
 
 
 @_inline
-def _stage(a, x, y, out):
-    """An RK4 stage's ``a x + y``: threaded from :data:`VECTOR_THREADS_MIN` entries."""
+def _axpy(a, x, y, out):
+    """``a x + y`` into ``out`` (an Euler step, an RK4 stage); threaded from
+    :data:`VECTOR_THREADS_MIN` entries (:func:`_axpy_threads`, the same bits)."""
     if y.shape[0] >= VECTOR_THREADS_MIN:
         _axpy_threads(a, x, y, out)
-    else:
-        _axpy(a, x, y, out)
+        return
+    for q in range(y.shape[0]):
+        out[q] = x[q] * a + y[q]
+
+
+@_threaded
+def _axpy_threads(a, x, y, out):
+    """:func:`_axpy` on numba's threads: every entry gets the same operations, so the same
+    bits with any thread count. ``out`` may be ``y``."""
+    for q in numba.prange(y.shape[0]):
+        out[q] = x[q] * a + y[q]
 
 
 @_inline
@@ -1014,22 +1012,19 @@ def _rk4_rest(
     d = len(consts.dim_tag)
     k1, k2, k3, k4, ys = work[0], work[1], work[2], work[3], work[4]
     h = 0.5 * dt
-    _stage(h, k1, y, ys)
+    _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate_at(ys, k2, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
-    _stage(h, k2, y, ys)
+    _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate_at(ys, k3, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
-    _stage(dt, k3, y, ys)
+    _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
     _rate_at(ys, k4, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 1.0)
-    if y.shape[0] >= VECTOR_THREADS_MIN:
-        _rk4_combine_threads(y, k1, k2, k3, k4, dt, out)
-    else:
-        _rk4_combine(y, k1, k2, k3, k4, dt, out)
+    _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
 
