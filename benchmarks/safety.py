@@ -45,14 +45,14 @@ nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arriv
   106.38 s / 0.253; apf+cbf 1.5582 / 1.1320 / 0 / 0 / 106.38 s / 0.254;
 * crowd-paper-law: apf failed at t = 1.44 s (a jump of 3.06 > d_b); cbf 0.7762 / 0.7863 / 13573 /
   335 / none / 0.854; apf+cbf 1.0000 / 0.8734 / 12896 / 405 / none / 0.884;
-* swarm: apf 1.8009 / 3.2304 / - / - / 81.52 s / 0.56; cbf 2.1597 / 1.6786 / 0 / 0 / 81.52 s /
-  1.32 (alpha = 2: the trailing followers are filtered at every stage); apf+cbf 1.8224 / 1.0887
-  / 0 / 159 / 81.52 s / 1.40;
-* swarm10k, 10 s (the filter threaded over the rows, the clipped velocity checked first, the
-  per-agent loop without reference counting, rows screened): apf 6.3-8.9 ms per step, cbf 16.5
-  (alpha = 2, 2.2-2.6x; 25.5 for the commit before the kernel, back to back; 71.3 before the
-  threaded check), 10.8 (``--cbf-alpha 20``, 1.44x against 7.5 for apf back to back), 9.3
-  (``--cbf-alpha 100``, 1.41x against 6.6), 0 infeasible steps, nearest pair 2.1184;
+* swarm: apf 1.8009 / 3.2304 / - / - / 81.52 s / 0.53; cbf 2.1597 / 1.6786 / 0 / 0 / 81.52 s /
+  0.75 (alpha = 2: the trailing followers are filtered at every stage); apf+cbf 1.8224 / 1.0887
+  / 0 / 159 / 81.52 s / 0.91;
+* swarm10k, 10 s (the filter threaded over the rows cut to its pair reach, the clipped velocity
+  checked first, one-active-row QPs projected, the per-agent loop without reference counting):
+  apf 4.8-6.9 ms per step, cbf 9.0-12.1 at alpha = 2 (1.5-2.1x over 8 back-to-back pairs,
+  median 1.7; the commit before: 11.7-13.2, alternating; 16.5 and 2.2-2.6x before that),
+  0.93-1.13x at ``--cbf-alpha 20``, 0 infeasible steps, nearest pair 2.1184;
 * unicycles (look-ahead 0.5; the filter keeps the points D_s + 2 d = 2 apart), as above plus the
   saturated fraction: paper apf 1.4131 / 1.3188 / - / - / 29.91 s / 0.034, 0 % (the single
   integrator's run); cbf 1.4083 / 1.2695 / 4017 / 271 / none / 0.062; with limits 2, 2: apf 1.3814 /

@@ -20,7 +20,14 @@ rebuild, an :class:`Adjacency`:
 * the (follower, obstacle) pairs that can hold the group's clearance (``cfol``, ``cobs``):
   those within ``C + 2 margin`` of a surface, ``C`` the clearance then. After a move of at most
   ``margin`` the nearest pair is among them (every surface distance changed by at most
-  ``margin``), so the clearance over them is exact, however far the obstacles are.
+  ``margin``), so the clearance over them is exact, however far the obstacles are;
+* under the CBF filter, every follower's candidates within the filter's pair reach ``R``
+  (``leadfollow.consensus.cbf.pair_reach``: no pair row is built farther) plus ``2 margin``
+  when the list was built (``fptr``, ``fnbr``), in the order of ``nbr``: after moves of at
+  most ``margin`` every pair within ``R`` is among them, and the rows the filter builds from
+  them are the same rows in the same order as from the whole list, so it gives the same bits
+  from fewer candidates (on ``swarm10k`` at ``cbf_alpha = 2`` with ``max_speed = 3``, 20 of
+  35).
 
 Examples
 --------
@@ -47,6 +54,7 @@ __all__ = [
     "clearance_pairs",
     "csr_rows",
     "empty_adjacency",
+    "near_rows",
     "neighbour_csr",
     "obstacle_lists",
 ]
@@ -68,6 +76,8 @@ class Adjacency(NamedTuple):
     oidx: Index  #: the candidate obstacles of each follower, ascending
     cfol: Index  #: the followers of the pairs that can hold the clearance
     cobs: Index  #: their obstacles
+    fptr: Index  #: (N + 1,) row pointers of ``fnbr``; zero-size: the filter reads ``nbr``
+    fnbr: Index  #: the candidates within the CBF filter's pair reach, in ``nbr``'s order
 
 
 def empty_adjacency() -> Adjacency:
@@ -79,7 +89,7 @@ def empty_adjacency() -> Adjacency:
     (0,)
     """
     z = np.zeros(0, dtype=np.int64)
-    return Adjacency(z, z, z, z, z, z)
+    return Adjacency(z, z, z, z, z, z, z, z)
 
 
 @_jit
@@ -109,6 +119,41 @@ def neighbour_csr(ci, cj, n):
         nbr[fill[q]] = p
         fill[q] += 1
     return ptr, nbr
+
+
+@_jit
+def _near_rows(ptr, nbr, xt, lim2):
+    """The rows of ``(ptr, nbr)`` cut to the candidates within ``sqrt(lim2)``, in order."""
+    n = ptr.shape[0] - 1
+    keep = np.zeros(nbr.shape[0], dtype=np.bool_)
+    fptr = np.zeros(n + 1, dtype=np.int64)
+    for p in range(n):
+        got = 0
+        for e in range(ptr[p], ptr[p + 1]):
+            q = nbr[e]
+            r2 = 0.0
+            for a in range(xt.shape[0]):
+                t = xt[a, p] - xt[a, q]
+                r2 += t * t
+            keep[e] = r2 <= lim2
+            got += keep[e]
+        fptr[p + 1] = fptr[p] + got
+    return fptr, nbr[keep]
+
+
+def near_rows(ptr: Index, nbr: Index, xt: Array, radius: float) -> tuple[Index, Index]:
+    """The CSR rows ``(ptr, nbr)`` cut to the candidates within ``radius`` of their follower
+    in the ``(d, N)`` positions ``xt`` (with a relative slack of 1e-9 for the rounding), each
+    row in its order.
+
+    Examples
+    --------
+    >>> ptr, nbr = csr_rows(np.array([0, 0]), np.array([1, 2]), 3)
+    >>> near_rows(ptr, nbr, np.array([[0.0, 1.0, 5.0], [0.0, 0.0, 0.0]]), 2.0)[1].tolist()
+    [1, 0]
+    """
+    lim = float(radius) * (1.0 + _SLACK) + _SLACK
+    return _near_rows(ptr, nbr, np.ascontiguousarray(xt, dtype=float), lim * lim)
 
 
 def csr_rows(ci: NDArray[np.intp], cj: NDArray[np.intp], n: int) -> tuple[Index, Index]:
@@ -268,12 +313,15 @@ def build_adjacency(
     radii: Array,
     reach2: Array,
     margin: float,
+    filter_reach: float = math.inf,
 ) -> Adjacency:
     """The :class:`Adjacency` of the pair list ``(ci, cj)`` of the ``(d, N)`` positions
     ``xt``, with the obstacles' lists valid while no follower moves more than ``margin``.
 
     ``centers`` ``(M, d)``, ``radii`` ``(M,)``, ``reach2`` ``(M,)`` are the obstacles as the
     closed loop reads them (``RateConstants``); with no obstacle the lists are empty.
+    ``filter_reach``: the CBF filter's pair reach (``leadfollow.consensus.kernels.filter_reach``)
+    for its cut rows ``fptr``, ``fnbr``; ``inf`` (no filter): none, zero-size.
 
     Examples
     --------
@@ -284,9 +332,13 @@ def build_adjacency(
     """
     n = xt.shape[1]
     ptr, nbr = csr_rows(ci, cj, n)
+    e = np.zeros(0, dtype=np.int64)
+    fptr, fnbr = e, e
+    if math.isfinite(filter_reach):
+        fptr, fnbr = near_rows(ptr, nbr, xt, filter_reach + 2.0 * margin)
     if len(radii) == 0:
-        z, e = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return Adjacency(ptr, nbr, z, e, e, e)  # (no obstacle: empty lists, no pair)
+        z = np.zeros(n + 1, dtype=np.int64)
+        return Adjacency(ptr, nbr, z, e, e, e, fptr, fnbr)  # (no obstacle: empty lists)
     optr, oidx = obstacle_lists(xt, centers, reach2, margin)
     cfol, cobs = clearance_pairs(xt, centers, radii, margin)
-    return Adjacency(ptr, nbr, optr, oidx, cfol, cobs)
+    return Adjacency(ptr, nbr, optr, oidx, cfol, cobs, fptr, fnbr)

@@ -66,6 +66,23 @@ solution (the box's projection is the optimum over the box, and it is feasible),
 clipped axes as its active rows. A group driven faster than ``max_speed`` is then clipped, not
 solved: at 10 000 followers most agents take this path at every stage.
 
+One active row: a bound agent's QP is tried first as the projection of ``u_nom`` onto its most
+violated row; when that point meets every other row exactly it is the optimum (one active row,
+a positive multiplier, every row met: the KKT conditions), computed as the dual method's last
+step computes it on that active set, so the shortcut decides only how the result is found. It
+is the common case of a formation held back by the half-responsibility rows: on ``swarm10k`` at
+``alpha = 2`` every bound follower has one active row, the follower ahead of it. Otherwise (two
+or more active rows, a conflict) the dual method solves the QP from the start.
+
+Candidates: no pair row is built beyond :func:`pair_reach` (``radius``, or nearer with a speed
+limit, where the speed box implies every farther row), so the step loops cut each follower's
+candidates to that reach plus the Verlet list's skin (``leadfollow.consensus.adjacency``):
+the same rows in the same order, fewer candidates to read (on ``swarm10k`` at ``alpha = 2``
+and ``max_speed = 3``, 20 of 35). After a bound agent, the next agent's pair rows are built and
+checked in one pass (it is likely bound too); after a free one, checked without being stored.
+Both make the same decision by the same arithmetic, so the order the agents are visited in
+changes no bit.
+
 Infeasibility
 -------------
 When the constraints conflict (detected by the dual method: a violated constraint whose normal
@@ -179,6 +196,7 @@ __all__ = [
     "filter_kernel",
     "filter_pairs",
     "filter_rows",
+    "pair_reach",
     "qp_project",
     "qp_project_many",
     "separation_bound",
@@ -383,9 +401,68 @@ def _agent_qp(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
     return _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S)
 
 
-@_kernel
+@_inline
+def _one_row(u_nom, A, b, m, d, u_out, act_out):
+    """The QP's solution when it has one active row: the projection of ``u_nom`` onto its
+    most violated row (the largest ``(b_k - a_k^T u_nom) / |a_k|``), if that meets every
+    other row exactly. Then it is optimal: one active row with a positive multiplier and every
+    row met are the KKT conditions of the strictly convex QP, so the choice of the row only
+    decides whether this path is taken, never the result. Written to ``u_out`` as
+    :func:`_polish` computes it (the dual method's last step on that active set: the same
+    bits), with ``act_out[0]``; True. False (nothing written but the scratch ``u_out``): the
+    dual method solves it."""
+    p = -1
+    best = 0.0  # the largest s_k^2 / |a_k|^2 over the violated rows (s_k < 0)
+    bn2 = 1.0
+    for k in range(m):
+        s = -b[k]
+        n2 = 0.0
+        for a in range(d):
+            s += A[k, a] * u_nom[a]
+            n2 += A[k, a] * A[k, a]
+        if s < 0.0:  # (rare: a branch, no chain through the loop)
+            if n2 == 0.0:
+                return False  # a zero row that cannot be met
+            v = s * s / n2
+            if v > best:
+                best = v
+                p = k
+                bn2 = n2
+    if p < 0:
+        return False
+    nrm = math.sqrt(bn2)
+    G = 0.0
+    rhs = b[p] / nrm
+    for a in range(d):
+        na = A[p, a] / nrm
+        G += na * na
+        rhs -= na * u_nom[a]
+    lam = rhs / G
+    for a in range(d):
+        u_out[a] = u_nom[a] + lam * (A[p, a] / nrm)
+    for k in range(m):
+        if k != p:
+            dot = 0.0
+            for a in range(d):
+                dot += A[k, a] * u_out[a]
+            if not dot - b[k] >= 0.0:
+                return False
+    act_out[0] = p
+    return True
+
+
+@_inline
 def _agent_qp_full(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
-    """:func:`_agent_qp` past its fast path, with the rows screened when ``u = 0`` meets them
+    """:func:`_agent_qp` past its fast path: the one-row solution (:func:`_one_row`, inlined:
+    the common case), else the dual method (:func:`_dual_qp`)."""
+    if _one_row(u_nom, A, b, m, dtag.ndim, u_out, act_out):
+        return 1, 0, 0.0
+    return _dual_qp(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S)
+
+
+@_kernel
+def _dual_qp(u_nom, A, b, hard, m, dtag, w, u_out, act_out, S):
+    """One agent's QP by the dual method, with the rows screened when ``u = 0`` meets them
     all (:func:`_solve`); a screened solve that is not optimal (status 1 or 2) is done again
     on every row."""
     d = dtag.ndim
@@ -601,32 +678,48 @@ def _axis_row(A, b, hard, m, d, ax, sgn, rhs, is_hard):
 
 
 @_inline
-def _agent_rows(
-    i, xt, xi, indptr, indices, x0, u0, centers, radii, ol, wlo, whi, prm, A, b, hard, dtag
-):  # fmt: skip
-    """The constraint rows of agent ``i`` (pairs, leader, obstacles ``ol`` (ascending indices:
-    every obstacle within reach among them), walls, speed); their count. ``dtag``: an array
-    of ``d`` dimensions (the axis loops unroll). The pair and obstacle rows are written
-    whether or not they count, the count raised by the test (no branch: a mispredicted one per
-    candidate cost 3x the row), so ``A`` and ``b`` have room for every candidate."""
+def _pair_rows(i, xt, xi, uc, indptr, indices, prm, A, b, hard, dtag):
+    """Agent ``i``'s rows towards the other followers (half responsibility), from row 0, and
+    whether ``uc`` fails one of them (the test of :func:`_agent_meets`, the same arithmetic):
+    ``(m, unmet)``. ``dtag``: an array of ``d`` dimensions (the axis loops unroll). Every
+    candidate's row is written whether or not it counts, the count raised by the test (no
+    branch: a mispredicted one per candidate cost 3x the row), so ``A`` and ``b`` have room for
+    every candidate. The rows after them: :func:`_other_rows`."""
     d = dtag.ndim
-    ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
-    ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
+    ds, alpha, radius, vmax = prm[0], prm[1], prm[2], prm[3]
+    ds2, rad2 = ds * ds, radius * radius
     # a row a^T u >= b that the speed box implies (b <= -U |a|_1) is left out: never active
     m = 0
+    unmet = False
     for e in range(indptr[i], indptr[i + 1]):  # half responsibility towards each follower
         j = indices[e]  # (read by index: a column view per pair costs more than the row)
         r2 = 0.0
         l1 = 0.0
+        dot = 0.0
         for a in range(d):
             dx = xi[a] - xt[a, j]
             A[m, a] = 2.0 * dx
             r2 += dx * dx
             l1 += abs(dx)
+            dot += 2.0 * dx * uc[a]
         rhs = -0.5 * alpha * (r2 - ds2)
         b[m] = rhs
         hard[m] = False
-        m += (r2 <= rad2) & (not rhs <= -2.0 * vmax * l1)
+        built = (r2 <= rad2) & (not rhs <= -2.0 * vmax * l1)
+        unmet |= built & (not dot - rhs >= 0.0)
+        m += built
+    return m, unmet
+
+
+@_inline
+def _other_rows(m, xi, x0, u0, centers, radii, ol, wlo, whi, prm, A, b, hard, dtag):
+    """Agent ``i``'s rows after the pairs' (:func:`_pair_rows`) from row ``m``: the leader
+    (full responsibility: it does not cooperate), the obstacles ``ol`` (ascending indices,
+    every obstacle within reach among them; rows written as the pairs'), the walls and the
+    speed box (:func:`_box_rows`); the new count."""
+    d = dtag.ndim
+    ds, alpha, radius, vmax, v0 = prm[0], prm[1], prm[2], prm[3], prm[5]
+    ds2, rad2, half = ds * ds, radius * radius, 0.5 * ds
     if len(x0) == d:  # full responsibility towards the leader, which does not cooperate
         r2 = _row(A, b, hard, m, d, xi, x0, alpha, ds2)
         if r2 <= rad2:
@@ -653,8 +746,8 @@ def _agent_rows(
 
 @_inline
 def _box_rows(A, b, hard, m, d, xi, wlo, whi, half, radius, alpha, vmax):
-    """The wall rows (``wlo`` of length 0: none) and the speed box's (``vmax = inf``: none) of
-    :func:`_agent_rows` from row ``m``; the new count."""
+    """The wall rows (``wlo`` of length 0: none) and the speed box's (``vmax = inf``: none)
+    from row ``m``; the new count."""
     if len(wlo) == d:
         for ax in range(d):
             h = xi[ax] - wlo[ax] - half
@@ -675,10 +768,10 @@ def _box_rows(A, b, hard, m, d, xi, wlo, whi, half, radius, alpha, vmax):
 
 @_inline
 def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, ol, wlo, whi, prm, dtag):
-    """Does ``un`` meet every row :func:`_agent_rows` would build for agent ``i`` (the same
-    rows, nothing stored)? The filter's fast path: most agents are free. The pair rows are
-    checked without a branch (:func:`_pair_unmet`), all of them: several times faster than
-    stopping at the first unmet row."""
+    """Does ``un`` meet every row :func:`_pair_rows` and :func:`_other_rows` would build for
+    agent ``i`` (the same rows, nothing stored)? The filter's fast path: most agents are free.
+    The pair rows are checked without a branch (:func:`_pair_unmet`), all of them: several
+    times faster than stopping at the first unmet row."""
     d = dtag.ndim
     ds, alpha, radius, vmax = prm[0], prm[1], prm[2], prm[3]
     ds2, rad2 = ds * ds, radius * radius
@@ -701,7 +794,7 @@ def _agent_meets(i, xt, xi, un, indptr, indices, x0, u0, centers, radii, ol, wlo
 
 @_inline
 def _pair_unmet(r2, l1, dot, alpha, ds2, rad2, vmax):
-    """Is the pair row of :func:`_agent_rows` at squared distance ``r2`` (``l1``: the 1-norm
+    """Is the pair row of :func:`_pair_rows` at squared distance ``r2`` (``l1``: the 1-norm
     of the separation, ``dot``: ``2 (x_i - x_j)^T u``) built, and not met by ``u``? (A row
     the speed box implies is not built.) Branch-free."""
     rhs = -0.5 * alpha * (r2 - ds2)
@@ -831,13 +924,22 @@ def _filter_loop(
 ):  # fmt: skip
     """The per-agent loop of :func:`_filter_agents` on its scratch (``rows``: ``A, b, hard``;
     ``vecs``: four ``d``-vectors and the active-row buffer; ``S``: :func:`_scratch`), compiled
-    without reference counting (:func:`leadfollow.consensus.jit.kernel`)."""
+    without reference counting (:func:`leadfollow.consensus.jit.kernel`).
+
+    An agent is checked first (:func:`_agent_meets`: its clipped nominal velocity against
+    every row, nothing stored) while the agent before it was free; after a bound agent its
+    pair rows are built and checked in one pass (:func:`_pair_rows`), as it is likely bound
+    too. Both make the same decision by the same arithmetic, so the order the agents are
+    visited in changes no result. A bound agent's QP is tried with one active row first
+    (:func:`_one_row`), then solved by the dual method (:func:`_dual_qp`)."""
     d = dtag.ndim
     w = params[4]
     vmax = params[3]
     A, b, hard = rows
     xi, un, uc, uo, act = vecs
     bad = 0
+    fused = False
+    m = 0
     for i in todo:
         ol = _obstacles_of(i, optr, oidx)
         q = 0
@@ -848,16 +950,27 @@ def _filter_loop(
             q += uc[a] != un[a]  # an active row of the speed box
         # fast path, no row built: the box's projection of u_nom (u_nom itself inside the box)
         # meets every row, so it solves the QP (the optimum over the box, and feasible)
-        if _agent_meets(i, xt, xi, uc, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,
-                        params, dtag):  # fmt: skip
+        if fused:  # the last agent was bound: build its pair rows and check them at once
+            m, unmet = _pair_rows(i, xt, xi, uc, indptr, indices, params, A, b, hard, dtag)
+            free = not unmet and _others_meet(xi, uc, x0, u0, centers, radii, ol, wlo, whi,
+                                              params, d)  # fmt: skip
+        else:
+            free = _agent_meets(i, xt, xi, uc, indptr, indices, x0, u0, centers, radii, ol, wlo,
+                                whi, params, dtag)  # fmt: skip
+        if free:
             st, viol = 0, 0.0
             for a in range(d):
                 uo[a] = uc[a]
         else:
             # u_nom fails a row too: inside the box it is uc, outside it fails the box's
-            m = _agent_rows(i, xt, xi, indptr, indices, x0, u0, centers, radii, ol, wlo, whi,
-                            params, A, b, hard, dtag)  # fmt: skip
-            q, st, viol = _agent_qp_full(un, A, b, hard, m, dtag, w, uo, act, S)
+            if not fused:
+                m, _ = _pair_rows(i, xt, xi, uc, indptr, indices, params, A, b, hard, dtag)
+            m = _other_rows(m, xi, x0, u0, centers, radii, ol, wlo, whi, params, A, b, hard, dtag)
+            if _one_row(un, A, b, m, d, uo, act):  # the common case, inlined
+                q, st, viol = 1, 0, 0.0
+            else:
+                q, st, viol = _dual_qp(un, A, b, hard, m, dtag, w, uo, act, S)
+        fused = not free
         for a in range(d):
             out_ut[a, i] = uo[a]
         status[i] = st
@@ -1014,6 +1127,16 @@ class CBFParams:
             raise ConsensusInputError(
                 "radius", self.radius, f"a number > safety_distance = {self.safety_distance}"
             )
+
+    def pair_reach(self, dim: int) -> float:
+        """The centre distance beyond which no pair row is built (:func:`pair_reach`).
+
+        Examples
+        --------
+        >>> round(CBFParams(1.0, 2.0, 10.5, max_speed=3.0).pair_reach(2), 4)
+        8.6015
+        """
+        return pair_reach(self.pack(), dim)
 
     def pack(self) -> Array:
         """The ``params`` array of :func:`filter_kernel`."""
@@ -1211,6 +1334,32 @@ def cbf_filter(
         violation,
     )  # fmt: skip
     return FilterResult(out.T, status, status != 0, active, violation)
+
+
+def pair_reach(params: ArrayLike, dim: int) -> float:
+    """The centre distance beyond which the filter builds no row towards another follower,
+    for the packed ``params`` of :meth:`CBFParams.pack` in ``dim`` dimensions.
+
+    A pair row ``2 (x_i - x_j)^T u >= -(alpha / 2) (r^2 - D_s^2)`` at distance ``r`` is built
+    when ``r <= radius`` and the speed box ``|u|_inf <= U`` does not imply it, which it does
+    when ``(alpha / 2) (r^2 - D_s^2) >= 2 U |x_i - x_j|_1``; as ``|x_i - x_j|_1 <= sqrt(dim)
+    r``, that holds from ``r = (2 U sqrt(dim) + sqrt(4 U^2 dim + alpha^2 D_s^2)) / alpha`` on.
+    The reach is the smaller of that and ``radius`` (``radius`` without a limit). The
+    candidates the filter reads can be cut to it (``leadfollow.consensus.adjacency``) without
+    changing a bit of its result.
+
+    Examples
+    --------
+    >>> round(pair_reach(CBFParams(1.0, 2.0, 10.5, max_speed=3.0).pack(), 2), 4)
+    8.6015
+    >>> pair_reach(CBFParams(1.0, 2.0, 10.5).pack(), 2)  # no speed limit: the radius
+    10.5
+    """
+    ds, alpha, radius, vmax = (float(v) for v in np.asarray(params, dtype=float)[:4])
+    if not math.isfinite(vmax):
+        return radius
+    w = 2.0 * vmax * math.sqrt(dim)
+    return min(radius, (w + math.sqrt(w * w + alpha * alpha * ds * ds)) / alpha)
 
 
 @dataclass(frozen=True)

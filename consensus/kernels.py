@@ -72,7 +72,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 from leadfollow.consensus.adjacency import Adjacency, empty_adjacency
-from leadfollow.consensus.cbf import filter_pairs, filter_rows
+from leadfollow.consensus.cbf import filter_pairs, filter_rows, pair_reach
 from leadfollow.consensus.jit import jit as _jit
 from leadfollow.consensus.jit import threaded as _threaded
 from leadfollow.consensus.numerics import LEADER_INFO, MIN_DISTANCE_FRACTION, SAFETY, build_tree
@@ -86,6 +86,7 @@ __all__ = [
     "closed_loop_into",
     "closed_loop_rate",
     "edge_sums",
+    "filter_reach",
     "leader_velocity",
     "max_displacement",
     "max_displacement_t",
@@ -762,9 +763,9 @@ def _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t):
 def _safety_pass(xt, x0, ci, cj, adj, c, out_xt, out_x0, rows):
     """The CBF filter over every follower's velocity in ``out_xt``, in place, with the leader's
     velocity ``out_x0`` in its constraint: over the per-follower rows and obstacle lists
-    (``leadfollow.consensus.cbf.filter_rows``, threaded) or the pair list (``filter_pairs``),
-    with the same results. The relaxed count and the largest violation go to ``c.cbf_stats``
-    (added, max)."""
+    (``leadfollow.consensus.cbf.filter_rows``, threaded; the rows cut to the filter's reach
+    when ``adj`` has them) or the pair list (``filter_pairs``), with the same results. The
+    relaxed count and the largest violation go to ``c.cbf_stats`` (added, max)."""
     n = xt.shape[1]
     status = np.empty(n, dtype=np.int8)
     active = np.empty(n, dtype=np.int64)
@@ -772,9 +773,11 @@ def _safety_pass(xt, x0, ci, cj, adj, c, out_xt, out_x0, rows):
     wlo = c.wall_lo if c.walls else c.wall_lo[:0]
     whi = c.wall_hi if c.walls else c.wall_hi[:0]
     if rows:
+        cut = adj.fptr.shape[0] > 0  # the candidates within the pair rows' reach
         bad = filter_rows(
-            xt, out_xt, adj.ptr, adj.nbr, adj.optr, adj.oidx, x0, out_x0, c.centers, c.radii, wlo,
-            whi, c.cbf, out_xt, status, active, viol, c.dim_arr,
+            xt, out_xt, adj.fptr if cut else adj.ptr, adj.fnbr if cut else adj.nbr, adj.optr,
+            adj.oidx, x0, out_x0, c.centers, c.radii, wlo, whi, c.cbf, out_xt, status, active,
+            viol, c.dim_arr,
         )  # fmt: skip
     else:
         bad = filter_pairs(
@@ -1124,6 +1127,28 @@ def _obstacle_fields(p: Any, dim: int, dense: bool) -> dict[str, Any]:
         "wall_lo": np.zeros(dim) if walls is None else _contig(walls[0]),
         "wall_hi": np.zeros(dim) if walls is None else _contig(walls[1]),
     }
+
+
+def filter_reach(consts: RateConstants) -> float:
+    """The CBF filter's pair reach (``leadfollow.consensus.cbf.pair_reach``): the centre
+    distance beyond which it builds no row towards another follower; ``inf`` without the
+    filter. What the cut rows of ``leadfollow.consensus.adjacency.build_adjacency`` take.
+
+    Examples
+    --------
+    >>> from leadfollow.consensus.params import ProtocolParams
+    >>> p = ProtocolParams.from_transfer_function([1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0,
+    ...     d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2, leader_gain=1.0)
+    >>> filter_reach(rate_constants(p, 2))
+    inf
+    >>> import dataclasses
+    >>> q = dataclasses.replace(p, safety="cbf", max_speed=1.0, cbf_alpha=2.0)
+    >>> round(filter_reach(rate_constants(q, 2)), 4)
+    3.1463
+    """
+    if not consts.safety:
+        return math.inf
+    return pair_reach(consts.cbf, len(consts.dim_tag))
 
 
 def obstacle_reach2(consts: RateConstants) -> Array:

@@ -747,6 +747,8 @@ class _Candidates:
         #: the obstacles as the closed loop reads them (centres, radii, squared reach): the
         #: per-follower lists of the threaded passes (set by the loop from its constants)
         self.obstacles = (np.empty((0, d)), np.empty(0), np.empty(0))
+        #: the CBF filter's pair reach, for its cut rows (``inf``: no filter; set likewise)
+        self.filter_reach = math.inf
 
     def lists(self, x: NDArray[np.float64]) -> Any:
         """The stepper's ``Lists`` for positions ``x`` (a fresh Verlet list, or every pair)."""
@@ -764,7 +766,8 @@ class _Candidates:
         ref = np.ascontiguousarray(c.reference.T)
         # the stage check keeps every follower within (reach - rho) / 2 of ref: the obstacle
         # lists' margin
-        adj = build_adjacency(ci, cj, ref, *self.obstacles, 0.5 * (float(c.reach) - self.rho))
+        margin = 0.5 * (float(c.reach) - self.rho)
+        adj = build_adjacency(ci, cj, ref, *self.obstacles, margin, self.filter_reach)
         bounds = st.GuardBounds(g.limit, g.k, g.gm, cb)
         return st.Lists(ci, cj, ref, float(c.reach), float(self.skin), bounds, adj)
 
@@ -885,7 +888,7 @@ def _compiled_loop(
     the Verlet list rebuild, the exact gain guard when the fused bound reaches GM / k, and the
     error message of a failed state (:func:`leadfollow.sim.integrator.check_finite` on it).
     """
-    from leadfollow.consensus.kernels import obstacle_reach2
+    from leadfollow.consensus.kernels import filter_reach, obstacle_reach2
     from leadfollow.sim import stepper as st
 
     n, d, dt, size = state.n, state.dim, scenario.sim.dt, state.size
@@ -893,6 +896,7 @@ def _compiled_loop(
     setup = _setup(scenario, params, state, waypoints, steps, record_every, cands.verlet)
     c = setup.consts
     cands.obstacles = (c.centers, c.radii, obstacle_reach2(c))
+    cands.filter_reach = filter_reach(c)
     rows = max(1, min(recorded_rows(steps, record_every), 256, (64 << 20) // (8 * size)))
     chunk = st.Chunk.new(size, n, d, rows, state.flat, guard.worst, guard.worst_t)
     acc, iacc, ACC, IACC = chunk.acc, chunk.iacc, st.ACC, st.IACC

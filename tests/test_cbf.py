@@ -16,6 +16,8 @@ from leadfollow.consensus.cbf import (
     STATUS_RELAXED,
     CBFParams,
     cbf_filter,
+    filter_kernel,
+    pair_reach,
     separation_bound,
     solve_qp,
 )
@@ -132,6 +134,32 @@ def test_parallel_and_duplicate_rows(d):
     assert r.status == STATUS_OK and len(r.active) == 1
     np.testing.assert_allclose(a @ r.u, 1.5, atol=1e-12)
     check_kkt(r, u_nom, A, b)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", range(8))
+def test_one_active_row_is_the_projection_onto_it(d, seed):
+    """A QP whose optimum has one active row, the most violated (the filter's common case,
+    solved without the dual method): cvxpy's point, that row alone active, and the projection
+    onto it to rounding; with the optimum on two rows, both active."""
+    rng = np.random.default_rng(60 + 10 * d + seed)
+    m = 25
+    A = rng.normal(size=(m, d)) * rng.uniform(0.5, 4.0, size=(m, 1))
+    nrm = np.linalg.norm(A, axis=1)
+    u_nom = rng.normal(size=d)
+    b = A @ u_nom - rng.uniform(1.0, 3.0, size=m) * nrm  # every row met with room ...
+    b[0] = A[0] @ u_nom + 0.5 * nrm[0]  # ... but row 0, violated by 0.5 (its unit form)
+    r = solve_qp(u_nom, A, b)
+    proj = u_nom + 0.5 * A[0] / nrm[0]
+    assert r.status == STATUS_OK and r.active.tolist() == [0]
+    np.testing.assert_allclose(r.u, proj, rtol=0, atol=1e-14)
+    u_ref, *_ = reference(u_nom, A, b)
+    np.testing.assert_allclose(r.u, u_ref, atol=TOL)
+    check_kkt(r, u_nom, A, b)
+    # two rows active at the optimum: the projection onto either misses the other
+    two = solve_qp(np.zeros(d), np.eye(d)[:2] * [[1.0], [3.0]], np.array([1.0, 3.0]))
+    assert two.status == STATUS_OK and sorted(two.active.tolist()) == [0, 1]
+    np.testing.assert_allclose(two.u, np.eye(d)[0] + np.eye(d)[1], rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -299,6 +327,56 @@ def test_driver_equals_per_agent_qps(d):
     assert (np.abs(r.u) <= 1.2 + 1e-12).all()
     # the agents that were inside a barrier (h < 0, the scene was not safe) are relaxed or
     # pushed out; every feasible agent meets its constraints: checked by solve_qp above
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("speed", [math.inf, 1.5])
+def test_the_order_agents_are_visited_in_changes_no_result(d, speed):
+    """The driver checks an agent after a bound one by building its rows at once, after a
+    free one without: the same decision either way. Relabelling the agents (each keeping its
+    neighbours in the same order) visits them in another order: the same bits per agent."""
+    rng = np.random.default_rng(90 + d)
+    n = 150
+    x, u = scene(rng, n, d, 1.1)
+    u *= rng.choice([0.05, 1.0, 3.0], size=(n, 1))  # free, bound and fast agents, mixed
+    ci, cj = (a.astype(np.int64) for a in cKDTree(x).query_pairs(3.5, output_type="ndarray").T)
+    prm = CBFParams(1.0, 2.0, 3.0, speed).pack()
+    centers, radii = x.mean(0)[None, :] + 0.5, np.array([0.4])
+    lo, hi = x.min(0) - 0.6, x.max(0) + 0.6
+    perm = rng.permutation(n)
+    inv = np.argsort(perm)  # agent k of the relabelled scene is agent perm[k]
+    outs = []
+    for lab in (np.arange(n), perm):
+        back = np.argsort(lab)
+        xt, ut = np.ascontiguousarray(x[lab].T), np.ascontiguousarray(u[lab].T)
+        ptr, idx = neighbour_csr(back[ci], back[cj], n)
+        out, st = np.empty_like(ut), np.empty(n, np.int8)
+        act, vio = np.empty(n, np.int64), np.empty(n)
+        filter_kernel(xt, ut, ptr, idx, x.mean(0) + 0.4, np.full(d, 0.3), centers, radii, lo, hi,
+                      prm, out, st, act, vio)  # fmt: skip
+        outs.append((out.T[back], st[back], act[back], vio[back]))
+    for a, b in zip(*outs, strict=True):
+        assert np.array_equal(a, b)
+    assert 0.2 * n < (outs[0][2] > 0).sum() < 0.9 * n and inv.shape == (n,)  # bound and free
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("alpha,speed", [(2.0, 3.0), (0.5, 1.0), (20.0, 3.0)])
+def test_no_pair_row_is_built_beyond_the_pair_reach(d, alpha, speed):
+    """``pair_reach``: every pair row farther is implied by the speed box (the filter leaves
+    it out), and one along a diagonal just inside it is not."""
+    p = CBFParams(1.0, alpha, 1e3, max_speed=speed)
+    reach = pair_reach(p.pack(), d)
+    rng = np.random.default_rng(d)
+    for r in reach * np.array([1.0 + 1e-12, 1.001, 1.5, 3.0]):
+        for dx in rng.normal(size=(200, d)):
+            dx *= r / np.linalg.norm(dx)
+            rhs = -0.5 * alpha * (dx @ dx - 1.0)
+            assert rhs <= -2.0 * speed * np.abs(dx).sum()
+    diag = np.full(d, reach * (1.0 - 1e-9) / math.sqrt(d))
+    assert not -0.5 * alpha * (diag @ diag - 1.0) <= -2.0 * speed * np.abs(diag).sum()
+    assert pair_reach(CBFParams(1.0, alpha, 4.0).pack(), d) == 4.0  # no limit: the radius
+    assert p.pair_reach(d) == reach
 
 
 def test_neighbour_csr_lists_both_directions():

@@ -15,12 +15,18 @@ from leadfollow.consensus.adjacency import (
     build_adjacency,
     clearance_pairs,
     csr_rows,
+    near_rows,
     neighbour_csr,
     obstacle_lists,
 )
 from leadfollow.consensus.cbf import CBFParams, filter_kernel, filter_rows
 from leadfollow.consensus.jit import set_threads
-from leadfollow.consensus.kernels import closed_loop_into, obstacle_reach2, rate_constants
+from leadfollow.consensus.kernels import (
+    closed_loop_into,
+    filter_reach,
+    obstacle_reach2,
+    rate_constants,
+)
 from leadfollow.consensus.neighbors import candidate_pairs
 from leadfollow.consensus.params import ProtocolParams
 
@@ -62,6 +68,7 @@ SAFETY = [
     {"safety": "cbf"},
     {"safety": "apf+cbf", "max_speed": 4.0, "walls": np.array([[-1.0] * 3, [41.0] * 3])},
     {"safety": "cbf", "cbf_alpha": 50.0, "cbf_radius": 3.0, "safety_distance": 0.5},
+    {"safety": "cbf", "max_speed": 1.0},  # pair reach 3.15 (2-D): the filter's rows cut
 ]
 
 
@@ -69,7 +76,8 @@ SAFETY = [
 @pytest.mark.parametrize("case", range(len(SAFETY)))
 def test_threaded_cbf_filter_equals_the_serial_pair_filter_bit_for_bit(dim, case):
     """The filter over the rows and obstacle lists (built before a move of at most the margin)
-    gives the pair filter's velocities and counts, on 1 and on 2 threads; many agents bound."""
+    gives the pair filter's velocities and counts, on 1 and on 2 threads, and so do the rows
+    cut to the filter's pair reach; many agents bound."""
     rng = np.random.default_rng(10 * case + dim)
     n, m = 400, 150
     x = rng.uniform(0.0, 40.0, (n, dim))
@@ -86,11 +94,14 @@ def test_threaded_cbf_filter_equals_the_serial_pair_filter_bit_for_bit(dim, case
     zt = np.ascontiguousarray(rng.normal(scale=20.0, size=(1, dim, n)))  # fast: many bound
     x0, target = rng.uniform(0.0, 40.0, dim), rng.uniform(0.0, 40.0, dim)
     reach2 = obstacle_reach2(c)
-    adj = build_adjacency(cand.i, cand.j, np.ascontiguousarray(x.T), c.centers, c.radii, reach2,
-                          0.5)  # fmt: skip
+    x_ref = np.ascontiguousarray(x.T)
+    adj = build_adjacency(cand.i, cand.j, x_ref, c.centers, c.radii, reach2, 0.5)
+    cut = build_adjacency(cand.i, cand.j, x_ref, c.centers, c.radii, reach2, 0.5, filter_reach(c))
+    assert cut.fptr.shape == (n + 1,) and adj.fptr.shape == (0,)
+    assert (cut.fnbr.size < cut.nbr.size) == (filter_reach(c) < 6.0)
     outs, stats = [], []
     before = set_threads(None)  # the count in use, restored after each run
-    for a, threads in ((None, 1), (adj, 1), (adj, 2)):
+    for a, threads in ((None, 1), (adj, 1), (adj, 2), (cut, 1), (cut, 2)):
         set_threads(threads)
         try:
             c.cbf_stats[:] = 0.0
@@ -176,6 +187,20 @@ def test_clearance_pairs_hold_the_exact_clearance_after_every_follower_moved():
             surf = np.sqrt(((moved.T[:, None, :] - centers[None]) ** 2).sum(-1)) - radii
             assert surf[fol, obs].min() == surf.min(), trial
             assert len(fol) < 50  # a few pairs, not N M
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_near_rows_keep_each_rows_candidates_within_the_radius_in_order(dim):
+    rng = np.random.default_rng(dim)
+    x = rng.uniform(0.0, 20.0, (300, dim))
+    cand = candidate_pairs(x, 6.0, 1.0)
+    ptr, nbr = csr_rows(cand.i, cand.j, len(x))
+    fptr, fnbr = near_rows(ptr, nbr, np.ascontiguousarray(x.T), 3.0)
+    for p in range(len(x)):
+        row = nbr[ptr[p] : ptr[p + 1]]
+        near = row[np.linalg.norm(x[row] - x[p], axis=1) <= 3.0]
+        assert fnbr[fptr[p] : fptr[p + 1]].tolist() == near.tolist()
+    assert 0 < fnbr.size < nbr.size
 
 
 def test_csr_rows_list_each_followers_pairs_in_the_pair_lists_order():
