@@ -924,14 +924,9 @@ def _filter_loop(
 ):  # fmt: skip
     """The per-agent loop of :func:`_filter_agents` on its scratch (``rows``: ``A, b, hard``;
     ``vecs``: four ``d``-vectors and the active-row buffer; ``S``: :func:`_scratch`), compiled
-    without reference counting (:func:`leadfollow.consensus.jit.kernel`).
-
-    An agent is checked first (:func:`_agent_meets`: its clipped nominal velocity against
-    every row, nothing stored) while the agent before it was free; after a bound agent its
-    pair rows are built and checked in one pass (:func:`_pair_rows`), as it is likely bound
-    too. Both make the same decision by the same arithmetic, so the order the agents are
-    visited in changes no result. A bound agent's QP is tried with one active row first
-    (:func:`_one_row`), then solved by the dual method (:func:`_dual_qp`)."""
+    without reference counting (:func:`leadfollow.consensus.jit.kernel`). After a bound
+    agent the next one's rows are built and checked in one pass, after a free one checked
+    alone (the same decision); a bound agent's QP: :func:`_one_row`, else :func:`_dual_qp`."""
     d = dtag.ndim
     w = params[4]
     vmax = params[3]
