@@ -343,8 +343,7 @@ def test_the_order_agents_are_visited_in_changes_no_result(d, speed):
     prm = CBFParams(1.0, 2.0, 3.0, speed).pack()
     centers, radii = x.mean(0)[None, :] + 0.5, np.array([0.4])
     lo, hi = x.min(0) - 0.6, x.max(0) + 0.6
-    perm = rng.permutation(n)
-    inv = np.argsort(perm)  # agent k of the relabelled scene is agent perm[k]
+    perm = rng.permutation(n)  # agent k of the relabelled scene is agent perm[k]
     outs = []
     for lab in (np.arange(n), perm):
         back = np.argsort(lab)
@@ -357,7 +356,7 @@ def test_the_order_agents_are_visited_in_changes_no_result(d, speed):
         outs.append((out.T[back], st[back], act[back], vio[back]))
     for a, b in zip(*outs, strict=True):
         assert np.array_equal(a, b)
-    assert 0.2 * n < (outs[0][2] > 0).sum() < 0.9 * n and inv.shape == (n,)  # bound and free
+    assert 0.2 * n < (outs[0][2] > 0).sum() < 0.9 * n  # bound agents and free ones
 
 
 @pytest.mark.parametrize("d", [2, 3])
