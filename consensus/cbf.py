@@ -705,9 +705,8 @@ def _pair_rows(i, xt, xi, uc, indptr, indices, prm, A, b, hard, dtag):
         rhs = -0.5 * alpha * (r2 - ds2)
         b[m] = rhs
         hard[m] = False
-        built = (r2 <= rad2) & (not rhs <= -2.0 * vmax * l1)
-        unmet |= built & (not dot - rhs >= 0.0)
-        m += built
+        unmet |= _pair_unmet(r2, l1, dot, alpha, ds2, rad2, vmax)  # _agent_meets' own test
+        m += (r2 <= rad2) & (not rhs <= -2.0 * vmax * l1)
     return m, unmet
 
 
