@@ -183,17 +183,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _report(command, "interrupted", None, "", as_json)
         return 130
-    except ImportError as exc:
+    except Exception as exc:
         if not _interrupted(exc):
             raise
-        _report(command, "interrupted", None, "", as_json)  # Ctrl-C inside a module's C init
+        _report(command, "interrupted", None, "", as_json)  # Ctrl-C inside a module's import
         return 130
 
 
 def _interrupted(exc: BaseException) -> bool:
-    """Whether ``exc`` was caused by a Ctrl-C: an extension module whose initialisation is
-    interrupted (scipy's pybind11 modules, say) raises ``ImportError`` from the
-    ``KeyboardInterrupt``."""
+    """Whether ``exc`` was caused by a Ctrl-C: an import interrupted part-way can surface as
+    another exception chained to the ``KeyboardInterrupt``, e.g. ``ImportError`` from an
+    extension module's initialisation (scipy's pybind11 modules) or ``RuntimeError: Error
+    calling __set_name__`` from a class body (matplotlib's ``ScalarFormatter``)."""
     seen: set[int] = set()
     cause: BaseException | None = exc
     while cause is not None and id(cause) not in seen:

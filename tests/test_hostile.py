@@ -560,16 +560,25 @@ def test_ctrl_c_during_start_up(delay):
 
 
 @pytest.mark.parametrize("chain", ["cause", "context"])
-def test_ctrl_c_inside_an_extension_import_is_an_interruption(monkeypatch, capsys, chain):
-    """A SIGINT during a C extension's initialisation surfaces as ``ImportError`` raised from
-    the ``KeyboardInterrupt`` (seen with scipy.spatial under load): one line, exit 130."""
+@pytest.mark.parametrize(
+    "wrapper",
+    [
+        (ImportError, "initialization failed"),  # seen with scipy.spatial under load
+        (RuntimeError, "Error calling __set_name__ on 'deprecate_privatize_attribute'"),  # mpl
+    ],
+    ids=["extension-init", "class-body"],
+)
+def test_ctrl_c_inside_an_import_is_an_interruption(monkeypatch, capsys, chain, wrapper):
+    """A SIGINT during an import can surface as another exception chained to the
+    ``KeyboardInterrupt`` (a C extension's initialisation, a class body's ``__set_name__``):
+    one line, exit 130."""
     import leadfollow.sim.cli as cli
 
     def interrupted_import(argv, as_json):
         try:
             raise KeyboardInterrupt
         except KeyboardInterrupt as ki:
-            err = ImportError("initialization failed")
+            err = wrapper[0](wrapper[1])  # a new instance: no chain left from another case
             if chain == "cause":
                 raise err from ki
             raise err  # noqa: B904 - the implicit chain (__context__) is what is tested
@@ -579,14 +588,15 @@ def test_ctrl_c_inside_an_extension_import_is_an_interruption(monkeypatch, capsy
     assert capsys.readouterr().err.strip().splitlines() == ["leadfollow gain: interrupted"]
 
 
-def test_an_import_error_that_is_not_an_interruption_still_raises(monkeypatch):
+@pytest.mark.parametrize("error", [ImportError, RuntimeError])
+def test_an_error_that_is_not_an_interruption_still_raises(monkeypatch, error):
     import leadfollow.sim.cli as cli
 
     def broken(argv, as_json):
-        raise ImportError("no module named nothing")
+        raise error("no module named nothing")
 
     monkeypatch.setattr(cli, "_main", broken)
-    with pytest.raises(ImportError, match="nothing"):
+    with pytest.raises(error, match="nothing"):
         cli.main(["gain", "paper"])
 
 
