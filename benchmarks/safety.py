@@ -34,6 +34,7 @@ Usage::
     python benchmarks/safety.py [--cases paper,crowd,crowd-paper-law,swarm,swarm10k]
         [--modes apf,cbf,apf+cbf] [--seeds 20] [--duration-10k 10] [--max-speed 3]
         [--cbf-alpha A] [--unicycle paper,swarm] [--unicycle-limits 2,2]
+        [--cbf-update stage,step]
 
 Measured here (2-core machine, nothing else running; docs/scenarios.md has the discussion), as
 nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arrival / ms per step:
@@ -65,6 +66,16 @@ nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arriv
 * ``--cases "" --seeds 20``: 16 of the paper's 20 spawn seeds are admitted (4 have no path to the
   leader); with cbf 15 of them have infeasible steps, and the one without keeps every pair (leader
   included) at 1.0000 >= D_s; with apf+cbf 13 of 16, the others at 1.1223.
+* ``--cbf-update stage,step`` (``control.cbf_update = "step"``: the filter once per step, held
+  over it; the bound is D_s itself), the filtered rows again: paper cbf 0.8140 / 0.7215 / 133 /
+  158 / none / 0.051; crowd cbf 1.0012 / 0.9896 / 930 / 59 / 106.38 s / 0.120 (0.304 at every
+  stage in the same run; the unsafe steps are follower-leader pairs), apf+cbf 1.5488 / 1.1257 /
+  0 / 0 / 106.38 s / 0.135; swarm cbf 2.1597 / 1.6790 / 0 / 0 / 81.52 s / 0.620 (0.897), apf+cbf
+  1.8214 / 1.0912 / 0 / 156 / 81.52 s / 0.639; unicycles swarm cbf 2.0590 / 1.9380 / 2942 / 1376 /
+  96.37 s / 0.666, with limits 2, 2 2.0439 / 1.7071 / 3932 / 1700 / 96.44 s / 0.821; the 20 seeds
+  (the last update given) as above: 1.0000 and 1.1223. swarm10k at alpha = 2, cbf over apf back to
+  back: 0.95-1.52x over 12 pairs with the CLI and this script (median 1.27), at every stage
+  1.25-2.58x (median 1.74) in the same rounds.
 """
 
 from __future__ import annotations
@@ -111,8 +122,11 @@ def _row(label: str, s: Any, wall: float) -> str:
     )
 
 
-def _run(name: str, mode: str, args: argparse.Namespace, **extra: Any) -> Any:
-    """One run's summary and wall time, or the one line of its failure."""
+def _run(
+    name: str, mode: str, args: argparse.Namespace, update: str = "stage", **extra: Any
+) -> Any:
+    """One run's summary and wall time, or the one line of its failure (``update``:
+    ``control.cbf_update`` of the filtered modes)."""
     builtin, changes = _case(name, args)
     sc = load_scenario(builtin)
     changes = {**changes, "control.safety": mode, **extra}
@@ -120,6 +134,8 @@ def _run(name: str, mode: str, args: argparse.Namespace, **extra: Any) -> Any:
         changes["control.max_speed"] = args.max_speed
     if mode != "apf" and args.cbf_alpha is not None:
         changes["control.cbf_alpha"] = args.cbf_alpha
+    if mode != "apf" and update != "stage":
+        changes["control.cbf_update"] = update
     t0 = time.perf_counter()
     try:
         s = simulate(with_overrides(sc, changes)).summary
@@ -134,7 +150,9 @@ def _seeds(args: argparse.Namespace) -> None:
         worst, runs, relaxed, failed = math.inf, 0, 0, 0
         bound = None
         for seed in range(args.seeds):
-            s, _, _ = _run("paper", mode, args, **{"followers.seed": seed})
+            s, _, _ = _run(
+                "paper", mode, args, args.cbf_update.split(",")[-1], **{"followers.seed": seed}
+            )
             if s is None:
                 failed += 1
                 continue
@@ -162,16 +180,22 @@ def main() -> None:
     ap.add_argument("--cbf-alpha", type=float, default=None, help="default: the scenario's")
     ap.add_argument("--unicycle", default="paper,swarm", help="cases run as unicycles too")
     ap.add_argument("--unicycle-limits", default="2,2", help="max_speed,max_turn_rate")
+    ap.add_argument(
+        "--cbf-update", default="stage", help="control.cbf_update of the filtered modes: "
+        "stage, step or stage,step (each filtered mode run with each)",
+    )  # fmt: skip
     args = ap.parse_args()
+    updates = args.cbf_update.split(",")
     print(
         f"{'case / mode':<34} {'min pair':>8} {'min ldr':>8} {'unsafe':>7} {'infeas':>7} "
         f"{'bound':>7} {'arrival':>10} {'ms/step':>9} {'wall s':>7} {'sat':>7}"
     )
     for name in filter(None, args.cases.split(",")):
         for mode in args.modes.split(","):
-            s, why, wall = _run(name, mode, args)
-            label = f"{name} / {mode}"
-            print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
+            for update in ["stage"] if mode == "apf" else updates:
+                s, why, wall = _run(name, mode, args, update)
+                label = f"{name} / {mode}" + (f" / {update}" if update != "stage" else "")
+                print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
     v, w = (float(x) for x in args.unicycle_limits.split(","))
     bodies = {
         "unicycle": {"followers.model": "unicycle"},
@@ -182,9 +206,10 @@ def main() -> None:
     for name in filter(None, args.unicycle.split(",")):
         for body, extra in bodies.items():
             for mode in args.modes.split(","):
-                s, why, wall = _run(name, mode, args, **extra)
-                label = f"{name} / {body} / {mode}"
-                print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
+                for update in ["stage"] if mode == "apf" else updates:
+                    s, why, wall = _run(name, mode, args, update, **extra)
+                    label = f"{name} / {body} / {mode}" + (f" / {update}" * (update != "stage"))
+                    print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
     if args.seeds:
         _seeds(args)
 

@@ -112,12 +112,15 @@ closer than ``D_s``, none closer than ``D_s / 2`` to an obstacle's surface or a 
 Sampled in time, with step ``dt``, ``alpha dt <= 1`` and ``|u| <= U`` (Euclidean) for every
 agent at every stage:
 
-* filter evaluated once per step and held (forward Euler / zero-order hold): *exact*. Each
+* filter evaluated once per step and held (forward Euler, or ``control.cbf_update = "step"``
+  with RK4: ``leadfollow.consensus.protocol.FilterHold``; a zero-order hold): *exact*. Each
   ``h`` above is convex along a straight line (``|d + s v|^2`` has second derivative
   ``2 |v|^2 >= 0``; the wall barriers are linear), so ``h(t + dt) >= h + dt dh/dt >= (1 -
   alpha dt) h >= 0``. For the leader this needs ``u_0`` to be its displacement over the step
   divided by ``dt``; with its velocity at the step's start instead, the error is at most
-  ``|x_i - x_0| A_0 dt^2`` for a leader acceleration bounded by ``A_0``.
+  ``|x_i - x_0| A_0 dt^2`` for a leader acceleration bounded by ``A_0``. An agent that moves
+  by ``sigma u_i``, ``0 < sigma <= dt`` (a saturated unicycle's point, its speed scaled along
+  ``u_i``) keeps it too: every row of a barrier with ``h >= 0`` has ``b <= 0``.
 * filter evaluated at each stage of classic RK4 (stage times ``c = 0, 1/2, 1/2, 1``, weights
   ``1/6, 1/3, 1/3, 1/6``): with ``V`` a bound on the relative speed of the pair (``2 U``
   between followers, ``U + V_0`` to the leader, ``U`` to an obstacle) and ``D`` the barrier's

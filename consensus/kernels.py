@@ -846,7 +846,7 @@ def leader_velocity(x0, target, consts, out_x0, uc):
 @_jit
 def closed_loop_rate(
     xt, x0, zt, offsets_t, ci, cj, target, consts, out_xt, out_zt, out_x0, e, lt, out_lt, ru0t,
-    rpin, ht, out_ht, adj,
+    rpin, ht, out_ht, adj, first_stage,
 ):  # fmt: skip
     """The fused closed loop of :func:`closed_loop_into`, callable from compiled code.
 
@@ -861,6 +861,8 @@ def closed_loop_rate(
     relay's ``x0_hat`` otherwise); ``ru0t`` ``(d, N)`` and ``rpin`` ``(N,)`` (1.0: pinned) are
     the relay's packets between rounds, read only in relay mode (else any arrays); ``ht`` /
     ``out_ht`` ``(N,)`` the unicycles' headings and their rates (``consts.unicycle``).
+    ``first_stage``: the rate at a step's start; with ``consts.cbf_step`` the CBF filter runs
+    only there (its output stored in ``consts.cbf_held``) and the other stages use that output.
 
     Examples
     --------
@@ -872,7 +874,7 @@ def closed_loop_rate(
     ...                  np.array([1]), np.array([10.0, 0.0]), rate_constants(p, 2), dx, dz, d0,
     ...                  np.empty((2, 2)), np.empty((0, 2, 2)), np.empty((0, 2, 2)),
     ...                  np.empty((2, 0)), np.empty(0), np.empty(0), np.empty(0),
-    ...                  empty_adjacency())
+    ...                  empty_adjacency(), True)
     18.0
     >>> d0.tolist(), dz[0].T.tolist()  # dz/dt = -z + e, e_i = (x_i - x_j) + (x_i - x0)
     ([2.0, 0.0], [[6.0, -3.0], [-3.0, 6.0]])
@@ -893,8 +895,12 @@ def closed_loop_rate(
     _leader_rate(x0, target, c, out_x0, uc)
     if c.leader_info:
         _leader_info_pass(xt, x0, ci, cj, c, out_x0, lt, out_xt, out_lt, ru0t)
-    if c.safety:  # the filter acts on the whole velocity
+    if c.safety and (first_stage or not c.cbf_step):  # the filter acts on the whole velocity
         _safety_pass(xt, x0, ci, cj, adj, c, out_xt, out_x0, rows)
+        if c.cbf_step:  # held over the step: the other stages read it
+            c.cbf_held[...] = out_xt
+    elif c.safety:
+        out_xt[...] = c.cbf_held
     if c.unicycle:  # last: the bodies realise (a scaled) u at their look-ahead points
         c.uni_stats[0] += lookahead_rate_kernel(ht, out_xt, c.uni[0], c.uni[1], c.uni[2], out_ht)
     return best2
@@ -965,6 +971,7 @@ def closed_loop_into(
     relay: tuple[Array, Array] | None = None,
     heading: tuple[Array, Array] | None = None,
     adjacency: Adjacency | None = None,
+    first_stage: bool = True,
 ) -> None:
     """The fused closed loop (eqs. 11 and 12), written into ``out``: the ``numba`` backend of
     ``leadfollow.consensus.protocol.closed_loop``.
@@ -997,6 +1004,10 @@ def closed_loop_into(
         (``leadfollow.consensus.adjacency.build_adjacency``): the edge, controller and obstacle
         passes then run follower by follower over numba's threads, with the same bits as
         without (``None``: the serial passes over the pair list, every obstacle).
+    first_stage : bool
+        The rate at a step's start (the default). With a held filter (``consts.cbf_step``,
+        ``rate_constants(..., filter_hold=)``) the filter runs only then, its output stored in
+        the hold, and a later stage (``False``) uses the stored output.
 
     Notes
     -----
@@ -1032,6 +1043,7 @@ def closed_loop_into(
         _contig(ht),
         oht,
         empty_adjacency() if adjacency is None else adjacency,
+        first_stage,
     )
 
 
@@ -1085,6 +1097,11 @@ class RateConstants(NamedTuple):
     #: the filter's figures, mutated by every rate: [relaxed agent count (added), largest
     #: violation (max)]; the caller resets it (``rate_constants(..., safety_stats=)``)
     cbf_stats: Array = np.zeros(2)
+    #: the filter held over each step (``ProtocolParams.cbf_update = "step"``): a rate with
+    #: ``first_stage`` filters and stores its output in ``cbf_held`` (d, N), the other stages
+    #: of the step read it back (``rate_constants(..., filter_hold=)``)
+    cbf_step: bool = False
+    cbf_held: Array = np.zeros((0, 0))
     unicycle: bool = False  #: ``ProtocolParams.model == "unicycle"``
     uni: Array = np.zeros(3)  #: [lookahead, max forward speed, max turn rate]
     #: the unicycle's figure, mutated by every rate: [saturated followers (added)]; the caller
@@ -1188,6 +1205,7 @@ def rate_constants(
     delayed: tuple[Array, ...] | None = None,
     safety_stats: Array | None = None,
     saturation_stats: Array | None = None,
+    filter_hold: Array | None = None,
 ) -> RateConstants:
     """The :class:`RateConstants` of ``params`` (``ProtocolParams``) for ``dim``-D agents.
 
@@ -1200,6 +1218,7 @@ def rate_constants(
     the leader's velocity and the relay's pins at ``t - tau`` too. ``safety_stats`` ``(2,)``
     gets the CBF filter's relaxed count (added) and largest violation (maxed),
     ``saturation_stats`` ``(1,)`` the unicycles' saturated count (``None``: fresh arrays).
+    ``filter_hold`` ``(d, N)``: the held filter output's buffer (``cbf_update = "step"``).
 
     Examples
     --------
@@ -1234,11 +1253,23 @@ def rate_constants(
         **_realisation(params),
         **_obstacle_fields(params, dim, dense_obstacles),
         **_delay_fields(params, dim, delayed),
-        safety=safety,
-        cbf=params.cbf_params().pack() if safety else np.zeros(6),
-        cbf_stats=np.zeros(2) if safety_stats is None else safety_stats,
+        **_safety_fields(params, dim, safety, safety_stats, filter_hold),
         **_model_fields(params, saturation_stats),
     )
+
+
+def _safety_fields(
+    params: Any, dim: int, safety: int, stats: Array | None, hold: Array | None
+) -> dict[str, Any]:
+    """The CBF filter's fields of :class:`RateConstants` (``safety`` its code)."""
+    held = bool(safety) and hold is not None
+    return {
+        "safety": safety,
+        "cbf": params.cbf_params().pack() if safety else np.zeros(6),
+        "cbf_stats": np.zeros(2) if stats is None else stats,
+        "cbf_step": held,
+        "cbf_held": hold if held else np.zeros((dim, 0)),
+    }
 
 
 def _model_fields(params: Any, saturation_stats: Array | None) -> dict[str, Any]:

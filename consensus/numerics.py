@@ -28,6 +28,7 @@ __all__ = [
     "MIN_DISTANCE_FRACTION",
     "MODELS",
     "SAFETY",
+    "SAFETY_UPDATE",
     "TREE_OBSTACLES",
     "Backend",
     "Measure",
@@ -42,6 +43,11 @@ LEADER_INFO = ("direct", "observer", "relay")
 #: The safety modes (``ProtocolParams.safety``): the paper's potential fields, the CBF filter
 #: in their place, or the potential fields then the filter (``leadfollow.consensus.cbf``).
 SAFETY = ("apf", "cbf", "apf+cbf")
+
+#: When the CBF filter is evaluated (``ProtocolParams.cbf_update``): at every stage of the
+#: integrator (``"stage"``, the filter as a continuous-time law) or once per step, its output
+#: held over the step (``"step"``, a zero-order hold: ``leadfollow.consensus.cbf``, Guarantees).
+SAFETY_UPDATE = ("stage", "step")
 
 #: The followers' body models (``ProtocolParams.model``): ``"single"`` (the paper's points,
 #: ``dx/dt = u``) or ``"unicycle"`` (differential drive through the look-ahead point,

@@ -24,10 +24,10 @@ import numpy as np
 from leadfollow.consensus.cbf import CBFParams
 from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.errors import ConsensusInputError
-from leadfollow.consensus.numerics import LEADER_INFO, MODELS, SAFETY, Measure
+from leadfollow.consensus.numerics import LEADER_INFO, MODELS, SAFETY, SAFETY_UPDATE, Measure
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["LEADER_INFO", "MODELS", "SAFETY", "ProtocolParams", "check_parameter"]
+__all__ = ["LEADER_INFO", "MODELS", "SAFETY", "SAFETY_UPDATE", "ProtocolParams", "check_parameter"]
 
 
 Array = NDArray[np.float64]
@@ -147,6 +147,18 @@ class ProtocolParams:
         The filter's sensing radius, in ``(safety_distance, rho]`` (``None``: ``rho``).
     max_speed : float
         The filter's speed limit per axis, ``|u_i|_inf <= max_speed`` (``inf``: none).
+    cbf_update : {"stage", "step"}
+        When the filter is evaluated (``SAFETY_UPDATE``). ``"stage"`` (the default): at every
+        stage of the integrator, the filter as a continuous-time law. ``"step"``: once per
+        step, at its start, and the filtered velocity held over the step (a zero-order hold,
+        as a digital controller applies it); the callers of
+        :func:`~leadfollow.consensus.protocol.closed_loop` pass a ``FilterHold``. Under the
+        hold every barrier towards followers, obstacles and walls is kept exactly at the
+        steps and between them (no integration error: ``leadfollow.consensus.cbf``,
+        Guarantees; towards the leader, which moves by RK4 within the step, up to ``|x_i -
+        x_0| A_0 dt^2``), and the filter costs one QP per follower and step instead of four
+        with RK4. What it does not give: the positions are then integrated to first order (the
+        controller states still by the integrator). With Euler both are the same.
     model : {"single", "unicycle"}
         ``"single"`` (the default, the paper): ``dx_i/dt = u_i``. ``"unicycle"`` (2-D only):
         the positions are the look-ahead points ``p_i`` of differential-drive bodies with
@@ -200,6 +212,7 @@ class ProtocolParams:
     cbf_alpha: float = 2.0
     cbf_radius: float | None = None
     max_speed: float = float("inf")
+    cbf_update: str = "stage"
     model: str = "single"
     lookahead: float = 0.5
     max_forward_speed: float = float("inf")
@@ -307,6 +320,10 @@ class ProtocolParams:
             )
         set_(self, "cbf_radius", radius)
         set_(self, "max_speed", _limit("max_speed", self.max_speed))
+        if self.cbf_update not in SAFETY_UPDATE:
+            raise ConsensusInputError(
+                "cbf_update", self.cbf_update, "one of " + ", ".join(map(repr, SAFETY_UPDATE))
+            )
 
     def offsets_t(self, n: int, d: int) -> Array:
         """The offsets axis-major ``(d, N)`` (zeros without a formation), checked against N, d."""
@@ -322,6 +339,11 @@ class ProtocolParams:
     def filtered(self) -> bool:
         """The CBF filter is on (``safety`` is ``"cbf"`` or ``"apf+cbf"``)."""
         return self.safety != "apf"
+
+    @property
+    def filter_held(self) -> bool:
+        """The CBF filter is on and held over each step (``cbf_update == "step"``)."""
+        return self.filtered and self.cbf_update == "step"
 
     @property
     def follower_apf(self) -> bool:

@@ -184,6 +184,7 @@ __all__ = [
     "ClosedLoopRate",
     "ConsensusInput",
     "DelayedInput",
+    "FilterHold",
     "FollowerRate",
     "ProtocolParams",
     "RelayInput",
@@ -276,6 +277,40 @@ class RelayInput:
 
     u0: Array
     pinned: NDArray[np.bool_]
+
+
+@dataclass(frozen=True, eq=False)
+class FilterHold:
+    """The CBF filter's output held over an integration step (``cbf_update = "step"``).
+
+    Attributes
+    ----------
+    velocity_t : ndarray, shape (d, N)
+        The held filtered velocities, axis-major (C-contiguous): written by the step's first
+        rate, read by the others. Before the unicycle map: a unicycle's look-ahead point gets
+        the held velocity, its map is taken at each stage's heading.
+    first : bool
+        This rate is at the step's start: the filter runs and its output is stored; otherwise
+        the stored output is used and the filter does not run.
+
+    Examples
+    --------
+    >>> h = FilterHold.new(3, 2)
+    >>> h.velocity_t.shape, h.first, h.at(False).first
+    ((2, 3), True, False)
+    """
+
+    velocity_t: Array
+    first: bool = True
+
+    @classmethod
+    def new(cls, n: int, d: int) -> FilterHold:
+        """A zeroed hold for ``n`` followers in ``d`` dimensions, at a step's start."""
+        return cls(np.zeros((d, n)))
+
+    def at(self, first: bool) -> FilterHold:
+        """The same buffer, at a step's start (``first``) or at a later stage."""
+        return FilterHold(self.velocity_t, bool(first))
 
 
 @dataclass(frozen=True, eq=False)
@@ -550,6 +585,7 @@ def _numba_into(
     delayed: tuple[Array, ...] | None = None,
     safety_stats: Array | None = None,
     body: _Body | None = None,
+    hold: FilterHold | None = None,
 ) -> None:
     """The fused compiled closed loop into ``out = (dx0, dxt, dzt)`` (C-contiguous blocks);
     ``info.rate`` gets the leader-information rate (``info.u0`` is not read: the kernel
@@ -562,6 +598,7 @@ def _numba_into(
     consts = kern.rate_constants(
         p, len(x0), dense_obstacles=dense, leader_force=uc0, delayed=delayed,
         safety_stats=safety_stats, saturation_stats=None if body is None else body.stats,
+        filter_hold=None if hold is None else hold.velocity_t,
     )  # fmt: skip
     dx0, dxt, dzt = out
     offsets = None if p.offsets is None or not xt.shape[1] else p.offsets_t(*xt.shape[::-1])
@@ -577,6 +614,7 @@ def _numba_into(
     kern.closed_loop_into(
         xt, x0, zt, i, j, target, consts, (dxt, dzt, dx0), offsets=offsets,
         leader_state=lstate, relay=relay, heading=heading,
+        first_stage=True if hold is None else hold.first,
     )  # fmt: skip
     if info is not None and rate_t is not None:
         info.rate[...] = rate_t[0].T
@@ -748,6 +786,7 @@ def closed_loop(
     safety_stats: Array | None = None,
     heading: ArrayLike | None = None,
     saturation_stats: Array | None = None,
+    filter_hold: FilterHold | None = None,
 ) -> ClosedLoopRate:
     """The whole closed loop: leader (eq. 12) and followers (eq. 11) on the current graph.
 
@@ -796,6 +835,8 @@ def closed_loop(
         The headings, required with ``params.model = "unicycle"`` (2-D; ``x`` are the look-ahead
         points, and ``velocity = s u``, ``heading_rate = s omega`` the last step: module
         ``leadfollow.consensus.unicycle``); the saturated count (``s < 1``) is added to the other.
+    filter_hold : FilterHold, optional
+        The filter held over a step (``params.cbf_update = "step"``; ``None``: it runs).
 
     Returns
     -------
@@ -821,17 +862,35 @@ def closed_loop(
     exact = neighbors is not None and neighbors.exact_for(xt.T, params.rho)
     kern = kernels_for(n, backend)
     late = _delayed_inputs(delayed, params, n, d)
-    if safety_stats is not None and np.shape(safety_stats) != (2,):
-        raise ConsensusInputError("safety_stats", np.shape(safety_stats), "an array of shape (2,)")
+    hold = _filter_inputs(safety_stats, filter_hold, params, n, d)
     body, result = _body(params, heading, result, n, d, saturation_stats)
-    nb = neighbors if exact else None
+    args = (xl, xt, zt, tg, params, neighbors if exact else None, blocks, info, late)
     if kern is not None:
-        _closed_loop_numba(
-            kern, xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats, body
-        )  # fmt: skip
+        _closed_loop_numba(kern, *args, safety_stats, body, hold)
     else:
-        _closed_loop_numpy(xl, xt, zt, tg, params, nb, blocks, info, late, safety_stats, body)
+        _closed_loop_numpy(*args, safety_stats, body, hold)
     return result
+
+
+def _filter_inputs(
+    stats: Array | None, hold: FilterHold | None, p: ProtocolParams, n: int, d: int
+) -> FilterHold | None:
+    """The checked filter inputs of a call: ``safety_stats`` of shape ``(2,)``, and the hold
+    (returned): a ``FilterHold`` of shape ``(d, N)``, with the filter on."""
+    if stats is not None and np.shape(stats) != (2,):
+        raise ConsensusInputError("safety_stats", np.shape(stats), "an array of shape (2,)")
+    if hold is None:
+        return None
+    if not isinstance(hold, FilterHold):
+        raise ConsensusInputError("filter_hold", type(hold).__name__, "a FilterHold or None")
+    if not p.filtered:
+        raise ConsensusInputError("filter_hold", "given", "None with safety 'apf' (no filter)")
+    v = hold.velocity_t
+    if not (isinstance(v, np.ndarray) and v.dtype == np.float64 and v.flags.c_contiguous):
+        raise ConsensusInputError("filter_hold.velocity_t", v, "a C-contiguous float64 array")
+    if v.shape != (d, n):
+        raise ConsensusInputError("filter_hold.velocity_t", v.shape, f"shape ({d}, {n})")
+    return hold
 
 
 @dataclass(frozen=True, eq=False)
@@ -1000,6 +1059,7 @@ def _closed_loop_numba(
     delayed: DelayedInput | None = None,
     safety_stats: Array | None = None,
     body: _Body | None = None,
+    hold: FilterHold | None = None,
 ) -> None:
     """The compiled closed loop into ``blocks``; ``exact`` is a Verlet list still exact for
     ``xt`` (else the cell list searches the graph)."""
@@ -1021,7 +1081,7 @@ def _closed_loop_numba(
     work = blocks if contiguous else _blocks(d, n, params.nc)
     _numba_into(
         kern, xl, xt, zt, i, j, tg, params, work, info, delayed=_late_t(delayed, n),
-        safety_stats=safety_stats, body=body,
+        safety_stats=safety_stats, body=body, hold=hold,
     )  # fmt: skip
     if not contiguous:
         dx0[...], dxt[...], dzt[...] = work
@@ -1051,6 +1111,7 @@ def _closed_loop_numpy(
     delayed: DelayedInput | None = None,
     safety_stats: Array | None = None,
     body: _Body | None = None,
+    hold: FilterHold | None = None,
 ) -> None:
     """The NumPy closed loop into ``blocks`` (the reference of the compiled one)."""
     d, n = xt.shape
@@ -1079,8 +1140,12 @@ def _closed_loop_numpy(
     if info is not None:
         info = _Info(info.state, dx0, info.relay, info.rate)
     u, dz = _follower_numpy(xt, xl, zt, i, j, exact is not None, params, tree, uc, info, delayed)
-    if params.filtered:  # last: the filter acts on the whole velocity
+    if params.filtered and (hold is None or hold.first):  # the filter on the whole velocity
         u = _filter_numpy(xt, xl, u, i, j, dx0, params, safety_stats)
+        if hold is not None:  # held over the step: the other stages read it
+            hold.velocity_t[...] = u.T
+    elif params.filtered and hold is not None:
+        u = hold.velocity_t.T.copy()
     if body is not None:  # last: the look-ahead map of the unicycles
         u = _unicycle_numpy(u, params, body)
     dxt[...] = u.T

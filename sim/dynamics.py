@@ -65,7 +65,13 @@ from leadfollow.consensus.controller import Controller
 from leadfollow.consensus.neighbors import CandidatePairs
 from leadfollow.consensus.numerics import Backend
 from leadfollow.consensus.params import ProtocolParams
-from leadfollow.consensus.protocol import ClosedLoopRate, DelayedInput, RelayInput, closed_loop
+from leadfollow.consensus.protocol import (
+    ClosedLoopRate,
+    DelayedInput,
+    FilterHold,
+    RelayInput,
+    closed_loop,
+)
 from leadfollow.sim.errors import ScenarioError
 from numpy.typing import ArrayLike, NDArray
 
@@ -241,6 +247,7 @@ def make_params(scenario: Scenario) -> ProtocolParams:
         cbf_alpha=c.cbf_alpha,
         cbf_radius=c.cbf_radius,
         max_speed=math.inf if c.max_speed is None else c.max_speed,
+        cbf_update=c.cbf_update,
         **_body_params(scenario),
     )
 
@@ -271,6 +278,7 @@ def rhs(
     delayed: DelayedInput | tuple[Array, Array] | None = None,
     safety_stats: Array | None = None,
     saturation_stats: Array | None = None,
+    filter_hold: FilterHold | None = None,
 ) -> State:
     """Time derivative of the packed closed-loop state, by ``consensus.protocol.closed_loop``.
 
@@ -299,6 +307,9 @@ def rhs(
         The CBF filter's figures (``closed_loop``'s ``safety_stats``).
     saturation_stats : ndarray, shape (1,), optional
         The unicycles' saturated count (``closed_loop``'s ``saturation_stats``).
+    filter_hold : FilterHold, optional
+        The CBF filter held over the step (``params.cbf_update = "step"``; ``closed_loop``'s
+        ``filter_hold``): its ``first`` at the step's first stage.
 
     Returns
     -------
@@ -339,6 +350,7 @@ def rhs(
         safety_stats=safety_stats,
         heading=state.heading if state.nh else None,
         saturation_stats=saturation_stats,
+        filter_hold=filter_hold,
     )
     return out
 

@@ -202,9 +202,13 @@ class Summary:
     cbf_separation_bound : float or None
         The distance between followers the filter guarantees over the run with this
         integrator, ``sqrt(D_s^2 - C dt / alpha)`` (``leadfollow.consensus.cbf.separation_bound``
-        with ``V = 2 sqrt(d) max_speed``; ``D_s`` itself for Euler), when no step was infeasible;
+        with ``V = 2 sqrt(d) max_speed``; ``D_s`` itself for Euler and for ``control.cbf_update =
+        "step"``, the filter held over each step), when no step was infeasible;
         None without ``control.max_speed`` (no speed bound, no integration bound). Unicycles:
         the bodies' bound, the points' (for ``D_s + 2 lookahead``) less ``2 lookahead``.
+    cbf_update : str or None
+        ``control.cbf_update``: ``"stage"`` (the filter at every RK4 stage) or ``"step"`` (held
+        over each step); None under ``"apf"``.
     model : str
         ``followers.model``: ``"single"`` (the paper's points) or ``"unicycle"``.
     lookahead : float or None
@@ -285,6 +289,7 @@ class Summary:
     infeasible_steps: int | None = None
     max_cbf_violation: float | None = None
     cbf_separation_bound: float | None = None
+    cbf_update: str | None = None
     model: str = "single"
     lookahead: float | None = None
     saturated_steps: int | None = None

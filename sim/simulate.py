@@ -113,7 +113,7 @@ from leadfollow.consensus.neighbors import (
     refresh_candidates,
 )
 from leadfollow.consensus.params import ProtocolParams
-from leadfollow.consensus.protocol import RelayInput, leader_law
+from leadfollow.consensus.protocol import FilterHold, RelayInput, leader_law
 from leadfollow.planner.ompl_backend import PlanResult
 from leadfollow.sim.admission import (
     Admission,
@@ -439,7 +439,8 @@ def _safety_summary(adm: Admission, m: _LoopMetrics) -> dict[str, Any]:
     if c.max_speed is not None:
         from leadfollow.consensus.cbf import separation_bound
 
-        method: Literal["euler", "rk4"] = "euler" if sim.integrator == "euler" else "rk4"
+        held = sim.integrator == "euler" or c.cbf_update == "step"  # one filter per step
+        method: Literal["euler", "rk4"] = "euler" if held else "rk4"
         speed = 2.0 * c.max_speed * math.sqrt(adm.scenario.dim)  # |u|_2 <= sqrt(d) |u|_inf
         b = separation_bound(c.safety_distance + margin, c.cbf_alpha, sim.dt, speed, method)
         bound = max(0.0, b.min_distance - margin)  # the bodies', each within d of its point
@@ -450,6 +451,7 @@ def _safety_summary(adm: Admission, m: _LoopMetrics) -> dict[str, Any]:
         "infeasible_steps": m.infeasible_steps,
         "max_cbf_violation": m.max_violation,
         "cbf_separation_bound": bound,
+        "cbf_update": c.cbf_update,
     }
 
 
@@ -626,6 +628,7 @@ def _python_loop(
 
     lead = _LeadFigures(params, waypoints)
     line = _history(params, state, dt, steps)
+    hold = FilterHold.new(state.n, state.dim) if params.filter_held else None
 
     def record(t: float, s: State) -> None:
         stats = graph_stats(s.x, s.x0, params.rho)
@@ -653,17 +656,18 @@ def _python_loop(
             _r: RelayInput | None = r_in,
             _st: NDArray[np.float64] | None = stats,
             _sa: NDArray[np.float64] | None = sat,
+            _t0: float = t,
         ) -> State:
             return rhs(
                 tt, s, params, _wp, neighbors=_nb, relay=_r, safety_stats=_st,
-                saturation_stats=_sa,
+                saturation_stats=_sa, filter_hold=None if hold is None else hold.at(tt == _t0),
             )  # fmt: skip
 
         since = relay.since if relay is not None else None
         fn = (
             f
             if line is None
-            else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since, stats, sat)
+            else _delayed_rhs(line, params, wp, cand, t, step - 1, r_in, since, stats, sat, hold)
         )
         new = step_fn(fn, t, state, dt)
         if stats is not None:
@@ -711,11 +715,13 @@ def _delayed_rhs(
     since: NDArray[np.float64] | None = None,
     stats: NDArray[np.float64] | None = None,
     sat: NDArray[np.float64] | None = None,
+    hold: FilterHold | None = None,
 ) -> Callable[[float, State], State]:
     """The right-hand side of step ``step`` (from ``t0``) with the delayed inputs: each
     stage reads the history at its step time (``step``, ``+ 1/2``, ``+ 1``, from the stage's
     time), and the first stage stores the step's slot and rate in it (as the compiled
-    loop's ``_push_history``). ``since``: the relay's first-packet steps (its pins then)."""
+    loop's ``_push_history``). ``since``: the relay's first-packet steps (its pins then);
+    ``hold``: the CBF filter held over the step (filtered at its first stage)."""
     dt = line.dt
 
     def f(tt: float, s: State) -> State:
@@ -723,7 +729,7 @@ def _delayed_rhs(
         late = line.delayed(step + frac, since)
         out = rhs(
             tt, s, params, wp, neighbors=cand, relay=relay, delayed=late, safety_stats=stats,
-            saturation_stats=sat,
+            saturation_stats=sat, filter_hold=None if hold is None else hold.at(frac == 0.0),
         )  # fmt: skip
         if frac == 0.0:
             line.push_state(step, s.flat, out.flat)
@@ -817,7 +823,9 @@ def _setup(
         rk4=scenario.sim.integrator == "rk4",
         dt=float(scenario.sim.dt),
         offs=np.ascontiguousarray(params.offsets_t(n, d)),
-        consts=rate_constants(params, d, delayed=late),
+        consts=rate_constants(
+            params, d, delayed=late, filter_hold=np.zeros((d, n)) if params.filter_held else None
+        ),
         geo=geo,
         rho=float(params.rho),
         waypoints=np.ascontiguousarray(waypoints, dtype=float),

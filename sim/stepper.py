@@ -836,7 +836,9 @@ def _metrics(
 
 
 @_jit
-def _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li):
+def _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li, first):
+    """The closed loop's rate of ``y`` into ``out``; ``first``: at a step's start (the held
+    CBF filter runs only there, ``closed_loop_rate``)."""
     d, nc = len(consts.dim_tag), len(consts.order_tag)
     x0, xt, zt, lt, ht = _views(y, d, n, nc, consts.leader_info, consts.unicycle)
     o0, oxt, ozt, olt, oht = _views(out, d, n, nc, consts.leader_info, consts.unicycle)
@@ -860,6 +862,7 @@ def _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li):
         ht,
         oht,
         adj,
+        first,
     )
 
 
@@ -965,14 +968,14 @@ def _push_history(hist, y, k1, step):
 
 
 @_inline
-def _rate_at(y, out, n, offs, ci, cj, adj, target, consts, e, li, hist, tc):
+def _rate_at(y, out, n, offs, ci, cj, adj, target, consts, e, li, hist, tc, first):
     """:func:`_rate` at step time ``tc`` (the delayed slot read from the history first, and
     with the relay the pins of ``t - tau``: a follower pinned since a step at or before)."""
     if consts.delay_model:
         _fill_delayed(hist, tc, len(consts.dim_tag))
         for p in range(min(hist.pin.shape[0], li.since.shape[0])):  # (relay only)
             hist.pin[p] = 1.0 if li.since[p] <= tc - hist.lag else 0.0
-    return _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li)
+    return _rate(y, out, n, offs, ci, cj, adj, target, consts, e, li, first)
 
 
 @_jit
@@ -1015,15 +1018,15 @@ def _rk4_rest(
     _axpy(h, k1, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate_at(ys, k2, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
+    _rate_at(ys, k2, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5, False)
     _axpy(h, k2, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate_at(ys, k3, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5)
+    _rate_at(ys, k3, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 0.5, False)
     _axpy(dt, k3, y, ys)
     if not _stage_ok(ys, n, d, ref, rho, reach, verlet):
         return False
-    _rate_at(ys, k4, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 1.0)
+    _rate_at(ys, k4, n, offs, ci, cj, adj, target, consts, e, li, hist, tc + 1.0, False)
     _rk4_combine(y, k1, k2, k3, k4, dt, out)
     return True
 
@@ -1095,6 +1098,7 @@ def _state_metrics(c, s, lists, k1, e):
         c.y, k1, n, s.offs, lists.ci, lists.cj, lists.adj, s.waypoints[tgt], s.consts, e, li,
         s.hist,
         float(step),
+        True,
     )  # fmt: skip
     c.iacc[_I_RATE_VALID] = 1
     want_guard = use_guard and not (big and g.cand_bound < g.limit)
@@ -1146,7 +1150,7 @@ def _one_step(c, s, lists, k1, ys, e):
             return _STAGE
         _rate_at(c.y, k1, n, s.offs, lists.ci, lists.cj, lists.adj, target, s.consts, e, s.li,
                  s.hist,
-                 float(c.iacc[_I_STEP]))  # fmt: skip
+                 float(c.iacc[_I_STEP]), True)  # fmt: skip
         c.iacc[_I_RATE_VALID] = 1
     step = c.iacc[_I_STEP]
     if s.consts.delay_model:  # the history gets this step (its rate is final now)
@@ -1214,7 +1218,7 @@ def _kernel_steps(y, n, offs, ci, cj, adj, target, consts, dt, rk4, steps, work,
     e = work[5, : d * n].reshape((d, n))
     none = np.zeros((d, n))
     for _ in range(steps):
-        _rate(y, k1, n, offs, ci, cj, adj, target, consts, e, li)
+        _rate(y, k1, n, offs, ci, cj, adj, target, consts, e, li, True)
         if rk4:  # every candidate pair is exact here (no stage check): the step into y
             _rk4_rest(
                 y, y, work, n, offs, ci, cj, adj, target, consts, e, li, dt, none, 0.0, 0.0, False,

@@ -248,6 +248,20 @@ CASES = [
         False,
     ),
     ("cbf_ok", {"control__safety": "cbf", "control__max_speed": 3.0}, None, "", False),
+    (
+        "cbf_update_unknown",
+        {"control__safety": "cbf", "control__cbf_update": "sample"},
+        "control.cbf_update",
+        "one of 'stage', 'step'",
+        False,
+    ),
+    (
+        "cbf_update_step_ok",
+        {"control__safety": "cbf", "control__cbf_update": "step"},
+        None,
+        "",
+        False,
+    ),
     # unicycle followers (issue 19): checked on load
     ("model_unknown", {"followers__model": "bicycle"}, "followers.model", "one of 'single'", False),
     (

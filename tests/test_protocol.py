@@ -4,6 +4,7 @@ symmetries (antisymmetric repulsion, permutation, translation, rotation), 2-D an
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from leadfollow.consensus.params import LEADER_INFO, MODELS, SAFETY
 from leadfollow.consensus.protocol import (
     ClosedLoopRate,
     DelayedInput,
+    FilterHold,
     ProtocolParams,
     RelayInput,
     closed_loop,
@@ -25,6 +27,7 @@ from leadfollow.consensus.protocol import (
     follower_law,
     leader_law,
 )
+from leadfollow.consensus.unicycle import unicycle_rate
 from leadfollow.sim.dynamics import Params
 
 # one worker compiles (or loads) the kernels for these tests and test_kernels.py
@@ -264,6 +267,7 @@ RNG = np.random.default_rng(0)
 P2 = make(2, 2, 1, "surface", RNG)
 X = np.zeros((3, 2))
 Z = np.zeros((3, 2, 2))
+HELD = make(2, 0, 1, "surface", RNG, safety="cbf", cbf_update="step")
 OK = dict(GAINS, A=[[-1.0]], B=[[1.0]], C=[[1.0]], D=[[0.0]])
 BAD = [
     (lambda: closed_loop(X, [0.0, 0.0], np.zeros((3, 2, 1)), [1, 1], P2), "z: got (3, 2, 1)"),
@@ -303,6 +307,28 @@ BAD = [
         "mu_c: got inf; expected a finite number >= 0",
     ),
     (lambda: ProtocolParams(**{**OK, "k": 10**400}), "k: got 1000"),
+    (
+        lambda: ProtocolParams(**OK, cbf_update="sample"),
+        "cbf_update: got 'sample'; expected one of 'stage', 'step'",
+    ),
+    (
+        lambda: closed_loop(X, [0.0, 0.0], Z, [1, 1], P2, filter_hold=FilterHold.new(3, 2)),
+        "filter_hold: got 'given'; expected None with safety 'apf' (no filter)",
+    ),
+    (
+        lambda: closed_loop(X, [0.0, 0.0], Z, [1, 1], HELD, filter_hold=FilterHold.new(2, 2)),
+        "filter_hold.velocity_t: got (2, 2); expected shape (2, 3)",
+    ),
+    (
+        lambda: closed_loop(X, [0.0, 0.0], Z, [1, 1], HELD, filter_hold=np.zeros((2, 3))),
+        "filter_hold: got 'ndarray'; expected a FilterHold or None",
+    ),
+    (
+        lambda: closed_loop(
+            X, [0.0, 0.0], Z, [1, 1], HELD, filter_hold=FilterHold(np.zeros((3, 2)).T)
+        ),
+        "expected a C-contiguous float64 array",
+    ),
 ]
 
 
@@ -311,6 +337,42 @@ def test_bad_input(call, message):
     with pytest.raises(ConsensusInputError) as info:
         call()
     assert message in str(info.value)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("model", MODELS)
+def test_a_filter_hold_stores_the_first_rate_and_replays_it(backend, model):
+    """``filter_hold``: the first rate of a step filters (the same bits as without a hold) and
+    stores the output; a later stage uses it whatever its positions, the rest of its rate
+    (the controller, the leader, the unicycle's map) from its own state."""
+    rng = np.random.default_rng(5)
+    p = make(2, 2, 1, "surface", rng, safety="cbf", safety_distance=1.0, max_speed=2.0,
+             cbf_update="step", model=model)  # fmt: skip
+    n = 12
+    x = rng.uniform(0, 4, (n, 2))  # crowded: the filter binds
+    z, x0, target = rng.normal(size=(n, 2, p.nc)), np.array([2.0, 2.0]), np.array([9.0, 9.0])
+    uni = {"heading": rng.uniform(-np.pi, np.pi, n)} if model == "unicycle" else {}
+    hold = FilterHold.new(n, 2)
+
+    def rate(pos, **kw):
+        return closed_loop(pos, x0, z, target, p, backend=backend, **uni, **kw)
+
+    plain, first = rate(x), rate(x, filter_hold=hold)
+    for a, b in [(plain.velocity, first.velocity), (plain.controller_rate, first.controller_rate)]:
+        np.testing.assert_array_equal(a, b)
+    moved = x + rng.normal(0.0, 0.2, x.shape)
+    later, fresh = rate(moved, filter_hold=hold.at(False)), rate(moved)
+    np.testing.assert_array_equal(later.controller_rate, fresh.controller_rate)
+    np.testing.assert_array_equal(later.leader_velocity, fresh.leader_velocity)
+    if model == "single":  # the stored filter output is the first rate's velocity
+        np.testing.assert_array_equal(hold.velocity_t.T, plain.velocity)
+        np.testing.assert_array_equal(later.velocity, plain.velocity)
+    else:  # stored before the look-ahead map, which is taken at the stage's headings
+        m = unicycle_rate(uni["heading"], hold.velocity_t.T, p.lookahead, math.inf, math.inf)
+        np.testing.assert_allclose(later.heading_rate, m.turn_rate, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(later.velocity, hold.velocity_t.T, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(plain.heading_rate, first.heading_rate)
+    assert np.abs(fresh.velocity - later.velocity).max() > 1e-3  # the filter did not run again
 
 
 # -- formations, leader repulsion, walls (issues 9 and 11) ----------------------------------

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from leadfollow.consensus.params import LEADER_INFO, MODELS, SAFETY
+from leadfollow.consensus.params import LEADER_INFO, MODELS, SAFETY, SAFETY_UPDATE
 from leadfollow.planner.errors import PlannerInputError
 from leadfollow.planner.exact_path import EXACT_PLANNER
 from leadfollow.planner.geometry import Workspace
@@ -334,6 +334,7 @@ def _control(c: Mapping[str, Any]) -> ControlSpec:
         max_speed=None
         if c["max_speed"] is None
         else number("control.max_speed", c["max_speed"], lo=0.0, lo_open=True),
+        cbf_update=choice("control.cbf_update", c["cbf_update"], SAFETY_UPDATE),
     )
 
 

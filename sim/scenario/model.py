@@ -145,6 +145,7 @@ class ControlSpec:
     cbf_alpha: float = default("control", "cbf_alpha")
     cbf_radius: float | None = default("control", "cbf_radius")
     max_speed: float | None = default("control", "max_speed")
+    cbf_update: str = default("control", "cbf_update")
 
 
 @dataclass(frozen=True)
@@ -283,7 +284,14 @@ def _body_keys(fol: FollowersSpec) -> dict[str, Any]:
     return out
 
 
-_SAFETY_KEYS = ("safety", "safety_distance", "cbf_alpha", "cbf_radius", "max_speed")
+_SAFETY_KEYS = (
+    "safety",
+    "safety_distance",
+    "cbf_alpha",
+    "cbf_radius",
+    "max_speed",
+    "cbf_update",
+)
 
 
 def _safety_keys(c: ControlSpec) -> dict[str, Any]:

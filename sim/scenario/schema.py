@@ -183,6 +183,11 @@ SCHEMA: dict[str, dict[str, tuple[Any, str]]] = {
             None,
             "the CBF filter's speed limit per axis, |u_i|_inf <= max_speed (absent: none)",
         ),
+        "cbf_update": (
+            "stage",
+            "'stage' (the CBF filter at every integrator stage) or 'step' (once per step, its "
+            "output held over the step: exact separation, one QP per step)",
+        ),
     },
     "sim": {
         "dt": (0.01, "fixed integration step (s)"),
