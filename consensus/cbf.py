@@ -120,7 +120,9 @@ agent at every stage:
   divided by ``dt``; with its velocity at the step's start instead, the error is at most
   ``|x_i - x_0| A_0 dt^2`` for a leader acceleration bounded by ``A_0``. An agent that moves
   by ``sigma u_i``, ``0 < sigma <= dt`` (a saturated unicycle's point, its speed scaled along
-  ``u_i``) keeps it too: every row of a barrier with ``h >= 0`` has ``b <= 0``.
+  ``u_i``), keeps its follower, obstacle and wall barriers too: their rows have ``b <= 0``
+  where ``h >= 0``, so ``sigma a^T u_i >= sigma b >= dt b``. Not its leader barrier, whose row
+  has ``b > 0`` while the leader closes in: it falls short by up to ``(dt - sigma) b``.
 * filter evaluated at each stage of classic RK4 (stage times ``c = 0, 1/2, 1/2, 1``, weights
   ``1/6, 1/3, 1/3, 1/6``): with ``V`` a bound on the relative speed of the pair (``2 U``
   between followers, ``U + V_0`` to the leader, ``U`` to an obstacle) and ``D`` the barrier's

@@ -1261,7 +1261,20 @@ def rate_constants(
 def _safety_fields(
     params: Any, dim: int, safety: int, stats: Array | None, hold: Array | None
 ) -> dict[str, Any]:
-    """The CBF filter's fields of :class:`RateConstants` (``safety`` its code)."""
+    """The CBF filter's fields of :class:`RateConstants` (``safety`` its code); ``hold`` is
+    checked here, the compiled loop reads it unchecked."""
+    if hold is not None:
+        if not safety:
+            raise ValueError("filter_hold: given; expected None without the CBF filter")
+        if not (
+            isinstance(hold, np.ndarray)
+            and hold.dtype == np.float64
+            and hold.flags.c_contiguous
+            and hold.ndim == 2
+            and hold.shape[0] == dim
+        ):
+            got = getattr(hold, "shape", type(hold).__name__)
+            raise ValueError(f"filter_hold: got {got}; expected a C-contiguous ({dim}, N) array")
     held = bool(safety) and hold is not None
     return {
         "safety": safety,

@@ -600,6 +600,22 @@ def test_an_error_that_is_not_an_interruption_still_raises(monkeypatch, error):
         cli.main(["gain", "paper"])
 
 
+def test_an_error_raised_from_none_during_an_interrupt_still_raises(monkeypatch):
+    """``raise ... from None`` ends the chain (as Python prints it): a real fault raised while
+    a KeyboardInterrupt unwinds is not reported as the interruption."""
+    import leadfollow.sim.cli as cli
+
+    def broken(argv, as_json):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("a real fault") from None
+
+    monkeypatch.setattr(cli, "_main", broken)
+    with pytest.raises(RuntimeError, match="a real fault"):
+        cli.main(["gain", "paper"])
+
+
 def _limited(limit_bytes: int):
     def apply() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))

@@ -329,3 +329,29 @@ def test_doctests():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert doctest.testmod(K).failed == 0
+
+
+def _cbf_params(safety: str) -> ProtocolParams:
+    return ProtocolParams.from_transfer_function(
+        [1.0], [1.0, 1.0], k=1.0, rho=6.0, d_b=2.0, d_c=2.0, mu_b=80.0, mu_c=80.0, gamma=0.2,
+        leader_gain=1.0, safety=safety,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("safety", "hold", "message"),
+    [
+        ("apf", np.zeros((2, 4)), "filter_hold: given; expected None without the CBF filter"),
+        ("cbf", np.zeros((3, 4)), "filter_hold: got (3, 4); expected a C-contiguous (2, N)"),
+        ("cbf", np.zeros((4, 2)).T, "expected a C-contiguous (2, N) array"),
+        ("cbf", np.zeros((2, 4), dtype=np.int64), "expected a C-contiguous (2, N) array"),
+        ("cbf", np.zeros(8), "filter_hold: got (8,)"),
+    ],
+)
+def test_rate_constants_refuse_a_filter_hold_the_loop_cannot_read(safety, hold, message):
+    """The compiled loop reads the held buffer unchecked: ``rate_constants`` checks it."""
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        K.rate_constants(_cbf_params(safety), 2, filter_hold=hold)
+    held = K.rate_constants(_cbf_params("cbf"), 2, filter_hold=np.zeros((2, 4)))
+    assert held.cbf_step and held.cbf_held.shape == (2, 4)
+    assert not K.rate_constants(_cbf_params("cbf"), 2).cbf_step
