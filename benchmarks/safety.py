@@ -23,6 +23,11 @@ scenario's, else ``--max-speed``). Cases:
   is the fraction of saturated steps. The distances are the look-ahead points' (the bodies are
   at least ``min pair - 2 d`` apart).
 
+With ``--rounds N`` each case's modes run N times back to back, the order reversed every other
+round, and the end of the case prints each filtered run's per-step cost over the apf run's of
+the same round, and their median (what the machine gives moves by up to 1.6x from one minute to
+the next here, so one pair says little).
+
 Printed per run: the nearest follower pair and the nearest follower-leader pair, the steps
 with two agents closer than ``D_s`` (``unsafe``), the infeasible steps (a relaxed QP at some
 stage), the guaranteed separation (``bound``), the arrival, the per-step cost
@@ -34,7 +39,7 @@ Usage::
     python benchmarks/safety.py [--cases paper,crowd,crowd-paper-law,swarm,swarm10k]
         [--modes apf,cbf,apf+cbf] [--seeds 20] [--duration-10k 10] [--max-speed 3]
         [--cbf-alpha A] [--unicycle paper,swarm] [--unicycle-limits 2,2]
-        [--cbf-update stage,step]
+        [--cbf-update stage,step] [--rounds N]
 
 Measured here (2-core machine, nothing else running; docs/scenarios.md has the discussion), as
 nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arrival / ms per step:
@@ -82,6 +87,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import time
 from typing import Any
 
@@ -184,6 +190,10 @@ def main() -> None:
         "--cbf-update", default="stage", help="control.cbf_update of the filtered modes: "
         "stage, step or stage,step (each filtered mode run with each)",
     )  # fmt: skip
+    ap.add_argument(
+        "--rounds", type=int, default=1, help="run each case's modes this many times, the order "
+        "reversed every other round, and print each filtered run's cost over the apf run's",
+    )  # fmt: skip
     args = ap.parse_args()
     updates = args.cbf_update.split(",")
     print(
@@ -191,11 +201,24 @@ def main() -> None:
         f"{'bound':>7} {'arrival':>10} {'ms/step':>9} {'wall s':>7} {'sat':>7}"
     )
     for name in filter(None, args.cases.split(",")):
-        for mode in args.modes.split(","):
-            for update in ["stage"] if mode == "apf" else updates:
+        runs = [
+            (m, u) for m in args.modes.split(",") for u in (["stage"] if m == "apf" else updates)
+        ]
+        ratios: dict[str, list[float]] = {}
+        for r in range(args.rounds):
+            costs = {}
+            for mode, update in runs if r % 2 == 0 else runs[::-1]:  # back to back, both orders
                 s, why, wall = _run(name, mode, args, update)
                 label = f"{name} / {mode}" + (f" / {update}" if update != "stage" else "")
                 print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
+                if s is not None:
+                    costs[label] = s.step_seconds
+            apf = costs.pop(f"{name} / apf", None)
+            for label, cost in costs.items() if apf and args.rounds > 1 else ():
+                ratios.setdefault(label, []).append(cost / apf)
+        for label, rs in ratios.items():
+            each = ", ".join(f"{x:.2f}" for x in rs)
+            print(f"{label}: over apf {each}; median {statistics.median(rs):.2f}", flush=True)
     v, w = (float(x) for x in args.unicycle_limits.split(","))
     bodies = {
         "unicycle": {"followers.model": "unicycle"},
