@@ -79,8 +79,8 @@ nearest pair / nearest follower-leader / unsafe steps / infeasible steps / arriv
   1.8214 / 1.0912 / 0 / 156 / 81.52 s / 0.639; unicycles swarm cbf 2.0590 / 1.9380 / 2942 / 1376 /
   96.37 s / 0.666, with limits 2, 2 2.0439 / 1.7071 / 3932 / 1700 / 96.44 s / 0.821; the 20 seeds
   (the last update given) as above: 1.0000 and 1.1223. swarm10k at alpha = 2, cbf over apf back to
-  back: 0.95-1.52x over 12 pairs with the CLI and this script (median 1.27), at every stage
-  1.25-2.58x (median 1.74) in the same rounds.
+  back: 0.95-1.52x over 16 pairs with the CLI and this script (median 1.16; ``--rounds 4``:
+  1.02, 1.13, 1.02, 1.09), at every stage 1.25-2.58x (median 1.68) in the same rounds.
 """
 
 from __future__ import annotations
