@@ -150,15 +150,26 @@ def _run(
     return s, "", time.perf_counter() - t0
 
 
+def _runs(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """The ``(mode, cbf_update)`` pairs to run: apf once, each filtered mode with each update."""
+    updates = args.cbf_update.split(",")
+    return [(m, u) for m in args.modes.split(",") for u in (["stage"] if m == "apf" else updates)]
+
+
+def _label(*parts: str, update: str) -> str:
+    """A row's label: the case, the body and the mode, then the update unless ``"stage"``."""
+    return " / ".join((*parts, update) if update != "stage" else parts)
+
+
 def _seeds(args: argparse.Namespace) -> None:
-    """The paper over ``args.seeds`` spawn seeds with the filter: the deficit below D_s."""
+    """The paper over ``args.seeds`` spawn seeds with the filter (the last ``--cbf-update``
+    given): the deficit below D_s."""
+    update = args.cbf_update.split(",")[-1]
     for mode in ("cbf", "apf+cbf"):
         worst, runs, relaxed, failed = math.inf, 0, 0, 0
         bound = None
         for seed in range(args.seeds):
-            s, _, _ = _run(
-                "paper", mode, args, args.cbf_update.split(",")[-1], **{"followers.seed": seed}
-            )
+            s, _, _ = _run("paper", mode, args, update, **{"followers.seed": seed})
             if s is None:
                 failed += 1
                 continue
@@ -195,25 +206,22 @@ def main() -> None:
         "reversed every other round, and print each filtered run's cost over the apf run's",
     )  # fmt: skip
     args = ap.parse_args()
-    updates = args.cbf_update.split(",")
+    runs = _runs(args)
     print(
         f"{'case / mode':<34} {'min pair':>8} {'min ldr':>8} {'unsafe':>7} {'infeas':>7} "
         f"{'bound':>7} {'arrival':>10} {'ms/step':>9} {'wall s':>7} {'sat':>7}"
     )
     for name in filter(None, args.cases.split(",")):
-        runs = [
-            (m, u) for m in args.modes.split(",") for u in (["stage"] if m == "apf" else updates)
-        ]
         ratios: dict[str, list[float]] = {}
         for r in range(args.rounds):
             costs = {}
             for mode, update in runs if r % 2 == 0 else runs[::-1]:  # back to back, both orders
                 s, why, wall = _run(name, mode, args, update)
-                label = f"{name} / {mode}" + (f" / {update}" if update != "stage" else "")
+                label = _label(name, mode, update=update)
                 print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
                 if s is not None:
                     costs[label] = s.step_seconds
-            apf = costs.pop(f"{name} / apf", None)
+            apf = costs.pop(_label(name, "apf", update="stage"), None)
             for label, cost in costs.items() if apf and args.rounds > 1 else ():
                 ratios.setdefault(label, []).append(cost / apf)
         for label, rs in ratios.items():
@@ -228,11 +236,10 @@ def main() -> None:
     }  # fmt: skip
     for name in filter(None, args.unicycle.split(",")):
         for body, extra in bodies.items():
-            for mode in args.modes.split(","):
-                for update in ["stage"] if mode == "apf" else updates:
-                    s, why, wall = _run(name, mode, args, update, **extra)
-                    label = f"{name} / {body} / {mode}" + (f" / {update}" * (update != "stage"))
-                    print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
+            for mode, update in runs:
+                s, why, wall = _run(name, mode, args, update, **extra)
+                label = _label(name, body, mode, update=update)
+                print(f"{label:<34} {why}" if s is None else _row(label, s, wall), flush=True)
     if args.seeds:
         _seeds(args)
 

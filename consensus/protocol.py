@@ -887,7 +887,8 @@ def _filter_inputs(
         raise ConsensusInputError("filter_hold", "given", "None with safety 'apf' (no filter)")
     v = hold.velocity_t
     if not (isinstance(v, np.ndarray) and v.dtype == np.float64 and v.flags.c_contiguous):
-        raise ConsensusInputError("filter_hold.velocity_t", v, "a C-contiguous float64 array")
+        got = f"{v.dtype} strided" if isinstance(v, np.ndarray) else type(v).__name__
+        raise ConsensusInputError("filter_hold.velocity_t", got, "a C-contiguous float64 array")
     if v.shape != (d, n):
         raise ConsensusInputError("filter_hold.velocity_t", v.shape, f"shape ({d}, {n})")
     return hold
@@ -1144,7 +1145,7 @@ def _closed_loop_numpy(
         u = _filter_numpy(xt, xl, u, i, j, dx0, params, safety_stats)
         if hold is not None:  # held over the step: the other stages read it
             hold.velocity_t[...] = u.T
-    elif params.filtered and hold is not None:
+    elif params.filtered:  # a later stage of the step: the held output
         u = hold.velocity_t.T.copy()
     if body is not None:  # last: the look-ahead map of the unicycles
         u = _unicycle_numpy(u, params, body)
