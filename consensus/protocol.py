@@ -1145,7 +1145,7 @@ def _closed_loop_numpy(
         u = _filter_numpy(xt, xl, u, i, j, dx0, params, safety_stats)
         if hold is not None:  # held over the step: the other stages read it
             hold.velocity_t[...] = u.T
-    elif params.filtered:  # a later stage of the step: the held output
+    elif params.filtered and hold is not None:  # a later stage of the step: the held output
         u = hold.velocity_t.T.copy()
     if body is not None:  # last: the look-ahead map of the unicycles
         u = _unicycle_numpy(u, params, body)
